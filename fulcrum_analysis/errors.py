@@ -1,0 +1,60 @@
+"""The exceptions of fulcrum-analysis.
+
+This module is below every layer (it imports nothing of the package) so that the maths in
+:mod:`fulcrum_analysis.core` and the loaders share one hierarchy. Every error subclasses
+:class:`FulcrumAnalysisError` and the builtin it refines, so ``except ValueError`` still works for
+callers that do not know this package.
+
+A message says what was expected, what was found, and what to do; when the problem is in a file,
+``path`` names it and ``str(err)`` reads ``"<path>: <message>"``, which is what the CLI prints after
+``error:``.
+"""
+
+from __future__ import annotations
+
+import os
+
+__all__ = [
+    "FulcrumAnalysisError",
+    "IllConditionedError",
+    "SessionFormatError",
+    "UnknownSiteError",
+]
+
+
+class FulcrumAnalysisError(Exception):
+    """Base class of every error this package raises on purpose.
+
+    Parameters
+    ----------
+    message
+        What is wrong, in one line.
+    path
+        The file the problem is in, if any.
+    """
+
+    def __init__(self, message: str, *, path: str | os.PathLike[str] | None = None) -> None:
+        self.message = " ".join(str(message).split())  # always one line
+        self.path = None if path is None else os.fspath(path)
+        super().__init__(self.message)
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.message}" if self.path else self.message
+
+    def with_path(self, path: str | os.PathLike[str]) -> FulcrumAnalysisError:
+        """Return the same error, attributed to ``path`` (keeps the type and the cause)."""
+        if self.path is None:
+            self.path = os.fspath(path)
+        return self
+
+
+class SessionFormatError(FulcrumAnalysisError, ValueError):
+    """A file or a record does not follow the session format (data_schema/)."""
+
+
+class UnknownSiteError(SessionFormatError):
+    """A biopsy site label is neither one of the 12 systematic labels nor ``T<k>``."""
+
+
+class IllConditionedError(FulcrumAnalysisError, ValueError):
+    """The data do not determine the quantity asked for (e.g. parallel probe axes)."""

@@ -1,0 +1,205 @@
+"""The typed record of one session: what every loader returns and every analysis takes.
+
+All arrays are in the API's units (mm, s); conversions from the file's metres happen in
+:mod:`fulcrum_analysis.io`. Arrays are made read-only on construction so that a ``Session`` is
+really immutable and can be shared between threads and analyses without copies.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+import numpy as np
+import numpy.typing as npt
+
+from fulcrum_analysis.errors import SessionFormatError
+from fulcrum_analysis.sites import check_site, site_kind
+
+__all__ = ["AXIS_NORM_TOLERANCE", "BiopsyEvent", "Session", "TruthSeries"]
+
+#: How far from 1 the norm of a probe axis may be (numerical noise of a quaternion rotation).
+AXIS_NORM_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class BiopsyEvent:
+    """One biopsy core, taken at ``stamp_ns`` at ``site``."""
+
+    stamp_ns: int
+    site: str
+
+    def __post_init__(self) -> None:
+        check_site(self.site)
+
+    @property
+    def kind(self) -> str:
+        """``"systematic"`` or ``"targeted"``."""
+        return site_kind(self.site)
+
+
+@dataclass(frozen=True, eq=False)
+class TruthSeries:
+    """A ground-truth stream written by the simulator (e.g. the true fulcrum).
+
+    Attributes
+    ----------
+    stamp_ns : (m,) int64
+        Sample stamps, ns.
+    values : (m, k) float64
+        Values, in the API's units (points in mm).
+    """
+
+    stamp_ns: npt.NDArray[np.int64]
+    values: npt.NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "stamp_ns", _frozen(self.stamp_ns, np.int64))
+        object.__setattr__(self, "values", _frozen(self.values, np.float64))
+        if self.values.ndim != 2 or self.values.shape[0] != self.stamp_ns.shape[0]:
+            raise SessionFormatError(
+                f"truth series: values of shape {self.values.shape} do not match "
+                f"{self.stamp_ns.shape[0]} stamps"
+            )
+
+
+def _frozen(a: npt.ArrayLike, dtype: type) -> np.ndarray:
+    arr = np.array(a, dtype=dtype, copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Session:
+    """One patient's procedure (or one lab experiment).
+
+    Attributes
+    ----------
+    stamp_ns : (n,) int64
+        Sample stamps (message header stamps), ns, strictly increasing.
+    wrist_mm : (n, 3) float64
+        Wrist centre W in the robot base frame, mm.
+    axis : (n, 3) float64
+        Unit probe axis u, from W toward the tip.
+    tip_mm : (n, 3) float64
+        Measured tip T, mm.
+    events : tuple of BiopsyEvent
+        Biopsy cores in time order.
+    metadata : mapping of str to str
+        The ``fulcrum_analysis.session`` metadata record.
+    truth : mapping of str to TruthSeries
+        Ground truth by topic name (empty unless the loader was asked for it).
+    source_path : str or None
+        The file the session was read from, if any (used to name it in messages).
+    """
+
+    stamp_ns: npt.NDArray[np.int64]
+    wrist_mm: npt.NDArray[np.float64]
+    axis: npt.NDArray[np.float64]
+    tip_mm: npt.NDArray[np.float64]
+    events: tuple[BiopsyEvent, ...] = ()
+    metadata: Mapping[str, str] = field(default_factory=dict)
+    truth: Mapping[str, TruthSeries] = field(default_factory=dict)
+    source_path: str | None = None
+
+    def __post_init__(self) -> None:
+        for name, dtype in (
+            ("stamp_ns", np.int64),
+            ("wrist_mm", np.float64),
+            ("axis", np.float64),
+            ("tip_mm", np.float64),
+        ):
+            object.__setattr__(self, name, _frozen(getattr(self, name), dtype))
+        object.__setattr__(self, "events", tuple(self.events))
+        object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
+        object.__setattr__(self, "truth", MappingProxyType(dict(self.truth)))
+        self._check()
+
+    def _fail(self, message: str) -> SessionFormatError:
+        return SessionFormatError(message, path=self.source_path)
+
+    def _check(self) -> None:
+        n = self.stamp_ns.shape[0]
+        if self.stamp_ns.ndim != 1 or n == 0:
+            raise self._fail(f"a session needs at least one sample, got stamps of shape "
+                             f"{self.stamp_ns.shape}")
+        for name in ("wrist_mm", "axis", "tip_mm"):
+            arr = getattr(self, name)
+            if arr.shape != (n, 3):
+                raise self._fail(f"{name} has shape {arr.shape}, expected ({n}, 3)")
+            bad = ~np.isfinite(arr).all(axis=1)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise self._fail(f"{name} is not finite (NaN or Inf) at sample {i} "
+                                 f"of {n} ({int(bad.sum())} such samples)")
+        if n > 1:
+            steps = np.diff(self.stamp_ns)
+            if (steps <= 0).any():
+                i = int(np.flatnonzero(steps <= 0)[0]) + 1
+                raise self._fail(f"stamps are not strictly increasing at sample {i}")
+        norm_err = np.abs(np.linalg.norm(self.axis, axis=1) - 1.0)
+        if (norm_err > AXIS_NORM_TOLERANCE).any():
+            i = int(np.argmax(norm_err))
+            raise self._fail(f"probe axis is not a unit vector at sample {i} "
+                             f"(norm off by {norm_err[i]:.3g})")
+        stamps = [e.stamp_ns for e in self.events]
+        if stamps != sorted(stamps):
+            raise self._fail("biopsy events are not in time order")
+
+    # -- derived views -------------------------------------------------------------------
+
+    @property
+    def n_samples(self) -> int:
+        """Number of pose samples."""
+        return int(self.stamp_ns.shape[0])
+
+    @property
+    def start_ns(self) -> int:
+        """Stamp of the first sample, ns: the origin of every ``t_s``."""
+        return int(self.stamp_ns[0])
+
+    @property
+    def t_s(self) -> npt.NDArray[np.float64]:
+        """(n,) sample times, s, from the first sample."""
+        return (self.stamp_ns - self.start_ns).astype(np.float64) * 1e-9
+
+    @property
+    def duration_s(self) -> float:
+        """Time from the first to the last sample, s."""
+        return float(self.stamp_ns[-1] - self.stamp_ns[0]) * 1e-9
+
+    @property
+    def probe_length_mm(self) -> npt.NDArray[np.float64]:
+        """(n,) wrist-to-tip distance ``norm(T - W)``, mm."""
+        return np.linalg.norm(self.tip_mm - self.wrist_mm, axis=1)
+
+    @property
+    def patient_id(self) -> str:
+        """The pseudonym in the metadata, or the file's stem, or ``"unknown"``."""
+        pid = self.metadata.get("patient_id")
+        if pid:
+            return pid
+        if self.source_path:
+            from pathlib import Path
+
+            return Path(self.source_path).stem
+        return "unknown"
+
+    @property
+    def event_t_s(self) -> npt.NDArray[np.float64]:
+        """(k,) event times, s, from the first sample."""
+        return np.array([(e.stamp_ns - self.start_ns) * 1e-9 for e in self.events],
+                        dtype=np.float64)
+
+    def event_indices(self) -> npt.NDArray[np.intp]:
+        """(k,) index of the pose sample nearest to each event's stamp."""
+        ev = np.array([e.stamp_ns for e in self.events], dtype=np.int64)
+        if ev.size == 0:
+            return np.zeros(0, dtype=np.intp)
+        right = np.clip(np.searchsorted(self.stamp_ns, ev), 1, self.n_samples - 1)
+        left = right - 1
+        if self.n_samples == 1:
+            return np.zeros(ev.size, dtype=np.intp)
+        take_left = (ev - self.stamp_ns[left]) <= (self.stamp_ns[right] - ev)
+        return np.where(take_left, left, right).astype(np.intp)

@@ -1,0 +1,70 @@
+"""The Session record and the site labels."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fulcrum_analysis.errors import SessionFormatError, UnknownSiteError
+from fulcrum_analysis.session import BiopsyEvent, Session
+from fulcrum_analysis.sites import (
+    SYSTEMATIC_SITES,
+    check_site,
+    describe_site,
+    site_kind,
+    site_sort_key,
+)
+
+
+def _session(n: int = 5, **over: object) -> Session:
+    axis = np.tile([0.0, 0.0, 1.0], (n, 1))
+    wrist = np.zeros((n, 3))
+    kw: dict[str, object] = dict(
+        stamp_ns=np.arange(n, dtype=np.int64) * 10_000_000 + 1_700_000_000_000_000_000,
+        wrist_mm=wrist,
+        axis=axis,
+        tip_mm=wrist + 250.0 * axis,
+        events=(BiopsyEvent(1_700_000_000_020_000_000, "RBL"),),
+        metadata={"patient_id": "P01"},
+    )
+    kw.update(over)
+    return Session(**kw)  # type: ignore[arg-type]
+
+
+def test_twelve_systematic_sites_distinct_and_described() -> None:
+    assert len(SYSTEMATIC_SITES) == 12 == len(set(SYSTEMATIC_SITES))
+    assert describe_site("LAM") == "left apex medial"
+    assert describe_site("T2") == "targeted core 2"
+    assert site_kind("T14") == "targeted"
+    assert sorted(["T2", "LAM", "T1", "RBL"], key=site_sort_key) == ["RBL", "LAM", "T1", "T2"]
+
+
+@pytest.mark.parametrize("label", ["XBL", "T0", "t1", "T", "RB", "", "T1 "])
+def test_unknown_site_rejected_with_message(label: str) -> None:
+    with pytest.raises(UnknownSiteError, match=r"unknown biopsy site label .* expected one of RBL"):
+        check_site(label)
+
+
+def test_session_is_read_only_and_derives_times() -> None:
+    s = _session()
+    assert s.n_samples == 5
+    np.testing.assert_allclose(s.t_s, [0.0, 0.01, 0.02, 0.03, 0.04])
+    np.testing.assert_allclose(s.probe_length_mm, 250.0)
+    np.testing.assert_array_equal(s.event_indices(), [2])
+    with pytest.raises(ValueError, match="read-only"):
+        s.wrist_mm[0, 0] = 1.0
+    assert s.patient_id == "P01"
+
+
+def test_session_rejects_non_unit_axis() -> None:
+    with pytest.raises(SessionFormatError, match="probe axis is not a unit vector at sample 0"):
+        _session(axis=np.tile([0.0, 0.0, 2.0], (5, 1)))
+
+
+def test_session_rejects_nan_and_backward_stamps() -> None:
+    w = np.zeros((5, 3))
+    w[3, 1] = np.nan
+    with pytest.raises(SessionFormatError, match=r"wrist_mm is not finite \(NaN or Inf\) at sample 3"):
+        _session(wrist_mm=w)
+    with pytest.raises(SessionFormatError, match="stamps are not strictly increasing at sample 2"):
+        _session(stamp_ns=np.array([0, 1, 1, 2, 3]))
