@@ -17,6 +17,7 @@ import os
 __all__ = [
     "FulcrumAnalysisError",
     "IllConditionedError",
+    "InvalidInputError",
     "SessionFormatError",
     "UnknownSiteError",
 ]
@@ -58,3 +59,7 @@ class UnknownSiteError(SessionFormatError):
 
 class IllConditionedError(FulcrumAnalysisError, ValueError):
     """The data do not determine the quantity asked for (e.g. parallel probe axes)."""
+
+
+class InvalidInputError(FulcrumAnalysisError, ValueError):
+    """An argument has the wrong shape, a non-finite value (NaN/Inf) or is out of range."""
