@@ -19,6 +19,7 @@ __all__ = [
     "IllConditionedError",
     "InvalidInputError",
     "SessionFormatError",
+    "SimulationError",
     "UnknownSiteError",
 ]
 
@@ -63,3 +64,8 @@ class IllConditionedError(FulcrumAnalysisError, ValueError):
 
 class InvalidInputError(FulcrumAnalysisError, ValueError):
     """An argument has the wrong shape, a non-finite value (NaN/Inf) or is out of range."""
+
+
+class SimulationError(FulcrumAnalysisError, ValueError):
+    """Parameters of the simulator are invalid or describe an impossible set-up (e.g. a support
+    behind the wrist or beyond the tip)."""
