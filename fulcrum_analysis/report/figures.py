@@ -1,0 +1,419 @@
+"""The paper's figures, redrawn from an analysis: each function takes data and returns a Figure.
+
+=====================================  =========================================================
+function                               what it shows
+=====================================  =========================================================
+:func:`probe_axes_figure`              Fig. 6: probe axes of one session in 3D, the fitted
+                                       fulcrum A and (synthetic data) the true fulcrum's path
+:func:`site_errors_figure`             Fig. 7: eps = T - T_r at each biopsy site of one patient,
+                                       components and norm, sites in scheme order
+:func:`cohort_boxplot_figure`          Fig. 8: per-patient box plots of the error norm at the
+                                       biopsy sites, with the cohort mean
+:func:`fulcrum_trajectory_figure`      the moving fulcrum over a session, with its uncertainty band
+=====================================  =========================================================
+
+Every function builds a :class:`matplotlib.figure.Figure` directly (never through ``pyplot``), so
+nothing is registered with a GUI backend, nothing leaks between calls, and the functions are safe
+to call from worker processes. None of them calls ``show()``; save with ``fig.savefig``.
+
+Artists carry a ``gid`` (``"probe-axis"``, ``"fulcrum"``, ``"true-fulcrum"``, ...) so that tests
+and downstream code can find them without relying on drawing order.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import cast
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from mpl_toolkits.mplot3d import Axes3D
+
+from fulcrum_analysis.errors import InvalidInputError
+from fulcrum_analysis.sites import site_sort_key
+
+__all__ = [
+    "COMPONENT_COLOURS",
+    "cohort_boxplot_figure",
+    "fulcrum_trajectory_figure",
+    "probe_axes_figure",
+    "site_errors_figure",
+    "subsample_indices",
+]
+
+#: Colours of the x, y, z components (and of the norm) in every figure.
+COMPONENT_COLOURS: dict[str, str] = {
+    "ex": "#1f77b4",
+    "ey": "#2ca02c",
+    "ez": "#d62728",
+    "norm": "#444444",
+}
+
+_SITE_COLUMNS = ("site", "kind", "ex", "ey", "ez", "norm")
+
+
+def subsample_indices(n: int, k: int) -> npt.NDArray[np.intp]:
+    """At most ``k`` indices spread evenly over ``range(n)``, first and last included.
+
+    Parameters
+    ----------
+    n
+        Number of samples.
+    k
+        How many to keep (``k >= 1``).
+
+    Returns
+    -------
+    (min(n, k),) intp
+        Strictly increasing indices.
+    """
+    if k < 1:
+        raise InvalidInputError(f"subsample: k must be at least 1, got {k}")
+    if n <= k:
+        return np.arange(n, dtype=np.intp)
+    return np.unique(np.linspace(0, n - 1, k).round().astype(np.intp))
+
+
+def _as_points(name: str, a: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise InvalidInputError(f"{name} must have shape (n, 3), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise InvalidInputError(f"{name} contains NaN or Inf")
+    return arr
+
+
+def probe_axes_figure(
+    wrist_mm: npt.ArrayLike,
+    axis: npt.ArrayLike,
+    length_mm: npt.ArrayLike,
+    fulcrum_mm: npt.ArrayLike,
+    *,
+    true_fulcrum_mm: npt.ArrayLike | None = None,
+    max_lines: int = 150,
+    title: str | None = None,
+) -> Figure:
+    """Fig. 6: the probe axes of one session in 3D, with the least-squares fulcrum A.
+
+    Each drawn axis is the segment from the wrist centre W_i along u_i over the probe length
+    L_i, i.e. the probe itself; if all of them passed through one point, the fixed-fulcrum
+    model would hold.
+
+    Parameters
+    ----------
+    wrist_mm : (n, 3)
+        Wrist centres W, mm, robot base frame.
+    axis : (n, 3)
+        Unit probe axes u (from W toward the tip).
+    length_mm : (n,) or scalar
+        Wrist-to-tip length L of each sample, mm.
+    fulcrum_mm : (3,)
+        The fitted fulcrum A, mm.
+    true_fulcrum_mm : (m, 3), optional
+        The true fulcrum's path (synthetic sessions), mm; drawn as a line when given.
+    max_lines
+        At most this many axes are drawn, spread evenly over the samples (a 3D plot of a
+        million lines is unreadable and slow).
+    title
+        Figure title.
+
+    Returns
+    -------
+    Figure
+        One 3D axes; artists with gid ``"probe-axis"`` (one per drawn axis), ``"fulcrum"``
+        and, if given, ``"true-fulcrum"``.
+    """
+    w = _as_points("wrist_mm", wrist_mm)
+    u = _as_points("axis", axis)
+    if u.shape != w.shape:
+        raise InvalidInputError(f"axis has shape {u.shape}, expected {w.shape} like wrist_mm")
+    length = np.broadcast_to(np.asarray(length_mm, dtype=np.float64), (w.shape[0],))
+    a = np.asarray(fulcrum_mm, dtype=np.float64).reshape(3)
+
+    idx = subsample_indices(w.shape[0], max_lines)
+    tips = w[idx] + length[idx, None] * u[idx]
+
+    fig = Figure(figsize=(7.0, 6.0), layout="constrained")
+    ax = cast(Axes3D, fig.add_subplot(projection="3d"))
+    for k, (p, q) in enumerate(zip(w[idx], tips, strict=True)):
+        ax.plot(
+            [p[0], q[0]],
+            [p[1], q[1]],
+            [p[2], q[2]],
+            color="#7f7f7f",
+            linewidth=0.6,
+            alpha=0.5,
+            gid="probe-axis",
+            label=f"probe axis ({idx.size} of {w.shape[0]} samples)" if k == 0 else None,
+        )
+    ax.plot(
+        [a[0]],
+        [a[1]],
+        [a[2]],
+        marker="o",
+        markersize=9,
+        linestyle="none",
+        color="#d62728",
+        gid="fulcrum",
+        label=f"A = ({a[0]:.1f}, {a[1]:.1f}, {a[2]:.1f}) mm",
+    )
+    if true_fulcrum_mm is not None:
+        path = _as_points("true_fulcrum_mm", true_fulcrum_mm)
+        ax.plot(
+            path[:, 0],
+            path[:, 1],
+            path[:, 2],
+            color="#1f77b4",
+            linewidth=1.8,
+            gid="true-fulcrum",
+            label="true fulcrum (simulation)",
+        )
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.set_aspect("equal")  # lengths are comparable along every axis: no distortion of angles
+    ax.set_title(title or "Probe axes and least-squares fulcrum A")
+    ax.legend(loc="upper left", fontsize="small")
+    return fig
+
+
+def _check_sites(sites: pd.DataFrame, columns: Sequence[str]) -> None:
+    missing = [c for c in columns if c not in sites.columns]
+    if missing:
+        raise InvalidInputError(
+            f"site table lacks column(s) {', '.join(missing)}; expected the columns of "
+            f"SessionAnalysis.sites_frame(): patient, site, kind, t_s, ex, ey, ez, norm"
+        )
+
+
+def _in_scheme_order(sites: pd.DataFrame) -> pd.DataFrame:
+    order = sorted(range(len(sites)), key=lambda i: site_sort_key(str(sites["site"].iloc[i])))
+    return sites.iloc[order].reset_index(drop=True)
+
+
+def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figure:
+    """Fig. 7: the tip error eps at each biopsy site of one patient.
+
+    Parameters
+    ----------
+    sites : DataFrame
+        One row per biopsy core with columns ``site``, ``kind``, ``ex``, ``ey``, ``ez`` and
+        ``norm`` (mm), e.g. ``SessionAnalysis.sites_frame()``. Rows may come in any order;
+        they are drawn in scheme order (:func:`fulcrum_analysis.sites.site_sort_key`): the 12
+        systematic sites, then the targeted cores.
+    title
+        Figure title.
+
+    Returns
+    -------
+    Figure
+        Two axes sharing the site axis: the top one has one bar per site and component
+        (gids ``"ex"``, ``"ey"``, ``"ez"``), the bottom one one bar per site for the norm (gid
+        ``"norm"``) and a horizontal line at the mean norm (gid ``"mean-norm"``). A dotted
+        vertical line (gid ``"targeted-divider"``) separates the targeted cores, if any.
+    """
+    _check_sites(sites, _SITE_COLUMNS)
+    if len(sites) == 0:
+        raise InvalidInputError("site table is empty: the session has no biopsy events to plot")
+    rows = _in_scheme_order(sites)
+    labels = [str(s) for s in rows["site"]]
+    x = np.arange(len(rows), dtype=np.float64)
+
+    fig = Figure(figsize=(max(6.0, 0.5 * len(rows) + 2.0), 6.0), layout="constrained")
+    ax_c, ax_n = cast(tuple[Axes, Axes], fig.subplots(2, 1, sharex=True))
+    width = 0.26
+    for k, comp in enumerate(("ex", "ey", "ez")):
+        ax_c.bar(
+            x + (k - 1) * width,
+            rows[comp].to_numpy(dtype=np.float64),
+            width=width,
+            color=COMPONENT_COLOURS[comp],
+            label=f"$\\varepsilon_{comp[1]}$",
+            gid=comp,
+        )
+    ax_c.axhline(0.0, color="black", linewidth=0.6)
+    ax_c.set_ylabel("component of eps (mm)")
+    ax_c.legend(loc="best", fontsize="small", ncols=3)
+
+    norm = rows["norm"].to_numpy(dtype=np.float64)
+    colours = ["#444444" if k == "systematic" else "#9467bd" for k in rows["kind"]]
+    ax_n.bar(x, norm, width=0.6, color=colours, gid="norm")
+    mean = float(norm.mean())
+    ax_n.axhline(
+        mean, color="#ff7f0e", linestyle="--", gid="mean-norm", label=f"mean {mean:.2f} mm"
+    )
+    ax_n.set_ylabel("|eps| (mm)")
+    ax_n.legend(loc="best", fontsize="small")
+
+    n_targeted = int((rows["kind"] == "targeted").sum())
+    if 0 < n_targeted < len(rows):
+        for ax in (ax_c, ax_n):
+            ax.axvline(
+                len(rows) - n_targeted - 0.5,
+                color="black",
+                linestyle=":",
+                linewidth=0.8,
+                gid="targeted-divider",
+            )
+    ax_n.set_xticks(x, labels, rotation=45)
+    ax_n.set_xlabel("biopsy site")
+    patient = str(rows["patient"].iloc[0]) if "patient" in rows.columns else ""
+    fig.suptitle(title or f"Fixed-fulcrum tip error at the biopsy sites {patient}".strip())
+    return fig
+
+
+def cohort_boxplot_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figure:
+    """Fig. 8: per-patient distribution of the error norm at the biopsy sites.
+
+    Parameters
+    ----------
+    sites : DataFrame
+        The cohort's site table: one row per core with columns ``patient`` and ``norm`` (mm).
+    title
+        Figure title.
+
+    Returns
+    -------
+    Figure
+        One axes: one box per patient (in order of first appearance), the cores as points
+        over it (gid ``"cores"``, one collection per patient) and a horizontal line at the
+        cohort mean of the norm over all cores (gid ``"cohort-mean"``).
+    """
+    _check_sites(sites, ("patient", "norm"))
+    if len(sites) == 0:
+        raise InvalidInputError("site table is empty: no biopsy site in the cohort to plot")
+    patients = list(dict.fromkeys(str(p) for p in sites["patient"]))
+    groups = [
+        sites.loc[sites["patient"].astype(str) == p, "norm"].to_numpy(dtype=np.float64)
+        for p in patients
+    ]
+    fig = Figure(figsize=(max(6.0, 0.7 * len(patients) + 2.0), 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    positions = np.arange(1, len(patients) + 1, dtype=np.float64)
+    ax.boxplot(
+        groups, positions=positions, widths=0.55, showfliers=False, medianprops={"color": "#1f77b4"}
+    )
+    rng = np.random.default_rng(0)  # fixed jitter: the same figure for the same data
+    for pos, g in zip(positions, groups, strict=True):
+        jitter = rng.uniform(-0.12, 0.12, size=g.size)
+        ax.scatter(pos + jitter, g, s=10, color="#444444", alpha=0.7, zorder=3, gid="cores")
+    mean = float(sites["norm"].to_numpy(dtype=np.float64).mean())
+    ax.axhline(
+        mean, color="#d62728", linestyle="--", gid="cohort-mean", label=f"cohort mean {mean:.2f} mm"
+    )
+    ax.set_xticks(positions, patients, rotation=45 if len(patients) > 6 else 0)
+    ax.set_xlabel("patient")
+    ax.set_ylabel("|eps| at the biopsy sites (mm)")
+    ax.set_ylim(bottom=0.0)
+    ax.legend(loc="upper right", fontsize="small")
+    ax.set_title(title or "Fixed-fulcrum tip error per patient")
+    return fig
+
+
+def fulcrum_trajectory_figure(
+    t_s: npt.ArrayLike,
+    fulcrum_mm: npt.ArrayLike,
+    sd_mm: npt.ArrayLike,
+    *,
+    fixed_fulcrum_mm: npt.ArrayLike | None = None,
+    true_t_s: npt.ArrayLike | None = None,
+    true_fulcrum_mm: npt.ArrayLike | None = None,
+    event_t_s: npt.ArrayLike | None = None,
+    n_sigma: float = 2.0,
+    title: str | None = None,
+) -> Figure:
+    """The moving fulcrum over a session, one panel per coordinate, with its uncertainty band.
+
+    Parameters
+    ----------
+    t_s : (m,)
+        Times of the tracked estimates, s.
+    fulcrum_mm : (m, 3)
+        Tracked fulcrum (sliding-window fit), mm.
+    sd_mm : (m, 3)
+        Standard deviation of each coordinate (square root of the covariance diagonal), mm.
+    fixed_fulcrum_mm : (3,), optional
+        The whole-session fit A, drawn as a horizontal line in each panel.
+    true_t_s, true_fulcrum_mm : (k,) and (k, 3), optional
+        The true fulcrum (synthetic sessions).
+    event_t_s : (e,), optional
+        Biopsy event times, s, marked as ticks on the bottom panel.
+    n_sigma
+        Half-width of the band in standard deviations.
+    title
+        Figure title.
+
+    Returns
+    -------
+    Figure
+        Three axes (x, y, z); in each, a line with gid ``"tracked"``, a band with gid
+        ``"band"``, and if given lines with gids ``"fixed"`` and ``"true"``.
+    """
+    t = np.asarray(t_s, dtype=np.float64).reshape(-1)
+    a = _as_points("fulcrum_mm", fulcrum_mm)
+    sd = np.asarray(sd_mm, dtype=np.float64)
+    if a.shape[0] != t.shape[0] or sd.shape != a.shape:
+        raise InvalidInputError(
+            f"trajectory: t_s {t.shape}, fulcrum_mm {a.shape} and sd_mm {sd.shape} must have "
+            f"shapes (m,), (m, 3), (m, 3)"
+        )
+    truth = None
+    if true_fulcrum_mm is not None and true_t_s is not None:
+        truth = (
+            np.asarray(true_t_s, dtype=np.float64).reshape(-1),
+            _as_points("true_fulcrum_mm", true_fulcrum_mm),
+        )
+
+    fig = Figure(figsize=(8.0, 6.5), layout="constrained")
+    axes = cast(Sequence[Axes], fig.subplots(3, 1, sharex=True))
+    fixed = None if fixed_fulcrum_mm is None else np.asarray(fixed_fulcrum_mm, float).reshape(3)
+    for k, (ax, name) in enumerate(zip(axes, "xyz", strict=True)):
+        ax.fill_between(
+            t,
+            a[:, k] - n_sigma * sd[:, k],
+            a[:, k] + n_sigma * sd[:, k],
+            color="#1f77b4",
+            alpha=0.25,
+            linewidth=0,
+            gid="band",
+            label=f"±{n_sigma:g} sd",
+        )
+        ax.plot(
+            t,
+            a[:, k],
+            color="#1f77b4",
+            linewidth=1.2,
+            gid="tracked",
+            label="tracked (sliding window)",
+        )
+        if truth is not None:
+            ax.plot(
+                truth[0],
+                truth[1][:, k],
+                color="black",
+                linestyle="--",
+                linewidth=1.0,
+                gid="true",
+                label="true (simulation)",
+            )
+        if fixed is not None:
+            ax.axhline(
+                fixed[k],
+                color="#d62728",
+                linestyle=":",
+                linewidth=1.2,
+                gid="fixed",
+                label="whole-session A",
+            )
+        ax.set_ylabel(f"A_{name} (mm)")
+    if event_t_s is not None:
+        ev = np.asarray(event_t_s, dtype=np.float64).reshape(-1)
+        for e in ev:
+            axes[-1].axvline(e, color="#9467bd", linewidth=0.5, alpha=0.6, gid="event")
+    axes[0].legend(loc="best", fontsize="small", ncols=2)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(title or "Fulcrum over the session")
+    return fig
