@@ -1,0 +1,246 @@
+"""The fixed-fulcrum lever model and its tip errors (paper §2.2, DESIGN.md §1).
+
+If the orifice were a fixed fulcrum A, the tip would lie on the line from the wrist W through A, at
+the probe's wrist-to-tip length L::
+
+    T_ri = W_i + L_i (A - W_i) / |A - W_i|          (lever model)
+    eps_i = T_i - T_ri                               (tip error, the paper's sign)
+
+The uncertainty of A propagates to the predicted tip through the Jacobian of ``T_r`` with respect
+to A, with ``r = |A - W|`` and ``e = (A - W) / r``::
+
+    dT_r / dA = (L / r) (I - e e^T)
+
+so ``cov(T_r) = J cov(A) J^T``: the part of A's uncertainty along the probe does not move the
+predicted tip, and the rest is scaled by the lever ratio L / r.
+
+Arrays only (no pandas): :mod:`fulcrum_analysis.analysis` builds the tables.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from fulcrum_analysis.core import _checks
+from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
+
+__all__ = [
+    "MIN_LEVER_ARM_MM",
+    "TipErrors",
+    "fulcrum_jacobian",
+    "lever_tip_mm",
+    "predicted_tip_cov_mm2",
+    "tip_errors",
+]
+
+#: Smallest wrist-to-fulcrum distance for which the lever direction is defined, mm.
+MIN_LEVER_ARM_MM = 1e-6
+
+
+@dataclass(frozen=True, eq=False)
+class TipErrors:
+    """Lever-model prediction and tip error of every sample.
+
+    Attributes
+    ----------
+    predicted_tip_mm : (n, 3) float64
+        ``T_ri``, the tip the fixed-fulcrum model predicts, mm.
+    error_mm : (n, 3) float64
+        ``eps_i = T_i - T_ri``, mm.
+    error_norm_mm : (n,) float64
+        ``|eps_i|``, mm.
+    length_mm : (n,) float64
+        Wrist-to-tip length ``L_i`` used, mm.
+    lever_arm_mm : (n,) float64
+        Wrist-to-fulcrum distance ``|A - W_i|``, mm.
+    """
+
+    predicted_tip_mm: npt.NDArray[np.float64]
+    error_mm: npt.NDArray[np.float64]
+    error_norm_mm: npt.NDArray[np.float64]
+    length_mm: npt.NDArray[np.float64]
+    lever_arm_mm: npt.NDArray[np.float64]
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return int(self.error_norm_mm.shape[0])
+
+    @property
+    def mean_norm_mm(self) -> float:
+        """Mean of ``|eps|``, mm."""
+        return float(self.error_norm_mm.mean())
+
+    @property
+    def median_norm_mm(self) -> float:
+        """Median of ``|eps|``, mm."""
+        return float(np.median(self.error_norm_mm))
+
+    @property
+    def max_norm_mm(self) -> float:
+        """Largest ``|eps|``, mm."""
+        return float(self.error_norm_mm.max())
+
+    @property
+    def rms_norm_mm(self) -> float:
+        """Root mean square of ``|eps|``, mm."""
+        return float(np.sqrt(np.mean(self.error_norm_mm**2)))
+
+
+def _lengths(length_mm: npt.ArrayLike, n: int) -> npt.NDArray[np.float64]:
+    arr = np.asarray(length_mm, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise InvalidInputError(f"length_mm has shape {arr.shape}, expected () or ({n},)")
+    _checks.finite("length_mm", arr)
+    if (arr < 0).any():
+        i = int(np.flatnonzero(arr < 0)[0])
+        raise InvalidInputError(f"length_mm must be >= 0, found {arr[i]:.6g} at row {i}")
+    return arr
+
+
+def _lever(
+    wrist: npt.NDArray[np.float64], fulcrum: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Unit direction W -> A of each sample and the distance |A - W|."""
+    v = fulcrum - wrist
+    r = np.sqrt(np.einsum("ij,ij->i", v, v))
+    if (r < MIN_LEVER_ARM_MM).any():
+        i = int(np.argmin(r))
+        raise IllConditionedError(
+            f"the fulcrum {np.array2string(fulcrum, precision=3)} mm coincides with the wrist at "
+            f"sample {i} (distance {r[i]:.3g} mm): the lever direction is undefined there"
+        )
+    return v / r[:, None], r
+
+
+def lever_tip_mm(
+    wrist_mm: npt.ArrayLike, fulcrum_mm: npt.ArrayLike, length_mm: npt.ArrayLike
+) -> npt.NDArray[np.float64]:
+    """Tip predicted by the fixed-fulcrum lever model.
+
+    Parameters
+    ----------
+    wrist_mm : (n, 3) array_like
+        Wrist centres W, mm.
+    fulcrum_mm : (3,) array_like
+        Fulcrum A, mm.
+    length_mm : float or (n,) array_like
+        Wrist-to-tip length L, mm.
+
+    Returns
+    -------
+    (n, 3) float64
+        ``T_r = W + L (A - W) / |A - W|``, mm.
+    """
+    wrist = _checks.points("wrist_mm", wrist_mm)
+    fulcrum = _checks.vector3("fulcrum_mm", fulcrum_mm)
+    length = _lengths(length_mm, wrist.shape[0])
+    e, _ = _lever(wrist, fulcrum)
+    return wrist + e * length[:, None]
+
+
+def tip_errors(
+    wrist_mm: npt.ArrayLike,
+    tip_mm: npt.ArrayLike,
+    fulcrum_mm: npt.ArrayLike,
+    *,
+    length_mm: npt.ArrayLike | None = None,
+) -> TipErrors:
+    """Lever-model tip and tip error ``eps = T - T_r`` of every sample.
+
+    Parameters
+    ----------
+    wrist_mm : (n, 3) array_like
+        Wrist centres W, mm.
+    tip_mm : (n, 3) array_like
+        Measured tips T, mm.
+    fulcrum_mm : (3,) array_like
+        Fulcrum A, mm.
+    length_mm : float or (n,) array_like, optional
+        Wrist-to-tip length L, mm; default ``|T_i - W_i|`` (DESIGN.md §1).
+
+    Returns
+    -------
+    TipErrors
+    """
+    wrist = _checks.points("wrist_mm", wrist_mm)
+    tip = _checks.points("tip_mm", tip_mm, wrist.shape[0])
+    fulcrum = _checks.vector3("fulcrum_mm", fulcrum_mm)
+    if length_mm is None:
+        length = np.linalg.norm(tip - wrist, axis=1)
+    else:
+        length = _lengths(length_mm, wrist.shape[0])
+    e, r = _lever(wrist, fulcrum)
+    predicted = wrist + e * length[:, None]
+    eps = tip - predicted
+    return TipErrors(
+        predicted_tip_mm=predicted,
+        error_mm=eps,
+        error_norm_mm=np.sqrt(np.einsum("ij,ij->i", eps, eps)),
+        length_mm=length,
+        lever_arm_mm=r,
+    )
+
+
+def fulcrum_jacobian(
+    wrist_mm: npt.ArrayLike, fulcrum_mm: npt.ArrayLike, length_mm: npt.ArrayLike
+) -> npt.NDArray[np.float64]:
+    """Jacobian of the lever-model tip with respect to the fulcrum.
+
+    Parameters
+    ----------
+    wrist_mm : (n, 3) array_like
+        Wrist centres W, mm.
+    fulcrum_mm : (3,) array_like
+        Fulcrum A, mm.
+    length_mm : float or (n,) array_like
+        Wrist-to-tip length L, mm.
+
+    Returns
+    -------
+    (n, 3, 3) float64
+        ``dT_r / dA = (L / r) (I - e e^T)`` per sample (dimensionless).
+    """
+    wrist = _checks.points("wrist_mm", wrist_mm)
+    fulcrum = _checks.vector3("fulcrum_mm", fulcrum_mm)
+    length = _lengths(length_mm, wrist.shape[0])
+    e, r = _lever(wrist, fulcrum)
+    proj = np.eye(3)[None, :, :] - e[:, :, None] * e[:, None, :]
+    return proj * (length / r)[:, None, None]
+
+
+def predicted_tip_cov_mm2(
+    wrist_mm: npt.ArrayLike,
+    fulcrum_mm: npt.ArrayLike,
+    length_mm: npt.ArrayLike,
+    fulcrum_cov_mm2: npt.ArrayLike,
+) -> npt.NDArray[np.float64]:
+    """Covariance of the lever-model tip (hence of eps) due to the uncertainty of A.
+
+    Parameters
+    ----------
+    wrist_mm : (n, 3) array_like
+        Wrist centres W, mm.
+    fulcrum_mm : (3,) array_like
+        Fulcrum A, mm.
+    length_mm : float or (n,) array_like
+        Wrist-to-tip length L, mm.
+    fulcrum_cov_mm2 : (3, 3) array_like
+        Covariance of A, mm^2.
+
+    Returns
+    -------
+    (n, 3, 3) float64
+        ``J cov(A) J^T`` per sample, mm^2.
+    """
+    cov = np.asarray(fulcrum_cov_mm2, dtype=np.float64)
+    if cov.shape != (3, 3):
+        raise InvalidInputError(f"fulcrum_cov_mm2 has shape {cov.shape}, expected (3, 3)")
+    _checks.finite("fulcrum_cov_mm2", cov)
+    jac = fulcrum_jacobian(wrist_mm, fulcrum_mm, length_mm)
+    return np.einsum("nij,jk,nlk->nil", jac, cov, jac)
