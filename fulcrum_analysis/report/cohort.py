@@ -1,0 +1,525 @@
+"""The cohort report: analyse every session of a directory and write figures, tables and HTML.
+
+:func:`report_cohort` maps :func:`fulcrum_analysis.report.patient.analyze_patient` over the
+sessions (``*.mcap``) of a directory through a :class:`concurrent.futures.Executor` (DESIGN.md
+§2): a local :class:`~concurrent.futures.ProcessPoolExecutor` by default, or any executor the
+caller hands in (a ``dask.distributed`` client's executor, a thread pool in tests). Figures are
+rendered through the same executor, so the work spreads over the workers; the workers return
+bytes, and only the calling process writes files.
+
+Output directory layout::
+
+    OUT_DIR/
+      index.html                 the self-contained report (figures embedded)
+      summary.json               headline numbers, per-patient numbers, failures, provenance
+      tables/sites.csv           one row per biopsy core of every patient
+      tables/patients.csv        one row per patient
+      tables/cohort_summary.csv  metric, value, unit
+      figures/cohort-boxplot.{png,svg}
+      figures/<patient>-{sites,axes,trajectory}.{png,svg}
+      patients/<patient>.json    the ``analyze --json`` document of each session
+
+Everything is written into a temporary directory beside ``OUT_DIR`` and renamed into place at
+the end, so an interrupted run leaves either the previous report or the new one, never half of
+one. An existing ``OUT_DIR`` is replaced only if it is empty or is itself a report written by this
+function (its ``summary.json`` says so); anything else is refused rather than deleted.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import io
+import json
+import math
+import os
+import re
+import shutil
+import sys
+import tempfile
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, TypeVar
+
+import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from fulcrum_analysis import __version__
+from fulcrum_analysis.errors import InvalidInputError
+from fulcrum_analysis.report import figures as figs
+from fulcrum_analysis.report.html import HtmlSection, Provenance, render_html
+from fulcrum_analysis.report.patient import (
+    FailedSession,
+    PatientOptions,
+    PatientResult,
+    analyze_patient,
+)
+from fulcrum_analysis.report.tables import cohort_summary, patient_table, site_table, write_csv
+
+__all__ = [
+    "GENERATOR",
+    "CohortReport",
+    "find_sessions",
+    "render_patient_figures",
+    "report_cohort",
+    "safe_name",
+    "summary_document",
+]
+
+#: What ``summary.json`` says in ``"generator"``: marks a directory this module may replace.
+GENERATOR = "fulcrum-analysis report"
+
+ProgressCallback = Callable[[int, int], None]
+T = TypeVar("T")
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
+def safe_name(text: str, *, max_len: int = 60) -> str:
+    """A file-name-safe version of ``text`` (an id read from a file): ``[A-Za-z0-9_.-]`` only.
+
+    Runs of other characters become ``_``; leading dots are removed (no hidden files, no
+    ``..``); an empty result becomes ``"patient"``.
+    """
+    name = _UNSAFE.sub("_", text).lstrip(".")[:max_len].strip("_")
+    return name or "patient"
+
+
+def _unique_names(ids: Sequence[str]) -> list[str]:
+    seen: dict[str, int] = {}
+    out = []
+    for pid in ids:
+        base = safe_name(pid)
+        n = seen.get(base.lower(), 0)
+        seen[base.lower()] = n + 1
+        out.append(base if n == 0 else f"{base}-{n + 1}")
+    return out
+
+
+def find_sessions(cohort_dir: str | os.PathLike[str]) -> list[Path]:
+    """The session files (``*.mcap``) of a cohort directory, sorted by name.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``cohort_dir`` is not a directory or holds no ``.mcap`` file.
+    """
+    d = Path(cohort_dir)
+    if not d.is_dir():
+        raise InvalidInputError(
+            "is not a directory: expected a cohort directory of .mcap session files", path=d
+        )
+    files = sorted(p for p in d.iterdir() if p.suffix.lower() == ".mcap" and p.is_file())
+    if not files:
+        raise InvalidInputError(
+            "holds no .mcap session file: write one with `fulcrum-analysis simulate cohort` "
+            "or point to the directory of your recordings",
+            path=d,
+        )
+    return files
+
+
+@dataclass(frozen=True, eq=False)
+class CohortReport:
+    """What :func:`report_cohort` produced.
+
+    Attributes
+    ----------
+    out_dir
+        The report directory.
+    index_html
+        ``out_dir / "index.html"``.
+    summary
+        Cohort summary (metric, value, unit).
+    patients
+        Per-patient table.
+    sites
+        Per-site table (every core of every patient).
+    results
+        The analysed patients, in file order.
+    failed
+        The sessions that could not be analysed, with their error.
+    files
+        Every file written, relative to ``out_dir``.
+    """
+
+    out_dir: Path
+    index_html: Path
+    summary: pd.DataFrame
+    patients: pd.DataFrame
+    sites: pd.DataFrame
+    results: tuple[PatientResult, ...]
+    failed: tuple[FailedSession, ...]
+    files: tuple[str, ...] = field(default_factory=tuple)
+
+    def metric(self, name: str) -> float:
+        """One value of :attr:`summary` by metric name."""
+        row = self.summary.loc[self.summary["metric"] == name, "value"]
+        if row.empty:
+            raise KeyError(name)
+        return float(row.iloc[0])
+
+
+# -- figures ---------------------------------------------------------------------------------
+
+
+def _encode(fig: Figure) -> tuple[bytes, bytes]:
+    """PNG and SVG bytes of a figure; SVG made reproducible (no date, fixed ids)."""
+    png, svg = io.BytesIO(), io.BytesIO()
+    fig.savefig(png, format="png", dpi=110, metadata={"Software": None})
+    with matplotlib.rc_context({"svg.hashsalt": "fulcrum-analysis", "svg.fonttype": "path"}):
+        fig.savefig(svg, format="svg", metadata={"Date": None})
+    return png.getvalue(), svg.getvalue()
+
+
+def render_patient_figures(result: PatientResult) -> dict[str, tuple[bytes, bytes]]:
+    """Fig. 7, Fig. 6 and the moving fulcrum of one patient, as ``{key: (png, svg)}``.
+
+    Keys: ``"sites"`` (only if the patient has biopsy events), ``"axes"``, ``"trajectory"``
+    (only if the tracker ran).
+    """
+    out: dict[str, tuple[bytes, bytes]] = {}
+    pid = result.patient_id
+    if len(result.sites):
+        out["sites"] = _encode(
+            figs.site_errors_figure(result.sites, title=f"Tip error at the biopsy sites: {pid}")
+        )
+    out["axes"] = _encode(
+        figs.probe_axes_figure(
+            result.lines_wrist_mm,
+            result.lines_axis,
+            result.lines_length_mm,
+            result.fulcrum_mm,
+            true_fulcrum_mm=None if result.truth is None else result.truth.fulcrum_mm,
+            max_lines=max(1, result.lines_wrist_mm.shape[0]),
+            title=f"Probe axes and fulcrum A: {pid}",
+        )
+    )
+    tr = result.tracked
+    if tr is not None and tr.sd_mm is not None:
+        out["trajectory"] = _encode(
+            figs.fulcrum_trajectory_figure(
+                tr.t_s,
+                tr.fulcrum_mm,
+                tr.sd_mm,
+                fixed_fulcrum_mm=result.fulcrum_mm,
+                true_t_s=None if result.truth is None else result.truth.t_s,
+                true_fulcrum_mm=None if result.truth is None else result.truth.fulcrum_mm,
+                event_t_s=result.event_t_s,
+                title=f"Moving fulcrum: {pid}",
+            )
+        )
+    return out
+
+
+def _render_boxplot(sites: pd.DataFrame) -> tuple[bytes, bytes]:
+    return _encode(figs.cohort_boxplot_figure(sites))
+
+
+# -- summary.json ----------------------------------------------------------------------------
+
+
+def _num(x: Any) -> Any:
+    """JSON-safe number: NaN and Inf become ``None`` (JSON has neither)."""
+    if isinstance(x, (np.integer, int)) and not isinstance(x, bool):
+        return int(x)
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    return x
+
+
+def summary_document(
+    summary: pd.DataFrame,
+    patients: pd.DataFrame,
+    sites: pd.DataFrame,
+    failed: Sequence[FailedSession],
+    provenance: Provenance,
+) -> dict[str, Any]:
+    """The ``summary.json`` document: numbers first, provenance in its own object."""
+    per_patient = []
+    for row in patients.to_dict(orient="records"):
+        pid = row["patient"]
+        rows = sites[sites["patient"] == pid]
+        entry = {k: _num(v) for k, v in row.items()}
+        entry["sites"] = [
+            {
+                "site": str(s["site"]),
+                "kind": str(s["kind"]),
+                "t_s": _num(s["t_s"]),
+                "error_mm": [_num(s["ex"]), _num(s["ey"]), _num(s["ez"])],
+                "error_norm_mm": _num(s["norm"]),
+            }
+            for s in rows.to_dict(orient="records")
+        ]
+        per_patient.append(entry)
+    return {
+        "generator": GENERATOR,
+        "cohort": {
+            str(m): _num(v) for m, v in zip(summary["metric"], summary["value"], strict=True)
+        },
+        "patients": per_patient,
+        "failed": [{"file": f.file_name, "error": f.error} for f in failed],
+        "provenance": {
+            "package_version": provenance.package_version,
+            "command_line": provenance.command_line,
+            "created_utc": provenance.created_utc,
+            "inputs": [{"file": n, "sha256": s} for n, s in provenance.inputs],
+            **{k: v for k, v in provenance.extra},
+        },
+    }
+
+
+# -- the run ---------------------------------------------------------------------------------
+
+
+def _check_replaceable(out_dir: Path) -> None:
+    if not out_dir.exists():
+        return
+    if not out_dir.is_dir():
+        raise InvalidInputError(
+            "exists and is not a directory: choose another output directory", path=out_dir
+        )
+    if not any(out_dir.iterdir()):
+        return
+    marker = out_dir / "summary.json"
+    try:
+        ok = json.loads(marker.read_text(encoding="utf-8")).get("generator") == GENERATOR
+    except (OSError, ValueError, AttributeError):
+        ok = False
+    if not ok:
+        raise InvalidInputError(
+            "exists and is not a fulcrum-analysis report (no summary.json written by it): "
+            "refusing to replace it; choose a new or empty output directory",
+            path=out_dir,
+        )
+
+
+def _install(tmp: Path, out_dir: Path) -> None:
+    """Move the finished report ``tmp`` to ``out_dir``, replacing an earlier report."""
+    if out_dir.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old-", dir=out_dir.parent))
+        os.replace(out_dir, old / "report")
+        try:
+            os.replace(tmp, out_dir)
+        except BaseException:
+            os.replace(old / "report", out_dir)  # put the earlier report back
+            raise
+        finally:
+            shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, out_dir)
+
+
+def _map_ordered(
+    executor: cf.Executor,
+    func: Callable[..., T],
+    items: Sequence[Any],
+    *args: Any,
+    on_done: Callable[[], None],
+) -> list[T]:
+    futures = {executor.submit(func, item, *args): k for k, item in enumerate(items)}
+    out: list[Any] = [None] * len(items)
+    for fut in cf.as_completed(futures):
+        out[futures[fut]] = fut.result()
+        on_done()
+    return out
+
+
+def _default_command_line() -> str:
+    return " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv else "report_cohort"
+
+
+def report_cohort(
+    cohort_dir: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    *,
+    executor: cf.Executor | None = None,
+    workers: int | None = None,
+    options: PatientOptions | None = None,
+    title: str | None = None,
+    command_line: str | None = None,
+    sections: Iterable[HtmlSection] = (),
+    extra_summary: dict[str, Any] | None = None,
+    files: Sequence[str | os.PathLike[str]] | None = None,
+    progress: ProgressCallback | None = None,
+) -> CohortReport:
+    """Analyse every session of ``cohort_dir`` and write the report into ``out_dir``.
+
+    Parameters
+    ----------
+    cohort_dir
+        Directory of ``.mcap`` session files (one per patient).
+    out_dir
+        Report directory (created; an earlier report there is replaced atomically).
+    executor
+        Runs the per-patient work and the figures. ``None``: a local process pool of
+        ``workers`` processes, shut down at the end. A caller's executor is not shut down.
+    workers
+        Processes of the default pool (``None``: one per CPU, at most one per session);
+        ignored when ``executor`` is given. ``1`` runs everything in this process.
+    options
+        How each patient is analysed (estimator, tracker window, subsampling).
+    title
+        Title of the HTML page.
+    command_line
+        Shown in the provenance (default: this process's ``sys.argv``).
+    sections
+        Extra HTML sections (e.g. the control study), placed after the cohort summary.
+    extra_summary
+        Extra top-level entries of ``summary.json`` (must be JSON-serialisable).
+    files
+        The sessions to report, instead of every ``.mcap`` of ``cohort_dir``.
+    progress
+        Called as ``progress(done, total)`` after each step (sessions analysed, figures drawn,
+        files written).
+
+    Returns
+    -------
+    CohortReport
+
+    Raises
+    ------
+    InvalidInputError
+        If ``cohort_dir`` holds no session, ``workers`` is not positive, or ``out_dir`` exists
+        and is not a report this function wrote.
+    """
+    paths = [Path(f) for f in files] if files is not None else find_sessions(cohort_dir)
+    out = Path(out_dir)
+    if workers is not None and workers < 1:
+        raise InvalidInputError(f"workers: expected a positive number of processes, got {workers}")
+    _check_replaceable(out)
+    opts = options or PatientOptions()
+    extra_sections = tuple(sections)
+
+    # steps: each session analysed, each patient's figures and the box plot drawn, the writing
+    total = 2 * len(paths) + 2
+    done = 0
+
+    def step() -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(min(done, total), total)
+
+    if progress is not None:
+        progress(0, total)
+
+    own = executor is None
+    n_workers = workers or min(len(paths), os.cpu_count() or 1)
+    pool: cf.Executor
+    if executor is not None:
+        pool = executor
+    elif n_workers == 1:
+        pool = _InlineExecutor()
+    else:
+        pool = cf.ProcessPoolExecutor(max_workers=n_workers)
+    try:
+        outcomes = _map_ordered(pool, analyze_patient, paths, opts, on_done=step)
+        results = [o for o in outcomes if isinstance(o, PatientResult)]
+        failed = [o for o in outcomes if isinstance(o, FailedSession)]
+        # failed sessions have no figures: count their rendering steps as done now
+        for _ in failed:
+            step()
+        sites = site_table(results)
+        box_future = pool.submit(_render_boxplot, sites) if len(sites) else None
+        rendered = _map_ordered(pool, render_patient_figures, results, on_done=step)
+        boxplot = box_future.result() if box_future is not None else None
+        step()
+    finally:
+        if own:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    summary = cohort_summary(results, failed)
+    patients = patient_table(results)
+    provenance = Provenance(
+        package_version=__version__,
+        command_line=command_line or _default_command_line(),
+        created_utc=datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        inputs=tuple((o.file_name, o.sha256) for o in outcomes),
+        extra=(
+            ("python", sys.version.split()[0]),
+            ("estimator", opts.estimator),
+            ("moving-fulcrum window (s)", "off" if opts.window_s is None else f"{opts.window_s:g}"),
+        ),
+    )
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    written: list[str] = []
+    try:
+
+        def put(rel: str, data: bytes | str) -> None:
+            target = tmp / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            if isinstance(data, str):
+                target.write_text(data, encoding="utf-8", newline="\n")
+            else:
+                target.write_bytes(data)
+            written.append(rel)
+
+        names = _unique_names([r.patient_id for r in results])
+        site_frames = [sites[sites["patient"] == r.patient_id].reset_index(drop=True)
+                       for r in results]  # fmt: skip
+        if boxplot is not None:
+            put("figures/cohort-boxplot.png", boxplot[0])
+            put("figures/cohort-boxplot.svg", boxplot[1])
+        for name, r, figures_of in zip(names, results, rendered, strict=True):
+            for key, (png, svg) in figures_of.items():
+                put(f"figures/{name}-{key}.png", png)
+                put(f"figures/{name}-{key}.svg", svg)
+            put(f"patients/{name}.json", json.dumps(r.analysis_json, indent=2) + "\n")
+        (tmp / "tables").mkdir()
+        for rel, frame in (
+            ("tables/sites.csv", sites),
+            ("tables/patients.csv", patients),
+            ("tables/cohort_summary.csv", summary),
+        ):
+            write_csv(frame, tmp / rel)
+            written.append(rel)
+        doc = summary_document(summary, patients, sites, failed, provenance)
+        if extra_summary:
+            doc.update(extra_summary)
+        put("summary.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
+        page = render_html(
+            title=title or f"Fixed-fulcrum tip error: cohort {Path(cohort_dir).name}",
+            summary=summary,
+            patients=patients,
+            results=results,
+            failed=failed,
+            site_frames=site_frames,
+            cohort_figures={} if boxplot is None else {"boxplot": boxplot[0]},
+            patient_figures=[{k: v[0] for k, v in f.items()} for f in rendered],
+            provenance=provenance,
+            sections=extra_sections,
+        )
+        put("index.html", page)
+        _install(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    step()
+    return CohortReport(
+        out_dir=out,
+        index_html=out / "index.html",
+        summary=summary,
+        patients=patients,
+        sites=sites,
+        results=tuple(results),
+        failed=tuple(failed),
+        files=tuple(sorted(written)),
+    )
+
+
+class _InlineExecutor(cf.Executor):
+    """Runs each task at submit time in this process (``workers=1``: no pool to start)."""
+
+    def submit(self, fn: Callable[..., T], /, *args: Any, **kwargs: Any) -> cf.Future[T]:
+        fut: cf.Future[T] = cf.Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except Exception as err:  # delivered through the future, as a pool would
+            fut.set_exception(err)
+        return fut

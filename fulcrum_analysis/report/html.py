@@ -1,0 +1,315 @@
+"""A self-contained HTML report: one file, figures embedded as base64 PNG, no network.
+
+Layout: a header (title, date, package version), the cohort summary (headline numbers, Fig. 8,
+the per-patient table, the sessions that failed with their error), optional extra sections (the
+control study), one section per patient (key numbers, Fig. 7, Fig. 6, the moving fulcrum, the site
+table), and the provenance (package version, command line, every input file with its SHA-256,
+date). The CSS is a few lines, so the page reads on a laptop screen and prints.
+
+Every string that comes from data (patient ids, file names, error messages, metadata) goes through
+:func:`html.escape`; anchors are built from positions, never from ids found in files.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from fulcrum_analysis.report.patient import FailedSession, PatientResult
+
+__all__ = ["HtmlSection", "Provenance", "render_html", "table_html"]
+
+_CSS = """
+body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 0;
+       color: #222; background: #fafafa; line-height: 1.45; }
+main { max-width: 1100px; margin: 0 auto; padding: 1rem 1.5rem 3rem; background: #fff; }
+h1 { font-size: 1.6rem; margin-bottom: 0.2rem; }
+h2 { font-size: 1.3rem; border-bottom: 2px solid #ddd; padding-bottom: 0.2rem; margin-top: 2.2rem; }
+h3 { font-size: 1.05rem; margin-top: 1.4rem; }
+.meta { color: #666; font-size: 0.9rem; }
+nav { font-size: 0.9rem; margin: 0.8rem 0; }
+nav a { margin-right: 0.7rem; white-space: nowrap; }
+table { border-collapse: collapse; margin: 0.6rem 0; font-size: 0.85rem; }
+th, td { border: 1px solid #ddd; padding: 0.2rem 0.5rem; text-align: right; }
+th { background: #f0f0f0; } td.text, th.text { text-align: left; }
+.scroll { overflow-x: auto; }
+figure { margin: 1rem 0; } figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
+figcaption { font-size: 0.85rem; color: #555; }
+.error { color: #a40000; } .note { color: #8a5a00; }
+code { font-size: 0.85rem; word-break: break-all; }
+"""
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where a report comes from.
+
+    Attributes
+    ----------
+    package_version
+        ``fulcrum_analysis.__version__``.
+    command_line
+        The command that made the report (as typed, or the function call).
+    created_utc
+        ISO 8601 date and time, UTC.
+    inputs
+        ``(file name, SHA-256)`` of every input session, failed ones included.
+    extra
+        Any other key/value to show (Python version, options).
+    """
+
+    package_version: str
+    command_line: str
+    created_utc: str
+    inputs: tuple[tuple[str, str], ...] = ()
+    extra: tuple[tuple[str, str], ...] = ()
+
+
+@dataclass(frozen=True)
+class HtmlSection:
+    """An extra section of the report (e.g. the control study), placed after the summary.
+
+    ``body_html`` is trusted HTML built by this package; ``figures`` are PNG bytes shown in
+    order with their captions.
+    """
+
+    title: str
+    anchor: str
+    body_html: str = ""
+    figures: tuple[tuple[bytes, str], ...] = field(default_factory=tuple)
+
+
+def _e(value: object) -> str:
+    return html.escape(str(value), quote=True)
+
+
+def _fmt(value: object, digits: int = 2) -> str:
+    if isinstance(value, (bool, np.bool_)):
+        return str(value)
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        if math.isnan(v):
+            return "–"
+        if math.isinf(v):
+            return "∞"
+        if v != 0 and (abs(v) >= 1e6 or abs(v) < 10 ** (-digits)):
+            return f"{v:.{digits + 1}g}"
+        if v == int(v) and abs(v) < 1e6 and digits == 0:
+            return str(int(v))
+        return f"{v:.{digits}f}"
+    return str(value)
+
+
+def table_html(frame: pd.DataFrame, *, digits: int = 2, text_columns: Sequence[str] = ()) -> str:
+    """An HTML ``<table>`` of ``frame`` (every cell escaped; numbers with ``digits`` decimals)."""
+    text = set(text_columns) | {
+        c for c in frame.columns if frame[c].dtype == object or frame[c].dtype.kind in "OSU"
+    }
+    head = "".join(
+        f'<th class="{"text" if c in text else "num"}">{_e(c)}</th>' for c in frame.columns
+    )
+    body = []
+    for row in frame.itertuples(index=False, name=None):
+        cells = "".join(
+            f'<td class="text">{_e(v)}</td>' if c in text else f"<td>{_e(_fmt(v, digits))}</td>"
+            for c, v in zip(frame.columns, row, strict=True)
+        )
+        body.append(f"<tr>{cells}</tr>")
+    return (
+        f'<div class="scroll"><table><thead><tr>{head}</tr></thead>'
+        f"<tbody>{''.join(body)}</tbody></table></div>"
+    )
+
+
+def _img(png: bytes, caption: str) -> str:
+    data = base64.b64encode(png).decode("ascii")
+    return (
+        f'<figure><img src="data:image/png;base64,{data}" alt="{_e(caption)}">'
+        f"<figcaption>{_e(caption)}</figcaption></figure>"
+    )
+
+
+def _summary_html(summary: pd.DataFrame) -> str:
+    rows = []
+    for metric, value, unit in summary[["metric", "value", "unit"]].itertuples(
+        index=False, name=None
+    ):
+        shown = _fmt(int(value), 0) if unit == "count" and np.isfinite(value) else _fmt(value)
+        rows.append(
+            f'<tr><td class="text">{_e(metric)}</td><td data-metric="{_e(metric)}">'
+            f'{_e(shown)}</td><td class="text">{_e(unit)}</td></tr>'
+        )
+    return (
+        '<table class="summary"><thead><tr><th class="text">metric</th><th>value</th>'
+        f'<th class="text">unit</th></tr></thead><tbody>{"".join(rows)}</tbody></table>'
+    )
+
+
+def _patient_html(
+    k: int, r: PatientResult, figures: Mapping[str, bytes], site_frame: pd.DataFrame
+) -> str:
+    norm = r.sites["norm"].to_numpy(dtype=np.float64)
+    a, sd = r.fulcrum_mm, r.fulcrum_sd_mm
+    facts = [
+        ("file", r.file_name),
+        ("source", r.source or "–"),
+        ("samples", f"{r.n_samples} over {r.duration_s:.1f} s"),
+        ("biopsy cores", str(norm.size)),
+        (
+            "fulcrum A (mm)",
+            f"({a[0]:.2f}, {a[1]:.2f}, {a[2]:.2f}) ± ({sd[0]:.2f}, {sd[1]:.2f}, {sd[2]:.2f})",
+        ),
+        ("RMS distance of the axes to A (mm)", f"{r.rms_mm:.2f}"),
+        (
+            "|eps| at the sites (mm)",
+            f"mean {norm.mean():.2f}, median {np.median(norm):.2f}, max {norm.max():.2f}"
+            if norm.size
+            else "no biopsy event",
+        ),
+    ]
+    if r.tracked is not None:
+        facts.append(("tracked fulcrum travel (mm)", f"{r.tracked.travel_mm:.1f}"))
+    if r.truth is not None:
+        facts.append(("true fulcrum travel (mm)", f"{r.truth.travel_mm:.1f}"))
+    dl = "".join(
+        f'<tr><td class="text">{_e(name)}</td><td class="text">{_e(value)}</td></tr>'
+        for name, value in facts
+    )
+    parts = [
+        f'<section id="patient-{k}" class="patient"><h2>Patient {_e(r.patient_id)}</h2>',
+        f"<table>{dl}</table>",
+    ]
+    parts += [f'<p class="note">{_e(n)}</p>' for n in r.notes]
+    for key, caption in (
+        ("sites", "Fig. 7: fixed-fulcrum tip error eps = T − T_r at each biopsy site"),
+        ("axes", "Fig. 6: probe axes over the session and the least-squares fulcrum A"),
+        ("trajectory", "The fulcrum tracked over a sliding window, with a ±2 sd band"),
+    ):
+        if key in figures:
+            parts.append(_img(figures[key], caption))
+    if len(site_frame):
+        parts.append("<h3>Biopsy sites</h3>")
+        parts.append(table_html(site_frame.drop(columns=["patient"]), digits=2))
+    parts.append("</section>")
+    return "".join(parts)
+
+
+def render_html(
+    *,
+    title: str,
+    summary: pd.DataFrame,
+    patients: pd.DataFrame,
+    results: Sequence[PatientResult],
+    failed: Sequence[FailedSession],
+    site_frames: Sequence[pd.DataFrame],
+    cohort_figures: Mapping[str, bytes],
+    patient_figures: Sequence[Mapping[str, bytes]],
+    provenance: Provenance,
+    sections: Sequence[HtmlSection] = (),
+) -> str:
+    """The whole report as one HTML document (a ``str``).
+
+    Parameters
+    ----------
+    title
+        Page title.
+    summary
+        :func:`fulcrum_analysis.report.tables.cohort_summary`.
+    patients
+        :func:`fulcrum_analysis.report.tables.patient_table`.
+    results, failed
+        The analysed patients and the sessions that failed.
+    site_frames
+        For each result, its site table (scheme order).
+    cohort_figures
+        PNG bytes by key: ``"boxplot"`` (Fig. 8).
+    patient_figures
+        For each result, PNG bytes by key: ``"sites"``, ``"axes"``, ``"trajectory"``.
+    provenance
+        Where the report comes from.
+    sections
+        Extra sections placed after the cohort summary.
+
+    Returns
+    -------
+    str
+        The document; every value from the data is escaped.
+    """
+    nav = ['<a href="#summary">Cohort summary</a>']
+    nav += [f'<a href="#{_e(s.anchor)}">{_e(s.title)}</a>' for s in sections]
+    nav += [f'<a href="#patient-{k}">{_e(r.patient_id)}</a>' for k, r in enumerate(results)]
+    nav.append('<a href="#provenance">Provenance</a>')
+
+    out = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f"<title>{_e(title)}</title><style>{_CSS}</style></head><body><main>",
+        f"<h1>{_e(title)}</h1>",
+        f'<p class="meta">Made {_e(provenance.created_utc)} by fulcrum-analysis '
+        f"{_e(provenance.package_version)}</p>",
+        f"<nav>{''.join(nav)}</nav>",
+        '<section id="summary"><h2>Cohort summary</h2>',
+        "<p>Tip error of the fixed-fulcrum lever model at the biopsy sites: eps = T − T_r, "
+        "where T is the measured tip and T_r the tip the lever about the session's "
+        "least-squares fulcrum A predicts from the wrist centre.</p>",
+        _summary_html(summary),
+    ]
+    if "boxplot" in cohort_figures:
+        out.append(
+            _img(cohort_figures["boxplot"], "Fig. 8: |eps| at the biopsy sites, per patient")
+        )
+    out.append("<h3>Patients</h3>")
+    out.append(table_html(patients, digits=2))
+    out.append(f'<h3 id="failed">Sessions that could not be analysed ({len(failed)})</h3>')
+    if failed:
+        items = "".join(
+            f'<li><code>{_e(f.file_name)}</code>: <span class="error">{_e(f.error)}</span></li>'
+            for f in failed
+        )
+        out.append(f'<ul class="failed">{items}</ul>')
+    else:
+        out.append("<p>None: every session was analysed.</p>")
+    out.append("</section>")
+
+    for s in sections:
+        out.append(f'<section id="{_e(s.anchor)}"><h2>{_e(s.title)}</h2>{s.body_html}')
+        out += [_img(png, caption) for png, caption in s.figures]
+        out.append("</section>")
+
+    for k, (r, figs, sites) in enumerate(zip(results, patient_figures, site_frames, strict=True)):
+        out.append(_patient_html(k, r, figs, sites))
+
+    inputs = "".join(
+        f'<tr><td class="text"><code>{_e(name)}</code></td>'
+        f'<td class="text"><code>{_e(sha or "unreadable")}</code></td></tr>'
+        for name, sha in provenance.inputs
+    )
+    extra = "".join(
+        f'<tr><td class="text">{_e(k)}</td><td class="text">{_e(v)}</td></tr>'
+        for k, v in provenance.extra
+    )
+    out += [
+        '<section id="provenance"><h2>Provenance</h2><table>',
+        f'<tr><td class="text">package</td><td class="text">fulcrum-analysis '
+        f"{_e(provenance.package_version)}</td></tr>",
+        f'<tr><td class="text">command</td><td class="text"><code>'
+        f"{_e(provenance.command_line)}</code></td></tr>",
+        f'<tr><td class="text">date (UTC)</td><td class="text">{_e(provenance.created_utc)}'
+        "</td></tr>",
+        extra,
+        "</table><h3>Input files</h3>",
+        '<table class="inputs"><thead><tr><th class="text">file</th>'
+        '<th class="text">SHA-256</th></tr></thead>',
+        f"<tbody>{inputs}</tbody></table></section>",
+        "</main></body></html>",
+    ]
+    return "\n".join(out)

@@ -1,0 +1,366 @@
+"""One patient of a cohort report: load a session, analyse it, keep what the report needs.
+
+:func:`analyze_patient` is the unit of work that
+:func:`fulcrum_analysis.report.cohort.report_cohort` maps over the sessions of a cohort through
+a :class:`concurrent.futures.Executor`. It runs in a worker process (or on a Dask worker), so it
+takes a path and plain options and returns a small, picklable record: :class:`PatientResult`
+with the numbers and the (subsampled) data of the figures, or :class:`FailedSession` with the
+one-line error when the file cannot be read or analysed. It never raises for a bad session: a
+cohort run reports it and goes on with the others.
+
+A worker sends back kilobytes of subsampled arrays rather than the session's full streams; the
+figures are drawn from these records in a second pass, and the same records feed the tables and
+the HTML.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+
+from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
+from fulcrum_analysis.report.figures import subsample_indices
+from fulcrum_analysis.session import Session
+
+__all__ = [
+    "SITE_COLUMNS",
+    "TRUE_FULCRUM_TOPIC",
+    "FailedSession",
+    "PatientOptions",
+    "PatientResult",
+    "Trajectory",
+    "analyze_patient",
+    "file_sha256",
+    "result_from_session",
+]
+
+#: The columns of a site table (``SessionAnalysis.sites_frame()``), in this order.
+SITE_COLUMNS: tuple[str, ...] = ("patient", "site", "kind", "t_s", "ex", "ey", "ez", "norm")
+
+#: The ground-truth topic of the simulator's true instantaneous fulcrum.
+TRUE_FULCRUM_TOPIC = "fulcrum"
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """SHA-256 of a file's bytes, as 64 hex digits (read in 1 MiB blocks)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+@dataclass(frozen=True)
+class PatientOptions:
+    """How each patient of a cohort is analysed.
+
+    Attributes
+    ----------
+    estimator
+        ``"lsq"`` (the paper's plain least squares) or ``"robust"``.
+    window_s
+        Length of the sliding window of the moving-fulcrum tracker, s; ``None`` skips it.
+    max_lines
+        At most this many probe axes are kept for the 3D figure.
+    max_trajectory_points
+        At most this many points of the tracked (and of the true) fulcrum are kept.
+    """
+
+    estimator: str = "lsq"
+    window_s: float | None = 30.0
+    max_lines: int = 150
+    max_trajectory_points: int = 600
+
+    def __post_init__(self) -> None:
+        if self.estimator not in ("lsq", "robust"):
+            raise InvalidInputError(
+                f"estimator: expected 'lsq' or 'robust', got {self.estimator!r}"
+            )
+        if self.window_s is not None and not (np.isfinite(self.window_s) and self.window_s > 0):
+            raise InvalidInputError(
+                f"window_s: expected a positive number of seconds, got {self.window_s}"
+            )
+        if self.max_lines < 1 or self.max_trajectory_points < 2:
+            raise InvalidInputError(
+                f"max_lines must be >= 1 and max_trajectory_points >= 2, got "
+                f"{self.max_lines} and {self.max_trajectory_points}"
+            )
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """A fulcrum path over time (tracked or true), subsampled for plotting.
+
+    Attributes
+    ----------
+    t_s : (m,) float64
+        Times from the session's first sample, s.
+    fulcrum_mm : (m, 3) float64
+        Fulcrum positions, mm.
+    sd_mm : (m, 3) float64 or None
+        Standard deviation of each coordinate, mm (``None`` for the truth).
+    travel_mm
+        The largest distance between two points of the full (not subsampled) path, mm.
+    """
+
+    t_s: npt.NDArray[np.float64]
+    fulcrum_mm: npt.NDArray[np.float64]
+    sd_mm: npt.NDArray[np.float64] | None
+    travel_mm: float
+
+
+@dataclass(frozen=True, eq=False)
+class PatientResult:
+    """What the report keeps of one analysed session.
+
+    Attributes
+    ----------
+    patient_id
+        The session's pseudonym (metadata ``patient_id``, else the file stem).
+    file_name
+        The session file's name (no directory).
+    sha256
+        SHA-256 of the session file (empty for a session that was never a file).
+    source
+        Metadata ``source``: ``clinical``, ``synthetic`` or ``lab`` (``""`` if absent).
+    n_samples, duration_s
+        Pose samples and length of the session, s.
+    fulcrum_mm : (3,)
+        Whole-session least-squares (or robust) fulcrum A, mm.
+    fulcrum_cov_mm2 : (3, 3)
+        Its covariance, mm^2.
+    eigenvalues : (3,)
+        Eigenvalues of ``sum P_i``, ascending (conditioning of A).
+    rms_mm
+        RMS distance of the probe axes to A, mm.
+    sites : DataFrame
+        One row per biopsy core, columns :data:`SITE_COLUMNS` (eps = T - T_r, mm).
+    lines_wrist_mm, lines_axis, lines_length_mm : (k, 3), (k, 3), (k,)
+        The probe axes kept for the 3D figure.
+    tracked : Trajectory or None
+        Moving-fulcrum trajectory (``None`` if not asked for or if the tracker failed).
+    truth : Trajectory or None
+        True fulcrum path (synthetic sessions).
+    notes : tuple of str
+        Warnings about this patient (e.g. why the tracker is missing).
+    analysis_json : dict
+        The ``analyze --json`` document of this session.
+    """
+
+    patient_id: str
+    file_name: str
+    sha256: str
+    source: str
+    n_samples: int
+    duration_s: float
+    fulcrum_mm: npt.NDArray[np.float64]
+    fulcrum_cov_mm2: npt.NDArray[np.float64]
+    eigenvalues: npt.NDArray[np.float64]
+    rms_mm: float
+    sites: pd.DataFrame
+    lines_wrist_mm: npt.NDArray[np.float64]
+    lines_axis: npt.NDArray[np.float64]
+    lines_length_mm: npt.NDArray[np.float64]
+    event_t_s: npt.NDArray[np.float64]
+    tracked: Trajectory | None = None
+    truth: Trajectory | None = None
+    notes: tuple[str, ...] = ()
+    analysis_json: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """Always ``True`` (a :class:`FailedSession` says ``False``)."""
+        return True
+
+    @property
+    def fulcrum_sd_mm(self) -> npt.NDArray[np.float64]:
+        """(3,) standard deviation of each coordinate of A, mm."""
+        return np.sqrt(np.clip(np.diag(self.fulcrum_cov_mm2), 0.0, None))
+
+
+@dataclass(frozen=True)
+class FailedSession:
+    """A session of the cohort that could not be loaded or analysed.
+
+    Attributes
+    ----------
+    file_name
+        The file's name (no directory).
+    sha256
+        SHA-256 of the file ("" if it could not even be read).
+    error
+        One line: what is wrong (the message of the package's error).
+    """
+
+    file_name: str
+    sha256: str
+    error: str
+
+    @property
+    def ok(self) -> bool:
+        """Always ``False``."""
+        return False
+
+
+def _travel_mm(points: npt.NDArray[np.float64]) -> float:
+    """Largest distance between two points of a path: its diameter, mm.
+
+    The diameter of the convex hull is that of the point set; for a few thousand points the
+    pairwise distances of the hull's extreme points per direction would do, but the simple bound
+    through the bounding box is not exact, so compute it on a subsample plus the extremes.
+    """
+    if points.shape[0] < 2:
+        return 0.0
+    idx = subsample_indices(points.shape[0], 2000)
+    extremes = np.concatenate([np.argmin(points, axis=0), np.argmax(points, axis=0)])
+    pts = points[np.unique(np.concatenate([idx, extremes]))]
+    d2 = ((pts[:, None, :] - pts[None, :, :]) ** 2).sum(axis=-1)
+    return float(np.sqrt(d2.max()))
+
+
+def _trajectory(
+    t_s: npt.NDArray[np.float64],
+    fulcrum_mm: npt.NDArray[np.float64],
+    sd_mm: npt.NDArray[np.float64] | None,
+    max_points: int,
+) -> Trajectory:
+    keep = subsample_indices(t_s.shape[0], max_points)
+    return Trajectory(
+        t_s=np.asarray(t_s[keep], dtype=np.float64),
+        fulcrum_mm=np.asarray(fulcrum_mm[keep], dtype=np.float64),
+        sd_mm=None if sd_mm is None else np.asarray(sd_mm[keep], dtype=np.float64),
+        travel_mm=_travel_mm(np.asarray(fulcrum_mm, dtype=np.float64)),
+    )
+
+
+def result_from_session(
+    session: Session,
+    options: PatientOptions | None = None,
+    *,
+    file_name: str = "",
+    sha256: str = "",
+) -> PatientResult:
+    """Analyse one loaded session and keep what the report needs.
+
+    Parameters
+    ----------
+    session
+        The session (with ``truth`` loaded if its true fulcrum should be drawn).
+    options
+        Estimator, tracker window and subsampling; defaults to :class:`PatientOptions()`.
+    file_name, sha256
+        Provenance of the file the session was read from.
+
+    Returns
+    -------
+    PatientResult
+
+    Raises
+    ------
+    FulcrumAnalysisError
+        If the session cannot be analysed (e.g. ill-conditioned axes).
+    """
+    from fulcrum_analysis.analysis import analyze_session
+
+    opts = options or PatientOptions()
+    analysis = analyze_session(session, estimator=opts.estimator)
+    notes: list[str] = []
+
+    fit = analysis.fit
+    sites = analysis.sites_frame().reindex(columns=list(SITE_COLUMNS))
+
+    idx = subsample_indices(session.n_samples, opts.max_lines)
+    length = session.probe_length_mm
+
+    tracked = None
+    if opts.window_s is not None:
+        try:
+            moving = analyze_session(session, estimator="lsq", window_s=opts.window_s).moving
+        except FulcrumAnalysisError as err:
+            notes.append(f"moving-fulcrum tracker ({opts.window_s:g} s window): {err.message}")
+        else:
+            if moving is not None:
+                tracked = _moving_trajectory(moving, session, opts.max_trajectory_points)
+
+    truth = None
+    series = session.truth.get(TRUE_FULCRUM_TOPIC)
+    if series is not None and series.values.shape[0] > 0 and series.values.shape[1] == 3:
+        t_true = (series.stamp_ns - session.start_ns).astype(np.float64) * 1e-9
+        truth = _trajectory(t_true, series.values, None, opts.max_trajectory_points)
+
+    return PatientResult(
+        patient_id=session.patient_id,
+        file_name=file_name,
+        sha256=sha256,
+        source=str(session.metadata.get("source", "")),
+        n_samples=session.n_samples,
+        duration_s=session.duration_s,
+        fulcrum_mm=np.array(fit.fulcrum_mm, dtype=np.float64),
+        fulcrum_cov_mm2=np.array(fit.cov_mm2, dtype=np.float64),
+        eigenvalues=np.array(fit.eigenvalues, dtype=np.float64),
+        rms_mm=float(fit.rms_mm),
+        sites=sites,
+        lines_wrist_mm=np.array(session.wrist_mm[idx]),
+        lines_axis=np.array(session.axis[idx]),
+        lines_length_mm=np.array(length[idx]),
+        event_t_s=session.event_t_s,
+        tracked=tracked,
+        truth=truth,
+        notes=tuple(notes),
+        analysis_json=analysis.to_json_dict(),
+    )
+
+
+def _moving_trajectory(moving: Any, session: Session, max_points: int) -> Trajectory:
+    """Adapt the analysis core's moving-fulcrum result to a plotted :class:`Trajectory`."""
+    t = np.asarray(moving.t_s, dtype=np.float64)
+    a = np.asarray(moving.fulcrum_mm, dtype=np.float64)
+    cov = np.asarray(moving.cov_mm2, dtype=np.float64)
+    sd = np.sqrt(np.clip(np.diagonal(cov, axis1=-2, axis2=-1), 0.0, None))
+    finite = np.isfinite(a).all(axis=1) & np.isfinite(sd).all(axis=1)
+    return _trajectory(t[finite], a[finite], sd[finite], max_points)
+
+
+def analyze_patient(
+    path: str | os.PathLike[str],
+    options: PatientOptions | None = None,
+) -> PatientResult | FailedSession:
+    """Load one session file, analyse it and keep what the report needs; never raises for bad data.
+
+    Parameters
+    ----------
+    path
+        An MCAP session file.
+    options
+        See :class:`PatientOptions`.
+
+    Returns
+    -------
+    PatientResult or FailedSession
+        The latter, with a one-line message naming the file, if the file cannot be read or
+        the session cannot be analysed.
+    """
+    from fulcrum_analysis.io import read_session
+
+    p = Path(path)
+    try:
+        sha = file_sha256(p)
+    except OSError as err:
+        return FailedSession(p.name, "", f"{p}: cannot read the file: {err.strerror or err}")
+    try:
+        session = read_session(p, truth=True)
+        return result_from_session(session, options, file_name=p.name, sha256=sha)
+    except FulcrumAnalysisError as err:
+        if err.path is None:
+            err.with_path(p)
+        return FailedSession(p.name, sha, str(err))
+    except (OSError, ValueError, KeyError, EOFError) as err:
+        # a library below us that let a bare error through: still one line, still reported
+        return FailedSession(p.name, sha, f"{p}: {type(err).__name__}: {err}")

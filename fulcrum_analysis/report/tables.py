@@ -1,0 +1,172 @@
+"""The report's tables (pandas DataFrames, written as CSV): per site, per patient, cohort summary.
+
+* :func:`site_table`: one row per biopsy core of every patient, the columns of
+  ``SessionAnalysis.sites_frame()`` (patient, site, kind, t_s, ex, ey, ez, norm), patients in
+  cohort order and sites in scheme order within a patient.
+* :func:`patient_table`: one row per analysed patient: the file, the fit (A, its standard
+  deviations, conditioning, RMS distance of the axes), the error statistics at the sites, the
+  fulcrum travel (tracked, and true for synthetic sessions).
+* :func:`cohort_summary`: the cohort's headline numbers as ``metric, value, unit`` rows, the
+  numbers the paper reports (mean tip error over the cohort, fulcrum travel).
+
+All lengths are mm; error statistics are of the norm of eps = T - T_r at the biopsy sites.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from fulcrum_analysis.report.patient import SITE_COLUMNS, FailedSession, PatientResult
+from fulcrum_analysis.sites import site_sort_key
+
+__all__ = [
+    "TRAVEL_THRESHOLD_MM",
+    "cohort_summary",
+    "patient_table",
+    "site_table",
+    "write_csv",
+]
+
+#: The paper's "fulcrum point can move more than 2 cm".
+TRAVEL_THRESHOLD_MM = 20.0
+
+
+def site_table(results: Sequence[PatientResult]) -> pd.DataFrame:
+    """One row per biopsy core of every patient (columns :data:`SITE_COLUMNS`)."""
+    frames = []
+    for r in results:
+        s = r.sites.copy()
+        order = sorted(range(len(s)), key=lambda i: site_sort_key(str(s["site"].iloc[i])))
+        frames.append(s.iloc[order])
+    if not frames:
+        return pd.DataFrame({c: pd.Series(dtype=_dtype(c)) for c in SITE_COLUMNS})
+    return pd.concat(frames, ignore_index=True)[list(SITE_COLUMNS)]
+
+
+def _dtype(column: str) -> str:
+    return "object" if column in ("patient", "site", "kind") else "float64"
+
+
+def _stats(values: np.ndarray) -> tuple[float, float, float]:
+    if values.size == 0:
+        return (float("nan"),) * 3
+    return float(values.mean()), float(np.median(values)), float(values.max())
+
+
+def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
+    """One row per analysed patient.
+
+    Columns: ``patient``, ``file``, ``n_samples``, ``duration_s``, ``n_sites``,
+    ``n_targeted``, ``fulcrum_x_mm``, ``fulcrum_y_mm``, ``fulcrum_z_mm``, ``fulcrum_sd_x_mm``,
+    ``fulcrum_sd_y_mm``, ``fulcrum_sd_z_mm``, ``condition_number``, ``axis_rms_mm``,
+    ``mean_error_mm``, ``median_error_mm``, ``max_error_mm``, ``mean_error_systematic_mm``,
+    ``mean_error_targeted_mm``, ``tracked_travel_mm``, ``true_travel_mm``.
+    """
+    rows = []
+    for r in results:
+        norm = r.sites["norm"].to_numpy(dtype=np.float64)
+        kind = r.sites["kind"].astype(str).to_numpy()
+        mean, median, peak = _stats(norm)
+        sd = r.fulcrum_sd_mm
+        ev = r.eigenvalues
+        rows.append(
+            {
+                "patient": r.patient_id,
+                "file": r.file_name,
+                "n_samples": r.n_samples,
+                "duration_s": r.duration_s,
+                "n_sites": int(norm.size),
+                "n_targeted": int((kind == "targeted").sum()),
+                "fulcrum_x_mm": float(r.fulcrum_mm[0]),
+                "fulcrum_y_mm": float(r.fulcrum_mm[1]),
+                "fulcrum_z_mm": float(r.fulcrum_mm[2]),
+                "fulcrum_sd_x_mm": float(sd[0]),
+                "fulcrum_sd_y_mm": float(sd[1]),
+                "fulcrum_sd_z_mm": float(sd[2]),
+                "condition_number": float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf"),
+                "axis_rms_mm": r.rms_mm,
+                "mean_error_mm": mean,
+                "median_error_mm": median,
+                "max_error_mm": peak,
+                "mean_error_systematic_mm": _stats(norm[kind == "systematic"])[0],
+                "mean_error_targeted_mm": _stats(norm[kind == "targeted"])[0],
+                "tracked_travel_mm": r.tracked.travel_mm if r.tracked else float("nan"),
+                "true_travel_mm": r.truth.travel_mm if r.truth else float("nan"),
+            }
+        )
+    columns = [
+        "patient", "file", "n_samples", "duration_s", "n_sites", "n_targeted",
+        "fulcrum_x_mm", "fulcrum_y_mm", "fulcrum_z_mm",
+        "fulcrum_sd_x_mm", "fulcrum_sd_y_mm", "fulcrum_sd_z_mm",
+        "condition_number", "axis_rms_mm",
+        "mean_error_mm", "median_error_mm", "max_error_mm",
+        "mean_error_systematic_mm", "mean_error_targeted_mm",
+        "tracked_travel_mm", "true_travel_mm",
+    ]  # fmt: skip
+    return pd.DataFrame(rows, columns=columns)
+
+
+def cohort_summary(
+    results: Sequence[PatientResult],
+    failed: Sequence[FailedSession] = (),
+) -> pd.DataFrame:
+    """The cohort's headline numbers as rows ``metric, value, unit``.
+
+    Metrics: ``n_sessions``, ``n_patients`` (analysed), ``n_failed``, ``n_sites``,
+    ``mean_error_mm`` (mean of |eps| over every core of the cohort: the paper's 7.5 mm),
+    ``median_error_mm``, ``max_error_mm``, ``mean_of_patient_means_mm``,
+    ``min_patient_mean_mm``, ``max_patient_mean_mm``, ``max_tracked_travel_mm``,
+    ``n_patients_travel_over_20mm`` (tracked), and for synthetic cohorts
+    ``max_true_travel_mm`` and ``n_patients_true_travel_over_20mm``.
+    """
+    sites = site_table(results)
+    norm = sites["norm"].to_numpy(dtype=np.float64)
+    per_patient = patient_table(results)
+    means = per_patient["mean_error_mm"].to_numpy(dtype=np.float64)
+    means = means[np.isfinite(means)]
+    tracked = per_patient["tracked_travel_mm"].to_numpy(dtype=np.float64)
+    true = per_patient["true_travel_mm"].to_numpy(dtype=np.float64)
+    mean, median, peak = _stats(norm)
+
+    def _max(a: np.ndarray) -> float:
+        a = a[np.isfinite(a)]
+        return float(a.max()) if a.size else float("nan")
+
+    rows: list[tuple[str, float, str]] = [
+        ("n_sessions", float(len(results) + len(failed)), "count"),
+        ("n_patients", float(len(results)), "count"),
+        ("n_failed", float(len(failed)), "count"),
+        ("n_sites", float(norm.size), "count"),
+        ("mean_error_mm", mean, "mm"),
+        ("median_error_mm", median, "mm"),
+        ("max_error_mm", peak, "mm"),
+        ("mean_of_patient_means_mm", float(means.mean()) if means.size else float("nan"), "mm"),
+        ("min_patient_mean_mm", float(means.min()) if means.size else float("nan"), "mm"),
+        ("max_patient_mean_mm", float(means.max()) if means.size else float("nan"), "mm"),
+        ("max_tracked_travel_mm", _max(tracked), "mm"),
+        ("n_patients_travel_over_20mm", float((tracked > TRAVEL_THRESHOLD_MM).sum()), "count"),
+    ]
+    if np.isfinite(true).any():
+        rows += [
+            ("max_true_travel_mm", _max(true), "mm"),
+            ("n_patients_true_travel_over_20mm", float((true > TRAVEL_THRESHOLD_MM).sum()),
+             "count"),
+        ]  # fmt: skip
+    return pd.DataFrame(rows, columns=["metric", "value", "unit"])
+
+
+def write_csv(frame: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
+    """Write ``frame`` as CSV (no index, 10 significant digits) to ``path`` atomically."""
+    target = Path(path)
+    tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
+    try:
+        frame.to_csv(tmp, index=False, float_format="%.10g", lineterminator="\n")
+        os.replace(tmp, target)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return target
