@@ -1,0 +1,803 @@
+"""On-line estimators of the local map ``dT = J dW`` between wrist and tip displacements.
+
+A free-wrist robot moves the wrist centre W; the tissue around the probe decides where the tip T
+goes. Over small motions the map is linear (paper, Eq. 1)::
+
+        | J_xx  0  J_xz |
+    J = |  0    1   0   |        (y is the penetration axis: a rigid probe moves T with W along y)
+        | J_zx  0  J_zz |
+
+so only the transverse block is unknown. Two structures are supported:
+
+``"diagonal"``
+    the lab set-up of the paper (anisotropic supports aligned with x and z, ``J_xz = J_zx = 0``):
+    parameters ``theta = [J_xx, J_zz]``;
+``"full"``
+    Eq. 1: ``theta = [J_xx, J_xz, J_zx, J_zz]``.
+
+Every estimator reads a stream of samples ``(W_k, T_k)`` and works on the linear regression
+``y_k = Phi_k theta`` with ``y_k = (T_k - T_{k-h})_{x,z}`` and ``Phi_k`` built from
+``d_k = (W_k - W_{k-h})_{x,z}``: displacements over ``h = lag`` samples, i.e. velocities times
+``h`` sample periods (paper, Eq. 2). A displacement over several samples rather than one keeps the
+regressor well above the encoder noise (0.05 mm per sample against ~0.1 mm of motion per sample
+at 10 mm/s and 100 Hz), which would otherwise bias every estimate toward zero (errors in
+variables).
+
+Guard against learning from noise. A regression row whose regressor is smaller than
+``dead_zone_mm`` is not used (for ``"diagonal"`` each output row has its own regressor, so J_xx
+learns during x motion while J_zz keeps its value; for ``"full"`` both rows share ``d_k``). This
+dead-zone is what keeps every estimator, and the covariance of those that have one, bounded while
+the robot holds still: no information arrives, so none is forgotten. The default, 0.4 mm over
+``lag = 5`` samples, is 5.7 standard deviations of a displacement of pure noise for 0.05 mm of
+encoder noise per coordinate on W (``sqrt(2) * 0.05`` mm): a still robot crosses it about once in
+10^7 samples. Scale it with the noise of another robot.
+
+The estimators (all share :class:`JacobianEstimator`'s interface):
+
+- :class:`ConstantJacobian`: the baseline, a fixed J, usually the lever model about a measured
+  fulcrum (:func:`lever_jacobian`);
+- :class:`SmoothedLeastSquares`: the paper's: least squares over the last ``window`` rows gives
+  ``J_inst``, then ``J_k = (1 - lambda) J_(k-1) + lambda J_inst`` (Eq. 3), restricted to the
+  directions the window actually excites;
+- :class:`ForgettingRLS`: recursive least squares with *directional* forgetting (only the
+  information along the excited directions decays) plus the dead-zone, so the covariance cannot
+  wind up when the motion stops or stays along one axis;
+- :class:`RandomWalkKalman`: a Kalman filter on ``theta`` with a random-walk model, whose
+  covariance is capped at the prior so that a long still period cannot blow it up;
+- :class:`BroydenJacobian`: Broyden's damped rank-one (secant) update.
+
+:func:`replay` runs an estimator over recorded arrays. Pure numpy: no files, no plotting.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal, Protocol, runtime_checkable
+
+import numpy as np
+import numpy.typing as npt
+
+from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
+
+__all__ = [
+    "STRUCTURES",
+    "BroydenJacobian",
+    "ConstantJacobian",
+    "ForgettingRLS",
+    "JacobianEstimator",
+    "JacobianTrack",
+    "RandomWalkKalman",
+    "SmoothedLeastSquares",
+    "Structure",
+    "jacobian_from_params",
+    "lever_jacobian",
+    "n_params",
+    "params_from_jacobian",
+    "replay",
+    "structured",
+]
+
+Structure = Literal["diagonal", "full"]
+STRUCTURES: tuple[Structure, ...] = ("diagonal", "full")
+
+_FloatArray = npt.NDArray[np.float64]
+
+# Transverse coordinates (x, z) in a 3-vector: y (index 1) is the penetration axis.
+_XZ = np.array([0, 2])
+
+
+# -- parametrisation -------------------------------------------------------------------------
+
+
+def _check_structure(structure: str) -> Structure:
+    if structure not in STRUCTURES:
+        raise InvalidInputError(f"structure must be 'diagonal' or 'full', found {structure!r}")
+    return structure
+
+
+def n_params(structure: Structure) -> int:
+    """Number of unknown entries of J: 2 for ``"diagonal"``, 4 for ``"full"``."""
+    return 2 if _check_structure(structure) == "diagonal" else 4
+
+
+def jacobian_from_params(theta: npt.ArrayLike, structure: Structure) -> _FloatArray:
+    """Build the (3, 3) J of Eq. 1 from its unknown entries.
+
+    Parameters
+    ----------
+    theta : (2,) or (4,) float
+        ``[J_xx, J_zz]`` (diagonal) or ``[J_xx, J_xz, J_zx, J_zz]`` (full), dimensionless.
+    structure
+        ``"diagonal"`` or ``"full"``.
+
+    Returns
+    -------
+    (3, 3) float64
+        J with middle row ``[0, 1, 0]`` and zero y column off the diagonal.
+    """
+    p = n_params(structure)
+    th = np.asarray(theta, dtype=np.float64)
+    if th.shape != (p,):
+        raise InvalidInputError(f"theta has shape {th.shape}, expected ({p},) for {structure!r}")
+    jac = np.zeros((3, 3))
+    jac[1, 1] = 1.0
+    if structure == "diagonal":
+        jac[0, 0], jac[2, 2] = th
+    else:
+        jac[0, 0], jac[0, 2], jac[2, 0], jac[2, 2] = th
+    return jac
+
+
+def params_from_jacobian(jacobian: npt.ArrayLike, structure: Structure) -> _FloatArray:
+    """The unknown entries of a (3, 3) J for ``structure`` (other entries are dropped).
+
+    Parameters
+    ----------
+    jacobian : (3, 3) float
+        Any local map; only its transverse entries are read.
+    structure
+        ``"diagonal"`` or ``"full"``.
+
+    Returns
+    -------
+    (2,) or (4,) float64
+        See :func:`jacobian_from_params`.
+    """
+    _check_structure(structure)
+    jac = _matrix3("jacobian", jacobian)
+    if structure == "diagonal":
+        return np.array([jac[0, 0], jac[2, 2]])
+    return np.array([jac[0, 0], jac[0, 2], jac[2, 0], jac[2, 2]])
+
+
+def structured(jacobian: npt.ArrayLike, structure: Structure) -> _FloatArray:
+    """Project any (3, 3) J onto the form of Eq. 1 (``"full"``) or its diagonal (``"diagonal"``)."""
+    return jacobian_from_params(params_from_jacobian(jacobian, structure), structure)
+
+
+def _matrix3(name: str, value: npt.ArrayLike) -> _FloatArray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (3, 3):
+        raise InvalidInputError(f"{name} has shape {arr.shape}, expected (3, 3)")
+    if not np.isfinite(arr).all():
+        raise InvalidInputError(f"{name} is not finite (NaN or Inf): {arr.tolist()}")
+    return arr
+
+
+def _vector3(name: str, value: npt.ArrayLike) -> _FloatArray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (3,):
+        raise InvalidInputError(f"{name} has shape {arr.shape}, expected (3,)")
+    if not np.isfinite(arr).all():
+        raise InvalidInputError(f"{name} is not finite (NaN or Inf): {arr.tolist()}")
+    return arr
+
+
+def _positive(name: str, value: float, *, allow_zero: bool = False) -> float:
+    v = float(value)
+    if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        want = ">= 0" if allow_zero else "> 0"
+        raise InvalidInputError(f"{name} must be finite and {want}, found {value!r}")
+    return v
+
+
+def _fraction(name: str, value: float, *, closed_right: bool = False) -> float:
+    v = float(value)
+    ok = 0.0 < v <= 1.0 if closed_right else 0.0 < v < 1.0
+    if not ok:
+        right = "1]" if closed_right else "1)"
+        raise InvalidInputError(f"{name} must be in (0, {right}, found {value!r}")
+    return v
+
+
+# -- the lever model ---------------------------------------------------------------------------
+
+
+def lever_jacobian(
+    fulcrum_mm: npt.ArrayLike, wrist_mm: npt.ArrayLike, probe_length_mm: float
+) -> _FloatArray:
+    """Analytic J of the fixed-fulcrum lever model at one wrist position.
+
+    The lever model puts the tip on the line from W through the fulcrum A at the probe length L:
+    ``T_r = W + L n`` with ``n = (A - W) / |A - W|``. Differentiating, with ``rho = |A - W|``,
+    ``dn/dW = -(I - n n^T) / rho`` so ::
+
+        J = dT_r / dW = I - (L / rho) (I - n n^T).
+
+    Along the probe (``n``) the tip follows the wrist one to one; across it the lever ratio
+    ``1 - L / rho`` is negative when the fulcrum lies between wrist and tip (the tip moves
+    opposite to the wrist).
+
+    Parameters
+    ----------
+    fulcrum_mm : (3,) float
+        Fulcrum A, mm.
+    wrist_mm : (3,) float
+        Wrist centre W, mm.
+    probe_length_mm : float
+        Wrist-to-tip length L, mm.
+
+    Returns
+    -------
+    (3, 3) float64
+        The full derivative (not yet put in the form of Eq. 1: use :func:`structured`).
+    """
+    a = _vector3("fulcrum_mm", fulcrum_mm)
+    w = _vector3("wrist_mm", wrist_mm)
+    length = _positive("probe_length_mm", probe_length_mm)
+    r = a - w
+    rho = float(np.linalg.norm(r))
+    if rho < 1e-6 * max(length, 1.0):
+        raise IllConditionedError(
+            "lever_jacobian: the fulcrum coincides with the wrist centre (|A - W| = "
+            f"{rho:.3g} mm); the lever model needs the fulcrum away from W"
+        )
+    n = r / rho
+    return np.eye(3) - (length / rho) * (np.eye(3) - np.outer(n, n))
+
+
+# -- the common interface ----------------------------------------------------------------------
+
+
+@runtime_checkable
+class JacobianEstimator(Protocol):
+    """What every estimator of J offers.
+
+    Attributes
+    ----------
+    name : str
+        Short identifier (``"constant"``, ``"paper"``, ``"rls"``, ``"kalman"``, ``"broyden"``).
+    structure : {"diagonal", "full"}
+        Which entries of J are unknown.
+    last_updated : bool
+        Whether the last :meth:`update` changed the estimate's information (it passed the guard).
+    """
+
+    name: str
+    structure: Structure
+    last_updated: bool
+
+    def update(self, wrist_mm: npt.ArrayLike, tip_mm: npt.ArrayLike) -> None:
+        """Feed one sample: wrist centre W (3,) mm and measured tip T (3,) mm."""
+        ...
+
+    @property
+    def estimate(self) -> _FloatArray:
+        """(3, 3) current J (Eq. 1 form), dimensionless."""
+        ...
+
+    @property
+    def covariance(self) -> _FloatArray | None:
+        """(p, p) covariance of the unknown entries (order of :func:`params_from_jacobian`),
+        or None for estimators without one."""
+        ...
+
+    def reset(self) -> None:
+        """Forget every sample: back to the initial estimate (and covariance)."""
+        ...
+
+
+class _DisplacementEstimator:
+    """Shared machinery: the lagged displacement pairs, the regression rows and the guard."""
+
+    name = "base"
+
+    def __init__(
+        self,
+        initial: npt.ArrayLike,
+        *,
+        structure: Structure = "diagonal",
+        lag: int = 5,
+        dead_zone_mm: float = 0.4,
+    ) -> None:
+        self.structure: Structure = _check_structure(structure)
+        self._theta0 = params_from_jacobian(_matrix3("initial", initial), self.structure)
+        if int(lag) != lag or lag < 1:
+            raise InvalidInputError(f"lag must be an integer >= 1 (samples), found {lag!r}")
+        self.lag = int(lag)
+        self.dead_zone_mm = _positive("dead_zone_mm", dead_zone_mm, allow_zero=True)
+        self._p = n_params(self.structure)
+        self._history: deque[tuple[_FloatArray, _FloatArray]] = deque(maxlen=self.lag + 1)
+        self.theta = self._theta0.copy()
+        self.last_updated = False
+        self.n_updates = 0
+
+    # public -------------------------------------------------------------------------------
+
+    @property
+    def estimate(self) -> _FloatArray:
+        """(3, 3) current J (Eq. 1 form), dimensionless."""
+        return jacobian_from_params(self.theta, self.structure)
+
+    @property
+    def covariance(self) -> _FloatArray | None:
+        """(p, p) covariance of the unknown entries, or None."""
+        return None
+
+    def reset(self) -> None:
+        """Forget every sample: back to the initial estimate."""
+        self._history.clear()
+        self.theta = self._theta0.copy()
+        self.last_updated = False
+        self.n_updates = 0
+        self._reset_state()
+
+    def update(self, wrist_mm: npt.ArrayLike, tip_mm: npt.ArrayLike) -> None:
+        """Feed one sample.
+
+        Parameters
+        ----------
+        wrist_mm : (3,) float
+            Wrist centre W at this sample, mm.
+        tip_mm : (3,) float
+            Measured tip T at this sample, mm.
+        """
+        w = _vector3("wrist_mm", wrist_mm)
+        t = _vector3("tip_mm", tip_mm)
+        self._history.append((w[_XZ], t[_XZ]))
+        self.last_updated = False
+        self._tick()
+        if len(self._history) <= self.lag:
+            return
+        w0, t0 = self._history[0]
+        rows = self._rows(w[_XZ] - w0, t[_XZ] - t0)
+        if rows is None:
+            return
+        self._learn(*rows)
+        self.last_updated = True
+        self.n_updates += 1
+
+    # for the subclasses -----------------------------------------------------------------
+
+    def _rows(self, d_w: _FloatArray, d_t: _FloatArray) -> tuple[_FloatArray, _FloatArray] | None:
+        """Regression rows ``(Phi (m, p), y (m,))`` that pass the dead-zone, or None."""
+        if self.structure == "diagonal":
+            keep = np.abs(d_w) > self.dead_zone_mm
+            if not keep.any():
+                return None
+            phi = np.diag(d_w)[keep]
+            return phi, d_t[keep]
+        if float(np.hypot(d_w[0], d_w[1])) <= self.dead_zone_mm:
+            return None
+        phi = np.zeros((2, 4))
+        phi[0, :2] = d_w
+        phi[1, 2:] = d_w
+        return phi, d_t.copy()
+
+    def _tick(self) -> None:
+        """Called once per sample, before any learning (time update)."""
+
+    def _learn(self, phi: _FloatArray, y: _FloatArray) -> None:
+        raise NotImplementedError
+
+    def _reset_state(self) -> None:
+        """Reset what the subclass adds to the state."""
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(structure={self.structure!r}, "
+            f"theta={np.array2string(self.theta, precision=4)})"
+        )
+
+
+# -- (1) constant ------------------------------------------------------------------------------
+
+
+class ConstantJacobian(_DisplacementEstimator):
+    """The baseline: a J fixed once and for all (usually the lever model, :meth:`from_lever`).
+
+    Parameters
+    ----------
+    jacobian : (3, 3) float
+        The map to use; it is put in the form of ``structure`` (Eq. 1 or its diagonal).
+    structure
+        ``"diagonal"`` or ``"full"``.
+    """
+
+    name = "constant"
+
+    def __init__(self, jacobian: npt.ArrayLike, *, structure: Structure = "diagonal") -> None:
+        super().__init__(jacobian, structure=structure, lag=1, dead_zone_mm=0.0)
+
+    @classmethod
+    def from_lever(
+        cls,
+        fulcrum_mm: npt.ArrayLike,
+        wrist_mm: npt.ArrayLike,
+        probe_length_mm: float,
+        *,
+        structure: Structure = "diagonal",
+    ) -> ConstantJacobian:
+        """The lever model's J about ``fulcrum_mm`` at ``wrist_mm`` (see :func:`lever_jacobian`).
+
+        Parameters
+        ----------
+        fulcrum_mm : (3,) float
+            Measured fulcrum A, mm.
+        wrist_mm : (3,) float
+            Wrist centre where the map is linearised, mm.
+        probe_length_mm : float
+            Wrist-to-tip length L, mm.
+        structure
+            ``"diagonal"`` or ``"full"``.
+        """
+        return cls(lever_jacobian(fulcrum_mm, wrist_mm, probe_length_mm), structure=structure)
+
+    def update(self, wrist_mm: npt.ArrayLike, tip_mm: npt.ArrayLike) -> None:
+        """Check the sample and ignore it: the estimate never changes."""
+        _vector3("wrist_mm", wrist_mm)
+        _vector3("tip_mm", tip_mm)
+        self.last_updated = False
+
+
+# -- (2) the paper's: windowed least squares smoothed by Eq. 3 ---------------------------------
+
+
+class SmoothedLeastSquares(_DisplacementEstimator):
+    """The paper's estimator: ``J_k = (1 - lambda) J_(k-1) + lambda J_inst`` (Eq. 3).
+
+    ``J_inst`` is the least-squares solution of the last ``window`` regression rows that passed
+    the dead-zone. The solution is restricted to the directions of parameter space that the
+    window excites (eigenvalues of ``sum Phi^T Phi`` above ``window * dead_zone_mm**2``, i.e.
+    an average excitation of at least ``dead_zone_mm`` per row); along the others ``J_inst``
+    keeps the current estimate. Without that restriction a motion along x alone would make
+    ``J_inst`` fit ``J_zz`` (or ``J_xz``) to noise. Note the weakness the restriction only
+    reduces: every ``J_inst`` enters Eq. 3 with the same weight ``lambda``, however little the
+    window excited it, and a weakly excited least squares is biased toward zero by the noise on
+    the regressor (errors in variables); RLS and the Kalman filter weight by information.
+
+    Parameters
+    ----------
+    initial : (3, 3) float
+        Starting J (the lever model, typically).
+    structure
+        ``"diagonal"`` or ``"full"``.
+    gain : float
+        ``lambda`` of Eq. 3, in (0, 1]: small filters noise, large adapts fast.
+    window : int
+        ``n``: number of regression rows in ``J_inst``'s least squares.
+    lag : int
+        Samples between the two ends of a displacement pair.
+    dead_zone_mm : float
+        Smallest displacement (over ``lag`` samples) that counts as motion, mm.
+    """
+
+    name = "paper"
+
+    def __init__(
+        self,
+        initial: npt.ArrayLike,
+        *,
+        structure: Structure = "diagonal",
+        gain: float = 0.05,
+        window: int = 20,
+        lag: int = 5,
+        dead_zone_mm: float = 0.4,
+    ) -> None:
+        super().__init__(initial, structure=structure, lag=lag, dead_zone_mm=dead_zone_mm)
+        self.gain = _fraction("gain", gain, closed_right=True)
+        if int(window) != window or window < 1:
+            raise InvalidInputError(f"window must be an integer >= 1 (rows), found {window!r}")
+        self.window = int(window)
+        self._rows_window: deque[tuple[_FloatArray, _FloatArray]] = deque(maxlen=self.window)
+
+    def _reset_state(self) -> None:
+        self._rows_window.clear()
+
+    def _learn(self, phi: _FloatArray, y: _FloatArray) -> None:
+        self._rows_window.append((phi, y))
+        a = np.concatenate([r[0] for r in self._rows_window])
+        b = np.concatenate([r[1] for r in self._rows_window])
+        info = a.T @ a
+        vals, vecs = np.linalg.eigh(info)
+        threshold = max(self.window * self.dead_zone_mm**2, 1e-12)
+        keep = vals > threshold
+        if not keep.any():
+            return
+        v = vecs[:, keep]
+        resid = a.T @ (b - a @ self.theta)
+        theta_inst = self.theta + v @ ((v.T @ resid) / vals[keep])
+        self.theta = (1.0 - self.gain) * self.theta + self.gain * theta_inst
+
+
+# -- (3) RLS with directional forgetting -------------------------------------------------------
+
+
+class ForgettingRLS(_DisplacementEstimator):
+    """Recursive least squares with directional forgetting and a dead-zone.
+
+    Kept in information form, ``R = P^-1`` (``p x p``). At each row block ``Phi`` that passes the
+    dead-zone, the information already held *along the excited directions* decays by
+    ``forgetting`` and the new rows are added::
+
+        R <- R - (1 - mu) R Phi^T (Phi R Phi^T)^-1 Phi R + Phi^T Phi / sigma^2
+        theta <- theta + R^-1 Phi^T (y - Phi theta) / sigma^2
+
+    Plain exponential forgetting (``R <- mu R + ...``) would also drain the information along
+    directions that are not excited, so ``P`` would grow without bound while the probe moves
+    along one axis only or stands still (wind-up); directional forgetting and the dead-zone leave
+    ``R`` untouched there.
+
+    Parameters
+    ----------
+    initial : (3, 3) float
+        Starting J.
+    structure
+        ``"diagonal"`` or ``"full"``.
+    forgetting : float
+        ``mu`` in (0, 1]: 1 is ordinary least squares; ``1 / (1 - mu)`` rows is the memory.
+    noise_mm : float
+        Standard deviation of one regression residual, mm (sets the covariance scale).
+    prior_std : float
+        Standard deviation of the initial estimate's entries (dimensionless).
+    lag, dead_zone_mm
+        See :class:`SmoothedLeastSquares`.
+    """
+
+    name = "rls"
+
+    def __init__(
+        self,
+        initial: npt.ArrayLike,
+        *,
+        structure: Structure = "diagonal",
+        forgetting: float = 0.97,
+        noise_mm: float = 0.1,
+        prior_std: float = 0.3,
+        lag: int = 5,
+        dead_zone_mm: float = 0.4,
+    ) -> None:
+        super().__init__(initial, structure=structure, lag=lag, dead_zone_mm=dead_zone_mm)
+        self.forgetting = _fraction("forgetting", forgetting, closed_right=True)
+        self.noise_mm = _positive("noise_mm", noise_mm)
+        self.prior_std = _positive("prior_std", prior_std)
+        self._info = np.eye(self._p) / self.prior_std**2
+
+    def _reset_state(self) -> None:
+        self._info = np.eye(self._p) / self.prior_std**2
+
+    @property
+    def covariance(self) -> _FloatArray:
+        """(p, p) covariance of the unknown entries (``R^-1``)."""
+        return np.linalg.inv(self._info).astype(np.float64)
+
+    def _learn(self, phi: _FloatArray, y: _FloatArray) -> None:
+        s2 = self.noise_mm**2
+        r_phi = self._info @ phi.T
+        inner = phi @ r_phi
+        decay = (1.0 - self.forgetting) * r_phi @ np.linalg.solve(inner, r_phi.T)
+        info = self._info - decay + phi.T @ phi / s2
+        self._info = 0.5 * (info + info.T)
+        self.theta = self.theta + np.linalg.solve(self._info, phi.T @ (y - phi @ self.theta)) / s2
+
+
+# -- (4) Kalman filter, random walk ------------------------------------------------------------
+
+
+class RandomWalkKalman(_DisplacementEstimator):
+    """A Kalman filter on the unknown entries of J, modelled as a random walk.
+
+    State ``theta_k = theta_(k-1) + w_k``, ``w_k ~ N(0, q^2 I)`` per sample; measurement
+    ``y_k = Phi_k theta_k + v_k``, ``v_k ~ N(0, r^2 I)``. The time update runs every sample,
+    the measurement update only for rows that pass the dead-zone. While nothing is measured the
+    random walk makes ``P`` grow linearly; it is capped at the prior covariance (the entries of J
+    are never more uncertain than before the first sample), so a long still period leaves the
+    filter exactly as uncertain as at the start, no more.
+
+    Parameters
+    ----------
+    initial : (3, 3) float
+        Starting J.
+    structure
+        ``"diagonal"`` or ``"full"``.
+    process_std : float
+        ``q``: how much an entry of J may change per sample (dimensionless).
+    noise_mm : float
+        ``r``: standard deviation of one measured tip displacement, mm. Successive displacement
+        pairs overlap by ``lag - 1`` samples, so their errors are correlated; an ``r`` above the
+        white-noise value accounts for that.
+    prior_std : float
+        Standard deviation of the initial estimate's entries, and the cap of ``sqrt(P_ii)``.
+    lag, dead_zone_mm
+        See :class:`SmoothedLeastSquares`.
+    """
+
+    name = "kalman"
+
+    def __init__(
+        self,
+        initial: npt.ArrayLike,
+        *,
+        structure: Structure = "diagonal",
+        process_std: float = 0.004,
+        noise_mm: float = 0.15,
+        prior_std: float = 0.3,
+        lag: int = 5,
+        dead_zone_mm: float = 0.4,
+    ) -> None:
+        super().__init__(initial, structure=structure, lag=lag, dead_zone_mm=dead_zone_mm)
+        self.process_std = _positive("process_std", process_std, allow_zero=True)
+        self.noise_mm = _positive("noise_mm", noise_mm)
+        self.prior_std = _positive("prior_std", prior_std)
+        self._cov = np.eye(self._p) * self.prior_std**2
+
+    def _reset_state(self) -> None:
+        self._cov = np.eye(self._p) * self.prior_std**2
+
+    @property
+    def covariance(self) -> _FloatArray:
+        """(p, p) covariance ``P`` of the unknown entries."""
+        return self._cov.copy()
+
+    def _tick(self) -> None:
+        cov = self._cov + np.eye(self._p) * self.process_std**2
+        cap = self.prior_std**2
+        vals, vecs = np.linalg.eigh(cov)
+        if vals[-1] > cap:
+            cov = (vecs * np.minimum(vals, cap)) @ vecs.T
+        self._cov = cov
+
+    def _learn(self, phi: _FloatArray, y: _FloatArray) -> None:
+        m = phi.shape[0]
+        s = phi @ self._cov @ phi.T + np.eye(m) * self.noise_mm**2
+        gain = np.linalg.solve(s, phi @ self._cov).T
+        self.theta = self.theta + gain @ (y - phi @ self.theta)
+        ikh = np.eye(self._p) - gain @ phi
+        # Joseph form: stays symmetric positive definite in floating point
+        cov = ikh @ self._cov @ ikh.T + gain @ gain.T * self.noise_mm**2
+        self._cov = 0.5 * (cov + cov.T)
+
+
+# -- (5) Broyden -------------------------------------------------------------------------------
+
+
+class BroydenJacobian(_DisplacementEstimator):
+    """Broyden's rank-one secant update, damped.
+
+    The smallest change of ``theta`` that would make the newest displacement pair fit exactly
+    (``Phi theta = y``), scaled by ``damping``::
+
+        theta <- theta + beta Phi^T (Phi Phi^T + delta I)^-1 (y - Phi theta)
+
+    For the full structure this is the classical ``J <- J + beta (dT - J dW) dW^T / (dW^T dW)``
+    on the transverse block. ``delta = dead_zone_mm**2`` keeps the step finite for small motions.
+
+    Parameters
+    ----------
+    initial : (3, 3) float
+        Starting J.
+    structure
+        ``"diagonal"`` or ``"full"``.
+    damping : float
+        ``beta`` in (0, 1]: 1 is Broyden's original (fits each new pair exactly, so follows the
+        noise); smaller averages over about ``1 / beta`` pairs.
+    lag, dead_zone_mm
+        See :class:`SmoothedLeastSquares`.
+    """
+
+    name = "broyden"
+
+    def __init__(
+        self,
+        initial: npt.ArrayLike,
+        *,
+        structure: Structure = "diagonal",
+        damping: float = 0.05,
+        lag: int = 5,
+        dead_zone_mm: float = 0.4,
+    ) -> None:
+        super().__init__(initial, structure=structure, lag=lag, dead_zone_mm=dead_zone_mm)
+        self.damping = _fraction("damping", damping, closed_right=True)
+
+    def _learn(self, phi: _FloatArray, y: _FloatArray) -> None:
+        m = phi.shape[0]
+        gram = phi @ phi.T + np.eye(m) * max(self.dead_zone_mm**2, 1e-12)
+        step = phi.T @ np.linalg.solve(gram, y - phi @ self.theta)
+        self.theta = self.theta + self.damping * step
+
+
+# -- replay ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class JacobianTrack:
+    """What an estimator produced over a recording (:func:`replay`).
+
+    Attributes
+    ----------
+    estimate : (n, 3, 3) float64
+        J after each sample (dimensionless).
+    updated : (n,) bool
+        Whether the sample passed the guard and changed the estimator's information.
+    covariance : (n, p, p) float64 or None
+        Covariance of the unknown entries after each sample, for estimators that have one.
+    structure : {"diagonal", "full"}
+        The estimator's structure.
+    name : str
+        The estimator's name.
+    """
+
+    estimate: _FloatArray
+    updated: npt.NDArray[np.bool_]
+    covariance: _FloatArray | None
+    structure: Structure
+    name: str
+
+    @property
+    def params(self) -> _FloatArray:
+        """(n, p) the unknown entries after each sample."""
+        if self.structure == "diagonal":
+            return self.estimate[:, [0, 2], [0, 2]]
+        return self.estimate[:, [0, 0, 2, 2], [0, 2, 0, 2]]
+
+
+def replay(
+    estimator: JacobianEstimator,
+    wrist_mm: npt.ArrayLike,
+    tip_mm: npt.ArrayLike,
+    *,
+    reset: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+) -> JacobianTrack:
+    """Run ``estimator`` over a recording, sample by sample.
+
+    Parameters
+    ----------
+    estimator
+        Any :class:`JacobianEstimator`; it is modified (left in its final state).
+    wrist_mm : (n, 3) float
+        Wrist centres W, mm, in time order.
+    tip_mm : (n, 3) float
+        Measured tips T, mm, same samples.
+    reset
+        Start from the estimator's initial state (default) rather than where it is.
+    progress
+        Called as ``progress(done, total)`` every few thousand samples and at the end.
+
+    Returns
+    -------
+    JacobianTrack
+        The estimate (and covariance) after each sample.
+    """
+    w = np.asarray(wrist_mm, dtype=np.float64)
+    t = np.asarray(tip_mm, dtype=np.float64)
+    if w.ndim != 2 or w.shape[1] != 3:
+        raise InvalidInputError(f"wrist_mm has shape {w.shape}, expected (n, 3)")
+    if t.shape != w.shape:
+        raise InvalidInputError(f"tip_mm has shape {t.shape}, expected {w.shape} like wrist_mm")
+    for name, arr in (("wrist_mm", w), ("tip_mm", t)):
+        bad = ~np.isfinite(arr).all(axis=1)
+        if bad.any():
+            raise InvalidInputError(
+                f"{name} is not finite (NaN or Inf) at row {int(np.flatnonzero(bad)[0])} "
+                f"of {arr.shape[0]}: drop or repair those samples first"
+            )
+    n = w.shape[0]
+    if reset:
+        estimator.reset()
+    est = np.empty((n, 3, 3))
+    upd = np.zeros(n, dtype=bool)
+    first_cov = estimator.covariance
+    cov = None if first_cov is None else np.empty((n, *first_cov.shape))
+    every = 5000
+    for k in range(n):
+        estimator.update(w[k], t[k])
+        est[k] = estimator.estimate
+        upd[k] = estimator.last_updated
+        if cov is not None:
+            c = estimator.covariance
+            assert c is not None
+            cov[k] = c
+        if progress is not None and (k + 1) % every == 0:
+            progress(k + 1, n)
+    if progress is not None:
+        progress(n, n)
+    return JacobianTrack(
+        estimate=est,
+        updated=upd,
+        covariance=cov,
+        structure=estimator.structure,
+        name=estimator.name,
+    )
