@@ -287,7 +287,9 @@ def test_replay_reports_progress_and_shapes() -> None:
 
 def test_bad_input_messages() -> None:
     with pytest.raises(
-        InvalidInputError, match=r"structure must be 'diagonal' or 'full', found 'dense'"
+        InvalidInputError,
+        match=r"structure must be 'diagonal' or 'full', "
+        r"found 'dense'",
     ):
         SmoothedLeastSquares(LEVER, structure="dense")  # type: ignore[arg-type]
     with pytest.raises(InvalidInputError, match=r"gain must be in \(0, 1\], found 0"):
@@ -295,7 +297,9 @@ def test_bad_input_messages() -> None:
     with pytest.raises(InvalidInputError, match=r"forgetting must be in \(0, 1\], found 1.5"):
         ForgettingRLS(LEVER, forgetting=1.5)
     with pytest.raises(
-        InvalidInputError, match=r"lag must be an integer >= 1 \(samples\), found 0"
+        InvalidInputError,
+        match=r"lag must be an integer >= 1 "
+        r"\(samples\), found 0",
     ):
         BroydenJacobian(LEVER, lag=0)
     with pytest.raises(InvalidInputError, match=r"initial has shape \(2, 2\), expected \(3, 3\)"):
@@ -311,12 +315,16 @@ def test_bad_input_messages() -> None:
     bad = w.copy()
     bad[4, 1] = np.inf
     with pytest.raises(
-        InvalidInputError, match=r"wrist_mm is not finite \(NaN or Inf\) at row 4 of 10"
+        InvalidInputError,
+        match=r"wrist_mm is not finite "
+        r"\(NaN or Inf\) at row 4 of 10",
     ):
         replay(est, bad, w)
     with pytest.raises(IllConditionedError, match=r"fulcrum coincides with the wrist centre"):
         lever_jacobian([1.0, 2.0, 3.0], [1.0, 2.0, 3.0], 250.0)
     with pytest.raises(
-        InvalidInputError, match=r"probe_length_mm must be finite and > 0, found -1"
+        InvalidInputError,
+        match=r"probe_length_mm must be "
+        r"finite and > 0, found -1",
     ):
         lever_jacobian([0.0, 150.0, 0.0], [0.0, 0.0, 0.0], -1.0)
