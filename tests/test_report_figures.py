@@ -1,0 +1,170 @@
+"""The report's figures: the artists they hold (points, lines, labels), not how they look."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.figure import Figure
+
+from fulcrum_analysis.errors import InvalidInputError
+from fulcrum_analysis.report import figures as figs
+from fulcrum_analysis.sites import SYSTEMATIC_SITES
+from tests._report_sessions import make_session
+
+
+def _gid(fig: Figure, gid: str) -> list:
+    return [a for a in fig.findobj() if getattr(a, "get_gid", lambda: None)() == gid]
+
+
+def _site_frame(labels: list[str], seed: int = 0, patient: str = "p") -> pd.DataFrame:
+    rng = np.random.default_rng(seed)
+    e = rng.normal(scale=4.0, size=(len(labels), 3))
+    return pd.DataFrame(
+        {
+            "patient": patient,
+            "site": labels,
+            "kind": ["targeted" if s.startswith("T") else "systematic" for s in labels],
+            "t_s": np.arange(len(labels), dtype=float),
+            "ex": e[:, 0],
+            "ey": e[:, 1],
+            "ez": e[:, 2],
+            "norm": np.linalg.norm(e, axis=1),
+        }
+    )
+
+
+def test_subsample_indices_spread_and_bounded() -> None:
+    idx = figs.subsample_indices(1000, 10)
+    assert idx.size == 10 and idx[0] == 0 and idx[-1] == 999
+    assert np.all(np.diff(idx) > 0)
+    assert figs.subsample_indices(5, 10).tolist() == [0, 1, 2, 3, 4]
+    with pytest.raises(InvalidInputError, match="k must be at least 1, got 0"):
+        figs.subsample_indices(5, 0)
+
+
+def test_probe_axes_figure_lines_fulcrum_and_truth() -> None:
+    s = make_session(n=1000)
+    a = np.array([1.0, 2.0, 3.0])
+    fig = figs.probe_axes_figure(
+        s.wrist_mm, s.axis, s.probe_length_mm, a,
+        true_fulcrum_mm=s.truth["fulcrum"].values, max_lines=40,
+    )  # fmt: skip
+    axes = _gid(fig, "probe-axis")
+    assert len(axes) == 40
+    # each drawn axis runs from W_i to the tip W_i + L u_i of a sample, the first and last included
+    first = np.array(axes[0].get_data_3d())
+    np.testing.assert_allclose(first[:, 0], s.wrist_mm[0])
+    np.testing.assert_allclose(first[:, 1], s.tip_mm[0])
+    last = np.array(axes[-1].get_data_3d())
+    np.testing.assert_allclose(last[:, 1], s.tip_mm[-1])
+    (fulcrum,) = _gid(fig, "fulcrum")
+    np.testing.assert_allclose(np.array(fulcrum.get_data_3d()).ravel(), a)
+    (truth,) = _gid(fig, "true-fulcrum")
+    assert np.array(truth.get_data_3d()).shape == (3, 1000)
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert labels == [
+        "probe axis (40 of 1000 samples)",
+        "A = (1.0, 2.0, 3.0) mm",
+        "true fulcrum (simulation)",
+    ]
+
+
+def test_probe_axes_figure_without_truth_and_bad_shape() -> None:
+    s = make_session(n=50, truth=False)
+    fig = figs.probe_axes_figure(s.wrist_mm, s.axis, 250.0, np.zeros(3))
+    assert len(_gid(fig, "probe-axis")) == 50
+    assert _gid(fig, "true-fulcrum") == []
+    with pytest.raises(
+        InvalidInputError, match=re.escape("axis must have shape (n, 3), got (50, 2)")
+    ):
+        figs.probe_axes_figure(s.wrist_mm, s.axis[:, :2], 250.0, np.zeros(3))
+
+
+def test_site_errors_figure_scheme_order_bars_and_divider() -> None:
+    labels = ["T2", *reversed(SYSTEMATIC_SITES), "T1", "T3"]
+    frame = _site_frame(labels, patient="patient-07")
+    fig = figs.site_errors_figure(frame)
+    ax_c, ax_n = fig.axes
+    expected = [*SYSTEMATIC_SITES, "T1", "T2", "T3"]
+    assert [t.get_text() for t in ax_n.get_xticklabels()] == expected
+    by_site = frame.set_index("site")
+    for comp in ("ex", "ey", "ez"):
+        bars = [p for p in ax_c.patches if p.get_gid() == comp]
+        assert len(bars) == 15
+        np.testing.assert_allclose([b.get_height() for b in bars], by_site.loc[expected, comp])
+    norms = [p for p in ax_n.patches if p.get_gid() == "norm"]
+    np.testing.assert_allclose([b.get_height() for b in norms], by_site.loc[expected, "norm"])
+    (mean,) = _gid(fig, "mean-norm")
+    assert mean.get_ydata()[0] == pytest.approx(frame["norm"].mean())
+    dividers = _gid(fig, "targeted-divider")
+    assert len(dividers) == 2 and dividers[0].get_xdata()[0] == pytest.approx(11.5)
+    assert fig.get_suptitle() == "Fixed-fulcrum tip error at the biopsy sites patient-07"
+    legend = [t.get_text() for t in ax_c.get_legend().get_texts()]
+    assert legend == ["$\\varepsilon_x$", "$\\varepsilon_y$", "$\\varepsilon_z$"]
+
+
+def test_site_errors_figure_patient_without_targeted_cores() -> None:
+    fig = figs.site_errors_figure(_site_frame(list(SYSTEMATIC_SITES)))
+    ax_n = fig.axes[1]
+    assert [t.get_text() for t in ax_n.get_xticklabels()] == list(SYSTEMATIC_SITES)
+    assert len([p for p in ax_n.patches if p.get_gid() == "norm"]) == 12
+    assert _gid(fig, "targeted-divider") == []
+
+
+def test_site_errors_figure_rejects_empty_and_missing_columns() -> None:
+    with pytest.raises(InvalidInputError, match="site table is empty"):
+        figs.site_errors_figure(_site_frame([]))
+    with pytest.raises(InvalidInputError, match=re.escape("site table lacks column(s) ez, norm")):
+        figs.site_errors_figure(_site_frame(["RBL"]).drop(columns=["ez", "norm"]))
+
+
+def test_cohort_boxplot_one_box_per_patient_points_and_mean() -> None:
+    frames = [
+        _site_frame(list(SYSTEMATIC_SITES) + (["T1", "T2"] if k % 2 else []), k, f"patient-{k}")
+        for k in range(4)
+    ]
+    sites = pd.concat(frames, ignore_index=True)
+    fig = figs.cohort_boxplot_figure(sites)
+    (ax,) = fig.axes
+    assert [t.get_text() for t in ax.get_xticklabels()] == [f"patient-{k}" for k in range(4)]
+    points = _gid(fig, "cores")
+    assert [len(p.get_offsets()) for p in points] == [12, 14, 12, 14]
+    for p, f in zip(points, frames, strict=True):
+        np.testing.assert_allclose(np.asarray(p.get_offsets())[:, 1], f["norm"])
+    medians = [ln for ln in ax.lines if ln.get_color() == "#1f77b4"]
+    assert len(medians) == 4
+    np.testing.assert_allclose([m.get_ydata()[0] for m in medians],
+                               [np.median(f["norm"]) for f in frames])  # fmt: skip
+    (mean,) = _gid(fig, "cohort-mean")
+    assert mean.get_ydata()[0] == pytest.approx(sites["norm"].mean())
+    assert ax.get_legend().get_texts()[0].get_text() == f"cohort mean {sites['norm'].mean():.2f} mm"
+
+
+def test_fulcrum_trajectory_figure_panels_band_truth() -> None:
+    t = np.linspace(0.0, 100.0, 51)
+    a = np.c_[t, 2 * t, 3 * t]
+    sd = np.full_like(a, 0.5)
+    fig = figs.fulcrum_trajectory_figure(
+        t, a, sd, fixed_fulcrum_mm=[1.0, 2.0, 3.0], true_t_s=t[:10], true_fulcrum_mm=a[:10],
+        event_t_s=[10.0, 20.0, 30.0],
+    )  # fmt: skip
+    assert len(fig.axes) == 3
+    assert len(_gid(fig, "tracked")) == 3 and len(_gid(fig, "band")) == 3
+    assert len(_gid(fig, "true")) == 3 and len(_gid(fig, "fixed")) == 3
+    assert len(_gid(fig, "event")) == 3
+    for k, ax in enumerate(fig.axes):
+        (line,) = [ln for ln in ax.lines if ln.get_gid() == "tracked"]
+        np.testing.assert_allclose(line.get_ydata(), a[:, k])
+        (band,) = [c for c in ax.collections if c.get_gid() == "band"]
+        ys = band.get_paths()[0].vertices[:, 1]
+        assert ys.min() == pytest.approx(a[:, k].min() - 1.0)
+        assert ys.max() == pytest.approx(a[:, k].max() + 1.0)
+        assert ax.get_ylabel() == f"A_{'xyz'[k]} (mm)"
+
+
+def test_fulcrum_trajectory_figure_shape_mismatch() -> None:
+    with pytest.raises(InvalidInputError, match="trajectory: t_s"):
+        figs.fulcrum_trajectory_figure(np.arange(3.0), np.zeros((4, 3)), np.zeros((4, 3)))
