@@ -15,9 +15,11 @@ from __future__ import annotations
 import os
 
 __all__ = [
+    "CorruptFileError",
     "FulcrumAnalysisError",
     "IllConditionedError",
     "InvalidInputError",
+    "MissingFileError",
     "SessionFormatError",
     "SimulationError",
     "UnknownSiteError",
@@ -69,3 +71,11 @@ class InvalidInputError(FulcrumAnalysisError, ValueError):
 class SimulationError(FulcrumAnalysisError, ValueError):
     """Parameters of the simulator are invalid or describe an impossible set-up (e.g. a support
     behind the wrist or beyond the tip)."""
+
+
+class CorruptFileError(SessionFormatError):
+    """A file is not a readable MCAP container: bad magic, truncated, CRC mismatch."""
+
+
+class MissingFileError(FulcrumAnalysisError, FileNotFoundError):
+    """An input file does not exist."""
