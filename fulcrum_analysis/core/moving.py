@@ -1,0 +1,289 @@
+"""The moving fulcrum: the least-squares fulcrum of a sliding window of samples, in O(n).
+
+Every window's normal equations (DESIGN.md §1) are sums over its samples::
+
+    S = sum P_i = n_w I - sum u_i u_i^T      b = sum P_i (W_i - c)      q = sum |P_i (W_i - c)|^2
+
+so with prefix (running) sums of ``u u^T``, ``P (W - c)`` and ``|P (W - c)|^2`` each window costs
+O(1) whatever its length, and the whole trajectory O(n). The fulcrum of the window is
+``A = c + S^-1 b``, its residual sum of squares ``q - (A - c) . b`` and its covariance
+``sigma^2 S^-1`` with ``sigma^2 = rss / (2 n_w - 3)``, exactly as :func:`~.fulcrum.fit_fulcrum`.
+
+Cancellation: a difference of two prefix sums loses about ``eps * |prefix|``. Two things keep that
+small: the reference point ``c`` is the session's own fulcrum (so ``P_i (W_i - c)`` is the line's
+offset from the fulcrum, millimetres, not the wrist's distance from the robot base), and the prefix
+sums restart at every chunk of a few windows' length, so they never grow with the session's
+length. The result equals refitting every window independently to far better than 1e-6 mm (the
+test suite checks it); chunking also bounds the memory and drives the progress callback.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from fulcrum_analysis.core import _checks
+from fulcrum_analysis.core.fulcrum import MAX_CONDITION, MIN_LINES, fit_fulcrum
+from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
+
+__all__ = ["FulcrumTrajectory", "track_fulcrum"]
+
+# upper-triangle entries of u u^T, in this order: xx xy xz yy yz zz
+_IU = np.triu_indices(3)
+
+
+@dataclass(frozen=True, eq=False)
+class FulcrumTrajectory:
+    """Fulcrum of a sliding window along a session.
+
+    One row per window, in time order; only complete windows are reported (the first one ends
+    ``window_s`` after the first sample, or at sample ``window_n - 1``).
+
+    Attributes
+    ----------
+    t_s : (m,) float64
+        Time of each window's last sample, s (when the estimate becomes available on line).
+    t_mid_s : (m,) float64
+        Mean time of each window's samples, s (where a centred estimate belongs).
+    end_index : (m,) intp
+        Index of each window's last sample.
+    n_lines : (m,) intp
+        Samples in each window.
+    fulcrum_mm : (m, 3) float64
+        Window fulcrum, mm (NaN where not ``valid``).
+    cov_mm2 : (m, 3, 3) float64
+        Its covariance, mm^2 (NaN where not ``valid``).
+    sigma_mm : (m,) float64
+        Per-component line noise estimated in each window, mm.
+    condition_number : (m,) float64
+        ``lambda_max / lambda_min`` of each window's ``sum P_i``.
+    valid : (m,) bool
+        Windows with at least 3 lines whose condition number is below the limit.
+    window_s : float or None
+        Window length in time, s (if the window was given in time).
+    window_n : int or None
+        Window length in samples (if the window was given in samples).
+    step : int
+        A window was evaluated every ``step`` samples.
+    """
+
+    t_s: npt.NDArray[np.float64]
+    t_mid_s: npt.NDArray[np.float64]
+    end_index: npt.NDArray[np.intp]
+    n_lines: npt.NDArray[np.intp]
+    fulcrum_mm: npt.NDArray[np.float64]
+    cov_mm2: npt.NDArray[np.float64]
+    sigma_mm: npt.NDArray[np.float64]
+    condition_number: npt.NDArray[np.float64]
+    valid: npt.NDArray[np.bool_]
+    window_s: float | None
+    window_n: int | None
+    step: int
+
+    @property
+    def m(self) -> int:
+        """Number of windows."""
+        return int(self.t_s.shape[0])
+
+    @property
+    def travel_mm(self) -> float:
+        """Path length of the fulcrum, mm, through estimates one window apart.
+
+        Consecutive overlapping windows differ by noise only; summing their steps would add up
+        that noise, so the path is taken through windows that do not overlap.
+        """
+        pts = self._spaced()
+        if pts.shape[0] < 2:
+            return 0.0
+        return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+
+    @property
+    def span_mm(self) -> float:
+        """Largest distance between two fulcrum estimates one window apart or more, mm."""
+        pts = self._spaced()
+        if pts.shape[0] < 2:
+            return 0.0
+        if pts.shape[0] > 4000:
+            pts = pts[np.linspace(0, pts.shape[0] - 1, 4000).astype(np.intp)]
+        diff = pts[:, None, :] - pts[None, :, :]
+        return float(np.sqrt(np.einsum("ijk,ijk->ij", diff, diff).max()))
+
+    def _spaced(self) -> npt.NDArray[np.float64]:
+        """Valid estimates about one window length apart (so their noise is independent)."""
+        idx = np.flatnonzero(self.valid)
+        if idx.size == 0:
+            return np.zeros((0, 3))
+        ends = self.end_index[idx]
+        width = int(np.median(self.n_lines[idx]))
+        # first valid window, then the first valid window ending >= one width later, and so on
+        picks = [0]
+        target = ends[0] + width
+        while True:
+            k = int(np.searchsorted(ends, target))
+            if k >= idx.size:
+                break
+            picks.append(k)
+            target = ends[k] + width
+        return self.fulcrum_mm[idx[np.asarray(picks)]]
+
+
+def _window_starts(
+    t_s: npt.NDArray[np.float64], n: int, window_s: float | None, window_n: int | None
+) -> tuple[npt.NDArray[np.intp], int]:
+    """Start index of the window ending at each sample, and the first complete window's end."""
+    ends = np.arange(n)
+    if window_n is not None:
+        return np.maximum(ends - window_n + 1, 0), window_n - 1
+    assert window_s is not None
+    # samples with t_end - window_s < t <= t_end
+    starts = np.searchsorted(t_s, t_s - window_s, side="right")
+    first = int(np.searchsorted(t_s, t_s[0] + window_s, side="left"))
+    return starts.astype(np.intp), first
+
+
+def track_fulcrum(
+    t_s: npt.ArrayLike,
+    wrist_mm: npt.ArrayLike,
+    axis: npt.ArrayLike,
+    *,
+    window_s: float | None = None,
+    window_n: int | None = None,
+    step: int = 1,
+    max_condition: float = MAX_CONDITION,
+    progress: Callable[[int, int], None] | None = None,
+) -> FulcrumTrajectory:
+    """Least-squares fulcrum of a trailing window ending at every ``step``-th sample, in O(n).
+
+    Parameters
+    ----------
+    t_s : (n,) array_like
+        Sample times, s, strictly increasing.
+    wrist_mm : (n, 3) array_like
+        Wrist centres W, mm.
+    axis : (n, 3) array_like
+        Probe axes u (normalised here).
+    window_s : float, optional
+        Window length in time, s: the window ending at sample k holds the samples with
+        ``t_k - window_s < t <= t_k``. Give exactly one of ``window_s`` and ``window_n``.
+    window_n : int, optional
+        Window length in samples (>= 3).
+    step : int
+        Evaluate a window every ``step`` samples (1: at every sample).
+    max_condition : float
+        Windows whose ``sum P_i`` has a larger condition number are marked invalid.
+    progress : callable, optional
+        Called as ``progress(done, total)`` in samples as the chunks are processed.
+
+    Returns
+    -------
+    FulcrumTrajectory
+
+    Raises
+    ------
+    InvalidInputError
+        Bad shapes, NaN, unordered times, a bad window, or a window longer than the data.
+    """
+    u_in = np.asarray(axis, dtype=np.float64)
+    wrist = _checks.points("wrist_mm", wrist_mm)
+    n = wrist.shape[0]
+    u = _checks.unit_axes("axis", u_in, n)
+    t = np.asarray(t_s, dtype=np.float64)
+    if t.shape != (n,):
+        raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
+    _checks.finite("t_s", t)
+    if n > 1 and (np.diff(t) <= 0).any():
+        i = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+        raise InvalidInputError(f"t_s is not strictly increasing at sample {i}")
+    if (window_s is None) == (window_n is None):
+        raise InvalidInputError("track_fulcrum: give exactly one of window_s and window_n")
+    if window_n is not None and (int(window_n) != window_n or window_n < MIN_LINES):
+        raise InvalidInputError(f"window_n must be an integer >= {MIN_LINES}, got {window_n!r}")
+    if window_s is not None and not (np.isfinite(window_s) and window_s > 0):
+        raise InvalidInputError(f"window_s must be a positive number of seconds, got {window_s!r}")
+    if int(step) != step or step < 1:
+        raise InvalidInputError(f"step must be an integer >= 1, got {step!r}")
+    wn = None if window_n is None else int(window_n)
+    ws = None if window_s is None else float(window_s)
+    starts, first = _window_starts(t, n, ws, wn)
+    if n == 0 or first >= n:
+        dur = float(t[-1] - t[0]) if n else 0.0
+        what = f"window_s={ws:g} s" if ws is not None else f"window_n={wn}"
+        raise InvalidInputError(
+            f"{what} is longer than the data ({n} samples over {dur:.6g} s): "
+            "choose a shorter window"
+        )
+    ends = np.arange(first, n, int(step), dtype=np.intp)
+    m = ends.size
+
+    try:  # reference point: the session's fulcrum (keeps the sums small), else the mean wrist
+        ref = fit_fulcrum(wrist, u, max_condition=max_condition).fulcrum_mm
+    except FulcrumAnalysisError:
+        ref = wrist.mean(axis=0)
+    t0 = float(t[0])
+
+    fulcrum = np.full((m, 3), np.nan)
+    cov = np.full((m, 3, 3), np.nan)
+    sigma = np.full(m, np.nan)
+    cond = np.full(m, np.inf)
+    valid = np.zeros(m, dtype=bool)
+    n_lines = (ends - starts[ends] + 1).astype(np.intp)
+    t_mid = np.empty(m)
+
+    longest = int(n_lines.max())
+    chunk = max(8 * longest, 1 << 16)  # window ends per chunk
+    for c0 in range(0, m, max(chunk // int(step), 1)):
+        c1 = min(c0 + max(chunk // int(step), 1), m)
+        e = ends[c0:c1]
+        s = starts[e]
+        lo, hi = int(s[0]), int(e[-1]) + 1
+        uu = u[lo:hi]
+        d = wrist[lo:hi] - ref
+        p = d - uu * np.einsum("ij,ij->i", uu, d)[:, None]
+        cols = np.empty((hi - lo + 1, 11))
+        cols[0] = 0.0
+        cols[1:, 0:6] = (uu[:, :, None] * uu[:, None, :])[:, _IU[0], _IU[1]]
+        cols[1:, 6:9] = p
+        cols[1:, 9] = np.einsum("ij,ij->i", p, p)
+        cols[1:, 10] = t[lo:hi] - t0
+        np.cumsum(cols, axis=0, out=cols)
+        win = cols[e - lo + 1] - cols[s - lo]  # (k, 11): sums over each window
+        cnt = (e - s + 1).astype(np.float64)
+        smat = np.empty((c1 - c0, 3, 3))
+        smat[:, _IU[0], _IU[1]] = -win[:, 0:6]
+        smat[:, _IU[1], _IU[0]] = -win[:, 0:6]
+        smat[:, [0, 1, 2], [0, 1, 2]] += cnt[:, None]
+        b = win[:, 6:9]
+        evals, evecs = np.linalg.eigh(smat)
+        ok = (cnt >= MIN_LINES) & (evals[:, 0] * max_condition >= evals[:, 2]) & (evals[:, 2] > 0)
+        safe = np.where(ok[:, None], evals, 1.0)
+        inv = np.einsum("kij,kj,klj->kil", evecs, 1.0 / safe, evecs)
+        x = np.einsum("kij,kj->ki", inv, b)
+        rss = np.clip(win[:, 9] - np.einsum("ki,ki->k", x, b), 0.0, None)
+        s2 = rss / np.maximum(2.0 * cnt - 3.0, 1.0)
+        sl = slice(c0, c1)
+        fulcrum[sl] = np.where(ok[:, None], ref + x, np.nan)
+        cov[sl] = np.where(ok[:, None, None], s2[:, None, None] * inv, np.nan)
+        sigma[sl] = np.where(ok, np.sqrt(s2), np.nan)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cond[sl] = np.where(evals[:, 0] > 0, evals[:, 2] / evals[:, 0], np.inf)
+        valid[sl] = ok
+        t_mid[sl] = t0 + win[:, 10] / cnt
+        if progress is not None:
+            progress(int(e[-1]) + 1, n)
+    return FulcrumTrajectory(
+        t_s=t[ends],
+        t_mid_s=t_mid,
+        end_index=ends,
+        n_lines=n_lines,
+        fulcrum_mm=fulcrum,
+        cov_mm2=cov,
+        sigma_mm=sigma,
+        condition_number=cond,
+        valid=valid,
+        window_s=ws,
+        window_n=wn,
+        step=int(step),
+    )
