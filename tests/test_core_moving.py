@@ -1,0 +1,146 @@
+"""Moving fulcrum: O(n) running sums equal refitting each window; it follows a planted drift."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from fulcrum_analysis.core.fulcrum import fit_fulcrum
+from fulcrum_analysis.core.moving import track_fulcrum
+from fulcrum_analysis.errors import InvalidInputError
+
+from ._lines import cone_axes
+
+RATE_HZ = 200.0
+
+
+def drifting(seed: int, n: int, sigma_mm: float, radius_mm: float = 12.0):
+    """Lines through a fulcrum that goes once round a circle (plus a slow rise) during the run.
+
+    Returns t_s (n,), wrist (n, 3), axis (n, 3), true fulcrum (n, 3), all far from the origin.
+    """
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / RATE_HZ + 1000.0  # a late start: times far from 0
+    phase = 2 * np.pi * (t - t[0]) / (t[-1] - t[0])
+    centre = np.array([400.0, -250.0, 900.0])
+    truth = centre + np.stack(
+        [radius_mm * np.cos(phase), radius_mm * np.sin(phase), 5.0 * phase / (2 * np.pi)], axis=1
+    )
+    axis = cone_axes(rng, n, 15.0, mean_dir=np.array([0.0, 1.0, 0.2]))
+    depth = rng.uniform(150, 300, size=n)
+    wrist = truth - axis * depth[:, None] + sigma_mm * rng.normal(size=(n, 3))
+    return t, wrist, axis, truth
+
+
+@pytest.mark.parametrize(
+    ("kw", "step"),
+    [
+        ({"window_n": 500}, 1),
+        ({"window_n": 2000}, 13),
+        ({"window_s": 3.3}, 1),
+        ({"window_s": 1.0}, 7),
+    ],
+)
+def test_running_sums_equal_refitting_every_window(kw: dict, step: int) -> None:
+    t, wrist, axis, _ = drifting(1, 40_000, 0.5)
+    traj = track_fulcrum(t, wrist, axis, step=step, **kw)
+    assert traj.valid.all()
+    rng = np.random.default_rng(0)
+    picks = np.unique(np.r_[0, traj.m - 1, rng.integers(0, traj.m, size=150)])
+    worst = worst_cov = 0.0
+    for k in picks:
+        end = int(traj.end_index[k])
+        if "window_n" in kw:
+            start = end - kw["window_n"] + 1
+        else:
+            start = int(np.flatnonzero(t > t[end] - kw["window_s"])[0])
+        assert traj.n_lines[k] == end - start + 1
+        ref = fit_fulcrum(wrist[start : end + 1], axis[start : end + 1])
+        worst = max(worst, float(np.abs(ref.fulcrum_mm - traj.fulcrum_mm[k]).max()))
+        worst_cov = max(worst_cov, float(np.abs(ref.cov_mm2 - traj.cov_mm2[k]).max()))
+        assert traj.sigma_mm[k] == pytest.approx(ref.sigma_mm, rel=1e-6)
+        assert traj.condition_number[k] == pytest.approx(ref.condition_number, rel=1e-6)
+        assert traj.t_mid_s[k] == pytest.approx(t[start : end + 1].mean(), abs=1e-9)
+    assert worst < 1e-6
+    assert worst_cov < 1e-9
+    # windows are complete and in order, every step-th sample
+    assert np.all(np.diff(traj.end_index) == step)
+    np.testing.assert_array_equal(traj.t_s, t[traj.end_index])
+
+
+def test_tracker_follows_a_planted_drifting_fulcrum_within_the_noise() -> None:
+    sigma = 0.5
+    t, wrist, axis, truth = drifting(2, 60_000, sigma)  # 300 s, 12 mm circle + 5 mm rise
+    traj = track_fulcrum(t, wrist, axis, window_s=2.0, step=50)
+    assert traj.valid.all()
+    # what each window should find without noise: the fit of its noiseless lines
+    depth = np.einsum("ij,ij->i", truth - wrist, axis)  # wrist position along each line
+    noiseless = truth - axis * depth[:, None]
+    maha = []
+    err_to_path = []
+    for k in range(0, traj.m, 7):
+        end = int(traj.end_index[k])
+        sl = slice(end - traj.n_lines[k] + 1, end + 1)
+        target = fit_fulcrum(noiseless[sl], axis[sl]).fulcrum_mm
+        err = traj.fulcrum_mm[k] - target
+        maha.append(float(err @ np.linalg.solve(traj.cov_mm2[k], err)))
+        mid = int(np.searchsorted(t, traj.t_mid_s[k]))
+        err_to_path.append(float(np.linalg.norm(traj.fulcrum_mm[k] - truth[mid])))
+    maha = np.array(maha)
+    # noise bound: the tracked fulcrum sits inside its own 99% ellipsoid about the truth of the
+    # window at (about) the nominal rate; windows 7 x 50 samples apart barely overlap
+    miss = float(np.mean(maha > stats.chi2.ppf(0.99, 3)))
+    assert miss < 0.03
+    # and follows the path itself: noise sd of a window is ~ sigma / sqrt(n sin^2) ~ 0.3 mm
+    sd_max = float(np.sqrt(np.nanmax(traj.cov_mm2[:, [0, 1, 2], [0, 1, 2]])))
+    assert np.max(err_to_path) < 5 * sd_max + 0.2
+    # path length of the planted fulcrum: a 12 mm circle with a 5 mm rise: ~75.6 mm
+    true_len = float(np.linalg.norm(np.diff(truth, axis=0), axis=1).sum())
+    assert traj.travel_mm == pytest.approx(true_len, rel=0.1)
+    assert traj.span_mm == pytest.approx(np.hypot(24.0, 2.5), abs=1.5)
+
+
+def test_windows_with_parallel_axes_are_marked_invalid() -> None:
+    t, wrist, axis, _ = drifting(3, 5000, 0.2)
+    axis = axis.copy()
+    axis[2000:3000] = axis[2000]  # the probe stops pivoting for 5 s
+    traj = track_fulcrum(t, wrist, axis, window_n=400)
+    inside = (traj.end_index >= 2399) & (traj.end_index < 3000)
+    assert not traj.valid[inside].any() and traj.valid[~inside].all()
+    assert np.isnan(traj.fulcrum_mm[inside]).all() and np.isnan(traj.cov_mm2[inside]).all()
+
+
+def test_progress_is_reported_up_to_the_last_sample() -> None:
+    t, wrist, axis, _ = drifting(4, 3000, 0.2)
+    calls: list[tuple[int, int]] = []
+    track_fulcrum(t, wrist, axis, window_n=100, progress=lambda d, n: calls.append((d, n)))
+    assert calls and calls[-1] == (3000, 3000)
+    assert all(a <= b for (a, _), (b, _) in itertools.pairwise(calls))
+
+
+def test_bad_arguments() -> None:
+    t, wrist, axis, _ = drifting(5, 100, 0.2)
+    with pytest.raises(InvalidInputError, match="give exactly one of window_s and window_n"):
+        track_fulcrum(t, wrist, axis)
+    with pytest.raises(InvalidInputError, match="give exactly one of window_s and window_n"):
+        track_fulcrum(t, wrist, axis, window_s=1.0, window_n=10)
+    with pytest.raises(InvalidInputError, match=r"^window_n must be an integer >= 3, got 2$"):
+        track_fulcrum(t, wrist, axis, window_n=2)
+    with pytest.raises(InvalidInputError, match=r"^window_s must be a positive number"):
+        track_fulcrum(t, wrist, axis, window_s=-1.0)
+    with pytest.raises(InvalidInputError) as info:
+        track_fulcrum(t, wrist, axis, window_s=1.0)
+    assert str(info.value) == (
+        "window_s=1 s is longer than the data (100 samples over 0.495 s): choose a shorter window"
+    )
+    bad_t = t.copy()
+    bad_t[50] = bad_t[49]
+    with pytest.raises(InvalidInputError, match=r"^t_s is not strictly increasing at sample 50$"):
+        track_fulcrum(bad_t, wrist, axis, window_n=10)
+    wrist = wrist.copy()
+    wrist[7, 0] = np.nan
+    with pytest.raises(InvalidInputError, match=r"^wrist_mm is not finite \(NaN or Inf\) at row 7"):
+        track_fulcrum(t, wrist, axis, window_n=10)
