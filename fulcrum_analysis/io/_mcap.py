@@ -1,0 +1,1215 @@
+"""A small, fast MCAP container layer: a numpy-backed record reader and a vectorised writer.
+
+MCAP (https://mcap.dev/spec) is a sequence of records ``opcode u8 | length u64 | content``
+between two magic strings. Messages usually live in compressed *chunks*; after each chunk a
+writer may put one *message index* per channel (``(log_time u64, offset u64)`` pairs pointing
+into the uncompressed chunk), and at the end a *summary* (schemas, channels, statistics, chunk
+and metadata indexes) that a reader finds through the *footer*.
+
+The reader here never builds a Python object per message when it can avoid it: it walks the
+top-level records in file order (checking the data-section CRC on the way), decompresses one
+chunk at a time (checking its CRC), finds the messages of the wanted channels through the
+message indexes (or, without them, by scanning the chunk's records), and hands them on as
+:class:`MessageBatch` objects, ``(k, P)`` byte arrays of equal-length payloads gathered with
+numpy. Peak memory is one chunk plus the batches the caller keeps.
+
+The writer builds every message record of a channel at once with a structured numpy dtype,
+merges the channels in log-time order, cuts chunks of about ``chunk_size`` bytes, and writes
+message indexes, a summary (schemas, channels, statistics, metadata and chunk indexes, summary
+offsets) and the CRCs. The output depends only on its input (no clock, no randomness).
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import tempfile
+import zlib
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import BinaryIO, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from fulcrum_analysis.errors import CorruptFileError, MissingFileError, SessionFormatError
+
+__all__ = [
+    "MAGIC",
+    "ChannelData",
+    "McapAttachmentInfo",
+    "McapChannel",
+    "McapMessage",
+    "McapReader",
+    "McapScan",
+    "McapSchema",
+    "McapStatistics",
+    "MessageBatch",
+    "Op",
+    "read_messages",
+    "write_mcap",
+]
+
+MAGIC = b"\x89MCAP0\r\n"
+Compression = Literal["zstd", "lz4", "none"]
+ProgressCallback = Callable[[int, int], None]
+
+
+class Op:
+    """Record opcodes of MCAP version 0."""
+
+    HEADER = 0x01
+    FOOTER = 0x02
+    SCHEMA = 0x03
+    CHANNEL = 0x04
+    MESSAGE = 0x05
+    CHUNK = 0x06
+    MESSAGE_INDEX = 0x07
+    CHUNK_INDEX = 0x08
+    ATTACHMENT = 0x09
+    ATTACHMENT_INDEX = 0x0A
+    STATISTICS = 0x0B
+    METADATA = 0x0C
+    METADATA_INDEX = 0x0D
+    SUMMARY_OFFSET = 0x0E
+    DATA_END = 0x0F
+
+
+# Message record: opcode, length, channel_id, sequence, log_time, publish_time (then data).
+_MSG_HEAD = np.dtype(
+    [("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")]
+)
+_MSG_HEAD_SIZE = _MSG_HEAD.itemsize  # 31
+_MSG_FIXED = _MSG_HEAD_SIZE - 9  # content bytes before the payload: 22
+_FOOTER_SIZE = 1 + 8 + 20
+
+
+# -- records as Python objects (small ones only) --------------------------------------------
+
+
+@dataclass(frozen=True)
+class McapSchema:
+    """A Schema record."""
+
+    id: int
+    name: str
+    encoding: str
+    data: bytes
+
+
+@dataclass(frozen=True)
+class McapChannel:
+    """A Channel record."""
+
+    id: int
+    schema_id: int
+    topic: str
+    message_encoding: str
+    metadata: Mapping[str, str]
+
+
+@dataclass(frozen=True)
+class McapStatistics:
+    """A Statistics record (times in ns)."""
+
+    message_count: int
+    schema_count: int
+    channel_count: int
+    attachment_count: int
+    metadata_count: int
+    chunk_count: int
+    message_start_time: int
+    message_end_time: int
+    channel_message_counts: Mapping[int, int]
+
+
+@dataclass(frozen=True)
+class McapAttachmentInfo:
+    """What ``info`` says about an Attachment record (its data is not kept)."""
+
+    name: str
+    media_type: str
+    log_time: int
+    create_time: int
+    size: int
+
+
+@dataclass(frozen=True)
+class McapMessage:
+    """One message as a Python object (for tests and small files, not the hot path)."""
+
+    channel_id: int
+    sequence: int
+    log_time: int
+    publish_time: int
+    data: bytes
+
+
+@dataclass(frozen=True, eq=False)
+class MessageBatch:
+    """Messages of one channel with payloads of one length, gathered from one chunk.
+
+    Attributes
+    ----------
+    channel_id : int
+        The channel.
+    index : (k,) int64
+        Position of each message among the channel's messages, in file order.
+    order : (k,) int64
+        Position of each message among all the wanted messages, in file order.
+    sequence : (k,) uint32
+        Sequence numbers.
+    log_time : (k,) uint64
+        Log times, ns.
+    publish_time : (k,) uint64
+        Publish times, ns.
+    data : (k, P) uint8
+        Payloads.
+    """
+
+    channel_id: int
+    index: npt.NDArray[np.int64]
+    order: npt.NDArray[np.int64]
+    sequence: npt.NDArray[np.uint32]
+    log_time: npt.NDArray[np.uint64]
+    publish_time: npt.NDArray[np.uint64]
+    data: npt.NDArray[np.uint8]
+
+
+@dataclass
+class McapScan:
+    """What a pass over the data section found (plus the summary, when there is one)."""
+
+    profile: str = ""
+    library: str = ""
+    schemas: dict[int, McapSchema] = field(default_factory=dict)
+    channels: dict[int, McapChannel] = field(default_factory=dict)
+    metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)
+    attachments: list[McapAttachmentInfo] = field(default_factory=list)
+    message_counts: dict[int, int] = field(default_factory=dict)
+    message_start_time: int | None = None
+    message_end_time: int | None = None
+    chunk_count: int = 0
+    compressions: dict[str, int] = field(default_factory=dict)
+    statistics: McapStatistics | None = None
+    has_summary: bool = False
+    data_crc_checked: bool = False
+
+    @property
+    def message_count(self) -> int:
+        """Messages on all channels."""
+        return sum(self.message_counts.values())
+
+
+# -- parsing helpers ---------------------------------------------------------------------------
+
+
+class _Cursor:
+    """Reads MCAP primitive types from ``buf[pos:end]``; overruns raise CorruptFileError."""
+
+    __slots__ = ("buf", "end", "path", "pos", "what")
+
+    def __init__(self, buf: bytes, path: str, what: str, pos: int = 0, end: int | None = None):
+        self.buf = buf
+        self.pos = pos
+        self.end = len(buf) if end is None else end
+        self.path = path
+        self.what = what
+
+    def _take(self, n: int) -> int:
+        at = self.pos
+        if n < 0 or at + n > self.end:
+            raise CorruptFileError(
+                f"{self.what}: a field of {n} bytes runs past the end of the record "
+                f"({self.end - at} bytes left); the file is corrupt",
+                path=self.path,
+            )
+        self.pos = at + n
+        return at
+
+    def u8(self) -> int:
+        return self.buf[self._take(1)]
+
+    def u16(self) -> int:
+        return int(struct.unpack_from("<H", self.buf, self._take(2))[0])
+
+    def u32(self) -> int:
+        return int(struct.unpack_from("<I", self.buf, self._take(4))[0])
+
+    def u64(self) -> int:
+        return int(struct.unpack_from("<Q", self.buf, self._take(8))[0])
+
+    def raw(self, n: int) -> bytes:
+        at = self._take(n)
+        return bytes(self.buf[at : at + n])
+
+    def string(self) -> str:
+        raw = self.raw(self.u32())
+        try:
+            return raw.decode("utf-8")
+        except UnicodeDecodeError as err:
+            raise CorruptFileError(
+                f"{self.what}: a string is not UTF-8 ({err})", path=self.path
+            ) from err
+
+    def str_map(self) -> dict[str, str]:
+        sub = _Cursor(self.buf, self.path, self.what, self.pos, 0)
+        n = self.u32()
+        sub.pos = self.pos
+        sub.end = self._take(n) + n
+        out = {}
+        while sub.pos < sub.end:
+            key = sub.string()
+            out[key] = sub.string()
+        return out
+
+    def u16_u64_map(self) -> dict[int, int]:
+        n = self.u32()
+        at = self._take(n)
+        if n % 10:
+            raise CorruptFileError(
+                f"{self.what}: a map of {n} bytes is not made of (u16, u64) pairs", path=self.path
+            )
+        arr = np.frombuffer(
+            self.buf, dtype=np.dtype([("k", "<u2"), ("v", "<u8")]), count=n // 10, offset=at
+        )
+        return {int(k): int(v) for k, v in zip(arr["k"], arr["v"], strict=True)}
+
+
+def _parse_schema(c: _Cursor) -> McapSchema:
+    sid = c.u16()
+    name = c.string()
+    enc = c.string()
+    return McapSchema(sid, name, enc, c.raw(c.u32()))
+
+
+def _parse_channel(c: _Cursor) -> McapChannel:
+    cid = c.u16()
+    sid = c.u16()
+    topic = c.string()
+    enc = c.string()
+    return McapChannel(cid, sid, topic, enc, c.str_map())
+
+
+def _parse_statistics(c: _Cursor) -> McapStatistics:
+    msg = c.u64()
+    sch = c.u16()
+    chn = c.u32()
+    att = c.u32()
+    meta = c.u32()
+    chunks = c.u32()
+    start = c.u64()
+    end = c.u64()
+    return McapStatistics(msg, sch, chn, att, meta, chunks, start, end, c.u16_u64_map())
+
+
+@dataclass(frozen=True)
+class _ChunkIndex:
+    message_start_time: int
+    message_end_time: int
+    chunk_start_offset: int
+    chunk_length: int
+    message_index_offsets: dict[int, int]
+    message_index_length: int
+    compression: str
+    compressed_size: int
+    uncompressed_size: int
+
+
+def _parse_chunk_index(c: _Cursor) -> _ChunkIndex:
+    start, end, off, length = c.u64(), c.u64(), c.u64(), c.u64()
+    offsets = c.u16_u64_map()
+    return _ChunkIndex(start, end, off, length, offsets, c.u64(), c.string(), c.u64(), c.u64())
+
+
+# -- the reader ------------------------------------------------------------------------------
+
+
+def _decompress(compression: str, data: bytes, size: int, path: str, where: str) -> bytes:
+    try:
+        if compression == "":
+            out = data
+        elif compression == "zstd":
+            import zstandard
+
+            out = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        elif compression == "lz4":
+            import lz4.frame
+
+            out = lz4.frame.decompress(data)
+        else:
+            raise CorruptFileError(
+                f"{where}: unsupported chunk compression {compression!r} "
+                "(expected zstd, lz4 or none)",
+                path=path,
+            )
+    except CorruptFileError:
+        raise
+    except Exception as err:  # zstd.ZstdError, RuntimeError of lz4, ...
+        raise CorruptFileError(
+            f"{where}: {compression} data does not decompress ({err}); the file is corrupt",
+            path=path,
+        ) from err
+    if len(out) != size:
+        raise CorruptFileError(
+            f"{where}: decompressed to {len(out)} bytes, the chunk "
+            f"header says {size}; the file is corrupt",
+            path=path,
+        )
+    return out
+
+
+WantedFn = Callable[[McapChannel, McapSchema | None], bool]
+
+
+class McapReader:
+    """Reads one MCAP file: header, summary, and the messages of the channels asked for.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    validate_crcs : bool
+        Check chunk, data-section and summary CRCs (when the writer stored them).
+
+    Raises
+    ------
+    MissingFileError
+        The file does not exist.
+    CorruptFileError
+        Not an MCAP file, truncated, or a CRC does not match.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], *, validate_crcs: bool = True) -> None:
+        self.path = os.fspath(path)
+        self.validate_crcs = validate_crcs
+        try:
+            self._f: BinaryIO = open(self.path, "rb")  # closed by close()
+        except FileNotFoundError as err:
+            raise MissingFileError("no such file", path=self.path) from err
+        except IsADirectoryError as err:
+            raise CorruptFileError("is a directory, expected an MCAP file", path=self.path) from err
+        try:
+            self._open()
+        except BaseException:
+            self._f.close()
+            raise
+
+    def __enter__(self) -> McapReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the file."""
+        self._f.close()
+
+    def _fail(self, message: str) -> CorruptFileError:
+        return CorruptFileError(message, path=self.path)
+
+    def _open(self) -> None:
+        f = self._f
+        self.size = os.fstat(f.fileno()).st_size
+        head = f.read(8)
+        if head != MAGIC:
+            raise self._fail(
+                f"not an MCAP file: it starts with {head[:8]!r}, expected the MCAP magic {MAGIC!r}"
+            )
+        if self.size < 8 + _FOOTER_SIZE + 8:
+            raise self._fail(
+                f"file is truncated: {self.size} bytes, too short for an MCAP file with a footer"
+            )
+        f.seek(self.size - _FOOTER_SIZE - 8)
+        tail = f.read(_FOOTER_SIZE + 8)
+        if tail[-8:] != MAGIC or tail[0] != Op.FOOTER:
+            raise self._fail(
+                "file is truncated (or was not closed by its writer): no MCAP footer and "
+                "closing magic at the end; re-export the recording or recover it with "
+                "`mcap recover`"
+            )
+        summary_start, summary_offset_start, summary_crc = struct.unpack_from("<QQI", tail, 9)
+        self.footer_offset = self.size - _FOOTER_SIZE - 8
+        self.summary_start = summary_start
+        self.summary_offset_start = summary_offset_start
+        self.schemas: dict[int, McapSchema] = {}
+        self.channels: dict[int, McapChannel] = {}
+        self.statistics: McapStatistics | None = None
+        self.chunk_indexes: list[_ChunkIndex] = []
+        self.metadata_index: list[tuple[int, int, str]] = []
+        self.has_summary = summary_start != 0
+        if summary_start and not (8 <= summary_start <= self.footer_offset):
+            raise self._fail(
+                f"footer points to a summary at offset {summary_start}, outside "
+                f"the file of {self.size} bytes; the file is corrupt"
+            )
+        end = self.footer_offset
+        f.seek(summary_start if summary_start else end)
+        summary = f.read(end - summary_start) if summary_start else b""
+        if self.validate_crcs and summary_crc:
+            crc = zlib.crc32(tail[: 1 + 8 + 16], zlib.crc32(summary))
+            if crc != summary_crc:
+                raise self._fail(
+                    f"summary CRC mismatch (stored {summary_crc:#010x}, computed "
+                    f"{crc:#010x}); the file is corrupt"
+                )
+        self._parse_summary(summary)
+        self.data_end = summary_start if summary_start else self.footer_offset
+
+    def _parse_summary(self, buf: bytes) -> None:
+        pos = 0
+        while pos < len(buf):
+            if pos + 9 > len(buf):
+                raise self._fail("summary section ends inside a record header")
+            op = buf[pos]
+            (n,) = struct.unpack_from("<Q", buf, pos + 1)
+            c = _Cursor(
+                buf,
+                self.path,
+                f"summary record at offset {self.summary_start + pos}",
+                pos + 9,
+                pos + 9 + n,
+            )
+            if c.end > len(buf):
+                raise self._fail("summary section ends inside a record; the file is corrupt")
+            if op == Op.SCHEMA:
+                s = _parse_schema(c)
+                self.schemas[s.id] = s
+            elif op == Op.CHANNEL:
+                ch = _parse_channel(c)
+                self.channels[ch.id] = ch
+            elif op == Op.STATISTICS:
+                self.statistics = _parse_statistics(c)
+            elif op == Op.CHUNK_INDEX:
+                self.chunk_indexes.append(_parse_chunk_index(c))
+            elif op == Op.METADATA_INDEX:
+                self.metadata_index.append((c.u64(), c.u64(), c.string()))
+            pos = c.end
+
+    # -- the data section walk -------------------------------------------------------------
+
+    def scan(
+        self,
+        wanted: WantedFn | None = None,
+        sink: Callable[[MessageBatch], None] | None = None,
+        *,
+        progress: ProgressCallback | None = None,
+    ) -> McapScan:
+        """Walk the data section in file order.
+
+        Parameters
+        ----------
+        wanted
+            Called once per channel with the channel and its schema (None if schemaless or
+            undefined): whether to hand its messages to ``sink`` (none if omitted).
+        sink
+            Called with every :class:`MessageBatch` of a wanted channel.
+        progress
+            Called with (bytes read, bytes in the data section).
+
+        Returns
+        -------
+        McapScan
+            Records found and counts; the summary's statistics if any.
+        """
+        return _Walk(self, wanted, sink, progress).run()
+
+
+class _Walk:
+    """One pass over a file's data section (see :meth:`McapReader.scan`)."""
+
+    def __init__(
+        self,
+        reader: McapReader,
+        wanted: WantedFn | None,
+        sink: Callable[[MessageBatch], None] | None,
+        progress: ProgressCallback | None,
+    ) -> None:
+        self.r = reader
+        self.path = reader.path
+        self.wanted_fn = wanted if sink is not None else None
+        self.sink = sink
+        self.progress = progress
+        self.out = McapScan(has_summary=reader.has_summary, statistics=reader.statistics)
+        # Channels defined in the summary are known before the first message: with them and
+        # message indexes we can skip chunks and gather without scanning records.
+        self.out.channels.update(reader.channels)
+        self.out.schemas.update(reader.schemas)
+        self.known_upfront = bool(reader.channels)
+        self._wanted: dict[int, bool] = {}
+        self.channel_index: dict[int, int] = {}
+        self.total = 0
+        self.pending: list[tuple[int, int, int, int, bytes]] = []  # top-level messages
+
+    def wanted(self, cid: int) -> bool:
+        got = self._wanted.get(cid)
+        if got is None:
+            ch = self.out.channels.get(cid)
+            got = bool(
+                ch is not None
+                and self.wanted_fn is not None
+                and self.wanted_fn(ch, self.out.schemas.get(ch.schema_id))
+            )
+            self._wanted[cid] = got
+        return got
+
+    def fail(self, message: str) -> CorruptFileError:
+        return CorruptFileError(message, path=self.path)
+
+    def count(self, cid: int, n: int, start: int | None, end: int | None) -> None:
+        if n == 0:
+            return
+        counts = self.out.message_counts
+        counts[cid] = counts.get(cid, 0) + n
+        if start is not None and end is not None:
+            o = self.out
+            o.message_start_time = (
+                start if o.message_start_time is None else min(o.message_start_time, start)
+            )
+            o.message_end_time = end if o.message_end_time is None else max(o.message_end_time, end)
+
+    def run(self) -> McapScan:
+        f = self.r._f
+        limit = self.r.data_end
+        crc = zlib.crc32(MAGIC)
+        f.seek(8)
+        pos = 8
+        chunk: tuple[int, bytes] | None = None
+        indexes: dict[int, bytes] = {}
+        saw_data_end = False
+        while pos < limit:
+            head = f.read(9)
+            if len(head) < 9 or pos + 9 > limit:
+                raise self.fail(f"file is truncated: the record at offset {pos} is cut off")
+            op = head[0]
+            (n,) = struct.unpack_from("<Q", head, 1)
+            if pos + 9 + n > limit:
+                raise self.fail(
+                    f"file is truncated: the record at offset {pos} (opcode {op:#04x}) claims "
+                    f"{n} bytes but only {limit - pos - 9} remain before the summary/footer"
+                )
+            if op == Op.DATA_END:
+                body = f.read(n)
+                stored = struct.unpack_from("<I", body, 0)[0] if n >= 4 else 0
+                if self.r.validate_crcs and stored:
+                    if stored != crc:
+                        raise self.fail(
+                            f"data section CRC mismatch (stored {stored:#010x}, computed "
+                            f"{crc:#010x}); the file is corrupt"
+                        )
+                    self.out.data_crc_checked = True
+                saw_data_end = True
+                break
+            body = f.read(n)
+            if len(body) < n:
+                raise self.fail(f"file is truncated inside the record at offset {pos}")
+            crc = zlib.crc32(body, zlib.crc32(head, crc))
+            if op == Op.MESSAGE_INDEX and chunk is not None:
+                if n >= 2:
+                    (cid,) = struct.unpack_from("<H", body, 0)
+                    indexes[cid] = body
+            else:
+                if chunk is not None:
+                    self.chunk(chunk[0], chunk[1], indexes)
+                    chunk, indexes = None, {}
+                if op == Op.CHUNK:
+                    chunk = (pos, body)
+                else:
+                    self.record(op, body, pos)
+            pos += 9 + n
+            if self.progress is not None:
+                self.progress(pos, limit)
+        if chunk is not None:
+            self.chunk(chunk[0], chunk[1], indexes)
+        if not saw_data_end and pos < limit:
+            raise self.fail(f"file is truncated at offset {pos}")
+        self.flush()
+        stats = self.out.statistics
+        if stats is not None and not self.out.message_counts and stats.message_count:
+            pass  # nothing read (no wanted channel could be skipped without counting)
+        return self.out
+
+    # -- records ---------------------------------------------------------------------------
+
+    def record(self, op: int, body: bytes, pos: int, in_chunk: str = "") -> None:
+        where = f"record at offset {pos}{in_chunk}"
+        c = _Cursor(body, self.path, where)
+        o = self.out
+        if op == Op.HEADER:
+            o.profile, o.library = c.string(), c.string()
+        elif op == Op.SCHEMA:
+            s = _parse_schema(c)
+            o.schemas.setdefault(s.id, s)
+        elif op == Op.CHANNEL:
+            ch = _parse_channel(c)
+            if ch.id not in o.channels:
+                o.channels[ch.id] = ch
+        elif op == Op.MESSAGE:
+            cid, seq, log, pub = c.u16(), c.u32(), c.u64(), c.u64()
+            if cid not in o.channels:
+                raise self.fail(
+                    f"{where}: message on channel {cid}, which has no Channel record before it"
+                )
+            self.count(cid, 1, log, log)
+            if self.wanted(cid):
+                self.pending.append((cid, seq, log, pub, body[_MSG_FIXED:]))
+                if len(self.pending) >= 65536:
+                    self.flush()
+        elif op == Op.METADATA:
+            name = c.string()
+            o.metadata.append((name, c.str_map()))
+        elif op == Op.ATTACHMENT:
+            log, create = c.u64(), c.u64()
+            name, media = c.string(), c.string()
+            size = c.u64()
+            o.attachments.append(McapAttachmentInfo(name, media, log, create, size))
+
+    def flush(self) -> None:
+        """Hand top-level (unchunked) messages to the sink, one batch per channel and length."""
+        if not self.pending or self.sink is None:
+            self.pending = []
+            return
+        pend, self.pending = self.pending, []
+        cids = np.array([p[0] for p in pend], dtype=np.int64)
+        lens = np.array([len(p[4]) for p in pend], dtype=np.int64)
+        order0 = self.total
+        self.total += len(pend)
+        for cid in np.unique(cids).tolist():
+            sel = np.flatnonzero(cids == cid)
+            base = self.channel_index.get(cid, 0)
+            self.channel_index[cid] = base + sel.size
+            for length in np.unique(lens[sel]).tolist():
+                s2 = sel[lens[sel] == length]
+                data = np.frombuffer(b"".join(pend[i][4] for i in s2.tolist()), dtype=np.uint8)
+                self.sink(
+                    MessageBatch(
+                        channel_id=cid,
+                        index=base + np.searchsorted(sel, s2).astype(np.int64),
+                        order=order0 + s2.astype(np.int64),
+                        sequence=np.array([pend[i][1] for i in s2], dtype=np.uint32),
+                        log_time=np.array([pend[i][2] for i in s2], dtype=np.uint64),
+                        publish_time=np.array([pend[i][3] for i in s2], dtype=np.uint64),
+                        data=data.reshape(s2.size, length),
+                    )
+                )
+
+    # -- chunks ----------------------------------------------------------------------------
+
+    def chunk(self, pos: int, body: bytes, indexes: dict[int, bytes]) -> None:
+        where = f"chunk at offset {pos}"
+        c = _Cursor(body, self.path, where)
+        _start, _end, usize, ucrc = c.u64(), c.u64(), c.u64(), c.u32()
+        compression = c.string()
+        clen = c.u64()
+        c._take(clen)
+        self.out.chunk_count += 1
+        name = compression or "none"
+        self.out.compressions[name] = self.out.compressions.get(name, 0) + 1
+        fast = bool(indexes) and self.known_upfront
+        if fast:
+            offsets: dict[int, npt.NDArray[np.uint64]] = {}
+            for cid, rec in indexes.items():
+                ic = _Cursor(rec, self.path, f"message index after the {where}")
+                ic.u16()
+                nbytes = ic.u32()
+                at = ic._take(nbytes)
+                if nbytes % 16:
+                    raise self.fail(
+                        f"message index after the {where}: {nbytes} bytes is not "
+                        "a whole number of (log_time, offset) pairs"
+                    )
+                pairs = np.frombuffer(rec, dtype="<u8", count=nbytes // 8, offset=at)
+                pairs = pairs.reshape(-1, 2)
+                if pairs.shape[0]:
+                    self.count(cid, pairs.shape[0], int(pairs[:, 0].min()), int(pairs[:, 0].max()))
+                if cid not in self.out.channels:
+                    raise self.fail(
+                        f"message index after the {where} names channel {cid}, "
+                        "which the file does not define"
+                    )
+                if self.wanted(cid) and pairs.shape[0]:
+                    offsets[cid] = np.sort(pairs[:, 1])
+            if not offsets:
+                return
+        data = _decompress(compression, body[c.pos - clen : c.pos], usize, self.path, where)
+        if self.r.validate_crcs and ucrc:
+            got = zlib.crc32(data)
+            if got != ucrc:
+                raise self.fail(
+                    f"{where}: CRC mismatch (stored {ucrc:#010x}, computed "
+                    f"{got:#010x}); the chunk is corrupt"
+                )
+        if not fast:
+            offsets = self.scan_chunk(data, pos)
+        if offsets and self.sink is not None:
+            self.gather(np.frombuffer(data, dtype=np.uint8), offsets, where)
+
+    def scan_chunk(self, data: bytes, pos: int) -> dict[int, npt.NDArray[np.uint64]]:
+        """Python scan of a chunk's records: returns the wanted messages' offsets."""
+        found: dict[int, list[int]] = {}
+        at = 0
+        size = len(data)
+        unpack = struct.unpack_from
+        while at < size:
+            if at + 9 > size:
+                raise self.fail(
+                    f"chunk at offset {pos}: a record header is cut off at "
+                    f"{at}; the chunk is corrupt"
+                )
+            op = data[at]
+            (n,) = unpack("<Q", data, at + 1)
+            if at + 9 + n > size:
+                raise self.fail(
+                    f"chunk at offset {pos}: the record at {at} claims {n} bytes, "
+                    f"{size - at - 9} remain; the chunk is corrupt"
+                )
+            if op == Op.MESSAGE:
+                if n < _MSG_FIXED:
+                    raise self.fail(f"chunk at offset {pos}: message record at {at} is too short")
+                cid, log = unpack("<H", data, at + 9)[0], unpack("<Q", data, at + 15)[0]
+                if cid not in self.out.channels:
+                    raise self.fail(
+                        f"chunk at offset {pos}: message on channel {cid}, which "
+                        "has no Channel record before it"
+                    )
+                self.count(cid, 1, log, log)
+                if self.wanted(cid):
+                    found.setdefault(cid, []).append(at)
+            else:
+                self.record(op, data[at + 9 : at + 9 + n], at, f" in the chunk at offset {pos}")
+            at += 9 + n
+        return {cid: np.array(v, dtype=np.uint64) for cid, v in found.items()}
+
+    def gather(
+        self, buf: npt.NDArray[np.uint8], offsets: dict[int, npt.NDArray[np.uint64]], where: str
+    ) -> None:
+        assert self.sink is not None
+        size = buf.shape[0]
+        all_off = np.concatenate(list(offsets.values()))
+        rank = np.empty(all_off.size, dtype=np.int64)
+        rank[np.argsort(all_off, kind="stable")] = np.arange(all_off.size)
+        base_order = self.total
+        self.total += all_off.size
+        k0 = 0
+        heads = (
+            np.lib.stride_tricks.sliding_window_view(buf, _MSG_HEAD_SIZE)
+            if size >= _MSG_HEAD_SIZE
+            else None
+        )
+        for cid, off in offsets.items():
+            k = off.size
+            ranks = rank[k0 : k0 + k]
+            k0 += k
+            if heads is None or int(off[-1]) + _MSG_HEAD_SIZE > size:
+                raise self.fail(f"{where}: a message index points past the end of the chunk")
+            hdr = np.ascontiguousarray(heads[off.astype(np.intp)]).view(_MSG_HEAD)[:, 0]
+            if (hdr["op"] != Op.MESSAGE).any() or (hdr["ch"] != cid).any():
+                raise self.fail(
+                    f"{where}: the message index of channel {cid} points at a "
+                    "record that is not one of its messages; the file is corrupt"
+                )
+            plen = hdr["len"].astype(np.int64) - _MSG_FIXED
+            if (plen < 0).any() or (off.astype(np.int64) + 9 + plen + _MSG_FIXED > size).any():
+                raise self.fail(f"{where}: a message record runs past the end of the chunk")
+            base = self.channel_index.get(cid, 0)
+            self.channel_index[cid] = base + k
+            index = base + np.arange(k, dtype=np.int64)
+            lengths = np.unique(plen)
+            for length in lengths.tolist():
+                sel = slice(None) if lengths.size == 1 else np.flatnonzero(plen == length)
+                starts = off[sel].astype(np.intp) + _MSG_HEAD_SIZE
+                if length == 0:
+                    data = np.zeros((starts.size, 0), dtype=np.uint8)
+                else:
+                    win = np.lib.stride_tricks.sliding_window_view(buf, length)
+                    data = win[starts]
+                h = hdr[sel]
+                self.sink(
+                    MessageBatch(
+                        channel_id=cid,
+                        index=index[sel],
+                        order=base_order + ranks[sel],
+                        sequence=h["seq"].astype(np.uint32),
+                        log_time=h["log"].astype(np.uint64),
+                        publish_time=h["pub"].astype(np.uint64),
+                        data=data,
+                    )
+                )
+
+
+def read_messages(path: str | os.PathLike[str]) -> list[McapMessage]:
+    """Every message of a file, in file order, as Python objects (for tests and small files).
+
+    Parameters
+    ----------
+    path : path-like
+        The MCAP file.
+    """
+    found: list[tuple[int, McapMessage]] = []
+
+    def sink(b: MessageBatch) -> None:
+        for i in range(b.index.size):
+            found.append(
+                (
+                    int(b.order[i]),
+                    McapMessage(
+                        b.channel_id,
+                        int(b.sequence[i]),
+                        int(b.log_time[i]),
+                        int(b.publish_time[i]),
+                        bytes(b.data[i]),
+                    ),
+                )
+            )
+
+    with McapReader(path) as r:
+        r.scan(lambda ch, schema: True, sink)
+    found.sort(key=lambda t: t[0])
+    return [m for _, m in found]
+
+
+# -- the writer ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class ChannelData:
+    """All messages of one channel, ready to be written.
+
+    Attributes
+    ----------
+    topic : str
+        Channel topic.
+    schema_name : str
+        E.g. ``"geometry_msgs/msg/PoseStamped"``.
+    schema_text : str
+        The ``ros2msg`` definition.
+    log_time_ns : (n,) int64
+        Log times, ns (the writer merges channels in this order).
+    payload : (n, P) uint8 array, or sequence of bytes
+        CDR payloads (an array when they all have one length).
+    metadata : mapping of str to str
+        Channel metadata (``offered_qos_profiles`` for ROS 2).
+    """
+
+    topic: str
+    schema_name: str
+    schema_text: str
+    log_time_ns: npt.NDArray[np.int64]
+    payload: npt.NDArray[np.uint8] | Sequence[bytes]
+    metadata: Mapping[str, str] = field(default_factory=dict)
+
+
+def _s(text: str) -> bytes:
+    raw = text.encode("utf-8")
+    return struct.pack("<I", len(raw)) + raw
+
+
+def _map(d: Mapping[str, str]) -> bytes:
+    body = b"".join(_s(k) + _s(d[k]) for k in sorted(d))
+    return struct.pack("<I", len(body)) + body
+
+
+def _rec(op: int, body: bytes) -> bytes:
+    return struct.pack("<BQ", op, len(body)) + body
+
+
+def _u16_u64_map(d: Mapping[int, int]) -> bytes:
+    body = b"".join(struct.pack("<HQ", k, d[k]) for k in sorted(d))
+    return struct.pack("<I", len(body)) + body
+
+
+class _Out:
+    """A file being written, with its position and running CRC."""
+
+    def __init__(self, f: BinaryIO) -> None:
+        self.f = f
+        self.pos = 0
+        self.crc = 0
+
+    def write(self, data: bytes | memoryview) -> None:
+        self.f.write(data)
+        self.pos += len(data)
+        self.crc = zlib.crc32(data, self.crc)
+
+
+def _message_records(cid: int, ch: ChannelData) -> tuple[np.ndarray | list[bytes], int]:
+    """Message records of one channel: a (n, R) uint8 array, or a list of bytes."""
+    log = np.asarray(ch.log_time_ns, dtype=np.int64)
+    n = log.shape[0]
+    if isinstance(ch.payload, np.ndarray):
+        p = ch.payload.shape[1]
+        dt = np.dtype([*_MSG_HEAD.descr, ("data", "u1", (p,))]) if p else _MSG_HEAD
+        recs = np.zeros(n, dtype=dt)
+        recs["op"] = Op.MESSAGE
+        recs["len"] = _MSG_FIXED + p
+        recs["ch"] = cid
+        recs["seq"] = np.arange(n, dtype=np.uint64).astype(np.uint32)
+        recs["log"] = log.astype(np.uint64)
+        recs["pub"] = log.astype(np.uint64)
+        if p:
+            recs["data"] = ch.payload
+        return recs.view(np.uint8).reshape(n, dt.itemsize), n
+    out = []
+    for i, (t, data) in enumerate(zip(log.tolist(), ch.payload, strict=True)):
+        out.append(_rec(Op.MESSAGE, struct.pack("<HIQQ", cid, i & 0xFFFFFFFF, t, t) + data))
+    return out, n
+
+
+def write_mcap(
+    path: str | os.PathLike[str],
+    channels: Sequence[ChannelData],
+    *,
+    metadata: Iterable[tuple[str, Mapping[str, str]]] = (),
+    profile: str = "ros2",
+    library: str = "fulcrum-analysis",
+    compression: Compression = "zstd",
+    chunk_size: int = 4 * 1024 * 1024,
+    progress: ProgressCallback | None = None,
+) -> None:
+    """Write an MCAP file atomically (temporary name in the same directory, then rename).
+
+    Parameters
+    ----------
+    path : path-like
+        Output file.
+    channels : sequence of ChannelData
+        One entry per channel; schema ids and channel ids are given in this order from 1.
+    metadata
+        ``(name, {key: value})`` metadata records.
+    profile, library : str
+        Header fields.
+    compression : {"zstd", "lz4", "none"}
+        Chunk compression.
+    chunk_size : int
+        Target uncompressed chunk size, bytes.
+    progress
+        Called with (chunks written, chunks in total).
+    """
+    if compression not in ("zstd", "lz4", "none"):
+        raise SessionFormatError(f"compression={compression!r}: expected 'zstd', 'lz4' or 'none'")
+    if chunk_size < 1:
+        raise SessionFormatError(f"chunk_size={chunk_size}: expected a positive byte count")
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            _write(f, channels, list(metadata), profile, library, compression, chunk_size, progress)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _compressor(compression: str) -> Callable[[bytes], bytes]:
+    if compression == "zstd":
+        import zstandard
+
+        cctx = zstandard.ZstdCompressor(level=3)
+        return cctx.compress
+    if compression == "lz4":
+        import lz4.frame
+
+        return lambda b: lz4.frame.compress(b)
+    return lambda b: b
+
+
+def _write(
+    f: BinaryIO,
+    channels: Sequence[ChannelData],
+    metadata: list[tuple[str, Mapping[str, str]]],
+    profile: str,
+    library: str,
+    compression: str,
+    chunk_size: int,
+    progress: ProgressCallback | None,
+) -> None:
+    out = _Out(f)
+    out.write(MAGIC)
+    out.write(_rec(Op.HEADER, _s(profile) + _s(library)))
+
+    schema_ids: dict[tuple[str, str], int] = {}
+    schema_recs: list[bytes] = []
+    channel_recs: list[bytes] = []
+    for ch in channels:
+        key = (ch.schema_name, ch.schema_text)
+        if key not in schema_ids:
+            schema_ids[key] = len(schema_ids) + 1
+            data = ch.schema_text.encode("utf-8")
+            schema_recs.append(
+                _rec(
+                    Op.SCHEMA,
+                    struct.pack("<H", schema_ids[key])
+                    + _s(ch.schema_name)
+                    + _s("ros2msg")
+                    + struct.pack("<I", len(data))
+                    + data,
+                )
+            )
+    for i, ch in enumerate(channels):
+        sid = schema_ids[(ch.schema_name, ch.schema_text)]
+        channel_recs.append(
+            _rec(
+                Op.CHANNEL,
+                struct.pack("<HH", i + 1, sid) + _s(ch.topic) + _s("cdr") + _map(ch.metadata),
+            )
+        )
+    for record in schema_recs + channel_recs:
+        out.write(record)
+
+    metadata_index: list[bytes] = []
+    for name, values in metadata:
+        at = out.pos
+        rec = _rec(Op.METADATA, _s(name) + _map(values))
+        out.write(rec)
+        metadata_index.append(_rec(Op.METADATA_INDEX, struct.pack("<QQ", at, len(rec)) + _s(name)))
+
+    # Every message of every channel, merged in (log_time, channel, sequence) order.
+    recs: list[np.ndarray | list[bytes]] = []
+    counts: list[int] = []
+    for i, ch in enumerate(channels):
+        r, n = _message_records(i + 1, ch)
+        recs.append(r)
+        counts.append(n)
+    total = sum(counts)
+    chan_of = np.repeat(np.arange(len(channels), dtype=np.int64), counts)
+    local = (
+        np.concatenate([np.arange(n, dtype=np.int64) for n in counts])
+        if total
+        else np.zeros(0, np.int64)
+    )
+    log = (
+        np.concatenate([np.asarray(ch.log_time_ns, dtype=np.int64) for ch in channels])
+        if total
+        else np.zeros(0, np.int64)
+    )
+    sizes = (
+        np.concatenate(
+            [
+                np.full(n, r.shape[1], np.int64)
+                if isinstance(r, np.ndarray)
+                else np.array([len(x) for x in r], dtype=np.int64)
+                for r, n in zip(recs, counts, strict=True)
+            ]
+        )
+        if total
+        else np.zeros(0, np.int64)
+    )
+    if total and log.min() < 0:
+        raise SessionFormatError("log times must be >= 0 ns (MCAP stores them as uint64)")
+    order = np.lexsort((local, chan_of, log))
+    sizes_o = sizes[order]
+    start_o = np.cumsum(sizes_o) - sizes_o
+    chunk_no = start_o // chunk_size
+    bounds = (
+        np.concatenate([[0], np.flatnonzero(np.diff(chunk_no)) + 1, [total]])
+        if total
+        else np.zeros(1, np.int64)
+    )
+    n_chunks = bounds.size - 1
+    compress = _compressor(compression)
+    comp_name = "" if compression == "none" else compression
+    chunk_index_recs: list[bytes] = []
+    msg_counts = dict.fromkeys(range(1, len(channels) + 1), 0)
+    for c in range(n_chunks):
+        a, b = int(bounds[c]), int(bounds[c + 1])
+        sel = order[a:b]
+        loc = start_o[a:b] - start_o[a]
+        usize = int(loc[-1] + sizes_o[b - 1])
+        buf = np.empty(usize, dtype=np.uint8)
+        ch_sel = chan_of[sel]
+        present = np.unique(ch_sel).tolist()
+        index_bodies: dict[int, bytes] = {}
+        for j in present:
+            m = np.flatnonzero(ch_sel == j)
+            rows = local[sel[m]]
+            dst = loc[m]
+            r = recs[j]
+            if isinstance(r, np.ndarray):
+                width = r.shape[1]
+                buf[dst[:, None] + np.arange(width)] = r[rows]
+            else:
+                for d, row in zip(dst.tolist(), rows.tolist(), strict=True):
+                    buf[d : d + len(r[row])] = np.frombuffer(r[row], dtype=np.uint8)
+            pairs = np.empty((m.size, 2), dtype="<u8")
+            pairs[:, 0] = log[sel[m]]
+            pairs[:, 1] = dst
+            index_bodies[j + 1] = struct.pack("<HI", j + 1, pairs.nbytes) + pairs.tobytes()
+            msg_counts[j + 1] += m.size
+        raw = buf.tobytes()
+        del buf
+        data = compress(raw)
+        t0, t1 = int(log[sel].min()), int(log[sel].max())
+        chunk_body = (
+            struct.pack("<QQQI", t0, t1, usize, zlib.crc32(raw))
+            + _s(comp_name)
+            + struct.pack("<Q", len(data))
+        )
+        chunk_start = out.pos
+        # header and body written separately: no copy of the compressed data
+        out.write(struct.pack("<BQ", Op.CHUNK, len(chunk_body) + len(data)) + chunk_body)
+        out.write(data)
+        chunk_len = out.pos - chunk_start
+        index_start = out.pos
+        idx_offsets: dict[int, int] = {}
+        for cid in sorted(index_bodies):
+            idx_offsets[cid] = out.pos
+            out.write(_rec(Op.MESSAGE_INDEX, index_bodies[cid]))
+        chunk_index_recs.append(
+            _rec(
+                Op.CHUNK_INDEX,
+                struct.pack("<QQQQ", t0, t1, chunk_start, chunk_len)
+                + _u16_u64_map(idx_offsets)
+                + struct.pack("<Q", out.pos - index_start)
+                + _s(comp_name)
+                + struct.pack("<QQ", len(data), usize),
+            )
+        )
+        if progress is not None:
+            progress(c + 1, n_chunks)
+
+    out.write(_rec(Op.DATA_END, struct.pack("<I", out.crc)))
+
+    summary_start = out.pos
+    out.crc = 0
+    groups: list[tuple[int, int, int]] = []
+
+    def group(op: int, records: Sequence[bytes]) -> None:
+        if records:
+            at = out.pos
+            for rec in records:
+                out.write(rec)
+            groups.append((op, at, out.pos - at))
+
+    group(Op.SCHEMA, schema_recs)
+    group(Op.CHANNEL, channel_recs)
+    stats = _rec(
+        Op.STATISTICS,
+        struct.pack(
+            "<QHIIIIQQ",
+            total,
+            len(schema_recs),
+            len(channel_recs),
+            0,
+            len(metadata),
+            n_chunks,
+            int(log.min()) if total else 0,
+            int(log.max()) if total else 0,
+        )
+        + _u16_u64_map({k: v for k, v in msg_counts.items() if v}),
+    )
+    group(Op.STATISTICS, [stats])
+    group(Op.METADATA_INDEX, metadata_index)
+    group(Op.CHUNK_INDEX, chunk_index_recs)
+    summary_offset_start = out.pos
+    for op, at, length in groups:
+        out.write(_rec(Op.SUMMARY_OFFSET, struct.pack("<BQQ", op, at, length)))
+    footer_head = struct.pack("<BQQQ", Op.FOOTER, 20, summary_start, summary_offset_start)
+    out.write(footer_head)
+    out.write(struct.pack("<I", out.crc))
+    out.write(MAGIC)

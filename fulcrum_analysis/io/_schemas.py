@@ -1,0 +1,105 @@
+"""The ``ros2msg`` schema texts of the session format's message types.
+
+A ``ros2msg`` schema is the ``.msg`` text of the type followed by the text of every type it uses,
+recursively, each introduced by a line of 80 ``=`` and a line ``MSG: pkg/msg/Type`` (rosbag2's
+"complete message definition"). The texts below keep the fields (and the defaults) of the
+ROS 2 definitions, with short comments of our own.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "BIOPSY_EVENT",
+    "JOINT_STATE",
+    "POINT_STAMPED",
+    "POSE_STAMPED",
+    "SEPARATOR",
+    "full_text",
+]
+
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+POINT_STAMPED = "geometry_msgs/msg/PointStamped"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+BIOPSY_EVENT = "fulcrum_msgs/msg/BiopsyEvent"
+
+SEPARATOR = "=" * 80
+
+#: .msg text of every type, and the types each one refers to directly.
+_TEXT: dict[str, str] = {
+    "builtin_interfaces/msg/Time": (
+        "# A point in time: seconds and nanoseconds since the epoch of the clock.\n"
+        "int32 sec\n"
+        "# Always in [0, 1e9).\n"
+        "uint32 nanosec\n"
+    ),
+    "std_msgs/msg/Header": (
+        "# Stamp and coordinate frame of a data sample.\n"
+        "builtin_interfaces/Time stamp\n"
+        "string frame_id\n"
+    ),
+    "geometry_msgs/msg/Point": "# A position in 3-D space.\nfloat64 x\nfloat64 y\nfloat64 z\n",
+    "geometry_msgs/msg/Quaternion": (
+        "# An orientation as a unit quaternion, scalar last.\n"
+        "float64 x 0\n"
+        "float64 y 0\n"
+        "float64 z 0\n"
+        "float64 w 1\n"
+    ),
+    "geometry_msgs/msg/Pose": (
+        "# A position and an orientation.\nPoint position\nQuaternion orientation\n"
+    ),
+    POSE_STAMPED: "# A pose with its frame and stamp.\nstd_msgs/Header header\nPose pose\n",
+    POINT_STAMPED: "# A point with its frame and stamp.\nstd_msgs/Header header\nPoint point\n",
+    JOINT_STATE: (
+        "# Named values of a set of joints at one instant.\n"
+        "std_msgs/Header header\n"
+        "\n"
+        "string[] name\n"
+        "float64[] position\n"
+        "float64[] velocity\n"
+        "float64[] effort\n"
+    ),
+    BIOPSY_EVENT: (
+        "# One biopsy core, stamped at the instant it is taken.\n"
+        "builtin_interfaces/Time stamp\n"
+        "# Systematic label (RBL ... LAM) or targeted label (T1, T2, ...).\n"
+        "string site\n"
+    ),
+}
+
+_DEPS: dict[str, tuple[str, ...]] = {
+    "builtin_interfaces/msg/Time": (),
+    "std_msgs/msg/Header": ("builtin_interfaces/msg/Time",),
+    "geometry_msgs/msg/Point": (),
+    "geometry_msgs/msg/Quaternion": (),
+    "geometry_msgs/msg/Pose": ("geometry_msgs/msg/Point", "geometry_msgs/msg/Quaternion"),
+    POSE_STAMPED: ("std_msgs/msg/Header", "geometry_msgs/msg/Pose"),
+    POINT_STAMPED: ("std_msgs/msg/Header", "geometry_msgs/msg/Point"),
+    JOINT_STATE: ("std_msgs/msg/Header",),
+    BIOPSY_EVENT: ("builtin_interfaces/msg/Time",),
+}
+
+
+def _closure(name: str) -> set[str]:
+    seen: set[str] = set()
+    todo = list(_DEPS[name])
+    while todo:
+        dep = todo.pop()
+        if dep not in seen:
+            seen.add(dep)
+            todo.extend(_DEPS[dep])
+    return seen
+
+
+def full_text(name: str) -> str:
+    """The complete ``ros2msg`` definition of ``name`` (dependencies in name order).
+
+    Parameters
+    ----------
+    name : str
+        A type of this module, e.g. ``"geometry_msgs/msg/PoseStamped"``.
+    """
+    parts = [_TEXT[name].rstrip("\n")]
+    for dep in sorted(_closure(name)):
+        parts.append(f"{SEPARATOR}\nMSG: {dep}\n{_TEXT[dep].rstrip(chr(10))}")
+    return "\n".join(parts) + "\n"

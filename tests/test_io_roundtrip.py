@@ -1,0 +1,167 @@
+"""Round trips through write_session/read_session, and our files decoded by mcap_ros2."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from fulcrum_analysis.io import (
+    SessionTopics,
+    axis_to_quaternion,
+    quaternion_to_axis,
+    read_session,
+    write_session,
+)
+from fulcrum_analysis.session import BiopsyEvent, Session, TruthSeries
+from fulcrum_analysis.sites import SYSTEMATIC_SITES
+
+
+def random_session(seed: int, n: int | None = None, *, truth: bool = True) -> Session:
+    """A random but valid session: stamps strictly increasing, unit axes, a few events."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 400)) if n is None else n
+    stamp = int(rng.integers(0, 2**40)) + np.cumsum(rng.integers(1, 10**8, n)).astype(np.int64)
+    wrist = rng.normal(scale=200.0, size=(n, 3)) + rng.normal(scale=1000.0, size=3)
+    axis = rng.normal(size=(n, 3))
+    axis[: min(n, 3)] = [[0, 0, -1.0], [0, 0, 1.0], [1e-9, 0, -1.0]][: min(n, 3)]
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    tip = wrist + rng.uniform(250, 350) * axis + rng.normal(scale=2.0, size=(n, 3))
+    k = int(rng.integers(0, 6))
+    idx = np.sort(rng.choice(n, size=min(k, n), replace=False))
+    sites = list(SYSTEMATIC_SITES) + ["T1", "T2", "T12"]
+    events = tuple(BiopsyEvent(int(stamp[i]), sites[int(rng.integers(len(sites)))]) for i in idx)
+    meta = {
+        "patient_id": f"P{seed:03d}",
+        "source": "synthetic",
+        "probe_length_m": "0.3",
+        "note": "é ünïcode ✓",
+    }
+    tr = {}
+    if truth:
+        m = int(rng.integers(0, 50))
+        ts = np.sort(rng.choice(2**40, size=m, replace=False)).astype(np.int64)
+        tr = {
+            "fulcrum": TruthSeries(ts, rng.normal(size=(m, 3)) * 100),
+            "jacobian": TruthSeries(ts, rng.normal(size=(m, 9))),
+        }
+    return Session(stamp, wrist, axis, tip, events=events, metadata=meta, truth=tr)
+
+
+def assert_same(a: Session, b: Session, *, tip: bool = True) -> None:
+    np.testing.assert_array_equal(a.stamp_ns, b.stamp_ns)
+    np.testing.assert_allclose(a.wrist_mm, b.wrist_mm, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.axis, b.axis, rtol=0, atol=1e-12)
+    if tip:
+        np.testing.assert_allclose(a.tip_mm, b.tip_mm, rtol=0, atol=1e-9)
+    assert a.events == b.events
+    assert dict(b.metadata) == {"format_version": "1", **a.metadata}
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+@pytest.mark.parametrize("seed", range(8))
+def test_round_trip_random_sessions(tmp_path: Path, compression: str, seed: int) -> None:
+    s = random_session(seed)
+    path = tmp_path / "s.mcap"
+    # small chunks so that sessions span several chunks
+    write_session(s, path, compression=compression, chunk_size=int(1000 + 997 * seed))  # type: ignore[arg-type]
+    r = read_session(path, truth=True)
+    assert r.source_path == str(path)
+    assert_same(s, r)
+    assert set(r.truth) == {"fulcrum", "jacobian"}
+    for name, series in s.truth.items():
+        np.testing.assert_array_equal(r.truth[name].stamp_ns, series.stamp_ns)
+        np.testing.assert_allclose(r.truth[name].values, series.values, rtol=0, atol=1e-9)
+    assert read_session(path).truth == {}
+
+
+def test_round_trip_without_tip_topic_uses_probe_length(tmp_path: Path) -> None:
+    s = random_session(42, n=300, truth=False)
+    path = tmp_path / "notip.mcap"
+    write_session(s, path, write_tip=False)
+    r = read_session(path)
+    assert_same(s, r, tip=False)
+    # T = W + L u with L = probe_length_m = 0.3 m
+    np.testing.assert_allclose(r.tip_mm, s.wrist_mm + 300.0 * s.axis, rtol=0, atol=1e-9)
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    assert "/probe/tip" not in {c.topic for c in summary.channels.values()}
+
+
+def test_same_session_same_bytes(tmp_path: Path) -> None:
+    s = random_session(7)
+    write_session(s, tmp_path / "a.mcap")
+    write_session(s, tmp_path / "b.mcap")
+    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+
+
+def test_quaternion_axis_round_trip_including_antiparallel() -> None:
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(1000, 3))
+    u[:4] = [[0, 0, -1], [0, 0, 1], [1, 0, 0], [1e-12, -1e-12, -1]]
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    q = axis_to_quaternion(u)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-15)
+    np.testing.assert_allclose(quaternion_to_axis(q), u, atol=1e-12)
+
+
+def test_our_file_decodes_field_for_field_with_mcap_ros2(tmp_path: Path) -> None:
+    s = random_session(11, n=250)
+    path = tmp_path / "s.mcap"
+    write_session(s, path, chunk_size=3000)
+    got: dict[str, list] = {}
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count == 250 * 2 + len(s.events) + sum(
+            v.stamp_ns.size for v in s.truth.values()
+        )
+        assert reader.get_header().profile == "ros2"
+        for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
+            assert channel.message_encoding == "cdr" and schema.encoding == "ros2msg"
+            got.setdefault(channel.topic, []).append((message, decoded))
+        meta = list(reader.iter_metadata())
+    assert [m.name for m in meta] == ["fulcrum_analysis.session"]
+    assert meta[0].metadata == {"format_version": "1", **s.metadata}
+    poses = got["/probe/pose"]
+    assert len(poses) == s.n_samples
+    q = axis_to_quaternion(s.axis)
+    for i, (message, d) in enumerate(poses):
+        assert d.header.frame_id == "robot_base"
+        assert d.header.stamp.sec * 10**9 + d.header.stamp.nanosec == s.stamp_ns[i]
+        assert message.log_time == s.stamp_ns[i]
+        p = d.pose.position
+        assert (p.x, p.y, p.z) == tuple((s.wrist_mm[i] / 1000.0).tolist())
+        o = d.pose.orientation
+        assert (o.x, o.y, o.z, o.w) == tuple(q[i].tolist())
+    tips = got["/probe/tip"]
+    for i, (_, d) in enumerate(tips):
+        assert d.header.stamp.sec * 10**9 + d.header.stamp.nanosec == s.stamp_ns[i]
+        assert (d.point.x, d.point.y, d.point.z) == tuple((s.tip_mm[i] / 1000.0).tolist())
+    events = [
+        (d.stamp.sec * 10**9 + d.stamp.nanosec, d.site) for _, d in got.get("/biopsy/events", [])
+    ]
+    assert events == [(e.stamp_ns, e.site) for e in s.events]
+    fulcrum = got.get("/truth/fulcrum", [])
+    for i, (_, d) in enumerate(fulcrum):
+        assert (d.point.x, d.point.y, d.point.z) == tuple(
+            (s.truth["fulcrum"].values[i] / 1000.0).tolist()
+        )
+    for i, (_, d) in enumerate(got.get("/truth/jacobian", [])):
+        assert d.name == [str(j) for j in range(9)]
+        assert list(d.position) == s.truth["jacobian"].values[i].tolist()
+        assert list(d.velocity) == [] and list(d.effort) == []
+
+
+def test_custom_topics_are_only_found_when_named(tmp_path: Path) -> None:
+    s = random_session(5, n=20, truth=False)
+    path = tmp_path / "s.mcap"
+    write_session(s, path)
+    r = read_session(path, topics=SessionTopics(tip="/not/there"))
+    # without the tip topic, the tip comes from probe_length_m
+    np.testing.assert_allclose(r.tip_mm, s.wrist_mm + 300.0 * s.axis, atol=1e-9)
