@@ -32,7 +32,7 @@ def random_session(seed: int, n: int | None = None, *, truth: bool = True) -> Se
     tip = wrist + rng.uniform(250, 350) * axis + rng.normal(scale=2.0, size=(n, 3))
     k = int(rng.integers(0, 6))
     idx = np.sort(rng.choice(n, size=min(k, n), replace=False))
-    sites = list(SYSTEMATIC_SITES) + ["T1", "T2", "T12"]
+    sites = [*SYSTEMATIC_SITES, "T1", "T2", "T12"]
     events = tuple(BiopsyEvent(int(stamp[i]), sites[int(rng.integers(len(sites)))]) for i in idx)
     meta = {
         "patient_id": f"P{seed:03d}",
