@@ -36,7 +36,8 @@ import re
 import shutil
 import sys
 import tempfile
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -67,6 +68,7 @@ __all__ = [
     "report_cohort",
     "safe_name",
     "summary_document",
+    "write_report",
 ]
 
 #: What ``summary.json`` says in ``"generator"``: marks a directory this module may replace.
@@ -81,10 +83,11 @@ _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
 def safe_name(text: str, *, max_len: int = 60) -> str:
     """A file-name-safe version of ``text`` (an id read from a file): ``[A-Za-z0-9_.-]`` only.
 
-    Runs of other characters become ``_``; leading dots are removed (no hidden files, no
-    ``..``); an empty result becomes ``"patient"``.
+    Runs of other characters (and of dots) become ``_``; leading and trailing ``.``, ``_``, ``-``
+    are removed (no hidden files, no ``..``); an empty result becomes ``"patient"``.
     """
-    name = _UNSAFE.sub("_", text).lstrip(".")[:max_len].strip("_")
+    name = re.sub(r"\.{2,}", "_", _UNSAFE.sub("_", text))
+    name = re.sub(r"_{2,}", "_", name).strip("._-")[:max_len].strip("._-")
     return name or "patient"
 
 
@@ -333,6 +336,36 @@ def _default_command_line() -> str:
     return " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv else "report_cohort"
 
 
+@contextmanager
+def _pool(executor: cf.Executor | None, workers: int | None, n_tasks: int) -> Iterator[cf.Executor]:
+    """The caller's executor, or a local pool of ``workers`` processes shut down at the end."""
+    if workers is not None and workers < 1:
+        raise InvalidInputError(f"workers: expected a positive number of processes, got {workers}")
+    if executor is not None:
+        yield executor
+        return
+    n = workers or max(1, min(n_tasks, os.cpu_count() or 1))
+    pool: cf.Executor = _InlineExecutor() if n == 1 else cf.ProcessPoolExecutor(max_workers=n)
+    try:
+        yield pool
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _Steps:
+    """Counts the steps of a run and reports them as ``progress(done, total)``."""
+
+    def __init__(self, total: int, progress: ProgressCallback | None) -> None:
+        self.total, self.done, self.progress = total, 0, progress
+        if progress is not None:
+            progress(0, total)
+
+    def __call__(self) -> None:
+        self.done += 1
+        if self.progress is not None:
+            self.progress(min(self.done, self.total), self.total)
+
+
 def report_cohort(
     cohort_dir: str | os.PathLike[str],
     out_dir: str | os.PathLike[str],
@@ -345,6 +378,7 @@ def report_cohort(
     sections: Iterable[HtmlSection] = (),
     extra_summary: dict[str, Any] | None = None,
     files: Sequence[str | os.PathLike[str]] | None = None,
+    copy_inputs: bool = False,
     progress: ProgressCallback | None = None,
 ) -> CohortReport:
     """Analyse every session of ``cohort_dir`` and write the report into ``out_dir``.
@@ -373,6 +407,9 @@ def report_cohort(
         Extra top-level entries of ``summary.json`` (must be JSON-serialisable).
     files
         The sessions to report, instead of every ``.mcap`` of ``cohort_dir``.
+    copy_inputs
+        Also copy the session files into ``out_dir/sessions/`` (the demo keeps its synthetic
+        sessions with its report this way).
     progress
         Called as ``progress(done, total)`` after each step (sessions analysed, figures drawn,
         files written).
@@ -385,56 +422,80 @@ def report_cohort(
     ------
     InvalidInputError
         If ``cohort_dir`` holds no session, ``workers`` is not positive, or ``out_dir`` exists
-        and is not a report this function wrote.
+        and is not a report this function wrote. A session that cannot be read or analysed
+        does not raise: it is listed in the report with its error.
     """
     paths = [Path(f) for f in files] if files is not None else find_sessions(cohort_dir)
-    out = Path(out_dir)
-    if workers is not None and workers < 1:
-        raise InvalidInputError(f"workers: expected a positive number of processes, got {workers}")
-    _check_replaceable(out)
+    _check_replaceable(Path(out_dir))
     opts = options or PatientOptions()
-    extra_sections = tuple(sections)
+    # steps: each session analysed, each patient's figures, the box plot, the writing
+    steps = _Steps(2 * len(paths) + 2, progress)
+    with _pool(executor, workers, len(paths)) as pool:
+        outcomes = _map_ordered(pool, analyze_patient, paths, opts, on_done=steps)
+        return _write_report(
+            outcomes, Path(out_dir), pool=pool, steps=steps, options=opts,
+            title=title or f"Fixed-fulcrum tip error: cohort {Path(cohort_dir).name}",
+            command_line=command_line, sections=tuple(sections),
+            extra_summary=extra_summary, inputs=paths if copy_inputs else (),
+        )  # fmt: skip
 
-    # steps: each session analysed, each patient's figures and the box plot drawn, the writing
-    total = 2 * len(paths) + 2
-    done = 0
 
-    def step() -> None:
-        nonlocal done
-        done += 1
-        if progress is not None:
-            progress(min(done, total), total)
+def write_report(
+    outcomes: Sequence[PatientResult | FailedSession],
+    out_dir: str | os.PathLike[str],
+    *,
+    executor: cf.Executor | None = None,
+    workers: int | None = None,
+    options: PatientOptions | None = None,
+    title: str = "Fixed-fulcrum tip error",
+    command_line: str | None = None,
+    sections: Iterable[HtmlSection] = (),
+    extra_summary: dict[str, Any] | None = None,
+    progress: ProgressCallback | None = None,
+) -> CohortReport:
+    """Write the report of patients already analysed (e.g. with :func:`result_from_session`).
 
-    if progress is not None:
-        progress(0, total)
+    Parameters are those of :func:`report_cohort`; ``outcomes`` are the per-patient records
+    (:class:`PatientResult` or :class:`FailedSession`) in the order to report them, and
+    ``options`` only describe, in the provenance, how they were analysed.
+    """
+    out = Path(out_dir)
+    _check_replaceable(out)
+    steps = _Steps(len(outcomes) + 2, progress)
+    with _pool(executor, workers, len(outcomes)) as pool:
+        return _write_report(
+            outcomes, out, pool=pool, steps=steps, options=options or PatientOptions(),
+            title=title, command_line=command_line, sections=tuple(sections),
+            extra_summary=extra_summary, inputs=(),
+        )  # fmt: skip
 
-    own = executor is None
-    n_workers = workers or min(len(paths), os.cpu_count() or 1)
-    pool: cf.Executor
-    if executor is not None:
-        pool = executor
-    elif n_workers == 1:
-        pool = _InlineExecutor()
-    else:
-        pool = cf.ProcessPoolExecutor(max_workers=n_workers)
-    try:
-        outcomes = _map_ordered(pool, analyze_patient, paths, opts, on_done=step)
-        results = [o for o in outcomes if isinstance(o, PatientResult)]
-        failed = [o for o in outcomes if isinstance(o, FailedSession)]
-        # failed sessions have no figures: count their rendering steps as done now
-        for _ in failed:
-            step()
-        sites = site_table(results)
-        box_future = pool.submit(_render_boxplot, sites) if len(sites) else None
-        rendered = _map_ordered(pool, render_patient_figures, results, on_done=step)
-        boxplot = box_future.result() if box_future is not None else None
-        step()
-    finally:
-        if own:
-            pool.shutdown(wait=True, cancel_futures=True)
+
+def _write_report(
+    outcomes: Sequence[PatientResult | FailedSession],
+    out: Path,
+    *,
+    pool: cf.Executor,
+    steps: _Steps,
+    options: PatientOptions,
+    title: str,
+    command_line: str | None,
+    sections: tuple[HtmlSection, ...],
+    extra_summary: dict[str, Any] | None,
+    inputs: Sequence[Path],
+) -> CohortReport:
+    results = [o for o in outcomes if isinstance(o, PatientResult)]
+    failed = [o for o in outcomes if isinstance(o, FailedSession)]
+    for _ in failed:  # failed sessions have no figures: their drawing steps are done
+        steps()
+    sites = site_table(results)
+    box_future = pool.submit(_render_boxplot, sites) if len(sites) else None
+    rendered = _map_ordered(pool, render_patient_figures, results, on_done=steps)
+    boxplot = box_future.result() if box_future is not None else None
+    steps()
 
     summary = cohort_summary(results, failed)
     patients = patient_table(results)
+    window = "off" if options.window_s is None else f"{options.window_s:g}"
     provenance = Provenance(
         package_version=__version__,
         command_line=command_line or _default_command_line(),
@@ -442,8 +503,8 @@ def report_cohort(
         inputs=tuple((o.file_name, o.sha256) for o in outcomes),
         extra=(
             ("python", sys.version.split()[0]),
-            ("estimator", opts.estimator),
-            ("moving-fulcrum window (s)", "off" if opts.window_s is None else f"{opts.window_s:g}"),
+            ("estimator", options.estimator),
+            ("moving-fulcrum window (s)", window),
         ),
     )
 
@@ -485,7 +546,7 @@ def report_cohort(
             doc.update(extra_summary)
         put("summary.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
         page = render_html(
-            title=title or f"Fixed-fulcrum tip error: cohort {Path(cohort_dir).name}",
+            title=title,
             summary=summary,
             patients=patients,
             results=results,
@@ -494,13 +555,18 @@ def report_cohort(
             cohort_figures={} if boxplot is None else {"boxplot": boxplot[0]},
             patient_figures=[{k: v[0] for k, v in f.items()} for f in rendered],
             provenance=provenance,
-            sections=extra_sections,
+            sections=sections,
         )
         put("index.html", page)
+        for p in inputs:
+            target = tmp / "sessions" / p.name
+            target.parent.mkdir(exist_ok=True)
+            shutil.copy2(p, target)
+            written.append(f"sessions/{p.name}")
         _install(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    step()
+    steps()
     return CohortReport(
         out_dir=out,
         index_html=out / "index.html",

@@ -176,9 +176,9 @@ def _patient_html(
         ),
     ]
     if r.tracked is not None:
-        facts.append(("tracked fulcrum travel (mm)", f"{r.tracked.travel_mm:.1f}"))
+        facts.append(("fulcrum moved by (tracked, mm)", f"{r.tracked.span_mm:.1f}"))
     if r.truth is not None:
-        facts.append(("true fulcrum travel (mm)", f"{r.truth.travel_mm:.1f}"))
+        facts.append(("fulcrum moved by (true, mm)", f"{r.truth.span_mm:.1f}"))
     dl = "".join(
         f'<tr><td class="text">{_e(name)}</td><td class="text">{_e(value)}</td></tr>'
         for name, value in facts

@@ -25,6 +25,8 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
+from fulcrum_analysis.analysis import Estimator, analyze_session
+from fulcrum_analysis.core.moving import FulcrumTrajectory
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 from fulcrum_analysis.report.figures import subsample_indices
 from fulcrum_analysis.session import Session
@@ -73,7 +75,7 @@ class PatientOptions:
         At most this many points of the tracked (and of the true) fulcrum are kept.
     """
 
-    estimator: str = "lsq"
+    estimator: Estimator = "lsq"
     window_s: float | None = 30.0
     max_lines: int = 150
     max_trajectory_points: int = 600
@@ -106,14 +108,19 @@ class Trajectory:
         Fulcrum positions, mm.
     sd_mm : (m, 3) float64 or None
         Standard deviation of each coordinate, mm (``None`` for the truth).
-    travel_mm
-        The largest distance between two points of the full (not subsampled) path, mm.
+    span_mm
+        How far the fulcrum moved: the largest distance between two points of the full (not
+        subsampled) path, mm (the paper's "the fulcrum can move more than 2 cm").
+    path_mm
+        Length of the path, mm (for the tracker: through windows that do not overlap, so that
+        noise does not add up; ``None`` for the truth).
     """
 
     t_s: npt.NDArray[np.float64]
     fulcrum_mm: npt.NDArray[np.float64]
     sd_mm: npt.NDArray[np.float64] | None
-    travel_mm: float
+    span_mm: float
+    path_mm: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -209,12 +216,11 @@ class FailedSession:
         return False
 
 
-def _travel_mm(points: npt.NDArray[np.float64]) -> float:
-    """Largest distance between two points of a path: its diameter, mm.
+def _span_mm(points: npt.NDArray[np.float64]) -> float:
+    """Largest distance between two points of a path (its diameter), mm.
 
-    The diameter of the convex hull is that of the point set; for a few thousand points the
-    pairwise distances of the hull's extreme points per direction would do, but the simple bound
-    through the bounding box is not exact, so compute it on a subsample plus the extremes.
+    Exact pairwise distances on at most 2000 evenly spread points plus the extreme point of each
+    coordinate: a slow smooth path (the true fulcrum) loses nothing to this subsampling.
     """
     if points.shape[0] < 2:
         return 0.0
@@ -236,7 +242,7 @@ def _trajectory(
         t_s=np.asarray(t_s[keep], dtype=np.float64),
         fulcrum_mm=np.asarray(fulcrum_mm[keep], dtype=np.float64),
         sd_mm=None if sd_mm is None else np.asarray(sd_mm[keep], dtype=np.float64),
-        travel_mm=_travel_mm(np.asarray(fulcrum_mm, dtype=np.float64)),
+        span_mm=_span_mm(np.asarray(fulcrum_mm, dtype=np.float64)),
     )
 
 
@@ -267,11 +273,16 @@ def result_from_session(
     FulcrumAnalysisError
         If the session cannot be analysed (e.g. ill-conditioned axes).
     """
-    from fulcrum_analysis.analysis import analyze_session
-
     opts = options or PatientOptions()
-    analysis = analyze_session(session, estimator=opts.estimator)
     notes: list[str] = []
+    try:
+        analysis = analyze_session(session, estimator=opts.estimator, window_s=opts.window_s)
+    except FulcrumAnalysisError as err:
+        if opts.window_s is None:
+            raise
+        # the whole-session fit may still stand when the sliding windows do not: say so
+        analysis = analyze_session(session, estimator=opts.estimator)
+        notes.append(f"moving-fulcrum tracker ({opts.window_s:g} s window) failed: {err.message}")
 
     fit = analysis.fit
     sites = analysis.sites_frame().reindex(columns=list(SITE_COLUMNS))
@@ -281,13 +292,9 @@ def result_from_session(
 
     tracked = None
     if opts.window_s is not None:
-        try:
-            moving = analyze_session(session, estimator="lsq", window_s=opts.window_s).moving
-        except FulcrumAnalysisError as err:
-            notes.append(f"moving-fulcrum tracker ({opts.window_s:g} s window): {err.message}")
-        else:
-            if moving is not None:
-                tracked = _moving_trajectory(moving, session, opts.max_trajectory_points)
+        moving = analysis.moving
+        if moving is not None:
+            tracked = _moving_trajectory(moving, opts.max_trajectory_points)
 
     truth = None
     series = session.truth.get(TRUE_FULCRUM_TOPIC)
@@ -318,14 +325,27 @@ def result_from_session(
     )
 
 
-def _moving_trajectory(moving: Any, session: Session, max_points: int) -> Trajectory:
-    """Adapt the analysis core's moving-fulcrum result to a plotted :class:`Trajectory`."""
-    t = np.asarray(moving.t_s, dtype=np.float64)
+def _moving_trajectory(moving: FulcrumTrajectory, max_points: int) -> Trajectory:
+    """The analysis core's moving fulcrum as a plotted :class:`Trajectory`.
+
+    Each window's estimate is placed at the mean time of its samples (``t_mid_s``), where a
+    centred estimate belongs, so that it lines up with the true fulcrum without the window's lag.
+    The span is the core's :attr:`FulcrumTrajectory.span_mm`.
+    """
+    t = np.asarray(moving.t_mid_s, dtype=np.float64)
     a = np.asarray(moving.fulcrum_mm, dtype=np.float64)
     cov = np.asarray(moving.cov_mm2, dtype=np.float64)
     sd = np.sqrt(np.clip(np.diagonal(cov, axis1=-2, axis2=-1), 0.0, None))
-    finite = np.isfinite(a).all(axis=1) & np.isfinite(sd).all(axis=1)
-    return _trajectory(t[finite], a[finite], sd[finite], max_points)
+    keep = np.asarray(moving.valid, dtype=bool) & np.isfinite(a).all(axis=1)
+    keep &= np.isfinite(sd).all(axis=1)
+    sub = subsample_indices(int(keep.sum()), max_points) if keep.any() else np.zeros(0, np.intp)
+    return Trajectory(
+        t_s=t[keep][sub],
+        fulcrum_mm=a[keep][sub],
+        sd_mm=sd[keep][sub],
+        span_mm=float(moving.span_mm),
+        path_mm=float(moving.travel_mm),
+    )
 
 
 def analyze_patient(

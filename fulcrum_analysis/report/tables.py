@@ -25,7 +25,7 @@ from fulcrum_analysis.report.patient import SITE_COLUMNS, FailedSession, Patient
 from fulcrum_analysis.sites import site_sort_key
 
 __all__ = [
-    "TRAVEL_THRESHOLD_MM",
+    "SPAN_THRESHOLD_MM",
     "cohort_summary",
     "patient_table",
     "site_table",
@@ -33,7 +33,7 @@ __all__ = [
 ]
 
 #: The paper's "fulcrum point can move more than 2 cm".
-TRAVEL_THRESHOLD_MM = 20.0
+SPAN_THRESHOLD_MM = 20.0
 
 
 def site_table(results: Sequence[PatientResult]) -> pd.DataFrame:
@@ -65,7 +65,8 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
     ``n_targeted``, ``fulcrum_x_mm``, ``fulcrum_y_mm``, ``fulcrum_z_mm``, ``fulcrum_sd_x_mm``,
     ``fulcrum_sd_y_mm``, ``fulcrum_sd_z_mm``, ``condition_number``, ``axis_rms_mm``,
     ``mean_error_mm``, ``median_error_mm``, ``max_error_mm``, ``mean_error_systematic_mm``,
-    ``mean_error_targeted_mm``, ``tracked_travel_mm``, ``true_travel_mm``.
+    ``mean_error_targeted_mm``, ``tracked_span_mm``, ``true_span_mm`` (how far the fulcrum
+    moved: largest distance between two of its positions).
     """
     rows = []
     for r in results:
@@ -95,8 +96,8 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
                 "max_error_mm": peak,
                 "mean_error_systematic_mm": _stats(norm[kind == "systematic"])[0],
                 "mean_error_targeted_mm": _stats(norm[kind == "targeted"])[0],
-                "tracked_travel_mm": r.tracked.travel_mm if r.tracked else float("nan"),
-                "true_travel_mm": r.truth.travel_mm if r.truth else float("nan"),
+                "tracked_span_mm": r.tracked.span_mm if r.tracked else float("nan"),
+                "true_span_mm": r.truth.span_mm if r.truth else float("nan"),
             }
         )
     columns = [
@@ -106,7 +107,7 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
         "condition_number", "axis_rms_mm",
         "mean_error_mm", "median_error_mm", "max_error_mm",
         "mean_error_systematic_mm", "mean_error_targeted_mm",
-        "tracked_travel_mm", "true_travel_mm",
+        "tracked_span_mm", "true_span_mm",
     ]  # fmt: skip
     return pd.DataFrame(rows, columns=columns)
 
@@ -120,17 +121,17 @@ def cohort_summary(
     Metrics: ``n_sessions``, ``n_patients`` (analysed), ``n_failed``, ``n_sites``,
     ``mean_error_mm`` (mean of |eps| over every core of the cohort: the paper's 7.5 mm),
     ``median_error_mm``, ``max_error_mm``, ``mean_of_patient_means_mm``,
-    ``min_patient_mean_mm``, ``max_patient_mean_mm``, ``max_tracked_travel_mm``,
-    ``n_patients_travel_over_20mm`` (tracked), and for synthetic cohorts
-    ``max_true_travel_mm`` and ``n_patients_true_travel_over_20mm``.
+    ``min_patient_mean_mm``, ``max_patient_mean_mm``, ``max_tracked_span_mm``,
+    ``n_patients_span_over_20mm`` (tracked), and for synthetic cohorts ``max_true_span_mm`` and
+    ``n_patients_true_span_over_20mm`` (span: how far the fulcrum moved in a session).
     """
     sites = site_table(results)
     norm = sites["norm"].to_numpy(dtype=np.float64)
     per_patient = patient_table(results)
     means = per_patient["mean_error_mm"].to_numpy(dtype=np.float64)
     means = means[np.isfinite(means)]
-    tracked = per_patient["tracked_travel_mm"].to_numpy(dtype=np.float64)
-    true = per_patient["true_travel_mm"].to_numpy(dtype=np.float64)
+    tracked = per_patient["tracked_span_mm"].to_numpy(dtype=np.float64)
+    true = per_patient["true_span_mm"].to_numpy(dtype=np.float64)
     mean, median, peak = _stats(norm)
 
     def _max(a: np.ndarray) -> float:
@@ -148,13 +149,13 @@ def cohort_summary(
         ("mean_of_patient_means_mm", float(means.mean()) if means.size else float("nan"), "mm"),
         ("min_patient_mean_mm", float(means.min()) if means.size else float("nan"), "mm"),
         ("max_patient_mean_mm", float(means.max()) if means.size else float("nan"), "mm"),
-        ("max_tracked_travel_mm", _max(tracked), "mm"),
-        ("n_patients_travel_over_20mm", float((tracked > TRAVEL_THRESHOLD_MM).sum()), "count"),
+        ("max_tracked_span_mm", _max(tracked), "mm"),
+        ("n_patients_span_over_20mm", float((tracked > SPAN_THRESHOLD_MM).sum()), "count"),
     ]
     if np.isfinite(true).any():
         rows += [
-            ("max_true_travel_mm", _max(true), "mm"),
-            ("n_patients_true_travel_over_20mm", float((true > TRAVEL_THRESHOLD_MM).sum()),
+            ("max_true_span_mm", _max(true), "mm"),
+            ("n_patients_true_span_over_20mm", float((true > SPAN_THRESHOLD_MM).sum()),
              "count"),
         ]  # fmt: skip
     return pd.DataFrame(rows, columns=["metric", "value", "unit"])

@@ -1,0 +1,230 @@
+"""Report tables, summary.json and the HTML page, from sessions built in memory."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fulcrum_analysis.analysis import analyze_session
+from fulcrum_analysis.errors import InvalidInputError
+from fulcrum_analysis.report import cohort as cohort_mod
+from fulcrum_analysis.report.cohort import safe_name, write_report
+from fulcrum_analysis.report.patient import (
+    FailedSession,
+    PatientOptions,
+    PatientResult,
+    result_from_session,
+)
+from fulcrum_analysis.report.tables import cohort_summary, patient_table, site_table
+from fulcrum_analysis.sites import SYSTEMATIC_SITES, site_sort_key
+from tests._report_sessions import make_session
+
+OPTS = PatientOptions(window_s=20.0, max_lines=30, max_trajectory_points=100)
+
+
+@pytest.fixture(scope="module")
+def sessions() -> list:
+    return [
+        make_session("patient-01", n=1500, seed=1),
+        make_session("patient-02", n=1200, seed=2, n_targeted=0, drift_mm=6.0),
+        make_session("patient-03", n=1000, seed=3, truth=False, n_targeted=1),
+    ]
+
+
+@pytest.fixture(scope="module")
+def results(sessions: list) -> list[PatientResult]:
+    return [
+        result_from_session(s, OPTS, file_name=f"{s.patient_id}.mcap", sha256="ab" * 32)
+        for s in sessions
+    ]
+
+
+def test_site_table_equals_the_analysis_core(sessions: list, results: list) -> None:
+    table = site_table(results)
+    assert list(table.columns) == ["patient", "site", "kind", "t_s", "ex", "ey", "ez", "norm"]
+    assert len(table) == 15 + 12 + 13
+    for s in sessions:
+        expected = analyze_session(s).sites_frame()
+        expected = expected.iloc[
+            sorted(range(len(expected)), key=lambda i: site_sort_key(expected["site"].iloc[i]))
+        ].reset_index(drop=True)
+        got = table[table["patient"] == s.patient_id].reset_index(drop=True)
+        pd.testing.assert_frame_equal(got, expected, check_exact=True)
+    # scheme order within a patient, systematic sites first
+    assert list(table.loc[table["patient"] == "patient-01", "site"]) == [
+        *SYSTEMATIC_SITES, "T1", "T2", "T3"
+    ]  # fmt: skip
+
+
+def test_patient_table_equals_the_analysis_core(sessions: list, results: list) -> None:
+    table = patient_table(results).set_index("patient")
+    for s in sessions:
+        a = analyze_session(s, window_s=OPTS.window_s)
+        row = table.loc[s.patient_id]
+        np.testing.assert_array_equal(
+            row[["fulcrum_x_mm", "fulcrum_y_mm", "fulcrum_z_mm"]].to_numpy(float),
+            a.fit.fulcrum_mm,
+        )
+        np.testing.assert_allclose(
+            row[["fulcrum_sd_x_mm", "fulcrum_sd_y_mm", "fulcrum_sd_z_mm"]].to_numpy(float),
+            a.fit.sd_mm,
+            rtol=1e-15,
+        )
+        assert row["mean_error_mm"] == pytest.approx(a.mean_error_norm_mm, rel=1e-15)
+        assert row["median_error_mm"] == pytest.approx(a.median_error_norm_mm, rel=1e-15)
+        assert row["max_error_mm"] == a.max_error_norm_mm
+        assert row["condition_number"] == pytest.approx(a.fit.condition_number, rel=1e-12)
+        assert row["axis_rms_mm"] == a.fit.rms_mm
+        assert row["n_samples"] == s.n_samples and row["n_sites"] == len(s.events)
+        assert a.moving is not None
+        assert row["tracked_span_mm"] == a.moving.span_mm
+    assert table.loc["patient-02", "n_targeted"] == 0
+    assert np.isnan(table.loc["patient-02", "mean_error_targeted_mm"])
+    assert np.isnan(table.loc["patient-03", "true_span_mm"])
+    assert table.loc["patient-01", "true_span_mm"] > 20.0  # planted drift of +-12 mm
+
+
+def test_cohort_summary_pools_every_core(sessions: list, results: list) -> None:
+    failed = [FailedSession("bad.mcap", "", "bad.mcap: truncated")]
+    summary = cohort_summary(results, failed).set_index("metric")["value"]
+    norms = np.concatenate([analyze_session(s).site_error_norms_mm for s in sessions])
+    per_patient = [analyze_session(s).mean_error_norm_mm for s in sessions]
+    assert summary["n_sessions"] == 4 and summary["n_patients"] == 3
+    assert summary["n_failed"] == 1 and summary["n_sites"] == norms.size
+    assert summary["mean_error_mm"] == pytest.approx(norms.mean(), rel=1e-14)
+    assert summary["max_error_mm"] == norms.max()
+    assert summary["mean_of_patient_means_mm"] == pytest.approx(np.mean(per_patient), rel=1e-14)
+    assert summary["min_patient_mean_mm"] == pytest.approx(min(per_patient), rel=1e-15)
+    assert summary["max_true_span_mm"] == max(r.truth.span_mm for r in results if r.truth)
+
+
+def test_safe_name_strips_path_and_markup() -> None:
+    assert safe_name("patient-01") == "patient-01"
+    assert safe_name("../../etc/passwd") == "etc_passwd"
+    assert safe_name("<script>alert(1)</script>") == "script_alert_1_script"
+    assert safe_name("...") == "patient"
+
+
+def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> None:
+    out = tmp_path / "report"
+    failed = FailedSession("broken.mcap", "cd" * 32, "broken.mcap: chunk CRC mismatch")
+    rep = write_report([results[0], failed, *results[1:]], out, workers=1, options=OPTS,
+                       title="Test cohort", command_line="pytest")  # fmt: skip
+    assert rep.out_dir == out and rep.index_html.is_file()
+    expected = {
+        "index.html", "summary.json", "tables/sites.csv", "tables/patients.csv",
+        "tables/cohort_summary.csv", "figures/cohort-boxplot.png", "figures/cohort-boxplot.svg",
+    } | {f"patients/patient-0{k}.json" for k in (1, 2, 3)} | {
+        f"figures/patient-0{k}-{fig}.{ext}"
+        for k in (1, 2, 3) for fig in ("sites", "axes", "trajectory") for ext in ("png", "svg")
+    }  # fmt: skip
+    assert set(rep.files) == expected
+    assert {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} == expected
+    assert [p.name for p in tmp_path.iterdir()] == ["report"]  # no temporary left behind
+
+    # CSVs read back equal the in-memory tables
+    sites = pd.read_csv(out / "tables/sites.csv")
+    np.testing.assert_allclose(sites["norm"], rep.sites["norm"], rtol=1e-9)
+    assert list(sites["site"]) == list(rep.sites["site"])
+
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["generator"] == cohort_mod.GENERATOR
+    assert doc["cohort"]["n_patients"] == 3 and doc["cohort"]["n_failed"] == 1
+    assert doc["cohort"]["mean_error_mm"] == pytest.approx(rep.metric("mean_error_mm"))
+    assert [p["patient"] for p in doc["patients"]] == ["patient-01", "patient-02", "patient-03"]
+    assert doc["patients"][1]["mean_error_targeted_mm"] is None  # NaN is not JSON
+    assert len(doc["patients"][0]["sites"]) == 15
+    assert doc["failed"] == [{"file": "broken.mcap", "error": "broken.mcap: chunk CRC mismatch"}]
+    assert doc["provenance"]["command_line"] == "pytest"
+    assert [i["file"] for i in doc["provenance"]["inputs"]] == [
+        "patient-01.mcap", "broken.mcap", "patient-02.mcap", "patient-03.mcap"
+    ]  # fmt: skip
+
+    page = rep.index_html.read_text()
+    assert "<title>Test cohort</title>" in page
+    assert "http://" not in page.replace("http://www.w3.org", "")  # nothing fetched from a network
+    headings = re.findall(r"<h2>(.*?)</h2>", page)
+    assert headings == ["Cohort summary", "Patient patient-01", "Patient patient-02",
+                        "Patient patient-03", "Provenance"]  # fmt: skip
+    assert page.count("data:image/png;base64,") == 1 + 3 * 3
+    assert f'data-metric="mean_error_mm">{rep.metric("mean_error_mm"):.2f}<' in page
+    assert f"{results[0].sites['norm'].mean():.2f}" in page
+    assert "Sessions that could not be analysed (1)" in page
+    assert "broken.mcap: chunk CRC mismatch" in page
+    assert "cd" * 32 in page and "ab" * 32 in page  # SHA-256 of the inputs
+    assert "fulcrum-analysis " in page and "<code>pytest</code>" in page
+
+
+def test_patient_id_with_script_is_escaped(tmp_path: Path) -> None:
+    evil = '<script>alert("x")</script>'
+    res = result_from_session(make_session(evil, n=600, seed=5), OPTS, file_name="<b>.mcap")
+    failed = FailedSession("<img src=x onerror=alert(1)>.mcap", "", "<i>bad</i>")
+    rep = write_report([res, failed], tmp_path / "r", workers=1)
+    page = rep.index_html.read_text()
+    assert "<script" not in page and "<img src=x" not in page and "<i>bad" not in page
+    assert "&lt;script&gt;alert(&quot;x&quot;)&lt;/script&gt;" in page
+    assert "&lt;img src=x onerror=alert(1)&gt;.mcap" in page
+    # the id never reaches a file name unsanitised
+    names = {p.name for p in (tmp_path / "r").rglob("*")}
+    assert "script_alert_x_script.json" in names
+    assert all(re.fullmatch(r"[A-Za-z0-9_.-]+", n) for n in names)
+
+
+def test_replaces_a_report_but_refuses_other_directories(tmp_path: Path, results: list) -> None:
+    out = tmp_path / "out"
+    write_report(results[:1], out, workers=1)
+    first = (out / "summary.json").read_text()
+    write_report(results[1:2], out, workers=1)
+    assert (out / "summary.json").read_text() != first
+    assert not (out / "figures" / "patient-01-axes.png").exists()  # nothing left of the old one
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+    precious = tmp_path / "thesis"
+    precious.mkdir()
+    (precious / "chapter1.tex").write_text("years of work")
+    with pytest.raises(InvalidInputError) as err:
+        write_report(results[:1], precious, workers=1)
+    assert str(err.value) == (
+        f"{precious}: exists and is not a fulcrum-analysis report (no summary.json written by "
+        "it): refusing to replace it; choose a new or empty output directory"
+    )
+    assert [p.name for p in precious.iterdir()] == ["chapter1.tex"]
+
+
+def test_interrupted_write_keeps_the_previous_report(
+    tmp_path: Path, results: list, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "out"
+    write_report(results[:1], out, workers=1)
+    before = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
+
+    def boom(**kwargs: object) -> str:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cohort_mod, "render_html", boom)
+    with pytest.raises(KeyboardInterrupt):
+        write_report(results[1:2], out, workers=1)
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_caller_executor_and_progress(tmp_path: Path, results: list) -> None:
+    calls: list[tuple[int, int]] = []
+    with cf.ThreadPoolExecutor(2) as pool:
+        rep = write_report(results[1:], tmp_path / "r", executor=pool,
+                           progress=lambda d, t: calls.append((d, t)))  # fmt: skip
+    assert len(rep.results) == 2
+    assert calls[0] == (0, 4) and calls[-1] == (4, 4)
+    assert [d for d, _ in calls] == sorted(d for d, _ in calls)
+
+
+def test_workers_must_be_positive(tmp_path: Path, results: list) -> None:
+    with pytest.raises(InvalidInputError, match="workers: expected a positive number of "
+                       "processes, got 0"):  # fmt: skip
+        write_report(results, tmp_path / "r", workers=0)
