@@ -316,8 +316,9 @@ def _stamped_groups(
     _check_encapsulation(rows)
     strlen = _u32(rows, 12)
     groups = []
-    for slen in np.unique(strlen).tolist():
-        idx = np.flatnonzero(strlen == slen)
+    uniform = bool((strlen == strlen[0]).all())
+    for slen in [int(strlen[0])] if uniform else np.unique(strlen).tolist():
+        idx = np.arange(rows.shape[0]) if uniform else np.flatnonzero(strlen == slen)
         if slen == 0:
             raise CdrError("header.frame_id has length 0 (a CDR string includes its NUL)")
         at = 4 + _align(12 + slen, 8)
@@ -327,7 +328,9 @@ def _stamped_groups(
                 f"payload of {size} bytes is too short: a frame_id of {slen - 1} characters "
                 f"and {n_doubles} doubles need {need} bytes"
             )
-        frames = np.unique(rows[idx, 16 : 16 + slen - 1], axis=0)
+        text = rows[idx, 16 : 16 + slen - 1]
+        # one frame id per topic is the rule: compare with the first before sorting them all
+        frames = text[:1] if (text == text[0]).all() else np.unique(text, axis=0)
         names = tuple(bytes(f).decode("utf-8", errors="replace") for f in frames)
         groups.append((idx, at, names))
     return groups

@@ -956,6 +956,73 @@ def _message_records(cid: int, ch: ChannelData) -> tuple[np.ndarray | list[bytes
     return out, n
 
 
+def _fixed_bytes(
+    recs: Sequence[np.ndarray | list[bytes]], chan: np.ndarray, rows: np.ndarray
+) -> npt.NDArray[np.uint8]:
+    """Concatenate fixed-size records (channel ``chan[i]``, row ``rows[i]``) in order."""
+    k = chan.size
+    if k == 0:
+        return np.zeros(0, dtype=np.uint8)
+    # Usual case: the channels repeat with a period (pose, tip, pose, tip, ...): then the
+    # chunk is a (k/period, sum of widths) table, built by contiguous copies.
+    again = np.flatnonzero(chan == chan[0])
+    period = int(again[1]) if again.size > 1 else k
+    pattern = chan[:period]
+    if (
+        k % period == 0
+        and np.unique(pattern).size == period
+        and (chan.reshape(-1, period) == pattern).all()
+    ):
+        table = rows.reshape(-1, period)
+        cols = [np.asarray(recs[j])[table[:, i]] for i, j in enumerate(pattern.tolist())]
+        return np.concatenate(cols, axis=1).reshape(-1)
+    widths = (
+        np.array([np.asarray(recs[j]).shape[1] for j in chan.tolist()], dtype=np.int64)
+        if k < 64
+        else np.array(
+            [np.asarray(r).shape[1] if isinstance(r, np.ndarray) else 0 for r in recs],
+            dtype=np.int64,
+        )[chan]
+    )
+    dst = np.cumsum(widths) - widths
+    buf = np.empty(int(widths.sum()), dtype=np.uint8)
+    for j in np.unique(chan).tolist():
+        m = np.flatnonzero(chan == j)
+        r = np.asarray(recs[j])
+        buf[dst[m][:, None] + np.arange(r.shape[1])] = r[rows[m]]
+    return buf
+
+
+def _chunk_bytes(
+    recs: Sequence[np.ndarray | list[bytes]],
+    chan: np.ndarray,
+    rows: np.ndarray,
+    sizes: np.ndarray,
+    usize: int,
+) -> bytes:
+    """The uncompressed records of one chunk, in order (channel ``chan[i]``, row ``rows[i]``)."""
+    is_fixed = np.array([isinstance(r, np.ndarray) for r in recs], dtype=bool)[chan]
+    base = _fixed_bytes(recs, chan[is_fixed], rows[is_fixed])
+    if is_fixed.all():
+        out = base.tobytes()
+    else:
+        # the few variable-length records (biopsy events) are spliced in where they belong
+        before = np.concatenate([[0], np.cumsum(np.where(is_fixed, sizes, 0))])
+        pieces: list[bytes] = []
+        prev = 0
+        for p in np.flatnonzero(~is_fixed).tolist():
+            at = int(before[p])
+            pieces.append(base[prev:at].tobytes())
+            rec = recs[int(chan[p])]
+            assert isinstance(rec, list)
+            pieces.append(rec[int(rows[p])])
+            prev = at
+        pieces.append(base[prev:].tobytes())
+        out = b"".join(pieces)
+    assert len(out) == usize
+    return out
+
+
 def write_mcap(
     path: str | os.PathLike[str],
     channels: Sequence[ChannelData],
@@ -1010,7 +1077,8 @@ def _compressor(compression: str) -> Callable[[bytes], bytes]:
     if compression == "zstd":
         import zstandard
 
-        cctx = zstandard.ZstdCompressor(level=3)
+        # level 1: as small as level 3 on doubles (which barely compress), twice as fast
+        cctx = zstandard.ZstdCompressor(level=1)
         return cctx.compress
     if compression == "lz4":
         import lz4.frame
@@ -1121,28 +1189,16 @@ def _write(
         sel = order[a:b]
         loc = start_o[a:b] - start_o[a]
         usize = int(loc[-1] + sizes_o[b - 1])
-        buf = np.empty(usize, dtype=np.uint8)
         ch_sel = chan_of[sel]
-        present = np.unique(ch_sel).tolist()
+        raw = _chunk_bytes(recs, ch_sel, local[sel], sizes_o[a:b], usize)
         index_bodies: dict[int, bytes] = {}
-        for j in present:
+        for j in np.unique(ch_sel).tolist():
             m = np.flatnonzero(ch_sel == j)
-            rows = local[sel[m]]
-            dst = loc[m]
-            r = recs[j]
-            if isinstance(r, np.ndarray):
-                width = r.shape[1]
-                buf[dst[:, None] + np.arange(width)] = r[rows]
-            else:
-                for d, row in zip(dst.tolist(), rows.tolist(), strict=True):
-                    buf[d : d + len(r[row])] = np.frombuffer(r[row], dtype=np.uint8)
             pairs = np.empty((m.size, 2), dtype="<u8")
             pairs[:, 0] = log[sel[m]]
-            pairs[:, 1] = dst
+            pairs[:, 1] = loc[m]
             index_bodies[j + 1] = struct.pack("<HI", j + 1, pairs.nbytes) + pairs.tobytes()
             msg_counts[j + 1] += m.size
-        raw = buf.tobytes()
-        del buf
         data = compress(raw)
         t0, t1 = int(log[sel].min()), int(log[sel].max())
         chunk_body = (

@@ -114,7 +114,8 @@ def axis_to_quaternion(axis: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]
     flip = norm < 1e-300  # exactly -z: any half-turn about an axis normal to z
     q[flip] = (1.0, 0.0, 0.0, 0.0)
     norm[flip] = 1.0
-    return q / norm[:, None]
+    q /= norm[:, None]
+    return q
 
 
 def quaternion_to_axis(q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -328,7 +329,10 @@ class _Series:
                 f"but the file holds {self.filled}; the summary is corrupt",
                 path=path,
             )
-        return self.stamp, self.values
+        out = self.stamp, self.values
+        # hand the arrays over, so that the caller can free them once converted
+        del self.stamp, self.values
+        return out
 
 
 def _check_finite(values: np.ndarray, path: str, topic: str, what: str) -> None:
@@ -374,7 +378,8 @@ def _normalised(q: np.ndarray, path: str, topic: str) -> np.ndarray:
             f"expected 1 within {QUATERNION_NORM_TOLERANCE:g}",
             path=path,
         )
-    return q / norm[:, None]
+    q /= norm[:, None]
+    return q
 
 
 def _probe_length_mm(meta: Mapping[str, str], path: str, topics: SessionTopics) -> float:

@@ -1,0 +1,121 @@
+"""Benchmark of the session loader against mcap_ros2's decoder on the same file.
+
+Run: ``python benchmarks/bench_loader.py [--messages 1000000] [--compression zstd]``
+
+Builds a session of N pose samples (plus the tip topic and 12 biopsy events) with our writer in
+a temporary directory, then times
+
+1. ``fulcrum_analysis.io.read_session`` (vectorised), and
+2. ``mcap.reader.make_reader(f, decoder_factories=[mcap_ros2.decoder.DecoderFactory()])``
+   ``.iter_decoded_messages(topics=["/probe/pose"])``, collecting every pose into numpy arrays
+   (the baseline DESIGN.md §6 quotes at ~48 k msg/s),
+
+and prints both times, their ratio (target >= 20x), and the peak memory of ``read_session``
+(tracemalloc) against the size of the arrays it returns (target < 3x).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from fulcrum_analysis.io import read_session, write_session
+from fulcrum_analysis.session import BiopsyEvent, Session
+from fulcrum_analysis.sites import SYSTEMATIC_SITES
+
+
+def build_session(n: int, seed: int = 0) -> Session:
+    """A synthetic session of n samples at 500 Hz (probe pivoting about a point)."""
+    rng = np.random.default_rng(seed)
+    stamp = 1_700_000_000 * 10**9 + np.arange(n, dtype=np.int64) * 2_000_000
+    t = np.arange(n) / 500.0
+    fulcrum = np.array([0.0, 400.0, 0.0])
+    axis = np.stack([0.2 * np.sin(0.3 * t), np.ones(n), 0.2 * np.cos(0.2 * t)], axis=1)
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    wrist = fulcrum - 150.0 * axis + rng.normal(scale=0.5, size=(n, 3))
+    tip = wrist + 300.0 * axis + rng.normal(scale=0.5, size=(n, 3))
+    idx = np.linspace(n // 20, n - 1 - n // 20, 12).astype(int)
+    events = tuple(BiopsyEvent(int(stamp[i]), s) for i, s in zip(idx, SYSTEMATIC_SITES))
+    meta = {"patient_id": "BENCH", "source": "synthetic", "probe_length_m": "0.3"}
+    return Session(stamp, wrist, axis, tip, events=events, metadata=meta)
+
+
+def baseline(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """mcap_ros2: decode every pose message into Python objects, then into arrays."""
+    stamps, pos, quat = [], [], []
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, _, _, msg in reader.iter_decoded_messages(topics=["/probe/pose"]):
+            st = msg.header.stamp
+            stamps.append(st.sec * 1_000_000_000 + st.nanosec)
+            p, o = msg.pose.position, msg.pose.orientation
+            pos.append((p.x, p.y, p.z))
+            quat.append((o.x, o.y, o.z, o.w))
+    return np.array(stamps, dtype=np.int64), np.array(pos), np.array(quat)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--messages",
+        type=int,
+        default=1_000_000,
+        help="pose messages in the file (default 1,000,000)",
+    )
+    parser.add_argument("--compression", choices=["zstd", "lz4", "none"], default="zstd")
+    args = parser.parse_args()
+    n = args.messages
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.mcap"
+        session = build_session(n)
+        t0 = time.perf_counter()
+        write_session(session, path, compression=args.compression)
+        t_write = time.perf_counter() - t0
+        del session
+        size_mb = path.stat().st_size / 1e6
+        print(
+            f"file: {n:,} pose + {n:,} tip messages, {args.compression}, {size_mb:.1f} MB, "
+            f"written in {t_write:.2f} s"
+        )
+
+        read_session(path)  # warm the page cache and the imports
+        t0 = time.perf_counter()
+        s = read_session(path)
+        t_ours = time.perf_counter() - t0
+
+        tracemalloc.start()
+        s2 = read_session(path)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        returned = s2.stamp_ns.nbytes + s2.wrist_mm.nbytes + s2.axis.nbytes + s2.tip_mm.nbytes
+        del s2
+
+        t0 = time.perf_counter()
+        stamps, pos, quat = baseline(path)
+        t_base = time.perf_counter() - t0
+        assert np.array_equal(stamps, s.stamp_ns)
+        assert np.allclose(pos * 1000.0, s.wrist_mm, atol=1e-9, rtol=0)
+
+    print(
+        f"read_session:                       {t_ours:8.3f} s  ({n / t_ours / 1e6:.2f} M msg/s "
+        "of pose, tip read too)"
+    )
+    print(
+        f"mcap_ros2 DecoderFactory (pose only): {t_base:6.3f} s  ({n / t_base / 1e3:.1f} k msg/s)"
+    )
+    print(f"speed-up: {t_base / t_ours:.1f}x (target >= 20x)")
+    print(
+        f"peak memory of read_session: {peak / 1e6:.1f} MB for {returned / 1e6:.1f} MB of "
+        f"returned arrays = {peak / returned:.2f}x (target < 3x)"
+    )
+
+
+if __name__ == "__main__":
+    main()
