@@ -1,0 +1,180 @@
+"""``analyze FILE``: fit the fixed fulcrum of one session and print the tip errors at its sites."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Any, cast
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn
+from rich.table import Table
+
+from fulcrum_analysis.analysis import Estimator, SessionAnalysis, analyze_session
+from fulcrum_analysis.cli._app import (
+    EventsTopic,
+    PoseTopic,
+    TipTopic,
+    app,
+    fail,
+    handle_errors,
+    stderr_is_tty,
+)
+
+__all__ = ["analyze", "write_json_atomic"]
+
+
+class EstimatorChoice(str, Enum):
+    """The fulcrum estimators offered on the command line."""
+
+    lsq = "lsq"
+    robust = "robust"
+
+
+def write_json_atomic(doc: dict[str, Any], out: str) -> None:
+    """Write ``doc`` as JSON to ``out`` (``-``: stdout) through a temporary name and a rename."""
+    text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    if out == "-":
+        typer.echo(text, nl=False)
+        return
+    target = Path(out)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _vec(a: np.ndarray, digits: int = 2) -> str:
+    return "(" + ", ".join(f"{x:.{digits}f}" for x in a) + ")"
+
+
+def _print_summary(res: SessionAnalysis, console: Console) -> None:
+    fit = res.fit
+    console.print(f"[bold]{escape(res.source_path or res.patient_id)}[/bold]")
+    console.print(
+        f"patient {escape(res.patient_id)}: {res.n_samples} samples over {res.duration_s:.1f} s, "
+        f"{len(res.sites)} biopsy events, estimator {res.estimator}"
+    )
+    console.print(f"fulcrum A      {_vec(fit.fulcrum_mm)} mm  (sd {_vec(fit.sd_mm)} mm)")
+    ev = fit.eigenvalues
+    console.print(
+        f"conditioning   eigenvalues of sum P_i ({ev[0]:.4g}, {ev[1]:.4g}, {ev[2]:.4g}), "
+        f"condition number {fit.condition_number:.3g}"
+    )
+    console.print(
+        f"line fit       rms distance {fit.rms_mm:.3f} mm over {fit.n} lines "
+        f"(noise sigma {fit.sigma_mm:.3f} mm)"
+    )
+    if res.robust is not None:
+        console.print(
+            f"robust         {res.robust.n_outliers} outliers rejected of {res.n_samples} "
+            f"(scale {res.robust.scale_mm:.3f} mm"
+            + ("" if res.robust.converged else ", IRLS did not converge")
+            + ")"
+        )
+    if fit.behind_wrist:
+        console.print(
+            f"[yellow]warning: A lies behind the wrist on {fit.n_behind_wrist} of {fit.n} "
+            "lines: not a physical fulcrum (axis sign?)[/yellow]"
+        )
+    e = res.errors
+    console.print(
+        f"tip error |eps| over all samples: mean {e.mean_norm_mm:.2f}, "
+        f"median {e.median_norm_mm:.2f}, max {e.max_norm_mm:.2f} mm"
+    )
+    if res.sites:
+        console.print(
+            f"tip error |eps| at the {len(res.sites)} sites: mean "
+            f"{res.mean_error_norm_mm:.2f}, median {res.median_error_norm_mm:.2f}, "
+            f"max {res.max_error_norm_mm:.2f} mm"
+        )
+        table = Table(title="lever-model tip error at each biopsy site (eps = T - T_r, mm)")
+        for name in ("site", "kind", "t (s)", "ex", "ey", "ez", "|eps|", "sd from A"):
+            table.add_column(name, justify="left" if name in ("site", "kind") else "right")
+        for s in res.sites:
+            table.add_row(
+                escape(s.site),
+                s.kind,
+                f"{s.t_s:.1f}",
+                *(f"{x:.2f}" for x in s.error_mm),
+                f"{s.error_norm_mm:.2f}",
+                f"{s.predicted_sd_mm:.2f}",
+            )
+        console.print(table)
+    if res.moving is not None:
+        mv = res.moving
+        console.print(
+            f"moving fulcrum ({mv.window_s:g} s window): {int(mv.valid.sum())} of {mv.m} "
+            f"windows determined, travel {mv.travel_mm:.1f} mm, span {mv.span_mm:.1f} mm"
+        )
+
+
+@app.command()
+@handle_errors
+def analyze(
+    file: Annotated[Path, typer.Argument(help="A session MCAP file.", show_default=False)],
+    json_out: Annotated[
+        str | None,
+        typer.Option("--json", help="Also write the result as JSON to this file ('-': stdout)."),
+    ] = None,
+    estimator: Annotated[
+        EstimatorChoice,
+        typer.Option(
+            help="lsq: least squares over all samples (the paper); robust: reject "
+            "samples with a wrong pose (RANSAC + Tukey)."
+        ),
+    ] = EstimatorChoice.lsq,
+    window_s: Annotated[
+        float | None,
+        typer.Option("--window-s", help="Also track the fulcrum over a trailing window, s."),
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the robust fit's random pairs.")] = 0,
+    pose_topic: PoseTopic = "/probe/pose",
+    tip_topic: TipTopic = "/probe/tip",
+    events_topic: EventsTopic = "/biopsy/events",
+) -> None:
+    """Fit the fixed fulcrum A of one session and compute the tip error at every biopsy site."""
+    from fulcrum_analysis.io import SessionTopics, read_session
+
+    topics = SessionTopics(pose=pose_topic, tip=tip_topic, events=events_topic)
+    if json_out not in (None, "-") and not Path(json_out).parent.is_dir():
+        raise fail(
+            f"{json_out}: cannot write the JSON output: no directory {Path(json_out).parent}"
+        )
+    # with --json -, stdout carries the JSON only and the summary goes to stderr
+    console = Console(stderr=json_out == "-", highlight=False)
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TaskProgressColumn(),
+        console=Console(stderr=True),
+        transient=True,
+        disable=not stderr_is_tty(),
+    ) as bar:
+        task = bar.add_task("reading", total=None)
+
+        def progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        session = read_session(file, topics=topics, progress=progress)
+        bar.update(task, description="moving fulcrum", completed=0, total=None)
+        res = analyze_session(
+            session,
+            estimator=cast(Estimator, estimator.value),
+            window_s=window_s,
+            seed=seed,
+            progress=progress,
+        )
+    if json_out is not None:  # before the summary: a failed write leaves one error line only
+        write_json_atomic(res.to_json_dict(), json_out)
+    _print_summary(res, console)

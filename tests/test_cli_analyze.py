@@ -1,0 +1,164 @@
+"""``fulcrum-analysis analyze`` on session files written with write_session."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from fulcrum_analysis.analysis import analyze_session
+from fulcrum_analysis.cli import app
+from fulcrum_analysis.io import read_session, write_session
+from fulcrum_analysis.session import Session
+
+from .test_analysis import FULCRUM, planted_session
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def schema(repo_dir: Path) -> dict:
+    doc = json.loads((repo_dir / "data_schema" / "analyze-output.schema.json").read_text())
+    jsonschema.Draft202012Validator.check_schema(doc)
+    return doc
+
+
+@pytest.fixture(scope="module")
+def session_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("sessions") / "p07.mcap"
+    rng = np.random.default_rng(4)
+    session, _, _ = planted_session()
+    noisy = Session(
+        session.stamp_ns,
+        session.wrist_mm + rng.normal(scale=0.3, size=session.wrist_mm.shape),
+        session.axis,
+        session.tip_mm,
+        events=session.events,
+        metadata=session.metadata,
+    )
+    write_session(noisy, path)
+    return path
+
+
+def _unchecked_session(**fields: object) -> Session:
+    """A Session that skips its own checks, to write files a careless recorder could make."""
+    obj = object.__new__(Session)
+    base = {"events": (), "metadata": {}, "truth": {}, "source_path": None}
+    for key, value in {**base, **fields}.items():
+        object.__setattr__(obj, key, value)
+    return obj
+
+
+def test_summary_names_the_fulcrum_conditioning_and_every_site(session_file: Path) -> None:
+    result = runner.invoke(app, ["analyze", str(session_file)])
+    assert result.exit_code == 0, result.output
+    out = result.stdout
+    res = analyze_session(read_session(session_file))
+    a = res.fit.fulcrum_mm
+    assert f"fulcrum A      ({a[0]:.2f}, {a[1]:.2f}, {a[2]:.2f}) mm" in out
+    assert f"condition number {res.fit.condition_number:.3g}" in out
+    assert f"at the 14 sites: mean {res.mean_error_norm_mm:.2f}" in out
+    for site in ("RBL", "LAM", "T2"):
+        assert f"│ {site} " in out
+    assert "patient P07: 3000 samples over 30.0 s, 14 biopsy events, estimator lsq" in out
+
+
+def test_json_file_validates_against_the_schema_and_matches_the_library(
+    session_file: Path, schema: dict, tmp_path: Path
+) -> None:
+    out = tmp_path / "p07.json"
+    result = runner.invoke(app, ["analyze", str(session_file), "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(out.read_text())
+    jsonschema.validate(doc, schema, cls=jsonschema.Draft202012Validator)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p07.json"]  # no temp file left
+    res = analyze_session(read_session(session_file))
+    np.testing.assert_allclose(doc["fulcrum_mm"], res.fit.fulcrum_mm, rtol=1e-12)
+    np.testing.assert_allclose(doc["fulcrum_mm"], FULCRUM, atol=0.1)
+    assert [s["site"] for s in doc["sites"]] == list(res.sites_frame()["site"])
+    assert doc["mean_error_norm_mm"] == pytest.approx(res.mean_error_norm_mm, rel=1e-12)
+
+
+def test_json_to_stdout_with_robust_estimator_and_window(session_file: Path, schema: dict) -> None:
+    result = runner.invoke(
+        app,
+        ["analyze", str(session_file), "--json", "-", "--estimator", "robust", "--window-s", "4"],
+    )
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)  # stdout holds the JSON only; the summary went to stderr
+    jsonschema.validate(doc, schema, cls=jsonschema.Draft202012Validator)
+    assert doc["estimator"] == "robust" and doc["robust"]["n_inliers"] > 2900
+    assert doc["moving_fulcrum"]["window_s"] == 4.0
+    assert "fulcrum A" in result.stderr and "moving fulcrum (4 s window)" in result.stderr
+
+
+def _one_line_error(args: list[str]) -> str:
+    result = runner.invoke(app, args)
+    assert result.exit_code == 1, result.output
+    assert result.stdout == ""
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+    assert "Traceback" not in result.output
+    return lines[0]
+
+
+def test_parallel_axes_give_a_one_line_error(tmp_path: Path) -> None:
+    session, _, _ = planted_session(n=200)
+    path = tmp_path / "parallel.mcap"
+    write_session(
+        Session(
+            session.stamp_ns, session.wrist_mm, np.tile(session.axis[0], (200, 1)), session.tip_mm
+        ),
+        path,
+    )
+    line = _one_line_error(["analyze", str(path)])
+    assert line.startswith(f"error: {path}: fulcrum fit is ill-conditioned: eigenvalues of sum P_i")
+
+
+def test_two_samples_give_a_one_line_error(tmp_path: Path) -> None:
+    session, _, _ = planted_session(n=200)
+    path = tmp_path / "two.mcap"
+    write_session(
+        Session(session.stamp_ns[:2], session.wrist_mm[:2], session.axis[:2], session.tip_mm[:2]),
+        path,
+    )
+    line = _one_line_error(["analyze", str(path)])
+    assert line == (
+        f"error: {path}: fulcrum fit needs at least 3 probe axes (lines), got 2: record more poses"
+    )
+
+
+def test_nan_pose_gives_a_one_line_error(tmp_path: Path) -> None:
+    session, _, _ = planted_session(n=200)
+    wrist = np.array(session.wrist_mm)
+    wrist[17, 2] = np.nan
+    path = tmp_path / "nan.mcap"
+    write_session(
+        _unchecked_session(
+            stamp_ns=session.stamp_ns,
+            wrist_mm=wrist,
+            axis=session.axis,
+            tip_mm=np.array(session.tip_mm),
+        ),
+        path,
+    )
+    line = _one_line_error(["analyze", str(path)])
+    assert line.startswith(f"error: {path}: ") and "NaN" in line and "17" in line
+
+
+def test_other_bad_input(session_file: Path, tmp_path: Path) -> None:
+    line = _one_line_error(["analyze", str(tmp_path / "missing.mcap")])
+    assert line.startswith(f"error: {tmp_path / 'missing.mcap'}")
+    line = _one_line_error(["analyze", str(session_file), "--window-s", "-2"])
+    assert line == f"error: {session_file}: window_s must be a positive number of seconds, got -2.0"
+    line = _one_line_error(["analyze", str(session_file), "--pose-topic", "/robot/pose"])
+    assert "/robot/pose" in line
+    out = tmp_path / "no" / "x.json"
+    line = _one_line_error(["analyze", str(session_file), "--json", str(out)])
+    assert line == f"error: {out}: cannot write the JSON output: no directory {out.parent}"
+    # a bad option value is a usage error (exit 2), from typer itself
+    assert runner.invoke(app, ["analyze", str(session_file), "--estimator", "mean"]).exit_code == 2
