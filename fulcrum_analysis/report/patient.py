@@ -28,6 +28,7 @@ import pandas as pd
 from fulcrum_analysis.analysis import Estimator, analyze_session
 from fulcrum_analysis.core.moving import FulcrumTrajectory
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
+from fulcrum_analysis.io import SessionTopics, read_session
 from fulcrum_analysis.report.figures import subsample_indices
 from fulcrum_analysis.session import Session
 
@@ -73,12 +74,15 @@ class PatientOptions:
         At most this many probe axes are kept for the 3D figure.
     max_trajectory_points
         At most this many points of the tracked (and of the true) fulcrum are kept.
+    topics
+        Topic names to read (default: those of the session format).
     """
 
     estimator: Estimator = "lsq"
     window_s: float | None = 30.0
     max_lines: int = 150
     max_trajectory_points: int = 600
+    topics: SessionTopics | None = None
 
     def __post_init__(self) -> None:
         if self.estimator not in ("lsq", "robust"):
@@ -367,16 +371,15 @@ def analyze_patient(
         The latter, with a one-line message naming the file, if the file cannot be read or
         the session cannot be analysed.
     """
-    from fulcrum_analysis.io import read_session
-
+    opts = options or PatientOptions()
     p = Path(path)
     try:
         sha = file_sha256(p)
     except OSError as err:
         return FailedSession(p.name, "", f"{p}: cannot read the file: {err.strerror or err}")
     try:
-        session = read_session(p, truth=True)
-        return result_from_session(session, options, file_name=p.name, sha256=sha)
+        session = read_session(p, topics=opts.topics, truth=True)
+        return result_from_session(session, opts, file_name=p.name, sha256=sha)
     except FulcrumAnalysisError as err:
         if err.path is None:
             err.with_path(p)

@@ -1,0 +1,178 @@
+"""``report`` and ``demo``: the cohort report, and the whole job on the default synthetic cohort."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+)
+
+from fulcrum_analysis.cli._app import (
+    EventsTopic,
+    PoseTopic,
+    TipTopic,
+    app,
+    fail,
+    handle_errors,
+    stderr_is_tty,
+)
+from fulcrum_analysis.io import SessionTopics
+from fulcrum_analysis.report.cohort import CohortReport, report_cohort
+from fulcrum_analysis.report.patient import PatientOptions
+
+__all__ = ["demo", "report"]
+
+DEFAULT_DEMO_DIR = Path("fulcrum-demo")
+
+
+@contextmanager
+def _progress_bar(description: str) -> Iterator[Callable[[int, int], None]]:
+    """A rich progress bar on stderr (drawn only on a terminal) and its ``(done, total)`` hook."""
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+        disable=not stderr_is_tty(),
+    ) as bar:
+        task = bar.add_task(description, total=None)
+
+        def update(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        yield update
+
+
+def _command_line() -> str:
+    return shlex.join(["fulcrum-analysis", *sys.argv[1:]])
+
+
+def _print_summary(rep: CohortReport, elapsed_s: float) -> None:
+    n_ok, n_bad = len(rep.results), len(rep.failed)
+    for f in rep.failed:
+        typer.echo(f"warning: skipped {f.error}", err=True)
+    typer.echo(
+        f"{n_ok} session(s) analysed, {n_bad} failed, in {elapsed_s:.1f} s; "
+        f"mean |eps| at the biopsy sites {rep.metric('mean_error_mm'):.2f} mm "
+        f"over {int(rep.metric('n_sites'))} cores"
+    )
+    typer.echo(f"report: {rep.index_html}")
+
+
+Workers = Annotated[
+    int | None,
+    typer.Option("--workers", "-j", min=1, help="Worker processes (default: one per CPU)."),
+]
+
+
+class EstimatorChoice(str, Enum):
+    """The fulcrum fits of :func:`fulcrum_analysis.analysis.analyze_session`."""
+
+    lsq = "lsq"
+    robust = "robust"
+
+
+Estimator = Annotated[
+    EstimatorChoice,
+    typer.Option("--estimator", help="Fulcrum fit: 'lsq' (the paper's) or 'robust'."),
+]
+WindowS = Annotated[
+    float,
+    typer.Option("--window-s", min=0.0, help="Window of the moving-fulcrum tracker, s (0: off)."),
+]
+
+
+@app.command("report")
+@handle_errors
+def report(
+    cohort_dir: Annotated[
+        Path, typer.Argument(help="Directory of .mcap sessions, one per patient.")
+    ],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", help="Report directory to write (replaced).")
+    ],
+    workers: Workers = None,
+    estimator: Estimator = EstimatorChoice.lsq,
+    window_s: WindowS = 30.0,
+    strict: Annotated[
+        bool, typer.Option("--strict", help="Exit 1 if any session could not be analysed.")
+    ] = False,
+    pose_topic: PoseTopic = SessionTopics.pose,
+    tip_topic: TipTopic = SessionTopics.tip,
+    events_topic: EventsTopic = SessionTopics.events,
+) -> None:
+    """Analyse every session of COHORT_DIR and write figures, tables, summary.json, index.html.
+
+    A session that cannot be read or analysed is listed in the report with its error (and on
+    stderr); the others are still reported. Exit 0 when at least one session was analysed
+    (1 with --strict if any failed), 1 when none was.
+    """
+    options = PatientOptions(
+        estimator=estimator.value,
+        window_s=window_s or None,
+        topics=SessionTopics(pose=pose_topic, tip=tip_topic, events=events_topic),
+    )
+    start = time.perf_counter()
+    with _progress_bar("analysing") as update:
+        rep = report_cohort(
+            cohort_dir, output, workers=workers, options=options,
+            command_line=_command_line(), progress=update,
+        )  # fmt: skip
+    if not rep.results:
+        for f in rep.failed:
+            typer.echo(f"error: {f.error}", err=True)
+        raise fail(f"{cohort_dir}: no session could be analysed (report written to {output})")
+    _print_summary(rep, time.perf_counter() - start)
+    if strict and rep.failed:
+        raise typer.Exit(code=1)
+
+
+@app.command("demo")
+@handle_errors
+def demo(
+    output: Annotated[
+        Path, typer.Option("--output", "-o", help="Report directory to write (replaced).")
+    ] = DEFAULT_DEMO_DIR,
+    patients: Annotated[int, typer.Option("--patients", min=1, help="Patients to simulate.")] = 9,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Cohort seed.")] = 0,
+    workers: Workers = None,
+) -> None:
+    """Simulate the default synthetic cohort, report it, and print where the report is."""
+    from fulcrum_analysis.sim.cohort import simulate_cohort
+
+    start = time.perf_counter()
+    output.resolve().parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(
+        prefix=f".{output.name}.sessions-", dir=output.resolve().parent
+    ) as sessions:
+        with _progress_bar("simulating") as update:
+            simulate_cohort(sessions, n_patients=patients, seed=seed, progress=update)
+        typer.echo(f"simulated {patients} patient(s) (seed {seed}) in "
+                   f"{time.perf_counter() - start:.1f} s")  # fmt: skip
+        with _progress_bar("analysing") as update:
+            rep = report_cohort(
+                sessions, output, workers=workers, command_line=_command_line(),
+                title=f"Fixed-fulcrum tip error: synthetic cohort, {patients} patients, "
+                f"seed {seed}",
+                copy_inputs=True, progress=update,
+            )  # fmt: skip
+    _print_summary(rep, time.perf_counter() - start)
+    typer.echo(f"open it with: python -m webbrowser {rep.index_html.resolve().as_uri()}")
