@@ -102,6 +102,8 @@ RestFunction = Callable[[FloatArray], FloatArray]
 #: in slope is ~2.5e-11 mm at the tip of a 250 mm probe).
 _SLOPE_TOL = 1e-13
 _MAX_NEWTON = 60
+#: Longest wrist step of one Newton iteration of :meth:`TissueModel.inverse`, mm.
+_MAX_INVERSE_STEP_MM = 20.0
 
 
 def _readonly(a: npt.ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
@@ -147,15 +149,15 @@ class DriftingRest:
         Their time scales, s (> 0).
     """
 
-    rest0_mm: FloatArray
-    relax_mm: FloatArray = field(default_factory=lambda: np.zeros(2))
+    rest0_mm: npt.ArrayLike
+    relax_mm: npt.ArrayLike = field(default_factory=lambda: np.zeros(2))
     relax_tau_s: float = 300.0
-    sway_amplitude_mm: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
-    sway_period_s: FloatArray = field(default_factory=lambda: np.zeros(0))
-    sway_phase_rad: FloatArray = field(default_factory=lambda: np.zeros(0))
-    shift_mm: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
-    shift_t_s: FloatArray = field(default_factory=lambda: np.zeros(0))
-    shift_width_s: FloatArray = field(default_factory=lambda: np.zeros(0))
+    sway_amplitude_mm: npt.ArrayLike = field(default_factory=lambda: np.zeros((0, 2)))
+    sway_period_s: npt.ArrayLike = field(default_factory=lambda: np.zeros(0))
+    sway_phase_rad: npt.ArrayLike = field(default_factory=lambda: np.zeros(0))
+    shift_mm: npt.ArrayLike = field(default_factory=lambda: np.zeros((0, 2)))
+    shift_t_s: npt.ArrayLike = field(default_factory=lambda: np.zeros(0))
+    shift_width_s: npt.ArrayLike = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -187,33 +189,38 @@ class DriftingRest:
             raise SimulationError(
                 f"DriftingRest.relax_tau_s: expected > 0 s, got {self.relax_tau_s}"
             )
-        if (self.sway_period_s <= 0).any() or (self.shift_width_s <= 0).any():
+        if (np.asarray(self.sway_period_s) <= 0).any() or (
+            np.asarray(self.shift_width_s) <= 0
+        ).any():
             raise SimulationError("DriftingRest: sway periods and shift widths must be > 0 s")
 
     def __call__(self, t_s: FloatArray) -> FloatArray:
         """Rest point at times ``t_s`` ((n,) s) as an (n, 2) array, mm."""
         t = np.asarray(t_s, dtype=np.float64)[:, None]
-        r = self.rest0_mm + self.relax_mm * (1.0 - np.exp(-t / self.relax_tau_s))
-        if self.sway_period_s.size:
-            phase = 2.0 * np.pi * t / self.sway_period_s + self.sway_phase_rad  # (n, k)
-            r = r + np.sin(phase) @ self.sway_amplitude_mm
-        if self.shift_t_s.size:
-            step = 0.5 * (1.0 + np.tanh((t - self.shift_t_s) / self.shift_width_s))  # (n, l)
-            r = r + step @ self.shift_mm
+        a = np.asarray  # the fields are read-only float arrays once constructed
+        r = a(self.rest0_mm) + a(self.relax_mm) * (1.0 - np.exp(-t / self.relax_tau_s))
+        periods = a(self.sway_period_s)
+        if periods.size:
+            phase = 2.0 * np.pi * t / periods + a(self.sway_phase_rad)  # (n, k)
+            r = r + np.sin(phase) @ a(self.sway_amplitude_mm)
+        shift_t = a(self.shift_t_s)
+        if shift_t.size:
+            step = 0.5 * (1.0 + np.tanh((t - shift_t) / a(self.shift_width_s)))  # (n, l)
+            r = r + step @ a(self.shift_mm)
         return np.asarray(r, dtype=np.float64)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able parameters (for the session metadata)."""
         return {
-            "rest0_mm": self.rest0_mm.tolist(),
-            "relax_mm": self.relax_mm.tolist(),
+            "rest0_mm": np.asarray(self.rest0_mm).tolist(),
+            "relax_mm": np.asarray(self.relax_mm).tolist(),
             "relax_tau_s": float(self.relax_tau_s),
-            "sway_amplitude_mm": self.sway_amplitude_mm.tolist(),
-            "sway_period_s": self.sway_period_s.tolist(),
-            "sway_phase_rad": self.sway_phase_rad.tolist(),
-            "shift_mm": self.shift_mm.tolist(),
-            "shift_t_s": self.shift_t_s.tolist(),
-            "shift_width_s": self.shift_width_s.tolist(),
+            "sway_amplitude_mm": np.asarray(self.sway_amplitude_mm).tolist(),
+            "sway_period_s": np.asarray(self.sway_period_s).tolist(),
+            "sway_phase_rad": np.asarray(self.sway_phase_rad).tolist(),
+            "shift_mm": np.asarray(self.shift_mm).tolist(),
+            "shift_t_s": np.asarray(self.shift_t_s).tolist(),
+            "shift_width_s": np.asarray(self.shift_width_s).tolist(),
         }
 
 
@@ -237,8 +244,8 @@ class Support:
     """
 
     y_mm: float
-    rest_mm: FloatArray | RestFunction
-    stiffness_n_per_mm: FloatArray
+    rest_mm: npt.ArrayLike | RestFunction
+    stiffness_n_per_mm: npt.ArrayLike
     stiffening_mm: float | None = None
 
     def __post_init__(self) -> None:
@@ -420,7 +427,9 @@ class TissueModel:
         energy = 0.5 * s + s**2 / (4.0 * scale)
         return f, tangent, g, energy
 
-    def equilibrium(self, wrist_mm: npt.ArrayLike, t_s: npt.ArrayLike | float = 0.0) -> Equilibrium:
+    def equilibrium(
+        self, wrist_mm: npt.ArrayLike, t_s: npt.ArrayLike | float = 0.0, *, check_reach: bool = True
+    ) -> Equilibrium:
         """Solve the moment balance for every wrist position.
 
         Parameters
@@ -429,6 +438,9 @@ class TissueModel:
             Wrist centre W, mm.
         t_s : (n,) float or float
             Time of each sample, s (drifting rest points depend on it).
+        check_reach : bool
+            Refuse wrist positions whose tip does not reach every support's plane (default);
+            False only for intermediate iterates (e.g. of :meth:`inverse`).
 
         Returns
         -------
@@ -457,7 +469,7 @@ class TissueModel:
         tip = w + self.probe_length_mm * u
         y = np.array([s.y_mm for s in self.supports])
         beyond = tip[:, 1:2] <= y[None, :]
-        if beyond.any():
+        if check_reach and beyond.any():
             i, j = np.argwhere(beyond)[0]
             raise SimulationError(
                 f"wrist_mm: at sample {i} the tip (y = {tip[i, 1]:.3f} mm) does not reach "
@@ -545,7 +557,11 @@ class TissueModel:
             module docstring).
         """
         w, t, single = _as_points(wrist_mm, t_s)
-        eq = self.equilibrium(w, t)
+        jac = self._jacobian(w, t, check_reach=True)
+        return jac[0] if single else jac
+
+    def _jacobian(self, w: FloatArray, t: FloatArray, *, check_reach: bool) -> FloatArray:
+        eq = self.equilibrium(w, t, check_reach=check_reach)
         h, a, k, scale, _ = self._parts(w, t)
         m = eq.slopes
         d = a + h[..., None] * m[:, None, :]
@@ -562,8 +578,7 @@ class TissueModel:
         dv_dw = np.zeros((w.shape[0], 3, 3))
         dv_dw[:, 0, :] = dm_dw[:, 0, :]
         dv_dw[:, 2, :] = dm_dw[:, 1, :]
-        jac = np.eye(3)[None] + self.probe_length_mm * du_dv @ dv_dw
-        return jac[0] if single else jac
+        return np.asarray(np.eye(3)[None] + self.probe_length_mm * du_dv @ dv_dw, np.float64)
 
     def inverse(
         self,
@@ -613,13 +628,17 @@ class TissueModel:
             w = np.array(np.broadcast_to(np.asarray(wrist_guess_mm, float), tgt.shape))
         err = np.inf
         for _ in range(max_iter):
-            tip = self.equilibrium(w, t).tip_mm
+            tip = self.equilibrium(w, t, check_reach=False).tip_mm
             r = tgt - tip
             err = float(np.linalg.norm(r, axis=1).max())
             if err < tol_mm:
+                self.equilibrium(w, t)  # the answer itself must be a valid configuration
                 return w[0] if single else w
-            jac = self.jacobian(w, t)
-            w = w + np.linalg.solve(jac, r[..., None])[..., 0]
+            jac = self._jacobian(w, t, check_reach=False)
+            step = np.linalg.solve(jac, r[..., None])[..., 0]
+            # damp long steps: the map is far from linear over tens of mm of stiffening tissue
+            size = np.linalg.norm(step, axis=1, keepdims=True)
+            w = w + step * np.minimum(1.0, _MAX_INVERSE_STEP_MM / np.maximum(size, 1e-300))
         raise SimulationError(
             f"TissueModel.inverse: no wrist position puts the tip on the target within {tol_mm} mm "
             f"after {max_iter} steps (worst {err:.3g} mm); is the target out of reach?"

@@ -1,0 +1,392 @@
+r"""Synthetic patients and cohorts.
+
+Each patient's parameters are drawn from a generator seeded by ``SeedSequence(seed,
+spawn_key=(patient_index,))``, so patient ``i`` of seed ``s`` is the same whatever the number of
+patients, the executor or the order the work is done in; the procedure's own randomness (motion,
+tremor, noise) comes from a second child of the same sequence.
+
+What differs between patients (ranges of the uniform draws; see :func:`draw_patient`):
+
+* anatomy: anal canal depth 160-190 mm from the wrist, rectal contact 35-50 mm deeper (at most
+  228 mm); gland semi-axes 20-26 x 17-22 x 14-19 mm, centred 20-26 mm anterior of the rectal
+  axis and 14-22 mm cranial of the nominal tip;
+* tissue: anal canal 0.15-0.6 N/mm, rectal wall 0.4-2.0 N/mm, each anisotropic (ratio 1.5-4
+  between its principal stiffnesses, principal axes turned by up to 40 deg), stiffening lengths
+  6-15 mm (anal) and 4-10 mm (rectal);
+* drift of both rest points: relaxation of up to ``4 * severity`` mm with a time constant of
+  100-500 s, breathing (period 3.5-5.5 s, 0.2-0.6 mm), slow sway (period 60-240 s, up to
+  ``2 * severity`` mm) and 0-3 smooth shifts (patient motion) of ``3-9 * severity`` mm;
+  ``severity`` is drawn per patient in 0.4-1.6, which is what spreads the patients' errors;
+* motion: tilt gain 0.25-0.6, pace 0.8-1.3, via-point spread 4-8 mm.
+
+The calibration of these ranges against the paper is described in the README (simulate section).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import os
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from fulcrum_analysis.errors import SimulationError
+from fulcrum_analysis.session import Session
+from fulcrum_analysis.sim.anatomy import NeedleGuide, Prostate, make_prostate
+from fulcrum_analysis.sim.procedure import ProcedureParams, SimulatedProcedure, simulate_procedure
+from fulcrum_analysis.sim.tissue import DriftingRest, Support, TissueModel
+
+__all__ = [
+    "PatientSetup",
+    "draw_patient",
+    "patient_file_name",
+    "patient_pseudonym",
+    "patient_seeds",
+    "simulate_cohort",
+    "simulate_patient",
+    "simulate_patient_procedure",
+]
+
+FloatArray = npt.NDArray[np.float64]
+Progress = Callable[[int, int], None]
+Compression = Literal["zstd", "lz4", "none"]
+
+PROBE_LENGTH_MM = 250.0
+# Calibrated against the paper (README, "simulate"): tissue stiffness ranges, N/mm ...
+ANAL_K = (0.15, 0.6)
+RECT_K = (0.4, 2.0)
+# ... and the amplitudes of the rest points' motion, mm (times the patient's severity)
+COMMON_RELAX_MM = 9.0
+COMMON_SWAY_MM = 4.5
+COMMON_SHIFT_MM = (8.0, 18.0)
+LOCAL_RELAX_MM = 3.0
+LOCAL_SWAY_MM = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class PatientSetup:
+    """Everything drawn for one patient before the procedure runs."""
+
+    model: TissueModel
+    prostate: Prostate
+    guide: NeedleGuide
+    procedure: ProcedureParams
+    severity: float
+
+
+def patient_seeds(seed: int, patient_index: int) -> tuple[np.random.SeedSequence, ...]:
+    """The (anatomy, procedure) seed sequences of patient ``patient_index`` (0-based)."""
+    if patient_index < 0:
+        raise SimulationError(f"patient_index: expected >= 0, got {patient_index}")
+    if seed < 0:
+        raise SimulationError(f"seed: expected an integer >= 0, got {seed}")
+    root = np.random.SeedSequence(seed, spawn_key=(patient_index,))
+    return tuple(root.spawn(2))
+
+
+def patient_pseudonym(patient_index: int, seed: int) -> str:
+    """Pseudonym of a synthetic patient, e.g. ``"SYN-S0-P01"`` (no name, never a real id)."""
+    return f"SYN-S{seed}-P{patient_index + 1:02d}"
+
+
+def patient_file_name(patient_index: int) -> str:
+    """File name of patient ``patient_index`` (0-based) in a cohort: ``patient-01.mcap``..."""
+    return f"patient-{patient_index + 1:02d}.mcap"
+
+
+@dataclass(frozen=True)
+class _DriftParts:
+    """Components of a rest point's motion (the arguments of DriftingRest, without rest0)."""
+
+    relax_mm: FloatArray
+    relax_tau_s: float
+    sway_amplitude_mm: FloatArray
+    sway_period_s: FloatArray
+    sway_phase_rad: FloatArray
+    shift_mm: FloatArray
+    shift_t_s: FloatArray
+    shift_width_s: FloatArray
+
+
+def _common_motion(rng: np.random.Generator, severity: float) -> _DriftParts:
+    """Patient motion: moves the anal canal, the rectum and the gland together."""
+    n_shift = int(rng.integers(1, 4))
+    shift_dir = rng.normal(size=(n_shift, 2))
+    shift_dir /= np.linalg.norm(shift_dir, axis=1, keepdims=True)
+    return _DriftParts(
+        relax_mm=rng.uniform(-1.0, 1.0, 2) * COMMON_RELAX_MM * severity,
+        relax_tau_s=float(rng.uniform(100.0, 500.0)),
+        sway_amplitude_mm=rng.uniform(0.0, COMMON_SWAY_MM, (1, 2)) * severity,
+        sway_period_s=np.array([rng.uniform(60.0, 240.0)]),
+        sway_phase_rad=rng.uniform(0, 2 * np.pi, 1),
+        shift_mm=shift_dir * rng.uniform(*COMMON_SHIFT_MM, (n_shift, 1)) * severity,
+        shift_t_s=rng.uniform(60.0, 900.0, n_shift),
+        shift_width_s=rng.uniform(2.0, 10.0, n_shift),
+    )
+
+
+def _local_drift(rng: np.random.Generator, severity: float, common: _DriftParts) -> DriftingRest:
+    """One support's rest point: the common motion plus its own relaxation, sway, breathing."""
+    relax = rng.uniform(-1.0, 1.0, 2) * LOCAL_RELAX_MM * severity
+    sway = np.vstack(
+        [rng.uniform(0.2, 0.6, (1, 2)), rng.uniform(0.0, LOCAL_SWAY_MM, (1, 2)) * severity]
+    )
+    periods = np.array([rng.uniform(3.5, 5.5), rng.uniform(60.0, 240.0)])
+    phases = rng.uniform(0, 2 * np.pi, 2)
+    # one relaxation time constant per support: the common and the local relaxations add
+    return DriftingRest(
+        rest0_mm=[0.0, 0.0],
+        relax_mm=common.relax_mm + relax,
+        relax_tau_s=common.relax_tau_s,
+        sway_amplitude_mm=np.vstack([common.sway_amplitude_mm, sway]),
+        sway_period_s=np.concatenate([common.sway_period_s, periods]),
+        sway_phase_rad=np.concatenate([common.sway_phase_rad, phases]),
+        shift_mm=common.shift_mm,
+        shift_t_s=common.shift_t_s,
+        shift_width_s=common.shift_width_s,
+    )
+
+
+def _stiffness(rng: np.random.Generator, lo: float, hi: float, stiff_x: bool) -> FloatArray:
+    k_soft = rng.uniform(lo, hi)
+    ratio = rng.uniform(1.5, 4.0)
+    diag = np.array([k_soft * ratio, k_soft]) if stiff_x else np.array([k_soft, k_soft * ratio])
+    ang = rng.uniform(-np.deg2rad(40.0), np.deg2rad(40.0))
+    rot = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
+    k = rot @ np.diag(diag) @ rot.T
+    return np.asarray(0.5 * (k + k.T), dtype=np.float64)
+
+
+def draw_patient(
+    rng: np.random.Generator,
+    *,
+    procedure: ProcedureParams | None = None,
+    rectal_support: bool = True,
+    drift: bool = True,
+) -> PatientSetup:
+    """Draw one synthetic patient (see the module docstring for the ranges).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        The patient's anatomy generator.
+    procedure : ProcedureParams, optional
+        Base procedure parameters; the patient's pace and via-point spread are drawn on top.
+    rectal_support : bool
+        False: the anal canal alone holds the probe (with ``drift=False``, the ideal lever).
+    drift : bool
+        False: rest points do not move.
+
+    Returns
+    -------
+    PatientSetup
+    """
+    base = procedure if procedure is not None else ProcedureParams()
+    severity = float(rng.uniform(0.4, 1.6))
+    y_anal = float(rng.uniform(155.0, 185.0))
+    y_rect = float(min(y_anal + rng.uniform(30.0, 45.0), 220.0))
+    # the two supports are stiff along different axes, so the x and z pivots sit at different
+    # depths (an astigmatic lever, which no single fulcrum describes)
+    anal_stiff_x = bool(rng.uniform() < 0.5)
+    k_anal = _stiffness(rng, ANAL_K[0], ANAL_K[1], anal_stiff_x)
+    k_rect = _stiffness(rng, RECT_K[0], RECT_K[1], not anal_stiff_x)
+    d0_anal = float(rng.uniform(6.0, 15.0))
+    d0_rect = float(rng.uniform(4.0, 10.0))
+    common = _common_motion(rng, severity)
+    drift_anal = _local_drift(rng, severity, common)
+    drift_rect = _local_drift(rng, severity, common)
+    anal = Support(y_anal, drift_anal if drift else [0.0, 0.0], k_anal, d0_anal)
+    supports = [anal]
+    if rectal_support:
+        supports.append(Support(y_rect, drift_rect if drift else [0.0, 0.0], k_rect, d0_rect))
+    model = TissueModel(tuple(supports), PROBE_LENGTH_MM)
+    semi = np.array([rng.uniform(20, 26), rng.uniform(17, 22), rng.uniform(14, 19)])
+    centre = np.array(
+        [rng.uniform(-3.0, 3.0), PROBE_LENGTH_MM + rng.uniform(14.0, 22.0), rng.uniform(20.0, 26.0)]
+    )
+    prostate = make_prostate(rng, centre_mm=centre, semi_axes_mm=semi)
+    guide = NeedleGuide(tilt_gain=float(rng.uniform(0.25, 0.6)))
+    proc = replace(
+        base,
+        pace=base.pace * float(rng.uniform(0.8, 1.3)),
+        via_spread_mm=float(rng.uniform(4.0, 8.0)),
+    )
+    return PatientSetup(model, prostate, guide, proc, severity)
+
+
+def simulate_patient_procedure(
+    patient_index: int,
+    seed: int = 0,
+    *,
+    procedure: ProcedureParams | None = None,
+    rectal_support: bool = True,
+    drift: bool = True,
+    progress: Progress | None = None,
+) -> SimulatedProcedure:
+    """Like :func:`simulate_patient`, returning the session with its plan (for tests, figures)."""
+    anatomy_seq, procedure_seq = patient_seeds(seed, patient_index)
+    setup = draw_patient(
+        np.random.default_rng(anatomy_seq),
+        procedure=procedure,
+        rectal_support=rectal_support,
+        drift=drift,
+    )
+    start = (procedure or ProcedureParams()).start_ns + patient_index * 86_400 * 10**9
+    proc = replace(setup.procedure, start_ns=start)
+    base = procedure or ProcedureParams()
+    sim_params: dict[str, Any] = {
+        "generator": "fulcrum_analysis.sim.cohort.simulate_patient",
+        "seed": seed,
+        "patient_index": patient_index,
+        "rectal_support": rectal_support,
+        "drift": drift,
+        "severity": setup.severity,
+        "procedure_base": base.to_dict(),
+    }
+    return simulate_procedure(
+        setup.model,
+        setup.prostate,
+        setup.guide,
+        proc,
+        np.random.default_rng(procedure_seq),
+        metadata={
+            "patient_id": patient_pseudonym(patient_index, seed),
+            "patient_index": str(patient_index),
+            "seed": str(seed),
+        },
+        sim_params=sim_params,
+        progress=progress,
+    )
+
+
+def simulate_patient(
+    patient_index: int,
+    seed: int = 0,
+    *,
+    procedure: ProcedureParams | None = None,
+    rectal_support: bool = True,
+    drift: bool = True,
+    progress: Progress | None = None,
+) -> Session:
+    """Simulate one synthetic patient's biopsy session.
+
+    Parameters
+    ----------
+    patient_index : int
+        0-based index of the patient in the cohort.
+    seed : int
+        Cohort seed (>= 0); with ``patient_index`` it fixes every random draw.
+    procedure : ProcedureParams, optional
+        Base procedure parameters (rate, noise, durations); default :class:`ProcedureParams()`.
+    rectal_support, drift : bool
+        Switch off the rectal support / the drift of the rest points (physics checks).
+    progress : callable, optional
+        ``progress(done, total)`` over the simulation's stages.
+
+    Returns
+    -------
+    Session
+        With events, truth (``fulcrum``, ``anal_rest``, ``tip``) and metadata (``sim_params``
+        holds every generating parameter as JSON).
+    """
+    return simulate_patient_procedure(
+        patient_index,
+        seed,
+        procedure=procedure,
+        rectal_support=rectal_support,
+        drift=drift,
+        progress=progress,
+    ).session
+
+
+def _write_patient(
+    patient_index: int,
+    seed: int,
+    out_dir: str,
+    procedure: ProcedureParams | None,
+    compression: Compression,
+) -> str:
+    """Simulate and write one patient atomically (module level, so processes can pickle it)."""
+    from fulcrum_analysis.io import write_session
+
+    session = simulate_patient(patient_index, seed, procedure=procedure)
+    final = Path(out_dir) / patient_file_name(patient_index)
+    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=out_dir)
+    os.close(fd)
+    try:
+        write_session(session, tmp, compression=compression)
+        os.replace(tmp, final)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return os.fspath(final)
+
+
+def simulate_cohort(
+    out_dir: str | os.PathLike[str],
+    n_patients: int = 9,
+    seed: int = 0,
+    *,
+    procedure: ProcedureParams | None = None,
+    executor: concurrent.futures.Executor | None = None,
+    compression: Compression = "zstd",
+    progress: Progress | None = None,
+) -> list[Path]:
+    """Simulate ``n_patients`` synthetic patients and write ``patient-01.mcap``... in ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path
+        Output directory (created if missing). Each file is written under a temporary name and
+        renamed, so an interrupted run leaves no half-written session.
+    n_patients : int
+        Number of patients (>= 1).
+    seed : int
+        Cohort seed (>= 0). Patient ``i`` depends only on ``(seed, i)``: the same seed gives the
+        same bytes whatever the executor.
+    procedure : ProcedureParams, optional
+        Base procedure parameters (rate, noise, durations).
+    executor : concurrent.futures.Executor, optional
+        Where the per-patient work runs (e.g. a Dask distributed executor). Default: a local
+        process pool of ``min(n_patients, os.cpu_count())`` workers.
+    compression : str
+        MCAP chunk compression (``"zstd"``, ``"lz4"`` or ``"none"``).
+    progress : callable, optional
+        ``progress(done, total)`` in patients as they finish.
+
+    Returns
+    -------
+    list of Path
+        The files written, in patient order.
+    """
+    if not isinstance(n_patients, int) or n_patients < 1:
+        raise SimulationError(f"n_patients: expected an integer >= 1, got {n_patients!r}")
+    if not isinstance(seed, int) or seed < 0:
+        raise SimulationError(f"seed: expected an integer >= 0, got {seed!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    own = executor is None
+    pool: concurrent.futures.Executor = (
+        concurrent.futures.ProcessPoolExecutor(max_workers=min(n_patients, os.cpu_count() or 1))
+        if executor is None
+        else executor
+    )
+    try:
+        futures = {
+            pool.submit(_write_patient, i, seed, os.fspath(out), procedure, compression): i
+            for i in range(n_patients)
+        }
+        paths: dict[int, Path] = {}
+        for done, fut in enumerate(concurrent.futures.as_completed(futures), start=1):
+            paths[futures[fut]] = Path(fut.result())
+            if progress:
+                progress(done, n_patients)
+    finally:
+        if own:
+            pool.shutdown(wait=True, cancel_futures=True)
+    return [paths[i] for i in range(n_patients)]
