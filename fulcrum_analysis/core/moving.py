@@ -33,6 +33,52 @@ __all__ = ["FulcrumTrajectory", "track_fulcrum"]
 
 # upper-triangle entries of u u^T, in this order: xx xy xz yy yz zz
 _IU = np.triu_indices(3)
+_IDENTITY6 = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 1.0])
+
+
+def _sym3_inverse(s6: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """(k, 3, 3) inverses of symmetric 3x3 matrices given as (k, 6) upper triangles.
+
+    The adjugate over the determinant, vectorised: a batched LAPACK call costs far more per
+    3x3 matrix than these few elementwise products. Its relative error grows like
+    ``eps * condition``, i.e. below 1e-8 up to the condition limit.
+    """
+    a, b, c, d, e, f = s6.T
+    c11 = d * f - e * e
+    c12 = c * e - b * f
+    c13 = b * e - c * d
+    det = a * c11 + b * c12 + c * c13
+    out = np.empty((s6.shape[0], 3, 3))
+    out[:, 0, 0] = c11
+    out[:, 0, 1] = out[:, 1, 0] = c12
+    out[:, 0, 2] = out[:, 2, 0] = c13
+    out[:, 1, 1] = a * f - c * c
+    out[:, 1, 2] = out[:, 2, 1] = b * c - a * e
+    out[:, 2, 2] = a * d - b * b
+    out /= det[:, None, None]
+    return out
+
+
+def _sym3_extreme_eigenvalues(
+    s6: npt.NDArray[np.float64],
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Smallest and largest eigenvalues of symmetric 3x3 matrices ((k, 6) upper triangles).
+
+    Closed form (trigonometric solution of the characteristic cubic). The smallest eigenvalue
+    has an absolute error of a few ``eps * lambda_max``, which is all the condition test needs.
+    """
+    a, b, c, d, e, f = s6.T
+    q = (a + d + f) / 3.0
+    off = b * b + c * c + e * e
+    p = np.sqrt(((a - q) ** 2 + (d - q) ** 2 + (f - q) ** 2 + 2.0 * off) / 6.0)
+    safe = np.where(p > 0, p, 1.0)
+    ba, bd, bf = (a - q) / safe, (d - q) / safe, (f - q) / safe
+    bb, bc, be = b / safe, c / safe, e / safe
+    det_b = ba * (bd * bf - be * be) - bb * (bb * bf - be * bc) + bc * (bb * be - bd * bc)
+    phi = np.arccos(np.clip(det_b / 2.0, -1.0, 1.0)) / 3.0
+    hi = np.where(p > 0, q + 2.0 * p * np.cos(phi), q)
+    lo = np.where(p > 0, q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0), q)
+    return lo, hi
 
 
 @dataclass(frozen=True, eq=False)
@@ -251,15 +297,15 @@ def track_fulcrum(
         np.cumsum(cols, axis=0, out=cols)
         win = cols[e - lo + 1] - cols[s - lo]  # (k, 11): sums over each window
         cnt = (e - s + 1).astype(np.float64)
-        smat = np.empty((c1 - c0, 3, 3))
-        smat[:, _IU[0], _IU[1]] = -win[:, 0:6]
-        smat[:, _IU[1], _IU[0]] = -win[:, 0:6]
-        smat[:, [0, 1, 2], [0, 1, 2]] += cnt[:, None]
+        # S = cnt I - sum u u^T, as its 6 upper-triangle entries (xx xy xz yy yz zz)
+        s6 = -win[:, 0:6]
+        s6[:, 0] += cnt
+        s6[:, 3] += cnt
+        s6[:, 5] += cnt
         b = win[:, 6:9]
-        evals, evecs = np.linalg.eigh(smat)
-        ok = (cnt >= MIN_LINES) & (evals[:, 0] * max_condition >= evals[:, 2]) & (evals[:, 2] > 0)
-        safe = np.where(ok[:, None], evals, 1.0)
-        inv = np.einsum("kij,kj,klj->kil", evecs, 1.0 / safe, evecs)
+        lo_ev, hi_ev = _sym3_extreme_eigenvalues(s6)
+        ok = (cnt >= MIN_LINES) & (lo_ev * max_condition >= hi_ev) & (hi_ev > 0)
+        inv = _sym3_inverse(np.where(ok[:, None], s6, _IDENTITY6))
         x = np.einsum("kij,kj->ki", inv, b)
         rss = np.clip(win[:, 9] - np.einsum("ki,ki->k", x, b), 0.0, None)
         s2 = rss / np.maximum(2.0 * cnt - 3.0, 1.0)
@@ -268,7 +314,7 @@ def track_fulcrum(
         cov[sl] = np.where(ok[:, None, None], s2[:, None, None] * inv, np.nan)
         sigma[sl] = np.where(ok, np.sqrt(s2), np.nan)
         with np.errstate(divide="ignore", invalid="ignore"):
-            cond[sl] = np.where(evals[:, 0] > 0, evals[:, 2] / evals[:, 0], np.inf)
+            cond[sl] = np.where(lo_ev > 0, hi_ev / lo_ev, np.inf)
         valid[sl] = ok
         t_mid[sl] = t0 + win[:, 10] / cnt
         if progress is not None:
