@@ -1,0 +1,637 @@
+r"""The closed-loop control study of the paper's §3 (Table 1, Fig. 11-13) on the lab plant.
+
+The control law
+---------------
+The operator asks for a tip position; the robot's trajectory generator turns each 10 mm step
+into a smooth desired tip trajectory ``T_d(t)`` (minimum jerk over ``ramp_s``). The controller
+must say where the wrist goes. It inverts the velocity form of the local model (Eq. 2,
+``v_T = J v_W``) with the current estimate ``J_k``: every control period it resolves the
+desired tip increment into a wrist increment and sends the robot the set-point
+
+.. math:: W_d(k) = W_d(k-1) + \hat J_k^{-1}\,\big(T_d(k) - T_d(k-1)\big)
+
+(``law="rate"``, the default). Meanwhile the measured ``(W, T)`` stream feeds the estimator,
+which updates ``J_k`` only while the motion excites it (the dead-zone of
+:mod:`fulcrum_analysis.core.jacobian`). With a constant ``J`` this is exactly the lever model's
+set-point; with an updated one, each increment uses what has been learnt so far, so the first
+step along an axis still carries part of the initial model's error and the later ones much less.
+
+Why this is the paper's Fig. 9: the loop maps the desired tip motion to the wrist set-point
+``W_d`` through the model (``W`` is what the robot's three actuated joints position), and closes
+a second loop only through the on-line identification of ``J`` from the measured wrist and tip
+(Eq. 2-3). No loop is closed on the tip position error itself: if it were (an integrator on
+``T_d - T``), any ``J`` of the right sign would reach the target and Table 1 would show no
+difference between a constant and an updated ``J``. The tip error at steady state is therefore a
+direct measure of how well the model maps wrist to tip, which is what Table 1 compares.
+
+``law="step"`` is a variant that re-resolves the whole step with the latest estimate,
+``W_d(k) = W_d^{(i-1)} + J_k^{-1} (T_d(k) - T_d^{(i-1)})`` (``i`` the step in progress): the
+learning then also corrects the part of the step already made, and the updated estimators'
+errors drop further (about 0.2-0.4 mm with the default apparatus).
+
+A guard keeps the inverse finite: an estimate whose transverse block has a determinant below
+``min_det`` in magnitude, or whose diagonal changed sign from the initial lever model, is not used
+(the last usable one is kept).
+
+The cross experiment
+--------------------
+From the initial tip position, eight steps of 10 mm: along x ``+x, -x, -x, +x`` and then the same
+along z (back to the start after each group of four). Each step lasts ``step_s`` seconds; its
+error is ``| 10 mm - |T_end - T_start| |`` with ``T_end``, ``T_start`` the measured tip averaged
+over the last ``settle_window_s`` of the step and of the step before (or of the initial hold):
+the norm of the achieved displacement, as in the paper's Table 1 ("displacement norm for each
+cross side"). Every run of one study sees the same apparatus, the same measured fulcrum and the
+same encoder-noise realisation, so the estimators are compared on equal terms.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from fulcrum_analysis.core.jacobian import (
+    BroydenJacobian,
+    ConstantJacobian,
+    ForgettingRLS,
+    JacobianEstimator,
+    RandomWalkKalman,
+    SmoothedLeastSquares,
+    Structure,
+    lever_jacobian,
+    structured,
+)
+from fulcrum_analysis.errors import SimulationError
+from fulcrum_analysis.session import Session, TruthSeries
+from fulcrum_analysis.sim.lab import LabApparatus, LabPlant
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = [
+    "CROSS_STEPS",
+    "ESTIMATORS",
+    "ESTIMATOR_LABELS",
+    "ControlRun",
+    "ControlStudy",
+    "CrossStep",
+    "JacobianController",
+    "make_estimator",
+    "run_control_study",
+    "run_cross",
+]
+
+FloatArray = npt.NDArray[np.float64]
+Progress = Callable[[int, int], None]
+ControlLaw = Literal["rate", "step"]
+
+#: The estimators of the study, in the order of Table 1's columns.
+ESTIMATORS: tuple[str, ...] = ("constant", "paper", "rls", "kalman", "broyden")
+
+#: Column titles.
+ESTIMATOR_LABELS: Mapping[str, str] = {
+    "constant": "J constant (lever)",
+    "paper": "J updated (Eq. 3)",
+    "rls": "RLS, directional forgetting",
+    "kalman": "Kalman, random walk",
+    "broyden": "Broyden, damped",
+}
+
+#: The cross: (axis index, sign) of the 8 steps, x then z.
+CROSS_STEPS: tuple[tuple[int, int], ...] = (
+    (0, +1), (0, -1), (0, -1), (0, +1),
+    (2, +1), (2, -1), (2, -1), (2, +1),
+)  # fmt: skip
+
+_AXIS_NAMES = {0: "x", 1: "y", 2: "z"}
+_STAMP0_NS = 1_700_000_000_000_000_000  # an arbitrary epoch for the lab sessions' stamps
+
+
+def minimum_jerk(s: float) -> float:
+    """The minimum-jerk profile ``10 s^3 - 15 s^4 + 6 s^5`` on [0, 1], clipped outside."""
+    s = min(max(float(s), 0.0), 1.0)
+    return s**3 * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+def make_estimator(
+    name: str, initial: npt.ArrayLike, *, structure: Structure = "diagonal"
+) -> JacobianEstimator:
+    """One of :data:`ESTIMATORS`, with the study's settings, starting from ``initial``.
+
+    Parameters
+    ----------
+    name
+        ``"constant"``, ``"paper"``, ``"rls"``, ``"kalman"`` or ``"broyden"``.
+    initial : (3, 3) float
+        Starting J (the lever model about the measured fulcrum).
+    structure
+        ``"diagonal"`` (the lab set-up) or ``"full"`` (Eq. 1).
+    """
+    if name == "constant":
+        return ConstantJacobian(initial, structure=structure)
+    if name == "paper":
+        return SmoothedLeastSquares(initial, structure=structure, gain=0.05, window=20)
+    if name == "rls":
+        return ForgettingRLS(initial, structure=structure, forgetting=0.97)
+    if name == "kalman":
+        return RandomWalkKalman(initial, structure=structure)
+    if name == "broyden":
+        return BroydenJacobian(initial, structure=structure, damping=0.05)
+    raise SimulationError(
+        f"estimators: unknown estimator {name!r}; expected some of {', '.join(ESTIMATORS)}"
+    )
+
+
+class JacobianController:
+    """The set-point law of the module docstring (``W_d = W_from + J^-1 dT_d``), with its guard.
+
+    Parameters
+    ----------
+    initial : (3, 3) float
+        The J the controller starts with (also the sign reference of the guard).
+    min_det : float
+        Smallest usable ``|det|`` of the transverse block of J.
+    """
+
+    def __init__(self, initial: npt.ArrayLike, *, min_det: float = 0.02) -> None:
+        self._initial = np.asarray(initial, dtype=np.float64)
+        self.min_det = float(min_det)
+        self._usable = self._initial.copy()
+        self.rejected = 0
+
+    def usable(self, jacobian: FloatArray) -> FloatArray:
+        """``jacobian`` if it passes the guard, else the last one that did."""
+        block = jacobian[np.ix_([0, 2], [0, 2])]
+        same_sign = np.all(np.sign(np.diag(block)) == np.sign(np.diag(self._initial)[[0, 2]]))
+        if abs(float(np.linalg.det(block))) >= self.min_det and bool(same_sign):
+            self._usable = jacobian.copy()
+        else:
+            self.rejected += 1
+        return self._usable
+
+    def increment(
+        self, jacobian: FloatArray, wrist_from_mm: FloatArray, tip_displacement_mm: FloatArray
+    ) -> FloatArray:
+        """(3,) wrist set-point ``W_from + J^-1 dT_d``, mm.
+
+        Parameters
+        ----------
+        jacobian : (3, 3) float
+            The current estimate (replaced by the last usable one if it fails the guard).
+        wrist_from_mm : (3,) float
+            The set-point the displacement starts from, mm.
+        tip_displacement_mm : (3,) float
+            Desired tip displacement, mm.
+        """
+        jac = self.usable(jacobian)
+        return np.asarray(
+            wrist_from_mm + np.linalg.solve(jac, tip_displacement_mm), dtype=np.float64
+        )
+
+
+@dataclass(frozen=True)
+class CrossStep:
+    """One side of the cross.
+
+    Attributes
+    ----------
+    index : int
+        0-7.
+    axis : str
+        ``"x"`` or ``"z"``.
+    sign : int
+        +1 or -1.
+    desired_mm : float
+        Asked displacement, mm (10).
+    achieved_mm : (3,) float
+        Measured tip displacement between the two steady states, mm.
+    displacement_mm : float
+        Its norm, mm (Table 1's entries).
+    error_mm : float
+        ``|desired - displacement|``, mm.
+    """
+
+    index: int
+    axis: str
+    sign: int
+    desired_mm: float
+    achieved_mm: tuple[float, float, float]
+    displacement_mm: float
+    error_mm: float
+
+    @property
+    def label(self) -> str:
+        """E.g. ``"+x"``."""
+        return f"{'+' if self.sign > 0 else '-'}{self.axis}"
+
+    @property
+    def error_pct(self) -> float:
+        """Error in per cent of the asked displacement."""
+        return 100.0 * self.error_mm / self.desired_mm
+
+
+@dataclass(frozen=True, eq=False)
+class ControlRun:
+    """One cross experiment with one estimator.
+
+    Attributes
+    ----------
+    estimator : str
+        Its name (:data:`ESTIMATORS`).
+    t_s : (n,) float
+        Time of each control period, s.
+    wrist_mm, tip_mm : (n, 3) float
+        Measured wrist and tip, mm.
+    wrist_true_mm, tip_true_mm : (n, 3) float
+        True wrist and tip, mm.
+    axis : (n, 3) float
+        True unit probe axis.
+    fulcrum_true_mm : (n, 3) float
+        True instantaneous fulcrum, mm.
+    wrist_setpoint_mm : (n, 3) float
+        Set-point sent after each period, mm.
+    tip_desired_mm : (n, 3) float
+        Desired tip position at each period, mm.
+    jacobian : (n, 3, 3) float
+        The estimate after each period.
+    jacobian_true : (n, 3, 3) float
+        The plant's true local map at each period.
+    step_start : (8,) int
+        Period at which each step is commanded.
+    steps : tuple of CrossStep
+        The eight sides of the cross.
+    session : Session
+        The run as a lab session (measured streams, truth, metadata) for ``write_session``.
+    """
+
+    estimator: str
+    t_s: FloatArray
+    wrist_mm: FloatArray
+    tip_mm: FloatArray
+    wrist_true_mm: FloatArray
+    tip_true_mm: FloatArray
+    axis: FloatArray
+    fulcrum_true_mm: FloatArray
+    wrist_setpoint_mm: FloatArray
+    tip_desired_mm: FloatArray
+    jacobian: FloatArray
+    jacobian_true: FloatArray
+    step_start: npt.NDArray[np.intp]
+    steps: tuple[CrossStep, ...]
+    session: Session
+
+    @property
+    def mean_error_mm(self) -> float:
+        """Mean step error, mm."""
+        return float(np.mean([s.error_mm for s in self.steps]))
+
+    @property
+    def mean_error_pct(self) -> float:
+        """Mean step error, per cent of 10 mm."""
+        return float(np.mean([s.error_pct for s in self.steps]))
+
+
+@dataclass(frozen=True, eq=False)
+class ControlStudy:
+    """Table 1: the cross run once per estimator.
+
+    Attributes
+    ----------
+    runs : tuple of ControlRun
+        One per estimator, in the order asked.
+    seed : int
+        The seed of the study (measured fulcrum and encoder noise).
+    structure : {"diagonal", "full"}
+        The estimators' structure.
+    measured_fulcrum_mm : (3,) float
+        The fulcrum the lever model (and every estimator's start) uses, mm.
+    initial_jacobian : (3, 3) float
+        The lever model's J about it, at the initial wrist position.
+    apparatus : LabApparatus
+        The set-up.
+    """
+
+    runs: tuple[ControlRun, ...]
+    seed: int
+    structure: Structure
+    measured_fulcrum_mm: FloatArray
+    initial_jacobian: FloatArray
+    apparatus: LabApparatus = field(repr=False)
+
+    def run(self, estimator: str) -> ControlRun:
+        """The run of ``estimator``."""
+        for r in self.runs:
+            if r.estimator == estimator:
+                return r
+        raise KeyError(estimator)
+
+    @property
+    def estimators(self) -> tuple[str, ...]:
+        """Names of the runs, in order."""
+        return tuple(r.estimator for r in self.runs)
+
+    def mean_error_mm(self) -> dict[str, float]:
+        """Mean step error per estimator, mm."""
+        return {r.estimator: r.mean_error_mm for r in self.runs}
+
+    def table(self) -> pd.DataFrame:
+        """Table 1 as a DataFrame.
+
+        One row per step (``step`` 1-8, ``direction`` like ``+x``) and a last row ``mean``; for
+        each estimator the columns ``<name>_displacement_mm``, ``<name>_error_mm`` and
+        ``<name>_error_pct``.
+        """
+        import pandas as pd
+
+        rows: list[dict[str, Any]] = []
+        for i in range(len(CROSS_STEPS)):
+            row: dict[str, Any] = {"step": i + 1, "direction": self.runs[0].steps[i].label}
+            for r in self.runs:
+                s = r.steps[i]
+                row[f"{r.estimator}_displacement_mm"] = s.displacement_mm
+                row[f"{r.estimator}_error_mm"] = s.error_mm
+                row[f"{r.estimator}_error_pct"] = s.error_pct
+            rows.append(row)
+        mean: dict[str, Any] = {"step": "mean", "direction": ""}
+        for r in self.runs:
+            mean[f"{r.estimator}_displacement_mm"] = float(
+                np.mean([s.displacement_mm for s in r.steps])
+            )
+            mean[f"{r.estimator}_error_mm"] = r.mean_error_mm
+            mean[f"{r.estimator}_error_pct"] = r.mean_error_pct
+        rows.append(mean)
+        return pd.DataFrame(rows)
+
+
+def _timeline(
+    apparatus: LabApparatus, hold_s: float, step_s: float
+) -> tuple[int, npt.NDArray[np.intp]]:
+    per = round(step_s * apparatus.rate_hz)
+    first = round(hold_s * apparatus.rate_hz)
+    starts = first + per * np.arange(len(CROSS_STEPS))
+    return int(starts[-1] + per), starts.astype(np.intp)
+
+
+def run_cross(
+    apparatus: LabApparatus,
+    estimator: JacobianEstimator,
+    *,
+    wrist_noise_mm: npt.ArrayLike,
+    tip_noise_mm: npt.ArrayLike,
+    step_mm: float = 10.0,
+    hold_s: float = 2.0,
+    step_s: float = 4.0,
+    settle_window_s: float = 0.5,
+    ramp_s: float = 1.5,
+    law: ControlLaw = "rate",
+    metadata: Mapping[str, str] | None = None,
+) -> ControlRun:
+    """Run the cross experiment once with ``estimator`` in the loop.
+
+    Parameters
+    ----------
+    apparatus
+        The set-up.
+    estimator
+        Already initialised (its initial J is also the controller's sign reference).
+    wrist_noise_mm, tip_noise_mm : (n, 3) float
+        Encoder noise for every period, mm; ``n`` must be the experiment's length,
+        ``round((hold_s + 8 step_s) rate_hz)``.
+    step_mm : float
+        Size of every step, mm.
+    hold_s : float
+        Initial hold, s (the initial tip position is averaged over its last ``settle_window_s``).
+    step_s : float
+        Duration of each step, s.
+    settle_window_s : float
+        Steady state = mean over the last this-many seconds of a step, s.
+    ramp_s : float
+        Duration of the minimum-jerk desired tip trajectory of each step, s.
+    law : {"rate", "step"}
+        The set-point law (module docstring).
+    metadata : mapping of str to str, optional
+        Added to the session's metadata.
+
+    Returns
+    -------
+    ControlRun
+    """
+    n, starts = _timeline(apparatus, hold_s, step_s)
+    window = round(settle_window_s * apparatus.rate_hz)
+    if not 1 <= window <= round(step_s * apparatus.rate_hz) // 2:
+        raise SimulationError(
+            f"settle_window_s: expected between one period and half a step ({step_s / 2} s), "
+            f"got {settle_window_s}"
+        )
+    plant = LabPlant(apparatus, wrist_noise_mm, tip_noise_mm)
+    if plant.n_periods != n:
+        raise SimulationError(
+            f"run_cross: the noise covers {plant.n_periods} periods, the experiment {n}"
+        )
+    estimator.reset()
+    controller = JacobianController(estimator.estimate)
+    rec: dict[str, FloatArray] = {
+        k: np.empty((n, 3)) for k in ("w", "t", "wt", "tt", "u", "f", "wd", "td")
+    }
+    jac = np.empty((n, 3, 3))
+    w_ref = apparatus.wrist0_mm.copy()
+    t_ref = np.zeros(3)
+    t_des = np.zeros(3)
+    step_of = np.searchsorted(starts, np.arange(n), side="right") - 1  # -1 during the hold
+    w_d = apparatus.wrist0_mm.copy()
+    ramp = max(round(ramp_s * apparatus.rate_hz), 1)
+    t_step = np.zeros(3)  # the current step's displacement vector, mm
+    t_des_prev = np.zeros(3)
+    for k in range(n):
+        s = plant.sense()
+        estimator.update(s.wrist_measured_mm, s.tip_measured_mm)
+        i = int(step_of[k])
+        if k == starts[0]:
+            # the initial tip position, as recorded by the robot during the hold
+            t0 = rec["t"][k - window : k].mean(axis=0)
+            t_ref, t_des = t0.copy(), t0.copy()
+        if i >= 0 and k == starts[i]:
+            w_ref, t_ref = w_d.copy(), t_des.copy()
+            ax, sign = CROSS_STEPS[i]
+            t_step = np.zeros(3)
+            t_step[ax] = sign * step_mm
+        if i >= 0:
+            t_des_prev = t_des
+            t_des = t_ref + minimum_jerk((k - starts[i] + 1) / ramp) * t_step
+            if law == "rate":
+                w_d = controller.increment(estimator.estimate, w_d, t_des - t_des_prev)
+            else:
+                w_d = controller.increment(estimator.estimate, w_ref, t_des - t_ref)
+        rec["w"][k], rec["t"][k] = s.wrist_measured_mm, s.tip_measured_mm
+        rec["wt"][k], rec["tt"][k] = s.wrist_mm, s.tip_mm
+        rec["u"][k], rec["f"][k] = s.axis, s.fulcrum_mm
+        rec["wd"][k] = w_d
+        rec["td"][k] = t_des if i >= 0 else np.nan
+        jac[k] = estimator.estimate
+        plant.step(w_d)
+    t_s = np.arange(n, dtype=np.float64) * apparatus.period_s
+    jac_true = np.asarray(apparatus.tissue.jacobian(rec["wt"], t_s), dtype=np.float64)
+    ends = np.append(starts[1:], n)
+    steady = [rec["t"][starts[0] - window : starts[0]].mean(axis=0)]
+    steady += [rec["t"][e - window : e].mean(axis=0) for e in ends]
+    steps = []
+    for i, (ax, sign) in enumerate(CROSS_STEPS):
+        d = steady[i + 1] - steady[i]
+        norm = float(np.linalg.norm(d))
+        steps.append(
+            CrossStep(
+                index=i,
+                axis=_AXIS_NAMES[ax],
+                sign=sign,
+                desired_mm=float(step_mm),
+                achieved_mm=(float(d[0]), float(d[1]), float(d[2])),
+                displacement_mm=norm,
+                error_mm=abs(float(step_mm) - norm),
+            )
+        )
+    session = _session(apparatus, estimator, t_s, rec, metadata or {})
+    return ControlRun(
+        estimator=estimator.name,
+        t_s=t_s,
+        wrist_mm=rec["w"],
+        tip_mm=rec["t"],
+        wrist_true_mm=rec["wt"],
+        tip_true_mm=rec["tt"],
+        axis=rec["u"],
+        fulcrum_true_mm=rec["f"],
+        wrist_setpoint_mm=rec["wd"],
+        tip_desired_mm=rec["td"],
+        jacobian=jac,
+        jacobian_true=jac_true,
+        step_start=starts,
+        steps=tuple(steps),
+        session=session,
+    )
+
+
+def _session(
+    apparatus: LabApparatus,
+    estimator: JacobianEstimator,
+    t_s: FloatArray,
+    rec: Mapping[str, FloatArray],
+    extra: Mapping[str, str],
+) -> Session:
+    stamps = _STAMP0_NS + np.round(t_s * 1e9).astype(np.int64)
+    rel = rec["t"] - rec["w"]
+    axis = rel / np.linalg.norm(rel, axis=1, keepdims=True)
+    meta = {
+        "format_version": "1",
+        "patient_id": f"lab-cross-{estimator.name}",
+        "source": "lab",
+        "probe_length_m": f"{apparatus.probe_length_mm / 1000.0:.6g}",
+        "sample_rate_hz": f"{apparatus.rate_hz:g}",
+        "experiment": "cross (paper §3.2, Table 1)",
+        "estimator": estimator.name,
+        "estimator_structure": estimator.structure,
+        "apparatus": json.dumps(apparatus.parameters(), sort_keys=True),
+        **dict(extra),
+    }
+    truth = {
+        "tip": TruthSeries(stamps, rec["tt"]),
+        "wrist": TruthSeries(stamps, rec["wt"]),
+        "fulcrum": TruthSeries(stamps, rec["f"]),
+        "wrist_setpoint": TruthSeries(stamps, rec["wd"]),
+    }
+    return Session(
+        stamp_ns=stamps,
+        wrist_mm=rec["w"],
+        axis=axis,
+        tip_mm=rec["t"],
+        metadata=meta,
+        truth=truth,
+    )
+
+
+def run_control_study(
+    seed: int = 0,
+    estimators: Sequence[str] = ESTIMATORS,
+    *,
+    structure: Structure = "diagonal",
+    apparatus: LabApparatus | None = None,
+    step_s: float = 4.0,
+    hold_s: float = 2.0,
+    ramp_s: float = 1.5,
+    law: ControlLaw = "rate",
+    progress: Progress | None = None,
+) -> ControlStudy:
+    """Table 1: the cross experiment once per estimator, on one apparatus and one noise draw.
+
+    Parameters
+    ----------
+    seed
+        Seeds the fulcrum measurement and the encoder noise (same seed, same study).
+    estimators
+        Names from :data:`ESTIMATORS`, in the order of the table's columns.
+    structure
+        ``"diagonal"`` (the lab set-up, as in the paper) or ``"full"``.
+    apparatus
+        The set-up; default :class:`~fulcrum_analysis.sim.lab.LabApparatus` ().
+    step_s, hold_s
+        Duration of each step and of the initial hold, s.
+    ramp_s : float
+        Duration of each step's desired tip trajectory, s.
+    law : {"rate", "step"}
+        The set-point law (module docstring).
+    progress
+        Called as ``progress(done, total)`` after each run.
+
+    Returns
+    -------
+    ControlStudy
+    """
+    names = list(estimators)
+    if not names:
+        raise SimulationError("estimators: expected at least one estimator, got none")
+    for name in names:
+        if name not in ESTIMATORS:
+            raise SimulationError(
+                f"estimators: unknown estimator {name!r}; expected some of {', '.join(ESTIMATORS)}"
+            )
+    if len(set(names)) != len(names):
+        raise SimulationError(f"estimators: each estimator once, got {names}")
+    app = apparatus if apparatus is not None else LabApparatus()
+    rng = np.random.default_rng(seed)
+    fulcrum = app.measure_fulcrum(rng)
+    n, _ = _timeline(app, hold_s, step_s)
+    noise_w = rng.normal(0.0, app.wrist_noise_mm, (n, 3))
+    noise_t = rng.normal(0.0, app.tip_noise_mm, (n, 3))
+    initial = structured(lever_jacobian(fulcrum, app.wrist0_mm, app.probe_length_mm), structure)
+    meta = {
+        "seed": str(seed),
+        "measured_fulcrum_mm": json.dumps([round(float(v), 6) for v in fulcrum]),
+    }
+    runs = []
+    for j, name in enumerate(names):
+        est = make_estimator(name, initial, structure=structure)
+        runs.append(
+            run_cross(
+                app,
+                est,
+                wrist_noise_mm=noise_w,
+                tip_noise_mm=noise_t,
+                step_s=step_s,
+                hold_s=hold_s,
+                ramp_s=ramp_s,
+                law=law,
+                metadata=meta,
+            )
+        )
+        if progress is not None:
+            progress(j + 1, len(names))
+    return ControlStudy(
+        runs=tuple(runs),
+        seed=int(seed),
+        structure=structure,
+        measured_fulcrum_mm=fulcrum,
+        initial_jacobian=initial,
+        apparatus=app,
+    )

@@ -1,0 +1,314 @@
+r"""The lab apparatus of the paper's §3.2 as a plant: a robot-held probe through two foam supports.
+
+What it models
+--------------
+The probe (wrist-to-tip length ``L = 250`` mm) goes along +y through two foam blocks clamped
+around it by jaws: the *anal* block 150 mm in front of the wrist and the *rectal* block 200 mm in
+front of it, 50 mm short of the tip. Each block is a :class:`~fulcrum_analysis.sim.tissue.Support`
+of the shared tissue model (:class:`~fulcrum_analysis.sim.tissue.TissueModel`: the free wrist
+transmits no moment, so the probe settles where ``sum_j h_j F_j = 0``); this module adds no
+physics of its own to the tissue, only the robot and the sensors around it:
+
+- a **servo** that moves the wrist centre W toward the set-point ``W_d`` like a position loop of
+  bandwidth ``servo_bandwidth_hz`` (second order, damping ``servo_damping``) whose speed is
+  limited to ``rate_limit_mm_s`` (the actuators' saturation), integrated at ``substeps`` per
+  control period;
+- **encoders**: W and T are recorded at ``rate_hz`` with independent Gaussian noise
+  (``wrist_noise_mm``, ``tip_noise_mm`` per coordinate), T computed like the robot does, from
+  the joint sensors and the rigid probe's model;
+- the **fulcrum measurement** the constant-J baseline starts from
+  (:meth:`LabApparatus.measure_fulcrum`).
+
+Calibration (why these numbers)
+-------------------------------
+The paper's blocks are "intentionally built to exhibit anisotropy with a high stiffness along z
+and a low stiffness along x", so both blocks are stiffer along z (anal 0.30 / 1.50 N/mm, rectal
+0.09 / 0.60 N/mm along x / z). What the lever model gets wrong follows from the moment balance:
+with linear supports the probe pivots, along each axis separately, about the depth
+
+.. math:: h_{eff} = \frac{\sum_j h_j^2 k_j}{\sum_j h_j k_j}
+
+(a stiffness-weighted mean of the support depths), so ``J = 1 - L / h_eff`` per axis. A lever
+about the anal block (``h = 150`` mm) predicts ``J = -2/3`` in both; the rectal block pulls the
+pivot deeper (``h_eff`` 164 mm along x, 167 mm along z: ``J_xx = -0.52``, ``J_zz = -0.49`` at
+the centre of the cross), differently along x and z because the two blocks' anisotropies differ
+(the rectal jaws press relatively harder along z: 0.4 of the anal block's stiffness against 0.3
+along x). Both blocks stiffen (``stiffening_mm`` 12 and 10 mm: the stiffness doubles at about that
+deflection), so J also changes over the cross (``|J|`` drops by up to 10-15 % at its ends). The fulcrum is "measured" as a lab does it, by pointing at the
+centre of the anal block's entry (where the probe goes in) with a tracked pointer of
+``fulcrum_pointer_error_mm`` standard deviation per coordinate: the baseline's error is the lever
+model's, not a fudge added to it. The resulting |1 - J_true / J_lever| of about 20-30 % per axis
+is what the paper's Table 1 shows for its constant J (7.6 mm achieved for 10 mm asked, on average).
+Servo (3 Hz, 30 mm/s) and encoder noise (0.05 mm) are those of a small surgical robot; the
+control rate is 100 Hz.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from fulcrum_analysis.errors import SimulationError
+from fulcrum_analysis.sim.tissue import Support, TissueModel
+
+__all__ = [
+    "LabApparatus",
+    "LabPlant",
+    "LabSample",
+    "default_tissue",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def default_tissue(probe_length_mm: float = 250.0) -> TissueModel:
+    """The two foam blocks of the calibrated apparatus (see the module docstring).
+
+    Parameters
+    ----------
+    probe_length_mm : float
+        Wrist-to-tip length, mm.
+
+    Returns
+    -------
+    TissueModel
+        Anal block at y = 150 mm, rectal block at y = 200 mm, wrist at y = 0, rest points on the
+        y axis.
+    """
+    anal = Support(
+        y_mm=150.0,
+        rest_mm=np.zeros(2),
+        stiffness_n_per_mm=np.diag([0.30, 1.50]),
+        stiffening_mm=12.0,
+    )
+    rectal = Support(
+        y_mm=200.0,
+        rest_mm=np.zeros(2),
+        stiffness_n_per_mm=np.diag([0.09, 0.60]),
+        stiffening_mm=10.0,
+    )
+    return TissueModel((anal, rectal), probe_length_mm=probe_length_mm)
+
+
+@dataclass(frozen=True, eq=False)
+class LabApparatus:
+    """The robot, its sensors and the foam blocks (every number of the lab set-up).
+
+    Parameters
+    ----------
+    tissue : TissueModel
+        The probe and its supports (:func:`default_tissue`).
+    wrist0_mm : (3,) float
+        Wrist centre where the experiment starts, mm.
+    rate_hz : float
+        Control and recording rate, Hz.
+    servo_bandwidth_hz : float
+        Natural frequency of the wrist position loop, Hz.
+    servo_damping : float
+        Its damping ratio.
+    rate_limit_mm_s : float
+        Largest wrist speed, mm/s.
+    substeps : int
+        Integration steps of the servo per control period.
+    wrist_noise_mm, tip_noise_mm : float
+        Encoder noise per coordinate (standard deviation), mm.
+    fulcrum_pointer_error_mm : float
+        Standard deviation per coordinate of the fulcrum measurement, mm.
+    """
+
+    tissue: TissueModel = field(default_factory=default_tissue)
+    wrist0_mm: FloatArray = field(default_factory=lambda: np.zeros(3))
+    rate_hz: float = 100.0
+    servo_bandwidth_hz: float = 3.0
+    servo_damping: float = 0.9
+    rate_limit_mm_s: float = 30.0
+    substeps: int = 10
+    wrist_noise_mm: float = 0.05
+    tip_noise_mm: float = 0.05
+    fulcrum_pointer_error_mm: float = 1.0
+
+    def __post_init__(self) -> None:
+        w0 = np.array(self.wrist0_mm, dtype=np.float64)
+        if w0.shape != (3,) or not np.isfinite(w0).all():
+            raise SimulationError(
+                f"LabApparatus.wrist0_mm: expected 3 finite numbers (mm), got {w0.tolist()}"
+            )
+        w0.setflags(write=False)
+        object.__setattr__(self, "wrist0_mm", w0)
+        for name in ("rate_hz", "servo_bandwidth_hz", "servo_damping", "rate_limit_mm_s"):
+            v = float(getattr(self, name))
+            if not (np.isfinite(v) and v > 0):
+                raise SimulationError(f"LabApparatus.{name}: expected a number > 0, got {v}")
+        for name in ("wrist_noise_mm", "tip_noise_mm", "fulcrum_pointer_error_mm"):
+            v = float(getattr(self, name))
+            if not (np.isfinite(v) and v >= 0):
+                raise SimulationError(f"LabApparatus.{name}: expected a number >= 0, got {v}")
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise SimulationError(
+                f"LabApparatus.substeps: expected an integer >= 1, got {self.substeps}"
+            )
+        if self.servo_bandwidth_hz * 2 * np.pi / (self.rate_hz * self.substeps) > 0.2:
+            raise SimulationError(
+                "LabApparatus.substeps: the servo integration step is too coarse for "
+                f"{self.servo_bandwidth_hz} Hz at {self.rate_hz} Hz; raise substeps"
+            )
+        self.tissue.equilibrium(w0)  # raises if the wrist is beyond a support
+
+    @property
+    def period_s(self) -> float:
+        """Control period, s."""
+        return 1.0 / self.rate_hz
+
+    @property
+    def probe_length_mm(self) -> float:
+        """Wrist-to-tip length L, mm."""
+        return float(self.tissue.probe_length_mm)
+
+    def insertion_point_mm(self) -> FloatArray:
+        """(3,) centre of the anal block's entry (its rest point, in its plane), mm."""
+        s0 = self.tissue.supports[0]
+        r = s0.rest_at(np.zeros(1))[0]
+        return np.array([r[0], s0.y_mm, r[1]])
+
+    def measure_fulcrum(self, rng: np.random.Generator) -> FloatArray:
+        """The fulcrum a lab would give the lever model: the insertion point, as pointed at.
+
+        Parameters
+        ----------
+        rng
+            Draws the pointer's error.
+
+        Returns
+        -------
+        (3,) float
+            Measured fulcrum, mm.
+        """
+        return self.insertion_point_mm() + rng.normal(0.0, self.fulcrum_pointer_error_mm, 3)
+
+    def parameters(self) -> dict[str, object]:
+        """Plain JSON-able parameters (for a session's metadata)."""
+        return {
+            "tissue": self.tissue.to_dict(),
+            "wrist0_mm": self.wrist0_mm.tolist(),
+            "rate_hz": self.rate_hz,
+            "servo_bandwidth_hz": self.servo_bandwidth_hz,
+            "servo_damping": self.servo_damping,
+            "rate_limit_mm_s": self.rate_limit_mm_s,
+            "substeps": self.substeps,
+            "wrist_noise_mm": self.wrist_noise_mm,
+            "tip_noise_mm": self.tip_noise_mm,
+            "fulcrum_pointer_error_mm": self.fulcrum_pointer_error_mm,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class LabSample:
+    """One control period's state of the plant.
+
+    Attributes
+    ----------
+    t_s : float
+        Time, s.
+    wrist_mm, tip_mm : (3,) float
+        True wrist centre and tip, mm.
+    axis : (3,) float
+        True unit probe axis.
+    fulcrum_mm : (3,) float
+        True instantaneous fulcrum (axis point in the anal block's plane), mm.
+    wrist_measured_mm, tip_measured_mm : (3,) float
+        What the encoders report, mm.
+    """
+
+    t_s: float
+    wrist_mm: FloatArray
+    tip_mm: FloatArray
+    axis: FloatArray
+    fulcrum_mm: FloatArray
+    wrist_measured_mm: FloatArray
+    tip_measured_mm: FloatArray
+
+
+class LabPlant:
+    """The apparatus running: call :meth:`step` once per control period with the set-point.
+
+    Parameters
+    ----------
+    apparatus
+        The set-up.
+    wrist_noise_mm, tip_noise_mm : (n, 3) float
+        Pre-drawn encoder noise for the n periods of the experiment, mm (drawing it up front
+        lets several runs share one noise realisation: a paired comparison of controllers).
+    """
+
+    def __init__(
+        self,
+        apparatus: LabApparatus,
+        wrist_noise_mm: npt.ArrayLike,
+        tip_noise_mm: npt.ArrayLike,
+    ) -> None:
+        self.apparatus = apparatus
+        self._noise_w = np.asarray(wrist_noise_mm, dtype=np.float64)
+        self._noise_t = np.asarray(tip_noise_mm, dtype=np.float64)
+        if self._noise_w.ndim != 2 or self._noise_w.shape[1] != 3:
+            raise SimulationError(
+                f"LabPlant.wrist_noise_mm: expected shape (n, 3), got {self._noise_w.shape}"
+            )
+        if self._noise_t.shape != self._noise_w.shape:
+            raise SimulationError(
+                f"LabPlant.tip_noise_mm: expected shape {self._noise_w.shape}, "
+                f"got {self._noise_t.shape}"
+            )
+        self.wrist_mm = apparatus.wrist0_mm.copy()
+        self.velocity_mm_s = np.zeros(3)
+        self.k = 0
+
+    @property
+    def n_periods(self) -> int:
+        """How many periods of noise were drawn (the experiment's length)."""
+        return int(self._noise_w.shape[0])
+
+    def _servo(self, setpoint: FloatArray) -> None:
+        app = self.apparatus
+        omega = 2.0 * np.pi * app.servo_bandwidth_hz
+        dt = app.period_s / app.substeps
+        w, v = self.wrist_mm, self.velocity_mm_s
+        for _ in range(app.substeps):
+            acc = omega**2 * (setpoint - w) - 2.0 * app.servo_damping * omega * v
+            v = v + acc * dt
+            speed = float(np.linalg.norm(v))
+            if speed > app.rate_limit_mm_s:
+                v = v * (app.rate_limit_mm_s / speed)
+            w = w + v * dt
+        self.wrist_mm, self.velocity_mm_s = w, v
+
+    def sense(self) -> LabSample:
+        """The plant's state now, and what the encoders report (no motion)."""
+        if self.k >= self.n_periods:
+            raise SimulationError(
+                f"LabPlant: the experiment was drawn for {self.n_periods} periods; "
+                "draw more noise for a longer one"
+            )
+        t = self.k * self.apparatus.period_s
+        eq = self.apparatus.tissue.equilibrium(self.wrist_mm, t)
+        tip = eq.tip_mm[0]
+        return LabSample(
+            t_s=t,
+            wrist_mm=self.wrist_mm.copy(),
+            tip_mm=tip,
+            axis=eq.axis[0],
+            fulcrum_mm=eq.fulcrum_mm[0],
+            wrist_measured_mm=self.wrist_mm + self._noise_w[self.k],
+            tip_measured_mm=tip + self._noise_t[self.k],
+        )
+
+    def step(self, wrist_setpoint_mm: npt.ArrayLike) -> None:
+        """Move the wrist toward ``wrist_setpoint_mm`` ((3,) mm) for one control period."""
+        sp = np.asarray(wrist_setpoint_mm, dtype=np.float64)
+        if sp.shape != (3,) or not np.isfinite(sp).all():
+            raise SimulationError(
+                f"LabPlant.step: the wrist set-point must be 3 finite numbers (mm), got {sp}"
+            )
+        self._servo(sp)
+        self.k += 1
