@@ -1,0 +1,125 @@
+"""``fulcrum-analysis report`` and ``demo`` through typer's CliRunner."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from fulcrum_analysis.cli import app
+from fulcrum_analysis.io import write_session
+from fulcrum_analysis.report.cohort import GENERATOR
+from tests._report_sessions import make_session
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def cohort(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Two good sessions and a truncated one."""
+    d = tmp_path_factory.mktemp("cohort")
+    for k in (1, 2):
+        write_session(make_session(f"patient-0{k}", n=800, seed=k), d / f"patient-0{k}.mcap")
+    good = (d / "patient-01.mcap").read_bytes()
+    (d / "patient-03.mcap").write_bytes(good[: len(good) // 2])
+    return d
+
+
+def test_report_lists_the_corrupt_file_and_reports_the_others(cohort: Path, tmp_path: Path) -> None:
+    before = {p.name: p.read_bytes() for p in cohort.iterdir()}
+    out = tmp_path / "rep"
+    res = runner.invoke(app, ["report", str(cohort), "-o", str(out), "--workers", "1",
+                              "--window-s", "15"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "2 session(s) analysed, 1 failed" in res.stdout
+    assert f"report: {out / 'index.html'}" in res.stdout
+    (warning,) = [ln for ln in res.stderr.splitlines() if ln.startswith("warning:")]
+    assert warning.startswith(f"warning: skipped {cohort / 'patient-03.mcap'}: file is truncated")
+    assert "Traceback" not in res.output
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["generator"] == GENERATOR
+    assert [p["patient"] for p in doc["patients"]] == ["patient-01", "patient-02"]
+    assert doc["failed"][0]["file"] == "patient-03.mcap"
+    assert doc["failed"][0]["error"] == warning.removeprefix("warning: skipped ")
+    assert doc["provenance"]["command_line"].startswith("fulcrum-analysis ")
+    page = (out / "index.html").read_text()
+    assert "Sessions that could not be analysed (1)" in page and "patient-03.mcap" in page
+    assert {p.name: p.read_bytes() for p in cohort.iterdir()} == before  # inputs untouched
+
+
+def test_report_strict_exits_1_when_a_session_failed(cohort: Path, tmp_path: Path) -> None:
+    res = runner.invoke(app, ["report", str(cohort), "-o", str(tmp_path / "r"), "-j", "1",
+                              "--window-s", "0", "--strict"])  # fmt: skip
+    assert res.exit_code == 1
+    assert (tmp_path / "r" / "index.html").is_file()
+
+
+def test_report_bad_inputs_are_one_line_errors(tmp_path: Path, cohort: Path) -> None:
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    res = runner.invoke(app, ["report", str(empty), "-o", str(tmp_path / "r")])
+    assert res.exit_code == 1
+    assert res.stderr == (
+        f"error: {empty}: holds no .mcap session file: write one with `fulcrum-analysis "
+        "simulate cohort` or point to the directory of your recordings\n"
+    )
+    res = runner.invoke(app, ["report", str(tmp_path / "nope"), "-o", str(tmp_path / "r")])
+    assert res.exit_code == 1
+    assert res.stderr == (
+        f"error: {tmp_path / 'nope'}: is not a directory: expected a cohort directory of "
+        ".mcap session files\n"
+    )
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "todo.txt").write_text("keep me")
+    res = runner.invoke(app, ["report", str(cohort), "-o", str(notes)])
+    assert res.exit_code == 1 and res.stderr.count("\n") == 1
+    assert "is not a fulcrum-analysis report" in res.stderr
+    assert (notes / "todo.txt").read_text() == "keep me"
+    res = runner.invoke(app, ["report", str(cohort), "-o", str(tmp_path / "r"), "--workers", "0"])
+    assert res.exit_code == 2  # usage error, typer's own
+
+
+def test_report_exits_1_when_no_session_can_be_analysed(tmp_path: Path) -> None:
+    d = tmp_path / "bad"
+    d.mkdir()
+    (d / "a.mcap").write_bytes(b"not an mcap file at all")
+    res = runner.invoke(app, ["report", str(d), "-o", str(tmp_path / "r"), "-j", "1"])
+    assert res.exit_code == 1
+    lines = res.stderr.splitlines()
+    assert lines[0].startswith(f"error: {d / 'a.mcap'}: ")
+    assert lines[-1] == f"error: {d}: no session could be analysed (report written to " \
+        f"{tmp_path / 'r'})"  # fmt: skip
+
+
+def test_demo_simulates_reports_and_says_where(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from fulcrum_analysis.sim import cohort as sim_cohort
+    from fulcrum_analysis.sim.procedure import ProcedureParams
+
+    real = sim_cohort.simulate_cohort
+    seen: dict[str, object] = {}
+
+    def short(out_dir: str, n_patients: int = 9, seed: int = 0, **kw: object) -> list[Path]:
+        # the default cohort, with short low-rate sessions so that the test stays fast
+        seen.update(n_patients=n_patients, seed=seed)
+        return real(out_dir, n_patients, seed, procedure=ProcedureParams(rate_hz=10.0, pace=0.2),
+                    **kw)  # type: ignore[arg-type]  # fmt: skip
+
+    monkeypatch.setattr(sim_cohort, "simulate_cohort", short)
+    out = tmp_path / "demo"
+    res = runner.invoke(app, ["demo", "-o", str(out), "--patients", "2", "--seed", "3", "-j", "1"])
+    assert res.exit_code == 0, res.output
+    assert seen == {"n_patients": 2, "seed": 3}
+    assert "2 session(s) analysed, 0 failed" in res.stdout
+    assert f"report: {out / 'index.html'}" in res.stdout
+    assert sorted(p.name for p in (out / "sessions").iterdir()) == [
+        "patient-01.mcap", "patient-02.mcap"
+    ]  # fmt: skip
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["cohort"]["n_patients"] == 2
+    assert all(p["true_span_mm"] is not None for p in doc["patients"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["demo"]  # no temporary left
