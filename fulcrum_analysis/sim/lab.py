@@ -34,11 +34,13 @@ pivot deeper (``h_eff`` 164 mm along x, 167 mm along z: ``J_xx = -0.52``, ``J_zz
 the centre of the cross), differently along x and z because the two blocks' anisotropies differ
 (the rectal jaws press relatively harder along z: 0.4 of the anal block's stiffness against 0.3
 along x). Both blocks stiffen (``stiffening_mm`` 12 and 10 mm: the stiffness doubles at about that
-deflection), so J also changes over the cross (``|J|`` drops by up to 10-15 % at its ends). The fulcrum is "measured" as a lab does it, by pointing at the
-centre of the anal block's entry (where the probe goes in) with a tracked pointer of
-``fulcrum_pointer_error_mm`` standard deviation per coordinate: the baseline's error is the lever
-model's, not a fudge added to it. The resulting |1 - J_true / J_lever| of about 20-30 % per axis
-is what the paper's Table 1 shows for its constant J (7.6 mm achieved for 10 mm asked, on average).
+deflection), so J also changes over the cross (``|J|`` drops by up to 10-15 % at its ends).
+
+The fulcrum is "measured" as a lab does it, by pointing at the centre of the anal block's entry
+(where the probe goes in) with a tracked pointer of ``fulcrum_pointer_error_mm`` standard
+deviation per coordinate: the baseline's error is the lever model's, not a fudge added to it. The
+resulting ``|1 - J_true / J_lever|`` of 22 % along x and 26 % along z is what the paper's Table 1
+shows for its constant J (7.6 mm achieved for 10 mm asked, on average).
 Servo (3 Hz, 30 mm/s) and encoder noise (0.05 mm) are those of a small surgical robot; the
 control rate is 100 Hz.
 """
