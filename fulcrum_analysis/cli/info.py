@@ -1,1 +1,95 @@
-"""``info`` and ``validate``: describe and check MCAP files (issue 2 fills these in)."""
+"""``info`` and ``validate``: describe any MCAP file, check session files against the format."""
+
+from __future__ import annotations
+
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from fulcrum_analysis.cli._app import EventsTopic, PoseTopic, TipTopic, app, handle_errors
+from fulcrum_analysis.io import SessionTopics, describe_file, validate_file
+from fulcrum_analysis.io.inspect import FileDescription
+
+_DEFAULT = SessionTopics()
+
+
+def _stamp(ns: int | None) -> str:
+    if ns is None:
+        return "-"
+    when = datetime.fromtimestamp(ns // 1_000_000_000, tz=timezone.utc)
+    return f"{when:%Y-%m-%dT%H:%M:%S}.{ns % 1_000_000_000:09d}Z ({ns} ns)"
+
+
+def format_description(d: FileDescription) -> list[str]:
+    """The lines ``info`` prints for one file."""
+    lines = [
+        f"file:        {d.path}",
+        f"size:        {d.size_bytes:,} bytes",
+        f"profile:     {d.profile or '-'}",
+        f"library:     {d.library or '-'}",
+        f"messages:    {d.message_count:,}",
+        f"duration:    {d.duration_s:.3f} s",
+        f"start:       {_stamp(d.start_ns)}",
+        f"end:         {_stamp(d.end_ns)}",
+    ]
+    comp = ", ".join(f"{k}: {v}" for k, v in sorted(d.compressions.items()))
+    lines.append(f"chunks:      {d.chunk_count}" + (f" ({comp})" if comp else ""))
+    lines.append(f"summary:     {'yes' if d.has_summary else 'no'}")
+    lines.append(f"schemas:     {d.schema_count}")
+    lines.append(f"channels:    {len(d.channels)}")
+    width = max((len(c.topic) for c in d.channels), default=0)
+    for c in d.channels:
+        rate = ""
+        if c.message_count > 1 and d.duration_s > 0:
+            rate = f" ({(c.message_count - 1) / d.duration_s:.1f} Hz)"
+        kind = c.schema_name or "(no schema)"
+        enc = f" [{c.message_encoding}]" if c.message_encoding else ""
+        lines.append(
+            f"  ({c.id}) {c.topic:<{width}}  {c.message_count:>10,} msgs{rate}  {kind}{enc}"
+        )
+    lines.append(f"attachments: {len(d.attachments)}")
+    for a in d.attachments:
+        lines.append(f"  {a.name} ({a.media_type or 'no media type'}, {a.size:,} bytes)")
+    lines.append(f"metadata:    {len(d.metadata)}")
+    for name, values in d.metadata:
+        lines.append(f"  {name}:")
+        for key in sorted(values):
+            lines.append(f"    {key}: {values[key]}")
+    return lines
+
+
+@app.command()
+@handle_errors
+def info(
+    file: Annotated[Path, typer.Argument(help="An MCAP file (a session or any other).")],
+) -> None:
+    """Topics, types, message counts, duration and metadata of one MCAP file."""
+    for line in format_description(describe_file(file)):
+        typer.echo(line)
+
+
+@app.command()
+@handle_errors
+def validate(
+    files: Annotated[list[Path], typer.Argument(help="MCAP session files to check.")],
+    pose_topic: PoseTopic = _DEFAULT.pose,
+    tip_topic: TipTopic = _DEFAULT.tip,
+    events_topic: EventsTopic = _DEFAULT.events,
+) -> None:
+    """Check files against the session format (data_schema/); exit 1 if any is invalid.
+
+    Prints one line per file: ``ok: FILE`` or ``invalid: FILE: problem; problem ...``.
+    """
+    topics = SessionTopics(pose=pose_topic, tip=tip_topic, events=events_topic)
+    bad = 0
+    for f in files:
+        result = validate_file(f, topics=topics)
+        if result.ok:
+            typer.echo(f"ok: {f}")
+        else:
+            bad += 1
+            typer.echo(f"invalid: {f}: {'; '.join(result.problems)}")
+    if bad:
+        raise typer.Exit(code=1)

@@ -5,6 +5,14 @@ Public API: :func:`write_session`, :func:`read_session`, :class:`SessionTopics`,
 ``fulcrum-analysis validate`` checks). The format itself is specified in ``data_schema/``.
 """
 
+from fulcrum_analysis.io.inspect import (
+    ChannelSummary,
+    FileDescription,
+    ValidationResult,
+    check_metadata,
+    describe_file,
+    validate_file,
+)
 from fulcrum_analysis.io.session_io import (
     FORMAT_VERSION,
     FRAME_ID,
@@ -24,9 +32,15 @@ __all__ = [
     "METADATA_NAME",
     "QUATERNION_NORM_TOLERANCE",
     "TRUTH_PREFIX",
+    "ChannelSummary",
+    "FileDescription",
     "SessionTopics",
+    "ValidationResult",
     "axis_to_quaternion",
+    "check_metadata",
+    "describe_file",
     "quaternion_to_axis",
     "read_session",
+    "validate_file",
     "write_session",
 ]

@@ -494,6 +494,7 @@ class McapReader:
         wanted: WantedFn | None = None,
         sink: Callable[[MessageBatch], None] | None = None,
         *,
+        check_chunks: bool = False,
         progress: ProgressCallback | None = None,
     ) -> McapScan:
         """Walk the data section in file order.
@@ -505,6 +506,9 @@ class McapReader:
             undefined): whether to hand its messages to ``sink`` (none if omitted).
         sink
             Called with every :class:`MessageBatch` of a wanted channel.
+        check_chunks
+            Decompress and CRC-check every chunk, even those the message indexes show hold
+            nothing wanted.
         progress
             Called with (bytes read, bytes in the data section).
 
@@ -513,7 +517,9 @@ class McapReader:
         McapScan
             Records found and counts; the summary's statistics if any.
         """
-        return _Walk(self, wanted, sink, progress).run()
+        walk = _Walk(self, wanted, sink, progress)
+        walk.check_chunks = check_chunks
+        return walk.run()
 
 
 class _Walk:
@@ -537,6 +543,7 @@ class _Walk:
         self.out.channels.update(reader.channels)
         self.out.schemas.update(reader.schemas)
         self.known_upfront = bool(reader.channels)
+        self.check_chunks = False
         self._wanted: dict[int, bool] = {}
         self.channel_index: dict[int, int] = {}
         self.total = 0
@@ -730,7 +737,7 @@ class _Walk:
                     )
                 if self.wanted(cid) and pairs.shape[0]:
                     offsets[cid] = np.sort(pairs[:, 1])
-            if not offsets:
+            if not offsets and not self.check_chunks:
                 return
         data = _decompress(compression, body[c.pos - clen : c.pos], usize, self.path, where)
         if self.r.validate_crcs and ucrc:

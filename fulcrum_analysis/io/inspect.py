@@ -1,0 +1,286 @@
+"""Describing and checking MCAP files: what ``fulcrum-analysis info`` and ``validate`` print.
+
+:func:`describe_file` works on any MCAP file (a session or not); :func:`validate_file` checks
+a file against the session format of ``data_schema/README.md`` and collects every problem it
+finds instead of stopping at the first one where it can.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError
+from fulcrum_analysis.io._mcap import McapAttachmentInfo, McapReader
+from fulcrum_analysis.io.session_io import (
+    FORMAT_VERSION,
+    METADATA_NAME,
+    SessionTopics,
+    read_session,
+)
+
+__all__ = [
+    "METADATA_SOURCES",
+    "ChannelSummary",
+    "FileDescription",
+    "ValidationResult",
+    "check_metadata",
+    "describe_file",
+    "validate_file",
+]
+
+#: Allowed values of the ``source`` metadata key.
+METADATA_SOURCES = ("clinical", "synthetic", "lab")
+
+
+@dataclass(frozen=True)
+class ChannelSummary:
+    """One channel of a file.
+
+    Attributes
+    ----------
+    id : int
+        Channel id.
+    topic : str
+        Topic name.
+    schema_name : str
+        Message type (empty for a schemaless channel).
+    schema_encoding : str
+        E.g. ``ros2msg`` (empty for a schemaless channel).
+    message_encoding : str
+        E.g. ``cdr``.
+    message_count : int
+        Messages on the channel.
+    """
+
+    id: int
+    topic: str
+    schema_name: str
+    schema_encoding: str
+    message_encoding: str
+    message_count: int
+
+
+@dataclass(frozen=True)
+class FileDescription:
+    """What is in an MCAP file.
+
+    Attributes
+    ----------
+    path : str
+        The file.
+    size_bytes : int
+        File size.
+    profile, library : str
+        Header fields.
+    channels : tuple of ChannelSummary
+        By channel id.
+    schema_count : int
+        Schemas defined.
+    message_count : int
+        Messages on all channels.
+    start_ns, end_ns : int or None
+        Log time of the first and last message, ns (None without messages).
+    chunk_count : int
+        Chunks.
+    compressions : mapping of str to int
+        Chunks per compression (``none`` for uncompressed).
+    metadata : tuple of (str, mapping)
+        Metadata records (name, key/value pairs), in file order.
+    attachments : tuple of McapAttachmentInfo
+        Attachments (name, media type, times, size).
+    has_summary : bool
+        Whether the file has a summary section.
+    """
+
+    path: str
+    size_bytes: int
+    profile: str
+    library: str
+    channels: tuple[ChannelSummary, ...]
+    schema_count: int
+    message_count: int
+    start_ns: int | None
+    end_ns: int | None
+    chunk_count: int
+    compressions: Mapping[str, int]
+    metadata: tuple[tuple[str, Mapping[str, str]], ...]
+    attachments: tuple[McapAttachmentInfo, ...]
+    has_summary: bool
+
+    @property
+    def duration_s(self) -> float:
+        """Time from the first to the last message (log time), s; 0 without messages."""
+        if self.start_ns is None or self.end_ns is None:
+            return 0.0
+        return (self.end_ns - self.start_ns) * 1e-9
+
+
+def describe_file(path: str | os.PathLike[str]) -> FileDescription:
+    """Describe any MCAP file: header, channels with types and counts, times, metadata.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+
+    Raises
+    ------
+    MissingFileError, CorruptFileError
+        No such file; not MCAP, truncated or corrupt.
+    """
+    spath = os.fspath(path)
+    with McapReader(spath) as reader:
+        scan = reader.scan()
+        size = reader.size
+    channels = []
+    for cid in sorted(scan.channels):
+        ch = scan.channels[cid]
+        schema = scan.schemas.get(ch.schema_id)
+        channels.append(
+            ChannelSummary(
+                id=cid,
+                topic=ch.topic,
+                schema_name=schema.name if schema else "",
+                schema_encoding=schema.encoding if schema else "",
+                message_encoding=ch.message_encoding,
+                message_count=scan.message_counts.get(cid, 0),
+            )
+        )
+    return FileDescription(
+        path=spath,
+        size_bytes=size,
+        profile=scan.profile,
+        library=scan.library,
+        channels=tuple(channels),
+        schema_count=len(scan.schemas),
+        message_count=scan.message_count,
+        start_ns=scan.message_start_time,
+        end_ns=scan.message_end_time,
+        chunk_count=scan.chunk_count,
+        compressions=dict(scan.compressions),
+        metadata=tuple((name, dict(values)) for name, values in scan.metadata),
+        attachments=tuple(scan.attachments),
+        has_summary=scan.has_summary,
+    )
+
+
+def check_metadata(metadata: Mapping[str, str] | None) -> list[str]:
+    """Problems of a ``fulcrum_analysis.session`` record against its rules.
+
+    The rules are those of ``data_schema/session-metadata.schema.json``: ``format_version``
+    "1", a non-empty ``patient_id``, ``source`` one of clinical/synthetic/lab,
+    ``probe_length_m`` (if present) a positive number, every value a string.
+
+    Parameters
+    ----------
+    metadata : mapping of str to str, or None
+        The record (None: the file has none).
+
+    Returns
+    -------
+    list of str
+        One message per problem; empty if the record is valid.
+    """
+    if metadata is None:
+        return [f"no {METADATA_NAME} metadata record (format_version, patient_id, source)"]
+    problems = []
+    for key in ("format_version", "patient_id", "source"):
+        if key not in metadata:
+            problems.append(f"metadata {METADATA_NAME} has no {key}")
+    for key, value in metadata.items():
+        if not isinstance(value, str):
+            problems.append(f"metadata {key} is {value!r}, expected a string")
+    version = metadata.get("format_version")
+    if version is not None and version != FORMAT_VERSION:
+        problems.append(f"metadata format_version is {version!r}, expected {FORMAT_VERSION!r}")
+    pid = metadata.get("patient_id")
+    if pid is not None and not str(pid).strip():
+        problems.append("metadata patient_id is empty, expected a pseudonym")
+    source = metadata.get("source")
+    if source is not None and source not in METADATA_SOURCES:
+        problems.append(
+            f"metadata source is {source!r}, expected one of {', '.join(METADATA_SOURCES)}"
+        )
+    length = metadata.get("probe_length_m")
+    if length is not None:
+        try:
+            value = float(length)
+        except (TypeError, ValueError):
+            value = math.nan
+        if not (math.isfinite(value) and value > 0):
+            problems.append(
+                f"metadata probe_length_m is {length!r}, expected a positive number of metres"
+            )
+    return problems
+
+
+@dataclass(frozen=True)
+class ValidationResult:
+    """The outcome of :func:`validate_file`.
+
+    Attributes
+    ----------
+    path : str
+        The file.
+    problems : tuple of str
+        What is wrong (empty if the file is a valid session).
+    """
+
+    path: str
+    problems: tuple[str, ...]
+
+    @property
+    def ok(self) -> bool:
+        """True if no problem was found."""
+        return not self.problems
+
+
+def validate_file(
+    path: str | os.PathLike[str], *, topics: SessionTopics | None = None
+) -> ValidationResult:
+    """Check a file against the session format; never raises for bad data.
+
+    Checks the container (magic, footer, every chunk's CRC, the data-section and summary
+    CRCs), then loads the session as :func:`read_session` would (topics, types, finite values,
+    unit quaternions, stamp order, tip stamps, site labels, probe length), then the
+    ``fulcrum_analysis.session`` metadata record against its JSON Schema's rules.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    topics : SessionTopics, optional
+        Topic names (default: those of the session format).
+
+    Returns
+    -------
+    ValidationResult
+    """
+    spath = os.fspath(path)
+    problems: list[str] = []
+    try:
+        with McapReader(spath) as reader:
+            scan = reader.scan(check_chunks=True)
+    except FulcrumAnalysisError as err:
+        return ValidationResult(spath, (err.message,))
+    except OSError as err:
+        return ValidationResult(spath, (err.strerror or str(err),))
+    records = [dict(values) for name, values in scan.metadata if name == METADATA_NAME]
+    merged: dict[str, str] | None = None
+    if records:
+        merged = {}
+        for r in records:
+            merged.update(r)
+    if len(records) > 1:
+        problems.append(f"{len(records)} {METADATA_NAME} metadata records, expected one")
+    try:
+        read_session(spath, topics=topics)
+    except CorruptFileError as err:
+        problems.append(err.message)
+    except FulcrumAnalysisError as err:
+        problems.append(err.message)
+    problems.extend(check_metadata(merged))
+    return ValidationResult(spath, tuple(problems))
