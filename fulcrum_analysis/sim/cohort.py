@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -311,19 +310,12 @@ def _write_patient(
     procedure: ProcedureParams | None,
     compression: Compression,
 ) -> str:
-    """Simulate and write one patient atomically (module level, so processes can pickle it)."""
+    """Simulate and write one patient (module level, so processes can pickle it)."""
     from fulcrum_analysis.io import write_session
 
     session = simulate_patient(patient_index, seed, procedure=procedure)
     final = Path(out_dir) / patient_file_name(patient_index)
-    fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=out_dir)
-    os.close(fd)
-    try:
-        write_session(session, tmp, compression=compression)
-        os.replace(tmp, final)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_session(session, final, compression=compression)  # atomic: temporary name, rename
     return os.fspath(final)
 
 

@@ -29,7 +29,7 @@ the recorded wrist to the recorded tip, so the three streams are consistent.
 
 Ground truth (``session.truth``): ``"fulcrum"`` (the true instantaneous fulcrum: the axis point in
 the anal plane), ``"anal_rest"`` (the anal canal's rest point in that plane) and ``"tip"`` (the
-noise-free tip), all (n, 3) mm at the pose stamps.
+noise-free tip), all (m, 3) mm at every ``truth_every``-th pose stamp.
 """
 
 from __future__ import annotations
@@ -92,6 +92,9 @@ class ProcedureParams:
         Range of the locked hold while a core is taken.
     fire_fraction : (float, float)
         When, as a fraction of the hold, the core is taken.
+    truth_every : int
+        Ground truth is recorded at every ``truth_every``-th pose sample (it changes slowly; a
+        full-rate copy would double the file for nothing).
     start_ns : int
         Stamp of the first sample, ns (fixed, so that the same seed gives the same bytes).
     """
@@ -109,9 +112,14 @@ class ProcedureParams:
     via_spread_mm: float = 6.0
     hold_s: tuple[float, float] = (20.0, 45.0)
     fire_fraction: tuple[float, float] = (0.5, 0.85)
+    truth_every: int = 5
     start_ns: int = 1_700_000_000_000_000_000
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.truth_every, int) and self.truth_every >= 1):
+            raise SimulationError(
+                f"ProcedureParams.truth_every: expected an integer >= 1, got {self.truth_every!r}"
+            )
         if not self.rate_hz > 0:
             raise SimulationError(f"ProcedureParams.rate_hz: expected > 0 Hz, got {self.rate_hz}")
         if min(self.wrist_noise_mm, self.tip_noise_mm, self.tremor_mm) < 0:
@@ -380,6 +388,7 @@ def simulate_procedure(
         "sim_params": json.dumps(record, sort_keys=True, separators=(",", ":")),
     }
     meta.update(dict(metadata or {}))
+    every = slice(None, None, params.truth_every)
     session = Session(
         stamp_ns=stamps,
         wrist_mm=wrist_meas,
@@ -388,9 +397,9 @@ def simulate_procedure(
         events=events,
         metadata=meta,
         truth={
-            "fulcrum": TruthSeries(stamps, eq.fulcrum_mm),
-            "anal_rest": TruthSeries(stamps, anal_rest),
-            "tip": TruthSeries(stamps, eq.tip_mm),
+            "fulcrum": TruthSeries(stamps[every], eq.fulcrum_mm[every]),
+            "anal_rest": TruthSeries(stamps[every], anal_rest[every]),
+            "tip": TruthSeries(stamps[every], eq.tip_mm[every]),
         },
     )
     if progress:

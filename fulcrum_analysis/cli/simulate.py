@@ -1,0 +1,92 @@
+"""``simulate``: synthetic sessions (``simulate cohort``; ``simulate control`` is elsewhere).
+
+Other modules add their commands to :data:`simulate_app` (``from fulcrum_analysis.cli.simulate
+import simulate_app``); importing this module registers the group on the root app.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from fulcrum_analysis.cli._app import app, handle_errors, stderr_is_tty
+
+__all__ = ["cohort", "simulate_app"]
+
+simulate_app = typer.Typer(
+    help="Simulate synthetic sessions: a patient cohort, or the closed-loop control study.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+app.add_typer(
+    simulate_app,
+    name="simulate",
+    help="Simulate synthetic sessions: a patient cohort, or the closed-loop control study.",
+)
+
+
+@simulate_app.command("cohort")
+@handle_errors
+def cohort(
+    out_dir: Annotated[
+        Path, typer.Argument(help="Directory to write patient-01.mcap ... into (created).")
+    ],
+    patients: Annotated[int, typer.Option("--patients", "-n", min=1, help="Patients.")] = 9,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Cohort seed.")] = 0,
+    workers: Annotated[
+        int | None,
+        typer.Option("--workers", "-j", min=1, help="Worker processes (default: one per CPU)."),
+    ] = None,
+    rate_hz: Annotated[
+        float, typer.Option("--rate-hz", min=1.0, help="Pose sample rate, Hz.")
+    ] = 150.0,
+) -> None:
+    """Simulate PATIENTS synthetic biopsy sessions (seeded) and write them as MCAP files.
+
+    Patient i depends only on (SEED, i): the same seed gives the same files whatever the
+    number of workers. Each file holds the probe pose and tip, the biopsy events, the ground
+    truth under /truth/..., and every generating parameter in its metadata.
+    """
+    from fulcrum_analysis.sim.cohort import simulate_cohort
+    from fulcrum_analysis.sim.procedure import ProcedureParams
+
+    procedure = ProcedureParams(rate_hz=rate_hz)
+    start = time.perf_counter()
+    executor: concurrent.futures.Executor
+    if workers == 1:
+        executor = concurrent.futures.ThreadPoolExecutor(max_workers=1)
+    else:
+        executor = concurrent.futures.ProcessPoolExecutor(max_workers=workers)
+    with (
+        executor,
+        Progress(
+            TextColumn("simulating"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=Console(stderr=True),
+            transient=True,
+            disable=not stderr_is_tty(),
+        ) as bar,
+    ):
+        task = bar.add_task("simulating", total=patients)
+        paths = simulate_cohort(
+            out_dir,
+            n_patients=patients,
+            seed=seed,
+            procedure=procedure,
+            executor=executor,
+            progress=lambda done, total: bar.update(task, completed=done, total=total),
+        )
+    elapsed = time.perf_counter() - start
+    for p in paths:
+        typer.echo(str(p))
+    typer.echo(f"wrote {len(paths)} session(s) (seed {seed}) to {out_dir} in {elapsed:.1f} s")
