@@ -207,10 +207,10 @@ def check_metadata(metadata: Mapping[str, str] | None) -> list[str]:
     length = metadata.get("probe_length_m")
     if length is not None:
         try:
-            value = float(length)
+            metres = float(length)
         except (TypeError, ValueError):
-            value = math.nan
-        if not (math.isfinite(value) and value > 0):
+            metres = math.nan
+        if not (math.isfinite(metres) and metres > 0):
             problems.append(
                 f"metadata probe_length_m is {length!r}, expected a positive number of metres"
             )

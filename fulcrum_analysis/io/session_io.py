@@ -53,6 +53,7 @@ QUATERNION_NORM_TOLERANCE = 1e-3
 #: Below this norm a quaternion is treated as zero (no orientation at all).
 _ZERO_NORM = 1e-9
 _MM_PER_M = 1000.0
+_BLOCK = 1 << 16
 
 ProgressCallback = Callable[[int, int], None]
 
@@ -360,21 +361,23 @@ def _check_increasing(stamp: np.ndarray, path: str, topic: str) -> None:
             )
 
 
-def _normalised(q: np.ndarray, path: str, topic: str) -> np.ndarray:
+def _normalised(q: np.ndarray, path: str, topic: str, first: int = 0) -> np.ndarray:
+    """``q`` (rows ``first``...) normalised in place; zero or non-unit norms are errors."""
     norm = np.linalg.norm(q, axis=1)
     zero = norm < _ZERO_NORM
     if zero.any():
-        i = int(np.flatnonzero(zero)[0])
+        i = first + int(np.flatnonzero(zero)[0])
         raise SessionFormatError(
-            f"topic {topic}: orientation quaternion has zero norm at message {i} "
-            f"({int(zero.sum())} such messages); every pose needs a unit quaternion",
+            f"topic {topic}: orientation quaternion has zero norm at message {i}; "
+            "every pose needs a unit quaternion (x y z w)",
             path=path,
         )
     off = np.abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE
     if off.any():
-        i = int(np.flatnonzero(off)[0])
+        j = int(np.flatnonzero(off)[0])
+        i = first + j
         raise SessionFormatError(
-            f"topic {topic}: orientation quaternion at message {i} has norm {norm[i]:.6g}, "
+            f"topic {topic}: orientation quaternion at message {i} has norm {norm[j]:.6g}, "
             f"expected 1 within {QUATERNION_NORM_TOLERANCE:g}",
             path=path,
         )
@@ -567,8 +570,12 @@ def _read(
     _check_finite(pose[:, 3:], path, topics.pose, "orientation")
     _check_increasing(stamp, path, topics.pose)
     wrist_mm = pose[:, :3] * _MM_PER_M
-    axis = quaternion_to_axis(_normalised(pose[:, 3:], path, topics.pose))
-    del pose
+    # block by block: the temporaries of the rotation stay small (peak memory, DESIGN.md §6)
+    axis = np.empty((stamp.size, 3), dtype=np.float64)
+    for a in range(0, stamp.size, _BLOCK):
+        q = _normalised(pose[a : a + _BLOCK, 3:], path, topics.pose, first=a)
+        axis[a : a + _BLOCK] = quaternion_to_axis(q)
+    del pose, q
 
     if "tip" in by_role:
         tip_stamp, tip_m = series[by_role["tip"]].finish(path)
@@ -587,9 +594,10 @@ def _read(
                 "stamps",
                 path=path,
             )
+        del tip_stamp, diff
         _check_finite(tip_m, path, topics.tip, "point")
-        tip_mm = tip_m * _MM_PER_M
-        del tip_m
+        tip_m *= _MM_PER_M  # in place: the array is ours
+        tip_mm = tip_m
     else:
         tip_mm = wrist_mm + _probe_length_mm(meta, path, topics) * axis
 
