@@ -177,7 +177,7 @@ def _normal_equations(
     along = np.einsum("ij,ij->i", axis, d)
     if w is None:
         s_mat = wrist.shape[0] * np.eye(3) - axis.T @ axis
-        b = d.sum(axis=0) - axis.T @ along
+        b = np.ones(wrist.shape[0]) @ d - axis.T @ along  # BLAS: faster than d.sum(axis=0)
     else:
         wu = axis * w[:, None]
         s_mat = w.sum() * np.eye(3) - axis.T @ wu
@@ -235,7 +235,7 @@ def _solve(
             "record more poses"
         )
     # reference point: the (weighted) mean wrist, so the sums are of centred numbers
-    ref = wrist.mean(axis=0) if w is None else (w @ wrist) / w.sum()
+    ref = (np.ones(n_all) @ wrist) / n_all if w is None else (w @ wrist) / w.sum()
     s_mat, b = _normal_equations(wrist, u, w, ref)
     evals, evecs = np.linalg.eigh(s_mat)
     scale = float(evals[-1])
