@@ -577,6 +577,10 @@ class _Walk:
             o.message_end_time = end if o.message_end_time is None else max(o.message_end_time, end)
 
     def run(self) -> McapScan:
+        # channels known up front are classified before any data is read (fail fast), and
+        # every channel is classified at the end, even one without messages
+        for cid in list(self.out.channels):
+            self.wanted(cid)
         f = self.r._f
         limit = self.r.data_end
         crc = zlib.crc32(MAGIC)
@@ -597,6 +601,9 @@ class _Walk:
                     f"{n} bytes but only {limit - pos - 9} remain before the summary/footer"
                 )
             if op == Op.DATA_END:
+                if chunk is not None:  # the chunk's own CRC speaks first
+                    self.chunk(chunk[0], chunk[1], indexes)
+                    chunk, indexes = None, {}
                 body = f.read(n)
                 stored = struct.unpack_from("<I", body, 0)[0] if n >= 4 else 0
                 if self.r.validate_crcs and stored:
@@ -632,9 +639,8 @@ class _Walk:
         if not saw_data_end and pos < limit:
             raise self.fail(f"file is truncated at offset {pos}")
         self.flush()
-        stats = self.out.statistics
-        if stats is not None and not self.out.message_counts and stats.message_count:
-            pass  # nothing read (no wanted channel could be skipped without counting)
+        for cid in list(self.out.channels):
+            self.wanted(cid)
         return self.out
 
     # -- records ---------------------------------------------------------------------------
