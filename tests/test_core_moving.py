@@ -144,3 +144,29 @@ def test_bad_arguments() -> None:
     wrist[7, 0] = np.nan
     with pytest.raises(InvalidInputError, match=r"^wrist_mm is not finite \(NaN or Inf\) at row 7"):
         track_fulcrum(t, wrist, axis, window_n=10)
+
+
+def test_closed_form_3x3_helpers_match_lapack() -> None:
+    from fulcrum_analysis.core.moving import _sym3_extreme_eigenvalues, _sym3_inverse
+
+    # the matrices the tracker meets: S = sum of line projectors P_i (eigenvalues in [0, n],
+    # summing to 2n, so at most one is small), from cones of 0.001 to 90 degrees half-angle
+    rng = np.random.default_rng(6)
+    mats = []
+    for _ in range(300):
+        k = int(rng.integers(3, 300))
+        u = cone_axes(rng, k, 10.0 ** rng.uniform(-3, np.log10(90.0)))
+        mats.append(k * np.eye(3) - u.T @ u)
+    mats_arr = np.array(mats)
+    ref = np.linalg.eigvalsh(mats_arr)
+    cond = ref[:, 2] / ref[:, 0]
+    assert cond.min() < 3 and cond.max() > 1e7  # the range up to the validity limit
+    iu = np.triu_indices(3)
+    s6 = mats_arr[:, iu[0], iu[1]]
+    lo, hi = _sym3_extreme_eigenvalues(s6)
+    # two nearly equal large eigenvalues make the closed form accurate to sqrt(eps) only
+    np.testing.assert_allclose(hi, ref[:, 2], rtol=1e-7)
+    assert np.all(np.abs(lo / ref[:, 0] - 1) < 1e-12 * cond + 1e-12)
+    inv = _sym3_inverse(s6)
+    err = np.abs(inv - np.linalg.inv(mats_arr)).max(axis=(1, 2)) * ref[:, 0]
+    assert np.all(err < 1e-12 * cond)

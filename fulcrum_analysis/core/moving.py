@@ -64,8 +64,11 @@ def _sym3_extreme_eigenvalues(
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Smallest and largest eigenvalues of symmetric 3x3 matrices ((k, 6) upper triangles).
 
-    Closed form (trigonometric solution of the characteristic cubic). The smallest eigenvalue
-    has an absolute error of a few ``eps * lambda_max``, which is all the condition test needs.
+    Closed form (trigonometric solution of the characteristic cubic), then two Newton steps on
+    the cubic for the smallest one. Near a repeated eigenvalue the trigonometric form is only
+    accurate to about ``sqrt(eps)`` (1e-8 relative); the Newton steps bring the smallest,
+    which is simple whenever the matrix is badly conditioned, to about ``eps * condition``
+    relative. 1e-8 on a condition number is far below what the validity test can notice.
     """
     a, b, c, d, e, f = s6.T
     q = (a + d + f) / 3.0
@@ -78,6 +81,15 @@ def _sym3_extreme_eigenvalues(
     phi = np.arccos(np.clip(det_b / 2.0, -1.0, 1.0)) / 3.0
     hi = np.where(p > 0, q + 2.0 * p * np.cos(phi), q)
     lo = np.where(p > 0, q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0), q)
+    # characteristic polynomial l^3 - tr l^2 + c2 l - det
+    tr = 3.0 * q
+    c2 = (a * d - b * b) + (a * f - c * c) + (d * f - e * e)
+    det = a * (d * f - e * e) - b * (b * f - e * c) + c * (b * e - d * c)
+    for _ in range(2):
+        val = ((lo - tr) * lo + c2) * lo - det
+        slope = (3.0 * lo - 2.0 * tr) * lo + c2
+        ok = slope > 1e-12 * hi * hi  # a simple root: Newton is safe
+        lo = np.where(ok, lo - val / np.where(ok, slope, 1.0), lo)
     return lo, hi
 
 
