@@ -26,7 +26,7 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from fulcrum_analysis.io import read_session, write_session
+from fulcrum_analysis.io import quaternion_to_axis, read_session, write_session
 from fulcrum_analysis.session import BiopsyEvent, Session
 from fulcrum_analysis.sites import SYSTEMATIC_SITES
 
@@ -42,7 +42,9 @@ def build_session(n: int, seed: int = 0) -> Session:
     wrist = fulcrum - 150.0 * axis + rng.normal(scale=0.5, size=(n, 3))
     tip = wrist + 300.0 * axis + rng.normal(scale=0.5, size=(n, 3))
     idx = np.linspace(n // 20, n - 1 - n // 20, 12).astype(int)
-    events = tuple(BiopsyEvent(int(stamp[i]), s) for i, s in zip(idx, SYSTEMATIC_SITES))
+    events = tuple(
+        BiopsyEvent(int(stamp[i]), s) for i, s in zip(idx, SYSTEMATIC_SITES, strict=True)
+    )
     meta = {"patient_id": "BENCH", "source": "synthetic", "probe_length_m": "0.3"}
     return Session(stamp, wrist, axis, tip, events=events, metadata=meta)
 
@@ -102,6 +104,7 @@ def main() -> None:
         t_base = time.perf_counter() - t0
         assert np.array_equal(stamps, s.stamp_ns)
         assert np.allclose(pos * 1000.0, s.wrist_mm, atol=1e-9, rtol=0)
+        assert np.allclose(quaternion_to_axis(quat), s.axis, atol=1e-12, rtol=0)
 
     print(
         f"read_session:                       {t_ours:8.3f} s  ({n / t_ours / 1e6:.2f} M msg/s "

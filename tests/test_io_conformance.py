@@ -1,4 +1,4 @@
-"""The container layer against the MCAP conformance fixtures (../shared/fixtures/mcap-conformance)."""
+"""The container layer against the MCAP conformance fixtures (shared/fixtures/mcap-conformance)."""
 
 from __future__ import annotations
 

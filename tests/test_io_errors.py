@@ -98,7 +98,7 @@ def error_of(path: Path, cls: type[FulcrumAnalysisError] = SessionFormatError) -
 
 
 def test_raw_writer_makes_a_good_session(tmp_path: Path) -> None:
-    s0, p0, q0, t0 = good_arrays()
+    _s0, p0, _q0, t0 = good_arrays()
     s = read_session(write_raw(tmp_path / "ok.mcap"))
     np.testing.assert_allclose(s.wrist_mm, p0 * 1000, atol=1e-9)
     np.testing.assert_allclose(s.tip_mm, t0 * 1000, atol=1e-9)
@@ -147,7 +147,7 @@ def test_truncated_inside_data_section_with_footer_kept(tmp_path: Path) -> None:
 def test_corrupt_chunk_crc(tmp_path: Path) -> None:
     # uncompressed, so that the flipped byte reaches the CRC check (not the decompressor)
     plain = tmp_path / "plain.mcap"
-    s0, p0, q0, t0 = good_arrays()
+    s0, p0, q0, _t0 = good_arrays()
     write_mcap(
         plain,
         [
@@ -275,7 +275,7 @@ def test_tip_stamps_not_matching_pose_stamps(tmp_path: Path) -> None:
         f"topic /probe/tip: stamp of message 4 is {ts[4]} ns, the pose at that index is stamped "
         f"{STAMP[4]} ns: tip stamps must match pose stamps"
     )
-    s0, p0, q0, t0 = good_arrays()
+    _s0, _p0, _q0, t0 = good_arrays()
     path = write_raw(tmp_path / "tipcount.mcap", tip=t0[:-3], tip_stamp=STAMP[:-3])
     assert error_of(path) == (
         "topic /probe/tip has 47 messages, /probe/pose has 50: tip stamps must match pose "
@@ -315,7 +315,7 @@ def test_clinical_session_with_an_empty_events_topic_is_read(tmp_path: Path) -> 
 
 
 def test_clinical_session_without_events_topic(tmp_path: Path) -> None:
-    s0, p0, q0, t0 = good_arrays()
+    s0, p0, q0, _t0 = good_arrays()
     path = tmp_path / "noevents.mcap"
     write_mcap(
         path,
@@ -345,7 +345,7 @@ def test_unsupported_format_version(tmp_path: Path) -> None:
 
 
 def test_events_out_of_order(tmp_path: Path) -> None:
-    s0, p0, q0, t0 = good_arrays()
+    s0, p0, q0, _t0 = good_arrays()
     path = tmp_path / "evorder.mcap"
     ev = [int(s0[10]), int(s0[5])]
     write_mcap(
@@ -375,7 +375,7 @@ def test_events_out_of_order(tmp_path: Path) -> None:
 
 
 def test_truncated_cdr_payload(tmp_path: Path) -> None:
-    s0, p0, q0, t0 = good_arrays()
+    s0, p0, q0, _t0 = good_arrays()
     payload = _cdr.encode_pose_stamped(s0, p0, q0, "robot_base")[:, :-8]
     path = tmp_path / "short.mcap"
     write_mcap(
