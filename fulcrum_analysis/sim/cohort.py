@@ -7,16 +7,19 @@ tremor, noise) comes from a second child of the same sequence.
 
 What differs between patients (ranges of the uniform draws; see :func:`draw_patient`):
 
-* anatomy: anal canal depth 160-190 mm from the wrist, rectal contact 35-50 mm deeper (at most
-  228 mm); gland semi-axes 20-26 x 17-22 x 14-19 mm, centred 20-26 mm anterior of the rectal
-  axis and 14-22 mm cranial of the nominal tip;
-* tissue: anal canal 0.15-0.6 N/mm, rectal wall 0.4-2.0 N/mm, each anisotropic (ratio 1.5-4
-  between its principal stiffnesses, principal axes turned by up to 40 deg), stiffening lengths
-  6-15 mm (anal) and 4-10 mm (rectal);
-* drift of both rest points: relaxation of up to ``4 * severity`` mm with a time constant of
-  100-500 s, breathing (period 3.5-5.5 s, 0.2-0.6 mm), slow sway (period 60-240 s, up to
-  ``2 * severity`` mm) and 0-3 smooth shifts (patient motion) of ``3-9 * severity`` mm;
-  ``severity`` is drawn per patient in 0.4-1.6, which is what spreads the patients' errors;
+* anatomy: anal canal depth 155-185 mm from the wrist, rectal contact 30-45 mm deeper (at most
+  220 mm, so the tip always passes it); gland semi-axes 20-26 x 17-22 x 14-19 mm, centred 20-26
+  mm anterior of the rectal axis and 14-22 mm cranial of the nominal tip (250 mm from W);
+* tissue: anal canal 0.4-2.0 N/mm (the sphincter grips the probe), rectal wall 0.15-0.6 N/mm,
+  each anisotropic (ratio 1.5-4 between its principal stiffnesses, principal axes turned by up
+  to 40 deg; the two supports stiff along different axes), stiffening lengths 6-15 mm (anal) and
+  4-10 mm (rectal);
+* motion of the rest points, ``severity`` times (``severity`` drawn per patient in 0.4-1.6, which
+  is what spreads the patients' errors): a *common* part, the patient moving on the table, that
+  moves the anal canal, the rectum and the gland together (relaxation of up to 9 mm per axis
+  with a time constant of 100-500 s, a slow sway of up to 4.5 mm with a period of 60-240 s, and
+  1-3 smooth shifts of 8-18 mm at random times), plus each support's own part (relaxation of up
+  to 3 mm, sway of up to 1 mm, breathing of 0.2-0.6 mm with a period of 3.5-5.5 s);
 * motion: tilt gain 0.25-0.6, pace 0.8-1.3, via-point spread 4-8 mm.
 
 The calibration of these ranges against the paper is described in the README (simulate section).
@@ -57,8 +60,8 @@ Compression = Literal["zstd", "lz4", "none"]
 
 PROBE_LENGTH_MM = 250.0
 # Calibrated against the paper (README, "simulate"): tissue stiffness ranges, N/mm ...
-ANAL_K = (0.15, 0.6)
-RECT_K = (0.4, 2.0)
+ANAL_K = (0.4, 2.0)
+RECT_K = (0.15, 0.6)
 # ... and the amplitudes of the rest points' motion, mm (times the patient's severity)
 COMMON_RELAX_MM = 9.0
 COMMON_SWAY_MM = 4.5

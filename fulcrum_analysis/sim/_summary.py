@@ -1,0 +1,76 @@
+"""Per-patient summary of a simulated session: the numbers the regression file pins.
+
+Used by ``tests/regression/`` (the check and the script that regenerates
+``tests/regression/default_cohort.json``) and handy to compare cohorts by hand.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from fulcrum_analysis.analysis import analyze_session
+from fulcrum_analysis.session import Session
+
+__all__ = ["cohort_summary", "max_pairwise_distance_mm", "session_summary"]
+
+#: Points of a trajectory used for its span (evenly spaced; the span of a smooth path).
+_SPAN_POINTS = 2000
+
+
+def max_pairwise_distance_mm(points_mm: np.ndarray) -> float:
+    """Largest distance between two of up to 2000 evenly spaced points of (m, 3) ``points_mm``."""
+    pts = np.asarray(points_mm, dtype=np.float64)
+    if pts.shape[0] < 2:
+        return 0.0
+    if pts.shape[0] > _SPAN_POINTS:
+        pts = pts[np.linspace(0, pts.shape[0] - 1, _SPAN_POINTS).astype(np.intp)]
+    diff = pts[:, None, :] - pts[None, :, :]
+    return float(np.sqrt(np.einsum("ijk,ijk->ij", diff, diff).max()))
+
+
+def session_summary(session: Session) -> dict[str, Any]:
+    """The fixed-fulcrum analysis of a simulated session, with its ground truth.
+
+    Returns
+    -------
+    dict
+        ``patient_id``, ``n_samples``, ``duration_s``, ``n_events``, ``mean_error_mm`` and
+        ``max_error_mm`` (``|eps|`` at the biopsy sites, mm), ``fulcrum_mm`` (fitted A, mm),
+        ``true_fulcrum_span_mm`` (largest distance between two points of the true fulcrum's
+        trajectory, mm; needs ``session.truth["fulcrum"]``), ``true_fulcrum_range_mm`` (per-axis
+        min and max of that trajectory, mm).
+    """
+    analysis = analyze_session(session)
+    out: dict[str, Any] = {
+        "patient_id": session.patient_id,
+        "n_samples": session.n_samples,
+        "duration_s": round(session.duration_s, 6),
+        "n_events": len(session.events),
+        "mean_error_mm": analysis.mean_error_norm_mm,
+        "max_error_mm": analysis.max_error_norm_mm,
+        "fulcrum_mm": [float(v) for v in analysis.fit.fulcrum_mm],
+    }
+    truth = session.truth.get("fulcrum")
+    if truth is not None:
+        values = truth.values
+        out["true_fulcrum_span_mm"] = max_pairwise_distance_mm(values)
+        out["true_fulcrum_range_mm"] = [
+            [float(v) for v in values.min(axis=0)],
+            [float(v) for v in values.max(axis=0)],
+        ]
+    return out
+
+
+def cohort_summary(summaries: list[dict[str, Any]]) -> dict[str, Any]:
+    """Cohort statistics of per-patient :func:`session_summary` dicts."""
+    means = np.array([s["mean_error_mm"] for s in summaries])
+    spans = np.array([s.get("true_fulcrum_span_mm", np.nan) for s in summaries])
+    return {
+        "n_patients": len(summaries),
+        "mean_error_mm": float(means.mean()),
+        "patient_mean_error_min_mm": float(means.min()),
+        "patient_mean_error_max_mm": float(means.max()),
+        "n_true_fulcrum_span_over_20mm": int((spans > 20.0).sum()),
+    }
