@@ -83,6 +83,7 @@ __all__ = [
     "make_estimator",
     "run_control_study",
     "run_cross",
+    "run_crosses",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -397,7 +398,8 @@ def run_cross(
     apparatus
         The set-up.
     estimator
-        Already initialised (its initial J is also the controller's sign reference).
+        Already initialised (its initial J is also the controller's sign reference); it is reset
+        first.
     wrist_noise_mm, tip_noise_mm : (n, 3) float
         Encoder noise for every period, mm; ``n`` must be the experiment's length,
         ``round((hold_s + 8 step_s) rate_hz)``.
@@ -420,6 +422,45 @@ def run_cross(
     -------
     ControlRun
     """
+    return run_crosses(
+        apparatus,
+        [estimator],
+        wrist_noise_mm=wrist_noise_mm,
+        tip_noise_mm=tip_noise_mm,
+        step_mm=step_mm,
+        hold_s=hold_s,
+        step_s=step_s,
+        settle_window_s=settle_window_s,
+        ramp_s=ramp_s,
+        law=law,
+        metadata=metadata,
+    )[0]
+
+
+def run_crosses(
+    apparatus: LabApparatus,
+    estimators: Sequence[JacobianEstimator],
+    *,
+    wrist_noise_mm: npt.ArrayLike,
+    tip_noise_mm: npt.ArrayLike,
+    step_mm: float = 10.0,
+    hold_s: float = 2.0,
+    step_s: float = 4.0,
+    settle_window_s: float = 0.5,
+    ramp_s: float = 1.5,
+    law: ControlLaw = "rate",
+    metadata: Mapping[str, str] | None = None,
+) -> tuple[ControlRun, ...]:
+    """:func:`run_cross` for several estimators at once, each on its own copy of the apparatus.
+
+    The copies run in lockstep on one noise realisation (:class:`~fulcrum_analysis.sim.lab.
+    LabPlant`); the result is the same as separate :func:`run_cross` calls, only faster.
+    Parameters as :func:`run_cross`; returns one :class:`ControlRun` per estimator, in order.
+    """
+    if law not in ("rate", "step"):
+        raise SimulationError(f"law: expected 'rate' or 'step', got {law!r}")
+    if not estimators:
+        raise SimulationError("estimators: expected at least one estimator, got none")
     n, starts = _timeline(apparatus, hold_s, step_s)
     window = round(settle_window_s * apparatus.rate_hz)
     if not 1 <= window <= round(step_s * apparatus.rate_hz) // 2:
@@ -427,90 +468,100 @@ def run_cross(
             f"settle_window_s: expected between one period and half a step ({step_s / 2} s), "
             f"got {settle_window_s}"
         )
-    plant = LabPlant(apparatus, wrist_noise_mm, tip_noise_mm)
+    m = len(estimators)
+    plant = LabPlant(apparatus, wrist_noise_mm, tip_noise_mm, copies=m)
     if plant.n_periods != n:
         raise SimulationError(
             f"run_cross: the noise covers {plant.n_periods} periods, the experiment {n}"
         )
-    estimator.reset()
-    controller = JacobianController(estimator.estimate)
+    controllers = []
+    for est in estimators:
+        est.reset()
+        controllers.append(JacobianController(est.estimate))
     rec: dict[str, FloatArray] = {
-        k: np.empty((n, 3)) for k in ("w", "t", "wt", "tt", "u", "f", "wd", "td")
+        k: np.empty((m, n, 3)) for k in ("w", "t", "wt", "tt", "u", "f", "wd", "td")
     }
-    jac = np.empty((n, 3, 3))
-    w_ref = apparatus.wrist0_mm.copy()
-    t_ref = np.zeros(3)
-    t_des = np.zeros(3)
+    jac = np.empty((m, n, 3, 3))
     step_of = np.searchsorted(starts, np.arange(n), side="right") - 1  # -1 during the hold
-    w_d = apparatus.wrist0_mm.copy()
     ramp = max(round(ramp_s * apparatus.rate_hz), 1)
+    w_d = np.repeat(apparatus.wrist0_mm[None, :], m, axis=0)
+    w_ref = w_d.copy()
+    t_ref = np.zeros((m, 3))
+    t_des = np.zeros((m, 3))
     t_step = np.zeros(3)  # the current step's displacement vector, mm
-    t_des_prev = np.zeros(3)
     for k in range(n):
         s = plant.sense()
-        estimator.update(s.wrist_measured_mm, s.tip_measured_mm)
         i = int(step_of[k])
         if k == starts[0]:
             # the initial tip position, as recorded by the robot during the hold
-            t0 = rec["t"][k - window : k].mean(axis=0)
+            t0 = rec["t"][:, k - window : k].mean(axis=1)
             t_ref, t_des = t0.copy(), t0.copy()
         if i >= 0 and k == starts[i]:
             w_ref, t_ref = w_d.copy(), t_des.copy()
             ax, sign = CROSS_STEPS[i]
             t_step = np.zeros(3)
             t_step[ax] = sign * step_mm
+        t_des_prev = t_des
         if i >= 0:
-            t_des_prev = t_des
             t_des = t_ref + minimum_jerk((k - starts[i] + 1) / ramp) * t_step
+        for j, (est, ctl) in enumerate(zip(estimators, controllers, strict=True)):
+            est.update(s.wrist_measured_mm[j], s.tip_measured_mm[j])
+            jac[j, k] = est.estimate
+            if i < 0:
+                continue
             if law == "rate":
-                w_d = controller.increment(estimator.estimate, w_d, t_des - t_des_prev)
+                w_d[j] = ctl.increment(jac[j, k], w_d[j], t_des[j] - t_des_prev[j])
             else:
-                w_d = controller.increment(estimator.estimate, w_ref, t_des - t_ref)
-        rec["w"][k], rec["t"][k] = s.wrist_measured_mm, s.tip_measured_mm
-        rec["wt"][k], rec["tt"][k] = s.wrist_mm, s.tip_mm
-        rec["u"][k], rec["f"][k] = s.axis, s.fulcrum_mm
-        rec["wd"][k] = w_d
-        rec["td"][k] = t_des if i >= 0 else np.nan
-        jac[k] = estimator.estimate
+                w_d[j] = ctl.increment(jac[j, k], w_ref[j], t_des[j] - t_ref[j])
+        rec["w"][:, k], rec["t"][:, k] = s.wrist_measured_mm, s.tip_measured_mm
+        rec["wt"][:, k], rec["tt"][:, k] = s.wrist_mm, s.tip_mm
+        rec["u"][:, k], rec["f"][:, k] = s.axis, s.fulcrum_mm
+        rec["wd"][:, k] = w_d
+        rec["td"][:, k] = t_des if i >= 0 else np.nan
         plant.step(w_d)
     t_s = np.arange(n, dtype=np.float64) * apparatus.period_s
-    jac_true = np.asarray(apparatus.tissue.jacobian(rec["wt"], t_s), dtype=np.float64)
     ends = np.append(starts[1:], n)
-    steady = [rec["t"][starts[0] - window : starts[0]].mean(axis=0)]
-    steady += [rec["t"][e - window : e].mean(axis=0) for e in ends]
-    steps = []
-    for i, (ax, sign) in enumerate(CROSS_STEPS):
-        d = steady[i + 1] - steady[i]
-        norm = float(np.linalg.norm(d))
-        steps.append(
-            CrossStep(
-                index=i,
-                axis=_AXIS_NAMES[ax],
-                sign=sign,
-                desired_mm=float(step_mm),
-                achieved_mm=(float(d[0]), float(d[1]), float(d[2])),
-                displacement_mm=norm,
-                error_mm=abs(float(step_mm) - norm),
+    runs = []
+    for j, est in enumerate(estimators):
+        one = {key: val[j] for key, val in rec.items()}
+        jac_true = np.asarray(apparatus.tissue.jacobian(one["wt"], t_s), dtype=np.float64)
+        steady = [one["t"][starts[0] - window : starts[0]].mean(axis=0)]
+        steady += [one["t"][e - window : e].mean(axis=0) for e in ends]
+        steps = []
+        for i, (ax, sign) in enumerate(CROSS_STEPS):
+            d = steady[i + 1] - steady[i]
+            norm = float(np.linalg.norm(d))
+            steps.append(
+                CrossStep(
+                    index=i,
+                    axis=_AXIS_NAMES[ax],
+                    sign=sign,
+                    desired_mm=float(step_mm),
+                    achieved_mm=(float(d[0]), float(d[1]), float(d[2])),
+                    displacement_mm=norm,
+                    error_mm=abs(float(step_mm) - norm),
+                )
+            )
+        runs.append(
+            ControlRun(
+                estimator=est.name,
+                t_s=t_s,
+                wrist_mm=one["w"],
+                tip_mm=one["t"],
+                wrist_true_mm=one["wt"],
+                tip_true_mm=one["tt"],
+                axis=one["u"],
+                fulcrum_true_mm=one["f"],
+                wrist_setpoint_mm=one["wd"],
+                tip_desired_mm=one["td"],
+                jacobian=jac[j],
+                jacobian_true=jac_true,
+                step_start=starts,
+                steps=tuple(steps),
+                session=_session(apparatus, est, t_s, one, jac_true, metadata or {}),
             )
         )
-    session = _session(apparatus, estimator, t_s, rec, metadata or {})
-    return ControlRun(
-        estimator=estimator.name,
-        t_s=t_s,
-        wrist_mm=rec["w"],
-        tip_mm=rec["t"],
-        wrist_true_mm=rec["wt"],
-        tip_true_mm=rec["tt"],
-        axis=rec["u"],
-        fulcrum_true_mm=rec["f"],
-        wrist_setpoint_mm=rec["wd"],
-        tip_desired_mm=rec["td"],
-        jacobian=jac,
-        jacobian_true=jac_true,
-        step_start=starts,
-        steps=tuple(steps),
-        session=session,
-    )
+    return tuple(runs)
 
 
 def _session(
@@ -518,6 +569,7 @@ def _session(
     estimator: JacobianEstimator,
     t_s: FloatArray,
     rec: Mapping[str, FloatArray],
+    jac_true: FloatArray,
     extra: Mapping[str, str],
 ) -> Session:
     stamps = _STAMP0_NS + np.round(t_s * 1e9).astype(np.int64)
@@ -540,6 +592,8 @@ def _session(
         "wrist": TruthSeries(stamps, rec["wt"]),
         "fulcrum": TruthSeries(stamps, rec["f"]),
         "wrist_setpoint": TruthSeries(stamps, rec["wd"]),
+        # the plant's local map, row-major (J_xx, J_xy, ..., J_zz)
+        "jacobian": TruthSeries(stamps, jac_true.reshape(-1, 9)),
     }
     return Session(
         stamp_ns=stamps,
@@ -582,7 +636,7 @@ def run_control_study(
     law : {"rate", "step"}
         The set-point law (module docstring).
     progress
-        Called as ``progress(done, total)`` after each run.
+        Called as ``progress(done, total)`` (the runs go in lockstep: once, at the end).
 
     Returns
     -------
@@ -609,24 +663,19 @@ def run_control_study(
         "seed": str(seed),
         "measured_fulcrum_mm": json.dumps([round(float(v), 6) for v in fulcrum]),
     }
-    runs = []
-    for j, name in enumerate(names):
-        est = make_estimator(name, initial, structure=structure)
-        runs.append(
-            run_cross(
-                app,
-                est,
-                wrist_noise_mm=noise_w,
-                tip_noise_mm=noise_t,
-                step_s=step_s,
-                hold_s=hold_s,
-                ramp_s=ramp_s,
-                law=law,
-                metadata=meta,
-            )
-        )
-        if progress is not None:
-            progress(j + 1, len(names))
+    runs = run_crosses(
+        app,
+        [make_estimator(name, initial, structure=structure) for name in names],
+        wrist_noise_mm=noise_w,
+        tip_noise_mm=noise_t,
+        step_s=step_s,
+        hold_s=hold_s,
+        ramp_s=ramp_s,
+        law=law,
+        metadata=meta,
+    )
+    if progress is not None:
+        progress(len(names), len(names))
     return ControlStudy(
         runs=tuple(runs),
         seed=int(seed),

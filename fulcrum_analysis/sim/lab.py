@@ -207,19 +207,19 @@ class LabApparatus:
 
 @dataclass(frozen=True, eq=False)
 class LabSample:
-    """One control period's state of the plant.
+    """One control period's state of the plant's copies (see :class:`LabPlant`).
 
     Attributes
     ----------
     t_s : float
         Time, s.
-    wrist_mm, tip_mm : (3,) float
-        True wrist centre and tip, mm.
-    axis : (3,) float
+    wrist_mm, tip_mm : (m, 3) float
+        True wrist centre and tip of each copy, mm.
+    axis : (m, 3) float
         True unit probe axis.
-    fulcrum_mm : (3,) float
+    fulcrum_mm : (m, 3) float
         True instantaneous fulcrum (axis point in the anal block's plane), mm.
-    wrist_measured_mm, tip_measured_mm : (3,) float
+    wrist_measured_mm, tip_measured_mm : (m, 3) float
         What the encoders report, mm.
     """
 
@@ -233,15 +233,20 @@ class LabSample:
 
 
 class LabPlant:
-    """The apparatus running: call :meth:`step` once per control period with the set-point.
+    """The apparatus running: call :meth:`sense`, then :meth:`step` with the set-point, per period.
+
+    ``copies`` identical apparatus run in lockstep, one per controller, sharing one encoder-noise
+    realisation (a paired comparison of the controllers); the tissue's equilibrium is solved for
+    all copies at once, which is what makes a five-estimator study cost little more than one.
 
     Parameters
     ----------
     apparatus
         The set-up.
     wrist_noise_mm, tip_noise_mm : (n, 3) float
-        Pre-drawn encoder noise for the n periods of the experiment, mm (drawing it up front
-        lets several runs share one noise realisation: a paired comparison of controllers).
+        Pre-drawn encoder noise for the n periods of the experiment, mm.
+    copies : int
+        Number of apparatus copies ``m``.
     """
 
     def __init__(
@@ -249,6 +254,8 @@ class LabPlant:
         apparatus: LabApparatus,
         wrist_noise_mm: npt.ArrayLike,
         tip_noise_mm: npt.ArrayLike,
+        *,
+        copies: int = 1,
     ) -> None:
         self.apparatus = apparatus
         self._noise_w = np.asarray(wrist_noise_mm, dtype=np.float64)
@@ -262,8 +269,11 @@ class LabPlant:
                 f"LabPlant.tip_noise_mm: expected shape {self._noise_w.shape}, "
                 f"got {self._noise_t.shape}"
             )
-        self.wrist_mm = apparatus.wrist0_mm.copy()
-        self.velocity_mm_s = np.zeros(3)
+        if int(copies) != copies or copies < 1:
+            raise SimulationError(f"LabPlant.copies: expected an integer >= 1, got {copies}")
+        self.copies = int(copies)
+        self.wrist_mm = np.repeat(apparatus.wrist0_mm[None, :], self.copies, axis=0)
+        self.velocity_mm_s = np.zeros((self.copies, 3))
         self.k = 0
 
     @property
@@ -279,9 +289,8 @@ class LabPlant:
         for _ in range(app.substeps):
             acc = omega**2 * (setpoint - w) - 2.0 * app.servo_damping * omega * v
             v = v + acc * dt
-            speed = float(np.linalg.norm(v))
-            if speed > app.rate_limit_mm_s:
-                v = v * (app.rate_limit_mm_s / speed)
+            speed = np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
+            v = v * np.minimum(1.0, app.rate_limit_mm_s / np.maximum(speed, 1e-300))
             w = w + v * dt
         self.wrist_mm, self.velocity_mm_s = w, v
 
@@ -294,23 +303,23 @@ class LabPlant:
             )
         t = self.k * self.apparatus.period_s
         eq = self.apparatus.tissue.equilibrium(self.wrist_mm, t)
-        tip = eq.tip_mm[0]
         return LabSample(
             t_s=t,
             wrist_mm=self.wrist_mm.copy(),
-            tip_mm=tip,
-            axis=eq.axis[0],
-            fulcrum_mm=eq.fulcrum_mm[0],
+            tip_mm=eq.tip_mm,
+            axis=eq.axis,
+            fulcrum_mm=eq.fulcrum_mm,
             wrist_measured_mm=self.wrist_mm + self._noise_w[self.k],
-            tip_measured_mm=tip + self._noise_t[self.k],
+            tip_measured_mm=eq.tip_mm + self._noise_t[self.k],
         )
 
     def step(self, wrist_setpoint_mm: npt.ArrayLike) -> None:
-        """Move the wrist toward ``wrist_setpoint_mm`` ((3,) mm) for one control period."""
+        """Move each copy's wrist toward its set-point ((m, 3) or (3,) mm) for one period."""
         sp = np.asarray(wrist_setpoint_mm, dtype=np.float64)
-        if sp.shape != (3,) or not np.isfinite(sp).all():
+        if sp.shape not in ((3,), (self.copies, 3)) or not np.isfinite(sp).all():
             raise SimulationError(
-                f"LabPlant.step: the wrist set-point must be 3 finite numbers (mm), got {sp}"
+                f"LabPlant.step: the wrist set-point must be finite, of shape (3,) or "
+                f"({self.copies}, 3) mm, got {sp.tolist()}"
             )
-        self._servo(sp)
+        self._servo(np.broadcast_to(sp, (self.copies, 3)))
         self.k += 1
