@@ -9,7 +9,7 @@ import pytest
 from scipy import stats
 
 from fulcrum_analysis.core.fulcrum import fit_fulcrum
-from fulcrum_analysis.core.moving import track_fulcrum
+from fulcrum_analysis.core.moving import track_fulcrum, track_fulcrum_forgetting
 from fulcrum_analysis.errors import InvalidInputError
 
 from ._lines import cone_axes
@@ -170,3 +170,58 @@ def test_closed_form_3x3_helpers_match_lapack() -> None:
     inv = _sym3_inverse(s6)
     err = np.abs(inv - np.linalg.inv(mats_arr)).max(axis=(1, 2)) * ref[:, 0]
     assert np.all(err < 1e-12 * cond)
+
+
+# -- exponential forgetting ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("tau_s", [0.02, 1.5])  # 0.02 s: 17 chunks of 300 tau carried over
+def test_forgetting_equals_the_weighted_refit(tau_s: float) -> None:
+    t, wrist, axis, _ = drifting(7, 20_000, 0.5)
+    traj = track_fulcrum_forgetting(t, wrist, axis, time_constant_s=tau_s, step=3)
+    assert traj.valid.all() and traj.time_constant_s == tau_s
+    assert traj.t_s[0] >= t[0] + tau_s and np.all(np.diff(traj.end_index) == 3)
+    rng = np.random.default_rng(1)
+    for k in np.unique(np.r_[0, traj.m - 1, rng.integers(0, traj.m, size=40)]):
+        end = int(traj.end_index[k])
+        w = np.exp(-(t[end] - t[: end + 1]) / tau_s)
+        ref = fit_fulcrum(wrist[: end + 1], axis[: end + 1], weights=w)
+        assert np.abs(ref.fulcrum_mm - traj.fulcrum_mm[k]).max() < 1e-6
+        # the sandwich covariance, computed the long way
+        u = axis[: end + 1]
+        s1 = w.sum() * np.eye(3) - (u * w[:, None]).T @ u
+        s2 = (w**2).sum() * np.eye(3) - (u * (w**2)[:, None]).T @ u
+        inv = np.linalg.inv(s1)
+        rss = float(w @ ref.distances_mm[: end + 1] ** 2)
+        sigma2 = rss / (2 * w.sum() - np.trace(inv @ s2))
+        np.testing.assert_allclose(traj.cov_mm2[k], sigma2 * inv @ s2 @ inv, rtol=1e-6)
+        assert traj.t_mid_s[k] == pytest.approx(np.sum(w * t[: end + 1]) / w.sum(), abs=1e-9)
+
+
+def test_forgetting_covariance_covers_the_truth_at_the_nominal_rate() -> None:
+    limit = stats.chi2.ppf(0.95, 3)
+    misses = 0
+    n_seeds = 300
+    for seed in range(n_seeds):
+        rng = np.random.default_rng(seed)
+        n = 400
+        t = np.arange(n) / RATE_HZ
+        axis = cone_axes(rng, n, 10.0)
+        wrist = -axis * rng.uniform(150, 300, size=(n, 1)) + 0.5 * rng.normal(size=(n, 3))
+        traj = track_fulcrum_forgetting(t, wrist, axis, time_constant_s=0.25, step=n)
+        err = traj.fulcrum_mm[-1]  # the true fulcrum is the origin
+        misses += float(err @ np.linalg.solve(traj.cov_mm2[-1], err)) > limit
+    lo, hi = stats.binom.ppf([1e-4, 1 - 1e-4], n_seeds, 0.05)
+    assert lo <= misses <= hi, (misses, lo, hi)
+
+
+def test_forgetting_follows_a_drift_and_rejects_bad_arguments() -> None:
+    t, wrist, axis, truth = drifting(8, 30_000, 0.3)
+    traj = track_fulcrum_forgetting(t, wrist, axis, time_constant_s=1.0, step=10)
+    mid = np.searchsorted(t, traj.t_mid_s)
+    sd_max = float(np.sqrt(np.nanmax(traj.cov_mm2[:, [0, 1, 2], [0, 1, 2]])))
+    assert np.linalg.norm(traj.fulcrum_mm - truth[mid], axis=1).max() < 5 * sd_max + 0.3
+    with pytest.raises(InvalidInputError, match=r"^time_constant_s must be at least twice the med"):
+        track_fulcrum_forgetting(t, wrist, axis, time_constant_s=0.001)
+    with pytest.raises(InvalidInputError, match=r"^time_constant_s=1000 s is longer than the data"):
+        track_fulcrum_forgetting(t, wrist, axis, time_constant_s=1000.0)

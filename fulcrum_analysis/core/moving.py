@@ -29,7 +29,7 @@ from fulcrum_analysis.core import _checks
 from fulcrum_analysis.core.fulcrum import MAX_CONDITION, MIN_LINES, fit_fulcrum
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 
-__all__ = ["FulcrumTrajectory", "track_fulcrum"]
+__all__ = ["FulcrumTrajectory", "track_fulcrum", "track_fulcrum_forgetting"]
 
 # upper-triangle entries of u u^T, in this order: xx xy xz yy yz zz
 _IU = np.triu_indices(3)
@@ -126,6 +126,9 @@ class FulcrumTrajectory:
         Window length in samples (if the window was given in samples).
     step : int
         A window was evaluated every ``step`` samples.
+    time_constant_s : float or None
+        Forgetting time constant, s, for :func:`track_fulcrum_forgetting` (then ``n_lines`` counts
+        every sample so far, and ``t_mid_s`` is the weighted mean time).
     """
 
     t_s: npt.NDArray[np.float64]
@@ -140,6 +143,7 @@ class FulcrumTrajectory:
     window_s: float | None
     window_n: int | None
     step: int
+    time_constant_s: float | None = None
 
     @property
     def m(self) -> int:
@@ -175,7 +179,11 @@ class FulcrumTrajectory:
         if idx.size == 0:
             return np.zeros((0, 3))
         ends = self.end_index[idx]
-        width = int(np.median(self.n_lines[idx]))
+        if self.time_constant_s is not None:  # weights fall to 5% in three time constants
+            dt = float(np.median(np.diff(self.t_s))) / self.step if self.m > 1 else 1.0
+            width = max(1, round(3.0 * self.time_constant_s / dt))
+        else:
+            width = int(np.median(self.n_lines[idx]))
         # first valid window, then the first valid window ending >= one width later, and so on
         picks = [0]
         target = ends[0] + width
@@ -344,4 +352,152 @@ def track_fulcrum(
         window_s=ws,
         window_n=wn,
         step=int(step),
+    )
+
+
+def track_fulcrum_forgetting(
+    t_s: npt.ArrayLike,
+    wrist_mm: npt.ArrayLike,
+    axis: npt.ArrayLike,
+    *,
+    time_constant_s: float,
+    step: int = 1,
+    max_condition: float = MAX_CONDITION,
+    progress: Callable[[int, int], None] | None = None,
+) -> FulcrumTrajectory:
+    """Fulcrum with exponential forgetting: sample j weighs ``exp(-(t_k - t_j) / tau)`` at k.
+
+    The on-line counterpart of the sliding window (and of the forgetting of the paper's
+    ``J_k = (1 - lambda) J_(k-1) + lambda J_inst``), for any sampling, in O(n): the weighted sums
+    are prefix sums of ``exp((t_j - t_a) / tau) X_j`` within chunks short enough (300 tau) for the
+    exponentials to stay in range, carried from chunk to chunk.
+
+    With iid line noise the estimate's covariance is the sandwich
+    ``sigma^2 S1^-1 S2 S1^-1`` (``S1 = sum w P``, ``S2 = sum w^2 P``), and
+    ``sigma^2 = sum w d^2 / (2 sum w - tr(S1^-1 S2))`` is unbiased (it is ``2n - 3`` without
+    forgetting).
+
+    Parameters
+    ----------
+    t_s : (n,) array_like
+        Sample times, s, strictly increasing.
+    wrist_mm : (n, 3) array_like
+        Wrist centres W, mm.
+    axis : (n, 3) array_like
+        Probe axes u (normalised here).
+    time_constant_s : float
+        Forgetting time constant tau, s; at least twice the median sample period.
+    step : int
+        Report every ``step``-th sample.
+    max_condition : float
+        Estimates whose ``sum w P`` has a larger condition number are marked invalid.
+    progress : callable, optional
+        Called as ``progress(done, total)`` in samples.
+
+    Returns
+    -------
+    FulcrumTrajectory
+        From the first sample one time constant after the start; ``time_constant_s`` set.
+    """
+    wrist = _checks.points("wrist_mm", wrist_mm)
+    n = wrist.shape[0]
+    u = _checks.unit_axes("axis", axis, n)
+    t = np.asarray(t_s, dtype=np.float64)
+    if t.shape != (n,):
+        raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
+    _checks.finite("t_s", t)
+    if n < 2:
+        raise InvalidInputError(f"track_fulcrum_forgetting needs at least 2 samples, got {n}")
+    dt = np.diff(t)
+    if (dt <= 0).any():
+        i = int(np.flatnonzero(dt <= 0)[0]) + 1
+        raise InvalidInputError(f"t_s is not strictly increasing at sample {i}")
+    tau = float(time_constant_s)
+    period = float(np.median(dt))
+    if not (np.isfinite(tau) and tau >= 2.0 * period):
+        raise InvalidInputError(
+            f"time_constant_s must be at least twice the median sample period "
+            f"({2.0 * period:.3g} s), got {time_constant_s!r}"
+        )
+    if int(step) != step or step < 1:
+        raise InvalidInputError(f"step must be an integer >= 1, got {step!r}")
+    first = int(np.searchsorted(t, t[0] + tau, side="left"))
+    if first >= n:
+        raise InvalidInputError(
+            f"time_constant_s={tau:g} s is longer than the data ({n} samples over "
+            f"{t[-1] - t[0]:.6g} s): choose a shorter time constant"
+        )
+    try:
+        ref = fit_fulcrum(wrist, u, max_condition=max_condition).fulcrum_mm
+    except FulcrumAnalysisError:
+        ref = wrist.mean(axis=0)
+    t0 = float(t[0])
+
+    # per-sample terms: u u^T (6), P (W - c) (3), |P (W - c)|^2, 1, t; and u u^T, 1 for w^2
+    d = wrist - ref
+    p = d - u * np.einsum("ij,ij->i", u, d)[:, None]
+    terms = np.empty((n, 12))
+    terms[:, 0:6] = (u[:, :, None] * u[:, None, :])[:, _IU[0], _IU[1]]
+    terms[:, 6:9] = p
+    terms[:, 9] = np.einsum("ij,ij->i", p, p)
+    terms[:, 10] = 1.0
+    terms[:, 11] = t - t0
+    sums1 = np.empty((n, 12))  # sums weighted by w
+    sums2 = np.empty((n, 7))  # u u^T and count weighted by w^2
+    carry1 = np.zeros(12)
+    carry2 = np.zeros(7)
+    t_prev = t0
+    lo = 0
+    while lo < n:
+        hi = int(np.searchsorted(t, t[lo] + 300.0 * tau, side="right"))  # exp(2*300) < 1e261
+        hi = max(hi, lo + 1)
+        rel = (t[lo:hi] - t[lo]) / tau
+        grow1 = np.exp(rel)[:, None]
+        grow2 = np.exp(2.0 * rel)[:, None]
+        c1 = np.cumsum(terms[lo:hi] * grow1, axis=0)
+        c2 = np.cumsum(terms[lo:hi, [0, 1, 2, 3, 4, 5, 10]] * grow2, axis=0)
+        back = (t[lo:hi] - t_prev) / tau  # decay of what came before the chunk
+        sums1[lo:hi] = c1 / grow1 + np.exp(-back)[:, None] * carry1
+        sums2[lo:hi] = c2 / grow2 + np.exp(-2.0 * back)[:, None] * carry2
+        carry1, carry2, t_prev = sums1[hi - 1].copy(), sums2[hi - 1].copy(), float(t[hi - 1])
+        lo = hi
+        if progress is not None:
+            progress(hi, n)
+
+    ends = np.arange(first, n, int(step), dtype=np.intp)
+    w1 = sums1[ends]
+    w2 = sums2[ends]
+    cnt1, cnt2 = w1[:, 10], w2[:, 6]
+    s6 = -w1[:, 0:6]
+    s6[:, [0, 3, 5]] += cnt1[:, None]
+    q6 = -w2[:, 0:6]
+    q6[:, [0, 3, 5]] += cnt2[:, None]
+    b = w1[:, 6:9]
+    lo_ev, hi_ev = _sym3_extreme_eigenvalues(s6)
+    ok = (ends + 1 >= MIN_LINES) & (lo_ev * max_condition >= hi_ev) & (hi_ev > 0)
+    inv = _sym3_inverse(np.where(ok[:, None], s6, _IDENTITY6))
+    x = np.einsum("kij,kj->ki", inv, b)
+    rss = np.clip(w1[:, 9] - np.einsum("ki,ki->k", x, b), 0.0, None)
+    s2mat = np.empty((ends.size, 3, 3))
+    s2mat[:, _IU[0], _IU[1]] = q6
+    s2mat[:, _IU[1], _IU[0]] = q6
+    sandwich = inv @ s2mat @ inv
+    dof = 2.0 * cnt1 - np.einsum("kij,kji->k", inv, s2mat)
+    s2 = rss / np.maximum(dof, 1e-300)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = np.where(lo_ev > 0, hi_ev / lo_ev, np.inf)
+    return FulcrumTrajectory(
+        t_s=t[ends],
+        t_mid_s=t0 + w1[:, 11] / cnt1,
+        end_index=ends,
+        n_lines=(ends + 1).astype(np.intp),
+        fulcrum_mm=np.where(ok[:, None], ref + x, np.nan),
+        cov_mm2=np.where(ok[:, None, None], s2[:, None, None] * sandwich, np.nan),
+        sigma_mm=np.where(ok, np.sqrt(s2), np.nan),
+        condition_number=cond,
+        valid=ok,
+        window_s=None,
+        window_n=None,
+        step=int(step),
+        time_constant_s=tau,
     )
