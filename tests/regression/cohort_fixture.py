@@ -2,7 +2,7 @@
 
 Use it from any test module with::
 
-    from regression.cohort_fixture import default_cohort_dir  # noqa: F401  (the fixture)
+    from tests.regression.cohort_fixture import default_cohort_dir  # noqa: F401  (the fixture)
 
 The files are written once into the session's pytest base temporary directory and reused by every
 fixture that asks for them (even from two conftest/test modules), so the cohort is simulated at

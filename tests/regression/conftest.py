@@ -1,3 +1,3 @@
 """Fixtures of the regression tests: the seeded default cohort, simulated once per session."""
 
-from regression.cohort_fixture import default_cohort_dir  # noqa: F401
+from tests.regression.cohort_fixture import default_cohort_dir  # noqa: F401
