@@ -7,7 +7,6 @@ finds instead of stopping at the first one where it can.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -18,6 +17,7 @@ from fulcrum_analysis.io.session_io import (
     FORMAT_VERSION,
     METADATA_NAME,
     SessionTopics,
+    parse_probe_length_m,
     read_session,
 )
 
@@ -206,11 +206,7 @@ def check_metadata(metadata: Mapping[str, str] | None) -> list[str]:
         )
     length = metadata.get("probe_length_m")
     if length is not None:
-        try:
-            metres = float(length)
-        except (TypeError, ValueError):
-            metres = math.nan
-        if not (math.isfinite(metres) and metres > 0):
+        if parse_probe_length_m(length) is None:
             problems.append(
                 f"metadata probe_length_m is {length!r}, expected a positive number of metres"
             )

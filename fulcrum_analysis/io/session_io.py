@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Literal
@@ -35,6 +36,7 @@ __all__ = [
     "TRUTH_PREFIX",
     "SessionTopics",
     "axis_to_quaternion",
+    "parse_probe_length_m",
     "quaternion_to_axis",
     "read_session",
     "write_session",
@@ -385,6 +387,21 @@ def _normalised(q: np.ndarray, path: str, topic: str, first: int = 0) -> np.ndar
     return q
 
 
+_DECIMAL = re.compile(r"\s*\+?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?\s*\Z")
+
+
+def parse_probe_length_m(text: str) -> float | None:
+    """``probe_length_m`` as a number of metres, or None if it is not a positive decimal.
+
+    The rule is that of ``data_schema/session-metadata.schema.json`` (a plain decimal such as
+    ``"0.3"`` or ``"3e-1"``; no sign other than ``+``, no ``inf``/``nan``, no ``_``).
+    """
+    if not isinstance(text, str) or _DECIMAL.match(text) is None:
+        return None
+    value = float(text)
+    return value if math.isfinite(value) and value > 0 else None
+
+
 def _probe_length_mm(meta: Mapping[str, str], path: str, topics: SessionTopics) -> float:
     raw = meta.get("probe_length_m")
     if raw is None:
@@ -393,11 +410,8 @@ def _probe_length_mm(meta: Mapping[str, str], path: str, topics: SessionTopics) 
             f"cannot compute the tip; record {topics.tip} or add probe_length_m (metres)",
             path=path,
         )
-    try:
-        length = float(raw)
-    except ValueError:
-        length = math.nan
-    if not (math.isfinite(length) and length > 0):
+    length = parse_probe_length_m(raw)
+    if length is None:
         raise SessionFormatError(
             f"metadata probe_length_m={raw!r}: expected a positive number of metres", path=path
         )

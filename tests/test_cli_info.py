@@ -1,0 +1,231 @@
+"""``fulcrum-analysis info`` and ``validate`` on real fixtures, our files and bad files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from fulcrum_analysis.cli import app
+from fulcrum_analysis.io import check_metadata, write_session
+from fulcrum_analysis.session import BiopsyEvent, Session
+
+runner = CliRunner()
+
+
+def session(meta: dict[str, str] | None = None) -> Session:
+    n = 100
+    rng = np.random.default_rng(4)
+    stamp = 5 * 10**9 + np.arange(n, dtype=np.int64) * 10**7  # 100 Hz
+    axis = rng.normal(size=(n, 3))
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    wrist = rng.normal(size=(n, 3)) * 10
+    base = {"patient_id": "P007", "source": "synthetic", "probe_length_m": "0.3"}
+    return Session(
+        stamp,
+        wrist,
+        axis,
+        wrist + 300 * axis,
+        events=(BiopsyEvent(int(stamp[10]), "RBL"), BiopsyEvent(int(stamp[20]), "T1")),
+        metadata=base if meta is None else meta,
+    )
+
+
+def run(*args: str):
+    return runner.invoke(app, list(args))
+
+
+def test_info_describes_our_session(tmp_path: Path) -> None:
+    path = tmp_path / "s.mcap"
+    write_session(session(), path)
+    r = run("info", str(path))
+    assert r.exit_code == 0, r.output
+    lines = r.output.splitlines()
+    assert lines[0] == f"file:        {path}"
+    assert "profile:     ros2" in lines
+    assert "messages:    202" in lines
+    assert "duration:    0.990 s" in lines
+    assert "start:       1970-01-01T00:00:05.000000000Z (5000000000 ns)" in lines
+    assert any(
+        line.startswith("  (1) /probe/pose ")
+        and " 100 msgs (100.0 Hz)" in line
+        and line.endswith("geometry_msgs/msg/PoseStamped [cdr]")
+        for line in lines
+    )
+    assert any(line.startswith("  (3) /biopsy/events ") and " 2 msgs " in line for line in lines)
+    i = lines.index("  fulcrum_analysis.session:")
+    assert lines[i + 1 : i + 5] == [
+        "    format_version: 1",
+        "    patient_id: P007",
+        "    probe_length_m: 0.3",
+        "    source: synthetic",
+    ]
+
+
+def test_info_on_every_conformance_fixture(fixtures_dir: Path) -> None:
+    files = sorted((fixtures_dir / "mcap-conformance").glob("*.mcap"))
+    assert files
+    for path in files:
+        r = run("info", str(path))
+        assert r.exit_code == 0, (path, r.output)
+        expected = json.loads(path.with_suffix(".json").read_text())["records"]
+        n_msg = sum(rec["type"] == "Message" for rec in expected)
+        assert f"messages:    {n_msg}" in r.output.splitlines()
+        for rec in expected:
+            fields = dict(rec["fields"])
+            if rec["type"] == "Channel":
+                assert f"({fields['id']}) {fields['topic']}" in r.output
+            if rec["type"] == "Attachment":
+                assert f"  {fields['name']} ({fields['media_type']}, " in r.output
+            if rec["type"] == "Metadata":
+                assert f"  {fields['name']}:" in r.output
+
+
+def test_info_and_validate_on_bad_files_print_one_line(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"PK\x03\x04 not an mcap at all" * 3)
+    r = run("info", str(bad))
+    assert r.exit_code == 1
+    assert r.output == (
+        f"error: {bad}: not an MCAP file: it starts with b'PK\\x03\\x04 not', "
+        "expected the MCAP magic b'\\x89MCAP0\\r\\n'\n"
+    )
+    missing = tmp_path / "missing.mcap"
+    r = run("info", str(missing))
+    assert (r.exit_code, r.output) == (1, f"error: {missing}: no such file\n")
+    good = tmp_path / "good.mcap"
+    write_session(session(), good)
+    r = run("validate", str(good), str(bad), str(missing))
+    assert r.exit_code == 1
+    assert r.output.splitlines() == [
+        f"ok: {good}",
+        f"invalid: {bad}: not an MCAP file: it starts with b'PK\\x03\\x04 not', expected the MCAP "
+        "magic b'\\x89MCAP0\\r\\n'",
+        f"invalid: {missing}: no such file",
+    ]
+
+
+def test_validate_ok_exits_zero(tmp_path: Path) -> None:
+    paths = []
+    for i in range(3):
+        paths.append(tmp_path / f"s{i}.mcap")
+        write_session(session(), paths[-1], compression=("zstd", "lz4", "none")[i])  # type: ignore[arg-type]
+    r = run("validate", *map(str, paths))
+    assert r.exit_code == 0
+    assert r.output.splitlines() == [f"ok: {p}" for p in paths]
+
+
+def test_validate_reports_metadata_problems(tmp_path: Path) -> None:
+    path = tmp_path / "meta.mcap"
+    write_session(session({"source": "hospital", "probe_length_m": "long"}), path)
+    r = run("validate", str(path))
+    assert r.exit_code == 1
+    assert r.output == (
+        # the tip topic is there, so the loader itself does not need probe_length_m
+        f"invalid: {path}: metadata fulcrum_analysis.session has no patient_id; metadata source is "
+        "'hospital', expected one of clinical, synthetic, lab; metadata probe_length_m is "
+        "'long', expected a positive number of metres\n"
+    )
+
+
+def test_validate_with_custom_topics(tmp_path: Path, fixtures_dir: Path) -> None:
+    path = tmp_path / "s.mcap"
+    write_session(session(), path)
+    r = run("validate", str(path), "--pose-topic", "/robot/pose")
+    assert r.exit_code == 1
+    assert r.output == (
+        f"invalid: {path}: no /robot/pose topic (geometry_msgs/msg/PoseStamped, the probe pose); "
+        "topics found: /biopsy/events, /probe/pose, /probe/tip; name the pose topic with "
+        "--pose-topic\n"
+    )
+    r = run("validate", str(path), "--tip-topic", "/probe/pose")
+    assert r.exit_code == 1
+    assert "topic /probe/pose has type 'geometry_msgs/msg/PoseStamped'" in r.output
+    conf = fixtures_dir / "mcap-conformance" / "OneMessage.mcap"
+    r = run("validate", str(conf), "--pose-topic", "example")
+    assert r.exit_code == 1
+    assert r.output == (
+        f"invalid: {conf}: topic example has type 'Example' (message encoding 'a'), expected "
+        "geometry_msgs/msg/PoseStamped in CDR; no fulcrum_analysis.session metadata record "
+        "(format_version, patient_id, source)\n"
+    )
+
+
+def test_validate_finds_a_corrupt_chunk_the_indexes_would_skip(tmp_path: Path) -> None:
+    path = tmp_path / "s.mcap"
+    write_session(session(), path, compression="none")
+    data = bytearray(path.read_bytes())
+    at = data.index(b"P007")  # not inside a chunk: the metadata record
+    assert at
+    from fulcrum_analysis.io._mcap import McapReader
+
+    with McapReader(path) as reader:
+        start = reader.chunk_indexes[0].chunk_start_offset
+    data[start + 80] ^= 0x01
+    bad = tmp_path / "flip.mcap"
+    bad.write_bytes(bytes(data))
+    r = run("validate", str(bad))
+    assert r.exit_code == 1
+    assert r.output.startswith(f"invalid: {bad}: chunk at offset {start}: CRC mismatch (stored ")
+
+
+@pytest.mark.parametrize(
+    ("meta", "problems"),
+    [
+        ({"format_version": "1", "patient_id": "A", "source": "lab"}, []),
+        (
+            {
+                "format_version": "1",
+                "patient_id": "A",
+                "source": "lab",
+                "probe_length_m": "0.2",
+                "robot": "Apollo V1",
+            },
+            [],
+        ),
+        (
+            {"format_version": "2", "patient_id": "A", "source": "lab"},
+            ["metadata format_version is '2', expected '1'"],
+        ),
+        (
+            {"format_version": "1", "patient_id": " ", "source": "lab"},
+            ["metadata patient_id is empty, expected a pseudonym"],
+        ),
+        (
+            {"format_version": "1", "patient_id": "A", "source": "lab", "probe_length_m": "0"},
+            ["metadata probe_length_m is '0', expected a positive number of metres"],
+        ),
+        (
+            {"format_version": "1", "patient_id": "A", "source": "lab", "probe_length_m": "1_0"},
+            ["metadata probe_length_m is '1_0', expected a positive number of metres"],
+        ),
+        (
+            {"format_version": "1", "patient_id": "A", "source": "lab", "probe_length_m": "inf"},
+            ["metadata probe_length_m is 'inf', expected a positive number of metres"],
+        ),
+        (
+            {"format_version": "1", "patient_id": "A", "source": "lab", "probe_length_m": "-0.3"},
+            ["metadata probe_length_m is '-0.3', expected a positive number of metres"],
+        ),
+        ({"format_version": "1", "patient_id": "A", "source": "lab", "probe_length_m": "3e-1"}, []),
+        (
+            {"format_version": "1", "patient_id": "A", "source": "usa"},
+            ["metadata source is 'usa', expected one of clinical, synthetic, lab"],
+        ),
+        (
+            {"patient_id": "A", "source": "lab"},
+            ["metadata fulcrum_analysis.session has no format_version"],
+        ),
+    ],
+)
+def test_metadata_rules_agree_with_the_json_schema(
+    repo_dir: Path, meta: dict[str, str], problems: list[str]
+) -> None:
+    jsonschema = pytest.importorskip("jsonschema")
+    schema = json.loads((repo_dir / "data_schema" / "session-metadata.schema.json").read_text())
+    jsonschema.Draft202012Validator.check_schema(schema)
+    assert check_metadata(meta) == problems
+    assert jsonschema.Draft202012Validator(schema).is_valid(meta) == (not problems)
