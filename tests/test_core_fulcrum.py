@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import stats
 
 from fulcrum_analysis.core.fulcrum import (
@@ -270,3 +272,31 @@ def test_robust_fit_refuses_parallel_axes() -> None:
     axis = np.tile([0.0, 0.0, 1.0], (50, 1))
     with pytest.raises(IllConditionedError, match=r"none of 256 random pairs of the 50 probe axes"):
         fit_fulcrum_robust(wrist, axis, rng=1)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(3, 60),
+    half_angle_deg=st.floats(1.0, 60.0),
+    sigma_mm=st.sampled_from([0.0, 0.1, 2.0]),
+    quat=st.tuples(*[st.floats(-1, 1)] * 4).filter(lambda q: sum(x * x for x in q) > 0.1),
+    shift=st.tuples(*[st.floats(-2000, 2000)] * 3),
+)
+def test_property_frame_equivariance_and_order_invariance(
+    seed: int, n: int, half_angle_deg: float, sigma_mm: float, quat: tuple, shift: tuple
+) -> None:
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    wrist, axis = lines_through(rng, rng.uniform(-500, 500, size=3), n, half_angle_deg, sigma_mm)
+    base = fit_fulcrum(wrist, axis)
+    rot = Rotation.from_quat(quat).as_matrix()
+    moved = fit_fulcrum(wrist @ rot.T + np.array(shift), axis @ rot.T)
+    perm = rng.permutation(n)
+    shuffled = fit_fulcrum(wrist[perm], axis[perm])
+    # rounding of coordinates ~3000 mm, amplified by the conditioning of sum P_i
+    tol = 1e-12 * 3000 * base.condition_number
+    np.testing.assert_allclose(moved.fulcrum_mm, rot @ base.fulcrum_mm + shift, atol=tol)
+    np.testing.assert_allclose(shuffled.fulcrum_mm, base.fulcrum_mm, atol=tol)
+    np.testing.assert_allclose(moved.rms_mm, base.rms_mm, atol=tol)
