@@ -212,6 +212,24 @@ def line_distances_mm(
     return np.sqrt(np.einsum("ij,ij->i", perp, perp))
 
 
+def _weighted_point(
+    wrist: npt.NDArray[np.float64],
+    u: npt.NDArray[np.float64],
+    w: npt.NDArray[np.float64],
+    ref: npt.NDArray[np.float64],
+) -> npt.NDArray[np.float64]:
+    """The weighted least-squares point only (an IRLS step: no distances, no covariance).
+
+    Conditioning is checked by the final :func:`_solve` on the inliers; a singular step here
+    (all weight on parallel lines) keeps the previous point.
+    """
+    s_mat, b = _normal_equations(wrist, u, w, ref)
+    try:
+        return ref + np.linalg.solve(s_mat, b)
+    except np.linalg.LinAlgError:
+        return ref
+
+
 def _check_lines(
     wrist_mm: npt.ArrayLike, axis: npt.ArrayLike
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
@@ -447,7 +465,7 @@ def fit_fulcrum_robust(
         weights = np.where(z < 1.0, (1.0 - z * z) ** 2, 0.0)
         if np.count_nonzero(weights) < MIN_LINES:
             break
-        x_new = _solve(wrist, u, weights, max_condition).fulcrum_mm
+        x_new = _weighted_point(wrist, u, weights, x)
         step = float(np.linalg.norm(x_new - x))
         x = x_new
         if step < tol_mm:
