@@ -415,3 +415,39 @@ def test_inputs_are_not_modified_and_output_is_atomic(tmp_path: Path) -> None:
 def test_session_events_written_in_order(tmp_path: Path) -> None:
     s = read_session(write_raw(tmp_path / "a.mcap"))
     assert s.events == (BiopsyEvent(int(STAMP[3]), "RBL"), BiopsyEvent(int(STAMP[8]), "T1"))
+
+
+@pytest.mark.parametrize("claimed", [0, 7, 10_000])
+def test_wrong_statistics_are_only_a_hint(tmp_path: Path, claimed: int) -> None:
+    import struct
+
+    good = write_raw(tmp_path / "good.mcap")
+    data = bytearray(good.read_bytes())
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]
+    pos = summary_start
+    while data[pos] != 0x0B:  # the Statistics record
+        pos += 9 + struct.unpack_from("<Q", data, pos + 1)[0]
+    counts = pos + 9 + 42 + 4  # after the fixed fields and the map's byte length
+    assert struct.unpack_from("<H", data, counts)[0] == 1  # channel 1 = /probe/pose
+    struct.pack_into("<Q", data, counts + 2, claimed)
+    struct.pack_into("<I", data, len(data) - 8 - 4, 0)  # no summary CRC any more
+    path = tmp_path / "lying.mcap"
+    path.write_bytes(bytes(data))
+    s = read_session(path)
+    ref = read_session(good)
+    np.testing.assert_array_equal(s.stamp_ns, ref.stamp_ns)
+    np.testing.assert_array_equal(s.wrist_mm, ref.wrist_mm)
+
+
+def test_summary_crc_mismatch(tmp_path: Path) -> None:
+    import struct
+
+    good = write_raw(tmp_path / "good.mcap")
+    data = bytearray(good.read_bytes())
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]
+    data[summary_start + 12] ^= 0x20  # inside the first summary record
+    path = tmp_path / "summary.mcap"
+    path.write_bytes(bytes(data))
+    msg = error_of(path, CorruptFileError)
+    assert msg.startswith("summary CRC mismatch (stored 0x")
+    assert msg.endswith("); the file is corrupt")

@@ -17,7 +17,6 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis.errors import (
-    CorruptFileError,
     FulcrumAnalysisError,
     SessionFormatError,
     UnknownSiteError,
@@ -287,53 +286,53 @@ def _type_ok(schema: McapSchema | None, channel: McapChannel, expected: str) -> 
 
 
 class _Series:
-    """Decoded stamps and values of one topic, placed by message index."""
+    """Decoded stamps and values of one topic, placed by message index.
+
+    With the message count known from the file's statistics, the arrays are allocated once and
+    filled chunk by chunk (peak memory); the count is only a hint: the arrays grow if the file
+    holds more, and are cut to what it holds.
+    """
 
     def __init__(self, topic: str, width: int, expected: int | None) -> None:
         self.topic = topic
         self.width = width
-        self.expected = expected
-        self.parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.frames: set[str] = set()
         self.filled = 0
-        if expected is not None:
+        self.parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+        if expected is None:
+            self.parts = []
+        else:
             self.stamp = np.empty(expected, dtype=np.int64)
             self.values = np.empty((expected, width), dtype=np.float64)
 
-    def put(self, index: np.ndarray, stamp: np.ndarray, values: np.ndarray, path: str) -> None:
+    def put(self, index: np.ndarray, stamp: np.ndarray, values: np.ndarray) -> None:
         self.filled += index.size
-        if self.expected is None:
+        if self.parts is not None:
             self.parts.append((index, stamp, values))
             return
-        if index.size and int(index.max()) >= self.expected:
-            raise CorruptFileError(
-                f"topic {self.topic}: the summary's statistics count {self.expected} messages "
-                "but the file holds more; the summary is corrupt",
-                path=path,
-            )
+        if index.size and int(index.max()) >= self.stamp.shape[0]:
+            size = max(int(index.max()) + 1, 2 * self.stamp.shape[0])
+            grown = np.empty(size, dtype=np.int64)
+            grown[: self.stamp.shape[0]] = self.stamp
+            self.stamp = grown
+            more = np.empty((size, self.width), dtype=np.float64)
+            more[: self.values.shape[0]] = self.values
+            self.values = more
         self.stamp[index] = stamp
         self.values[index] = values
 
-    def finish(self, path: str) -> tuple[np.ndarray, np.ndarray]:
-        if self.expected is None:
-            if not self.parts:
-                return np.zeros(0, np.int64), np.zeros((0, self.width))
-            index = np.concatenate([p[0] for p in self.parts])
-            stamp = np.empty(index.size, dtype=np.int64)
-            values = np.empty((index.size, self.width), dtype=np.float64)
-            for i, s, v in self.parts:
-                stamp[i] = s
+    def finish(self) -> tuple[np.ndarray, np.ndarray]:
+        """The (n,) stamps and (n, width) values, in file order; the series lets go of them."""
+        if self.parts is not None:
+            stamp = np.empty(self.filled, dtype=np.int64)
+            values = np.empty((self.filled, self.width), dtype=np.float64)
+            for i, st, v in self.parts:
+                stamp[i] = st
                 values[i] = v
             self.parts = []
             return stamp, values
-        if self.filled != self.expected:
-            raise CorruptFileError(
-                f"topic {self.topic}: the summary's statistics count {self.expected} messages "
-                f"but the file holds {self.filled}; the summary is corrupt",
-                path=path,
-            )
-        out = self.stamp, self.values
-        # hand the arrays over, so that the caller can free them once converted
+        # the walk numbers a channel's messages 0, 1, ...: the first `filled` rows are all set
+        out = self.stamp[: self.filled], self.values[: self.filled]
         del self.stamp, self.values
         return out
 
@@ -559,7 +558,7 @@ def _read(
                 path=path,
             )
         s.frames.update(block.frame_ids)
-        s.put(batch.index, block.stamp_ns, block.values, path)
+        s.put(batch.index, block.stamp_ns, block.values)
 
     scan = reader.scan(wanted, sink, progress=progress)
     meta: dict[str, str] = {}
@@ -577,7 +576,7 @@ def _read(
     by_role = {role: cid for cid, (role, _) in roles.items() if role != "truth"}
     if "pose" not in by_role:
         raise missing_pose(scan.channels)
-    stamp, pose = series[by_role["pose"]].finish(path)
+    stamp, pose = series[by_role["pose"]].finish()
     if stamp.size == 0:
         raise SessionFormatError(f"topic {topics.pose} has no messages", path=path)
     _check_finite(pose[:, :3], path, topics.pose, "position")
@@ -592,7 +591,7 @@ def _read(
     del pose, q
 
     if "tip" in by_role:
-        tip_stamp, tip_m = series[by_role["tip"]].finish(path)
+        tip_stamp, tip_m = series[by_role["tip"]].finish()
         if tip_stamp.shape != stamp.shape:
             raise SessionFormatError(
                 f"topic {topics.tip} has {tip_stamp.size} messages, {topics.pose} has "
@@ -650,7 +649,7 @@ def _read(
         if role != "truth":
             continue
         s = series[cid]
-        t_stamp, values = s.finish(path)
+        t_stamp, values = s.finish()
         if values.size:
             _check_finite(values, path, s.topic, "value")
         if roles[cid][1] == _schemas.POINT_STAMPED:
