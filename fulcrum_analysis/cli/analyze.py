@@ -125,7 +125,11 @@ def analyze(
     file: Annotated[Path, typer.Argument(help="A session MCAP file.", show_default=False)],
     json_out: Annotated[
         str | None,
-        typer.Option("--json", help="Also write the result as JSON to this file ('-': stdout)."),
+        typer.Option(
+            "--json",
+            metavar="OUT",
+            help="Also write the result as JSON to this file ('-': stdout).",
+        ),
     ] = None,
     estimator: Annotated[
         EstimatorChoice,
