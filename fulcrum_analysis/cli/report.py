@@ -111,7 +111,7 @@ def report(
     ],
     workers: Workers = None,
     estimator: Estimator = EstimatorChoice.lsq,
-    window_s: WindowS = 30.0,
+    window_s: WindowS = 60.0,
     strict: Annotated[
         bool, typer.Option("--strict", help="Exit 1 if any session could not be analysed.")
     ] = False,

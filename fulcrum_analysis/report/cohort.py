@@ -262,7 +262,8 @@ def summary_document(
     return {
         "generator": GENERATOR,
         "cohort": {
-            str(m): _num(v) for m, v in zip(summary["metric"], summary["value"], strict=True)
+            str(m): (int(v) if u == "count" and np.isfinite(v) else _num(v))
+            for m, v, u in zip(summary["metric"], summary["value"], summary["unit"], strict=True)
         },
         "patients": per_patient,
         "failed": [{"file": f.file_name, "error": f.error} for f in failed],

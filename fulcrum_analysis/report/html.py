@@ -191,7 +191,13 @@ def _patient_html(
     for key, caption in (
         ("sites", "Fig. 7: fixed-fulcrum tip error eps = T − T_r at each biopsy site"),
         ("axes", "Fig. 6: probe axes over the session and the least-squares fulcrum A"),
-        ("trajectory", "The fulcrum tracked over a sliding window, with a ±2 sd band"),
+        (
+            "trajectory",
+            "The fulcrum tracked over a sliding window. The ±2 sd band is the statistical "
+            "uncertainty of each window's fit from its line residuals, taken as independent; "
+            "successive samples are not, and the probe rests on tissue rather than on a point, "
+            "so the real uncertainty is larger, mostly along the probe axis.",
+        ),
     ):
         if key in figures:
             parts.append(_img(figures[key], caption))

@@ -69,7 +69,10 @@ class PatientOptions:
     estimator
         ``"lsq"`` (the paper's plain least squares) or ``"robust"``.
     window_s
-        Length of the sliding window of the moving-fulcrum tracker, s; ``None`` skips it.
+        Length of the sliding window of the moving-fulcrum tracker, s; ``None`` skips it. The
+        default, 60 s, is longer than a locked hold (20-45 s in the simulator, similar in the
+        clinic): a window that holds only a still probe has nearly parallel axes and puts the
+        fulcrum anywhere along them.
     max_lines
         At most this many probe axes are kept for the 3D figure.
     max_trajectory_points
@@ -79,7 +82,7 @@ class PatientOptions:
     """
 
     estimator: Estimator = "lsq"
-    window_s: float | None = 30.0
+    window_s: float | None = 60.0
     max_lines: int = 150
     max_trajectory_points: int = 600
     topics: SessionTopics | None = None

@@ -1,0 +1,149 @@
+"""The control study (paper §3, Table 1) as a section of the HTML report and of summary.json.
+
+The study itself is :func:`fulcrum_analysis.sim.control.run_control_study`; its figures (Fig.
+11-13) are drawn by :mod:`fulcrum_analysis.report.control_figures` when that module is present.
+This module only lays them out: Table 1 side by side with the paper's numbers, and the figures.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from fulcrum_analysis.report.html import HtmlSection, table_html
+
+if TYPE_CHECKING:
+    from fulcrum_analysis.sim.control import ControlStudy
+
+__all__ = [
+    "PAPER_TABLE1_MEAN_ERROR_MM",
+    "control_figures",
+    "control_section",
+    "control_summary",
+]
+
+#: The paper's Table 1: mean step error with a constant J and with J updated on line (Eq. 3).
+PAPER_TABLE1_MEAN_ERROR_MM: dict[str, float] = {"constant": 2.36, "paper": 0.81}
+
+_DESCRIPTION = {
+    "constant": "constant J (lever model about the measured fulcrum)",
+    "paper": "J updated on line, Eq. 3 (the paper's)",
+    "rls": "recursive least squares with forgetting",
+    "kalman": "Kalman filter on the entries of J",
+    "broyden": "Broyden rank-one update",
+}
+
+
+def control_summary(study: ControlStudy) -> dict[str, Any]:
+    """The study's numbers for ``summary.json``: mean step error per estimator and each step."""
+    table = study.table()
+    return {
+        "seed": study.seed,
+        "structure": study.structure,
+        "estimators": list(study.estimators),
+        "mean_error_mm": {k: float(v) for k, v in study.mean_error_mm().items()},
+        "paper_mean_error_mm": dict(PAPER_TABLE1_MEAN_ERROR_MM),
+        "steps": [
+            {
+                "step": int(row["step"]),
+                "direction": str(row["direction"]),
+                **{f"{e}_error_mm": float(row[f"{e}_error_mm"]) for e in study.estimators},
+            }
+            for row in table.to_dict(orient="records")
+            if row["step"] != "mean"
+        ],
+    }
+
+
+def control_figures(study: ControlStudy) -> list[tuple[Figure, str]]:
+    """Fig. 11-13 of the study with captions, from the control engineer's module if present."""
+    import importlib
+
+    try:
+        cf = importlib.import_module("fulcrum_analysis.report.control_figures")
+    except ImportError:  # drawn by another module that may not be there: the table stands alone
+        return []
+    out: list[tuple[Figure, str]] = []
+    for name, caption in (
+        ("tip_steps_figure", "Fig. 11-12: tip displacement and J entries during the steps"),
+        ("cross_figure", "Fig. 13: tip and wrist trajectories along the cross"),
+        ("table1_figure", "Table 1: step errors per estimator"),
+    ):
+        make = getattr(cf, name, None)
+        if callable(make):
+            out.append((make(study), caption))
+    return out
+
+
+def _png(fig: Figure) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    return buf.getvalue()
+
+
+def table1_frame(study: ControlStudy) -> pd.DataFrame:
+    """Table 1 compact: one row per step, the error of each estimator (mm), then the mean."""
+    table = study.table()
+    cols = ["step", "direction", *(f"{e}_error_mm" for e in study.estimators)]
+    out = table[cols].copy()
+    out.columns = ["step", "direction", *study.estimators]
+    return out
+
+
+def control_section(
+    study: ControlStudy, figures: Sequence[tuple[bytes, str]] | None = None
+) -> HtmlSection:
+    """The HTML section of the control study: the comparison with the paper, Table 1, figures.
+
+    Parameters
+    ----------
+    study
+        The result of :func:`fulcrum_analysis.sim.control.run_control_study`.
+    figures
+        PNG bytes and captions; default: :func:`control_figures` rendered here.
+    """
+    means = study.mean_error_mm()
+    rows = []
+    for name in study.estimators:
+        paper = PAPER_TABLE1_MEAN_ERROR_MM.get(name, float("nan"))
+        rows.append(
+            {
+                "estimator": name,
+                "model": _DESCRIPTION.get(name, name),
+                "paper mean error (mm)": paper,
+                "ours (mm)": means[name],
+                "ours (% of 10 mm)": 10.0 * means[name],
+            }
+        )
+    comparison = pd.DataFrame(rows)
+    ratio = means.get("constant", np.nan) / means.get("paper", np.nan)
+    body = [
+        "<p>The lab apparatus of §3.2 simulated: the probe through two foam blocks, stiff along "
+        "z and soft along x; the tip is asked for a cross of ±10 mm steps (+x, −x, −x, +x, "
+        "then the same along z) once per estimator of J, with the same apparatus and noise. "
+        "The error of a step is |10 mm − achieved displacement| at steady state.</p>",
+        table_html(comparison, digits=2, text_columns=("estimator", "model")),
+    ]
+    if np.isfinite(ratio):
+        body.append(
+            f"<p>Updating J on line (Eq. 3) divides the mean step error by {ratio:.1f} "
+            f"(paper: {2.36 / 0.81:.1f}).</p>"
+        )
+    body.append("<h3>Table 1: error of each step (mm)</h3>")
+    body.append(table_html(table1_frame(study), digits=2, text_columns=("step", "direction")))
+    pngs = (
+        tuple(figures)
+        if figures is not None
+        else tuple((_png(f), c) for f, c in control_figures(study))
+    )
+    return HtmlSection(
+        title="Control study (Table 1)",
+        anchor="control",
+        body_html="".join(body),
+        figures=pngs,
+    )

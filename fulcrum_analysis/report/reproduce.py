@@ -1,0 +1,446 @@
+"""Reproduce the paper on the default synthetic cohort.
+
+Run as ``python -m fulcrum_analysis.report.reproduce reports/``.
+
+Simulates the default cohort (9 patients, seed 0) and the control study (seed 0), reports them
+with :func:`~fulcrum_analysis.report.cohort.report_cohort`, and writes into the target directory
+what the repository commits under ``reports/``:
+
+* ``README.md``: the paper's numbers and ours side by side, and the figures;
+* ``summary.json``: every number of the report (cohort, patients, control study) and provenance;
+* ``figures/``: Fig. 6, 7, 8, the moving fulcrum (PNG), and the control study's figures;
+* ``tables/``: the per-site, per-patient and cohort tables, and Table 1 (CSV).
+
+The target is replaced atomically, and only if it is empty or an earlier reproduction. The test
+``tests/test_reports_fresh.py`` regenerates the numbers and compares them with the committed
+``summary.json``, so the committed reproduction cannot go stale.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import json
+import os
+import shutil
+import sys
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fulcrum_analysis import __version__
+from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
+from fulcrum_analysis.report.cohort import (
+    CohortReport,
+    report_cohort,
+    safe_name,
+)
+from fulcrum_analysis.report.control_section import (
+    PAPER_TABLE1_MEAN_ERROR_MM,
+    control_figures,
+    control_section,
+    control_summary,
+    table1_frame,
+)
+from fulcrum_analysis.report.patient import PatientOptions
+from fulcrum_analysis.report.tables import write_csv
+
+__all__ = [
+    "DEFAULT_PATIENTS",
+    "DEFAULT_SEED",
+    "GENERATOR",
+    "PAPER",
+    "Reproduction",
+    "compare_summaries",
+    "main",
+    "reproduce",
+    "typical_patient",
+]
+
+#: What ``summary.json`` of a reproduction says in ``"generator"``.
+GENERATOR = "fulcrum-analysis reproduce"
+DEFAULT_PATIENTS = 9
+DEFAULT_SEED = 0
+
+#: The paper's numbers that the synthetic cohort is compared with.
+PAPER: dict[str, float] = {
+    "mean_error_mm": 7.5,  # §2.3 and Fig. 8: average fixed-fulcrum tip error, 9 patients
+    "fulcrum_span_mm": 20.0,  # §2.3: "fulcrum point can move more than 2 cm"
+    "control_constant_mm": PAPER_TABLE1_MEAN_ERROR_MM["constant"],
+    "control_updated_mm": PAPER_TABLE1_MEAN_ERROR_MM["paper"],
+}
+
+ProgressCallback = Callable[[int, int], None]
+
+
+@dataclass(frozen=True, eq=False)
+class Reproduction:
+    """What :func:`reproduce` wrote.
+
+    Attributes
+    ----------
+    out_dir
+        The reproduction directory.
+    report
+        The cohort report it was made from.
+    summary
+        The ``summary.json`` document.
+    files
+        Files written, relative to ``out_dir``.
+    """
+
+    out_dir: Path
+    report: CohortReport
+    summary: dict[str, Any]
+    files: tuple[str, ...]
+
+
+def typical_patient(report: CohortReport) -> int:
+    """Index of the patient whose mean |eps| is nearest the cohort's (the one shown in Fig. 6-7).
+
+    The paper shows "typical data ... for one patient"; choosing by rule rather than by hand keeps
+    the choice reproducible.
+    """
+    means = report.patients["mean_error_mm"].to_numpy(dtype=np.float64)
+    target = report.metric("mean_error_mm")
+    return int(np.argmin(np.abs(means - target)))
+
+
+def _check_replaceable(out: Path) -> None:
+    if not out.exists() or (out.is_dir() and not any(out.iterdir())):
+        return
+    try:
+        ok = json.loads((out / "summary.json").read_text("utf-8")).get("generator") == GENERATOR
+    except (OSError, ValueError, AttributeError):
+        ok = False
+    if not ok:
+        raise InvalidInputError(
+            "exists and is not a reproduction written by fulcrum_analysis.report.reproduce "
+            "(no summary.json of it): refusing to replace it; choose a new or empty directory",
+            path=out,
+        )
+
+
+def _fmt(v: float | None, digits: int = 2) -> str:
+    return "–" if v is None or not np.isfinite(v) else f"{v:.{digits}f}"
+
+
+def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
+    c = doc["cohort"]
+    ctl = doc.get("control")
+    typical = doc["typical_patient"]
+    lines = [
+        "# The paper reproduced on the default synthetic cohort",
+        "",
+        "Chalard et al., *Precisely positioning the tip of an instrument inserted through an "
+        "orifice with a free wrist robot* (`../shared/reference/paper.txt`): the fixed-fulcrum "
+        "analysis of §2 (Fig. 6-8) on the toolkit's synthetic cohort of "
+        f"{c['n_patients']} patients (seed {doc['seed']}), and the control study of §3 "
+        "(Table 1) on the simulated lab apparatus. Every file here is written by one command:",
+        "",
+        "```sh",
+        command,
+        "```",
+        "",
+        "and `tests/test_reports_fresh.py` regenerates the numbers and checks them against "
+        "`summary.json`, so this page cannot silently go stale. The synthetic patients are not "
+        "the paper's: the simulator was calibrated to give errors of the paper's magnitude, so "
+        "the comparison checks that the analysis behaves as the paper's did, not that it "
+        "recovers the paper's patients.",
+        "",
+        "## The paper's numbers and ours",
+        "",
+        "| quantity | paper | ours |",
+        "|---|---|---|",
+        f"| mean fixed-fulcrum tip error at the biopsy sites, cohort (mm) | "
+        f"{PAPER['mean_error_mm']:.1f} | {_fmt(c['mean_error_mm'])} |",
+        f"| per-patient mean tip error, range (mm) | shown in Fig. 8 | "
+        f"{_fmt(c['min_patient_mean_mm'])} to {_fmt(c['max_patient_mean_mm'])} |",
+        f"| largest tip error at a site (mm) | shown in Fig. 8 | {_fmt(c['max_error_mm'])} |",
+        f"| fulcrum moves by (mm) | more than 20 | true: up to "
+        f"{_fmt(c.get('max_true_span_mm'), 1)}, over 20 in "
+        f"{c.get('n_patients_true_span_over_20mm', 0):.0f} of {c['n_patients']} patients; "
+        f"tracked: over 20 in {c['n_patients_span_over_20mm']:.0f} |",
+        f"| biopsy cores per patient | 12 systematic + 3 targeted | "
+        f"{c['n_sites'] / max(c['n_patients'], 1):.0f} |",
+    ]
+    if ctl:
+        m = ctl["mean_error_mm"]
+        lines += [
+            f"| control study, mean step error, constant J (mm) | "
+            f"{PAPER['control_constant_mm']:.2f} | {_fmt(m.get('constant'))} |",
+            f"| control study, mean step error, J updated on line, Eq. 3 (mm) | "
+            f"{PAPER['control_updated_mm']:.2f} | {_fmt(m.get('paper'))} |",
+        ]
+        others = [e for e in ctl["estimators"] if e not in ("constant", "paper")]
+        for e in others:
+            lines.append(f"| control study, mean step error, {e} (mm) | – | {_fmt(m[e])} |")
+    lines += [
+        "",
+        "How the fulcrum's motion is measured: *true* is the largest distance between two "
+        "positions of the simulator's true fulcrum (the point of the probe axis where the anal "
+        "support acts) over a session; *tracked* is the same for the sliding-window fulcrum fit "
+        f"({doc['window_s']:g} s windows), which also moves along the probe axis, where a window "
+        "of nearly parallel axes determines it badly.",
+        "",
+        "## Per patient",
+        "",
+        "| patient | cores | mean (mm) | median (mm) | max (mm) | A (mm) | true span (mm) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for p in doc["patients"]:
+        a = (p["fulcrum_x_mm"], p["fulcrum_y_mm"], p["fulcrum_z_mm"])
+        lines.append(
+            f"| {p['patient']} | {p['n_sites']} | {_fmt(p['mean_error_mm'])} | "
+            f"{_fmt(p['median_error_mm'])} | {_fmt(p['max_error_mm'])} | "
+            f"({a[0]:.1f}, {a[1]:.1f}, {a[2]:.1f}) | {_fmt(p['true_span_mm'], 1)} |"
+        )
+    lines += ["", "## Figures", ""]
+    captions = {
+        "fig8": "Fig. 8: tip error at the biopsy sites, per patient, with the cohort mean",
+        "fig7": f"Fig. 7: tip error at the 15 sites of {typical} (the patient nearest the "
+        "cohort mean)",
+        "fig6": f"Fig. 6: probe axes of {typical} and the least-squares fulcrum A, with the "
+        "true fulcrum's path",
+        "trajectory": f"The fulcrum of {typical} tracked over sliding windows, against the truth",
+    }
+    for key, rel in figures.items():
+        caption = captions.get(key, key)
+        lines += [f"**{caption}**", "", f"![{caption}]({rel})", ""]
+    lines += [
+        "## Files",
+        "",
+        "- `summary.json`: all the numbers above, per site and per patient, and provenance.",
+        "- `tables/sites.csv`, `tables/patients.csv`, `tables/cohort_summary.csv`"
+        + (", `tables/table1.csv`" if ctl else "")
+        + ".",
+        "- `figures/`: the figures above (PNG).",
+        "",
+        "For the full HTML report (every patient, figures embedded) run `fulcrum-analysis demo`.",
+        "",
+        f"Made with fulcrum-analysis {doc['provenance']['package_version']}.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def reproduce(
+    out_dir: str | os.PathLike[str],
+    *,
+    n_patients: int = DEFAULT_PATIENTS,
+    seed: int = DEFAULT_SEED,
+    control: bool = True,
+    cohort_dir: str | os.PathLike[str] | None = None,
+    executor: cf.Executor | None = None,
+    workers: int | None = None,
+    progress: ProgressCallback | None = None,
+) -> Reproduction:
+    """Simulate, analyse and write the reproduction of the paper into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir
+        Target directory (``reports/`` in the repository); replaced atomically.
+    n_patients, seed
+        The synthetic cohort (default: the default cohort, 9 patients, seed 0).
+    control
+        Also run the control study (Table 1) with ``seed``.
+    cohort_dir
+        Use these sessions instead of simulating (they must be the cohort ``seed`` describes).
+    executor, workers
+        Where the per-patient work runs (see :func:`report_cohort`).
+    progress
+        ``progress(done, total)`` over the whole run.
+
+    Returns
+    -------
+    Reproduction
+    """
+    out = Path(out_dir)
+    _check_replaceable(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.work-", dir=out.parent))
+    total = n_patients * 3 + 4
+
+    def sub(offset: int) -> ProgressCallback:
+        def cb(done: int, _total: int) -> None:
+            if progress is not None:
+                progress(min(offset + done, total), total)
+
+        return cb
+
+    try:
+        if cohort_dir is None:
+            from fulcrum_analysis.sim.cohort import simulate_cohort
+
+            sessions = work / "sessions"
+            simulate_cohort(sessions, n_patients, seed, executor=executor, progress=sub(0))
+        else:
+            sessions = Path(cohort_dir)
+        sections = []
+        extra: dict[str, Any] = {}
+        study = None
+        if control:
+            from fulcrum_analysis.sim.control import run_control_study
+
+            study = run_control_study(seed)
+            sections.append(control_section(study))
+            extra["control"] = control_summary(study)
+        options = PatientOptions()
+        report = report_cohort(
+            sessions,
+            work / "report",
+            executor=executor,
+            workers=workers,
+            options=options,
+            title=f"Fixed-fulcrum tip error: default synthetic cohort ({n_patients} patients, "
+            f"seed {seed})",
+            command_line=_command(out),
+            sections=sections,
+            extra_summary=extra,
+            progress=sub(n_patients + 1),
+        )
+        doc = json.loads((work / "report" / "summary.json").read_text("utf-8"))
+        k = typical_patient(report)
+        typical = report.results[k].patient_id
+        doc.update(
+            generator=GENERATOR,
+            seed=seed,
+            typical_patient=typical,
+            window_s=options.window_s,
+        )
+
+        stage = work / "out"
+        (stage / "figures").mkdir(parents=True)
+        (stage / "tables").mkdir()
+        rep_dir = work / "report"
+        name = safe_name(typical)
+        figures: dict[str, str] = {}
+        for key, src, rel in (
+            ("fig8", "figures/cohort-boxplot.png", "figures/fig8-cohort-boxplot.png"),
+            ("fig7", f"figures/{name}-sites.png", "figures/fig7-sites.png"),
+            ("fig6", f"figures/{name}-axes.png", "figures/fig6-probe-axes.png"),
+            ("trajectory", f"figures/{name}-trajectory.png", "figures/fulcrum-trajectory.png"),
+        ):
+            if (rep_dir / src).is_file():
+                shutil.copyfile(rep_dir / src, stage / rel)
+                figures[key] = rel
+        for rel in ("tables/sites.csv", "tables/patients.csv", "tables/cohort_summary.csv"):
+            shutil.copyfile(rep_dir / rel, stage / rel)
+        if study is not None:
+            write_csv(table1_frame(study), stage / "tables" / "table1.csv")
+            for j, (fig, caption) in enumerate(control_figures(study)):
+                rel = f"figures/control-{j + 1}.png"
+                fig.savefig(stage / rel, dpi=110, metadata={"Software": None})
+                figures[f"control-{j + 1}: {caption}"] = rel
+        text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+        (stage / "summary.json").write_text(text, encoding="utf-8")
+        (stage / "README.md").write_text(_readme(doc, figures, _command(out)), encoding="utf-8")
+        files = tuple(sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file()))
+        _install(stage, out, work)
+        if progress is not None:
+            progress(total, total)
+        return Reproduction(out_dir=out, report=report, summary=doc, files=files)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _install(stage: Path, out: Path, work: Path) -> None:
+    if out.exists():
+        os.replace(out, work / "previous")
+        try:
+            os.replace(stage, out)
+        except BaseException:
+            os.replace(work / "previous", out)
+            raise
+    else:
+        os.replace(stage, out)
+
+
+def _command(out: Path) -> str:
+    return f"python -m fulcrum_analysis.report.reproduce {out.name}/"
+
+
+def _numbers(obj: Any, prefix: str = "") -> dict[str, Any]:
+    """Flatten a JSON document into ``{"a.b[2].c": leaf}``."""
+    flat: dict[str, Any] = {}
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            flat.update(_numbers(v, f"{prefix}.{k}" if prefix else str(k)))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            flat.update(_numbers(v, f"{prefix}[{i}]"))
+    else:
+        flat[prefix] = obj
+    return flat
+
+
+def compare_summaries(
+    fresh: dict[str, Any],
+    committed: dict[str, Any],
+    *,
+    rtol: float = 1e-6,
+    atol: float = 1e-6,
+    sections: Sequence[str] = ("cohort", "patients", "control", "seed", "typical_patient"),
+) -> list[str]:
+    """Differences between two ``summary.json`` documents, one line each (empty: they agree).
+
+    Only ``sections`` are compared (not the provenance: dates, command lines, versions); numbers
+    to ``rtol``/``atol``, everything else exactly.
+    """
+    problems = []
+    for section in sections:
+        a = _numbers(fresh.get(section), section)
+        b = _numbers(committed.get(section), section)
+        for key in sorted(set(a) | set(b)):
+            if key not in a or key not in b:
+                problems.append(f"{key}: only in {'fresh' if key in a else 'committed'}")
+                continue
+            x, y = a[key], b[key]
+            numeric = isinstance(x, (int, float)) and isinstance(y, (int, float))
+            if numeric and not isinstance(x, bool) and not isinstance(y, bool):
+                if not np.isclose(float(x), float(y), rtol=rtol, atol=atol):
+                    problems.append(f"{key}: fresh {x!r}, committed {y!r}")
+            elif x != y:
+                problems.append(f"{key}: fresh {x!r}, committed {y!r}")
+    return problems
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m fulcrum_analysis.report.reproduce OUT_DIR``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m fulcrum_analysis.report.reproduce",
+        description="Reproduce the paper's figures and tables on the default synthetic cohort.",
+    )
+    parser.add_argument("out_dir", type=Path, help="target directory, e.g. reports/")
+    parser.add_argument("--workers", type=int, default=None, help="worker processes")
+    parser.add_argument("--no-control", action="store_true", help="skip the control study")
+    parser.add_argument(
+        "--cohort-dir",
+        type=Path,
+        default=None,
+        help="use these sessions of the default cohort instead of simulating",
+    )
+    args = parser.parse_args(argv)
+    try:
+        rep = reproduce(
+            args.out_dir, control=not args.no_control, cohort_dir=args.cohort_dir,
+            workers=args.workers,
+        )  # fmt: skip
+    except (FulcrumAnalysisError, OSError) as err:
+        sys.stderr.write(f"error: {err}\n")
+        return 1
+    sys.stdout.write(
+        f"wrote {len(rep.files)} files to {rep.out_dir}: mean |eps| "
+        f"{rep.summary['cohort']['mean_error_mm']:.2f} mm (paper 7.5 mm); "
+        f"fulcrum-analysis {__version__}\n"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

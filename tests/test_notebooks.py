@@ -1,0 +1,58 @@
+"""Every notebook of notebooks/ runs top to bottom (nbclient, kernel python3) on synthetic data."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+REPO = Path(__file__).resolve().parents[1]
+NOTEBOOKS = sorted((REPO / "notebooks").glob("*.ipynb"))
+
+
+def _repo_files() -> set[str]:
+    out = subprocess.run(
+        ["git", "status", "--porcelain", "--untracked-files=all", "--", "notebooks", "reports"],
+        cwd=REPO, capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    return set(out.stdout.splitlines())
+
+
+def _outputs(nb: nbformat.NotebookNode) -> list[dict]:
+    return [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+
+
+def test_there_are_the_two_notebooks() -> None:
+    assert [p.name for p in NOTEBOOKS] == [
+        "01-explore-one-session.ipynb",
+        "02-cohort-analysis.ipynb",
+    ]
+    for path in NOTEBOOKS:  # committed without outputs, so diffs show code only
+        nb = nbformat.read(path, as_version=4)
+        assert _outputs(nb) == [], f"{path.name} has outputs committed: clear them"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_notebook_runs_top_to_bottom(path: Path, tmp_path: Path) -> None:
+    before = _repo_files()
+    nb = nbformat.read(path, as_version=4)
+    client = NotebookClient(
+        nb, kernel_name="python3", timeout=300, resources={"metadata": {"path": str(tmp_path)}}
+    )
+    client.execute()  # raises CellExecutionError, with the cell and traceback, on any error
+    outputs = _outputs(nb)
+    assert not [o for o in outputs if o.get("output_type") == "error"]
+    images = [o for o in outputs if "image/png" in o.get("data", {})]
+    text = "".join(o.get("text", "") for o in outputs if o.get("output_type") == "stream")
+    if path.stem.startswith("01"):
+        assert len(images) == 3  # Fig. 6, Fig. 7, the moving fulcrum
+        assert "15 biopsy cores" in text and "mean |eps| at the sites:" in text
+    else:
+        assert len(images) == 1  # Fig. 8
+        assert "3 patients analysed, 0 failed" in text
+    assert _repo_files() == before  # the notebook wrote nothing into the repository
+    assert list(tmp_path.iterdir()) == []  # nor into its working directory
