@@ -1,0 +1,130 @@
+"""Cohorts: seeding, executors, files, and the ``simulate cohort`` command."""
+
+from __future__ import annotations
+
+import concurrent.futures
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from fulcrum_analysis.cli import app
+from fulcrum_analysis.errors import SimulationError
+from fulcrum_analysis.io import read_session
+from fulcrum_analysis.sim.cohort import patient_seeds, simulate_cohort, simulate_patient
+from fulcrum_analysis.sim.procedure import ProcedureParams
+from fulcrum_analysis.sites import SYSTEMATIC_SITES
+
+FAST = ProcedureParams(
+    rate_hz=10.0,
+    survey_s=(10.0, 15.0),
+    survey_points=3,
+    move_s=(1.5, 2.5),
+    pause_s=(0.5, 1.0),
+    via_points=(0, 1),
+    hold_s=(4.0, 6.0),
+)
+runner = CliRunner()
+
+
+def test_same_seed_same_bytes_whatever_the_executor(tmp_path: Path) -> None:
+    with concurrent.futures.ThreadPoolExecutor(max_workers=1) as serial:
+        a = simulate_cohort(tmp_path / "a", 3, seed=11, procedure=FAST, executor=serial)
+    with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:
+        b = simulate_cohort(tmp_path / "b", 3, seed=11, procedure=FAST, executor=pool)
+    assert [p.name for p in a] == ["patient-01.mcap", "patient-02.mcap", "patient-03.mcap"]
+    assert [p.name for p in b] == [p.name for p in a]
+    for pa, pb in zip(a, b, strict=True):
+        assert pa.read_bytes() == pb.read_bytes()
+    # patient i depends on (seed, i) only, not on the size of the cohort
+    c = simulate_cohort(tmp_path / "c", 1, seed=11, procedure=FAST)
+    assert c[0].read_bytes() == a[0].read_bytes()
+    # and the patients of one cohort differ from each other
+    assert a[0].read_bytes() != a[1].read_bytes()
+    # no temporary files left behind
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == [p.name for p in a]
+
+
+def test_another_seed_gives_other_patients() -> None:
+    one = simulate_patient(0, seed=1, procedure=FAST)
+    two = simulate_patient(0, seed=2, procedure=FAST)
+    p1, p2 = json.loads(one.metadata["sim_params"]), json.loads(two.metadata["sim_params"])
+    assert p1["tissue"] != p2["tissue"] and p1["prostate"] != p2["prostate"]
+    assert one.patient_id == "SYN-S1-P01" and two.patient_id == "SYN-S2-P01"
+    n = min(one.n_samples, two.n_samples)
+    assert np.abs(one.wrist_mm[:n] - two.wrist_mm[:n]).max() > 1.0
+
+
+def test_patient_seeds_are_independent_streams() -> None:
+    draws = [
+        np.random.default_rng(seq).uniform(size=4) for i in range(3) for seq in patient_seeds(0, i)
+    ]
+    assert len({tuple(d) for d in draws}) == len(draws)
+    again = np.random.default_rng(patient_seeds(0, 2)[1]).uniform(size=4)
+    np.testing.assert_array_equal(again, draws[5])
+
+
+def test_written_sessions_read_back_with_truth(tmp_path: Path) -> None:
+    (path,) = simulate_cohort(tmp_path, 1, seed=4, procedure=FAST)
+    direct = simulate_patient(0, seed=4, procedure=FAST)
+    back = read_session(path, truth=True)
+    np.testing.assert_array_equal(back.stamp_ns, direct.stamp_ns)
+    np.testing.assert_allclose(back.wrist_mm, direct.wrist_mm, atol=1e-9)
+    np.testing.assert_allclose(back.tip_mm, direct.tip_mm, atol=1e-9)
+    np.testing.assert_allclose(back.axis, direct.axis, atol=1e-9)
+    assert back.events == direct.events
+    assert set(back.truth) == {"fulcrum", "anal_rest", "tip"}
+    np.testing.assert_allclose(
+        back.truth["fulcrum"].values, direct.truth["fulcrum"].values, atol=1e-9
+    )
+    assert dict(back.metadata) == dict(direct.metadata)
+
+
+def test_cohort_arguments_are_checked(tmp_path: Path) -> None:
+    with pytest.raises(SimulationError, match=re.escape("n_patients: expected an integer >= 1")):
+        simulate_cohort(tmp_path, 0)
+    with pytest.raises(SimulationError, match=re.escape("seed: expected an integer >= 0, got -1")):
+        simulate_cohort(tmp_path, 1, seed=-1)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_simulate_cohort(tmp_path: Path) -> None:
+    out = tmp_path / "cohort"
+    result = runner.invoke(
+        app,
+        ["simulate", "cohort", str(out), "--patients", "2", "--seed", "3", "--rate-hz", "5",
+         "--workers", "1"],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    lines = result.stdout.splitlines()
+    assert lines[:2] == [str(out / "patient-01.mcap"), str(out / "patient-02.mcap")]
+    assert lines[2].startswith(f"wrote 2 session(s) (seed 3) to {out} in ")
+    s = read_session(out / "patient-02.mcap")
+    assert s.patient_id == "SYN-S3-P02"
+    assert [e.site for e in s.events] == [*SYSTEMATIC_SITES, "T1", "T2", "T3"]
+    assert s.metadata["sample_rate_hz"] == "5"
+    assert 10 * 60 <= s.duration_s <= 25 * 60
+
+
+def test_cli_simulate_cohort_bad_input(tmp_path: Path) -> None:
+    blocker = tmp_path / "not-a-directory"
+    blocker.write_text("x")
+    result = runner.invoke(app, ["simulate", "cohort", str(blocker), "--patients", "1"])
+    assert result.exit_code == 1
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith(f"error: {blocker}: ") and "Traceback" not in result.output
+    assert blocker.read_text() == "x"
+    usage = runner.invoke(app, ["simulate", "cohort", str(tmp_path / "x"), "--patients", "0"])
+    assert usage.exit_code == 2
+    assert not (tmp_path / "x").exists()
+
+
+def test_simulate_app_is_importable_for_other_commands() -> None:
+    from fulcrum_analysis.cli.simulate import simulate_app
+
+    names = {c.name for c in simulate_app.registered_commands}
+    assert "cohort" in names
