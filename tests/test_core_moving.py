@@ -107,10 +107,33 @@ def test_windows_with_parallel_axes_are_marked_invalid() -> None:
     t, wrist, axis, _ = drifting(3, 5000, 0.2)
     axis = axis.copy()
     axis[2000:3000] = axis[2000]  # the probe stops pivoting for 5 s
-    traj = track_fulcrum(t, wrist, axis, window_n=400)
+    traj = track_fulcrum(t, wrist, axis, window_n=400, min_spread_deg=0.0)
     inside = (traj.end_index >= 2399) & (traj.end_index < 3000)
     assert not traj.valid[inside].any() and traj.valid[~inside].all()
     assert np.isnan(traj.fulcrum_mm[inside]).all() and np.isnan(traj.cov_mm2[inside]).all()
+
+
+def test_windows_of_a_probe_held_still_are_marked_invalid() -> None:
+    t, wrist, axis, truth = drifting(3, 5000, 0.2)
+    rng = np.random.default_rng(3)
+    held = slice(2000, 3000)  # locked for a core: the axis jitters by ~0.2 degree only
+    axis = axis.copy()
+    axis[held] = axis[2000] + rng.normal(scale=np.radians(0.2), size=(1000, 3))
+    axis[held] /= np.linalg.norm(axis[held], axis=1)[:, None]
+    depth = rng.uniform(150, 300, size=1000)
+    wrist = wrist.copy()
+    wrist[held] = truth[held] - axis[held] * depth[:, None] + rng.normal(0, 0.2, (1000, 3))
+    lax = track_fulcrum(t, wrist, axis, window_n=400, min_spread_deg=0.0)
+    strict = track_fulcrum(t, wrist, axis, window_n=400)
+    inside = (strict.end_index >= 2399) & (strict.end_index < 3000)
+    assert lax.valid.all()  # numerically fine: condition numbers ~ 1e4 to 1e5
+    assert not strict.valid[inside].any()
+    # every window with at least a tenth of its lines from the pivoting probe is kept
+    start = strict.end_index - 399
+    pivoting = np.clip(2000 - start, 0, 400) + np.clip(strict.end_index - 2999, 0, 400)
+    assert strict.valid[pivoting >= 40].all()
+    with pytest.raises(InvalidInputError, match=r"^min_spread_deg must be between 0 and 90"):
+        track_fulcrum(t, wrist, axis, window_n=400, min_spread_deg=-1.0)
 
 
 def test_progress_is_reported_up_to_the_last_sample() -> None:

@@ -29,11 +29,28 @@ from fulcrum_analysis.core import _checks
 from fulcrum_analysis.core.fulcrum import MAX_CONDITION, MIN_LINES, fit_fulcrum
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 
-__all__ = ["FulcrumTrajectory", "track_fulcrum", "track_fulcrum_forgetting"]
+__all__ = [
+    "DEFAULT_MIN_SPREAD_DEG",
+    "FulcrumTrajectory",
+    "track_fulcrum",
+    "track_fulcrum_forgetting",
+]
 
 # upper-triangle entries of u u^T, in this order: xx xy xz yy yz zz
 _IU = np.triu_indices(3)
 _IDENTITY6 = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 1.0])
+
+#: Default least RMS angular spread of the axes of a window, degrees (see :func:`track_fulcrum`).
+DEFAULT_MIN_SPREAD_DEG = 1.0
+
+
+def _spread2(min_spread_deg: float) -> float:
+    """``sin^2`` of the least spread; ``lambda_min / n`` is the mean ``sin^2`` about the axis."""
+    if not (np.isfinite(min_spread_deg) and 0.0 <= min_spread_deg <= 90.0):
+        raise InvalidInputError(
+            f"min_spread_deg must be between 0 and 90 degrees, got {min_spread_deg!r}"
+        )
+    return float(np.sin(np.radians(min_spread_deg)) ** 2)
 
 
 def _sym3_inverse(s6: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -119,7 +136,8 @@ class FulcrumTrajectory:
     condition_number : (m,) float64
         ``lambda_max / lambda_min`` of each window's ``sum P_i``.
     valid : (m,) bool
-        Windows with at least 3 lines whose condition number is below the limit.
+        Windows with at least 3 lines, a condition number below the limit, and axes that spread
+        by at least ``min_spread_deg`` (see :func:`track_fulcrum`).
     window_s : float or None
         Window length in time, s (if the window was given in time).
     window_n : int or None
@@ -219,6 +237,7 @@ def track_fulcrum(
     window_n: int | None = None,
     step: int = 1,
     max_condition: float = MAX_CONDITION,
+    min_spread_deg: float = DEFAULT_MIN_SPREAD_DEG,
     progress: Callable[[int, int], None] | None = None,
 ) -> FulcrumTrajectory:
     """Least-squares fulcrum of a trailing window ending at every ``step``-th sample, in O(n).
@@ -240,6 +259,13 @@ def track_fulcrum(
         Evaluate a window every ``step`` samples (1: at every sample).
     max_condition : float
         Windows whose ``sum P_i`` has a larger condition number are marked invalid.
+    min_spread_deg : float
+        Windows whose axes spread less than this are marked invalid: the RMS angle of the axes
+        about their weakest direction, ``asin(sqrt(lambda_min / n))``, must reach it. A probe
+        held still (locked for a core) spans almost a single line; its "fulcrum" is then set by
+        sub-millimetre tissue drift along the probe and wanders by centimetres, with a small
+        covariance because the model fits such data well. 1 degree keeps every window in which
+        the probe really pivots. 0 disables the test.
     progress : callable, optional
         Called as ``progress(done, total)`` in samples as the chunks are processed.
 
@@ -271,6 +297,7 @@ def track_fulcrum(
         raise InvalidInputError(f"window_s must be a positive number of seconds, got {window_s!r}")
     if int(step) != step or step < 1:
         raise InvalidInputError(f"step must be an integer >= 1, got {step!r}")
+    min_spread2 = _spread2(min_spread_deg)
     wn = None if window_n is None else int(window_n)
     ws = None if window_s is None else float(window_s)
     starts, first = _window_starts(t, n, ws, wn)
@@ -324,7 +351,12 @@ def track_fulcrum(
         s6[:, 5] += cnt
         b = win[:, 6:9]
         lo_ev, hi_ev = _sym3_extreme_eigenvalues(s6)
-        ok = (cnt >= MIN_LINES) & (lo_ev * max_condition >= hi_ev) & (hi_ev > 0)
+        ok = (
+            (cnt >= MIN_LINES)
+            & (lo_ev * max_condition >= hi_ev)
+            & (hi_ev > 0)
+            & (lo_ev >= min_spread2 * cnt)
+        )
         inv = _sym3_inverse(np.where(ok[:, None], s6, _IDENTITY6))
         x = np.einsum("kij,kj->ki", inv, b)
         rss = np.clip(win[:, 9] - np.einsum("ki,ki->k", x, b), 0.0, None)
@@ -363,6 +395,7 @@ def track_fulcrum_forgetting(
     time_constant_s: float,
     step: int = 1,
     max_condition: float = MAX_CONDITION,
+    min_spread_deg: float = DEFAULT_MIN_SPREAD_DEG,
     progress: Callable[[int, int], None] | None = None,
 ) -> FulcrumTrajectory:
     """Fulcrum with exponential forgetting: sample j weighs ``exp(-(t_k - t_j) / tau)`` at k.
@@ -391,6 +424,8 @@ def track_fulcrum_forgetting(
         Report every ``step``-th sample.
     max_condition : float
         Estimates whose ``sum w P`` has a larger condition number are marked invalid.
+    min_spread_deg : float
+        As in :func:`track_fulcrum`, with the weighted count ``sum w`` for n.
     progress : callable, optional
         Called as ``progress(done, total)`` in samples.
 
@@ -474,7 +509,12 @@ def track_fulcrum_forgetting(
     q6[:, [0, 3, 5]] += cnt2[:, None]
     b = w1[:, 6:9]
     lo_ev, hi_ev = _sym3_extreme_eigenvalues(s6)
-    ok = (ends + 1 >= MIN_LINES) & (lo_ev * max_condition >= hi_ev) & (hi_ev > 0)
+    ok = (
+        (ends + 1 >= MIN_LINES)
+        & (lo_ev * max_condition >= hi_ev)
+        & (hi_ev > 0)
+        & (lo_ev >= _spread2(min_spread_deg) * cnt1)
+    )
     inv = _sym3_inverse(np.where(ok[:, None], s6, _IDENTITY6))
     x = np.einsum("kij,kj->ki", inv, b)
     rss = np.clip(w1[:, 9] - np.einsum("ki,ki->k", x, b), 0.0, None)
