@@ -165,3 +165,30 @@ def test_custom_topics_are_only_found_when_named(tmp_path: Path) -> None:
     r = read_session(path, topics=SessionTopics(tip="/not/there"))
     # without the tip topic, the tip comes from probe_length_m
     np.testing.assert_allclose(r.tip_mm, s.wrist_mm + 300.0 * s.axis, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_chunk_builder_equals_naive_concatenation(seed: int) -> None:
+    """The fast (periodic) and general paths of the chunk builder against b''.join(...)."""
+    from fulcrum_analysis.io._mcap import _chunk_bytes
+
+    rng = np.random.default_rng(seed)
+    recs = [rng.integers(0, 256, size=(40, w), dtype=np.uint8) for w in (7, 11, 5)]
+    variable = [
+        bytes(rng.integers(0, 256, size=int(rng.integers(1, 9)), dtype=np.uint8)) for _ in range(40)
+    ]
+    allrecs = [*recs, variable]
+    if seed % 2:  # periodic pose/tip-like interleaving, cut at a random place
+        chan = np.tile([0, 1], 40)[int(rng.integers(0, 2)) : int(rng.integers(41, 80))]
+        rows = np.zeros_like(chan)
+        for j in (0, 1):
+            rows[chan == j] = np.arange(int((chan == j).sum())) + 3
+    else:  # anything
+        chan = rng.integers(0, 4, size=60)
+        rows = rng.integers(0, 40, size=60)
+    if seed == 5:
+        chan = np.insert(chan, 7, 3)  # a variable record in the middle of the pattern
+        rows = np.insert(rows, 7, 2)
+    pieces = [bytes(allrecs[c][r]) for c, r in zip(chan.tolist(), rows.tolist(), strict=True)]
+    sizes = np.array([len(p) for p in pieces])
+    assert _chunk_bytes(allrecs, chan, rows, sizes, int(sizes.sum())) == b"".join(pieces)

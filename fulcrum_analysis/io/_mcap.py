@@ -976,27 +976,35 @@ def _fixed_bytes(
     k = chan.size
     if k == 0:
         return np.zeros(0, dtype=np.uint8)
-    # Usual case: the channels repeat with a period (pose, tip, pose, tip, ...): then the
-    # chunk is a (k/period, sum of widths) table, built by contiguous copies.
+    # Usual case: the channels repeat with a period (pose, tip, pose, tip, ...), possibly cut
+    # anywhere by the chunk boundaries: then the chunk is a table of (k/period) rows, built by
+    # copying whole records (numpy void items: one memcpy per record, not per byte).
     again = np.flatnonzero(chan == chan[0])
     period = int(again[1]) if again.size > 1 else k
     pattern = chan[:period]
+    full = k // period * period
     if (
-        k % period == 0
-        and np.unique(pattern).size == period
-        and (chan.reshape(-1, period) == pattern).all()
+        np.unique(pattern).size == period
+        and (chan[:full].reshape(-1, period) == pattern).all()
+        and (chan[full:] == pattern[: k - full]).all()
     ):
-        table = rows.reshape(-1, period)
-        cols = [np.asarray(recs[j])[table[:, i]] for i, j in enumerate(pattern.tolist())]
-        return np.concatenate(cols, axis=1).reshape(-1)
-    widths = (
-        np.array([np.asarray(recs[j]).shape[1] for j in chan.tolist()], dtype=np.int64)
-        if k < 64
-        else np.array(
-            [np.asarray(r).shape[1] if isinstance(r, np.ndarray) else 0 for r in recs],
-            dtype=np.int64,
-        )[chan]
-    )
+        table = rows[:full].reshape(-1, period)
+        srcs = [np.asarray(recs[j]) for j in pattern.tolist()]
+        row = np.dtype([(f"f{i}", f"V{r.shape[1]}") for i, r in enumerate(srcs)])
+        out = np.empty(table.shape[0], dtype=row)
+        for i, r in enumerate(srcs):
+            items = r.view(f"V{r.shape[1]}")[:, 0]
+            col = table[:, i]
+            if col.size and col[-1] - col[0] == col.size - 1 and (np.diff(col) == 1).all():
+                out[f"f{i}"] = items[int(col[0]) : int(col[-1]) + 1]
+            else:
+                out[f"f{i}"] = items[col]
+        tail = [srcs[i][int(rows[full + i])] for i in range(k - full)]  # a partial period
+        return np.concatenate([out.view(np.uint8).reshape(-1), *tail])
+    widths = np.array(
+        [np.asarray(r).shape[1] if isinstance(r, np.ndarray) else 0 for r in recs],
+        dtype=np.int64,
+    )[chan]
     dst = np.cumsum(widths) - widths
     buf = np.empty(int(widths.sum()), dtype=np.uint8)
     for j in np.unique(chan).tolist():
