@@ -263,6 +263,10 @@ class JacobianEstimator(Protocol):
         """Feed one sample: wrist centre W (3,) mm and measured tip T (3,) mm."""
         ...
 
+    def update_pair(self, d_wrist_mm: npt.ArrayLike, d_tip_mm: npt.ArrayLike) -> None:
+        """Feed one displacement pair (dW, dT), each (3,) mm, already formed by the caller."""
+        ...
+
     @property
     def estimate(self) -> _FloatArray:
         """(3, 3) current J (Eq. 1 form), dimensionless."""
@@ -342,7 +346,29 @@ class _DisplacementEstimator:
         if len(self._history) <= self.lag:
             return
         w0, t0 = self._history[0]
-        rows = self._rows(w[_XZ] - w0, t[_XZ] - t0)
+        self._pair(w[_XZ] - w0, t[_XZ] - t0)
+
+    def update_pair(self, d_wrist_mm: npt.ArrayLike, d_tip_mm: npt.ArrayLike) -> None:
+        """Feed one displacement pair directly, instead of samples (one time step).
+
+        For callers that compute the displacements themselves, e.g. in a frame that follows the
+        probe (:mod:`fulcrum_analysis.replay`). Do not mix with :meth:`update` on one estimator.
+
+        Parameters
+        ----------
+        d_wrist_mm : (3,) float
+            Wrist displacement over the pair, mm, in a frame whose y is the penetration axis.
+        d_tip_mm : (3,) float
+            Tip displacement over the same interval, mm, same frame.
+        """
+        d_w = _vector3("d_wrist_mm", d_wrist_mm)
+        d_t = _vector3("d_tip_mm", d_tip_mm)
+        self.last_updated = False
+        self._tick()
+        self._pair(d_w[_XZ], d_t[_XZ])
+
+    def _pair(self, d_w: _FloatArray, d_t: _FloatArray) -> None:
+        rows = self._rows(d_w, d_t)
         if rows is None:
             return
         self._learn(*rows)
@@ -429,6 +455,12 @@ class ConstantJacobian(_DisplacementEstimator):
         """Check the sample and ignore it: the estimate never changes."""
         _vector3("wrist_mm", wrist_mm)
         _vector3("tip_mm", tip_mm)
+        self.last_updated = False
+
+    def update_pair(self, d_wrist_mm: npt.ArrayLike, d_tip_mm: npt.ArrayLike) -> None:
+        """Check the pair and ignore it."""
+        _vector3("d_wrist_mm", d_wrist_mm)
+        _vector3("d_tip_mm", d_tip_mm)
         self.last_updated = False
 
 
