@@ -21,11 +21,12 @@ offsets) and the CRCs. The output depends only on its input (no clock, no random
 
 from __future__ import annotations
 
+import contextlib
 import os
 import struct
 import tempfile
 import zlib
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO, Literal
@@ -33,7 +34,12 @@ from typing import BinaryIO, Literal
 import numpy as np
 import numpy.typing as npt
 
-from fulcrum_analysis.errors import CorruptFileError, MissingFileError, SessionFormatError
+from fulcrum_analysis.errors import (
+    CorruptFileError,
+    FulcrumAnalysisError,
+    MissingFileError,
+    SessionFormatError,
+)
 
 __all__ = [
     "MAGIC",
@@ -363,6 +369,24 @@ def _decompress(compression: str, data: bytes, size: int, path: str, where: str)
 WantedFn = Callable[[McapChannel, McapSchema | None], bool]
 
 
+@contextlib.contextmanager
+def _unexpected_as_corrupt(path: str) -> Iterator[None]:
+    """Turn a low-level failure on bytes we did not foresee into a one-line CorruptFileError.
+
+    Every check we know of raises its own message; this is the net under them, so that a
+    damaged file never reaches the user as a traceback (struct, numpy, decoding errors).
+    """
+    try:
+        yield
+    except FulcrumAnalysisError:
+        raise
+    except (struct.error, ValueError, IndexError, OverflowError, KeyError, TypeError) as err:
+        raise CorruptFileError(
+            f"the file is corrupt or not a valid MCAP file ({type(err).__name__}: {err})",
+            path=path,
+        ) from err
+
+
 class McapReader:
     """Reads one MCAP file: header, summary, and the messages of the channels asked for.
 
@@ -391,7 +415,8 @@ class McapReader:
         except IsADirectoryError as err:
             raise CorruptFileError("is a directory, expected an MCAP file", path=self.path) from err
         try:
-            self._open()
+            with _unexpected_as_corrupt(self.path):
+                self._open()
         except BaseException:
             self._f.close()
             raise
@@ -519,7 +544,8 @@ class McapReader:
         """
         walk = _Walk(self, wanted, sink, progress)
         walk.check_chunks = check_chunks
-        return walk.run()
+        with _unexpected_as_corrupt(self.path):
+            return walk.run()
 
 
 class _Walk:

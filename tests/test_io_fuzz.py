@@ -1,0 +1,94 @@
+"""Damaged files: whatever the damage, the loader answers with a Session or a FulcrumAnalysisError."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+
+from fulcrum_analysis.errors import FulcrumAnalysisError
+from fulcrum_analysis.io import (
+    _cdr,
+    _schemas,
+    describe_file,
+    read_session,
+    validate_file,
+    write_session,
+)
+from fulcrum_analysis.session import BiopsyEvent, Session
+
+
+def small_session() -> Session:
+    n = 60
+    rng = np.random.default_rng(9)
+    stamp = 10**9 + np.arange(n, dtype=np.int64) * 10**6
+    axis = rng.normal(size=(n, 3))
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    wrist = rng.normal(size=(n, 3))
+    return Session(
+        stamp,
+        wrist,
+        axis,
+        wrist + 250 * axis,
+        events=(BiopsyEvent(int(stamp[3]), "LBL"),),
+        metadata={"patient_id": "F", "source": "lab", "probe_length_m": "0.25"},
+    )
+
+
+def crcless_file(path: Path) -> Path:
+    """The same session through the mcap Writer without any CRC: damage goes unnoticed by CRCs."""
+    s = small_session()
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (s.n_samples, 1))
+    pose = _cdr.encode_pose_stamped(s.stamp_ns, s.wrist_mm / 1000, q, "robot_base")
+    with path.open("wb") as f:
+        w = McapWriter(f, chunk_size=1500, compression=CompressionType.NONE, enable_crcs=False)
+        w.start(profile="ros2", library="fuzz")
+        sid = w.register_schema(
+            _schemas.POSE_STAMPED, "ros2msg", _schemas.full_text(_schemas.POSE_STAMPED).encode()
+        )
+        cid = w.register_channel("/probe/pose", "cdr", sid)
+        for i, t in enumerate(s.stamp_ns.tolist()):
+            w.add_message(cid, log_time=t, data=pose[i].tobytes(), publish_time=t, sequence=i)
+        w.add_metadata("fulcrum_analysis.session", dict(s.metadata))
+        w.finish()
+    return path
+
+
+@pytest.mark.parametrize("kind", ["ours", "crcless"])
+def test_random_damage_never_escapes_as_another_exception(tmp_path: Path, kind: str) -> None:
+    good = tmp_path / "good.mcap"
+    if kind == "ours":
+        write_session(small_session(), good, compression="none", chunk_size=1500)
+    else:
+        crcless_file(good)
+    data = good.read_bytes()
+    rng = np.random.default_rng(123)
+    bad = tmp_path / "bad.mcap"
+    outcomes = {"read": 0, "refused": 0}
+    for trial in range(150):
+        damaged = bytearray(data)
+        if trial % 3 == 0:  # flip a few bytes
+            for at in rng.integers(8, len(data), size=int(rng.integers(1, 4))):
+                damaged[int(at)] ^= int(rng.integers(1, 256))
+        elif trial % 3 == 1:  # overwrite 8 bytes with 0xFF (huge lengths)
+            at = int(rng.integers(8, len(data) - 8))
+            damaged[at : at + 8] = b"\xff" * 8
+        else:  # cut out a slice
+            at = int(rng.integers(8, len(data) - 8))
+            del damaged[at : at + int(rng.integers(1, 40))]
+        bad.write_bytes(bytes(damaged))
+        try:
+            read_session(bad)
+            outcomes["read"] += 1
+        except FulcrumAnalysisError as err:
+            assert "\n" not in str(err) and str(err).startswith(f"{bad}: ")
+            outcomes["refused"] += 1
+        try:
+            describe_file(bad)
+        except FulcrumAnalysisError:
+            pass
+        assert isinstance(validate_file(bad).ok, bool)
+    assert outcomes["refused"] > 50
