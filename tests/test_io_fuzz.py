@@ -1,4 +1,4 @@
-"""Damaged files: whatever the damage, the loader answers with a Session or a FulcrumAnalysisError."""
+"""Damaged files: whatever the damage, the loader returns a Session or a FulcrumAnalysisError."""
 
 from __future__ import annotations
 
