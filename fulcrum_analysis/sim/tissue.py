@@ -491,36 +491,56 @@ class TissueModel:
     def _newton(
         self, m: FloatArray, h: FloatArray, a: FloatArray, k: FloatArray, scale: FloatArray
     ) -> FloatArray:
-        def state(
-            idx: npt.NDArray[np.intp], mm: FloatArray
-        ) -> tuple[FloatArray, FloatArray, FloatArray]:
-            d = a[idx] + h[idx][..., None] * mm[:, None, :]
-            f, tangent, _, energy = self._forces(d, k, scale)
-            grad = np.einsum("nk,nka->na", h[idx], f)
-            hess = np.einsum("nk,nkab->nab", h[idx] ** 2, tangent)
-            return grad, hess, energy.sum(axis=1)
+        # written out in components: 2x2 algebra on (n, k) arrays is several times faster than
+        # einsum and batched solves on (n, k, 2, 2) ones, and this is the simulator's hot loop
+        kxx, kxz, kzz = k[:, 0, 0], k[:, 0, 1], k[:, 1, 1]
+        inv = 1.0 / scale  # 0 for linear supports
+        ax, az = a[..., 0], a[..., 1]
+
+        def deflect(
+            idx: npt.NDArray[np.intp], mx: FloatArray, mz: FloatArray
+        ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+            hh = h[idx]
+            dx = ax[idx] + hh * mx[:, None]
+            dz = az[idx] + hh * mz[:, None]
+            kdx = kxx * dx + kxz * dz
+            kdz = kxz * dx + kzz * dz
+            return hh, kdx, kdz, dx * kdx + dz * kdz
+
+        def energy(s: FloatArray) -> FloatArray:
+            return np.asarray((0.5 * s + 0.25 * s * s * inv).sum(axis=1), dtype=np.float64)
 
         idx = np.arange(m.shape[0])
-        grad, hess, energy = state(idx, m)
+        mx, mz = m[:, 0].copy(), m[:, 1].copy()
         for _ in range(_MAX_NEWTON):
-            step = -np.linalg.solve(hess, grad[..., None])[..., 0]
-            trial = m[idx] + step
+            hh, kdx, kdz, s = deflect(idx, mx[idx], mz[idx])
+            g = 1.0 + s * inv
+            c = 2.0 * inv
+            h2 = hh * hh
+            grad_x = (hh * g * kdx).sum(axis=1)
+            grad_z = (hh * g * kdz).sum(axis=1)
+            hxx = (h2 * (g * kxx + c * kdx * kdx)).sum(axis=1)
+            hxz = (h2 * (g * kxz + c * kdx * kdz)).sum(axis=1)
+            hzz = (h2 * (g * kzz + c * kdz * kdz)).sum(axis=1)
+            det = hxx * hzz - hxz * hxz
+            step_x = -(hzz * grad_x - hxz * grad_z) / det
+            step_z = -(hxx * grad_z - hxz * grad_x) / det
+            e0 = energy(s)
             # halve the steps that do not decrease the (convex) energy
             for _ in range(30):
-                d_t = a[idx] + h[idx][..., None] * trial[:, None, :]
-                e_t = self._forces(d_t, k, scale)[3].sum(axis=1)
-                worse = e_t > energy + 1e-12 * np.abs(energy)
+                e1 = energy(deflect(idx, mx[idx] + step_x, mz[idx] + step_z)[3])
+                worse = e1 > e0 + 1e-12 * np.abs(e0)
                 if not worse.any():
                     break
-                step[worse] *= 0.5
-                trial[worse] = m[idx][worse] + step[worse]
-            m[idx] = trial
-            keep = np.abs(step).max(axis=1) >= _SLOPE_TOL
+                step_x[worse] *= 0.5
+                step_z[worse] *= 0.5
+            mx[idx] += step_x
+            mz[idx] += step_z
+            keep = np.maximum(np.abs(step_x), np.abs(step_z)) >= _SLOPE_TOL
             idx = idx[keep]
             if idx.size == 0:
                 break
-            grad, hess, energy = state(idx, m[idx])
-        return m
+        return np.column_stack([mx, mz])
 
     # -- the public views -----------------------------------------------------------------
 
