@@ -153,6 +153,8 @@ def _tile(
 ) -> npt.NDArray[np.uint8]:
     n = int(np.asarray(stamp_ns).shape[0])
     size = len(template.buf)
+    if n == 0:
+        return np.zeros((0, size), dtype=np.uint8)
     out = np.tile(np.frombuffer(bytes(template.buf), dtype=np.uint8), (n, 1))
     sec, nsec = split_stamp_ns(stamp_ns)
     at = template.fields["stamp"]

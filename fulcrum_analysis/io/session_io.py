@@ -32,6 +32,7 @@ __all__ = [
     "FRAME_ID",
     "METADATA_NAME",
     "QUATERNION_NORM_TOLERANCE",
+    "TRUTH_COLUMNS_KEY",
     "TRUTH_PREFIX",
     "SessionTopics",
     "axis_to_quaternion",
@@ -49,6 +50,8 @@ FORMAT_VERSION = "1"
 FRAME_ID = "robot_base"
 #: Topic prefix of ground-truth series.
 TRUTH_PREFIX = "/truth/"
+#: Channel metadata key of a ground-truth topic: its number of columns.
+TRUTH_COLUMNS_KEY = "fulcrum_analysis.columns"
 #: How far from 1 a quaternion's norm may be; within it the quaternion is normalised.
 QUATERNION_NORM_TOLERANCE = 1e-3
 #: Below this norm a quaternion is treated as zero (no orientation at all).
@@ -157,8 +160,10 @@ def _truth_channel(name: str, series: TruthSeries) -> ChannelData:
     else:
         payload = _cdr.encode_joint_state(stamp, series.values, FRAME_ID)
         type_name = _schemas.JOINT_STATE
+    # the column count also says what an empty series is (the messages cannot)
+    meta = {**_CHANNEL_META, TRUTH_COLUMNS_KEY: str(series.values.shape[1])}
     return ChannelData(
-        TRUTH_PREFIX + name, type_name, _schemas.full_text(type_name), stamp, payload, _CHANNEL_META
+        TRUTH_PREFIX + name, type_name, _schemas.full_text(type_name), stamp, payload, meta
     )
 
 
@@ -527,6 +532,11 @@ def _read(
         roles[ch.id] = role_type
         n = counts.get(ch.id, 0) if counts is not None else None
         width = {"pose": 7, "tip": 3}.get(role, 0)
+        if role == "truth":
+            width = 3 if type_name == _schemas.POINT_STAMPED else 0
+            columns = ch.metadata.get(TRUTH_COLUMNS_KEY, "")
+            if width == 0 and columns.isdigit():
+                width = int(columns)
         if role != "events":
             series[ch.id] = _Series(ch.topic, width, n if role != "truth" else None)
         return True
@@ -553,8 +563,8 @@ def _read(
             s.width = block.values.shape[1]
         if block.values.shape[1] != s.width:
             raise SessionFormatError(
-                f"topic {topic}: messages carry {block.values.shape[1]} "
-                f"values, earlier ones {s.width}",
+                f"topic {topic}: messages carry {block.values.shape[1]} values, expected "
+                f"{s.width} (the channel's {TRUTH_COLUMNS_KEY} or its earlier messages)",
                 path=path,
             )
         s.frames.update(block.frame_ids)
