@@ -192,3 +192,42 @@ def test_chunk_builder_equals_naive_concatenation(seed: int) -> None:
     pieces = [bytes(allrecs[c][r]) for c, r in zip(chan.tolist(), rows.tolist(), strict=True)]
     sizes = np.array([len(p) for p in pieces])
     assert _chunk_bytes(allrecs, chan, rows, sizes, int(sizes.sum())) == b"".join(pieces)
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_mcap_stream_reader_validates_our_crcs_and_indexes(
+    tmp_path: Path, compression: str
+) -> None:
+    """The mcap library's own checks: chunk and data-section CRCs, summary, message indexes."""
+    from mcap import records
+    from mcap.stream_reader import StreamReader
+
+    s = random_session(21, n=400)
+    path = tmp_path / "s.mcap"
+    write_session(s, path, compression=compression, chunk_size=2500)  # type: ignore[arg-type]
+    with path.open("rb") as f:
+        recs = list(StreamReader(f, validate_crcs=True).records)
+    kinds = [type(r).__name__ for r in recs]
+    assert kinds[0] == "Header" and kinds[-1] == "Footer"
+    data_end = next(r for r in recs if isinstance(r, records.DataEnd))
+    assert data_end.data_section_crc != 0
+    assert sum(isinstance(r, records.Message) for r in recs) == 400 * 2 + len(s.events) + sum(
+        v.stamp_ns.size for v in s.truth.values()
+    )
+    with path.open("rb") as f:
+        chunks = [
+            r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, records.Chunk)
+        ]
+    chunk_indexes = [r for r in recs if isinstance(r, records.ChunkIndex)]
+    assert len(chunks) == len(chunk_indexes) > 1
+    assert all(c.compression == ("" if compression == "none" else compression) for c in chunks)
+    stats = next(r for r in recs if isinstance(r, records.Statistics))
+    assert stats.chunk_count == len(chunks)
+    assert stats.channel_count == 5 and stats.schema_count == 4 and stats.metadata_count == 1
+    offsets = [r for r in recs if isinstance(r, records.SummaryOffset)]
+    assert {o.group_opcode for o in offsets} == {0x03, 0x04, 0x0B, 0x0D, 0x08}
+    # the seeking reader uses the indexes: every message comes back in log-time order
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        times = [m.log_time for _, _, m in reader.iter_messages(log_time_order=True)]
+    assert times == sorted(times) and len(times) == stats.message_count
