@@ -231,3 +231,16 @@ def test_mcap_stream_reader_validates_our_crcs_and_indexes(
         reader = make_reader(f)
         times = [m.log_time for _, _, m in reader.iter_messages(log_time_order=True)]
     assert times == sorted(times) and len(times) == stats.message_count
+
+
+def test_progress_callbacks_reach_the_total(tmp_path: Path) -> None:
+    s = random_session(2, n=399)
+    path = tmp_path / "s.mcap"
+    wrote: list[tuple[int, int]] = []
+    write_session(s, path, chunk_size=2000, progress=lambda i, n: wrote.append((i, n)))
+    assert len(wrote) > 2 and wrote[-1][0] == wrote[-1][1]
+    assert [i for i, _ in wrote] == list(range(1, len(wrote) + 1))
+    read: list[tuple[int, int]] = []
+    read_session(path, progress=lambda i, n: read.append((i, n)))
+    assert read and read[-1][0] == read[-1][1]
+    assert all(a[0] <= b[0] for a, b in zip(read, read[1:], strict=False))

@@ -260,10 +260,9 @@ class _Cursor:
             ) from err
 
     def str_map(self) -> dict[str, str]:
-        sub = _Cursor(self.buf, self.path, self.what, self.pos, 0)
         n = self.u32()
-        sub.pos = self.pos
-        sub.end = self._take(n) + n
+        at = self._take(n)
+        sub = _Cursor(self.buf, self.path, self.what, at, at + n)  # strings stay inside the map
         out = {}
         while sub.pos < sub.end:
             key = sub.string()
@@ -332,7 +331,9 @@ def _parse_chunk_index(c: _Cursor) -> _ChunkIndex:
 # -- the reader ------------------------------------------------------------------------------
 
 
-def _decompress(compression: str, data: bytes, size: int, path: str, where: str) -> bytes:
+def _decompress(
+    compression: str, data: bytes | memoryview, size: int, path: str, where: str
+) -> bytes | memoryview:
     try:
         if compression == "":
             out = data
@@ -612,6 +613,7 @@ class _Walk:
         crc = zlib.crc32(MAGIC)
         f.seek(8)
         pos = 8
+        reported = 0
         chunk: tuple[int, bytes] | None = None
         indexes: dict[int, bytes] = {}
         saw_data_end = False
@@ -658,7 +660,8 @@ class _Walk:
                 else:
                     self.record(op, body, pos)
             pos += 9 + n
-            if self.progress is not None:
+            if self.progress is not None and (pos - reported >= 1 << 20 or pos >= limit):
+                reported = pos  # at most one call per MiB read
                 self.progress(pos, limit)
         if chunk is not None:
             self.chunk(chunk[0], chunk[1], indexes)
@@ -771,7 +774,9 @@ class _Walk:
                     offsets[cid] = np.sort(pairs[:, 1])
             if not offsets and not self.check_chunks:
                 return
-        data = _decompress(compression, body[c.pos - clen : c.pos], usize, self.path, where)
+        # a memoryview: the compressed bytes are not copied out of the record
+        packed = memoryview(body)[c.pos - clen : c.pos]
+        data = _decompress(compression, packed, usize, self.path, where)
         if self.r.validate_crcs and ucrc:
             got = zlib.crc32(data)
             if got != ucrc:
@@ -784,7 +789,7 @@ class _Walk:
         if offsets and self.sink is not None:
             self.gather(np.frombuffer(data, dtype=np.uint8), offsets, where)
 
-    def scan_chunk(self, data: bytes, pos: int) -> dict[int, npt.NDArray[np.uint64]]:
+    def scan_chunk(self, data: bytes | memoryview, pos: int) -> dict[int, npt.NDArray[np.uint64]]:
         """Python scan of a chunk's records: returns the wanted messages' offsets."""
         found: dict[int, list[int]] = {}
         at = 0
@@ -816,7 +821,9 @@ class _Walk:
                 if self.wanted(cid):
                     found.setdefault(cid, []).append(at)
             else:
-                self.record(op, data[at + 9 : at + 9 + n], at, f" in the chunk at offset {pos}")
+                self.record(
+                    op, bytes(data[at + 9 : at + 9 + n]), at, f" in the chunk at offset {pos}"
+                )
             at += 9 + n
         return {cid: np.array(v, dtype=np.uint64) for cid, v in found.items()}
 
