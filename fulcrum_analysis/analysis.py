@@ -277,6 +277,7 @@ class SessionAnalysis:
             mv = self.moving
             doc["moving_fulcrum"] = {
                 "window_s": mv.window_s,
+                "min_spread_deg": mv.min_spread_deg,
                 "n_windows": mv.m,
                 "n_valid": int(np.count_nonzero(mv.valid)),
                 "travel_mm": mv.travel_mm,

@@ -135,6 +135,7 @@ def test_json_document_has_the_contract_fields_and_is_plain_json() -> None:
     site = back["sites"][0]
     assert set(site) >= {"site", "t_s", "error_mm", "error_norm_mm"}
     assert back["moving_fulcrum"]["window_s"] == 5.0 and back["moving_fulcrum"]["n_valid"] > 0
+    assert back["moving_fulcrum"]["min_spread_deg"] == 1.0
     assert back["estimator"] == "lsq" and back["robust"] is None
 
 

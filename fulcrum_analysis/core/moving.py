@@ -147,6 +147,8 @@ class FulcrumTrajectory:
     time_constant_s : float or None
         Forgetting time constant, s, for :func:`track_fulcrum_forgetting` (then ``n_lines`` counts
         every sample so far, and ``t_mid_s`` is the weighted mean time).
+    min_spread_deg : float
+        The least angular spread of the axes for a valid window, degrees.
     """
 
     t_s: npt.NDArray[np.float64]
@@ -162,6 +164,7 @@ class FulcrumTrajectory:
     window_n: int | None
     step: int
     time_constant_s: float | None = None
+    min_spread_deg: float = DEFAULT_MIN_SPREAD_DEG
 
     @property
     def m(self) -> int:
@@ -384,6 +387,7 @@ def track_fulcrum(
         window_s=ws,
         window_n=wn,
         step=int(step),
+        min_spread_deg=float(min_spread_deg),
     )
 
 
@@ -540,4 +544,5 @@ def track_fulcrum_forgetting(
         window_n=None,
         step=int(step),
         time_constant_s=tau,
+        min_spread_deg=float(min_spread_deg),
     )
