@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -243,4 +244,4 @@ def test_progress_callbacks_reach_the_total(tmp_path: Path) -> None:
     read: list[tuple[int, int]] = []
     read_session(path, progress=lambda i, n: read.append((i, n)))
     assert read and read[-1][0] == read[-1][1]
-    assert all(a[0] <= b[0] for a, b in zip(read, read[1:], strict=False))
+    assert all(a[0] <= b[0] for a, b in itertools.pairwise(read))

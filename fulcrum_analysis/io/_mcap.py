@@ -660,11 +660,13 @@ class _Walk:
                 else:
                     self.record(op, body, pos)
             pos += 9 + n
-            if self.progress is not None and (pos - reported >= 1 << 20 or pos >= limit):
+            if self.progress is not None and pos - reported >= 1 << 20:
                 reported = pos  # at most one call per MiB read
                 self.progress(pos, limit)
         if chunk is not None:
             self.chunk(chunk[0], chunk[1], indexes)
+        if self.progress is not None:
+            self.progress(limit, limit)
         if not saw_data_end and pos < limit:
             raise self.fail(f"file is truncated at offset {pos}")
         self.flush()
