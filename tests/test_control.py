@@ -23,12 +23,14 @@ from fulcrum_analysis.sim.tissue import Support, TissueModel
 #: The default study's mean step errors, mm (seed 0), pinned: a change of the plant, the
 #: controller or an estimator that moves them must update these on purpose.
 PINNED_MEAN_ERROR_MM = {
-    "constant": 2.515,
-    "paper": 0.701,
-    "rls": 0.280,
-    "kalman": 0.382,
-    "broyden": 0.565,
+    "constant": 2.467,
+    "paper": 0.663,
+    "rls": 0.255,
+    "kalman": 0.351,
+    "broyden": 0.545,
+    "constant_fit": 1.125,
 }
+LEARNERS = ("paper", "rls", "kalman", "broyden")
 PIN_TOL_MM = 0.02
 
 
@@ -45,9 +47,11 @@ def test_table1_bands_of_the_issue(study: ControlStudy) -> None:
     assert 1.5 <= means["constant"] <= 3.5
     assert 0.4 <= means["paper"] <= 1.2
     assert means["constant"] / means["paper"] >= 2.0
-    # every on-line estimator beats the lever model
-    for name in ESTIMATORS[1:]:
+    # every on-line estimator beats the lever model, even about the best fixed fulcrum
+    for name in LEARNERS:
         assert means[name] < means["constant"] / 2, name
+        assert means[name] < means["constant_fit"], name
+    assert set(study.estimators) == set(ESTIMATORS)
 
 
 def test_table1_pinned(study: ControlStudy) -> None:
@@ -83,6 +87,16 @@ def test_constant_j_undershoots_every_step(study: ControlStudy) -> None:
             assert s.displacement_mm == pytest.approx(predicted, abs=0.4)
 
 
+def test_best_fixed_fulcrum_cannot_serve_both_axes(study: ControlStudy) -> None:
+    """The least-squares fulcrum of a calibration sweep sits between the x and z pivots: its
+    lever overshoots along x (true pivot shallower) and undershoots along z (deeper)."""
+    assert 160.0 < study.fitted_fulcrum_mm[1] < 172.0
+    run = study.run("constant_fit")
+    assert all(s.displacement_mm > 10.3 for s in run.steps[:4])
+    assert all(s.displacement_mm < 9.7 for s in run.steps[4:])
+    assert 0.5 < run.mean_error_mm < study.run("constant").mean_error_mm
+
+
 def test_steps_move_along_their_axis(study: ControlStudy) -> None:
     for run in study.runs:
         for s, (ax, sign) in zip(run.steps, CROSS_STEPS, strict=True):
@@ -93,7 +107,7 @@ def test_steps_move_along_their_axis(study: ControlStudy) -> None:
 
 
 def test_learnt_j_approaches_the_plant(study: ControlStudy) -> None:
-    for name in ("paper", "rls", "kalman", "broyden"):
+    for name in LEARNERS:
         run = study.run(name)
         k = run.step_start[4] - 1  # end of the x steps, back at the centre
         err_x = abs(run.jacobian[k, 0, 0] - run.jacobian_true[k, 0, 0])
@@ -168,8 +182,9 @@ def test_single_support_plant_is_a_lever_and_the_baseline_is_exact() -> None:
 def test_lab_pivot_depths_match_the_docstring() -> None:
     tissue = default_tissue()
     jac = tissue.jacobian(np.zeros(3))
-    h_x = (150**2 * 0.30 + 200**2 * 0.09) / (150 * 0.30 + 200 * 0.09)
-    h_z = (150**2 * 1.50 + 200**2 * 0.60) / (150 * 1.50 + 200 * 0.60)
+    h_x = (150**2 * 0.30 + 200**2 * 0.056) / (150 * 0.30 + 200 * 0.056)
+    h_z = (150**2 * 1.50 + 200**2 * 0.88) / (150 * 1.50 + 200 * 0.88)
+    assert h_x == pytest.approx(160.0, abs=0.1) and h_z == pytest.approx(172.0, abs=0.1)
     assert jac[0, 0] == pytest.approx(1 - 250 / h_x, abs=1e-9)
     assert jac[2, 2] == pytest.approx(1 - 250 / h_z, abs=1e-9)
     assert abs(jac[0, 2]) < 1e-12 and abs(jac[2, 0]) < 1e-12

@@ -91,7 +91,7 @@ Progress = Callable[[int, int], None]
 ControlLaw = Literal["rate", "step"]
 
 #: The estimators of the study, in the order of Table 1's columns.
-ESTIMATORS: tuple[str, ...] = ("constant", "paper", "rls", "kalman", "broyden")
+ESTIMATORS: tuple[str, ...] = ("constant", "paper", "rls", "kalman", "broyden", "constant_fit")
 
 #: Column titles.
 ESTIMATOR_LABELS: Mapping[str, str] = {
@@ -100,6 +100,7 @@ ESTIMATOR_LABELS: Mapping[str, str] = {
     "rls": "RLS, directional forgetting",
     "kalman": "Kalman, random walk",
     "broyden": "Broyden, damped",
+    "constant_fit": "J constant (fitted fulcrum)",
 }
 
 #: The cross: (axis index, sign) of the 8 steps, x then z.
@@ -126,14 +127,17 @@ def make_estimator(
     Parameters
     ----------
     name
-        ``"constant"``, ``"paper"``, ``"rls"``, ``"kalman"`` or ``"broyden"``.
+        ``"constant"``, ``"paper"``, ``"rls"``, ``"kalman"``, ``"broyden"`` or ``"constant_fit"``
+        (a constant J too: the caller passes the lever about the fitted fulcrum).
     initial : (3, 3) float
         Starting J (the lever model about the measured fulcrum).
     structure
         ``"diagonal"`` (the lab set-up) or ``"full"`` (Eq. 1).
     """
-    if name == "constant":
-        return ConstantJacobian(initial, structure=structure)
+    if name in ("constant", "constant_fit"):
+        est = ConstantJacobian(initial, structure=structure)
+        est.name = name
+        return est
     if name == "paper":
         return SmoothedLeastSquares(initial, structure=structure, gain=0.05, window=20)
     if name == "rls":
@@ -309,7 +313,10 @@ class ControlStudy:
     structure : {"diagonal", "full"}
         The estimators' structure.
     measured_fulcrum_mm : (3,) float
-        The fulcrum the lever model (and every estimator's start) uses, mm.
+        The fulcrum the lever model (and every estimator's start) uses, mm: the insertion point
+        as pointed at (:meth:`~fulcrum_analysis.sim.lab.LabApparatus.measure_fulcrum`).
+    fitted_fulcrum_mm : (3,) float
+        The least-squares fulcrum of a calibration sweep (the ``constant_fit`` baseline), mm.
     initial_jacobian : (3, 3) float
         The lever model's J about it, at the initial wrist position.
     apparatus : LabApparatus
@@ -320,6 +327,7 @@ class ControlStudy:
     seed: int
     structure: Structure
     measured_fulcrum_mm: FloatArray
+    fitted_fulcrum_mm: FloatArray
     initial_jacobian: FloatArray
     apparatus: LabApparatus = field(repr=False)
 
@@ -658,14 +666,22 @@ def run_control_study(
     n, _ = _timeline(app, hold_s, step_s)
     noise_w = rng.normal(0.0, app.wrist_noise_mm, (n, 3))
     noise_t = rng.normal(0.0, app.tip_noise_mm, (n, 3))
+    fitted = app.calibrate_fulcrum(rng)
     initial = structured(lever_jacobian(fulcrum, app.wrist0_mm, app.probe_length_mm), structure)
+    initial_fit = structured(lever_jacobian(fitted, app.wrist0_mm, app.probe_length_mm), structure)
     meta = {
         "seed": str(seed),
         "measured_fulcrum_mm": json.dumps([round(float(v), 6) for v in fulcrum]),
+        "fitted_fulcrum_mm": json.dumps([round(float(v), 6) for v in fitted]),
     }
     runs = run_crosses(
         app,
-        [make_estimator(name, initial, structure=structure) for name in names],
+        [
+            make_estimator(
+                name, initial_fit if name == "constant_fit" else initial, structure=structure
+            )
+            for name in names
+        ],
         wrist_noise_mm=noise_w,
         tip_noise_mm=noise_t,
         step_s=step_s,
@@ -681,6 +697,7 @@ def run_control_study(
         seed=int(seed),
         structure=structure,
         measured_fulcrum_mm=fulcrum,
+        fitted_fulcrum_mm=fitted,
         initial_jacobian=initial,
         apparatus=app,
     )

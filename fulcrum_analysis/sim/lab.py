@@ -23,24 +23,28 @@ Calibration (why these numbers)
 -------------------------------
 The paper's blocks are "intentionally built to exhibit anisotropy with a high stiffness along z
 and a low stiffness along x", so both blocks are stiffer along z (anal 0.30 / 1.50 N/mm, rectal
-0.09 / 0.60 N/mm along x / z). What the lever model gets wrong follows from the moment balance:
+0.056 / 0.88 N/mm along x / z). What the lever model gets wrong follows from the moment balance:
 with linear supports the probe pivots, along each axis separately, about the depth
 
 .. math:: h_{eff} = \frac{\sum_j h_j^2 k_j}{\sum_j h_j k_j}
 
 (a stiffness-weighted mean of the support depths), so ``J = 1 - L / h_eff`` per axis. A lever
 about the anal block (``h = 150`` mm) predicts ``J = -2/3`` in both; the rectal block pulls the
-pivot deeper (``h_eff`` 164 mm along x, 167 mm along z: ``J_xx = -0.52``, ``J_zz = -0.49`` at
-the centre of the cross), differently along x and z because the two blocks' anisotropies differ
-(the rectal jaws press relatively harder along z: 0.4 of the anal block's stiffness against 0.3
-along x). Both blocks stiffen (``stiffening_mm`` 12 and 10 mm: the stiffness doubles at about that
-deflection), so J also changes over the cross (``|J|`` drops by up to 10-15 % at its ends).
+pivot deeper, and differently along x and z because the blocks' anisotropies differ (the rectal
+jaws press relatively harder along z: 0.59 of the anal block's stiffness, against 0.19 along x):
+``h_eff`` is 160 mm along x and 172 mm along z, ``J_xx = -0.56`` and ``J_zz = -0.45`` at the
+centre of the cross. Both blocks stiffen (``stiffening_mm`` 12 and 10 mm: the stiffness doubles
+at about that deflection), so J also changes over the cross (``|J|`` drops by up to 10-15 % at
+its ends).
 
 The fulcrum is "measured" as a lab does it, by pointing at the centre of the anal block's entry
 (where the probe goes in) with a tracked pointer of ``fulcrum_pointer_error_mm`` standard
 deviation per coordinate: the baseline's error is the lever model's, not a fudge added to it. The
-resulting ``|1 - J_true / J_lever|`` of 22 % along x and 26 % along z is what the paper's Table 1
-shows for its constant J (7.6 mm achieved for 10 mm asked, on average).
+resulting ``|1 - J_true / J_lever|`` of 16 % along x and 32 % along z is what the paper's Table 1
+shows for its constant J (7.6 mm achieved for 10 mm asked, on average). Even the best fixed
+fulcrum (:meth:`LabApparatus.calibrate_fulcrum`: least squares on a pivoting motion of the
+apparatus itself) cannot serve both axes: its lever ratio falls between the two pivots, about
+11 % off each.
 Servo (3 Hz, 30 mm/s) and encoder noise (0.05 mm) are those of a small surgical robot; the
 control rate is 100 Hz.
 """
@@ -88,7 +92,7 @@ def default_tissue(probe_length_mm: float = 250.0) -> TissueModel:
     rectal = Support(
         y_mm=200.0,
         rest_mm=np.zeros(2),
-        stiffness_n_per_mm=np.diag([0.09, 0.60]),
+        stiffness_n_per_mm=np.diag([0.056, 0.88]),
         stiffening_mm=10.0,
     )
     return TissueModel((anal, rectal), probe_length_mm=probe_length_mm)
@@ -188,6 +192,45 @@ class LabApparatus:
             Measured fulcrum, mm.
         """
         return self.insertion_point_mm() + rng.normal(0.0, self.fulcrum_pointer_error_mm, 3)
+
+    def calibrate_fulcrum(
+        self,
+        rng: np.random.Generator,
+        *,
+        radius_mm: float = 15.0,
+        n_samples: int = 400,
+    ) -> FloatArray:
+        """The least-squares fulcrum of a pivoting calibration motion of the apparatus.
+
+        The wrist sweeps two turns of a circle of ``radius_mm`` across the probe (x-z plane); the
+        probe axes, as the encoders measure them (unit vector from the noisy W to the noisy T),
+        go to :func:`~fulcrum_analysis.core.fulcrum.fit_fulcrum`. This is the best a fixed
+        fulcrum can do on this plant, which is still not good enough for both axes.
+
+        Parameters
+        ----------
+        rng
+            Draws the encoder noise of the calibration.
+        radius_mm : float
+            Radius of the wrist's circle, mm.
+        n_samples : int
+            Samples of the sweep.
+
+        Returns
+        -------
+        (3,) float
+            Fitted fulcrum, mm.
+        """
+        from fulcrum_analysis.core.fulcrum import fit_fulcrum
+
+        phase = np.linspace(0.0, 4.0 * np.pi, n_samples)
+        wrist = self.wrist0_mm + radius_mm * np.column_stack(
+            [np.cos(phase), np.zeros_like(phase), np.sin(phase)]
+        )
+        tip = self.tissue.tip(wrist)
+        w_m = wrist + rng.normal(0.0, self.wrist_noise_mm, wrist.shape)
+        t_m = tip + rng.normal(0.0, self.tip_noise_mm, tip.shape)
+        return np.asarray(fit_fulcrum(w_m, t_m - w_m).fulcrum_mm, dtype=np.float64)
 
     def parameters(self) -> dict[str, object]:
         """Plain JSON-able parameters (for a session's metadata)."""
