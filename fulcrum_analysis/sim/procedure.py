@@ -104,7 +104,7 @@ class ProcedureParams:
     tip_noise_mm: float = 0.05
     tremor_mm: float = 0.1
     pace: float = 1.0
-    survey_s: tuple[float, float] = (60.0, 150.0)
+    survey_s: tuple[float, float] = (90.0, 180.0)
     survey_points: int = 6
     move_s: tuple[float, float] = (2.5, 7.0)
     pause_s: tuple[float, float] = (2.0, 10.0)
