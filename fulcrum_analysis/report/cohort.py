@@ -63,7 +63,10 @@ from fulcrum_analysis.report.tables import cohort_summary, patient_table, site_t
 __all__ = [
     "GENERATOR",
     "CohortReport",
+    "analyze_cohort",
+    "executor_pool",
     "find_sessions",
+    "render_boxplot",
     "render_patient_figures",
     "report_cohort",
     "safe_name",
@@ -218,7 +221,8 @@ def render_patient_figures(result: PatientResult) -> dict[str, tuple[bytes, byte
     return out
 
 
-def _render_boxplot(sites: pd.DataFrame) -> tuple[bytes, bytes]:
+def render_boxplot(sites: pd.DataFrame) -> tuple[bytes, bytes]:
+    """Fig. 8 of a cohort's site table as ``(png, svg)``."""
     return _encode(figs.cohort_boxplot_figure(sites))
 
 
@@ -338,8 +342,14 @@ def _default_command_line() -> str:
 
 
 @contextmanager
-def _pool(executor: cf.Executor | None, workers: int | None, n_tasks: int) -> Iterator[cf.Executor]:
-    """The caller's executor, or a local pool of ``workers`` processes shut down at the end."""
+def executor_pool(
+    executor: cf.Executor | None, workers: int | None, n_tasks: int
+) -> Iterator[cf.Executor]:
+    """The caller's executor, or a local pool of ``workers`` processes shut down at the end.
+
+    ``workers=None`` means one process per CPU, at most ``n_tasks``; one worker runs the tasks
+    in this process (no pool to start).
+    """
     if workers is not None and workers < 1:
         raise InvalidInputError(f"workers: expected a positive number of processes, got {workers}")
     if executor is not None:
@@ -365,6 +375,40 @@ class _Steps:
         self.done += 1
         if self.progress is not None:
             self.progress(min(self.done, self.total), self.total)
+
+
+def analyze_cohort(
+    paths: Sequence[str | os.PathLike[str]],
+    *,
+    options: PatientOptions | None = None,
+    executor: cf.Executor | None = None,
+    workers: int | None = None,
+    progress: ProgressCallback | None = None,
+) -> list[PatientResult | FailedSession]:
+    """Map :func:`analyze_patient` over session files through an executor; results in order.
+
+    Parameters
+    ----------
+    paths
+        Session files.
+    options
+        How each patient is analysed.
+    executor, workers
+        As for :func:`report_cohort`.
+    progress
+        ``progress(done, total)`` in sessions.
+
+    Returns
+    -------
+    list of PatientResult or FailedSession
+        One per path, in the order of ``paths``; a session that fails is a
+        :class:`FailedSession`, it does not raise.
+    """
+    files = [Path(p) for p in paths]
+    steps = _Steps(len(files), progress)
+    with executor_pool(executor, workers, len(files)) as pool:
+        return _map_ordered(pool, analyze_patient, files, options or PatientOptions(),
+                            on_done=steps)  # fmt: skip
 
 
 def report_cohort(
@@ -431,7 +475,7 @@ def report_cohort(
     opts = options or PatientOptions()
     # steps: each session analysed, each patient's figures, the box plot, the writing
     steps = _Steps(2 * len(paths) + 2, progress)
-    with _pool(executor, workers, len(paths)) as pool:
+    with executor_pool(executor, workers, len(paths)) as pool:
         outcomes = _map_ordered(pool, analyze_patient, paths, opts, on_done=steps)
         return _write_report(
             outcomes, Path(out_dir), pool=pool, steps=steps, options=opts,
@@ -463,7 +507,7 @@ def write_report(
     out = Path(out_dir)
     _check_replaceable(out)
     steps = _Steps(len(outcomes) + 2, progress)
-    with _pool(executor, workers, len(outcomes)) as pool:
+    with executor_pool(executor, workers, len(outcomes)) as pool:
         return _write_report(
             outcomes, out, pool=pool, steps=steps, options=options or PatientOptions(),
             title=title, command_line=command_line, sections=tuple(sections),
@@ -489,7 +533,7 @@ def _write_report(
     for _ in failed:  # failed sessions have no figures: their drawing steps are done
         steps()
     sites = site_table(results)
-    box_future = pool.submit(_render_boxplot, sites) if len(sites) else None
+    box_future = pool.submit(render_boxplot, sites) if len(sites) else None
     rendered = _map_ordered(pool, render_patient_figures, results, on_done=steps)
     boxplot = box_future.result() if box_future is not None else None
     steps()

@@ -2,9 +2,9 @@
 
 Run as ``python -m fulcrum_analysis.report.reproduce reports/``.
 
-Simulates the default cohort (9 patients, seed 0) and the control study (seed 0), reports them
-with :func:`~fulcrum_analysis.report.cohort.report_cohort`, and writes into the target directory
-what the repository commits under ``reports/``:
+Simulates the default cohort (9 patients, seed 0) and the control study (seed 0), analyses the
+patients with :func:`~fulcrum_analysis.report.cohort.analyze_cohort` (the work of the cohort
+report), and writes into the target directory what the repository commits under ``reports/``:
 
 * ``README.md``: the paper's numbers and ours side by side, and the figures;
 * ``summary.json``: every number of the report (cohort, patients, control study) and provenance;
@@ -27,6 +27,7 @@ import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -35,19 +36,22 @@ import numpy as np
 from fulcrum_analysis import __version__
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 from fulcrum_analysis.report.cohort import (
-    CohortReport,
-    report_cohort,
-    safe_name,
+    analyze_cohort,
+    executor_pool,
+    find_sessions,
+    render_boxplot,
+    render_patient_figures,
+    summary_document,
 )
 from fulcrum_analysis.report.control_section import (
     PAPER_TABLE1_MEAN_ERROR_MM,
     control_figures,
-    control_section,
     control_summary,
     table1_frame,
 )
-from fulcrum_analysis.report.patient import PatientOptions
-from fulcrum_analysis.report.tables import write_csv
+from fulcrum_analysis.report.html import Provenance
+from fulcrum_analysis.report.patient import FailedSession, PatientOptions, PatientResult
+from fulcrum_analysis.report.tables import cohort_summary, patient_table, site_table, write_csv
 
 __all__ = [
     "DEFAULT_PATIENTS",
@@ -58,7 +62,6 @@ __all__ = [
     "compare_summaries",
     "main",
     "reproduce",
-    "typical_patient",
 ]
 
 #: What ``summary.json`` of a reproduction says in ``"generator"``.
@@ -85,8 +88,8 @@ class Reproduction:
     ----------
     out_dir
         The reproduction directory.
-    report
-        The cohort report it was made from.
+    results
+        The analysed patients.
     summary
         The ``summary.json`` document.
     files
@@ -94,20 +97,9 @@ class Reproduction:
     """
 
     out_dir: Path
-    report: CohortReport
+    results: tuple[PatientResult, ...]
     summary: dict[str, Any]
     files: tuple[str, ...]
-
-
-def typical_patient(report: CohortReport) -> int:
-    """Index of the patient whose mean |eps| is nearest the cohort's (the one shown in Fig. 6-7).
-
-    The paper shows "typical data ... for one patient"; choosing by rule rather than by hand keeps
-    the choice reproducible.
-    """
-    means = report.patients["mean_error_mm"].to_numpy(dtype=np.float64)
-    target = report.metric("mean_error_mm")
-    return int(np.argmin(np.abs(means - target)))
 
 
 def _check_replaceable(out: Path) -> None:
@@ -252,85 +244,110 @@ def reproduce(
     cohort_dir
         Use these sessions instead of simulating (they must be the cohort ``seed`` describes).
     executor, workers
-        Where the per-patient work runs (see :func:`report_cohort`).
+        Where the per-patient work (and the control study) runs (see :func:`report_cohort`).
     progress
         ``progress(done, total)`` over the whole run.
 
     Returns
     -------
     Reproduction
+
+    Notes
+    -----
+    Only the figures of the README are drawn (Fig. 8, and Fig. 6, Fig. 7 and the moving fulcrum of
+    the typical patient); ``fulcrum-analysis demo`` writes the full report with every patient's.
     """
     out = Path(out_dir)
     _check_replaceable(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.work-", dir=out.parent))
-    total = n_patients * 3 + 4
+    total = 2 * n_patients + 3
+    done = [0]
 
-    def sub(offset: int) -> ProgressCallback:
-        def cb(done: int, _total: int) -> None:
-            if progress is not None:
-                progress(min(offset + done, total), total)
-
-        return cb
+    def tick(n: int = 1) -> None:
+        done[0] += n
+        if progress is not None:
+            progress(min(done[0], total), total)
 
     try:
-        if cohort_dir is None:
-            from fulcrum_analysis.sim.cohort import simulate_cohort
+        with executor_pool(executor, workers, n_patients) as pool:
+            if cohort_dir is None:
+                from fulcrum_analysis.sim.cohort import simulate_cohort
 
-            sessions = work / "sessions"
-            simulate_cohort(sessions, n_patients, seed, executor=executor, progress=sub(0))
-        else:
-            sessions = Path(cohort_dir)
-        sections = []
-        extra: dict[str, Any] = {}
-        study = None
-        if control:
-            from fulcrum_analysis.sim.control import run_control_study
+                sessions = work / "sessions"
+                simulate_cohort(
+                    sessions, n_patients, seed, executor=pool, progress=lambda d, t: tick()
+                )
+            else:
+                sessions = Path(cohort_dir)
+                tick(n_patients)
+            study_future = None
+            if control:
+                from fulcrum_analysis.sim.control import run_control_study
 
-            study = run_control_study(seed)
-            sections.append(control_section(study))
-            extra["control"] = control_summary(study)
-        options = PatientOptions()
-        report = report_cohort(
-            sessions,
-            work / "report",
-            executor=executor,
-            workers=workers,
-            options=options,
-            title=f"Fixed-fulcrum tip error: default synthetic cohort ({n_patients} patients, "
-            f"seed {seed})",
+                # in a thread of this process (its result holds Sessions, which do not pickle),
+                # so that it runs while the pool's processes analyse the patients
+                side = cf.ThreadPoolExecutor(max_workers=1)
+                study_future = side.submit(run_control_study, seed)
+                side.shutdown(wait=False)
+            options = PatientOptions()
+            outcomes = analyze_cohort(
+                find_sessions(sessions), options=options, executor=pool,
+                progress=lambda d, t: tick(),
+            )  # fmt: skip
+            results = [o for o in outcomes if isinstance(o, PatientResult)]
+            failed = [o for o in outcomes if isinstance(o, FailedSession)]
+            if not results:
+                raise InvalidInputError(
+                    "no session of the cohort could be analysed: "
+                    + "; ".join(f.error for f in failed[:3]),
+                    path=sessions,
+                )
+            sites = site_table(results)
+            patients = patient_table(results)
+            summary = cohort_summary(results, failed)
+            means = patients["mean_error_mm"].to_numpy(dtype=np.float64)
+            k = int(np.argmin(np.abs(means - float(np.mean(sites["norm"])))))
+            typical = results[k]
+            box = pool.submit(render_boxplot, sites)
+            drawn = render_patient_figures(typical)
+            boxplot = box.result()
+            study = study_future.result() if study_future is not None else None
+            tick()
+
+        provenance = Provenance(
+            package_version=__version__,
             command_line=_command(out),
-            sections=sections,
-            extra_summary=extra,
-            progress=sub(n_patients + 1),
+            created_utc=datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            inputs=tuple((o.file_name, o.sha256) for o in outcomes),
+            extra=(("estimator", options.estimator),),
         )
-        doc = json.loads((work / "report" / "summary.json").read_text("utf-8"))
-        k = typical_patient(report)
-        typical = report.results[k].patient_id
+        doc = summary_document(summary, patients, sites, failed, provenance)
         doc.update(
             generator=GENERATOR,
             seed=seed,
-            typical_patient=typical,
+            typical_patient=typical.patient_id,
             window_s=options.window_s,
         )
+        if study is not None:
+            doc["control"] = control_summary(study)
 
         stage = work / "out"
         (stage / "figures").mkdir(parents=True)
         (stage / "tables").mkdir()
-        rep_dir = work / "report"
-        name = safe_name(typical)
-        figures: dict[str, str] = {}
-        for key, src, rel in (
-            ("fig8", "figures/cohort-boxplot.png", "figures/fig8-cohort-boxplot.png"),
-            ("fig7", f"figures/{name}-sites.png", "figures/fig7-sites.png"),
-            ("fig6", f"figures/{name}-axes.png", "figures/fig6-probe-axes.png"),
-            ("trajectory", f"figures/{name}-trajectory.png", "figures/fulcrum-trajectory.png"),
+        figures: dict[str, str] = {"fig8": "figures/fig8-cohort-boxplot.png"}
+        (stage / figures["fig8"]).write_bytes(boxplot[0])
+        for key, name, rel in (
+            ("fig7", "sites", "figures/fig7-sites.png"),
+            ("fig6", "axes", "figures/fig6-probe-axes.png"),
+            ("trajectory", "trajectory", "figures/fulcrum-trajectory.png"),
         ):
-            if (rep_dir / src).is_file():
-                shutil.copyfile(rep_dir / src, stage / rel)
+            if name in drawn:
+                (stage / rel).write_bytes(drawn[name][0])
                 figures[key] = rel
-        for rel in ("tables/sites.csv", "tables/patients.csv", "tables/cohort_summary.csv"):
-            shutil.copyfile(rep_dir / rel, stage / rel)
+        write_csv(sites, stage / "tables" / "sites.csv")
+        write_csv(patients, stage / "tables" / "patients.csv")
+        write_csv(summary, stage / "tables" / "cohort_summary.csv")
         if study is not None:
             write_csv(table1_frame(study), stage / "tables" / "table1.csv")
             for j, (fig, caption) in enumerate(control_figures(study)):
@@ -342,9 +359,8 @@ def reproduce(
         (stage / "README.md").write_text(_readme(doc, figures, _command(out)), encoding="utf-8")
         files = tuple(sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file()))
         _install(stage, out, work)
-        if progress is not None:
-            progress(total, total)
-        return Reproduction(out_dir=out, report=report, summary=doc, files=files)
+        tick()
+        return Reproduction(out_dir=out, results=tuple(results), summary=doc, files=files)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
