@@ -835,8 +835,9 @@ class _Walk:
         assert self.sink is not None
         size = buf.shape[0]
         all_off = np.concatenate(list(offsets.values()))
-        rank = np.empty(all_off.size, dtype=np.int64)
-        rank[np.argsort(all_off, kind="stable")] = np.arange(all_off.size)
+        rank = np.arange(all_off.size, dtype=np.int64)
+        if len(offsets) > 1:  # file order across channels
+            rank[np.argsort(all_off, kind="stable")] = rank.copy()
         base_order = self.total
         self.total += all_off.size
         k0 = 0
@@ -863,9 +864,10 @@ class _Walk:
             base = self.channel_index.get(cid, 0)
             self.channel_index[cid] = base + k
             index = base + np.arange(k, dtype=np.int64)
-            lengths = np.unique(plen)
-            for length in lengths.tolist():
-                sel = slice(None) if lengths.size == 1 else np.flatnonzero(plen == length)
+            uniform = bool((plen == plen[0]).all())
+            lengths = [int(plen[0])] if uniform else np.unique(plen).tolist()
+            for length in lengths:
+                sel = slice(None) if uniform else np.flatnonzero(plen == length)
                 starts = off[sel].astype(np.intp) + _MSG_HEAD_SIZE
                 if length == 0:
                     data = np.zeros((starts.size, 0), dtype=np.uint8)
