@@ -88,9 +88,12 @@ def main() -> None:
         )
 
         read_session(path)  # warm the page cache and the imports
-        t0 = time.perf_counter()
-        s = read_session(path)
-        t_ours = time.perf_counter() - t0
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            s = read_session(path)
+            times.append(time.perf_counter() - t0)
+        t_ours = sorted(times)[1]  # the median of 3 runs
 
         tracemalloc.start()
         s2 = read_session(path)
@@ -107,8 +110,8 @@ def main() -> None:
         assert np.allclose(quaternion_to_axis(quat), s.axis, atol=1e-12, rtol=0)
 
     print(
-        f"read_session:                       {t_ours:8.3f} s  ({n / t_ours / 1e6:.2f} M msg/s "
-        "of pose, tip read too)"
+        f"read_session (median of 3):           {t_ours:6.3f} s  ({n / t_ours / 1e6:.2f} M pose "
+        "msg/s, tip and events read too)"
     )
     print(
         f"mcap_ros2 DecoderFactory (pose only): {t_base:6.3f} s  ({n / t_base / 1e3:.1f} k msg/s)"

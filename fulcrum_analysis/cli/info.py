@@ -22,6 +22,11 @@ def _stamp(ns: int | None) -> str:
     return f"{when:%Y-%m-%dT%H:%M:%S}.{ns % 1_000_000_000:09d}Z ({ns} ns)"
 
 
+def _one_line(text: str) -> str:
+    """Metadata from a file, printed on one line (control characters escaped)."""
+    return text if text.isprintable() else text.encode("unicode_escape").decode("ascii")
+
+
 def format_description(d: FileDescription) -> list[str]:
     """The lines ``info`` prints for one file."""
     lines = [
@@ -56,7 +61,7 @@ def format_description(d: FileDescription) -> list[str]:
     for name, values in d.metadata:
         lines.append(f"  {name}:")
         for key in sorted(values):
-            lines.append(f"    {key}: {values[key]}")
+            lines.append(f"    {_one_line(key)}: {_one_line(values[key])}")
     return lines
 
 
