@@ -229,3 +229,12 @@ def test_metadata_rules_agree_with_the_json_schema(
     jsonschema.Draft202012Validator.check_schema(schema)
     assert check_metadata(meta) == problems
     assert jsonschema.Draft202012Validator(schema).is_valid(meta) == (not problems)
+
+
+def test_info_prints_metadata_from_the_file_on_one_line(tmp_path: Path) -> None:
+    path = tmp_path / "s.mcap"
+    meta = {"patient_id": "P1", "source": "lab", "probe_length_m": "0.3", "note": "a\nb\x1b[2J"}
+    write_session(session(meta), path)
+    r = run("info", str(path))
+    assert r.exit_code == 0
+    assert "    note: a\\nb\\x1b[2J" in r.output.splitlines()
