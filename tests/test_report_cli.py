@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -98,22 +99,28 @@ def test_demo_simulates_reports_and_says_where(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     from fulcrum_analysis.sim import cohort as sim_cohort
+    from fulcrum_analysis.sim import control as sim_control
     from fulcrum_analysis.sim.procedure import ProcedureParams
 
-    real = sim_cohort.simulate_cohort
+    real_cohort, real_control = sim_cohort.simulate_cohort, sim_control.run_control_study
     seen: dict[str, object] = {}
 
     def short(out_dir: str, n_patients: int = 9, seed: int = 0, **kw: object) -> list[Path]:
         # the default cohort, with short low-rate sessions so that the test stays fast
         seen.update(n_patients=n_patients, seed=seed)
-        return real(out_dir, n_patients, seed, procedure=ProcedureParams(rate_hz=10.0, pace=0.2),
-                    **kw)  # type: ignore[arg-type]  # fmt: skip
+        return real_cohort(out_dir, n_patients, seed,
+                           procedure=ProcedureParams(rate_hz=10.0, pace=0.2), **kw)  # type: ignore[arg-type]  # fmt: skip
+
+    def two_estimators(seed: int = 0, **kw: object) -> object:
+        seen["control_seed"] = seed
+        return real_control(seed, ("constant", "paper"))
 
     monkeypatch.setattr(sim_cohort, "simulate_cohort", short)
+    monkeypatch.setattr(sim_control, "run_control_study", two_estimators)
     out = tmp_path / "demo"
     res = runner.invoke(app, ["demo", "-o", str(out), "--patients", "2", "--seed", "3", "-j", "1"])
     assert res.exit_code == 0, res.output
-    assert seen == {"n_patients": 2, "seed": 3}
+    assert seen == {"n_patients": 2, "seed": 3, "control_seed": 3}
     assert "2 session(s) analysed, 0 failed" in res.stdout
     assert f"report: {out / 'index.html'}" in res.stdout
     assert sorted(p.name for p in (out / "sessions").iterdir()) == [
@@ -122,4 +129,30 @@ def test_demo_simulates_reports_and_says_where(
     doc = json.loads((out / "summary.json").read_text())
     assert doc["cohort"]["n_patients"] == 2
     assert all(p["true_span_mm"] is not None for p in doc["patients"])
+    means = doc["control"]["mean_error_mm"]
+    assert set(means) == {"constant", "paper"}
+    assert f"control study: mean step error constant {means['constant']:.2f} mm, paper " \
+        f"{means['paper']:.2f} mm" in res.stdout  # fmt: skip
+    page = (out / "index.html").read_text()
+    assert re.findall(r"<h2>(.*?)</h2>", page)[:2] == ["Cohort summary", "Control study (Table 1)"]
+    assert f"<td>{means['paper']:.2f}</td>" in page and "<td>0.81</td>" in page
     assert sorted(p.name for p in tmp_path.iterdir()) == ["demo"]  # no temporary left
+
+
+def test_demo_without_control(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from fulcrum_analysis.sim import cohort as sim_cohort
+    from fulcrum_analysis.sim.procedure import ProcedureParams
+
+    real = sim_cohort.simulate_cohort
+    monkeypatch.setattr(
+        sim_cohort, "simulate_cohort",
+        lambda out_dir, n_patients, seed, **kw: real(
+            out_dir, n_patients, seed, procedure=ProcedureParams(rate_hz=10.0, pace=0.2), **kw
+        ),
+    )  # fmt: skip
+    out = tmp_path / "d"
+    res = runner.invoke(app, ["demo", "-o", str(out), "--patients", "1", "--no-control", "-j", "1"])
+    assert res.exit_code == 0, res.output
+    assert "control study" not in res.stdout
+    assert "control" not in json.loads((out / "summary.json").read_text())
+    assert "Control study" not in (out / "index.html").read_text()

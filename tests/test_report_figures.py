@@ -77,6 +77,12 @@ def test_probe_axes_figure_without_truth_and_bad_shape() -> None:
     fig = figs.probe_axes_figure(s.wrist_mm, s.axis, 250.0, np.zeros(3))
     assert len(_gid(fig, "probe-axis")) == 50
     assert _gid(fig, "true-fulcrum") == []
+    legend = fig.axes[0].get_legend().get_texts()[0].get_text()
+    assert legend == "probe axis (50 of 50 samples)"
+    # lines already subsampled from a longer session: the legend says from how many
+    fig = figs.probe_axes_figure(s.wrist_mm, s.axis, 250.0, np.zeros(3), n_samples=123_456)
+    legend = fig.axes[0].get_legend().get_texts()[0].get_text()
+    assert legend == "probe axis (50 of 123456 samples)"
     with pytest.raises(
         InvalidInputError, match=re.escape("axis must have shape (n, 3), got (50, 2)")
     ):

@@ -7,6 +7,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from enum import Enum
 from pathlib import Path
@@ -154,25 +155,50 @@ def demo(
     patients: Annotated[int, typer.Option("--patients", min=1, help="Patients to simulate.")] = 9,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Cohort seed.")] = 0,
     workers: Workers = None,
+    control: Annotated[
+        bool,
+        typer.Option("--control/--no-control", help="Also run the control study (Table 1)."),
+    ] = True,
 ) -> None:
-    """Simulate the default synthetic cohort, report it, and print where the report is."""
+    """Simulate the default synthetic cohort, report it, and print where the report is.
+
+    The report (index.html, figures, tables, summary.json) and the simulated sessions
+    (sessions/) are written to OUTPUT, with the control study of Table 1 unless --no-control.
+    """
+    from fulcrum_analysis.report.control_section import control_section, control_summary
     from fulcrum_analysis.sim.cohort import simulate_cohort
+    from fulcrum_analysis.sim.control import run_control_study
 
     start = time.perf_counter()
-    output.resolve().parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(
-        prefix=f".{output.name}.sessions-", dir=output.resolve().parent
-    ) as sessions:
+    parent = output.resolve().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    # the control study runs in a thread of this process while worker processes simulate and
+    # analyse the patients (its result holds Sessions, which do not pickle)
+    side = ThreadPoolExecutor(max_workers=1)
+    study = side.submit(run_control_study, seed) if control else None
+    side.shutdown(wait=False)
+    with tempfile.TemporaryDirectory(prefix=f".{output.name}.sessions-", dir=parent) as sessions:
         with _progress_bar("simulating") as update:
             simulate_cohort(sessions, n_patients=patients, seed=seed, progress=update)
-        typer.echo(f"simulated {patients} patient(s) (seed {seed}) in "
-                   f"{time.perf_counter() - start:.1f} s")  # fmt: skip
+        typer.echo(
+            f"simulated {patients} patient(s) (seed {seed}) in {time.perf_counter() - start:.1f} s"
+        )
+        sections, extra = [], {}
+        if study is not None:
+            result = study.result()
+            sections.append(control_section(result))
+            extra["control"] = control_summary(result)
+            means = result.mean_error_mm()
+            typer.echo(
+                "control study: mean step error "
+                + ", ".join(f"{k} {v:.2f} mm" for k, v in means.items())
+            )
         with _progress_bar("analysing") as update:
             rep = report_cohort(
                 sessions, output, workers=workers, command_line=_command_line(),
                 title=f"Fixed-fulcrum tip error: synthetic cohort, {patients} patients, "
                 f"seed {seed}",
-                copy_inputs=True, progress=update,
+                sections=sections, extra_summary=extra, copy_inputs=True, progress=update,
             )  # fmt: skip
     _print_summary(rep, time.perf_counter() - start)
     typer.echo(f"open it with: python -m webbrowser {rep.index_html.resolve().as_uri()}")

@@ -201,6 +201,7 @@ def render_patient_figures(result: PatientResult) -> dict[str, tuple[bytes, byte
             result.fulcrum_mm,
             true_fulcrum_mm=None if result.truth is None else result.truth.fulcrum_mm,
             max_lines=max(1, result.lines_wrist_mm.shape[0]),
+            n_samples=result.n_samples,
             title=f"Probe axes and fulcrum A: {pid}",
         )
     )

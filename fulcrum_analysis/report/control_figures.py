@@ -20,7 +20,11 @@ a GUI backend) and never calls ``show()``. Artists carry a ``gid`` (``"tip-<esti
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -31,7 +35,14 @@ from fulcrum_analysis.errors import InvalidInputError
 if TYPE_CHECKING:
     from fulcrum_analysis.sim.control import ControlRun, ControlStudy
 
-__all__ = ["ESTIMATOR_COLOURS", "cross_figure", "table1_figure", "tip_steps_figure"]
+__all__ = [
+    "ESTIMATOR_COLOURS",
+    "ControlOutputs",
+    "cross_figure",
+    "table1_figure",
+    "tip_steps_figure",
+    "write_control_study",
+]
 
 #: One colour per estimator, the same in every figure.
 ESTIMATOR_COLOURS: dict[str, str] = {
@@ -258,3 +269,118 @@ def table1_figure(study: ControlStudy, estimators: Sequence[str] | None = None) 
     ax.legend(fontsize=8)
     ax.grid(axis="y", alpha=0.3)
     return fig
+
+
+# -- writing the study's outputs -----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ControlOutputs:
+    """What :func:`write_control_study` wrote.
+
+    Attributes
+    ----------
+    table_csv : Path
+        Table 1 (:meth:`~fulcrum_analysis.sim.control.ControlStudy.table`).
+    figures : tuple of Path
+        Every figure, as PNG and SVG.
+    sessions : tuple of Path
+        One MCAP session per run.
+    """
+
+    table_csv: Path
+    figures: tuple[Path, ...]
+    sessions: tuple[Path, ...]
+
+
+def _replace_into(path: Path, write: Callable[[Path], None]) -> Path:
+    """Write through ``write(tmp)`` to a temporary name beside ``path``, then rename."""
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _saver(fig: Figure, ext: str, meta: dict[str, None]) -> Callable[[Path], None]:
+    def save(path: Path) -> None:
+        # no date or software version in the files: same seed, same bytes
+        fig.savefig(path, format=ext, dpi=120, metadata=meta)
+
+    return save
+
+
+def write_control_study(
+    study: ControlStudy,
+    out_dir: str | os.PathLike[str],
+    *,
+    sessions: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+) -> ControlOutputs:
+    """Write Table 1 (CSV), the figures (PNG and SVG) and one MCAP session per run.
+
+    Every file is written to a temporary name and renamed, so an interrupted run leaves no
+    half-written file. Layout of ``out_dir`` (created)::
+
+        table1.csv
+        fig11-12_tip_steps.{png,svg}   fig13_cross.{png,svg}   table1.{png,svg}
+        sessions/lab-cross-<estimator>.mcap
+
+    Parameters
+    ----------
+    study
+        The result of :func:`~fulcrum_analysis.sim.control.run_control_study`.
+    out_dir
+        Output directory.
+    sessions
+        Also write the runs' sessions (:func:`~fulcrum_analysis.io.write_session`).
+    progress
+        Called as ``progress(done, total)`` after each file.
+
+    Returns
+    -------
+    ControlOutputs
+    """
+    from fulcrum_analysis.io import write_session
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    figures = (
+        ("fig11-12_tip_steps", tip_steps_figure),
+        ("fig13_cross", cross_figure),
+        ("table1", table1_figure),
+    )
+    total = 1 + 2 * len(figures) + (len(study.runs) if sessions else 0)
+    done = 0
+
+    def tick() -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, total)
+
+    table = study.table()
+    csv = _replace_into(out / "table1.csv", lambda p: table.to_csv(p, index=False))
+    tick()
+    written: list[Path] = []
+    for stem, make in figures:
+        fig = make(study)
+        for ext, meta in (("png", {"Software": None}), ("svg", {"Date": None})):
+            target = out / f"{stem}.{ext}"
+            written.append(_replace_into(target, _saver(fig, ext, meta)))
+            tick()
+    mcaps: list[Path] = []
+    if sessions:
+        sdir = out / "sessions"
+        sdir.mkdir(exist_ok=True)
+        for run in study.runs:
+            path = sdir / f"lab-cross-{run.estimator}.mcap"
+            write_session(run.session, path)
+            mcaps.append(path)
+            tick()
+    return ControlOutputs(table_csv=csv, figures=tuple(written), sessions=tuple(mcaps))

@@ -94,6 +94,7 @@ def probe_axes_figure(
     *,
     true_fulcrum_mm: npt.ArrayLike | None = None,
     max_lines: int = 150,
+    n_samples: int | None = None,
     title: str | None = None,
 ) -> Figure:
     """Fig. 6: the probe axes of one session in 3D, with the least-squares fulcrum A.
@@ -117,6 +118,9 @@ def probe_axes_figure(
     max_lines
         At most this many axes are drawn, spread evenly over the samples (a 3D plot of a
         million lines is unreadable and slow).
+    n_samples
+        How many samples the session has, when ``wrist_mm`` is already a subsample of them
+        (only for the legend; default: ``len(wrist_mm)``).
     title
         Figure title.
 
@@ -134,6 +138,7 @@ def probe_axes_figure(
     a = np.asarray(fulcrum_mm, dtype=np.float64).reshape(3)
 
     idx = subsample_indices(w.shape[0], max_lines)
+    n_total = w.shape[0] if n_samples is None else int(n_samples)
     tips = w[idx] + length[idx, None] * u[idx]
 
     fig = Figure(figsize=(7.0, 6.0), layout="constrained")
@@ -147,7 +152,7 @@ def probe_axes_figure(
             linewidth=0.6,
             alpha=0.5,
             gid="probe-axis",
-            label=f"probe axis ({idx.size} of {w.shape[0]} samples)" if k == 0 else None,
+            label=f"probe axis ({idx.size} of {n_total} samples)" if k == 0 else None,
         )
     ax.plot(
         [a[0]],
