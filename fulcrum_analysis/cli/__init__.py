@@ -9,6 +9,7 @@ from fulcrum_analysis.cli import info as _info  # noqa: E402,F401
 from fulcrum_analysis.cli import analyze as _analyze  # noqa: E402,F401
 from fulcrum_analysis.cli import report as _report  # noqa: E402,F401
 from fulcrum_analysis.cli import simulate as _simulate  # noqa: E402,F401
+from fulcrum_analysis.cli import simulate_control as _simulate_control  # noqa: E402,F401
 
 __all__ = ["app", "main"]
 

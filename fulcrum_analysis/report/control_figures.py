@@ -21,7 +21,6 @@ a GUI backend) and never calls ``show()``. Artists carry a ``gid`` (``"tip-<esti
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -295,9 +294,7 @@ class ControlOutputs:
 
 def _replace_into(path: Path, write: Callable[[Path], None]) -> Path:
     """Write through ``write(tmp)`` to a temporary name beside ``path``, then rename."""
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         write(tmp)
         os.replace(tmp, path)

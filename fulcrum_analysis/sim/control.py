@@ -458,12 +458,15 @@ def run_crosses(
     ramp_s: float = 1.5,
     law: ControlLaw = "rate",
     metadata: Mapping[str, str] | None = None,
+    progress: Progress | None = None,
 ) -> tuple[ControlRun, ...]:
     """:func:`run_cross` for several estimators at once, each on its own copy of the apparatus.
 
     The copies run in lockstep on one noise realisation (:class:`~fulcrum_analysis.sim.lab.
     LabPlant`); the result is the same as separate :func:`run_cross` calls, only faster.
-    Parameters as :func:`run_cross`; returns one :class:`ControlRun` per estimator, in order.
+    Parameters as :func:`run_cross`, plus ``progress``, called as ``progress(done, total)``
+    every 100 control periods and at the end. Returns one :class:`ControlRun` per estimator, in
+    order.
     """
     if law not in ("rate", "step"):
         raise SimulationError(f"law: expected 'rate' or 'step', got {law!r}")
@@ -527,6 +530,8 @@ def run_crosses(
         rec["wd"][:, k] = w_d
         rec["td"][:, k] = t_des if i >= 0 else np.nan
         plant.step(w_d)
+        if progress is not None and ((k + 1) % 100 == 0 or k + 1 == n):
+            progress(k + 1, n)
     t_s = np.arange(n, dtype=np.float64) * apparatus.period_s
     ends = np.append(starts[1:], n)
     runs = []
@@ -644,7 +649,7 @@ def run_control_study(
     law : {"rate", "step"}
         The set-point law (module docstring).
     progress
-        Called as ``progress(done, total)`` (the runs go in lockstep: once, at the end).
+        Called as ``progress(done, total)`` in control periods (the runs go in lockstep).
 
     Returns
     -------
@@ -689,9 +694,8 @@ def run_control_study(
         ramp_s=ramp_s,
         law=law,
         metadata=meta,
+        progress=progress,
     )
-    if progress is not None:
-        progress(len(names), len(names))
     return ControlStudy(
         runs=tuple(runs),
         seed=int(seed),

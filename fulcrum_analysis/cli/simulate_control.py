@@ -1,0 +1,124 @@
+"""``simulate control``: the closed-loop control study of the paper's §3 (Table 1, Fig. 11-13)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated, cast
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from fulcrum_analysis.cli._app import handle_errors, stderr_is_tty
+from fulcrum_analysis.cli.simulate import simulate_app
+
+__all__ = ["control"]
+
+DEFAULT_OUT_DIR = Path("control-study")
+
+
+def _table1(study: object) -> Table:
+    from fulcrum_analysis.sim.control import ESTIMATOR_LABELS, ControlStudy
+
+    assert isinstance(study, ControlStudy)
+    table = Table(
+        title=f"Table 1: achieved tip displacement for 10 mm steps (seed {study.seed}, "
+        f"{study.structure} J)",
+        title_justify="left",
+    )
+    table.add_column("step")
+    for run in study.runs:
+        table.add_column(run.estimator, justify="right")
+    for i, step in enumerate(study.runs[0].steps):
+        table.add_row(
+            f"{i + 1} {step.label}", *(f"{r.steps[i].displacement_mm:.2f} mm" for r in study.runs)
+        )
+    table.add_section()
+    table.add_row("mean error", *(f"{r.mean_error_mm:.2f} mm" for r in study.runs))
+    table.add_row("", *(f"{r.mean_error_pct:.1f} %" for r in study.runs))
+    table.caption = "; ".join(
+        f"{r.estimator}: {ESTIMATOR_LABELS.get(r.estimator, r.estimator)}" for r in study.runs
+    )
+    table.caption_justify = "left"
+    return table
+
+
+@simulate_app.command("control")
+@handle_errors
+def control(
+    out_dir: Annotated[
+        Path,
+        typer.Option("--out-dir", "-o", help="Directory for table1.csv, figures and sessions."),
+    ] = DEFAULT_OUT_DIR,
+    seed: Annotated[
+        int, typer.Option("--seed", min=0, help="Seed of the fulcrum measurement and the noise.")
+    ] = 0,
+    estimators: Annotated[
+        str,
+        typer.Option(
+            "--estimators",
+            help="Comma-separated estimators: constant, paper, rls, kalman, broyden, "
+            "constant_fit (default: all).",
+        ),
+    ] = "",
+    structure: Annotated[
+        str, typer.Option("--structure", help="J model: diagonal (the lab set-up) or full (Eq. 1).")
+    ] = "diagonal",
+    law: Annotated[
+        str,
+        typer.Option("--law", help="Set-point law: rate (resolved rate) or step (re-resolved)."),
+    ] = "rate",
+    sessions: Annotated[
+        bool, typer.Option("--sessions/--no-sessions", help="Write an MCAP session per run.")
+    ] = True,
+) -> None:
+    """Run the cross experiment of the paper's lab set-up once per estimator of J.
+
+    Prints Table 1 (achieved displacement of each 10 mm step, mean error in mm and %), writes
+    it as OUT_DIR/table1.csv, the figures of Fig. 11-13 and Table 1 as PNG and SVG, and one
+    MCAP session per run under OUT_DIR/sessions/.
+    """
+    from fulcrum_analysis.core.jacobian import STRUCTURES, Structure
+    from fulcrum_analysis.errors import SimulationError
+    from fulcrum_analysis.report.control_figures import write_control_study
+    from fulcrum_analysis.sim.control import ESTIMATORS, ControlLaw, run_control_study
+
+    names = [e.strip() for e in estimators.split(",") if e.strip()] or list(ESTIMATORS)
+    if structure not in STRUCTURES:
+        raise SimulationError(f"--structure: expected 'diagonal' or 'full', got {structure!r}")
+    if law not in ("rate", "step"):
+        raise SimulationError(f"--law: expected 'rate' or 'step', got {law!r}")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise SimulationError(f"{out_dir}: exists and is not a directory; choose another -o")
+    start = time.perf_counter()
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+        disable=not stderr_is_tty(),
+    ) as bar:
+        task = bar.add_task("control periods", total=None)
+
+        def update(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        study = run_control_study(
+            seed=seed,
+            estimators=names,
+            structure=cast(Structure, structure),
+            law=cast(ControlLaw, law),
+            progress=update,
+        )
+        bar.update(task, description="writing files", completed=0, total=None)
+        outputs = write_control_study(study, out_dir, sessions=sessions, progress=update)
+    Console().print(_table1(study))
+    typer.echo(
+        f"wrote {outputs.table_csv}, {len(outputs.figures)} figure files and "
+        f"{len(outputs.sessions)} session(s) to {out_dir} in {time.perf_counter() - start:.1f} s"
+    )
