@@ -228,3 +228,44 @@ def test_workers_must_be_positive(tmp_path: Path, results: list) -> None:
     with pytest.raises(InvalidInputError, match="workers: expected a positive number of "
                        "processes, got 0"):  # fmt: skip
         write_report(results, tmp_path / "r", workers=0)
+
+
+def test_control_study_section_and_summary(tmp_path: Path, results: list) -> None:
+    from fulcrum_analysis.report.control_section import control_section, control_summary
+    from fulcrum_analysis.sim.control import run_control_study
+
+    study = run_control_study(0, ("constant", "paper"))
+    means = study.mean_error_mm()
+    doc = control_summary(study)
+    assert doc["mean_error_mm"] == means
+    assert doc["paper_mean_error_mm"] == {"constant": 2.36, "paper": 0.81}
+    assert [s["direction"] for s in doc["steps"]] == [
+        "+x",
+        "-x",
+        "-x",
+        "+x",
+        "+z",
+        "-z",
+        "-z",
+        "+z",
+    ]
+    table = study.table()
+    assert [s["paper_error_mm"] for s in doc["steps"]] == list(table["paper_error_mm"][:8])
+
+    section = control_section(study)
+    assert section.anchor == "control" and len(section.figures) == 3
+    rep = write_report(results[:1], tmp_path / "r", workers=1, sections=[section],
+                       extra_summary={"control": doc})  # fmt: skip
+    page = rep.index_html.read_text()
+    assert re.findall(r"<h2>(.*?)</h2>", page)[:2] == ["Cohort summary", "Control study (Table 1)"]
+    assert '<a href="#control">Control study (Table 1)</a>' in page
+    control_html = page[
+        page.index('<section id="control">') : page.index('<section id="patient-0"')
+    ]
+    assert control_html.count("data:image/png;base64,") == 3
+    for name in ("constant", "paper"):
+        assert f"<td>{means[name]:.2f}</td>" in control_html
+    assert "<td>2.36</td>" in control_html and "<td>0.81</td>" in control_html
+    assert f"divides the mean step error by {means['constant'] / means['paper']:.1f}" in page
+    saved = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert saved["control"]["mean_error_mm"] == pytest.approx(means)

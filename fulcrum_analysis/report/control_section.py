@@ -60,23 +60,34 @@ def control_summary(study: ControlStudy) -> dict[str, Any]:
     }
 
 
-def control_figures(study: ControlStudy) -> list[tuple[Figure, str]]:
-    """Fig. 11-13 of the study with captions, from the control engineer's module if present."""
+def control_figures(study: ControlStudy) -> list[tuple[Figure, str, str]]:
+    """Fig. 11-13 and Table 1 of the study as ``(figure, caption, file stem)``.
+
+    Drawn by :mod:`fulcrum_analysis.report.control_figures`; empty if that module is absent.
+    """
     import importlib
 
     try:
         cf = importlib.import_module("fulcrum_analysis.report.control_figures")
     except ImportError:  # drawn by another module that may not be there: the table stands alone
         return []
-    out: list[tuple[Figure, str]] = []
-    for name, caption in (
-        ("tip_steps_figure", "Fig. 11-12: tip displacement and J entries during the steps"),
-        ("cross_figure", "Fig. 13: tip and wrist trajectories along the cross"),
-        ("table1_figure", "Table 1: step errors per estimator"),
+    out: list[tuple[Figure, str, str]] = []
+    for name, caption, stem in (
+        (
+            "tip_steps_figure",
+            "Fig. 11-12: tip displacement and J entries during the steps along x and z",
+            "control-fig11-12-steps",
+        ),
+        (
+            "cross_figure",
+            "Fig. 13: tip and wrist along the cross, with the probe axes",
+            "control-fig13-cross",
+        ),
+        ("table1_figure", "Table 1: error of each step per estimator", "control-table1"),
     ):
         make = getattr(cf, name, None)
         if callable(make):
-            out.append((make(study), caption))
+            out.append((make(study), caption, stem))
     return out
 
 
@@ -139,7 +150,7 @@ def control_section(
     pngs = (
         tuple(figures)
         if figures is not None
-        else tuple((_png(f), c) for f, c in control_figures(study))
+        else tuple((_png(f), c) for f, c, _ in control_figures(study))
     )
     return HtmlSection(
         title="Control study (Table 1)",

@@ -350,10 +350,10 @@ def reproduce(
         write_csv(summary, stage / "tables" / "cohort_summary.csv")
         if study is not None:
             write_csv(table1_frame(study), stage / "tables" / "table1.csv")
-            for j, (fig, caption) in enumerate(control_figures(study)):
-                rel = f"figures/control-{j + 1}.png"
+            for fig, caption, stem in control_figures(study):
+                rel = f"figures/{stem}.png"
                 fig.savefig(stage / rel, dpi=110, metadata={"Software": None})
-                figures[f"control-{j + 1}: {caption}"] = rel
+                figures[caption] = rel
         text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
         (stage / "summary.json").write_text(text, encoding="utf-8")
         (stage / "README.md").write_text(_readme(doc, figures, _command(out)), encoding="utf-8")
