@@ -16,11 +16,11 @@ What differs between patients (ranges of the uniform draws; see :func:`draw_pati
   4-10 mm (rectal);
 * motion of the rest points, ``severity`` times (``severity`` drawn per patient in 0.4-1.6, which
   is what spreads the patients' errors): a *common* part, the patient moving on the table, that
-  moves the anal canal, the rectum and the gland together (relaxation of up to 8 mm per axis
-  with a time constant of 100-500 s, a slow sway of up to 4 mm with a period of 60-240 s, and
-  1-3 smooth shifts of 7-16 mm at random times), plus each support's own part (relaxation of up
+  moves the anal canal, the rectum and the gland together (relaxation of up to 7 mm per axis
+  with a time constant of 100-500 s, a slow sway of up to 3.5 mm with a period of 60-240 s,
+  and 1-3 smooth shifts of 6-14 mm at random times), plus each support's own part (relaxation of up
   to 3 mm, sway of up to 1 mm, breathing of 0.2-0.6 mm with a period of 3.5-5.5 s);
-* motion: tilt gain 0.25-0.6, pace 0.8-1.3, via-point spread 4-8 mm.
+* motion: tilt gain 0.25-0.6, pace 0.8-1.3, via-point spread 3-6 mm.
 
 The calibration of these ranges against the paper is described in the README (simulate section).
 """
@@ -63,9 +63,9 @@ PROBE_LENGTH_MM = 250.0
 ANAL_K = (0.4, 2.0)
 RECT_K = (0.15, 0.6)
 # ... and the amplitudes of the rest points' motion, mm (times the patient's severity)
-COMMON_RELAX_MM = 8.0
-COMMON_SWAY_MM = 4.0
-COMMON_SHIFT_MM = (7.0, 16.0)
+COMMON_RELAX_MM = 7.0
+COMMON_SWAY_MM = 3.5
+COMMON_SHIFT_MM = (6.0, 14.0)
 LOCAL_RELAX_MM = 3.0
 LOCAL_SWAY_MM = 1.0
 
@@ -216,7 +216,7 @@ def draw_patient(
     proc = replace(
         base,
         pace=base.pace * float(rng.uniform(0.8, 1.3)),
-        via_spread_mm=float(rng.uniform(4.0, 8.0)),
+        via_spread_mm=float(rng.uniform(3.0, 6.0)),
     )
     return PatientSetup(model, prostate, guide, proc, severity)
 

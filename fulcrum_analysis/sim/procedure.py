@@ -281,7 +281,7 @@ def simulate_procedure(
     t = 0.0
     survey_total = draw(params.survey_s)
     n_survey = max(params.survey_points, 1)
-    survey = look_points(n_survey, 2.0 * params.via_spread_mm)
+    survey = look_points(n_survey, params.via_spread_mm)
     for p in survey:
         t += survey_total / (2 * n_survey)
         knot_t.append(t)
@@ -322,11 +322,16 @@ def simulate_procedure(
     # each core is aimed when its hold starts (the urologist aims on the live image)
     # the gland moves with the rectum (the last support): same lateral displacement
     rectum = model.supports[-1]
-    shift = rectum.rest_at(holds[:, 0]) - rectum.rest_at(np.zeros(1))
+    rest0 = rectum.rest_at(np.zeros(1))
+    shift = rectum.rest_at(holds[:, 0]) - rest0
     configs = aim_probe(model, sites, holds[:, 0], guide, shift_mm=shift)
-    look_arr = configs.tip_mm.mean(axis=0) + np.array(looks)
+    # looking positions scatter around the cores' mean tip in the anatomy's frame, and move
+    # with the anatomy: placed where the gland is at the look's own time
+    centre_tip = configs.tip_mm.mean(axis=0)
+    centre_tip[[0, 2]] -= shift.mean(axis=0)
     look_idx = [i for i, (kind, _) in enumerate(knot_kind) if kind == "look"]
-    look_tips = look_arr[[knot_kind[i][1] for i in look_idx]]
+    look_tips = centre_tip + np.array(looks)[[knot_kind[i][1] for i in look_idx]]
+    look_tips[:, [0, 2]] += rectum.rest_at(knot_times[look_idx]) - rest0
     look_wrists = model.inverse(look_tips, knot_times[look_idx])
     knot_w = np.empty((knot_times.size, 3))
     knot_w[look_idx] = look_wrists

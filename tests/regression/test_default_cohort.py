@@ -87,14 +87,16 @@ def test_default_sessions_are_realistic_procedures(sessions: list[Session]) -> N
 
 
 def test_fitted_fulcrum_lies_where_the_probe_pivots(sessions: list[Session]) -> None:
-    """A sits between the anal canal and the tip, inside the region the true axes sweep there."""
+    """A sits between the wrist and the tip, inside the region the true axes sweep at its depth.
+
+    (Its depth is not the anal canal's: a moving pivot seen through one least-squares point can
+    look like a pivot anywhere along the probe, even outside the body.)
+    """
     for s in sessions:
         a = session_summary(s)["fulcrum_mm"]
-        params = json.loads(s.metadata["sim_params"])
-        y_anal = params["tissue"]["supports"][0]["y_mm"]
         fulcrum = s.truth["fulcrum"].values  # on the true axis, in the anal plane
         tip = s.truth["tip"].values  # on the true axis, at the tip
-        assert y_anal - 1.0 <= a[1] <= tip[:, 1].min(), s.patient_id
+        assert s.wrist_mm[:, 1].max() < a[1] < tip[:, 1].min(), s.patient_id
         # where every true axis crosses the plane y = A_y
         frac = (a[1] - fulcrum[:, 1]) / (tip[:, 1] - fulcrum[:, 1])
         crossing = fulcrum + frac[:, None] * (tip - fulcrum)
