@@ -46,9 +46,8 @@ def format_description(d: FileDescription) -> list[str]:
     lines.append(f"channels:    {len(d.channels)}")
     width = max((len(c.topic) for c in d.channels), default=0)
     for c in d.channels:
-        rate = ""
-        if c.message_count > 1 and d.duration_s > 0:
-            rate = f" ({(c.message_count - 1) / d.duration_s:.1f} Hz)"
+        hz = c.rate_hz
+        rate = "" if hz is None else f" ({hz:.1f} Hz)" if hz >= 0.1 else f" ({hz:.2g} Hz)"
         kind = c.schema_name or "(no schema)"
         enc = f" [{c.message_encoding}]" if c.message_encoding else ""
         lines.append(

@@ -194,6 +194,7 @@ class McapScan:
     metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)
     attachments: list[McapAttachmentInfo] = field(default_factory=list)
     message_counts: dict[int, int] = field(default_factory=dict)
+    channel_times: dict[int, tuple[int, int]] = field(default_factory=dict)
     message_start_time: int | None = None
     message_end_time: int | None = None
     chunk_count: int = 0
@@ -591,17 +592,19 @@ class _Walk:
     def fail(self, message: str) -> CorruptFileError:
         return CorruptFileError(message, path=self.path)
 
-    def count(self, cid: int, n: int, start: int | None, end: int | None) -> None:
+    def count(self, cid: int, n: int, start: int, end: int) -> None:
         if n == 0:
             return
-        counts = self.out.message_counts
-        counts[cid] = counts.get(cid, 0) + n
-        if start is not None and end is not None:
-            o = self.out
-            o.message_start_time = (
-                start if o.message_start_time is None else min(o.message_start_time, start)
-            )
-            o.message_end_time = end if o.message_end_time is None else max(o.message_end_time, end)
+        o = self.out
+        o.message_counts[cid] = o.message_counts.get(cid, 0) + n
+        span = o.channel_times.get(cid)
+        o.channel_times[cid] = (
+            (start, end) if span is None else (min(span[0], start), max(span[1], end))
+        )
+        o.message_start_time = (
+            start if o.message_start_time is None else min(o.message_start_time, start)
+        )
+        o.message_end_time = end if o.message_end_time is None else max(o.message_end_time, end)
 
     def run(self) -> McapScan:
         # channels known up front are classified before any data is read (fail fast), and

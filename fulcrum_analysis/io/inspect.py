@@ -53,6 +53,8 @@ class ChannelSummary:
         E.g. ``cdr``.
     message_count : int
         Messages on the channel.
+    start_ns, end_ns : int or None
+        Log time of the channel's first and last message, ns (None without messages).
     """
 
     id: int
@@ -61,6 +63,17 @@ class ChannelSummary:
     schema_encoding: str
     message_encoding: str
     message_count: int
+    start_ns: int | None = None
+    end_ns: int | None = None
+
+    @property
+    def rate_hz(self) -> float | None:
+        """Mean message rate over the channel's own time span (None below two messages)."""
+        if self.message_count < 2 or self.start_ns is None or self.end_ns is None:
+            return None
+        if self.end_ns == self.start_ns:
+            return None
+        return (self.message_count - 1) / ((self.end_ns - self.start_ns) * 1e-9)
 
 
 @dataclass(frozen=True)
@@ -147,6 +160,8 @@ def describe_file(path: str | os.PathLike[str]) -> FileDescription:
                 schema_encoding=schema.encoding if schema else "",
                 message_encoding=ch.message_encoding,
                 message_count=scan.message_counts.get(cid, 0),
+                start_ns=scan.channel_times.get(cid, (None, None))[0],
+                end_ns=scan.channel_times.get(cid, (None, None))[1],
             )
         )
     return FileDescription(
