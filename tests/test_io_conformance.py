@@ -77,6 +77,8 @@ def test_describe_lists_channels_schemas_metadata_attachments(fixture_file: Path
     assert d.message_count == len(messages)
     for c in d.channels:
         assert c.message_count == sum(int(m["channel_id"]) == c.id for m in messages)
+        own = [int(m["log_time"]) for m in messages if int(m["channel_id"]) == c.id]
+        assert (c.start_ns, c.end_ns) == ((min(own), max(own)) if own else (None, None))
     times = [int(m["log_time"]) for m in messages]
     assert (d.start_ns, d.end_ns) == ((min(times), max(times)) if times else (None, None))
     assert [(n, dict(v)) for n, v in d.metadata] == [
