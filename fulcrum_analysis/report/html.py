@@ -46,6 +46,23 @@ code { font-size: 0.85rem; word-break: break-all; }
 """
 
 
+#: The columns of the per-patient table shown in the page, with their headings.
+_PATIENT_COLUMNS = {
+    "patient": "patient",
+    "n_sites": "cores",
+    "duration_s": "duration (s)",
+    "fulcrum_x_mm": "A_x (mm)",
+    "fulcrum_y_mm": "A_y (mm)",
+    "fulcrum_z_mm": "A_z (mm)",
+    "axis_rms_mm": "axis RMS (mm)",
+    "mean_error_mm": "mean |eps| (mm)",
+    "median_error_mm": "median |eps| (mm)",
+    "max_error_mm": "max |eps| (mm)",
+    "tracked_span_mm": "A moved, tracked (mm)",
+    "true_span_mm": "A moved, true (mm)",
+}
+
+
 @dataclass(frozen=True)
 class Provenance:
     """Where a report comes from.
@@ -137,19 +154,41 @@ def _img(png: bytes, caption: str) -> str:
     )
 
 
+#: What each metric of the cohort summary means, for the page.
+_METRIC_LABELS = {
+    "n_sessions": "sessions in the cohort",
+    "n_patients": "sessions analysed",
+    "n_failed": "sessions that could not be analysed",
+    "n_sites": "biopsy cores",
+    "mean_error_mm": "mean |eps| over every core (paper: 7.5 mm)",
+    "median_error_mm": "median |eps| over every core",
+    "max_error_mm": "largest |eps| at a core",
+    "mean_of_patient_means_mm": "mean of the per-patient means",
+    "min_patient_mean_mm": "smallest per-patient mean",
+    "max_patient_mean_mm": "largest per-patient mean",
+    "max_tracked_span_mm": "largest fulcrum motion in a session, tracked",
+    "n_patients_span_over_20mm": "patients whose tracked fulcrum moved more than 20 mm",
+    "max_true_span_mm": "largest fulcrum motion in a session, true (simulation)",
+    "n_patients_true_span_over_20mm": "patients whose true fulcrum moved more than 20 mm",
+}
+
+
 def _summary_html(summary: pd.DataFrame) -> str:
     rows = []
     for metric, value, unit in summary[["metric", "value", "unit"]].itertuples(
         index=False, name=None
     ):
         shown = _fmt(int(value), 0) if unit == "count" and np.isfinite(value) else _fmt(value)
+        label = _METRIC_LABELS.get(str(metric), "")
         rows.append(
-            f'<tr><td class="text">{_e(metric)}</td><td data-metric="{_e(metric)}">'
-            f'{_e(shown)}</td><td class="text">{_e(unit)}</td></tr>'
+            f'<tr><td class="text">{_e(label)}</td><td class="text"><code>{_e(metric)}</code>'
+            f'</td><td data-metric="{_e(metric)}">{_e(shown)}</td>'
+            f'<td class="text">{_e(unit)}</td></tr>'
         )
     return (
-        '<table class="summary"><thead><tr><th class="text">metric</th><th>value</th>'
-        f'<th class="text">unit</th></tr></thead><tbody>{"".join(rows)}</tbody></table>'
+        '<table class="summary"><thead><tr><th class="text">what</th>'
+        '<th class="text">metric</th><th>value</th><th class="text">unit</th></tr></thead>'
+        f"<tbody>{''.join(rows)}</tbody></table>"
     )
 
 
@@ -274,7 +313,12 @@ def render_html(
             _img(cohort_figures["boxplot"], "Fig. 8: |eps| at the biopsy sites, per patient")
         )
     out.append("<h3>Patients</h3>")
-    out.append(table_html(patients, digits=2))
+    shown = [c for c in _PATIENT_COLUMNS if c in patients.columns]
+    out.append(table_html(patients[shown].rename(columns=_PATIENT_COLUMNS), digits=2))
+    out.append(
+        '<p class="meta">Every column (standard deviations of A, conditioning, systematic '
+        "and targeted means) is in <code>tables/patients.csv</code>.</p>"
+    )
     out.append(f'<h3 id="failed">Sessions that could not be analysed ({len(failed)})</h3>')
     if failed:
         items = "".join(
