@@ -42,6 +42,20 @@ over the last ``settle_window_s`` of the step and of the step before (or of the 
 the norm of the achieved displacement, as in the paper's Table 1 ("displacement norm for each
 cross side"). Every run of one study sees the same apparatus, the same measured fulcrum and the
 same encoder-noise realisation, so the estimators are compared on equal terms.
+
+The estimators (:data:`ESTIMATORS`): ``constant``, the paper's baseline, the lever model about the
+measured fulcrum (the insertion point, pointed at); ``paper``, Eq. 3 (window 20, lambda 0.05);
+``rls`` (directional forgetting 0.97), ``kalman`` (random walk), ``broyden`` (damping 0.05), all
+starting from the baseline's J; and ``constant_fit``, a second baseline, the lever about the
+least-squares fulcrum of a calibration sweep, the best a fixed fulcrum can do on this plant.
+
+What limits the learning estimators (seed 0: RLS 0.26 mm, Kalman 0.35, Broyden 0.54, Eq. 3
+0.66, against 2.47 for the constant J and 1.13 for the fitted one): the first step along each
+axis is made while J is being learnt, and RLS and the Kalman filter, whose gain is large while
+their covariance is (the prior), learn it within a few displacement pairs, where Eq. 3 and
+Broyden approach it with a fixed gain; and the supports stiffen, so the J learnt at the end of a
+step (the cross's edge, smaller ``|J|``) is used to come back to the centre (larger ``|J|``),
+which overshoots by a few per cent.
 """
 
 from __future__ import annotations
