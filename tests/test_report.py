@@ -269,3 +269,16 @@ def test_control_study_section_and_summary(tmp_path: Path, results: list) -> Non
     assert f"divides the mean step error by {means['constant'] / means['paper']:.1f}" in page
     saved = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert saved["control"]["mean_error_mm"] == pytest.approx(means)
+
+
+def test_session_without_biopsy_events(tmp_path: Path) -> None:
+    res = result_from_session(make_session("lab-01", n=800, sites=()), OPTS)
+    rep = write_report([res], tmp_path / "r", workers=1)
+    assert len(rep.sites) == 0
+    assert not any("sites" in f for f in rep.files if f.startswith("figures/"))
+    assert "figures/cohort-boxplot.png" not in rep.files  # nothing to box
+    doc = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert doc["cohort"]["n_sites"] == 0 and doc["cohort"]["mean_error_mm"] is None
+    assert doc["patients"][0]["sites"] == []
+    page = rep.index_html.read_text()
+    assert "no biopsy event" in page and page.count("data:image/png;base64,") == 2

@@ -70,11 +70,13 @@ def _print_summary(rep: CohortReport, elapsed_s: float) -> None:
     n_ok, n_bad = len(rep.results), len(rep.failed)
     for f in rep.failed:
         typer.echo(f"warning: skipped {f.error}", err=True)
-    typer.echo(
-        f"{n_ok} session(s) analysed, {n_bad} failed, in {elapsed_s:.1f} s; "
-        f"mean |eps| at the biopsy sites {rep.metric('mean_error_mm'):.2f} mm "
-        f"over {int(rep.metric('n_sites'))} cores"
+    n_sites = int(rep.metric("n_sites"))
+    errors = (
+        f"mean |eps| at the biopsy sites {rep.metric('mean_error_mm'):.2f} mm over {n_sites} cores"
+        if n_sites
+        else "no biopsy event in any session"
     )
+    typer.echo(f"{n_ok} session(s) analysed, {n_bad} failed, in {elapsed_s:.1f} s; {errors}")
     typer.echo(f"report: {rep.index_html}")
 
 
