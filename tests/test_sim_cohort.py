@@ -14,7 +14,12 @@ from typer.testing import CliRunner
 from fulcrum_analysis.cli import app
 from fulcrum_analysis.errors import SimulationError
 from fulcrum_analysis.io import read_session
-from fulcrum_analysis.sim.cohort import patient_seeds, simulate_cohort, simulate_patient
+from fulcrum_analysis.sim.cohort import (
+    patient_seeds,
+    regenerate_session,
+    simulate_cohort,
+    simulate_patient,
+)
 from fulcrum_analysis.sim.procedure import ProcedureParams
 from fulcrum_analysis.sites import SYSTEMATIC_SITES
 
@@ -128,3 +133,20 @@ def test_simulate_app_is_importable_for_other_commands() -> None:
 
     names = {c.name for c in simulate_app.registered_commands}
     assert "cohort" in names
+
+
+def test_regenerate_session_from_metadata() -> None:
+    original = simulate_patient(1, seed=6, procedure=FAST, rectal_support=False)
+    again = regenerate_session(original.metadata)
+    np.testing.assert_array_equal(again.wrist_mm, original.wrist_mm)
+    np.testing.assert_array_equal(again.tip_mm, original.tip_mm)
+    assert again.events == original.events
+    assert len(again.truth["fulcrum"].values) == len(original.truth["fulcrum"].values)
+    with pytest.raises(SimulationError, match=r"metadata: expected the sim_params of"):
+        regenerate_session({"patient_id": "x"})
+    meta = dict(original.metadata)
+    params = json.loads(meta["sim_params"])
+    params["sim_version"] = "0"
+    meta["sim_params"] = json.dumps(params)
+    with pytest.raises(SimulationError, match=r"version 0; this is .* version 1"):
+        regenerate_session(meta)

@@ -28,8 +28,9 @@ The calibration of these ranges against the paper is described in the README (si
 from __future__ import annotations
 
 import concurrent.futures
+import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -49,6 +50,7 @@ __all__ = [
     "patient_file_name",
     "patient_pseudonym",
     "patient_seeds",
+    "regenerate_session",
     "simulate_cohort",
     "simulate_patient",
     "simulate_patient_procedure",
@@ -304,6 +306,52 @@ def simulate_patient(
         drift=drift,
         progress=progress,
     ).session
+
+
+def regenerate_session(metadata: Mapping[str, str]) -> Session:
+    """Simulate again the session whose metadata is ``metadata`` (from its ``sim_params``).
+
+    Parameters
+    ----------
+    metadata : mapping of str to str
+        A simulated session's metadata (``session.metadata``), with the JSON ``sim_params``
+        written by :func:`simulate_patient`.
+
+    Returns
+    -------
+    Session
+        The same session (same stamps, poses, events, truth and metadata).
+
+    Raises
+    ------
+    SimulationError
+        The metadata holds no ``sim_params`` of this simulator, or another simulator version.
+    """
+    from fulcrum_analysis.sim.procedure import SIM_VERSION
+
+    try:
+        params = json.loads(metadata["sim_params"])
+        generator = params["generator"]
+        version = params["sim_version"]
+        base: dict[str, Any] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in params["procedure_base"].items()
+        }
+        index, seed = int(params["patient_index"]), int(params["seed"])
+        rectal, drift = bool(params["rectal_support"]), bool(params["drift"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise SimulationError(
+            f"metadata: expected the sim_params of fulcrum_analysis.sim.cohort "
+            f"(JSON with generator, seed, patient_index, procedure_base), found none ({err!r})"
+        ) from None
+    if generator != "fulcrum_analysis.sim.cohort.simulate_patient" or version != SIM_VERSION:
+        raise SimulationError(
+            f"metadata: sim_params come from {generator} version {version}; this is "
+            f"fulcrum_analysis.sim.cohort.simulate_patient version {SIM_VERSION}: install the "
+            "version that wrote the session to regenerate it"
+        )
+    return simulate_patient(
+        index, seed, procedure=ProcedureParams(**base), rectal_support=rectal, drift=drift
+    )
 
 
 def _write_patient(

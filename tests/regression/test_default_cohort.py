@@ -16,7 +16,7 @@ import pytest
 from fulcrum_analysis.io import read_session
 from fulcrum_analysis.session import Session
 from fulcrum_analysis.sim._summary import cohort_summary, session_summary
-from fulcrum_analysis.sim.cohort import patient_file_name, patient_pseudonym, simulate_patient
+from fulcrum_analysis.sim.cohort import patient_file_name, patient_pseudonym, regenerate_session
 from fulcrum_analysis.sites import SYSTEMATIC_SITES
 
 PINNED = Path(__file__).with_name("default_cohort.json")
@@ -106,11 +106,13 @@ def test_fitted_fulcrum_lies_where_the_probe_pivots(sessions: list[Session]) -> 
 
 def test_a_session_regenerates_from_its_seed(sessions: list[Session]) -> None:
     recorded = sessions[8]
-    params = json.loads(recorded.metadata["sim_params"])
-    again = simulate_patient(params["patient_index"], params["seed"])
+    again = regenerate_session(recorded.metadata)
     np.testing.assert_array_equal(again.stamp_ns, recorded.stamp_ns)
     # the file holds metres: the round trip costs a few ulps of a millimetre
     np.testing.assert_allclose(again.wrist_mm, recorded.wrist_mm, rtol=0, atol=1e-9)
     np.testing.assert_allclose(again.tip_mm, recorded.tip_mm, rtol=0, atol=1e-9)
     assert again.events == recorded.events
     assert dict(again.metadata) == dict(recorded.metadata)
+    np.testing.assert_allclose(
+        again.truth["fulcrum"].values, recorded.truth["fulcrum"].values, rtol=0, atol=1e-9
+    )
