@@ -12,6 +12,7 @@ from fulcrum_analysis.sim.anatomy import NeedleGuide, ProbeConfiguration, Prosta
 from fulcrum_analysis.sim.cohort import (
     draw_patient,
     patient_file_name,
+    regenerate_session,
     simulate_cohort,
     simulate_patient,
 )
@@ -31,6 +32,7 @@ __all__ = [
     "aim_probe",
     "draw_patient",
     "patient_file_name",
+    "regenerate_session",
     "simulate_cohort",
     "simulate_patient",
     "simulate_procedure",
