@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from enum import Enum
 from pathlib import Path
 from typing import Annotated, Any, cast
@@ -16,6 +14,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn
 from rich.table import Table
 
+from fulcrum_analysis._atomic import write_text_atomic
 from fulcrum_analysis.analysis import Estimator, SessionAnalysis, analyze_session
 from fulcrum_analysis.cli._app import (
     EventsTopic,
@@ -43,15 +42,7 @@ def write_json_atomic(doc: dict[str, Any], out: str) -> None:
     if out == "-":
         typer.echo(text, nl=False)
         return
-    target = Path(out)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(out, text)
 
 
 def _vec(a: np.ndarray, digits: int = 2) -> str:

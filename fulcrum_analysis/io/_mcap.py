@@ -24,16 +24,15 @@ from __future__ import annotations
 import contextlib
 import os
 import struct
-import tempfile
 import zlib
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import BinaryIO, Literal
 
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._atomic import atomic_path
 from fulcrum_analysis.errors import (
     CorruptFileError,
     FulcrumAnalysisError,
@@ -1118,20 +1117,10 @@ def write_mcap(
         raise SessionFormatError(f"compression={compression!r}: expected 'zstd', 'lz4' or 'none'")
     if chunk_size < 1:
         raise SessionFormatError(f"chunk_size={chunk_size}: expected a positive byte count")
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            _write(f, channels, list(metadata), profile, library, compression, chunk_size, progress)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        _write(f, channels, list(metadata), profile, library, compression, chunk_size, progress)
+        f.flush()
+        os.fsync(f.fileno())
 
 
 def _compressor(compression: str) -> Callable[[bytes], bytes]:

@@ -1,0 +1,53 @@
+"""Atomic outputs: complete or absent, never half-written, and with the usual file mode."""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fulcrum_analysis._atomic import atomic_path, write_bytes_atomic, write_text_atomic
+from fulcrum_analysis.io import write_session
+from fulcrum_analysis.session import Session
+
+
+def _mode(path: Path) -> int:
+    return stat.S_IMODE(path.stat().st_mode)
+
+
+def test_finished_file_gets_the_mode_of_a_plain_open(tmp_path: Path) -> None:
+    old = os.umask(0o027)
+    try:
+        write_text_atomic(tmp_path / "a.txt", "ä\n")
+        with open(tmp_path / "plain.txt", "w"):
+            pass
+    finally:
+        os.umask(old)
+    assert _mode(tmp_path / "a.txt") == _mode(tmp_path / "plain.txt") == 0o640
+    assert (tmp_path / "a.txt").read_bytes() == "ä\n".encode()
+
+
+def test_failure_leaves_the_previous_file_and_no_temporary(tmp_path: Path) -> None:
+    target = write_bytes_atomic(tmp_path / "out.bin", b"old")
+    with pytest.raises(RuntimeError, match="interrupted"):
+        with atomic_path(target) as tmp:
+            tmp.write_bytes(b"half")
+            raise RuntimeError("interrupted")
+    assert target.read_bytes() == b"old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.bin"]
+
+
+def test_written_session_is_readable_by_others(tmp_path: Path) -> None:
+    n = 3
+    axis = np.tile([0.0, 1.0, 0.0], (n, 1))
+    s = Session(stamp_ns=np.arange(n) + 1, wrist_mm=np.zeros((n, 3)), axis=axis,
+                tip_mm=250.0 * axis, metadata={"patient_id": "P"})  # fmt: skip
+    old = os.umask(0o022)
+    try:
+        write_session(s, tmp_path / "s.mcap")
+    finally:
+        os.umask(old)
+    assert _mode(tmp_path / "s.mcap") == 0o644
