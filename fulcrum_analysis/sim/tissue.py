@@ -36,9 +36,9 @@ tissue stiffens as it is pushed further. The force derives from the elastic ener
 which is strictly convex in ``d``.
 
 Simplifications: the supports push in their planes (laterally, x and z), not exactly normal to a
-tilted probe (the tilts of a transrectal probe are below ~15 deg, cos 15 deg = 0.97); they hold the
-probe at one depth each (no friction along the axis, no moment of their own); and their planes do
-not move along y (the drift is lateral).
+tilted probe (the simulated biopsies tilt it by about 20 deg at most, cos 20 deg = 0.94); they
+hold the probe at one depth each (no friction along the axis, no moment of their own); and their
+planes do not move along y (the drift is lateral).
 
 The robot holds the wrist, so there is no force balance to satisfy (the robot supplies the
 reaction) but the free wrist transmits no moment: the moments about ``W`` vanish. The forces act at
