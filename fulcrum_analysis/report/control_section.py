@@ -30,13 +30,11 @@ __all__ = [
 #: The paper's Table 1: mean step error with a constant J and with J updated on line (Eq. 3).
 PAPER_TABLE1_MEAN_ERROR_MM: dict[str, float] = {"constant": 2.36, "paper": 0.81}
 
-_DESCRIPTION = {
-    "constant": "constant J (lever model about the measured fulcrum)",
-    "paper": "J updated on line, Eq. 3 (the paper's)",
-    "rls": "recursive least squares with forgetting",
-    "kalman": "Kalman filter on the entries of J",
-    "broyden": "Broyden rank-one update",
-}
+
+def _label(name: str) -> str:
+    from fulcrum_analysis.sim.control import ESTIMATOR_LABELS
+
+    return str(ESTIMATOR_LABELS.get(name, name))
 
 
 def control_summary(study: ControlStudy) -> dict[str, Any]:
@@ -46,6 +44,7 @@ def control_summary(study: ControlStudy) -> dict[str, Any]:
         "seed": study.seed,
         "structure": study.structure,
         "estimators": list(study.estimators),
+        "labels": {e: _label(e) for e in study.estimators},
         "mean_error_mm": {k: float(v) for k, v in study.mean_error_mm().items()},
         "paper_mean_error_mm": dict(PAPER_TABLE1_MEAN_ERROR_MM),
         "steps": [
@@ -125,7 +124,7 @@ def control_section(
         rows.append(
             {
                 "estimator": name,
-                "model": _DESCRIPTION.get(name, name),
+                "model": _label(name),
                 "paper mean error (mm)": paper,
                 "ours (mm)": means[name],
                 "ours (% of 10 mm)": 10.0 * means[name],

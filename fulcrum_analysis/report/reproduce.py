@@ -163,14 +163,17 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
     if ctl:
         m = ctl["mean_error_mm"]
         lines += [
-            f"| control study, mean step error, constant J (mm) | "
+            f"| control study, mean step error, J constant, lever model (mm) | "
             f"{PAPER['control_constant_mm']:.2f} | {_fmt(m.get('constant'))} |",
             f"| control study, mean step error, J updated on line, Eq. 3 (mm) | "
             f"{PAPER['control_updated_mm']:.2f} | {_fmt(m.get('paper'))} |",
         ]
         others = [e for e in ctl["estimators"] if e not in ("constant", "paper")]
+        labels = ctl.get("labels", {})
         for e in others:
-            lines.append(f"| control study, mean step error, {e} (mm) | – | {_fmt(m[e])} |")
+            lines.append(
+                f"| control study, mean step error, {labels.get(e, e)} (mm) | – | {_fmt(m[e])} |"
+            )
     lines += [
         "",
         "How the fulcrum's motion is measured: *true* is the largest distance between two "
