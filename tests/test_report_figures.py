@@ -161,6 +161,10 @@ def test_fulcrum_trajectory_figure_panels_band_truth() -> None:
     assert len(_gid(fig, "tracked")) == 3 and len(_gid(fig, "band")) == 3
     assert len(_gid(fig, "true")) == 3 and len(_gid(fig, "fixed")) == 3
     assert len(_gid(fig, "event")) == 3
+    (legend,) = fig.legends  # one legend for the three panels
+    assert [t.get_text() for t in legend.get_texts()] == [
+        "±2 sd", "tracked (sliding window)", "true (simulation)", "whole-session A"
+    ]  # fmt: skip
     for k, ax in enumerate(fig.axes):
         (line,) = [ln for ln in ax.lines if ln.get_gid() == "tracked"]
         np.testing.assert_allclose(line.get_ydata(), a[:, k])

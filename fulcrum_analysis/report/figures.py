@@ -418,7 +418,8 @@ def fulcrum_trajectory_figure(
         ev = np.asarray(event_t_s, dtype=np.float64).reshape(-1)
         for e in ev:
             axes[-1].axvline(e, color="#9467bd", linewidth=0.5, alpha=0.6, gid="event")
-    axes[0].legend(loc="best", fontsize="small", ncols=2)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", fontsize="small", ncols=len(labels))
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(title or "Fulcrum over the session")
     return fig
