@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shlex
 import sys
 import tempfile
@@ -33,7 +34,7 @@ from fulcrum_analysis.cli._app import (
     stderr_is_tty,
 )
 from fulcrum_analysis.io import SessionTopics
-from fulcrum_analysis.report.cohort import CohortReport, report_cohort
+from fulcrum_analysis.report.cohort import CohortReport, local_process_pool, report_cohort
 from fulcrum_analysis.report.patient import PatientOptions
 
 __all__ = ["demo", "report"]
@@ -180,8 +181,13 @@ def demo(
     study = side.submit(run_control_study, seed) if control else None
     side.shutdown(wait=False)
     with tempfile.TemporaryDirectory(prefix=f".{output.name}.sessions-", dir=parent) as sessions:
-        with _progress_bar("simulating") as update:
-            simulate_cohort(sessions, n_patients=patients, seed=seed, progress=update)
+        with (
+            _progress_bar("simulating") as update,
+            local_process_pool(workers or min(patients, os.cpu_count() or 1)) as pool,
+        ):
+            simulate_cohort(
+                sessions, n_patients=patients, seed=seed, executor=pool, progress=update
+            )
         typer.echo(
             f"simulated {patients} patient(s) (seed {seed}) in {time.perf_counter() - start:.1f} s"
         )

@@ -31,6 +31,7 @@ import concurrent.futures as cf
 import io
 import json
 import math
+import multiprocessing
 import os
 import re
 import shutil
@@ -66,6 +67,7 @@ __all__ = [
     "analyze_cohort",
     "executor_pool",
     "find_sessions",
+    "local_process_pool",
     "render_boxplot",
     "render_patient_figures",
     "report_cohort",
@@ -342,6 +344,18 @@ def _default_command_line() -> str:
     return " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv else "report_cohort"
 
 
+def local_process_pool(workers: int) -> cf.ProcessPoolExecutor:
+    """A process pool whose workers start from a clean server process (``forkserver``).
+
+    Forking the calling process directly would copy whatever threads it runs at that moment
+    (the demo runs the control study in a thread beside the pool; a notebook has its own), and
+    a lock held by one of them stays held forever in the child.
+    """
+    return cf.ProcessPoolExecutor(
+        max_workers=workers, mp_context=multiprocessing.get_context("forkserver")
+    )
+
+
 @contextmanager
 def executor_pool(
     executor: cf.Executor | None, workers: int | None, n_tasks: int
@@ -357,7 +371,7 @@ def executor_pool(
         yield executor
         return
     n = workers or max(1, min(n_tasks, os.cpu_count() or 1))
-    pool: cf.Executor = _InlineExecutor() if n == 1 else cf.ProcessPoolExecutor(max_workers=n)
+    pool: cf.Executor = _InlineExecutor() if n == 1 else local_process_pool(n)
     try:
         yield pool
     finally:
