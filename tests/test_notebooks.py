@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 from pathlib import Path
 
@@ -39,11 +40,15 @@ def test_there_are_the_two_notebooks() -> None:
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_runs_top_to_bottom(path: Path, tmp_path: Path) -> None:
     before = _repo_files()
+    cwd, tmp = tmp_path / "cwd", tmp_path / "tmp"
+    cwd.mkdir()
+    tmp.mkdir()
     nb = nbformat.read(path, as_version=4)
     client = NotebookClient(
-        nb, kernel_name="python3", timeout=300, resources={"metadata": {"path": str(tmp_path)}}
+        nb, kernel_name="python3", timeout=300, resources={"metadata": {"path": str(cwd)}}
     )
-    client.execute()  # raises CellExecutionError, with the cell and traceback, on any error
+    # the notebooks' temporary directories go under tmp_path, which pytest cleans up
+    client.execute(env={**os.environ, "TMPDIR": str(tmp)})  # raises CellExecutionError on error
     outputs = _outputs(nb)
     assert not [o for o in outputs if o.get("output_type") == "error"]
     images = [o for o in outputs if "image/png" in o.get("data", {})]
@@ -55,4 +60,7 @@ def test_notebook_runs_top_to_bottom(path: Path, tmp_path: Path) -> None:
         assert len(images) == 1  # Fig. 8
         assert "3 patients analysed, 0 failed" in text
     assert _repo_files() == before  # the notebook wrote nothing into the repository
-    assert list(tmp_path.iterdir()) == []  # nor into its working directory
+    assert list(cwd.iterdir()) == []  # nor into its working directory
+    assert [p.name.split("-")[1] for p in tmp.iterdir()] == [
+        "notebook" if path.stem.startswith("01") else "cohort"
+    ]  # its data went to the temporary directory
