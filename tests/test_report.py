@@ -21,7 +21,12 @@ from fulcrum_analysis.report.patient import (
     PatientResult,
     result_from_session,
 )
-from fulcrum_analysis.report.tables import cohort_summary, patient_table, site_table
+from fulcrum_analysis.report.tables import (
+    cohort_summary,
+    patient_table,
+    site_summary_table,
+    site_table,
+)
 from fulcrum_analysis.sites import SYSTEMATIC_SITES, site_sort_key
 from tests._report_sessions import make_session
 
@@ -104,6 +109,21 @@ def test_cohort_summary_pools_every_core(sessions: list, results: list) -> None:
     assert summary["max_true_span_mm"] == max(r.truth.span_mm for r in results if r.truth)
 
 
+def test_site_summary_table_aggregates_the_core_per_site(sessions: list, results: list) -> None:
+    table = site_summary_table(results).set_index("site")
+    assert list(table.index) == [*SYSTEMATIC_SITES, "T1", "T2", "T3"]
+    frames = pd.concat([analyze_session(s).sites_frame() for s in sessions])
+    for label, group in frames.groupby("site"):
+        row = table.loc[label]
+        assert row["n_cores"] == len(group)
+        assert row["mean_error_mm"] == pytest.approx(group["norm"].mean(), rel=1e-14)
+        assert row["max_error_mm"] == group["norm"].max()
+        assert row["mean_ez_mm"] == pytest.approx(group["ez"].mean(), rel=1e-12, abs=1e-12)
+    # patient-01 has T1-T3, patient-02 none, patient-03 only T1
+    assert table.loc["T1", "n_cores"] == 2 and table.loc["T3", "n_cores"] == 1
+    assert table.loc["RBL", "n_cores"] == 3 and table.loc["T2", "kind"] == "targeted"
+
+
 def test_safe_name_strips_path_and_markup() -> None:
     assert safe_name("patient-01") == "patient-01"
     assert safe_name("../../etc/passwd") == "etc_passwd"
@@ -119,6 +139,7 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
     assert rep.out_dir == out and rep.index_html.is_file()
     expected = {
         "index.html", "summary.json", "tables/sites.csv", "tables/patients.csv",
+        "tables/site_summary.csv",
         "tables/cohort_summary.csv", "figures/cohort-boxplot.png", "figures/cohort-boxplot.svg",
     } | {f"patients/patient-0{k}.json" for k in (1, 2, 3)} | {
         f"figures/patient-0{k}-{fig}.{ext}"
@@ -156,6 +177,7 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
     assert f'data-metric="mean_error_mm">{rep.metric("mean_error_mm"):.2f}<' in page
     assert f"{results[0].sites['norm'].mean():.2f}" in page
     assert "Sessions that could not be analysed (1)" in page
+    assert "<h3>Per biopsy site, over the cohort</h3>" in page
     assert "broken.mcap: chunk CRC mismatch" in page
     assert "cd" * 32 in page and "ab" * 32 in page  # SHA-256 of the inputs
     assert "fulcrum-analysis " in page and "<code>pytest</code>" in page

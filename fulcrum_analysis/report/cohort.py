@@ -13,6 +13,7 @@ Output directory layout::
       index.html                 the self-contained report (figures embedded)
       summary.json               headline numbers, per-patient numbers, failures, provenance
       tables/sites.csv           one row per biopsy core of every patient
+      tables/site_summary.csv    one row per site label over the cohort
       tables/patients.csv        one row per patient
       tables/cohort_summary.csv  metric, value, unit
       figures/cohort-boxplot.{png,svg}
@@ -59,7 +60,13 @@ from fulcrum_analysis.report.patient import (
     PatientResult,
     analyze_patient,
 )
-from fulcrum_analysis.report.tables import cohort_summary, patient_table, site_table, write_csv
+from fulcrum_analysis.report.tables import (
+    cohort_summary,
+    patient_table,
+    site_summary_table,
+    site_table,
+    write_csv,
+)
 
 __all__ = [
     "GENERATOR",
@@ -555,6 +562,7 @@ def _write_report(
 
     summary = cohort_summary(results, failed)
     patients = patient_table(results)
+    by_site = site_summary_table(results)
     window = "off" if options.window_s is None else f"{options.window_s:g}"
     provenance = Provenance(
         package_version=__version__,
@@ -596,6 +604,7 @@ def _write_report(
         (tmp / "tables").mkdir()
         for rel, frame in (
             ("tables/sites.csv", sites),
+            ("tables/site_summary.csv", by_site),
             ("tables/patients.csv", patients),
             ("tables/cohort_summary.csv", summary),
         ):
@@ -612,6 +621,7 @@ def _write_report(
             results=results,
             failed=failed,
             site_frames=site_frames,
+            site_summary=by_site,
             cohort_figures={} if boxplot is None else {"boxplot": boxplot[0]},
             patient_figures=[{k: v[0] for k, v in f.items()} for f in rendered],
             provenance=provenance,

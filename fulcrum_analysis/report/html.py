@@ -259,6 +259,7 @@ def render_html(
     patient_figures: Sequence[Mapping[str, bytes]],
     provenance: Provenance,
     sections: Sequence[HtmlSection] = (),
+    site_summary: pd.DataFrame | None = None,
 ) -> str:
     """The whole report as one HTML document (a ``str``).
 
@@ -282,6 +283,8 @@ def render_html(
         Where the report comes from.
     sections
         Extra sections placed after the cohort summary.
+    site_summary
+        :func:`fulcrum_analysis.report.tables.site_summary_table` (shown after the patients).
 
     Returns
     -------
@@ -319,6 +322,9 @@ def render_html(
         '<p class="meta">Every column (standard deviations of A, conditioning, systematic '
         "and targeted means) is in <code>tables/patients.csv</code>.</p>"
     )
+    if site_summary is not None and len(site_summary):
+        out.append("<h3>Per biopsy site, over the cohort</h3>")
+        out.append(table_html(site_summary, digits=2, text_columns=("site", "kind")))
     out.append(f'<h3 id="failed">Sessions that could not be analysed ({len(failed)})</h3>')
     if failed:
         items = "".join(

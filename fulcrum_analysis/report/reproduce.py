@@ -51,7 +51,13 @@ from fulcrum_analysis.report.control_section import (
 )
 from fulcrum_analysis.report.html import Provenance
 from fulcrum_analysis.report.patient import FailedSession, PatientOptions, PatientResult
-from fulcrum_analysis.report.tables import cohort_summary, patient_table, site_table, write_csv
+from fulcrum_analysis.report.tables import (
+    cohort_summary,
+    patient_table,
+    site_summary_table,
+    site_table,
+    write_csv,
+)
 
 __all__ = [
     "DEFAULT_PATIENTS",
@@ -194,6 +200,20 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
             f"{_fmt(p['median_error_mm'])} | {_fmt(p['max_error_mm'])} | "
             f"({a[0]:.1f}, {a[1]:.1f}, {a[2]:.1f}) | {_fmt(p['true_span_mm'], 1)} |"
         )
+    if doc.get("site_summary"):
+        lines += [
+            "",
+            "## Per biopsy site, over the cohort",
+            "",
+            "| site | cores | mean (mm) | max (mm) | mean eps x, y, z (mm) |",
+            "|---|---|---|---|---|",
+        ]
+        for r in doc["site_summary"]:
+            lines.append(
+                f"| {r['site']} | {r['n_cores']:.0f} | {_fmt(r['mean_error_mm'])} | "
+                f"{_fmt(r['max_error_mm'])} | {r['mean_ex_mm']:.1f}, {r['mean_ey_mm']:.1f}, "
+                f"{r['mean_ez_mm']:.1f} |"
+            )
     lines += ["", "## Figures", ""]
     captions = {
         "fig8": "Fig. 8: tip error at the biopsy sites, per patient, with the cohort mean",
@@ -210,7 +230,8 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
         "## Files",
         "",
         "- `summary.json`: all the numbers above, per site and per patient, and provenance.",
-        "- `tables/sites.csv`, `tables/patients.csv`, `tables/cohort_summary.csv`"
+        "- `tables/sites.csv` (every core), `tables/site_summary.csv` (per site label), "
+        "`tables/patients.csv`, `tables/cohort_summary.csv`"
         + (", `tables/table1.csv`" if ctl else "")
         + ".",
         "- `figures/`: the figures above (PNG).",
@@ -326,6 +347,11 @@ def reproduce(
             extra=(("estimator", options.estimator),),
         )
         doc = summary_document(summary, patients, sites, failed, provenance)
+        by_site = site_summary_table(results)
+        doc["site_summary"] = [
+            {k: (v if isinstance(v, str) else float(v)) for k, v in row.items()}
+            for row in by_site.to_dict(orient="records")
+        ]
         doc.update(
             generator=GENERATOR,
             seed=seed,
@@ -349,6 +375,7 @@ def reproduce(
                 (stage / rel).write_bytes(drawn[name][0])
                 figures[key] = rel
         write_csv(sites, stage / "tables" / "sites.csv")
+        write_csv(by_site, stage / "tables" / "site_summary.csv")
         write_csv(patients, stage / "tables" / "patients.csv")
         write_csv(summary, stage / "tables" / "cohort_summary.csv")
         if study is not None:
@@ -404,7 +431,14 @@ def compare_summaries(
     *,
     rtol: float = 1e-6,
     atol: float = 1e-6,
-    sections: Sequence[str] = ("cohort", "patients", "control", "seed", "typical_patient"),
+    sections: Sequence[str] = (
+        "cohort",
+        "patients",
+        "site_summary",
+        "control",
+        "seed",
+        "typical_patient",
+    ),
 ) -> list[str]:
     """Differences between two ``summary.json`` documents, one line each (empty: they agree).
 

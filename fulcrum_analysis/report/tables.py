@@ -3,6 +3,8 @@
 * :func:`site_table`: one row per biopsy core of every patient, the columns of
   ``SessionAnalysis.sites_frame()`` (patient, site, kind, t_s, ex, ey, ez, norm), patients in
   cohort order and sites in scheme order within a patient.
+* :func:`site_summary_table`: one row per site label (``RBL`` ... ``T3``) over the cohort: how
+  many cores, mean, median and max |eps|, and the mean of each component, in scheme order.
 * :func:`patient_table`: one row per analysed patient: the file, the fit (A, its standard
   deviations, conditioning, RMS distance of the axes), the error statistics at the sites, the
   fulcrum travel (tracked, and true for synthetic sessions).
@@ -28,6 +30,7 @@ __all__ = [
     "SPAN_THRESHOLD_MM",
     "cohort_summary",
     "patient_table",
+    "site_summary_table",
     "site_table",
     "write_csv",
 ]
@@ -46,6 +49,35 @@ def site_table(results: Sequence[PatientResult]) -> pd.DataFrame:
     if not frames:
         return pd.DataFrame({c: pd.Series(dtype=_dtype(c)) for c in SITE_COLUMNS})
     return pd.concat(frames, ignore_index=True)[list(SITE_COLUMNS)]
+
+
+def site_summary_table(results: Sequence[PatientResult]) -> pd.DataFrame:
+    """One row per site label over the cohort, in scheme order.
+
+    Columns: ``site``, ``kind``, ``n_cores``, ``mean_error_mm``, ``median_error_mm``,
+    ``max_error_mm``, ``mean_ex_mm``, ``mean_ey_mm``, ``mean_ez_mm``.
+    """
+    sites = site_table(results)
+    columns = ["site", "kind", "n_cores", "mean_error_mm", "median_error_mm", "max_error_mm",
+               "mean_ex_mm", "mean_ey_mm", "mean_ez_mm"]  # fmt: skip
+    rows = []
+    for label in sorted(set(sites["site"].astype(str)), key=site_sort_key):
+        g = sites[sites["site"] == label]
+        norm = g["norm"].to_numpy(dtype=np.float64)
+        rows.append(
+            {
+                "site": label,
+                "kind": str(g["kind"].iloc[0]),
+                "n_cores": int(norm.size),
+                "mean_error_mm": float(norm.mean()),
+                "median_error_mm": float(np.median(norm)),
+                "max_error_mm": float(norm.max()),
+                "mean_ex_mm": float(g["ex"].mean()),
+                "mean_ey_mm": float(g["ey"].mean()),
+                "mean_ez_mm": float(g["ez"].mean()),
+            }
+        )
+    return pd.DataFrame(rows, columns=columns)
 
 
 def _dtype(column: str) -> str:
