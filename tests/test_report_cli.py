@@ -139,6 +139,24 @@ def test_demo_simulates_reports_and_says_where(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["demo"]  # no temporary left
 
 
+def test_demo_refuses_a_directory_that_is_not_a_report_before_simulating(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from fulcrum_analysis.sim import cohort as sim_cohort
+
+    def fail(*args: object, **kw: object) -> None:
+        raise AssertionError("simulated although the output directory is refused")
+
+    monkeypatch.setattr(sim_cohort, "simulate_cohort", fail)
+    (tmp_path / "mine.txt").write_text("x")
+    res = runner.invoke(app, ["demo", "-o", str(tmp_path), "--no-control"])
+    assert res.exit_code == 1
+    assert res.stderr == (
+        f"error: {tmp_path}: exists and is not a fulcrum-analysis report (no summary.json "
+        "written by it): refusing to replace it; choose a new or empty output directory\n"
+    )
+
+
 def test_demo_without_control(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from fulcrum_analysis.sim import cohort as sim_cohort
     from fulcrum_analysis.sim.procedure import ProcedureParams

@@ -34,7 +34,12 @@ from fulcrum_analysis.cli._app import (
     stderr_is_tty,
 )
 from fulcrum_analysis.io import SessionTopics
-from fulcrum_analysis.report.cohort import CohortReport, local_process_pool, report_cohort
+from fulcrum_analysis.report.cohort import (
+    CohortReport,
+    check_output_dir,
+    local_process_pool,
+    report_cohort,
+)
 from fulcrum_analysis.report.patient import PatientOptions
 
 __all__ = ["demo", "report"]
@@ -172,6 +177,7 @@ def demo(
     from fulcrum_analysis.sim.cohort import simulate_cohort
     from fulcrum_analysis.sim.control import run_control_study
 
+    check_output_dir(output)  # before minutes of simulation, not after
     start = time.perf_counter()
     parent = output.resolve().parent
     parent.mkdir(parents=True, exist_ok=True)

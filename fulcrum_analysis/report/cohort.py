@@ -72,6 +72,7 @@ __all__ = [
     "GENERATOR",
     "CohortReport",
     "analyze_cohort",
+    "check_output_dir",
     "executor_pool",
     "find_sessions",
     "local_process_pool",
@@ -294,7 +295,9 @@ def summary_document(
 # -- the run ---------------------------------------------------------------------------------
 
 
-def _check_replaceable(out_dir: Path) -> None:
+def check_output_dir(out_dir: str | os.PathLike[str]) -> None:
+    """Raise :class:`InvalidInputError` unless ``out_dir`` is absent, empty or a report of ours."""
+    out_dir = Path(out_dir)
     if not out_dir.exists():
         return
     if not out_dir.is_dir():
@@ -493,7 +496,7 @@ def report_cohort(
         does not raise: it is listed in the report with its error.
     """
     paths = [Path(f) for f in files] if files is not None else find_sessions(cohort_dir)
-    _check_replaceable(Path(out_dir))
+    check_output_dir(Path(out_dir))
     opts = options or PatientOptions()
     # steps: each session analysed, each patient's figures, the box plot, the writing
     steps = _Steps(2 * len(paths) + 2, progress)
@@ -527,7 +530,7 @@ def write_report(
     ``options`` only describe, in the provenance, how they were analysed.
     """
     out = Path(out_dir)
-    _check_replaceable(out)
+    check_output_dir(out)
     steps = _Steps(len(outcomes) + 2, progress)
     with executor_pool(executor, workers, len(outcomes)) as pool:
         return _write_report(
