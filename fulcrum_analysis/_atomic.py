@@ -11,12 +11,13 @@ sessions stay readable by colleagues as any other file.
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_path", "write_bytes_atomic", "write_text_atomic"]
+__all__ = ["atomic_path", "replace_directory", "write_bytes_atomic", "write_text_atomic"]
 
 
 def _umask() -> int:
@@ -59,3 +60,29 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
         with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
             fh.write(text)
     return Path(path)
+
+
+def replace_directory(stage: str | os.PathLike[str], target: str | os.PathLike[str]) -> Path:
+    """Move the finished directory ``stage`` to ``target``, replacing an earlier ``target``.
+
+    ``stage`` must be on the same file system as ``target`` (make it beside ``target``). The
+    earlier ``target`` is moved aside first and put back if the rename fails, so at every moment
+    ``target`` is either the old or the new directory, never a mixture. The directory gets the mode
+    ``mkdir`` would have given it (``tempfile.mkdtemp`` makes it private).
+    """
+    stage, target = Path(stage), Path(target)
+    os.chmod(stage, 0o777 & ~_umask())
+    if not target.exists():
+        os.replace(stage, target)
+        return target
+    aside = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+    try:
+        os.replace(target, aside / "previous")
+        try:
+            os.replace(stage, target)
+        except BaseException:
+            os.replace(aside / "previous", target)
+            raise
+    finally:
+        shutil.rmtree(aside, ignore_errors=True)
+    return target

@@ -51,3 +51,23 @@ def test_written_session_is_readable_by_others(tmp_path: Path) -> None:
     finally:
         os.umask(old)
     assert _mode(tmp_path / "s.mcap") == 0o644
+
+
+def test_replace_directory_swaps_whole_and_gets_the_usual_mode(tmp_path: Path) -> None:
+    import tempfile
+
+    from fulcrum_analysis._atomic import replace_directory
+
+    target = tmp_path / "report"
+    target.mkdir()
+    (target / "old.txt").write_text("old")
+    stage = Path(tempfile.mkdtemp(dir=tmp_path))
+    (stage / "new.txt").write_text("new")
+    old = os.umask(0o022)
+    try:
+        replace_directory(stage, target)
+    finally:
+        os.umask(old)
+    assert sorted(p.name for p in target.iterdir()) == ["new.txt"]
+    assert _mode(target) == 0o755
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]  # nothing left aside

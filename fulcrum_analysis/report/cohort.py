@@ -51,6 +51,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from fulcrum_analysis import __version__
+from fulcrum_analysis._atomic import replace_directory
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report import figures as figs
 from fulcrum_analysis.report.html import HtmlSection, Provenance, render_html
@@ -317,22 +318,6 @@ def check_output_dir(out_dir: str | os.PathLike[str]) -> None:
             "refusing to replace it; choose a new or empty output directory",
             path=out_dir,
         )
-
-
-def _install(tmp: Path, out_dir: Path) -> None:
-    """Move the finished report ``tmp`` to ``out_dir``, replacing an earlier report."""
-    if out_dir.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.old-", dir=out_dir.parent))
-        os.replace(out_dir, old / "report")
-        try:
-            os.replace(tmp, out_dir)
-        except BaseException:
-            os.replace(old / "report", out_dir)  # put the earlier report back
-            raise
-        finally:
-            shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, out_dir)
 
 
 def _map_ordered(
@@ -636,7 +621,7 @@ def _write_report(
             target.parent.mkdir(exist_ok=True)
             shutil.copy2(p, target)
             written.append(f"sessions/{p.name}")
-        _install(tmp, out)
+        replace_directory(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     steps()

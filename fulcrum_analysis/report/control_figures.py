@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from matplotlib.figure import Figure
 
+from fulcrum_analysis._atomic import atomic_path
 from fulcrum_analysis.errors import InvalidInputError
 
 if TYPE_CHECKING:
@@ -294,13 +295,8 @@ class ControlOutputs:
 
 def _replace_into(path: Path, write: Callable[[Path], None]) -> Path:
     """Write through ``write(tmp)`` to a temporary name beside ``path``, then rename."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic_path(path) as tmp:
         write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path
 
 

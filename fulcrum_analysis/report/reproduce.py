@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from fulcrum_analysis import __version__
+from fulcrum_analysis._atomic import replace_directory
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 from fulcrum_analysis.report.cohort import (
     analyze_cohort,
@@ -388,23 +389,11 @@ def reproduce(
         (stage / "summary.json").write_text(text, encoding="utf-8")
         (stage / "README.md").write_text(_readme(doc, figures, _command(out)), encoding="utf-8")
         files = tuple(sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file()))
-        _install(stage, out, work)
+        replace_directory(stage, out)
         tick()
         return Reproduction(out_dir=out, results=tuple(results), summary=doc, files=files)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-
-
-def _install(stage: Path, out: Path, work: Path) -> None:
-    if out.exists():
-        os.replace(out, work / "previous")
-        try:
-            os.replace(stage, out)
-        except BaseException:
-            os.replace(work / "previous", out)
-            raise
-    else:
-        os.replace(stage, out)
 
 
 def _command(out: Path) -> str:

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from fulcrum_analysis._atomic import atomic_path
 from fulcrum_analysis.report.patient import SITE_COLUMNS, FailedSession, PatientResult
 from fulcrum_analysis.sites import site_sort_key
 
@@ -196,10 +197,6 @@ def cohort_summary(
 def write_csv(frame: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
     """Write ``frame`` as CSV (no index, 10 significant digits) to ``path`` atomically."""
     target = Path(path)
-    tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
-    try:
+    with atomic_path(target) as tmp:
         frame.to_csv(tmp, index=False, float_format="%.10g", lineterminator="\n")
-        os.replace(tmp, target)
-    finally:
-        tmp.unlink(missing_ok=True)
     return target
