@@ -63,9 +63,13 @@ class TruthSeries:
                 f"{self.stamp_ns.shape[0]} stamps"
             )
 
+    def __reduce__(self) -> tuple[type[TruthSeries], tuple[np.ndarray, np.ndarray]]:
+        # through the constructor, so that the unpickled arrays are read-only again
+        return (TruthSeries, (self.stamp_ns, self.values))
+
 
 def _frozen(a: npt.ArrayLike, dtype: type) -> np.ndarray:
-    arr = np.array(a, dtype=dtype, copy=True)
+    arr: np.ndarray = np.array(a, dtype=dtype, copy=True)
     arr.setflags(write=False)
     return arr
 
@@ -146,6 +150,15 @@ class Session:
         stamps = [e.stamp_ns for e in self.events]
         if stamps != sorted(stamps):
             raise self._fail("biopsy events are not in time order")
+
+    def __reduce__(self) -> tuple[type[Session], tuple[object, ...]]:
+        # a mappingproxy cannot be pickled: rebuild from plain dicts, so that a Session can come
+        # back from a worker process (or a Dask executor) and is checked and read-only again
+        return (
+            Session,
+            (self.stamp_ns, self.wrist_mm, self.axis, self.tip_mm, self.events,
+             dict(self.metadata), dict(self.truth), self.source_path),
+        )  # fmt: skip
 
     # -- derived views -------------------------------------------------------------------
 

@@ -64,7 +64,21 @@ def test_session_rejects_non_unit_axis() -> None:
 def test_session_rejects_nan_and_backward_stamps() -> None:
     w = np.zeros((5, 3))
     w[3, 1] = np.nan
-    with pytest.raises(SessionFormatError, match=r"wrist_mm is not finite \(NaN or Inf\) at sample 3"):
+    nan_message = r"wrist_mm is not finite \(NaN or Inf\) at sample 3"
+    with pytest.raises(SessionFormatError, match=nan_message):
         _session(wrist_mm=w)
     with pytest.raises(SessionFormatError, match="stamps are not strictly increasing at sample 2"):
         _session(stamp_ns=np.array([0, 1, 1, 2, 3]))
+
+
+def test_session_pickles_through_the_constructor() -> None:
+    import pickle
+
+    from fulcrum_analysis.session import TruthSeries
+
+    s = _session(truth={"fulcrum": TruthSeries(np.arange(2), np.ones((2, 3)))})
+    back = pickle.loads(pickle.dumps(s))
+    np.testing.assert_array_equal(back.wrist_mm, s.wrist_mm)
+    assert back.events == s.events and dict(back.metadata) == {"patient_id": "P01"}
+    np.testing.assert_array_equal(back.truth["fulcrum"].values, np.ones((2, 3)))
+    assert not back.tip_mm.flags.writeable and not back.truth["fulcrum"].values.flags.writeable
