@@ -126,8 +126,9 @@ class Session:
     def _check(self) -> None:
         n = self.stamp_ns.shape[0]
         if self.stamp_ns.ndim != 1 or n == 0:
-            raise self._fail(f"a session needs at least one sample, got stamps of shape "
-                             f"{self.stamp_ns.shape}")
+            raise self._fail(
+                f"a session needs at least one sample, got stamps of shape {self.stamp_ns.shape}"
+            )
         for name in ("wrist_mm", "axis", "tip_mm"):
             arr = getattr(self, name)
             if arr.shape != (n, 3):
@@ -135,8 +136,10 @@ class Session:
             bad = ~np.isfinite(arr).all(axis=1)
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
-                raise self._fail(f"{name} is not finite (NaN or Inf) at sample {i} "
-                                 f"of {n} ({int(bad.sum())} such samples)")
+                raise self._fail(
+                    f"{name} is not finite (NaN or Inf) at sample {i} "
+                    f"of {n} ({int(bad.sum())} such samples)"
+                )
         if n > 1:
             steps = np.diff(self.stamp_ns)
             if (steps <= 0).any():
@@ -145,8 +148,9 @@ class Session:
         norm_err = np.abs(np.linalg.norm(self.axis, axis=1) - 1.0)
         if (norm_err > AXIS_NORM_TOLERANCE).any():
             i = int(np.argmax(norm_err))
-            raise self._fail(f"probe axis is not a unit vector at sample {i} "
-                             f"(norm off by {norm_err[i]:.3g})")
+            raise self._fail(
+                f"probe axis is not a unit vector at sample {i} (norm off by {norm_err[i]:.3g})"
+            )
         stamps = [e.stamp_ns for e in self.events]
         if stamps != sorted(stamps):
             raise self._fail("biopsy events are not in time order")
@@ -202,8 +206,9 @@ class Session:
     @property
     def event_t_s(self) -> npt.NDArray[np.float64]:
         """(k,) event times, s, from the first sample."""
-        return np.array([(e.stamp_ns - self.start_ns) * 1e-9 for e in self.events],
-                        dtype=np.float64)
+        return np.array(
+            [(e.stamp_ns - self.start_ns) * 1e-9 for e in self.events], dtype=np.float64
+        )
 
     def event_indices(self) -> npt.NDArray[np.intp]:
         """(k,) index of the pose sample nearest to each event's stamp."""

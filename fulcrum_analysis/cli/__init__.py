@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from fulcrum_analysis.cli._app import app
 
-# Each module registers its commands on ``app`` when imported; the order is the order of --help.
-from fulcrum_analysis.cli import info as _info  # noqa: E402,F401
-from fulcrum_analysis.cli import analyze as _analyze  # noqa: E402,F401
-from fulcrum_analysis.cli import report as _report  # noqa: E402,F401
-from fulcrum_analysis.cli import simulate as _simulate  # noqa: E402,F401
-from fulcrum_analysis.cli import simulate_control as _simulate_control  # noqa: E402,F401
+# Each module registers its commands on ``app`` when imported, and --help lists them in this
+# order (the order of the work: look at a file, analyse it, simulate, report), not alphabetically.
+# isort: off
+from fulcrum_analysis.cli import info as _info  # noqa: F401
+from fulcrum_analysis.cli import analyze as _analyze  # noqa: F401
+from fulcrum_analysis.cli import simulate as _simulate  # noqa: F401
+from fulcrum_analysis.cli import simulate_control as _simulate_control  # noqa: F401
+from fulcrum_analysis.cli import report as _report  # noqa: F401
+# isort: on
 
 __all__ = ["app", "main"]
 

@@ -67,19 +67,31 @@ def _version_callback(value: bool) -> None:
 def _root(
     version: Annotated[
         bool,
-        typer.Option("--version", callback=_version_callback, is_eager=True,
-                     help="Print the version and exit."),
+        typer.Option(
+            "--version",
+            callback=_version_callback,
+            is_eager=True,
+            help="Print the version and exit.",
+        ),
     ] = False,
 ) -> None:
     """How wrong is the fixed-fulcrum lever model for a probe through an orifice?"""
 
 
-PoseTopic = Annotated[str, typer.Option("--pose-topic", help="Topic of the probe pose "
-                                        "(geometry_msgs/msg/PoseStamped).")]
-TipTopic = Annotated[str, typer.Option("--tip-topic", help="Topic of the measured tip "
-                                       "(geometry_msgs/msg/PointStamped).")]
-EventsTopic = Annotated[str, typer.Option("--events-topic", help="Topic of the biopsy events "
-                                          "(fulcrum_msgs/msg/BiopsyEvent).")]
+PoseTopic = Annotated[
+    str,
+    typer.Option("--pose-topic", help="Topic of the probe pose (geometry_msgs/msg/PoseStamped)."),
+]
+TipTopic = Annotated[
+    str,
+    typer.Option("--tip-topic", help="Topic of the measured tip (geometry_msgs/msg/PointStamped)."),
+]
+EventsTopic = Annotated[
+    str,
+    typer.Option(
+        "--events-topic", help="Topic of the biopsy events (fulcrum_msgs/msg/BiopsyEvent)."
+    ),
+]
 
 
 def stderr_is_tty() -> bool:
