@@ -1,0 +1,88 @@
+"""``replay``: the on-line estimators of J run off line on a recorded session (issue 6).
+
+The question the paper leaves open for clinical data: would a J learnt on line have predicted the
+tip's motion better than the fixed-fulcrum lever model? See :mod:`fulcrum_analysis.replay`.
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from fulcrum_analysis._atomic import write_text_atomic
+from fulcrum_analysis.cli._app import EventsTopic, PoseTopic, TipTopic, app, handle_errors
+from fulcrum_analysis.io import SessionTopics, read_session
+from fulcrum_analysis.replay import replay_session
+
+__all__ = ["replay"]
+
+
+class StructureChoice(str, Enum):
+    """The structures of J the estimators can fit (Eq. 1 of the paper, or its diagonal)."""
+
+    full = "full"
+    diagonal = "diagonal"
+
+
+@app.command("replay")
+@handle_errors
+def replay(
+    file: Annotated[Path, typer.Argument(help="An MCAP session (clinical, synthetic or lab).")],
+    horizon_s: Annotated[
+        float, typer.Option("--horizon-s", min=0.0, help="Prediction horizon, s.")
+    ] = 0.3,
+    structure: Annotated[
+        StructureChoice,
+        typer.Option("--structure", help="J with four free entries (Eq. 1) or diagonal."),
+    ] = StructureChoice.full,
+    min_motion_mm: Annotated[
+        float,
+        typer.Option("--min-motion-mm", min=0.0, help="Score only where the wrist moves more."),
+    ] = 1.0,
+    csv: Annotated[
+        str | None,
+        typer.Option("--csv", metavar="OUT", help="Also write the scores as CSV ('-': stdout)."),
+    ] = None,
+    pose_topic: PoseTopic = SessionTopics.pose,
+    tip_topic: TipTopic = SessionTopics.tip,
+    events_topic: EventsTopic = SessionTopics.events,
+) -> None:
+    """How well each estimator of J, run causally over the recording, predicts the tip's motion.
+
+    For every sample where the wrist moves, each predictor forecasts T(k+h) - T(k) from
+    W(k+h) - W(k); the fixed-fulcrum lever model about the session's least-squares fulcrum is the
+    baseline. 'relative' is the RMS error over the RMS of the tip's motion itself.
+    """
+    topics = SessionTopics(pose=pose_topic, tip=tip_topic, events=events_topic)
+    session = read_session(file, topics=topics)
+    result = replay_session(
+        session, structure=structure.value, horizon_s=horizon_s, min_motion_mm=min_motion_mm
+    )
+    frame = result.to_frame()
+    if csv == "-":
+        typer.echo(frame.to_csv(index=False, float_format="%.6g"), nl=False)
+        return
+    table = Table(
+        title=(
+            f"{escape(result.patient_id)}: tip motion predicted {result.horizon_s:.2f} s ahead "
+            f"at {result.n_motion} samples (tip motion RMS {result.tip_motion_rms_mm:.2f} mm)"
+        )
+    )
+    for name, justify in (("predictor", "left"), ("RMS (mm)", "right"),
+                          ("median (mm)", "right"), ("p95 (mm)", "right"),
+                          ("relative", "right")):  # fmt: skip
+        table.add_column(name, justify=justify)  # type: ignore[arg-type]
+    for s in result.scores:
+        table.add_row(escape(s.label), f"{s.rms_mm:.3f}", f"{s.median_mm:.3f}",
+                      f"{s.p95_mm:.3f}", f"{s.relative:.3f}")  # fmt: skip
+    Console().print(table)
+    typer.echo(f"best predictor: {result.score(result.best).label}")
+    if csv is not None:
+        write_text_atomic(csv, frame.to_csv(index=False, float_format="%.6g"))
+        typer.echo(f"wrote {csv}")
