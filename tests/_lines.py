@@ -49,3 +49,35 @@ def lines_through(
 def random_frame(rng: np.random.Generator):
     """A random rotation matrix (3, 3) and a translation (3,) of up to ~1 m."""
     return Rotation.random(random_state=rng).as_matrix(), rng.uniform(-1000, 1000, size=3)
+
+
+def ar1_pivoting(
+    rng: np.random.Generator,
+    n: int,
+    rho: float,
+    sigma_mm: float,
+    rate_hz: float = 150.0,
+):
+    """A probe pivoting smoothly about the origin, its wrist moved by AR(1)-correlated noise.
+
+    The axis tilts by 3-9 degrees from +y and turns once every 10 s; the wrist is 180-260 mm
+    behind the origin. The wrist noise is a 3D AR(1) process with lag-1 correlation ``rho`` and
+    stationary sd ``sigma_mm`` per component (started in its stationary law), so the lines'
+    offsets are serially correlated with an integrated autocorrelation ``(1 + rho) / (1 - rho)``
+    while the geometry changes slowly over the correlation time.
+
+    Returns t_s (n,), wrist_mm (n, 3), axis (n, 3); the true fulcrum is the origin.
+    """
+    t = np.arange(n) / rate_hz
+    phase = 2 * np.pi * t / 10.0 + rng.uniform(0, 2 * np.pi)
+    tilt = np.radians(6.0 + 3.0 * np.sin(2 * np.pi * t / 7.0))
+    axis = np.stack(
+        [np.sin(tilt) * np.cos(phase), np.cos(tilt), np.sin(tilt) * np.sin(phase)], axis=1
+    )
+    depth = 220.0 + 40.0 * np.sin(2 * np.pi * t / 13.0)
+    from scipy.signal import lfilter
+
+    z = rng.normal(size=(n, 3))
+    z[1:] *= np.sqrt(1.0 - rho**2)
+    noise = lfilter([1.0], [1.0, -rho], z, axis=0)  # e_i = rho e_(i-1) + z_i
+    return t, -axis * depth[:, None] + sigma_mm * noise, axis

@@ -16,7 +16,7 @@ from fulcrum_analysis.core.fulcrum import (
 )
 from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
 
-from ._lines import lines_through, random_frame
+from ._lines import ar1_pivoting, lines_through, random_frame
 
 
 @pytest.mark.parametrize("half_angle_deg", [5.0, 10.0, 20.0])
@@ -53,6 +53,60 @@ def test_noise_tiers_errors_within_returned_covariance(sigma_mm: float) -> None:
     # the worst-determined direction is the mean probe direction (the cone axis)
     mean_dir = axis.mean(axis=0) / np.linalg.norm(axis.mean(axis=0))
     assert abs(fit.eigenvectors[:, 0] @ mean_dir) > 0.99
+
+
+def test_serial_covariance_covers_the_truth_under_ar1_noise_and_is_iid_otherwise() -> None:
+    """Whole-session fit of a pivoting probe with AR(1) wrist noise (rho 0.95) about the origin.
+
+    ``cov_mm2`` (independent noise, DESIGN.md §1) misses the truth nearly always;
+    ``cov_serial_mm2`` covers it at the nominal rate. With independent noise both agree with
+    each other and with the nominal rate.
+    """
+    limit = stats.chi2.ppf(0.95, 3)
+    n_trials, n = 200, 3000
+    lo, hi = stats.binom.ppf([1e-4, 1 - 1e-4], n_trials, 0.05)
+    for rho in (0.95, 0.0):
+        miss_iid = miss_serial = 0
+        ratio = []
+        for seed in range(n_trials):
+            _, wrist, axis = ar1_pivoting(np.random.default_rng(500 + seed), n, rho, 0.5)
+            fit = fit_fulcrum(wrist, axis)
+            err = fit.fulcrum_mm
+            miss_iid += float(err @ np.linalg.solve(fit.cov_mm2, err)) > limit
+            miss_serial += float(err @ np.linalg.solve(fit.cov_serial_mm2, err)) > limit
+            ratio.append(float(np.trace(fit.cov_serial_mm2) / np.trace(fit.cov_mm2)))
+            assert fit.n_effective == pytest.approx(
+                n * (1 - fit.lag1_autocorrelation) / (1 + fit.lag1_autocorrelation)
+            )
+        assert lo <= miss_serial <= hi, (rho, miss_serial, lo, hi)
+        if rho > 0:
+            assert miss_iid > hi
+            assert np.median(ratio) == pytest.approx((1 + rho) / (1 - rho), rel=0.15)
+        else:
+            assert lo <= miss_iid <= hi
+            # rho-hat ~ N(0, 1 / (2n)) clipped at 0: the mean inflation exceeds 1 by ~0.01
+            assert 1.0 <= np.mean(ratio) <= 1.0 + 4.0 / np.sqrt(2 * n) / np.sqrt(2 * np.pi)
+
+
+def test_serial_autocorrelation_is_that_of_the_residual_vectors_in_sample_order() -> None:
+    _, wrist, axis = ar1_pivoting(np.random.default_rng(3), 2000, 0.8, 0.5)
+    fit = fit_fulcrum(wrist, axis)
+    r = fit.fulcrum_mm - wrist
+    perp = r - axis * np.einsum("ij,ij->i", axis, r)[:, None]
+    rho = np.einsum("ij,ij->", perp[:-1], perp[1:]) / np.einsum("ij,ij->", perp, perp)
+    assert fit.lag1_autocorrelation == pytest.approx(rho, abs=1e-12)
+    assert 0.7 < rho < 0.9
+    np.testing.assert_allclose(
+        fit.cov_serial_mm2,
+        fit.cov_mm2 * (2 * 2000 - 3) / (2 * fit.n_effective - 3),
+        rtol=1e-12,
+    )
+    assert np.all(fit.sd_serial_mm > fit.sd_mm)
+    # shuffling the samples destroys the serial correlation (the iid fit does not change)
+    perm = np.random.default_rng(4).permutation(2000)
+    shuffled = fit_fulcrum(wrist[perm], axis[perm])
+    assert shuffled.lag1_autocorrelation < 0.1
+    np.testing.assert_allclose(shuffled.cov_mm2, fit.cov_mm2, rtol=1e-9)
 
 
 @pytest.mark.parametrize(("level", "n_seeds"), [(0.99, 600), (0.90, 400)])

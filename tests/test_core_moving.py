@@ -12,7 +12,7 @@ from fulcrum_analysis.core.fulcrum import fit_fulcrum
 from fulcrum_analysis.core.moving import track_fulcrum, track_fulcrum_forgetting
 from fulcrum_analysis.errors import InvalidInputError
 
-from ._lines import cone_axes
+from ._lines import ar1_pivoting, cone_axes
 
 RATE_HZ = 200.0
 
@@ -62,6 +62,9 @@ def test_running_sums_equal_refitting_every_window(kw: dict, step: int) -> None:
         worst = max(worst, float(np.abs(ref.fulcrum_mm - traj.fulcrum_mm[k]).max()))
         worst_cov = max(worst_cov, float(np.abs(ref.cov_mm2 - traj.cov_mm2[k]).max()))
         assert traj.sigma_mm[k] == pytest.approx(ref.sigma_mm, rel=1e-6)
+        assert traj.lag1_autocorrelation[k] == pytest.approx(ref.lag1_autocorrelation, abs=1e-9)
+        assert traj.n_effective[k] == pytest.approx(ref.n_effective, rel=1e-6)
+        np.testing.assert_allclose(traj.cov_serial_mm2[k], ref.cov_serial_mm2, rtol=1e-6)
         assert traj.condition_number[k] == pytest.approx(ref.condition_number, rel=1e-6)
         assert traj.t_mid_s[k] == pytest.approx(t[start : end + 1].mean(), abs=1e-9)
     assert worst < 1e-6
@@ -101,6 +104,67 @@ def test_tracker_follows_a_planted_drifting_fulcrum_within_the_noise() -> None:
     true_len = float(np.linalg.norm(np.diff(truth, axis=0), axis=1).sum())
     assert traj.travel_mm == pytest.approx(true_len, rel=0.1)
     assert traj.span_mm == pytest.approx(np.hypot(24.0, 2.5), abs=1.5)
+    # split about the session's mean axis: the same motion seen sideways and along the probe
+    m = traj.mean_axis
+    assert np.linalg.norm(m) == pytest.approx(1.0)
+    assert float(m @ (axis.mean(axis=0) / np.linalg.norm(axis.mean(axis=0)))) == pytest.approx(1.0)
+    along = truth @ m
+    lateral = truth - np.outer(along, m)
+    true_lat_len = float(np.linalg.norm(np.diff(lateral, axis=0), axis=1).sum())
+    sub = lateral[::200]
+    true_lat_span = float(np.sqrt(((sub[:, None] - sub[None]) ** 2).sum(-1).max()))
+    assert traj.lateral_travel_mm == pytest.approx(true_lat_len, rel=0.1)
+    assert traj.lateral_span_mm == pytest.approx(true_lat_span, abs=1.5)
+    assert traj.axial_span_mm == pytest.approx(float(along.max() - along.min()), abs=1.5)
+    assert traj.lateral_span_mm <= traj.span_mm + 1e-9
+
+
+def test_lag1_running_sums_equal_the_direct_residual_autocorrelation() -> None:
+    # correlated residuals, so that rho is far from the clip at 0 in every window
+    t, wrist, axis = ar1_pivoting(np.random.default_rng(11), 6000, 0.9, 0.5)
+    wrist = wrist + np.array([300.0, -800.0, 1200.0])  # far from the origin
+    traj = track_fulcrum(t, wrist, axis, window_n=700, step=37)
+    assert traj.valid.all()
+    for k in range(0, traj.m, 9):
+        end = int(traj.end_index[k])
+        sl = slice(end - 699, end + 1)
+        r = traj.fulcrum_mm[k] - wrist[sl]
+        perp = r - axis[sl] * np.einsum("ij,ij->i", axis[sl], r)[:, None]
+        rho = np.einsum("ij,ij->", perp[:-1], perp[1:]) / np.einsum("ij,ij->", perp, perp)
+        assert 0.5 < rho < 1.0
+        assert traj.lag1_autocorrelation[k] == pytest.approx(rho, abs=1e-9)
+        assert traj.n_effective[k] == pytest.approx(700 * (1 - rho) / (1 + rho), rel=1e-6)
+
+
+def test_serial_covariance_covers_a_planted_fulcrum_under_ar1_noise() -> None:
+    """AR(1) wrist noise (rho 0.95: 39 samples carry one's information) about a known point.
+
+    The iid covariance misses the truth nearly always; the serial one at the nominal rate.
+    With independent noise the correction is ~1 and the coverage nominal too.
+    """
+    limit = stats.chi2.ppf(0.95, 3)
+    n_trials, n = 200, 3000
+    lo, hi = stats.binom.ppf([1e-4, 1 - 1e-4], n_trials, 0.05)
+    for rho in (0.95, 0.0):
+        miss_iid = miss_serial = 0
+        inflation = []
+        for seed in range(n_trials):
+            t, wrist, axis = ar1_pivoting(np.random.default_rng(seed), n, rho, 0.5)
+            traj = track_fulcrum(t, wrist, axis, window_n=n)
+            err = traj.fulcrum_mm[-1]  # the truth is the origin
+            miss_iid += float(err @ np.linalg.solve(traj.cov_mm2[-1], err)) > limit
+            miss_serial += float(err @ np.linalg.solve(traj.cov_serial_mm2[-1], err)) > limit
+            inflation.append(n / float(traj.n_effective[-1]))
+        assert lo <= miss_serial <= hi, (rho, miss_serial, lo, hi)
+        if rho > 0:
+            assert miss_iid > hi, miss_iid
+            # (1 + rho) / (1 - rho) = 39; rho-hat has sd ~ sqrt((1 - rho^2) / n) ~ 0.006
+            assert np.median(inflation) == pytest.approx((1 + rho) / (1 - rho), rel=0.15)
+        else:
+            # rho-hat ~ N(0, 1 / (2n)) clipped at 0: E[f] - 1 ~ 2 sd / sqrt(2 pi) ~ 0.01
+            excess = 2.0 / np.sqrt(2 * n) / np.sqrt(2 * np.pi)
+            assert 1.0 <= np.mean(inflation) <= 1.0 + 2.0 * excess
+            assert np.median(inflation) == pytest.approx(1.0, abs=1e-9)  # half are clipped
 
 
 def test_windows_with_parallel_axes_are_marked_invalid() -> None:
@@ -218,6 +282,14 @@ def test_forgetting_equals_the_weighted_refit(tau_s: float) -> None:
         rss = float(w @ ref.distances_mm[: end + 1] ** 2)
         sigma2 = rss / (2 * w.sum() - np.trace(inv @ s2))
         np.testing.assert_allclose(traj.cov_mm2[k], sigma2 * inv @ s2 @ inv, rtol=1e-6)
+        # weighted lag-1 autocorrelation of the residual vectors, pairs by sqrt(w w)
+        r = ref.fulcrum_mm - wrist[: end + 1]
+        perp = r - u * np.einsum("ij,ij->i", u, r)[:, None]
+        lag1 = np.sqrt(w[:-1] * w[1:]) @ np.einsum("ij,ij->i", perp[:-1], perp[1:])
+        rho = max(lag1 / rss, 0.0)
+        assert traj.lag1_autocorrelation[k] == pytest.approx(rho, abs=1e-8)
+        n_w = w.sum() ** 2 / (w**2).sum()
+        assert traj.n_effective[k] == pytest.approx(max(n_w * (1 - rho) / (1 + rho), 2.0), rel=1e-6)
         assert traj.t_mid_s[k] == pytest.approx(np.sum(w * t[: end + 1]) / w.sum(), abs=1e-9)
 
 

@@ -24,7 +24,27 @@ Covariance
 ----------
 With ``d_i`` the distance of A to line i, each line contributes a 2-d residual and A has 3 unknowns,
 so ``sigma^2 = sum w_i d_i^2 / (2 n - 3)`` and ``cov(A) = sigma^2 S^-1`` (weights are relative
-inverse variances; n counts the lines of non-zero weight).
+inverse variances; n counts the lines of non-zero weight). That is the covariance of independent
+line noise (DESIGN.md §1), and :attr:`FulcrumFit.cov_mm2` keeps it.
+
+Serially correlated residuals
+-----------------------------
+Samples of a recording at 150-500 Hz are not independent: the lines' offsets from the fulcrum
+(tissue drift, a fulcrum that is not a point) change smoothly, so successive residual vectors
+``r_i = P_i (A - W_i)`` are nearly equal and ``n`` samples carry the information of far fewer.
+:attr:`FulcrumFit.cov_serial_mm2` accounts for it with the effective sample size of an AR(1)
+process. With the lag-1 autocorrelation of the residual vectors, in sample (time) order::
+
+    rho = sum_i r_i . r_(i+1) / sum_i |r_i|^2       (clipped to [0, 1))
+    n_eff = n (1 - rho) / (1 + rho)                  (clipped to [2, n])
+    cov_serial = sum d_i^2 / (2 n_eff - 3) S^-1
+
+i.e. the iid formula with the variance inflated by ``(1 + rho) / (1 - rho)`` (the sum of the
+AR(1) autocorrelations) and the degrees of freedom counted in effective samples. Independent
+noise gives ``rho ~ 0`` and the iid covariance; a negative ``rho`` is clipped to 0 (never a
+covariance smaller than the iid one). The approximation assumes the geometry (the ``P_i``)
+changes slowly over the correlation time of the residuals, as for a probe moved by hand.
+Weighted fits use ``sqrt(w_i w_(i+1))`` on each pair and ``w_i`` on each square.
 """
 
 from __future__ import annotations
@@ -42,6 +62,7 @@ __all__ = [
     "MIN_LINES",
     "FulcrumFit",
     "RobustFulcrumFit",
+    "effective_lines",
     "fit_fulcrum",
     "fit_fulcrum_robust",
     "line_distances_mm",
@@ -67,7 +88,9 @@ class FulcrumFit:
     fulcrum_mm : (3,) float64
         The fulcrum A, mm.
     cov_mm2 : (3, 3) float64
-        Covariance of A, mm^2: ``sigma^2 (sum w_i P_i)^-1``.
+        Covariance of A, mm^2: ``sigma^2 (sum w_i P_i)^-1``, for independent line noise
+        (DESIGN.md §1). Far too small for a recording whose residuals are serially correlated;
+        see ``cov_serial_mm2``.
     eigenvalues : (3,) float64
         Eigenvalues of ``sum w_i P_i``, ascending (dimensionless for unit weights).
     eigenvectors : (3, 3) float64
@@ -84,6 +107,15 @@ class FulcrumFit:
         Number of lines of non-zero weight.
     n_behind_wrist : int
         Lines on which A projects behind the wrist (``along_axis_mm <= 0``).
+    lag1_autocorrelation : float
+        Lag-1 autocorrelation ``rho`` of the residual vectors ``P_i (A - W_i)`` in sample order,
+        clipped to [0, 1) (see the module docstring).
+    n_effective : float
+        Effective number of independent lines, ``n (1 - rho) / (1 + rho)`` clipped to [2, n].
+    cov_serial_mm2 : (3, 3) float64
+        Covariance of A allowing for serially correlated residuals, mm^2:
+        ``sum w d^2 / (2 n_effective - 3) (sum w_i P_i)^-1``. Meaningful when the samples are
+        in time order.
     weighted : bool
         Whether weights were given.
     """
@@ -98,6 +130,9 @@ class FulcrumFit:
     sigma_mm: float
     n: int
     n_behind_wrist: int
+    lag1_autocorrelation: float
+    n_effective: float
+    cov_serial_mm2: npt.NDArray[np.float64]
     weighted: bool = False
 
     @property
@@ -115,6 +150,11 @@ class FulcrumFit:
     def sd_mm(self) -> npt.NDArray[np.float64]:
         """(3,) standard deviation of each coordinate of A, mm."""
         return np.sqrt(np.clip(np.diag(self.cov_mm2), 0.0, None))
+
+    @property
+    def sd_serial_mm(self) -> npt.NDArray[np.float64]:
+        """(3,) standard deviation of each coordinate of A from ``cov_serial_mm2``, mm."""
+        return np.sqrt(np.clip(np.diag(self.cov_serial_mm2), 0.0, None))
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,6 +204,37 @@ class RobustFulcrumFit:
 
 
 # -- helpers ------------------------------------------------------------------------------------
+
+
+def effective_lines(
+    lag1_sum: npt.ArrayLike, rss: npt.ArrayLike, n: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Lag-1 autocorrelation and effective sample size of residual vectors (AR(1) model).
+
+    Parameters
+    ----------
+    lag1_sum : array_like
+        ``sum_i r_i . r_(i+1)`` over successive pairs of residual vectors, mm^2.
+    rss : array_like
+        ``sum_i |r_i|^2``, mm^2.
+    n : array_like
+        Number of lines.
+
+    Returns
+    -------
+    rho, n_eff : float64 arrays
+        ``rho = lag1_sum / rss`` clipped to ``[0, 1)`` (0 where ``rss`` is 0), and
+        ``n (1 - rho) / (1 + rho)`` clipped to ``[2, n]`` (at least 2: one residual degree of
+        freedom left for ``sigma``).
+    """
+    lag = np.asarray(lag1_sum, dtype=np.float64)
+    q = np.asarray(rss, dtype=np.float64)
+    cnt = np.asarray(n, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho = np.where(q > 0, lag / np.where(q > 0, q, 1.0), 0.0)
+    rho = np.clip(np.nan_to_num(rho, nan=0.0), 0.0, 1.0)
+    n_eff = np.clip(cnt * (1.0 - rho) / (1.0 + rho), np.minimum(2.0, cnt), cnt)
+    return rho, n_eff
 
 
 def _normal_equations(
@@ -282,6 +353,14 @@ def _solve(
         rms = float(np.sqrt(d2[used].mean()))
         behind = int(np.count_nonzero((along <= 0) & used))
     sigma2 = wd2 / (2 * n - 3)
+    # serial correlation of the residual vectors, in sample order (see the module docstring)
+    if w is None:
+        lag1 = float(np.einsum("ij,ij->", perp[:-1], perp[1:]))
+    else:
+        pair_w = np.sqrt(w[:-1] * w[1:])
+        lag1 = float(pair_w @ np.einsum("ij,ij->i", perp[:-1], perp[1:]))
+    rho, n_eff = effective_lines(lag1, wd2, n)
+    sigma2_serial = wd2 / max(2.0 * float(n_eff) - 3.0, 1.0)
     return FulcrumFit(
         fulcrum_mm=fulcrum,
         cov_mm2=sigma2 * inv,
@@ -293,6 +372,9 @@ def _solve(
         sigma_mm=float(np.sqrt(sigma2)),
         n=n,
         n_behind_wrist=behind,
+        lag1_autocorrelation=float(rho),
+        n_effective=float(n_eff),
+        cov_serial_mm2=sigma2_serial * inv,
         weighted=w is not None,
     )
 

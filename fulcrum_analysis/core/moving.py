@@ -9,6 +9,25 @@ O(1) whatever its length, and the whole trajectory O(n). The fulcrum of the wind
 ``A = c + S^-1 b``, its residual sum of squares ``q - (A - c) . b`` and its covariance
 ``sigma^2 S^-1`` with ``sigma^2 = rss / (2 n_w - 3)``, exactly as :func:`~.fulcrum.fit_fulcrum`.
 
+Serial correlation: the residual vectors ``r_i = P_i (A - W_i)`` of successive samples are nearly
+equal in a real recording, so ``sigma^2 S^-1`` (which treats them as independent) is far too
+small. Each window also gets the lag-1 autocorrelation of its residual vectors and the covariance
+with an AR(1) effective sample size (:func:`~.fulcrum.effective_lines`, the same formula as
+:attr:`~.fulcrum.FulcrumFit.cov_serial_mm2`). With ``x = A - c`` and ``p_i = P_i (W_i - c)``,
+``r_i = P_i x - p_i`` and the sum over a window's successive pairs is::
+
+    sum r_i . r_(i+1) = x^T M x - x . v + s
+    M = sum sym(P_i P_(i+1))    v = sum (P_i p_(i+1) + P_(i+1) p_i)    s = sum p_i . p_(i+1)
+
+so it costs ten more running sums (over pairs) and stays O(n).
+
+Lateral and axial motion: a probe pivoting by a few degrees determines A badly along its own
+axis, so a window's estimate wanders along it by centimetres. The travel and span of the moving
+fulcrum are therefore reported in the plane perpendicular to the session's mean probe axis
+(``lateral_travel_mm``, ``lateral_span_mm``: the primary numbers), with the along-axis extent
+apart (``axial_span_mm``); ``travel_mm`` and ``span_mm`` are the 3D ones, which mostly measure the
+along-axis wander.
+
 Cancellation: a difference of two prefix sums loses about ``eps * |prefix|``. Two things keep that
 small: the reference point ``c`` is the session's own fulcrum (so ``P_i (W_i - c)`` is the line's
 offset from the fulcrum, millimetres, not the wrist's distance from the robot base), and the prefix
@@ -26,7 +45,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis.core import _checks
-from fulcrum_analysis.core.fulcrum import MAX_CONDITION, MIN_LINES, fit_fulcrum
+from fulcrum_analysis.core.fulcrum import MAX_CONDITION, MIN_LINES, effective_lines, fit_fulcrum
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 
 __all__ = [
@@ -130,7 +149,18 @@ class FulcrumTrajectory:
     fulcrum_mm : (m, 3) float64
         Window fulcrum, mm (NaN where not ``valid``).
     cov_mm2 : (m, 3, 3) float64
-        Its covariance, mm^2 (NaN where not ``valid``).
+        Its covariance for independent line noise, ``sigma^2 S^-1``, mm^2 (NaN where not
+        ``valid``). Far too small when the residuals are serially correlated (any recording at
+        a high sample rate): see ``cov_serial_mm2``.
+    cov_serial_mm2 : (m, 3, 3) float64
+        Its covariance allowing for serially correlated residuals (AR(1) effective sample
+        size, see the module docstring), mm^2 (NaN where not ``valid``). The honest one.
+    lag1_autocorrelation : (m,) float64
+        Lag-1 autocorrelation of each window's residual vectors, clipped to [0, 1) (NaN where
+        not ``valid``).
+    n_effective : (m,) float64
+        Effective number of independent lines of each window, ``n (1 - rho) / (1 + rho)``
+        clipped to [2, n] (NaN where not ``valid``).
     sigma_mm : (m,) float64
         Per-component line noise estimated in each window, mm.
     condition_number : (m,) float64
@@ -144,6 +174,9 @@ class FulcrumTrajectory:
         Window length in samples (if the window was given in samples).
     step : int
         A window was evaluated every ``step`` samples.
+    mean_axis : (3,) float64
+        Unit mean probe axis of the session: the direction that separates the axial from the
+        lateral motion of the fulcrum.
     time_constant_s : float or None
         Forgetting time constant, s, for :func:`track_fulcrum_forgetting` (then ``n_lines`` counts
         every sample so far, and ``t_mid_s`` is the weighted mean time).
@@ -163,6 +196,10 @@ class FulcrumTrajectory:
     window_s: float | None
     window_n: int | None
     step: int
+    cov_serial_mm2: npt.NDArray[np.float64]
+    lag1_autocorrelation: npt.NDArray[np.float64]
+    n_effective: npt.NDArray[np.float64]
+    mean_axis: npt.NDArray[np.float64]
     time_constant_s: float | None = None
     min_spread_deg: float = DEFAULT_MIN_SPREAD_DEG
 
@@ -172,27 +209,54 @@ class FulcrumTrajectory:
         return int(self.t_s.shape[0])
 
     @property
+    def sd_serial_mm(self) -> npt.NDArray[np.float64]:
+        """(m, 3) standard deviation of each coordinate from ``cov_serial_mm2``, mm."""
+        return np.sqrt(np.clip(np.diagonal(self.cov_serial_mm2, axis1=1, axis2=2), 0.0, None))
+
+    @property
     def travel_mm(self) -> float:
-        """Path length of the fulcrum, mm, through estimates one window apart.
+        """3D path length of the fulcrum, mm, through estimates one window apart.
 
         Consecutive overlapping windows differ by noise only; summing their steps would add up
-        that noise, so the path is taken through windows that do not overlap.
+        that noise, so the path is taken through windows that do not overlap. Mostly the
+        wander along the probe axis, which the windows determine badly: see
+        :attr:`lateral_travel_mm`.
         """
-        pts = self._spaced()
-        if pts.shape[0] < 2:
-            return 0.0
-        return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+        return _path_length(self._spaced())
 
     @property
     def span_mm(self) -> float:
-        """Largest distance between two fulcrum estimates one window apart or more, mm."""
-        pts = self._spaced()
-        if pts.shape[0] < 2:
-            return 0.0
-        if pts.shape[0] > 4000:
-            pts = pts[np.linspace(0, pts.shape[0] - 1, 4000).astype(np.intp)]
-        diff = pts[:, None, :] - pts[None, :, :]
-        return float(np.sqrt(np.einsum("ijk,ijk->ij", diff, diff).max()))
+        """3D largest distance between two estimates one window apart or more, mm.
+
+        Includes the along-axis wander; see :attr:`lateral_span_mm` and :attr:`axial_span_mm`.
+        """
+        return _diameter(self._spaced())
+
+    @property
+    def lateral_travel_mm(self) -> float:
+        """Path length as :attr:`travel_mm`, perpendicular to ``mean_axis``, mm."""
+        return _path_length(self._lateral(self._spaced()))
+
+    @property
+    def lateral_span_mm(self) -> float:
+        """Largest distance as :attr:`span_mm`, perpendicular to ``mean_axis``, mm.
+
+        The well-determined part of the fulcrum's motion: how far it moved sideways.
+        """
+        return _diameter(self._lateral(self._spaced()))
+
+    @property
+    def axial_span_mm(self) -> float:
+        """Range of the estimates (one window apart) along ``mean_axis``, mm.
+
+        The direction a pivoting probe determines worst: mostly estimation wander.
+        """
+        along = self._spaced() @ self.mean_axis
+        return float(along.max() - along.min()) if along.size > 1 else 0.0
+
+    def _lateral(self, pts: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        m = self.mean_axis
+        return pts - np.outer(pts @ m, m)
 
     def _spaced(self) -> npt.NDArray[np.float64]:
         """Valid estimates about one window length apart (so their noise is independent)."""
@@ -215,6 +279,70 @@ class FulcrumTrajectory:
             picks.append(k)
             target = ends[k] + width
         return self.fulcrum_mm[idx[np.asarray(picks)]]
+
+
+def _path_length(pts: npt.NDArray[np.float64]) -> float:
+    if pts.shape[0] < 2:
+        return 0.0
+    return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+
+
+def _diameter(pts: npt.NDArray[np.float64]) -> float:
+    if pts.shape[0] < 2:
+        return 0.0
+    if pts.shape[0] > 4000:
+        pts = pts[np.linspace(0, pts.shape[0] - 1, 4000).astype(np.intp)]
+    diff = pts[:, None, :] - pts[None, :, :]
+    return float(np.sqrt(np.einsum("ijk,ijk->ij", diff, diff).max()))
+
+
+def _mean_axis(u: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    m = u.mean(axis=0)
+    norm = float(np.linalg.norm(m))
+    return m / norm if norm > 0 else np.array([0.0, 0.0, 1.0])
+
+
+def _pair_terms(u: npt.NDArray[np.float64], p: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """(k - 1, 10) terms of successive pairs: sym(P_i P_(i+1)) (6), P_i p_(i+1) + P_(i+1) p_i, p.p.
+
+    ``P_i P_(i+1) = I - u_i u_i^T - u_(i+1) u_(i+1)^T + (u_i . u_(i+1)) u_i u_(i+1)^T``.
+    """
+    a, b = u[:-1], u[1:]
+    pa, pb = p[:-1], p[1:]
+    c = np.einsum("ij,ij->i", a, b)
+    m = (
+        np.eye(3)
+        - a[:, :, None] * a[:, None, :]
+        - b[:, :, None] * b[:, None, :]
+        + 0.5 * c[:, None, None] * (a[:, :, None] * b[:, None, :] + b[:, :, None] * a[:, None, :])
+    )
+    out = np.empty((a.shape[0], 10))
+    out[:, 0:6] = m[:, _IU[0], _IU[1]]
+    out[:, 6:9] = (
+        pb
+        - a * np.einsum("ij,ij->i", a, pb)[:, None]
+        + pa
+        - b * np.einsum("ij,ij->i", b, pa)[:, None]
+    )
+    out[:, 9] = np.einsum("ij,ij->i", pa, pb)
+    return out
+
+
+def _lag1_sum(pair: npt.NDArray[np.float64], x: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """``sum r_i . r_(i+1) = x^T M x - x . v + s`` from the (k, 10) summed pair terms."""
+    m6 = pair[:, 0:6]
+    xmx = (
+        m6[:, 0] * x[:, 0] ** 2
+        + m6[:, 3] * x[:, 1] ** 2
+        + m6[:, 5] * x[:, 2] ** 2
+        + 2.0
+        * (
+            m6[:, 1] * x[:, 0] * x[:, 1]
+            + m6[:, 2] * x[:, 0] * x[:, 2]
+            + m6[:, 4] * x[:, 1] * x[:, 2]
+        )
+    )
+    return xmx - np.einsum("ki,ki->k", x, pair[:, 6:9]) + pair[:, 9]
 
 
 def _window_starts(
@@ -322,6 +450,9 @@ def track_fulcrum(
 
     fulcrum = np.full((m, 3), np.nan)
     cov = np.full((m, 3, 3), np.nan)
+    cov_serial = np.full((m, 3, 3), np.nan)
+    rho = np.full(m, np.nan)
+    n_eff = np.full(m, np.nan)
     sigma = np.full(m, np.nan)
     cond = np.full(m, np.inf)
     valid = np.zeros(m, dtype=bool)
@@ -346,6 +477,11 @@ def track_fulcrum(
         cols[1:, 10] = t[lo:hi] - t0
         np.cumsum(cols, axis=0, out=cols)
         win = cols[e - lo + 1] - cols[s - lo]  # (k, 11): sums over each window
+        # pairs (j, j + 1), j = lo .. hi - 2; a window [s, e] holds the pairs s .. e - 1
+        pcols = np.zeros((hi - lo, 10))
+        pcols[1:] = _pair_terms(uu, p)
+        np.cumsum(pcols, axis=0, out=pcols)
+        pwin = pcols[e - lo] - pcols[s - lo]
         cnt = (e - s + 1).astype(np.float64)
         # S = cnt I - sum u u^T, as its 6 upper-triangle entries (xx xy xz yy yz zz)
         s6 = -win[:, 0:6]
@@ -364,9 +500,14 @@ def track_fulcrum(
         x = np.einsum("kij,kj->ki", inv, b)
         rss = np.clip(win[:, 9] - np.einsum("ki,ki->k", x, b), 0.0, None)
         s2 = rss / np.maximum(2.0 * cnt - 3.0, 1.0)
+        r1, ne = effective_lines(_lag1_sum(pwin, x), rss, cnt)
+        s2_serial = rss / np.maximum(2.0 * ne - 3.0, 1.0)
         sl = slice(c0, c1)
         fulcrum[sl] = np.where(ok[:, None], ref + x, np.nan)
         cov[sl] = np.where(ok[:, None, None], s2[:, None, None] * inv, np.nan)
+        cov_serial[sl] = np.where(ok[:, None, None], s2_serial[:, None, None] * inv, np.nan)
+        rho[sl] = np.where(ok, r1, np.nan)
+        n_eff[sl] = np.where(ok, ne, np.nan)
         sigma[sl] = np.where(ok, np.sqrt(s2), np.nan)
         with np.errstate(divide="ignore", invalid="ignore"):
             cond[sl] = np.where(lo_ev > 0, hi_ev / lo_ev, np.inf)
@@ -387,6 +528,10 @@ def track_fulcrum(
         window_s=ws,
         window_n=wn,
         step=int(step),
+        cov_serial_mm2=cov_serial,
+        lag1_autocorrelation=rho,
+        n_effective=n_eff,
+        mean_axis=_mean_axis(u),
         min_spread_deg=float(min_spread_deg),
     )
 
@@ -412,7 +557,10 @@ def track_fulcrum_forgetting(
     With iid line noise the estimate's covariance is the sandwich
     ``sigma^2 S1^-1 S2 S1^-1`` (``S1 = sum w P``, ``S2 = sum w^2 P``), and
     ``sigma^2 = sum w d^2 / (2 sum w - tr(S1^-1 S2))`` is unbiased (it is ``2n - 3`` without
-    forgetting).
+    forgetting). ``cov_serial_mm2`` inflates it by ``f = n_w / n_eff`` for serially correlated
+    residuals: ``n_w = (sum w)^2 / sum w^2`` (Kish's effective count of the weights), ``n_eff``
+    from the weighted lag-1 autocorrelation (pairs weighted by ``sqrt(w_i w_(i+1))``) as in
+    :func:`track_fulcrum`, and the degrees of freedom ``2 sum w - f tr(S1^-1 S2)``.
 
     Parameters
     ----------
@@ -475,15 +623,17 @@ def track_fulcrum_forgetting(
     # per-sample terms: u u^T (6), P (W - c) (3), |P (W - c)|^2, 1, t; and u u^T, 1 for w^2
     d = wrist - ref
     p = d - u * np.einsum("ij,ij->i", u, d)[:, None]
-    terms = np.empty((n, 12))
+    # and the pair terms of (i - 1, i) at sample i, times exp(-dt / 2 tau): weight sqrt(w w)
+    terms = np.zeros((n, 22))
     terms[:, 0:6] = (u[:, :, None] * u[:, None, :])[:, _IU[0], _IU[1]]
     terms[:, 6:9] = p
     terms[:, 9] = np.einsum("ij,ij->i", p, p)
     terms[:, 10] = 1.0
     terms[:, 11] = t - t0
-    sums1 = np.empty((n, 12))  # sums weighted by w
+    terms[1:, 12:22] = _pair_terms(u, p) * np.exp(-0.5 * dt / tau)[:, None]
+    sums1 = np.empty((n, 22))  # sums weighted by w
     sums2 = np.empty((n, 7))  # u u^T and count weighted by w^2
-    carry1 = np.zeros(12)
+    carry1 = np.zeros(22)
     carry2 = np.zeros(7)
     t_prev = t0
     lo = 0
@@ -528,6 +678,12 @@ def track_fulcrum_forgetting(
     sandwich = inv @ s2mat @ inv
     dof = 2.0 * cnt1 - np.einsum("kij,kji->k", inv, s2mat)
     s2 = rss / np.maximum(dof, 1e-300)
+    # serial correlation: AR(1) inflation of the sandwich, counted in Kish's effective lines
+    n_w = cnt1 * cnt1 / cnt2
+    rho, n_eff = effective_lines(_lag1_sum(w1[:, 12:22], x), rss, n_w)
+    inflate = n_w / n_eff
+    dof_serial = 2.0 * cnt1 - inflate * np.einsum("kij,kji->k", inv, s2mat)
+    s2_serial = inflate * rss / np.maximum(dof_serial, 1e-300)
     with np.errstate(divide="ignore", invalid="ignore"):
         cond = np.where(lo_ev > 0, hi_ev / lo_ev, np.inf)
     return FulcrumTrajectory(
@@ -543,6 +699,10 @@ def track_fulcrum_forgetting(
         window_s=None,
         window_n=None,
         step=int(step),
+        cov_serial_mm2=np.where(ok[:, None, None], s2_serial[:, None, None] * sandwich, np.nan),
+        lag1_autocorrelation=np.where(ok, rho, np.nan),
+        n_effective=np.where(ok, n_eff, np.nan),
+        mean_axis=_mean_axis(u),
         time_constant_s=tau,
         min_spread_deg=float(min_spread_deg),
     )
