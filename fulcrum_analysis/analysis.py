@@ -7,7 +7,14 @@
 2. the lever-model tip ``T_ri`` and the tip error ``eps_i = T_i - T_ri`` of every sample;
 3. the same at every biopsy event, at the pose sample nearest the event's stamp, with the tip
    error covariance that the uncertainty of A alone would explain;
-4. optionally the moving fulcrum over a sliding window (``window_s``).
+4. optionally the moving fulcrum over a sliding window (``window_s``), whose motion is reported
+   perpendicular to the session's mean probe axis (lateral: well determined) and along it
+   (axial: mostly estimation wander, since a pivoting probe determines A badly along itself).
+
+Uncertainty: ``fit.cov_mm2`` is the covariance of DESIGN.md §1 for independent line noise; samples
+of a recording are serially correlated, so ``fit.cov_serial_mm2`` (and each window's
+``cov_serial_mm2``) also gives the covariance with an AR(1) effective sample size (see
+:mod:`fulcrum_analysis.core.fulcrum`).
 
 The result is a frozen :class:`SessionAnalysis` with a tidy per-site table
 (:meth:`SessionAnalysis.sites_frame`) and the JSON document of ``analyze --json``
@@ -224,6 +231,10 @@ class SessionAnalysis:
             "fulcrum_mm": _floats(fit.fulcrum_mm),
             "fulcrum_cov_mm2": _floats(fit.cov_mm2),
             "fulcrum_sd_mm": _floats(fit.sd_mm),
+            "fulcrum_cov_serial_mm2": _floats(fit.cov_serial_mm2),
+            "fulcrum_sd_serial_mm": _floats(fit.sd_serial_mm),
+            "residual_lag1_autocorrelation": fit.lag1_autocorrelation,
+            "n_effective_lines": fit.n_effective,
             "conditioning": {
                 "eigenvalues": _floats(fit.eigenvalues),
                 "condition_number": float(fit.condition_number),
@@ -280,6 +291,10 @@ class SessionAnalysis:
                 "min_spread_deg": mv.min_spread_deg,
                 "n_windows": mv.m,
                 "n_valid": int(np.count_nonzero(mv.valid)),
+                "mean_axis": _floats(mv.mean_axis),
+                "lateral_travel_mm": mv.lateral_travel_mm,
+                "lateral_span_mm": mv.lateral_span_mm,
+                "axial_span_mm": mv.axial_span_mm,
                 "travel_mm": mv.travel_mm,
                 "span_mm": mv.span_mm,
             }

@@ -136,6 +136,16 @@ def test_json_document_has_the_contract_fields_and_is_plain_json() -> None:
     assert set(site) >= {"site", "t_s", "error_mm", "error_norm_mm"}
     assert back["moving_fulcrum"]["window_s"] == 5.0 and back["moving_fulcrum"]["n_valid"] > 0
     assert back["moving_fulcrum"]["min_spread_deg"] == 1.0
+    mv = analyze_session(session, window_s=5.0).moving
+    assert mv is not None
+    for key in ("lateral_travel_mm", "lateral_span_mm", "axial_span_mm", "travel_mm", "span_mm"):
+        assert back["moving_fulcrum"][key] == pytest.approx(getattr(mv, key), abs=1e-12)
+    np.testing.assert_allclose(back["moving_fulcrum"]["mean_axis"], mv.mean_axis)
+    fit = analyze_session(session).fit
+    np.testing.assert_allclose(back["fulcrum_cov_serial_mm2"], fit.cov_serial_mm2)
+    np.testing.assert_allclose(back["fulcrum_sd_serial_mm"], fit.sd_serial_mm)
+    assert back["residual_lag1_autocorrelation"] == fit.lag1_autocorrelation
+    assert back["n_effective_lines"] == fit.n_effective
     assert back["estimator"] == "lsq" and back["robust"] is None
 
 
@@ -148,6 +158,7 @@ def test_window_gives_a_moving_fulcrum_that_stays_put_for_a_fixed_fulcrum() -> N
         mv.fulcrum_mm, np.broadcast_to(FULCRUM, mv.fulcrum_mm.shape), atol=1e-8
     )
     assert mv.travel_mm < 1e-6
+    assert mv.lateral_travel_mm < 1e-6 and mv.lateral_span_mm < 1e-6 and mv.axial_span_mm < 1e-6
 
 
 def test_robust_estimator_rejects_bad_samples() -> None:

@@ -92,8 +92,19 @@ def test_json_to_stdout_with_robust_estimator_and_window(session_file: Path, sch
     doc = json.loads(result.stdout)  # stdout holds the JSON only; the summary went to stderr
     jsonschema.validate(doc, schema, cls=jsonschema.Draft202012Validator)
     assert doc["estimator"] == "robust" and doc["robust"]["n_inliers"] > 2900
-    assert doc["moving_fulcrum"]["window_s"] == 4.0
+    mv = doc["moving_fulcrum"]
+    assert mv["window_s"] == 4.0
+    # lateral motion is part of the 3D motion; the lateral and axial parts make up the span
+    assert mv["lateral_span_mm"] <= mv["span_mm"] + 1e-9
+    assert mv["axial_span_mm"] <= mv["span_mm"] + 1e-9
+    assert mv["span_mm"] <= np.hypot(mv["lateral_span_mm"], mv["axial_span_mm"]) + 1e-9
+    assert np.linalg.norm(mv["mean_axis"]) == pytest.approx(1.0)
+    assert doc["n_effective_lines"] <= doc["n_lines"]
     assert "fulcrum A" in result.stderr and "moving fulcrum (4 s window)" in result.stderr
+    text = " ".join(result.stderr.split())  # rich wraps long lines
+    assert "sideways (perpendicular to the mean probe axis) travel" in text
+    assert f"span {mv['lateral_span_mm']:.1f} mm; along the axis" in text
+    assert "independent lines" in text
 
 
 def _one_line_error(args: list[str]) -> str:

@@ -57,6 +57,11 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
         f"{len(res.sites)} biopsy events, estimator {res.estimator}"
     )
     console.print(f"fulcrum A      {_vec(fit.fulcrum_mm)} mm  (sd {_vec(fit.sd_mm)} mm)")
+    console.print(
+        f"serial         residual lag-1 autocorrelation {fit.lag1_autocorrelation:.4f}: "
+        f"{fit.n} samples worth {fit.n_effective:.1f} independent lines, "
+        f"sd {_vec(fit.sd_serial_mm)} mm"
+    )
     ev = fit.eigenvalues
     console.print(
         f"conditioning   eigenvalues of sum P_i ({ev[0]:.4g}, {ev[1]:.4g}, {ev[2]:.4g}), "
@@ -106,7 +111,9 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
         mv = res.moving
         console.print(
             f"moving fulcrum ({mv.window_s:g} s window): {int(mv.valid.sum())} of {mv.m} "
-            f"windows determined, travel {mv.travel_mm:.1f} mm, span {mv.span_mm:.1f} mm"
+            f"windows determined; sideways (perpendicular to the mean probe axis) travel "
+            f"{mv.lateral_travel_mm:.1f} mm, span {mv.lateral_span_mm:.1f} mm; along the axis "
+            f"(poorly determined) span {mv.axial_span_mm:.1f} mm"
         )
 
 
