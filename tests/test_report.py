@@ -88,7 +88,23 @@ def test_patient_table_equals_the_analysis_core(sessions: list, results: list) -
         assert row["axis_rms_mm"] == a.fit.rms_mm
         assert row["n_samples"] == s.n_samples and row["n_sites"] == len(s.events)
         assert a.moving is not None
-        assert row["tracked_span_mm"] == a.moving.span_mm
+        np.testing.assert_allclose(
+            row[
+                ["fulcrum_sd_serial_x_mm", "fulcrum_sd_serial_y_mm", "fulcrum_sd_serial_z_mm"]
+            ].to_numpy(float),
+            a.fit.sd_serial_mm,
+            rtol=1e-15,
+        )
+        assert row["tracked_lateral_span_mm"] == a.moving.lateral_span_mm
+        assert row["tracked_axial_span_mm"] == a.moving.axial_span_mm
+        assert "tracked_span_mm" not in row.index  # the 3D span is mostly along-axis wander
+        if s.truth.get("fulcrum") is not None:
+            m = a.moving.mean_axis
+            truth = s.truth["fulcrum"].values
+            lateral = truth - np.outer(truth @ m, m)
+            diam = np.sqrt(((lateral[:, None] - lateral[None]) ** 2).sum(-1).max())
+            assert row["true_lateral_span_mm"] == pytest.approx(diam, rel=1e-9)
+            assert row["true_lateral_span_mm"] <= row["true_span_mm"] + 1e-9
     assert table.loc["patient-02", "n_targeted"] == 0
     assert np.isnan(table.loc["patient-02", "mean_error_targeted_mm"])
     assert np.isnan(table.loc["patient-03", "true_span_mm"])
@@ -107,6 +123,23 @@ def test_cohort_summary_pools_every_core(sessions: list, results: list) -> None:
     assert summary["mean_of_patient_means_mm"] == pytest.approx(np.mean(per_patient), rel=1e-14)
     assert summary["min_patient_mean_mm"] == pytest.approx(min(per_patient), rel=1e-15)
     assert summary["max_true_span_mm"] == max(r.truth.span_mm for r in results if r.truth)
+    lateral = [r.tracked.lateral_span_mm for r in results if r.tracked]
+    assert summary["max_tracked_lateral_span_mm"] == max(lateral)
+    assert summary["n_patients_tracked_lateral_span_over_20mm"] == sum(v > 20.0 for v in lateral)
+
+
+def test_tracked_trajectory_draws_the_serial_band(sessions: list, results: list) -> None:
+    for s, r in zip(sessions, results, strict=True):
+        mv = analyze_session(s, window_s=OPTS.window_s).moving
+        assert mv is not None and r.tracked is not None and r.tracked.sd_mm is not None
+        ok = mv.valid
+        serial = mv.sd_serial_mm[ok]
+        # every kept point's sd is the serial one of some window (subsampled in time order)
+        idx = np.searchsorted(mv.t_mid_s[ok], r.tracked.t_s)
+        np.testing.assert_array_equal(r.tracked.sd_mm, serial[idx])
+        assert np.all(serial >= np.sqrt(np.diagonal(mv.cov_mm2[ok], axis1=1, axis2=2)) - 1e-12)
+        assert r.tracked.lateral_span_mm == mv.lateral_span_mm
+        assert r.tracked.lateral_path_mm == mv.lateral_travel_mm
 
 
 def test_site_summary_table_aggregates_the_core_per_site(sessions: list, results: list) -> None:

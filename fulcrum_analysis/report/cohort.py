@@ -227,6 +227,7 @@ def render_patient_figures(result: PatientResult) -> dict[str, tuple[bytes, byte
                 true_t_s=None if result.truth is None else result.truth.t_s,
                 true_fulcrum_mm=None if result.truth is None else result.truth.fulcrum_mm,
                 event_t_s=result.event_t_s,
+                band_label="±2 sd (serially correlated residuals)",
                 title=f"Moving fulcrum: {pid}",
             )
         )

@@ -328,6 +328,7 @@ def fulcrum_trajectory_figure(
     true_fulcrum_mm: npt.ArrayLike | None = None,
     event_t_s: npt.ArrayLike | None = None,
     n_sigma: float = 2.0,
+    band_label: str | None = None,
     title: str | None = None,
 ) -> Figure:
     """The moving fulcrum over a session, one panel per coordinate, with its uncertainty band.
@@ -340,6 +341,8 @@ def fulcrum_trajectory_figure(
         Tracked fulcrum (sliding-window fit), mm.
     sd_mm : (m, 3)
         Standard deviation of each coordinate (square root of the covariance diagonal), mm.
+        For a recording, pass the one that allows for serially correlated residuals
+        (``FulcrumTrajectory.sd_serial_mm``): the iid ``cov_mm2`` is far too small.
     fixed_fulcrum_mm : (3,), optional
         The whole-session fit A, drawn as a horizontal line in each panel.
     true_t_s, true_fulcrum_mm : (k,) and (k, 3), optional
@@ -348,6 +351,8 @@ def fulcrum_trajectory_figure(
         Biopsy event times, s, marked as ticks on the bottom panel.
     n_sigma
         Half-width of the band in standard deviations.
+    band_label
+        Legend entry of the band (default ``"±2 sd"`` for ``n_sigma=2``).
     title
         Figure title.
 
@@ -384,7 +389,7 @@ def fulcrum_trajectory_figure(
             alpha=0.25,
             linewidth=0,
             gid="band",
-            label=f"±{n_sigma:g} sd",
+            label=band_label or f"±{n_sigma:g} sd",
         )
         ax.plot(
             t,

@@ -58,7 +58,7 @@ _PATIENT_COLUMNS = {
     "mean_error_mm": "mean |eps| (mm)",
     "median_error_mm": "median |eps| (mm)",
     "max_error_mm": "max |eps| (mm)",
-    "tracked_span_mm": "A moved, tracked (mm)",
+    "tracked_lateral_span_mm": "A moved sideways, tracked (mm)",
     "true_span_mm": "A moved, true (mm)",
 }
 
@@ -166,8 +166,10 @@ _METRIC_LABELS = {
     "mean_of_patient_means_mm": "mean of the per-patient means",
     "min_patient_mean_mm": "smallest per-patient mean",
     "max_patient_mean_mm": "largest per-patient mean",
-    "max_tracked_span_mm": "largest fulcrum motion in a session, tracked",
-    "n_patients_span_over_20mm": "patients whose tracked fulcrum moved more than 20 mm",
+    "max_tracked_lateral_span_mm": "largest sideways fulcrum motion in a session, tracked "
+    "(perpendicular to the mean probe axis)",
+    "n_patients_tracked_lateral_span_over_20mm": "patients whose tracked fulcrum moved more "
+    "than 20 mm sideways",
     "max_true_span_mm": "largest fulcrum motion in a session, true (simulation)",
     "n_patients_true_span_over_20mm": "patients whose true fulcrum moved more than 20 mm",
 }
@@ -206,6 +208,10 @@ def _patient_html(
             "fulcrum A (mm)",
             f"({a[0]:.2f}, {a[1]:.2f}, {a[2]:.2f}) ± ({sd[0]:.2f}, {sd[1]:.2f}, {sd[2]:.2f})",
         ),
+        (
+            "sd of A allowing for serially correlated residuals (mm)",
+            "({:.2f}, {:.2f}, {:.2f})".format(*r.fulcrum_sd_serial_mm),
+        ),
         ("RMS distance of the axes to A (mm)", f"{r.rms_mm:.2f}"),
         (
             "|eps| at the sites (mm)",
@@ -215,7 +221,18 @@ def _patient_html(
         ),
     ]
     if r.tracked is not None:
-        facts.append(("fulcrum moved by (tracked, mm)", f"{r.tracked.span_mm:.1f}"))
+        facts.append(
+            (
+                "fulcrum moved sideways by (tracked, perpendicular to the mean probe axis, mm)",
+                f"{r.tracked.lateral_span_mm:.1f}",
+            )
+        )
+        facts.append(
+            (
+                "tracked fulcrum's range along the probe axis (poorly determined, mm)",
+                f"{r.tracked.axial_span_mm:.1f}",
+            )
+        )
     if r.truth is not None:
         facts.append(("fulcrum moved by (true, mm)", f"{r.truth.span_mm:.1f}"))
     dl = "".join(
@@ -233,9 +250,12 @@ def _patient_html(
         (
             "trajectory",
             "The fulcrum tracked over a sliding window. The ±2 sd band is the statistical "
-            "uncertainty of each window's fit from its line residuals, taken as independent; "
-            "successive samples are not, and the probe rests on tissue rather than on a point, "
-            "so the real uncertainty is larger, mostly along the probe axis.",
+            "uncertainty of each window's fit with serially correlated residuals (AR(1) "
+            "effective sample size from the lag-1 autocorrelation of the residual vectors). "
+            "It leaves out model error: the probe rests on tissue rather than on a point, and "
+            "the residuals stay correlated longer than an AR(1) process of the same lag-1 "
+            "correlation, so on the simulated cohort the true fulcrum is often outside the "
+            "band, mostly along the probe axis.",
         ),
     ):
         if key in figures:

@@ -41,6 +41,7 @@ __all__ = [
     "Trajectory",
     "analyze_patient",
     "file_sha256",
+    "mean_axis",
     "result_from_session",
 ]
 
@@ -114,20 +115,33 @@ class Trajectory:
     fulcrum_mm : (m, 3) float64
         Fulcrum positions, mm.
     sd_mm : (m, 3) float64 or None
-        Standard deviation of each coordinate, mm (``None`` for the truth).
+        Standard deviation of each coordinate, mm, allowing for serially correlated residuals
+        (the tracker's ``cov_serial_mm2``; ``None`` for the truth).
     span_mm
-        How far the fulcrum moved: the largest distance between two points of the full (not
-        subsampled) path, mm (the paper's "the fulcrum can move more than 2 cm").
+        How far the fulcrum moved in 3D: the largest distance between two points of the full
+        (not subsampled) path, mm. For the tracker this is mostly its wander along the probe
+        axis, which a window determines badly: see ``lateral_span_mm``.
+    lateral_span_mm
+        The same perpendicular to the session's mean probe axis, mm: how far the fulcrum moved
+        sideways (the paper's "the fulcrum can move more than 2 cm"; the tracker's primary
+        number).
+    axial_span_mm
+        Range of the path along the mean probe axis, mm.
     path_mm
-        Length of the path, mm (for the tracker: through windows that do not overlap, so that
-        noise does not add up; ``None`` for the truth).
+        Length of the 3D path, mm (for the tracker: through windows that do not overlap, so
+        that noise does not add up; ``None`` for the truth).
+    lateral_path_mm
+        Length of the path perpendicular to the mean probe axis, mm (tracker only).
     """
 
     t_s: npt.NDArray[np.float64]
     fulcrum_mm: npt.NDArray[np.float64]
     sd_mm: npt.NDArray[np.float64] | None
     span_mm: float
+    lateral_span_mm: float
+    axial_span_mm: float
     path_mm: float | None = None
+    lateral_path_mm: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,7 +163,7 @@ class PatientResult:
     fulcrum_mm : (3,)
         Whole-session least-squares (or robust) fulcrum A, mm.
     fulcrum_cov_mm2 : (3, 3)
-        Its covariance, mm^2.
+        Its covariance for independent line noise, mm^2 (DESIGN.md §1).
     eigenvalues : (3,)
         Eigenvalues of ``sum P_i``, ascending (conditioning of A).
     rms_mm
@@ -166,6 +180,9 @@ class PatientResult:
         Warnings about this patient (e.g. why the tracker is missing).
     analysis_json : dict
         The ``analyze --json`` document of this session.
+    fulcrum_cov_serial_mm2 : (3, 3) or None
+        Covariance of A allowing for serially correlated residuals, mm^2
+        (``FulcrumFit.cov_serial_mm2``).
     """
 
     patient_id: str
@@ -187,6 +204,7 @@ class PatientResult:
     truth: Trajectory | None = None
     notes: tuple[str, ...] = ()
     analysis_json: dict[str, Any] = field(default_factory=dict)
+    fulcrum_cov_serial_mm2: npt.NDArray[np.float64] | None = None
 
     @property
     def ok(self) -> bool:
@@ -197,6 +215,13 @@ class PatientResult:
     def fulcrum_sd_mm(self) -> npt.NDArray[np.float64]:
         """(3,) standard deviation of each coordinate of A, mm."""
         return np.sqrt(np.clip(np.diag(self.fulcrum_cov_mm2), 0.0, None))
+
+    @property
+    def fulcrum_sd_serial_mm(self) -> npt.NDArray[np.float64]:
+        """(3,) sd of each coordinate of A allowing for serial correlation, mm (NaN if unknown)."""
+        if self.fulcrum_cov_serial_mm2 is None:
+            return np.full(3, np.nan)
+        return np.sqrt(np.clip(np.diag(self.fulcrum_cov_serial_mm2), 0.0, None))
 
 
 @dataclass(frozen=True)
@@ -238,18 +263,30 @@ def _span_mm(points: npt.NDArray[np.float64]) -> float:
     return float(np.sqrt(d2.max()))
 
 
+def mean_axis(axis: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Unit mean of (n, 3) unit probe axes (the direction of the session's probe)."""
+    m = np.asarray(axis, dtype=np.float64).mean(axis=0)
+    norm = float(np.linalg.norm(m))
+    return m / norm if norm > 0 else np.array([0.0, 0.0, 1.0])
+
+
 def _trajectory(
     t_s: npt.NDArray[np.float64],
     fulcrum_mm: npt.NDArray[np.float64],
     sd_mm: npt.NDArray[np.float64] | None,
     max_points: int,
+    axis: npt.NDArray[np.float64],
 ) -> Trajectory:
     keep = subsample_indices(t_s.shape[0], max_points)
+    pts = np.asarray(fulcrum_mm, dtype=np.float64)
+    along = pts @ axis
     return Trajectory(
         t_s=np.asarray(t_s[keep], dtype=np.float64),
         fulcrum_mm=np.asarray(fulcrum_mm[keep], dtype=np.float64),
         sd_mm=None if sd_mm is None else np.asarray(sd_mm[keep], dtype=np.float64),
-        span_mm=_span_mm(np.asarray(fulcrum_mm, dtype=np.float64)),
+        span_mm=_span_mm(pts),
+        lateral_span_mm=_span_mm(pts - np.outer(along, axis)),
+        axial_span_mm=float(along.max() - along.min()) if along.size > 1 else 0.0,
     )
 
 
@@ -307,7 +344,9 @@ def result_from_session(
     series = session.truth.get(TRUE_FULCRUM_TOPIC)
     if series is not None and series.values.shape[0] > 0 and series.values.shape[1] == 3:
         t_true = (series.stamp_ns - session.start_ns).astype(np.float64) * 1e-9
-        truth = _trajectory(t_true, series.values, None, opts.max_trajectory_points)
+        truth = _trajectory(
+            t_true, series.values, None, opts.max_trajectory_points, mean_axis(session.axis)
+        )
 
     return PatientResult(
         patient_id=session.patient_id,
@@ -329,6 +368,7 @@ def result_from_session(
         truth=truth,
         notes=tuple(notes),
         analysis_json=analysis.to_json_dict(),
+        fulcrum_cov_serial_mm2=np.array(fit.cov_serial_mm2, dtype=np.float64),
     )
 
 
@@ -337,12 +377,13 @@ def _moving_trajectory(moving: FulcrumTrajectory, max_points: int) -> Trajectory
 
     Each window's estimate is placed at the mean time of its samples (``t_mid_s``), where a
     centred estimate belongs, so that it lines up with the true fulcrum without the window's lag.
-    The span is the core's :attr:`FulcrumTrajectory.span_mm`.
+    Spans and paths are the core's (:attr:`FulcrumTrajectory.lateral_span_mm` ...); the standard
+    deviations come from ``cov_serial_mm2`` (serially correlated residuals), not from the iid
+    ``cov_mm2``, which is smaller by one to two orders of magnitude on a real recording.
     """
     t = np.asarray(moving.t_mid_s, dtype=np.float64)
     a = np.asarray(moving.fulcrum_mm, dtype=np.float64)
-    cov = np.asarray(moving.cov_mm2, dtype=np.float64)
-    sd = np.sqrt(np.clip(np.diagonal(cov, axis1=-2, axis2=-1), 0.0, None))
+    sd = np.asarray(moving.sd_serial_mm, dtype=np.float64)
     keep = np.asarray(moving.valid, dtype=bool) & np.isfinite(a).all(axis=1)
     keep &= np.isfinite(sd).all(axis=1)
     sub = subsample_indices(int(keep.sum()), max_points) if keep.any() else np.zeros(0, np.intp)
@@ -351,7 +392,10 @@ def _moving_trajectory(moving: FulcrumTrajectory, max_points: int) -> Trajectory
         fulcrum_mm=a[keep][sub],
         sd_mm=sd[keep][sub],
         span_mm=float(moving.span_mm),
+        lateral_span_mm=float(moving.lateral_span_mm),
+        axial_span_mm=float(moving.axial_span_mm),
         path_mm=float(moving.travel_mm),
+        lateral_path_mm=float(moving.lateral_travel_mm),
     )
 
 

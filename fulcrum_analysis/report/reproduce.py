@@ -163,7 +163,8 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
         f"| fulcrum moves by (mm) | more than 20 | true: up to "
         f"{_fmt(c.get('max_true_span_mm'), 1)}, over 20 in "
         f"{c.get('n_patients_true_span_over_20mm', 0):.0f} of {c['n_patients']} patients; "
-        f"tracked: over 20 in {c['n_patients_span_over_20mm']:.0f} |",
+        f"tracked sideways: up to {_fmt(c['max_tracked_lateral_span_mm'], 1)}, over 20 in "
+        f"{c['n_patients_tracked_lateral_span_over_20mm']:.0f} |",
         f"| biopsy cores per patient | 12 systematic + 3 targeted | "
         f"{c['n_sites'] / max(c['n_patients'], 1):.0f} |",
     ]
@@ -185,21 +186,26 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
         "",
         "How the fulcrum's motion is measured: *true* is the largest distance between two "
         "positions of the simulator's true fulcrum (the point of the probe axis where the anal "
-        "support acts) over a session; *tracked* is the same for the sliding-window fulcrum fit "
-        f"({doc['window_s']:g} s windows), which also moves along the probe axis, where a window "
-        "of nearly parallel axes determines it badly.",
+        "support acts) over a session; *tracked sideways* is the same for the sliding-window "
+        f"fulcrum fit ({doc['window_s']:g} s windows, estimates one window apart) in the plane "
+        "perpendicular to the session's mean probe axis. Along the axis a window of a probe "
+        "pivoting by a few degrees determines the fulcrum badly: its estimate wanders there by "
+        "centimetres (*tracked along the axis* below), which is estimation error, not motion, "
+        "so it is left out of the tracked span.",
         "",
         "## Per patient",
         "",
-        "| patient | cores | mean (mm) | median (mm) | max (mm) | A (mm) | true span (mm) |",
-        "|---|---|---|---|---|---|---|",
+        "| patient | cores | mean (mm) | median (mm) | max (mm) | A (mm) | true span (mm) "
+        "| tracked sideways span (mm) | tracked along the axis (mm) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for p in doc["patients"]:
         a = (p["fulcrum_x_mm"], p["fulcrum_y_mm"], p["fulcrum_z_mm"])
         lines.append(
             f"| {p['patient']} | {p['n_sites']} | {_fmt(p['mean_error_mm'])} | "
             f"{_fmt(p['median_error_mm'])} | {_fmt(p['max_error_mm'])} | "
-            f"({a[0]:.1f}, {a[1]:.1f}, {a[2]:.1f}) | {_fmt(p['true_span_mm'], 1)} |"
+            f"({a[0]:.1f}, {a[1]:.1f}, {a[2]:.1f}) | {_fmt(p['true_span_mm'], 1)} | "
+            f"{_fmt(p['tracked_lateral_span_mm'], 1)} | {_fmt(p['tracked_axial_span_mm'], 1)} |"
         )
     if doc.get("site_summary"):
         lines += [
@@ -222,7 +228,9 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
         "cohort mean)",
         "fig6": f"Fig. 6: probe axes of {typical} and the least-squares fulcrum A, with the "
         "true fulcrum's path",
-        "trajectory": f"The fulcrum of {typical} tracked over sliding windows, against the truth",
+        "trajectory": f"The fulcrum of {typical} tracked over sliding windows, against the "
+        "truth; the band is ±2 sd allowing for serially correlated residuals (statistical "
+        "error only: the truth is often outside it, mostly along the probe axis)",
     }
     for key, rel in figures.items():
         caption = captions.get(key, key)

@@ -6,10 +6,11 @@
 * :func:`site_summary_table`: one row per site label (``RBL`` ... ``T3``) over the cohort: how
   many cores, mean, median and max |eps|, and the mean of each component, in scheme order.
 * :func:`patient_table`: one row per analysed patient: the file, the fit (A, its standard
-  deviations, conditioning, RMS distance of the axes), the error statistics at the sites, the
-  fulcrum travel (tracked, and true for synthetic sessions).
+  deviations for independent and for serially correlated residuals, conditioning, RMS distance
+  of the axes), the error statistics at the sites, how far the fulcrum moved (tracked: sideways,
+  perpendicular to the mean probe axis, and along it; true for synthetic sessions).
 * :func:`cohort_summary`: the cohort's headline numbers as ``metric, value, unit`` rows, the
-  numbers the paper reports (mean tip error over the cohort, fulcrum travel).
+  numbers the paper reports (mean tip error over the cohort, how far the fulcrum moved).
 
 All lengths are mm; error statistics are of the norm of eps = T - T_r at the biopsy sites.
 """
@@ -96,17 +97,27 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
 
     Columns: ``patient``, ``file``, ``n_samples``, ``duration_s``, ``n_sites``,
     ``n_targeted``, ``fulcrum_x_mm``, ``fulcrum_y_mm``, ``fulcrum_z_mm``, ``fulcrum_sd_x_mm``,
-    ``fulcrum_sd_y_mm``, ``fulcrum_sd_z_mm``, ``condition_number``, ``axis_rms_mm``,
-    ``mean_error_mm``, ``median_error_mm``, ``max_error_mm``, ``mean_error_systematic_mm``,
-    ``mean_error_targeted_mm``, ``tracked_span_mm``, ``true_span_mm`` (how far the fulcrum
-    moved: largest distance between two of its positions).
+    ``fulcrum_sd_y_mm``, ``fulcrum_sd_z_mm`` (independent line noise, DESIGN.md §1),
+    ``fulcrum_sd_serial_x_mm``, ``fulcrum_sd_serial_y_mm``, ``fulcrum_sd_serial_z_mm``
+    (serially correlated residuals, ``FulcrumFit.cov_serial_mm2``), ``condition_number``,
+    ``axis_rms_mm``, ``mean_error_mm``, ``median_error_mm``, ``max_error_mm``,
+    ``mean_error_systematic_mm``, ``mean_error_targeted_mm``, ``tracked_lateral_span_mm``,
+    ``tracked_axial_span_mm``, ``true_span_mm``, ``true_lateral_span_mm``.
+
+    How far the fulcrum moved is the largest distance between two of its positions. For the
+    sliding-window tracker it is taken perpendicular to the session's mean probe axis
+    (``tracked_lateral_span_mm``): along the axis (``tracked_axial_span_mm``) a window of a
+    probe pivoting by a few degrees determines the fulcrum badly, and that wander, not motion,
+    dominates the 3D span. The true fulcrum's (synthetic sessions) is given in 3D and sideways.
     """
+    nan = float("nan")
     rows = []
     for r in results:
         norm = r.sites["norm"].to_numpy(dtype=np.float64)
         kind = r.sites["kind"].astype(str).to_numpy()
         mean, median, peak = _stats(norm)
         sd = r.fulcrum_sd_mm
+        sd_serial = r.fulcrum_sd_serial_mm
         ev = r.eigenvalues
         rows.append(
             {
@@ -122,6 +133,9 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
                 "fulcrum_sd_x_mm": float(sd[0]),
                 "fulcrum_sd_y_mm": float(sd[1]),
                 "fulcrum_sd_z_mm": float(sd[2]),
+                "fulcrum_sd_serial_x_mm": float(sd_serial[0]),
+                "fulcrum_sd_serial_y_mm": float(sd_serial[1]),
+                "fulcrum_sd_serial_z_mm": float(sd_serial[2]),
                 "condition_number": float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf"),
                 "axis_rms_mm": r.rms_mm,
                 "mean_error_mm": mean,
@@ -129,18 +143,22 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
                 "max_error_mm": peak,
                 "mean_error_systematic_mm": _stats(norm[kind == "systematic"])[0],
                 "mean_error_targeted_mm": _stats(norm[kind == "targeted"])[0],
-                "tracked_span_mm": r.tracked.span_mm if r.tracked else float("nan"),
-                "true_span_mm": r.truth.span_mm if r.truth else float("nan"),
+                "tracked_lateral_span_mm": r.tracked.lateral_span_mm if r.tracked else nan,
+                "tracked_axial_span_mm": r.tracked.axial_span_mm if r.tracked else nan,
+                "true_span_mm": r.truth.span_mm if r.truth else nan,
+                "true_lateral_span_mm": r.truth.lateral_span_mm if r.truth else nan,
             }
         )
     columns = [
         "patient", "file", "n_samples", "duration_s", "n_sites", "n_targeted",
         "fulcrum_x_mm", "fulcrum_y_mm", "fulcrum_z_mm",
         "fulcrum_sd_x_mm", "fulcrum_sd_y_mm", "fulcrum_sd_z_mm",
+        "fulcrum_sd_serial_x_mm", "fulcrum_sd_serial_y_mm", "fulcrum_sd_serial_z_mm",
         "condition_number", "axis_rms_mm",
         "mean_error_mm", "median_error_mm", "max_error_mm",
         "mean_error_systematic_mm", "mean_error_targeted_mm",
-        "tracked_span_mm", "true_span_mm",
+        "tracked_lateral_span_mm", "tracked_axial_span_mm",
+        "true_span_mm", "true_lateral_span_mm",
     ]  # fmt: skip
     return pd.DataFrame(rows, columns=columns)
 
@@ -154,8 +172,9 @@ def cohort_summary(
     Metrics: ``n_sessions``, ``n_patients`` (analysed), ``n_failed``, ``n_sites``,
     ``mean_error_mm`` (mean of |eps| over every core of the cohort: the paper's 7.5 mm),
     ``median_error_mm``, ``max_error_mm``, ``mean_of_patient_means_mm``,
-    ``min_patient_mean_mm``, ``max_patient_mean_mm``, ``max_tracked_span_mm``,
-    ``n_patients_span_over_20mm`` (tracked), and for synthetic cohorts ``max_true_span_mm`` and
+    ``min_patient_mean_mm``, ``max_patient_mean_mm``, ``max_tracked_lateral_span_mm``,
+    ``n_patients_tracked_lateral_span_over_20mm`` (tracked, sideways: perpendicular to the mean
+    probe axis), and for synthetic cohorts ``max_true_span_mm`` and
     ``n_patients_true_span_over_20mm`` (span: how far the fulcrum moved in a session).
     """
     sites = site_table(results)
@@ -163,7 +182,7 @@ def cohort_summary(
     per_patient = patient_table(results)
     means = per_patient["mean_error_mm"].to_numpy(dtype=np.float64)
     means = means[np.isfinite(means)]
-    tracked = per_patient["tracked_span_mm"].to_numpy(dtype=np.float64)
+    tracked = per_patient["tracked_lateral_span_mm"].to_numpy(dtype=np.float64)
     true = per_patient["true_span_mm"].to_numpy(dtype=np.float64)
     mean, median, peak = _stats(norm)
 
@@ -182,8 +201,12 @@ def cohort_summary(
         ("mean_of_patient_means_mm", float(means.mean()) if means.size else float("nan"), "mm"),
         ("min_patient_mean_mm", float(means.min()) if means.size else float("nan"), "mm"),
         ("max_patient_mean_mm", float(means.max()) if means.size else float("nan"), "mm"),
-        ("max_tracked_span_mm", _max(tracked), "mm"),
-        ("n_patients_span_over_20mm", float((tracked > SPAN_THRESHOLD_MM).sum()), "count"),
+        ("max_tracked_lateral_span_mm", _max(tracked), "mm"),
+        (
+            "n_patients_tracked_lateral_span_over_20mm",
+            float((tracked > SPAN_THRESHOLD_MM).sum()),
+            "count",
+        ),
     ]
     if np.isfinite(true).any():
         rows += [
