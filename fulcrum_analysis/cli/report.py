@@ -68,8 +68,14 @@ def _progress_bar(description: str) -> Iterator[Callable[[int, int], None]]:
         yield update
 
 
-def _command_line() -> str:
-    return shlex.join(["fulcrum-analysis", *sys.argv[1:]])
+def _command_line(ctx: typer.Context) -> str:
+    """The command for the report's provenance: as typed when run as the ``fulcrum-analysis``
+    script; rebuilt from the parsed parameters when the app is called from Python (tests,
+    notebooks), where ``sys.argv`` belongs to another program."""
+    if Path(sys.argv[0]).name == "fulcrum-analysis":
+        return shlex.join(["fulcrum-analysis", *sys.argv[1:]])
+    params = " ".join(f"{name}={value!r}" for name, value in ctx.params.items())
+    return f"{ctx.command_path} ({params})"
 
 
 def _print_summary(rep: CohortReport, elapsed_s: float) -> None:
@@ -112,6 +118,7 @@ WindowS = Annotated[
 @app.command("report")
 @handle_errors
 def report(
+    ctx: typer.Context,
     cohort_dir: Annotated[
         Path, typer.Argument(help="Directory of .mcap sessions, one per patient.")
     ],
@@ -143,7 +150,7 @@ def report(
     with _progress_bar("analysing") as update:
         rep = report_cohort(
             cohort_dir, output, workers=workers, options=options,
-            command_line=_command_line(), progress=update,
+            command_line=_command_line(ctx), progress=update,
         )  # fmt: skip
     if not rep.results:
         for f in rep.failed:
@@ -157,6 +164,7 @@ def report(
 @app.command("demo")
 @handle_errors
 def demo(
+    ctx: typer.Context,
     output: Annotated[
         Path, typer.Option("--output", "-o", help="Report directory to write (replaced).")
     ] = DEFAULT_DEMO_DIR,
@@ -209,7 +217,7 @@ def demo(
             )
         with _progress_bar("analysing") as update:
             rep = report_cohort(
-                sessions, output, workers=workers, command_line=_command_line(),
+                sessions, output, workers=workers, command_line=_command_line(ctx),
                 title=f"Fixed-fulcrum tip error: synthetic cohort, {patients} patients, "
                 f"seed {seed}",
                 sections=sections, extra_summary=extra, copy_inputs=True, progress=update,
