@@ -163,7 +163,10 @@ def main() -> None:
         f"  max |tracker - refit| over the sampled windows {worst:.2e} mm (must be < 1e-6: "
         f"{'ok' if worst < 1e-6 else 'FAILED'})"
     )
-    print(f"  fulcrum travel {traj.travel_mm:.1f} mm, span {traj.span_mm:.1f} mm")
+    print(
+        f"  fulcrum sideways travel {traj.lateral_travel_mm:.1f} mm, span "
+        f"{traj.lateral_span_mm:.1f} mm; along the axis span {traj.axial_span_mm:.1f} mm"
+    )
     del traj
     mib = peak_mib(lambda: track_fulcrum(t, wrist, axis, window_n=win))
     out_mib = traj_bytes(n - win + 1) / 2**20
@@ -177,7 +180,8 @@ def main() -> None:
 
 def traj_bytes(m: int) -> int:
     """Bytes of a FulcrumTrajectory's arrays for m windows."""
-    return m * 8 * (3 + 9 + 1 + 1 + 1 + 1 + 1) + m * 8 * 2 + m
+    # fulcrum, cov, cov_serial; t, t_mid, sigma, condition, lag-1 rho, n_eff; two index arrays
+    return m * 8 * (3 + 9 + 9 + 1 + 1 + 1 + 1 + 1 + 1) + m * 8 * 2 + m
 
 
 if __name__ == "__main__":
