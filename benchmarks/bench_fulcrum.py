@@ -180,8 +180,8 @@ def main() -> None:
 
 def traj_bytes(m: int) -> int:
     """Bytes of a FulcrumTrajectory's arrays for m windows."""
-    # fulcrum, cov, cov_serial; t, t_mid, sigma, condition, lag-1 rho, n_eff; two index arrays
-    return m * 8 * (3 + 9 + 9 + 1 + 1 + 1 + 1 + 1 + 1) + m * 8 * 2 + m
+    # as before, plus cov_serial (9), lag-1 rho and n_eff (1 each)
+    return m * 8 * (3 + 9 + 9 + 1 + 1 + 1 + 1 + 1 + 1 + 1) + m * 8 * 2 + m
 
 
 if __name__ == "__main__":
