@@ -35,7 +35,7 @@ Samples of a recording at 150-500 Hz are not independent: the lines' offsets fro
 :attr:`FulcrumFit.cov_serial_mm2` accounts for it with the effective sample size of an AR(1)
 process. With the lag-1 autocorrelation of the residual vectors, in sample (time) order::
 
-    rho = sum_i r_i . r_(i+1) / sum_i |r_i|^2       (clipped to [0, 1))
+    rho = sum_i r_i . r_(i+1) / sum_i |r_i|^2       (clipped to [0, 1])
     n_eff = n (1 - rho) / (1 + rho)                  (clipped to [2, n])
     cov_serial = sum d_i^2 / (2 n_eff - 3) S^-1
 
@@ -109,7 +109,7 @@ class FulcrumFit:
         Lines on which A projects behind the wrist (``along_axis_mm <= 0``).
     lag1_autocorrelation : float
         Lag-1 autocorrelation ``rho`` of the residual vectors ``P_i (A - W_i)`` in sample order,
-        clipped to [0, 1) (see the module docstring).
+        clipped to [0, 1] (see the module docstring).
     n_effective : float
         Effective number of independent lines, ``n (1 - rho) / (1 + rho)`` clipped to [2, n].
     cov_serial_mm2 : (3, 3) float64
@@ -223,7 +223,7 @@ def effective_lines(
     Returns
     -------
     rho, n_eff : float64 arrays
-        ``rho = lag1_sum / rss`` clipped to ``[0, 1)`` (0 where ``rss`` is 0), and
+        ``rho = lag1_sum / rss`` clipped to ``[0, 1]`` (0 where ``rss`` is 0), and
         ``n (1 - rho) / (1 + rho)`` clipped to ``[2, n]`` (at least 2: one residual degree of
         freedom left for ``sigma``).
     """

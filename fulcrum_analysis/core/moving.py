@@ -156,7 +156,7 @@ class FulcrumTrajectory:
         Its covariance allowing for serially correlated residuals (AR(1) effective sample
         size, see the module docstring), mm^2 (NaN where not ``valid``). The honest one.
     lag1_autocorrelation : (m,) float64
-        Lag-1 autocorrelation of each window's residual vectors, clipped to [0, 1) (NaN where
+        Lag-1 autocorrelation of each window's residual vectors, clipped to [0, 1] (NaN where
         not ``valid``).
     n_effective : (m,) float64
         Effective number of independent lines of each window, ``n (1 - rho) / (1 + rho)``
