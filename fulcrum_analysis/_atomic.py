@@ -10,6 +10,7 @@ sessions stay readable by colleagues as any other file.
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import tempfile
@@ -35,7 +36,12 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     left as it was.
     """
     target = Path(path)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    if target.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a directory, not a file", str(target))
+    try:
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    except OSError as err:  # name the file the user asked for, not our temporary
+        raise type(err)(err.errno, f"cannot write: {err.strerror}", str(target)) from err
     os.close(fd)
     tmp = Path(tmp_name)
     try:

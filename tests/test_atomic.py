@@ -71,3 +71,14 @@ def test_replace_directory_swaps_whole_and_gets_the_usual_mode(tmp_path: Path) -
     assert sorted(p.name for p in target.iterdir()) == ["new.txt"]
     assert _mode(target) == 0o755
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]  # nothing left aside
+
+
+def test_errors_name_the_target_not_the_temporary(tmp_path: Path) -> None:
+    with pytest.raises(IsADirectoryError) as err:
+        write_text_atomic(tmp_path, "x")
+    assert err.value.filename == str(tmp_path)
+    missing = tmp_path / "no-such-dir" / "out.json"
+    with pytest.raises(FileNotFoundError) as err2:
+        write_text_atomic(missing, "x")
+    assert err2.value.filename == str(missing)
+    assert "cannot write" in str(err2.value)

@@ -51,3 +51,19 @@ def test_missing_file_is_one_line(tmp_path: Path) -> None:
     res = runner.invoke(app, ["replay", str(tmp_path / "none.mcap")])
     assert res.exit_code == 1
     assert res.stderr.strip().splitlines() == [f"error: {tmp_path / 'none.mcap'}: no such file"]
+
+
+def test_refuses_to_write_over_its_input(lab_file: Path) -> None:
+    before = lab_file.read_bytes()
+    res = runner.invoke(app, ["replay", str(lab_file), "--csv", str(lab_file)])
+    assert res.exit_code == 1
+    assert res.stderr.strip() == (
+        f"error: {lab_file}: is the input file; choose another output (inputs are never modified)"
+    )
+    assert lab_file.read_bytes() == before
+
+
+def test_zero_horizon_is_a_usage_error(lab_file: Path) -> None:
+    res = runner.invoke(app, ["replay", str(lab_file), "--horizon-s", "0"])
+    assert res.exit_code == 2
+    assert "--horizon-s" in res.stderr

@@ -8,8 +8,10 @@ turn errors into exit codes (DESIGN.md §4): 0 success, 1 bad data (one line on 
 from __future__ import annotations
 
 import functools
+import os
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import typer
@@ -55,6 +57,17 @@ def handle_errors(func: F) -> F:
             raise typer.Exit(code=130) from None
 
     return wrapper  # type: ignore[return-value]
+
+
+def refuse_overwriting_input(out: str | Path | None, *inputs: Path) -> None:
+    """Exit 1 if the output ``out`` is one of the input files: inputs are never modified."""
+    if out is None or str(out) == "-" or not Path(out).exists():
+        return
+    for path in inputs:
+        if path.exists() and os.path.samefile(out, path):
+            raise fail(
+                f"{out}: is the input file; choose another output (inputs are never modified)"
+            )
 
 
 def _version_callback(value: bool) -> None:

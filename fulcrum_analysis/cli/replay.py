@@ -16,7 +16,14 @@ from rich.markup import escape
 from rich.table import Table
 
 from fulcrum_analysis._atomic import write_text_atomic
-from fulcrum_analysis.cli._app import EventsTopic, PoseTopic, TipTopic, app, handle_errors
+from fulcrum_analysis.cli._app import (
+    EventsTopic,
+    PoseTopic,
+    TipTopic,
+    app,
+    handle_errors,
+    refuse_overwriting_input,
+)
 from fulcrum_analysis.io import SessionTopics, read_session
 from fulcrum_analysis.replay import replay_session
 
@@ -35,7 +42,7 @@ class StructureChoice(str, Enum):
 def replay(
     file: Annotated[Path, typer.Argument(help="An MCAP session (clinical, synthetic or lab).")],
     horizon_s: Annotated[
-        float, typer.Option("--horizon-s", min=0.0, help="Prediction horizon, s.")
+        float, typer.Option("--horizon-s", help="Prediction horizon, s (> 0).")
     ] = 0.3,
     structure: Annotated[
         StructureChoice,
@@ -59,6 +66,9 @@ def replay(
     W(k+h) - W(k); the fixed-fulcrum lever model about the session's least-squares fulcrum is the
     baseline. 'relative' is the RMS error over the RMS of the tip's motion itself.
     """
+    if not horizon_s > 0:
+        raise typer.BadParameter(f"must be > 0, got {horizon_s}", param_hint="--horizon-s")
+    refuse_overwriting_input(csv, file)
     topics = SessionTopics(pose=pose_topic, tip=tip_topic, events=events_topic)
     session = read_session(file, topics=topics)
     result = replay_session(
@@ -68,6 +78,8 @@ def replay(
     if csv == "-":
         typer.echo(frame.to_csv(index=False, float_format="%.6g"), nl=False)
         return
+    if csv is not None:  # before printing: a failed write must not follow a table
+        write_text_atomic(csv, frame.to_csv(index=False, float_format="%.6g"))
     table = Table(
         title=(
             f"{escape(result.patient_id)}: tip motion predicted {result.horizon_s:.2f} s ahead "
@@ -84,5 +96,4 @@ def replay(
     Console().print(table)
     typer.echo(f"best predictor: {result.score(result.best).label}")
     if csv is not None:
-        write_text_atomic(csv, frame.to_csv(index=False, float_format="%.6g"))
         typer.echo(f"wrote {csv}")
