@@ -173,3 +173,14 @@ def test_other_bad_input(session_file: Path, tmp_path: Path) -> None:
     assert line == f"error: {out}: cannot write the JSON output: no directory {out.parent}"
     # a bad option value is a usage error (exit 2), from typer itself
     assert runner.invoke(app, ["analyze", str(session_file), "--estimator", "mean"]).exit_code == 2
+
+
+def test_json_output_may_not_be_the_input(session_file: Path) -> None:
+    before = session_file.read_bytes()
+    res = runner.invoke(app, ["analyze", str(session_file), "--json", str(session_file)])
+    assert res.exit_code == 1
+    assert res.stderr.strip() == (
+        f"error: {session_file}: is the input file; choose another output "
+        "(inputs are never modified)"
+    )
+    assert session_file.read_bytes() == before

@@ -174,3 +174,19 @@ def test_demo_without_control(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
     assert "control study" not in res.stdout
     assert "control" not in json.loads((out / "summary.json").read_text())
     assert "Control study" not in (out / "index.html").read_text()
+
+
+def test_report_refuses_an_output_directory_that_holds_its_inputs(tmp_path: Path) -> None:
+    """`report DEMO/sessions -o DEMO` would replace DEMO, and so delete its own input."""
+    demo = tmp_path / "demo"
+    (demo / "sessions").mkdir(parents=True)
+    session = demo / "sessions" / "patient-01.mcap"
+    write_session(make_session("patient-01", n=400, seed=1), session)
+    (demo / "summary.json").write_text(json.dumps({"generator": GENERATOR}))  # an earlier report
+    res = runner.invoke(app, ["report", str(demo / "sessions"), "-o", str(demo)])
+    assert res.exit_code == 1
+    assert res.stderr.strip() == (
+        f"error: {demo}: holds the input session {session}; replacing the report would delete "
+        "it: choose an output directory outside the sessions' folder"
+    )
+    assert session.is_file()

@@ -23,6 +23,7 @@ from fulcrum_analysis.cli._app import (
     app,
     fail,
     handle_errors,
+    refuse_overwriting_input,
     stderr_is_tty,
 )
 
@@ -148,13 +149,14 @@ def analyze(
     """Fit the fixed fulcrum A of one session and compute the tip error at every biopsy site."""
     from fulcrum_analysis.io import SessionTopics, read_session
 
+    refuse_overwriting_input(json_out, file)
     topics = SessionTopics(pose=pose_topic, tip=tip_topic, events=events_topic)
     if json_out not in (None, "-") and not Path(json_out).parent.is_dir():
         raise fail(
             f"{json_out}: cannot write the JSON output: no directory {Path(json_out).parent}"
         )
     # with --json -, stdout carries the JSON only and the summary goes to stderr
-    console = Console(stderr=json_out == "-", highlight=False)
+    console = Console(stderr=json_out == "-", highlight=False, soft_wrap=True)
     with Progress(
         TextColumn("{task.description}"),
         BarColumn(),

@@ -297,6 +297,18 @@ def summary_document(
 # -- the run ---------------------------------------------------------------------------------
 
 
+def _check_inputs_outside(paths: Sequence[Path], out_dir: Path) -> None:
+    """Refuse an output directory that holds an input: replacing it would delete the input."""
+    out = out_dir.resolve()
+    for p in paths:
+        if p.resolve().is_relative_to(out):
+            raise InvalidInputError(
+                f"holds the input session {p}; replacing the report would delete it: "
+                "choose an output directory outside the sessions' folder",
+                path=out_dir,
+            )
+
+
 def check_output_dir(out_dir: str | os.PathLike[str]) -> None:
     """Raise :class:`InvalidInputError` unless ``out_dir`` is absent, empty or a report of ours."""
     out_dir = Path(out_dir)
@@ -483,6 +495,7 @@ def report_cohort(
     """
     paths = [Path(f) for f in files] if files is not None else find_sessions(cohort_dir)
     check_output_dir(Path(out_dir))
+    _check_inputs_outside(paths, Path(out_dir))
     opts = options or PatientOptions()
     # steps: each session analysed, each patient's figures, the box plot, the writing
     steps = _Steps(2 * len(paths) + 2, progress)
