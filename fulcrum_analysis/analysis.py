@@ -89,7 +89,10 @@ class SiteResult:
     error_norm_mm : float
         ``|eps|``, mm.
     predicted_cov_mm2 : (3, 3) float64
-        Covariance of T_r due to the uncertainty of A alone, mm^2.
+        Covariance of T_r due to the uncertainty of A alone, mm^2, from ``fit.cov_mm2``
+        (independent line noise: a lower bound on a recording).
+    predicted_cov_serial_mm2 : (3, 3) float64
+        The same from ``fit.cov_serial_mm2`` (serially correlated residuals), mm^2.
     """
 
     site: str
@@ -103,11 +106,17 @@ class SiteResult:
     error_mm: npt.NDArray[np.float64]
     error_norm_mm: float
     predicted_cov_mm2: npt.NDArray[np.float64]
+    predicted_cov_serial_mm2: npt.NDArray[np.float64]
 
     @property
     def predicted_sd_mm(self) -> float:
         """``sqrt(trace(predicted_cov_mm2))``: rms tip error that A's uncertainty explains, mm."""
         return float(np.sqrt(max(float(np.trace(self.predicted_cov_mm2)), 0.0)))
+
+    @property
+    def predicted_sd_serial_mm(self) -> float:
+        """``sqrt(trace(predicted_cov_serial_mm2))``, mm: the honest one for a recording."""
+        return float(np.sqrt(max(float(np.trace(self.predicted_cov_serial_mm2)), 0.0)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -260,6 +269,8 @@ class SessionAnalysis:
                     "error_norm_mm": s.error_norm_mm,
                     "predicted_cov_mm2": _floats(s.predicted_cov_mm2),
                     "predicted_sd_mm": s.predicted_sd_mm,
+                    "predicted_cov_serial_mm2": _floats(s.predicted_cov_serial_mm2),
+                    "predicted_sd_serial_mm": s.predicted_sd_serial_mm,
                 }
                 for s in self.sites
             ],
@@ -321,8 +332,9 @@ def _site_results(
                 f"(0 to {session.duration_s:.6g} s): the pose at the core is unknown",
                 path=session.source_path,
             )
-    cov = predicted_tip_cov_mm2(
-        session.wrist_mm[idx], fit.fulcrum_mm, errors.length_mm[idx], fit.cov_mm2
+    cov, cov_serial = (
+        predicted_tip_cov_mm2(session.wrist_mm[idx], fit.fulcrum_mm, errors.length_mm[idx], c)
+        for c in (fit.cov_mm2, fit.cov_serial_mm2)
     )
     return tuple(
         SiteResult(
@@ -337,6 +349,7 @@ def _site_results(
             error_mm=errors.error_mm[i].copy(),
             error_norm_mm=float(errors.error_norm_mm[i]),
             predicted_cov_mm2=cov[k],
+            predicted_cov_serial_mm2=cov_serial[k],
         )
         for k, (e, i) in enumerate(zip(session.events, idx, strict=True))
     )

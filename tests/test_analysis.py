@@ -114,6 +114,11 @@ def test_predicted_site_covariance_comes_from_the_fit() -> None:
     jac = np.linalg.norm(noisy.tip_mm[s.sample_index] - w) / r * (np.eye(3) - np.outer(e, e))
     np.testing.assert_allclose(s.predicted_cov_mm2, jac @ res.fit.cov_mm2 @ jac.T, rtol=1e-9)
     assert s.predicted_sd_mm > 0
+    serial = jac @ res.fit.cov_serial_mm2 @ jac.T
+    np.testing.assert_allclose(s.predicted_cov_serial_mm2, serial, rtol=1e-9)
+    assert s.predicted_sd_serial_mm == pytest.approx(np.sqrt(np.trace(serial)), rel=1e-12)
+    # independent noise: the serial correction is about 1 (rho near 0), never below the iid one
+    assert s.predicted_sd_mm <= s.predicted_sd_serial_mm < 1.5 * s.predicted_sd_mm
 
 
 def test_json_document_has_the_contract_fields_and_is_plain_json() -> None:
@@ -200,19 +205,20 @@ def test_bad_sessions_give_one_line_errors_naming_the_file() -> None:
     assert str(info.value) == (
         "two.mcap: fulcrum fit needs at least 3 probe axes (lines), got 2: record more poses"
     )
-    late = Session(
-        session.stamp_ns,
-        session.wrist_mm,
-        session.axis,
-        session.tip_mm,
-        events=[BiopsyEvent(int(session.stamp_ns[-1]) + 10**9, "RBL")],
-        source_path="late.mcap",
-    )
+    # an event outside the recorded poses is refused by Session itself (before any analysis)
     with pytest.raises(SessionFormatError) as info:
-        analyze_session(late)
+        Session(
+            session.stamp_ns,
+            session.wrist_mm,
+            session.axis,
+            session.tip_mm,
+            events=[BiopsyEvent(int(session.stamp_ns[-1]) + 10**9, "RBL")],
+            source_path="late.mcap",
+        )
     assert str(info.value) == (
         "late.mcap: biopsy event RBL at t = 30.99 s is outside the recorded poses "
-        "(0 to 29.99 s): the pose at the core is unknown"
+        "(0 to 29.99 s): its nearest pose sample is 1 s away, more than the 0.05 s allowed "
+        "(max(2 x median sample period, 0.05 s)); the pose at the core is unknown"
     )
     with pytest.raises(
         InvalidInputError, match=r"unknown estimator 'median': expected one of lsq, "

@@ -96,6 +96,7 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
             f"max {res.max_error_norm_mm:.2f} mm"
         )
         table = Table(title="lever-model tip error at each biopsy site (eps = T - T_r, mm)")
+        # "sd from A": the part of the tip error that A's own (serial) uncertainty explains
         for name in ("site", "kind", "t (s)", "ex", "ey", "ez", "|eps|", "sd from A"):
             table.add_column(name, justify="left" if name in ("site", "kind") else "right")
         for s in res.sites:
@@ -105,7 +106,7 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
                 f"{s.t_s:.1f}",
                 *(f"{x:.2f}" for x in s.error_mm),
                 f"{s.error_norm_mm:.2f}",
-                f"{s.predicted_sd_mm:.2f}",
+                f"{s.predicted_sd_serial_mm:.2f}",
             )
         console.print(table)
     if res.moving is not None:
