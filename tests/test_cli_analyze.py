@@ -184,3 +184,12 @@ def test_json_output_may_not_be_the_input(session_file: Path) -> None:
         "(inputs are never modified)"
     )
     assert session_file.read_bytes() == before
+
+
+def test_no_event_is_warned_about(session_file: Path) -> None:
+    res = runner.invoke(app, ["analyze", str(session_file), "--events-topic", "/nope"])
+    assert res.exit_code == 0, res.output
+    assert res.stderr.strip().splitlines()[0] == (
+        f"warning: {session_file}: no biopsy event on /nope: mean_error_norm_mm is the mean "
+        "over all samples"
+    )

@@ -182,4 +182,10 @@ def analyze(
         )
     if json_out is not None:  # before the summary: a failed write leaves one error line only
         write_json_atomic(res.to_json_dict(), json_out)
+    if not res.sites:  # a mistyped --events-topic must not pass unnoticed
+        typer.echo(
+            f"warning: {file}: no biopsy event on {events_topic}: mean_error_norm_mm is the "
+            "mean over all samples",
+            err=True,
+        )
     _print_summary(res, console)
