@@ -10,11 +10,21 @@ from __future__ import annotations
 import functools
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import typer
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+)
 
 from fulcrum_analysis import __version__
 from fulcrum_analysis.errors import FulcrumAnalysisError
@@ -110,3 +120,32 @@ EventsTopic = Annotated[
 def stderr_is_tty() -> bool:
     """Whether to draw progress bars (only on an interactive terminal)."""
     return sys.stderr.isatty()
+
+
+class ProgressHook:
+    """The ``progress(done, total)`` callback the library takes, drawing one rich task."""
+
+    def __init__(self, bar: Progress, task: TaskID) -> None:
+        self._bar, self._task = bar, task
+
+    def __call__(self, done: int, total: int) -> None:
+        self._bar.update(self._task, completed=done, total=total)
+
+    def stage(self, description: str) -> None:
+        """Start a new stage of the work under another description."""
+        self._bar.update(self._task, description=description, completed=0, total=None)
+
+
+@contextmanager
+def progress_bar(description: str) -> Iterator[ProgressHook]:
+    """A progress bar on stderr, drawn only on a terminal (never into a pipe or a log file)."""
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=Console(stderr=True),
+        transient=True,
+        disable=not stderr_is_tty(),
+    ) as bar:
+        yield ProgressHook(bar, bar.add_task(description, total=None))

@@ -11,7 +11,6 @@ import numpy as np
 import typer
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn
 from rich.table import Table
 
 from fulcrum_analysis._atomic import write_text_atomic
@@ -23,8 +22,8 @@ from fulcrum_analysis.cli._app import (
     app,
     fail,
     handle_errors,
+    progress_bar,
     refuse_overwriting_input,
-    stderr_is_tty,
 )
 
 __all__ = ["analyze", "write_json_atomic"]
@@ -158,21 +157,9 @@ def analyze(
         )
     # with --json -, stdout carries the JSON only and the summary goes to stderr
     console = Console(stderr=json_out == "-", highlight=False, soft_wrap=True)
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TaskProgressColumn(),
-        console=Console(stderr=True),
-        transient=True,
-        disable=not stderr_is_tty(),
-    ) as bar:
-        task = bar.add_task("reading", total=None)
-
-        def progress(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
+    with progress_bar("reading") as progress:
         session = read_session(file, topics=topics, progress=progress)
-        bar.update(task, description="moving fulcrum", completed=0, total=None)
+        progress.stage("analysing")
         res = analyze_session(
             session,
             estimator=cast(Estimator, estimator.value),

@@ -7,22 +7,12 @@ import shlex
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-)
 
 from fulcrum_analysis.cli._app import (
     EventsTopic,
@@ -31,7 +21,7 @@ from fulcrum_analysis.cli._app import (
     app,
     fail,
     handle_errors,
-    stderr_is_tty,
+    progress_bar,
 )
 from fulcrum_analysis.io import SessionTopics
 from fulcrum_analysis.report.cohort import (
@@ -45,27 +35,6 @@ from fulcrum_analysis.report.patient import PatientOptions
 __all__ = ["demo", "report"]
 
 DEFAULT_DEMO_DIR = Path("fulcrum-demo")
-
-
-@contextmanager
-def _progress_bar(description: str) -> Iterator[Callable[[int, int], None]]:
-    """A rich progress bar on stderr (drawn only on a terminal) and its ``(done, total)`` hook."""
-    console = Console(stderr=True)
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=console,
-        transient=True,
-        disable=not stderr_is_tty(),
-    ) as bar:
-        task = bar.add_task(description, total=None)
-
-        def update(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
-        yield update
 
 
 def _command_line(ctx: typer.Context) -> str:
@@ -147,7 +116,7 @@ def report(
         topics=SessionTopics(pose=pose_topic, tip=tip_topic, events=events_topic),
     )
     start = time.perf_counter()
-    with _progress_bar("analysing") as update:
+    with progress_bar("analysing") as update:
         rep = report_cohort(
             cohort_dir, output, workers=workers, options=options,
             command_line=_command_line(ctx), progress=update,
@@ -196,7 +165,7 @@ def demo(
     side.shutdown(wait=False)
     with tempfile.TemporaryDirectory(prefix=f".{output.name}.sessions-", dir=parent) as sessions:
         with (
-            _progress_bar("simulating") as update,
+            progress_bar("simulating") as update,
             local_process_pool(workers or min(patients, os.cpu_count() or 1)) as pool,
         ):
             simulate_cohort(
@@ -215,7 +184,7 @@ def demo(
                 "control study: mean step error "
                 + ", ".join(f"{k} {v:.2f} mm" for k, v in means.items())
             )
-        with _progress_bar("analysing") as update:
+        with progress_bar("analysing") as update:
             rep = report_cohort(
                 sessions, output, workers=workers, command_line=_command_line(ctx),
                 title=f"Fixed-fulcrum tip error: synthetic cohort, {patients} patients, "
