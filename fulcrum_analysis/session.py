@@ -17,10 +17,24 @@ import numpy.typing as npt
 from fulcrum_analysis.errors import SessionFormatError
 from fulcrum_analysis.sites import check_site, site_kind
 
-__all__ = ["AXIS_NORM_TOLERANCE", "BiopsyEvent", "Session", "TruthSeries"]
+__all__ = [
+    "AXIS_NORM_TOLERANCE",
+    "EVENT_GAP_MIN_S",
+    "EVENT_GAP_PERIODS",
+    "BiopsyEvent",
+    "Session",
+    "TruthSeries",
+]
 
 #: How far from 1 the norm of a probe axis may be (numerical noise of a quaternion rotation).
 AXIS_NORM_TOLERANCE = 1e-6
+#: A biopsy event's nearest pose sample may be at most
+#: ``max(EVENT_GAP_PERIODS * median sample period, EVENT_GAP_MIN_S)`` away from the event;
+#: farther (an event in a gap of the pose stream, or outside the recorded poses), the pose at
+#: the core is unknown and the session is refused rather than given a pose seconds away.
+EVENT_GAP_PERIODS = 2.0
+#: The floor of that limit, s (so that a high sample rate does not make it uselessly tight).
+EVENT_GAP_MIN_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -89,7 +103,8 @@ class Session:
     tip_mm : (n, 3) float64
         Measured tip T, mm.
     events : tuple of BiopsyEvent
-        Biopsy cores in time order.
+        Biopsy cores in time order, each with a pose sample within
+        ``max(EVENT_GAP_PERIODS * median sample period, EVENT_GAP_MIN_S)`` of its stamp.
     metadata : mapping of str to str
         The ``fulcrum_analysis.session`` metadata record.
     truth : mapping of str to TruthSeries
@@ -154,6 +169,31 @@ class Session:
         stamps = [e.stamp_ns for e in self.events]
         if stamps != sorted(stamps):
             raise self._fail("biopsy events are not in time order")
+        self._check_event_gaps()
+
+    def _check_event_gaps(self) -> None:
+        if not self.events:
+            return
+        period_s = float(np.median(np.diff(self.stamp_ns))) * 1e-9 if self.n_samples > 1 else 0.0
+        limit_s = max(EVENT_GAP_PERIODS * period_s, EVENT_GAP_MIN_S)
+        ev = np.array([e.stamp_ns for e in self.events], dtype=np.int64)
+        gap_s = np.abs(self.stamp_ns[self.event_indices()] - ev).astype(np.float64) * 1e-9
+        bad = gap_s > limit_s
+        if not bad.any():
+            return
+        k = int(np.flatnonzero(bad)[0])
+        event = self.events[k]
+        t = (event.stamp_ns - self.start_ns) * 1e-9
+        if event.stamp_ns < self.start_ns or event.stamp_ns > int(self.stamp_ns[-1]):
+            where = f"is outside the recorded poses (0 to {self.duration_s:.6g} s)"
+        else:
+            where = "falls in a gap of the pose stream"
+        raise self._fail(
+            f"biopsy event {event.site} at t = {t:.6g} s {where}: its nearest pose sample is "
+            f"{gap_s[k]:.3g} s away, more than the {limit_s:.3g} s allowed "
+            f"(max({EVENT_GAP_PERIODS:g} x median sample period, {EVENT_GAP_MIN_S:g} s)); "
+            "the pose at the core is unknown"
+        )
 
     def __reduce__(self) -> tuple[type[Session], tuple[object, ...]]:
         # a mappingproxy cannot be pickled: rebuild from plain dicts, so that a Session can come

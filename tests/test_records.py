@@ -82,3 +82,96 @@ def test_session_pickles_through_the_constructor() -> None:
     assert back.events == s.events and dict(back.metadata) == {"patient_id": "P01"}
     np.testing.assert_array_equal(back.truth["fulcrum"].values, np.ones((2, 3)))
     assert not back.tip_mm.flags.writeable and not back.truth["fulcrum"].values.flags.writeable
+
+
+def _gappy(events: tuple[BiopsyEvent, ...], **over: object) -> Session:
+    # 100 Hz from t = 0 to 1 s, nothing for 5 s, 100 Hz again from t = 6 s to 7 s
+    t0 = 1_700_000_000_000_000_000
+    rel = np.r_[np.arange(101), 600 + np.arange(101)].astype(np.int64) * 10_000_000
+    axis = np.tile([0.0, 0.0, 1.0], (rel.size, 1))
+    wrist = np.zeros((rel.size, 3))
+    kw: dict[str, object] = dict(
+        stamp_ns=t0 + rel, wrist_mm=wrist, axis=axis, tip_mm=wrist + 250.0 * axis, events=events
+    )
+    kw.update(over)
+    return Session(**kw)  # type: ignore[arg-type]
+
+
+T0 = 1_700_000_000_000_000_000
+
+
+def test_event_in_a_gap_of_the_pose_stream_is_refused() -> None:
+    with pytest.raises(SessionFormatError) as info:
+        _gappy((BiopsyEvent(T0 + 500_000_000, "RBL"), BiopsyEvent(T0 + 3_500_000_000, "LAM")))
+    assert str(info.value) == (
+        "biopsy event LAM at t = 3.5 s falls in a gap of the pose stream: its nearest pose "
+        "sample is 2.5 s away, more than the 0.05 s allowed (max(2 x median sample period, "
+        "0.05 s)); the pose at the core is unknown"
+    )
+    # named after the file when the session has one
+    with pytest.raises(SessionFormatError) as info:
+        _gappy((BiopsyEvent(T0 + 1_060_000_000, "T1"),), source_path="s.mcap")
+    assert str(info.value) == (
+        "s.mcap: biopsy event T1 at t = 1.06 s falls in a gap of the pose stream: its nearest "
+        "pose sample is 0.06 s away, more than the 0.05 s allowed (max(2 x median sample "
+        "period, 0.05 s)); the pose at the core is unknown"
+    )
+    # within the limit of a sample: accepted (the nearest sample is the event's pose)
+    s = _gappy((BiopsyEvent(T0 + 1_049_000_000, "T1"), BiopsyEvent(T0 + 5_951_000_000, "T2")))
+    assert s.event_indices().tolist() == [100, 101]
+
+
+def test_event_outside_the_recorded_poses_is_refused() -> None:
+    with pytest.raises(SessionFormatError) as info:
+        _gappy((BiopsyEvent(T0 - 2_000_000_000, "RBL"),))
+    assert str(info.value) == (
+        "biopsy event RBL at t = -2 s is outside the recorded poses (0 to 7 s): its nearest "
+        "pose sample is 2 s away, more than the 0.05 s allowed (max(2 x median sample period, "
+        "0.05 s)); the pose at the core is unknown"
+    )
+    with pytest.raises(SessionFormatError) as info:
+        _gappy((BiopsyEvent(T0 + 7_051_000_000, "RBM"),))
+    assert str(info.value) == (
+        "biopsy event RBM at t = 7.051 s is outside the recorded poses (0 to 7 s): its nearest "
+        "pose sample is 0.051 s away, more than the 0.05 s allowed (max(2 x median sample "
+        "period, 0.05 s)); the pose at the core is unknown"
+    )
+    assert _gappy((BiopsyEvent(T0 + 7_050_000_000, "RBM"),)).event_indices().tolist() == [201]
+
+
+def test_event_gap_limit_follows_a_slow_sample_rate() -> None:
+    # 1 Hz: the limit is 2 periods (2 s), not the 0.05 s floor
+    stamp = T0 + np.arange(10, dtype=np.int64) * 1_000_000_000
+    axis = np.tile([0.0, 0.0, 1.0], (10, 1))
+    ok = Session(
+        stamp,
+        np.zeros((10, 3)),
+        axis,
+        250.0 * axis,
+        events=(BiopsyEvent(T0 + 10_900_000_000, "RBL"),),
+    )
+    assert ok.event_indices().tolist() == [9]
+    with pytest.raises(SessionFormatError) as info:
+        Session(
+            stamp,
+            np.zeros((10, 3)),
+            axis,
+            250.0 * axis,
+            events=(BiopsyEvent(T0 + 11_500_000_000, "RBL"),),
+        )
+    assert str(info.value) == (
+        "biopsy event RBL at t = 11.5 s is outside the recorded poses (0 to 9 s): its nearest "
+        "pose sample is 2.5 s away, more than the 2 s allowed (max(2 x median sample period, "
+        "0.05 s)); the pose at the core is unknown"
+    )
+    # one sample: only the floor
+    with pytest.raises(SessionFormatError) as info:
+        Session(
+            stamp[:1], np.zeros((1, 3)), axis[:1], 250.0 * axis[:1],
+            events=(BiopsyEvent(T0 + 100_000_000, "RBL"),),
+        )  # fmt: skip
+    assert str(info.value) == (
+        "biopsy event RBL at t = 0.1 s is outside the recorded poses (0 to 0 s): its nearest "
+        "pose sample is 0.1 s away, more than the 0.05 s allowed (max(2 x median sample period, "
+        "0.05 s)); the pose at the core is unknown"
+    )
