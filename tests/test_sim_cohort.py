@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from fulcrum_analysis.cli import app
-from fulcrum_analysis.errors import SimulationError
+from fulcrum_analysis.errors import InvalidInputError, SimulationError
 from fulcrum_analysis.io import read_session
 from fulcrum_analysis.sim.cohort import (
     patient_seeds,
@@ -126,6 +126,120 @@ def test_cli_simulate_cohort_bad_input(tmp_path: Path) -> None:
     usage = runner.invoke(app, ["simulate", "cohort", str(tmp_path / "x"), "--patients", "0"])
     assert usage.exit_code == 2
     assert not (tmp_path / "x").exists()
+
+
+class _NoWork(concurrent.futures.Executor):
+    """An executor that fails the test if any simulation is submitted to it."""
+
+    def submit(self, *args: object, **kwargs: object) -> concurrent.futures.Future[object]:
+        raise AssertionError("simulation started although the output directory is refused")
+
+
+def _refused(directory: Path, listing: str, n: int) -> str:
+    return (
+        f"{directory}: already holds {n} .mcap file(s) ({listing}): refusing to overwrite them or "
+        "mix a new cohort with them; choose a new or empty directory, or pass overwrite=True "
+        "(--force) to replace the patient-NN.mcap files of an earlier run"
+    )
+
+
+def test_cohort_refuses_a_directory_holding_sessions_before_simulating(tmp_path: Path) -> None:
+    (tmp_path / "recording.MCAP").write_bytes(b"a real recording")
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(InvalidInputError) as err:
+        simulate_cohort(tmp_path, 2, seed=1, procedure=FAST, executor=_NoWork())
+    assert str(err.value) == _refused(tmp_path, "recording.MCAP", 1)
+    assert (tmp_path / "recording.MCAP").read_bytes() == b"a real recording"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt", "recording.MCAP"]
+    for i in range(1, 5):
+        (tmp_path / f"patient-{i:02d}.mcap").write_bytes(b"earlier")
+    with pytest.raises(InvalidInputError) as err:
+        simulate_cohort(tmp_path, 2, seed=1, procedure=FAST, executor=_NoWork())
+    assert str(err.value) == _refused(
+        tmp_path, "patient-01.mcap, patient-02.mcap, patient-03.mcap, ... (5 in all)", 5
+    )
+    assert all((tmp_path / f"patient-{i:02d}.mcap").read_bytes() == b"earlier" for i in (1, 4))
+
+
+def test_cohort_in_a_directory_without_sessions_is_written(tmp_path: Path) -> None:
+    (tmp_path / "notes.txt").write_text("mine")
+    (tmp_path / "sub.mcap").mkdir()  # not a session file: report does not read it either
+    (path,) = simulate_cohort(tmp_path, 1, seed=4, procedure=FAST)
+    assert path == tmp_path / "patient-01.mcap"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "notes.txt",
+        "patient-01.mcap",
+        "sub.mcap",
+    ]
+
+
+def test_cohort_overwrite_removes_only_the_earlier_run_s_extra_patients(tmp_path: Path) -> None:
+    with concurrent.futures.ThreadPoolExecutor(max_workers=1) as serial:
+        simulate_cohort(tmp_path, 3, seed=1, procedure=FAST, executor=serial)
+    (tmp_path / "recording.mcap").write_bytes(b"a real recording")
+    (tmp_path / "patient-smith.mcap").write_bytes(b"not a name of the simulator")
+    (tmp_path / "notes.txt").write_text("mine")
+    # a failed run removes nothing it did not rewrite
+    with pytest.raises(AssertionError, match="simulation started"):
+        simulate_cohort(tmp_path, 2, seed=2, procedure=FAST, executor=_NoWork(), overwrite=True)
+    assert (tmp_path / "patient-03.mcap").is_file()
+    removed: list[Path] = []
+    with concurrent.futures.ThreadPoolExecutor(max_workers=1) as serial:
+        paths = simulate_cohort(
+            tmp_path, 2, seed=2, procedure=FAST, executor=serial, overwrite=True,
+            on_remove=removed.append,
+        )  # fmt: skip
+    assert removed == [tmp_path / "patient-03.mcap"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "notes.txt", "patient-01.mcap", "patient-02.mcap", "patient-smith.mcap", "recording.mcap"
+    ]  # fmt: skip
+    assert [read_session(p).patient_id for p in paths] == ["SYN-S2-P01", "SYN-S2-P02"]
+    assert (tmp_path / "recording.mcap").read_bytes() == b"a real recording"
+    assert (tmp_path / "patient-smith.mcap").read_bytes() == b"not a name of the simulator"
+
+
+def test_cohort_refuses_a_file_as_output_directory(tmp_path: Path) -> None:
+    afile = tmp_path / "some-file.mcap"
+    afile.write_bytes(b"a real recording")
+    message = (
+        f"{afile}: exists and is not a directory: the cohort is written as patient-01.mcap ... "
+        "into a directory; give the path of a new or empty directory"
+    )
+    with pytest.raises(InvalidInputError) as err:
+        simulate_cohort(afile, 1, procedure=FAST, executor=_NoWork())
+    assert str(err.value) == message
+    result = runner.invoke(app, ["simulate", "cohort", str(afile), "--patients", "1"])
+    assert result.exit_code == 1
+    assert result.stderr == f"error: {message}\n"
+    assert afile.read_bytes() == b"a real recording"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["some-file.mcap"]
+
+
+def test_cli_simulate_cohort_refuses_sessions_unless_force(tmp_path: Path) -> None:
+    out = tmp_path / "cohort"
+    args = ["simulate", "cohort", str(out), "--seed", "3", "--rate-hz", "5", "--workers", "1"]
+    first = runner.invoke(app, [*args, "--patients", "2"])
+    assert first.exit_code == 0, first.output
+    before = (out / "patient-01.mcap").read_bytes()
+    again = runner.invoke(app, [*args, "--patients", "1", "--seed", "4"])
+    assert again.exit_code == 1
+    assert again.stderr == ("error: " + _refused(out, "patient-01.mcap, patient-02.mcap", 2) + "\n")
+    assert (out / "patient-01.mcap").read_bytes() == before
+    (out / "recording.mcap").write_bytes(b"a real recording")
+    forced = runner.invoke(app, [*args, "--patients", "1", "--seed", "4", "--force"])
+    assert forced.exit_code == 0, forced.output
+    lines = forced.stdout.splitlines()
+    assert lines[:2] == [
+        str(out / "patient-01.mcap"),
+        f"removed {out / 'patient-02.mcap'} (left by an earlier, larger run)",
+    ]
+    assert lines[2].startswith(f"wrote 1 session(s) (seed 4) to {out} in ")
+    assert forced.stderr == (
+        f"note: {out} also holds 1 .mcap file(s) not written by this run (recording.mcap): "
+        f"`fulcrum-analysis report {out}` would include them\n"
+    )
+    assert sorted(p.name for p in out.iterdir()) == ["patient-01.mcap", "recording.mcap"]
+    assert read_session(out / "patient-01.mcap").patient_id == "SYN-S4-P01"
 
 
 def test_simulate_app_is_importable_for_other_commands() -> None:

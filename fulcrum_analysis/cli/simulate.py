@@ -7,6 +7,7 @@ import simulate_app``); importing this module registers the group on the root ap
 from __future__ import annotations
 
 import concurrent.futures
+import os
 import time
 from pathlib import Path
 from typing import Annotated
@@ -15,6 +16,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from fulcrum_analysis._pool import local_process_pool
 from fulcrum_analysis.cli._app import app, handle_errors, stderr_is_tty
 
 __all__ = ["cohort", "simulate_app"]
@@ -37,7 +39,11 @@ app.add_typer(
 @handle_errors
 def cohort(
     out_dir: Annotated[
-        Path, typer.Argument(help="Directory to write patient-01.mcap ... into (created).")
+        Path,
+        typer.Argument(
+            help="Directory to write patient-01.mcap ... into (created; refused if it already "
+            "holds .mcap files, unless --force)."
+        ),
     ],
     patients: Annotated[int, typer.Option("--patients", "-n", min=1, help="Patients.")] = 9,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Cohort seed.")] = 0,
@@ -48,12 +54,22 @@ def cohort(
     rate_hz: Annotated[
         float, typer.Option("--rate-hz", min=1.0, help="Pose sample rate, Hz.")
     ] = 150.0,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Write into an OUT_DIR that already holds .mcap files: replace its "
+            "patient-NN.mcap files and remove those of an earlier, larger run (other files are "
+            "kept).",
+        ),
+    ] = False,
 ) -> None:
     """Simulate PATIENTS synthetic biopsy sessions (seeded) and write them as MCAP files.
 
     Patient i depends only on (SEED, i): the same seed gives the same files whatever the
     number of workers. Each file holds the probe pose and tip, the biopsy events, the ground
-    truth under /truth/..., and every generating parameter in its metadata.
+    truth under /truth/..., and every generating parameter in its metadata. An OUT_DIR that
+    already holds .mcap files is refused unless --force is given.
     """
     from fulcrum_analysis.sim.cohort import simulate_cohort
     from fulcrum_analysis.sim.procedure import ProcedureParams
@@ -64,7 +80,9 @@ def cohort(
     if workers == 1:
         executor = concurrent.futures.ThreadPoolExecutor(max_workers=1)
     else:
-        executor = concurrent.futures.ProcessPoolExecutor(max_workers=workers)
+        # not a plain fork: the progress bar's refresh thread runs while the pool starts
+        executor = local_process_pool(workers or min(patients, os.cpu_count() or 1))
+    removed: list[Path] = []
     with (
         executor,
         Progress(
@@ -85,8 +103,25 @@ def cohort(
             procedure=procedure,
             executor=executor,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
+            overwrite=force,
+            on_remove=removed.append,
         )
     elapsed = time.perf_counter() - start
     for p in paths:
         typer.echo(str(p))
+    for p in removed:
+        typer.echo(f"removed {p} (left by an earlier, larger run)")
     typer.echo(f"wrote {len(paths)} session(s) (seed {seed}) to {out_dir} in {elapsed:.1f} s")
+    # --force keeps .mcap files that are not the simulator's: `report` would mix them in
+    written = set(paths)
+    others = sorted(
+        p.name
+        for p in out_dir.iterdir()
+        if p.suffix.lower() == ".mcap" and p.is_file() and p not in written
+    )
+    if others:
+        typer.echo(
+            f"note: {out_dir} also holds {len(others)} .mcap file(s) not written by this run "
+            f"({', '.join(others)}): `fulcrum-analysis report {out_dir}` would include them",
+            err=True,
+        )

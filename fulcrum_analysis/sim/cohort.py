@@ -30,6 +30,7 @@ from __future__ import annotations
 import concurrent.futures
 import json
 import os
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -38,7 +39,8 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from fulcrum_analysis.errors import SimulationError
+from fulcrum_analysis._pool import local_process_pool
+from fulcrum_analysis.errors import InvalidInputError, SimulationError
 from fulcrum_analysis.session import Session
 from fulcrum_analysis.sim.anatomy import NeedleGuide, Prostate, make_prostate
 from fulcrum_analysis.sim.procedure import ProcedureParams, SimulatedProcedure, simulate_procedure
@@ -101,6 +103,48 @@ def patient_pseudonym(patient_index: int, seed: int) -> str:
 def patient_file_name(patient_index: int) -> str:
     """File name of patient ``patient_index`` (0-based) in a cohort: ``patient-01.mcap``..."""
     return f"patient-{patient_index + 1:02d}.mcap"
+
+
+#: The names :func:`patient_file_name` gives (the only files ``overwrite=True`` ever removes).
+_PATIENT_FILE = re.compile(r"patient-[0-9]{2,}\.mcap")
+
+
+def _session_files(directory: Path) -> list[Path]:
+    """The ``.mcap`` files of ``directory`` (as ``report`` finds them), sorted by name."""
+    return sorted(p for p in directory.iterdir() if p.suffix.lower() == ".mcap" and p.is_file())
+
+
+def _listing(files: list[Path], at_most: int = 3) -> str:
+    names = ", ".join(p.name for p in files[:at_most])
+    return f"{names}, ... ({len(files)} in all)" if len(files) > at_most else names
+
+
+def _check_cohort_dir(out: Path, n_patients: int, overwrite: bool) -> list[Path]:
+    """Refuse an output directory holding sessions (unless ``overwrite``); return the stale ones.
+
+    The stale files are the ``patient-NN.mcap`` of an earlier run that this one (``n_patients``)
+    will not rewrite: left in place they would make ``report`` mix two cohorts.
+    """
+    if (out.exists() or out.is_symlink()) and not out.is_dir():  # a file, a broken link
+        raise InvalidInputError(
+            "exists and is not a directory: the cohort is written as patient-01.mcap ... into a "
+            "directory; give the path of a new or empty directory",
+            path=out,
+        )
+    if not out.exists():
+        return []
+    existing = _session_files(out)
+    if not existing:
+        return []
+    if not overwrite:
+        raise InvalidInputError(
+            f"already holds {len(existing)} .mcap file(s) ({_listing(existing)}): refusing to "
+            "overwrite them or mix a new cohort with them; choose a new or empty directory, or "
+            "pass overwrite=True (--force) to replace the patient-NN.mcap files of an earlier run",
+            path=out,
+        )
+    rewritten = {patient_file_name(i) for i in range(n_patients)}
+    return [p for p in existing if _PATIENT_FILE.fullmatch(p.name) and p.name not in rewritten]
 
 
 @dataclass(frozen=True)
@@ -379,14 +423,17 @@ def simulate_cohort(
     executor: concurrent.futures.Executor | None = None,
     compression: Compression = "zstd",
     progress: Progress | None = None,
+    overwrite: bool = False,
+    on_remove: Callable[[Path], None] | None = None,
 ) -> list[Path]:
     """Simulate ``n_patients`` synthetic patients and write ``patient-01.mcap``... in ``out_dir``.
 
     Parameters
     ----------
     out_dir : path
-        Output directory (created if missing). Each file is written under a temporary name and
-        renamed, so an interrupted run leaves no half-written session.
+        Output directory (created if missing), refused if it already holds a ``.mcap`` file
+        (unless ``overwrite``). Each file is written under a temporary name and renamed, so an
+        interrupted run leaves no half-written session.
     n_patients : int
         Number of patients (>= 1).
     seed : int
@@ -401,23 +448,34 @@ def simulate_cohort(
         MCAP chunk compression (``"zstd"``, ``"lz4"`` or ``"none"``).
     progress : callable, optional
         ``progress(done, total)`` in patients as they finish.
+    overwrite : bool
+        Write into a directory that already holds ``.mcap`` files: ``patient-NN.mcap`` files
+        are replaced, and those of an earlier run that this one does not rewrite (an earlier,
+        larger cohort) are removed once every patient is written. Other files are kept.
+    on_remove : callable, optional
+        ``on_remove(path)`` for each earlier file removed (``overwrite=True``).
 
     Returns
     -------
     list of Path
         The files written, in patient order.
+
+    Raises
+    ------
+    InvalidInputError
+        ``out_dir`` is not a directory, or already holds ``.mcap`` files and ``overwrite`` is
+        False (checked before any simulation starts).
     """
     if not isinstance(n_patients, int) or n_patients < 1:
         raise SimulationError(f"n_patients: expected an integer >= 1, got {n_patients!r}")
     if not isinstance(seed, int) or seed < 0:
         raise SimulationError(f"seed: expected an integer >= 0, got {seed!r}")
     out = Path(out_dir)
+    stale = _check_cohort_dir(out, n_patients, overwrite)
     out.mkdir(parents=True, exist_ok=True)
     own = executor is None
     pool: concurrent.futures.Executor = (
-        concurrent.futures.ProcessPoolExecutor(max_workers=min(n_patients, os.cpu_count() or 1))
-        if executor is None
-        else executor
+        local_process_pool(min(n_patients, os.cpu_count() or 1)) if executor is None else executor
     )
     try:
         futures = {
@@ -432,4 +490,9 @@ def simulate_cohort(
     finally:
         if own:
             pool.shutdown(wait=True, cancel_futures=True)
+    # only once the new cohort is complete: a failed run removes nothing it did not rewrite
+    for path in stale:
+        path.unlink(missing_ok=True)
+        if on_remove is not None:
+            on_remove(path)
     return [paths[i] for i in range(n_patients)]

@@ -1,0 +1,80 @@
+"""Local process pools start from a forkserver, below the layers (sim and cli use the same one)."""
+
+from __future__ import annotations
+
+import ast
+import concurrent.futures
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+import fulcrum_analysis._pool as pool_module
+from fulcrum_analysis._pool import local_process_pool
+from fulcrum_analysis.cli import app
+from fulcrum_analysis.sim.procedure import ProcedureParams
+
+FAST = ProcedureParams(
+    rate_hz=10.0,
+    survey_s=(10.0, 15.0),
+    survey_points=3,
+    move_s=(1.5, 2.5),
+    pause_s=(0.5, 1.0),
+    via_points=(0, 1),
+    hold_s=(4.0, 6.0),
+)
+
+
+def test_local_process_pool_starts_workers_from_a_forkserver() -> None:
+    with local_process_pool(2) as pool:
+        assert pool._mp_context.get_start_method() == "forkserver"
+        assert pool._max_workers == 2
+        assert pool.submit(abs, -3).result() == 3
+
+
+def test_pool_module_imports_nothing_of_the_package() -> None:
+    tree = ast.parse(Path(pool_module.__file__).read_text(encoding="utf-8"))
+    imported = [
+        alias.name for node in ast.walk(tree) if isinstance(node, ast.Import)
+        for alias in node.names
+    ] + [
+        node.module or "" for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
+    ]  # fmt: skip
+    assert imported and not [m for m in imported if m.startswith("fulcrum_analysis")]
+
+
+class _Recorder:
+    """Stands in for local_process_pool: records the workers asked for, runs in one thread."""
+
+    def __init__(self) -> None:
+        self.workers: list[int] = []
+
+    def __call__(self, workers: int) -> concurrent.futures.Executor:
+        self.workers.append(workers)
+        return concurrent.futures.ThreadPoolExecutor(max_workers=1)
+
+
+def test_simulate_cohort_default_pool_is_the_local_process_pool(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from fulcrum_analysis.sim import cohort as sim_cohort
+
+    recorder = _Recorder()
+    monkeypatch.setattr(sim_cohort, "local_process_pool", recorder)
+    (path,) = sim_cohort.simulate_cohort(tmp_path, 1, seed=2, procedure=FAST)
+    assert recorder.workers == [1] and path.is_file()
+
+
+def test_cli_simulate_cohort_uses_the_local_process_pool(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from fulcrum_analysis.cli import simulate as cli_simulate
+
+    recorder = _Recorder()
+    monkeypatch.setattr(cli_simulate, "local_process_pool", recorder)
+    args = ["simulate", "cohort", "--patients", "1", "--rate-hz", "5"]
+    res = CliRunner().invoke(app, [*args, str(tmp_path / "a"), "--workers", "2"])
+    assert res.exit_code == 0, res.output
+    res = CliRunner().invoke(app, [*args, str(tmp_path / "b")])
+    assert res.exit_code == 0, res.output
+    assert recorder.workers == [2, 1]  # default: one per CPU, at most one per patient
