@@ -13,9 +13,11 @@ from fulcrum_analysis.cli import app
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import read_session
 from fulcrum_analysis.report.control_figures import (
+    check_control_dir,
     cross_figure,
     table1_figure,
     tip_steps_figure,
+    write_control_study,
 )
 from fulcrum_analysis.sim.control import ControlStudy, run_control_study
 
@@ -101,6 +103,63 @@ def test_cli_bad_input_is_one_line_exit_1(tmp_path: Path) -> None:
     assert res.exit_code == 1
     assert "Traceback" not in res.output
     assert res.output.strip() == "error: --structure: expected 'diagonal' or 'full', got 'dense'"
+
+
+def _not_ours(directory: Path) -> str:
+    return (
+        f"{directory}: exists and is not the output of an earlier control study (no table1.csv "
+        "written by `simulate control`): refusing to write into it; choose a new or empty output "
+        "directory"
+    )
+
+
+def test_cli_refuses_a_user_directory_before_running(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from fulcrum_analysis.sim import control as sim_control
+
+    def fail(*args: object, **kw: object) -> None:
+        raise AssertionError("the study ran although the output directory is refused")
+
+    monkeypatch.setattr(sim_control, "run_control_study", fail)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("x")
+    res = CliRunner().invoke(app, ["simulate", "control", "-o", str(mine)])
+    assert res.exit_code == 1
+    assert res.stderr == f"error: {_not_ours(mine)}\n"
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
+    assert (mine / "notes.txt").read_text() == "x"
+
+
+def test_write_control_study_refuses_a_directory_that_is_not_a_study(
+    tmp_path: Path, study: ControlStudy
+) -> None:
+    (tmp_path / "table1.csv").write_text("patient,error_mm\n1,2.5\n")  # someone else's table
+    with pytest.raises(InvalidInputError) as err:
+        write_control_study(study, tmp_path, sessions=False)
+    assert str(err.value) == _not_ours(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["table1.csv"]
+    assert (tmp_path / "table1.csv").read_text() == "patient,error_mm\n1,2.5\n"
+    afile = tmp_path / "table1.csv"
+    with pytest.raises(InvalidInputError) as err:
+        check_control_dir(afile)
+    assert str(err.value) == (
+        f"{afile}: exists and is not a directory: choose another output directory"
+    )
+
+
+def test_an_earlier_study_directory_is_written_again(
+    cli_run: tuple[Path, str], tmp_path: Path, study: ControlStudy
+) -> None:
+    check_control_dir(cli_run[0])  # the CLI's own output is accepted
+    check_control_dir(tmp_path)  # and so is an empty directory
+    out = tmp_path / "again"
+    first = write_control_study(study, out, sessions=False)
+    png = (out / "table1.png").read_bytes()
+    again = write_control_study(study, out, sessions=False)  # a rerun replaces its own files
+    assert again == first and (out / "table1.png").read_bytes() == png
+    assert again.table_csv.read_text() == study.table().to_csv(index=False)
 
 
 # -- the figures --------------------------------------------------------------------------------

@@ -78,11 +78,12 @@ def control(
 
     Prints Table 1 (achieved displacement of each 10 mm step, mean error in mm and %), writes
     it as OUT_DIR/table1.csv, the figures of Fig. 11-13 and Table 1 as PNG and SVG, and one
-    MCAP session per run under OUT_DIR/sessions/.
+    MCAP session per run under OUT_DIR/sessions/. An OUT_DIR with content is refused unless it
+    is the output of an earlier run (its table1.csv), whose files are then replaced.
     """
     from fulcrum_analysis.core.jacobian import STRUCTURES, Structure
     from fulcrum_analysis.errors import SimulationError
-    from fulcrum_analysis.report.control_figures import write_control_study
+    from fulcrum_analysis.report.control_figures import check_control_dir, write_control_study
     from fulcrum_analysis.sim.control import ESTIMATORS, ControlLaw, run_control_study
 
     names = [e.strip() for e in estimators.split(",") if e.strip()] or list(ESTIMATORS)
@@ -92,6 +93,7 @@ def control(
         raise SimulationError(f"--law: expected 'rate' or 'step', got {law!r}")
     if out_dir.exists() and not out_dir.is_dir():
         raise SimulationError(f"{out_dir}: exists and is not a directory; choose another -o")
+    check_control_dir(out_dir)  # before the study runs: a user's directory is never written into
     start = time.perf_counter()
     console = Console(stderr=True)
     with Progress(

@@ -38,6 +38,7 @@ if TYPE_CHECKING:
 __all__ = [
     "ESTIMATOR_COLOURS",
     "ControlOutputs",
+    "check_control_dir",
     "cross_figure",
     "table1_figure",
     "tip_steps_figure",
@@ -308,6 +309,40 @@ def _saver(fig: Figure, ext: str, meta: dict[str, None]) -> Callable[[Path], Non
     return save
 
 
+#: How the ``table1.csv`` of :func:`write_control_study` begins (``ControlStudy.table``).
+_TABLE1_HEADER = "step,direction,"
+
+
+def check_control_dir(out_dir: str | os.PathLike[str]) -> None:
+    """Raise :class:`InvalidInputError` unless ``out_dir`` is absent, empty or a control study's.
+
+    A directory is taken for the output of an earlier :func:`write_control_study` when its
+    ``table1.csv`` is a control study's Table 1; any other directory with content is the user's,
+    and nothing is written into it.
+    """
+    out = Path(out_dir)
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise InvalidInputError(
+            "exists and is not a directory: choose another output directory", path=out
+        )
+    if not any(out.iterdir()):
+        return
+    try:
+        with open(out / "table1.csv", encoding="utf-8") as fh:
+            ours = fh.readline().startswith(_TABLE1_HEADER)
+    except (OSError, UnicodeDecodeError):
+        ours = False
+    if not ours:
+        raise InvalidInputError(
+            "exists and is not the output of an earlier control study (no table1.csv written by "
+            "`simulate control`): refusing to write into it; choose a new or empty output "
+            "directory",
+            path=out,
+        )
+
+
 def write_control_study(
     study: ControlStudy,
     out_dir: str | os.PathLike[str],
@@ -329,7 +364,8 @@ def write_control_study(
     study
         The result of :func:`~fulcrum_analysis.sim.control.run_control_study`.
     out_dir
-        Output directory.
+        Output directory: absent, empty, or the output of an earlier run (its files are
+        replaced); any other directory is refused (:func:`check_control_dir`).
     sessions
         Also write the runs' sessions (:func:`~fulcrum_analysis.io.write_session`).
     progress
@@ -338,9 +374,15 @@ def write_control_study(
     Returns
     -------
     ControlOutputs
+
+    Raises
+    ------
+    InvalidInputError
+        ``out_dir`` is a file, or a directory with content that is not a control study's.
     """
     from fulcrum_analysis.io import write_session
 
+    check_control_dir(out_dir)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figures = (
