@@ -141,9 +141,20 @@ def test_validate_with_custom_topics(tmp_path: Path, fixtures_dir: Path) -> None
         "topics found: /biopsy/events, /probe/pose, /probe/tip; name the pose topic with "
         "--pose-topic\n"
     )
+    # the tip topic set to the pose topic's name: one topic cannot be two streams
     r = run("validate", str(path), "--tip-topic", "/probe/pose")
+    assert (r.exit_code, r.output) == (
+        1,
+        "error: the pose and tip topics are both '/probe/pose': each stream needs its own "
+        "topic (--pose-topic, --tip-topic, --events-topic)\n",
+    )
+    # swapped: each topic exists, with the other one's type
+    r = run("validate", str(path), "--tip-topic", "/probe/pose", "--pose-topic", "/probe/tip")
     assert r.exit_code == 1
-    assert "topic /probe/pose has type 'geometry_msgs/msg/PoseStamped'" in r.output
+    assert r.output == (
+        f"invalid: {path}: topic /probe/pose has type 'geometry_msgs/msg/PoseStamped' (message "
+        "encoding 'cdr'), expected geometry_msgs/msg/PointStamped in CDR\n"
+    )
     conf = fixtures_dir / "mcap-conformance" / "OneMessage.mcap"
     r = run("validate", str(conf), "--pose-topic", "example")
     assert r.exit_code == 1
@@ -238,3 +249,81 @@ def test_info_prints_metadata_from_the_file_on_one_line(tmp_path: Path) -> None:
     r = run("info", str(path))
     assert r.exit_code == 0
     assert "    note: a\\nb\\x1b[2J" in r.output.splitlines()
+
+
+def test_validate_refuses_an_event_without_a_pose_near_it(tmp_path: Path) -> None:
+    from tests.test_io_errors import STAMP, write_raw
+
+    stamp = STAMP.copy()
+    stamp[21:] += 5_000_000_000
+    path = write_raw(
+        tmp_path / "gap.mcap", stamp=stamp, ev_stamp=[int(stamp[3]), int(stamp[20]) + 2_500_000_000]
+    )
+    r = run("validate", str(path))
+    assert (r.exit_code, r.output) == (
+        1,
+        f"invalid: {path}: biopsy event T1 at t = 2.54 s falls in a gap of the pose stream: its "
+        "nearest pose sample is 2.5 s away, more than the 0.05 s allowed (max(2 x median sample "
+        "period, 0.05 s)); the pose at the core is unknown\n",
+    )
+    # and analyze refuses it with the same message, naming the file
+    r = run("analyze", str(path))
+    assert r.exit_code == 1
+    assert r.output.splitlines()[-1] == (
+        f"error: {path}: biopsy event T1 at t = 2.54 s falls in a gap of the pose stream: its "
+        "nearest pose sample is 2.5 s away, more than the 0.05 s allowed (max(2 x median sample "
+        "period, 0.05 s)); the pose at the core is unknown"
+    )
+
+
+def test_validate_notes_a_base_frame_not_named_robot_base(tmp_path: Path) -> None:
+    from tests.test_io_errors import write_raw
+
+    lab = write_raw(tmp_path / "lab.mcap", pose_frame="base_link", tip_frame="base_link")
+    ours = tmp_path / "ours.mcap"
+    write_session(session(), ours)
+    r = run("validate", str(lab), str(ours))
+    assert (r.exit_code, r.output) == (
+        0,
+        f"ok: {lab} (frame 'base_link', not robot_base)\nok: {ours}\n",
+    )
+    mixed = write_raw(tmp_path / "mixed.mcap", pose_frame="base_link", tip_frame="world")
+    r = run("validate", str(mixed))
+    assert (r.exit_code, r.output) == (
+        1,
+        f"invalid: {mixed}: topic /probe/tip is in frame 'world', topic /probe/pose in frame "
+        "'base_link': the tip and the pose must be in one and the same frame\n",
+    )
+
+
+def test_validate_refuses_a_session_in_millimetres(tmp_path: Path) -> None:
+    from tests.test_io_errors import good_arrays, write_raw
+
+    _s, pos, _q, tip = good_arrays()
+    path = write_raw(tmp_path / "mm.mcap", pos=pos * 1000, tip=tip * 1000)
+    far = float(np.linalg.norm(pos * 1000, axis=1).max())
+    r = run("validate", str(path))
+    assert (r.exit_code, r.output) == (
+        1,
+        f"invalid: {path}: topic /probe/pose: wrist positions up to {far:.4g} m from the robot "
+        "base (more than 10 m): lengths in the file must be metres (is it in millimetres?)\n",
+    )
+
+
+def test_info_cuts_long_metadata_values_unless_full(tmp_path: Path) -> None:
+    path = tmp_path / "s.mcap"
+    long = "{" + ", ".join(f'"k{i}": {i}' for i in range(400)) + "}"
+    meta = {"patient_id": "P1", "source": "synthetic", "probe_length_m": "0.3", "sim_params": long}
+    write_session(session(meta), path)
+    r = run("info", str(path))
+    assert r.exit_code == 0
+    lines = r.output.splitlines()
+    assert f"    sim_params: {long[:100]}... ({len(long):,} characters)" in lines
+    assert len(long) > 3000 and all(len(line) < 200 for line in lines)
+    assert "    probe_length_m: 0.3" in lines
+    r = run("info", str(path), "--full")
+    assert r.exit_code == 0
+    assert f"    sim_params: {long}" in r.output.splitlines()
+    # exactly 100 characters: not cut
+    write_session(session({**meta, "sim_params": "x" * 100}), path)
+    assert f"    sim_params: {'x' * 100}" in run("info", str(path)).output.splitlines()

@@ -14,7 +14,7 @@ from fulcrum_analysis.errors import (
     SessionFormatError,
     UnknownSiteError,
 )
-from fulcrum_analysis.io import _cdr, _schemas, read_session, write_session
+from fulcrum_analysis.io import _cdr, _schemas, quaternion_to_axis, read_session, write_session
 from fulcrum_analysis.io._mcap import ChannelData, McapReader, write_mcap
 from fulcrum_analysis.session import BiopsyEvent, Session
 
@@ -28,7 +28,8 @@ def good_arrays() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     pos = rng.normal(scale=0.1, size=(N, 3))
     quat = rng.normal(size=(N, 4))
     quat /= np.linalg.norm(quat, axis=1)[:, None]
-    tip = pos + rng.normal(scale=0.3, size=(N, 3))
+    # a rigid probe of META's probe_length_m (0.25 m) along the pose's +z, with 1 mm of noise
+    tip = pos + 0.25 * quaternion_to_axis(quat) + rng.normal(scale=0.001, size=(N, 3))
     return STAMP.copy(), pos, quat, tip
 
 
@@ -44,7 +45,10 @@ def write_raw(
     with_pose: bool = True,
     pose_type: str = _schemas.POSE_STAMPED,
     sites: tuple[str, ...] = ("RBL", "T1"),
+    ev_stamp: list[int] | None = None,
     meta: dict[str, str] | None = None,
+    pose_frame: str = "robot_base",
+    tip_frame: str = "robot_base",
 ) -> Path:
     """A session file built from raw arrays (metres, quaternions): anything can be wrong."""
     s0, p0, q0, t0 = good_arrays()
@@ -56,9 +60,9 @@ def write_raw(
     chans = []
     if with_pose:
         if pose_type == _schemas.POSE_STAMPED:
-            payload = _cdr.encode_pose_stamped(stamp, pos, quat, "robot_base")
+            payload = _cdr.encode_pose_stamped(stamp, pos, quat, pose_frame)
         else:
-            payload = _cdr.encode_point_stamped(stamp, pos, "robot_base")
+            payload = _cdr.encode_point_stamped(stamp, pos, pose_frame)
         chans.append(
             ChannelData(
                 "/probe/pose", pose_type, _schemas.full_text(pose_type), np.sort(stamp), payload
@@ -71,10 +75,11 @@ def write_raw(
                 _schemas.POINT_STAMPED,
                 _schemas.full_text(_schemas.POINT_STAMPED),
                 np.sort(tip_stamp),
-                _cdr.encode_point_stamped(tip_stamp, tip, "robot_base"),
+                _cdr.encode_point_stamped(tip_stamp, tip, tip_frame),
             )
         )
-    ev_stamp = [int(stamp[3 + 5 * i]) for i in range(len(sites))]
+    if ev_stamp is None:
+        ev_stamp = [int(stamp[3 + 5 * i]) for i in range(len(sites))]
     chans.append(
         ChannelData(
             "/biopsy/events",
@@ -451,3 +456,122 @@ def test_summary_crc_mismatch(tmp_path: Path) -> None:
     msg = error_of(path, CorruptFileError)
     assert msg.startswith("summary CRC mismatch (stored 0x")
     assert msg.endswith("); the file is corrupt")
+
+
+def test_event_in_a_gap_of_the_pose_stream(tmp_path: Path) -> None:
+    # 500 Hz but no pose between samples 20 and 21 for 5 s: an event there has no pose
+    stamp = STAMP.copy()
+    stamp[21:] += 5_000_000_000
+    ev = [int(stamp[3]), int(stamp[20]) + 2_500_000_000]
+    path = write_raw(tmp_path / "gap.mcap", stamp=stamp, ev_stamp=ev)
+    assert error_of(path) == (
+        "biopsy event T1 at t = 2.54 s falls in a gap of the pose stream: its nearest pose "
+        "sample is 2.5 s away, more than the 0.05 s allowed (max(2 x median sample period, "
+        "0.05 s)); the pose at the core is unknown"
+    )
+    late = [int(STAMP[3]), int(STAMP[-1]) + 60_000_000]
+    path = write_raw(tmp_path / "late.mcap", ev_stamp=late)
+    assert error_of(path) == (
+        "biopsy event T1 at t = 0.158 s is outside the recorded poses (0 to 0.098 s): its "
+        "nearest pose sample is 0.06 s away, more than the 0.05 s allowed (max(2 x median "
+        "sample period, 0.05 s)); the pose at the core is unknown"
+    )
+
+
+@pytest.mark.parametrize("scale", [1000.0, 100.0])
+def test_positions_in_millimetres_are_refused(tmp_path: Path, scale: float) -> None:
+    _s0, pos, _q0, tip = good_arrays()
+    far = float(np.linalg.norm(pos * scale, axis=1).max())
+    path = write_raw(tmp_path / "mm.mcap", pos=pos * scale, tip=tip * scale)
+    assert error_of(path) == (
+        f"topic /probe/pose: wrist positions up to {far:.4g} m from the robot base (more than "
+        "10 m): lengths in the file must be metres (is it in millimetres?)"
+    )
+    # the tip alone in millimetres
+    far = float(np.linalg.norm(tip * scale, axis=1).max())
+    path = write_raw(tmp_path / "tipmm.mcap", tip=tip * scale)
+    assert error_of(path) == (
+        f"topic /probe/tip: tip positions up to {far:.4g} m from the robot base (more than "
+        "10 m): lengths in the file must be metres (is it in millimetres?)"
+    )
+
+
+def test_positions_within_ten_metres_are_read(tmp_path: Path) -> None:
+    _s0, pos, quat, _t0 = good_arrays()
+    pos = pos / np.linalg.norm(pos, axis=1)[:, None] * 9.7  # a big cell, but metres
+    tip = pos + 0.25 * quaternion_to_axis(quat)
+    s = read_session(write_raw(tmp_path / "big.mcap", pos=pos, tip=tip))
+    assert float(np.linalg.norm(s.wrist_mm, axis=1).max()) == pytest.approx(9700.0)
+
+
+def test_tip_distance_must_match_probe_length(tmp_path: Path) -> None:
+    _s0, pos, quat, _t0 = good_arrays()
+    tip = pos + 0.26 * quaternion_to_axis(quat)  # 4 % longer than probe_length_m = 0.25
+    path = write_raw(tmp_path / "long.mcap", tip=tip)
+    assert error_of(path) == (
+        "topic /probe/tip: the median wrist-to-tip distance |T - W| is 0.26 m but the metadata "
+        "probe_length_m is 0.25 m (off by 4 %, more than 2 %): check that both are in metres "
+        "and describe the same probe"
+    )
+    # probe_length_m written in millimetres
+    path = write_raw(tmp_path / "lenmm.mcap", meta={**META, "probe_length_m": "250"})
+    assert error_of(path) == (
+        "topic /probe/tip: the median wrist-to-tip distance |T - W| is 0.2499 m but the "
+        "metadata probe_length_m is 250 m (off by 99.9 %, more than 2 %): check that both are "
+        "in metres and describe the same probe"
+    )
+    # within 2 %: read; without probe_length_m: not compared
+    assert read_session(write_raw(tmp_path / "ok.mcap", tip=pos + 0.254 * quaternion_to_axis(quat)))
+    meta = {k: v for k, v in META.items() if k != "probe_length_m"}
+    assert read_session(write_raw(tmp_path / "nolen.mcap", tip=tip, meta=meta))
+
+
+def test_pose_and_tip_must_share_one_frame(tmp_path: Path) -> None:
+    path = write_raw(tmp_path / "frames.mcap", tip_frame="camera")
+    assert error_of(path) == (
+        "topic /probe/tip is in frame 'camera', topic /probe/pose in frame 'robot_base': the "
+        "tip and the pose must be in one and the same frame"
+    )
+    # any name is accepted when both use it (labs name their base frame)
+    s = read_session(
+        write_raw(tmp_path / "lab.mcap", pose_frame="base_link", tip_frame="base_link")
+    )
+    assert s.n_samples == N
+    # and without a tip topic, the pose's frame alone
+    assert read_session(write_raw(tmp_path / "pose.mcap", pose_frame="world", with_tip=False))
+
+
+def test_topics_must_differ() -> None:
+    from fulcrum_analysis.errors import InvalidInputError
+    from fulcrum_analysis.io import SessionTopics
+
+    with pytest.raises(InvalidInputError) as info:
+        SessionTopics(pose="/probe/tip")
+    assert str(info.value) == (
+        "the pose and tip topics are both '/probe/tip': each stream needs its own topic "
+        "(--pose-topic, --tip-topic, --events-topic)"
+    )
+    with pytest.raises(InvalidInputError) as info:
+        SessionTopics(events="/probe/pose")
+    assert str(info.value) == (
+        "the pose and events topics are both '/probe/pose': each stream needs its own topic "
+        "(--pose-topic, --tip-topic, --events-topic)"
+    )
+    with pytest.raises(InvalidInputError) as info:
+        SessionTopics(tip="/biopsy/events")
+    assert str(info.value) == (
+        "the tip and events topics are both '/biopsy/events': each stream needs its own topic "
+        "(--pose-topic, --tip-topic, --events-topic)"
+    )
+
+
+def test_pose_topic_naming_the_tip_topic_says_its_type(tmp_path: Path) -> None:
+    from fulcrum_analysis.io import SessionTopics
+
+    path = write_raw(tmp_path / "s.mcap")
+    with pytest.raises(SessionFormatError) as info:
+        read_session(path, topics=SessionTopics(pose="/probe/tip", tip="/no/tip"))
+    assert str(info.value) == (
+        f"{path}: topic /probe/tip has type 'geometry_msgs/msg/PointStamped' (message encoding "
+        "'cdr'), expected geometry_msgs/msg/PoseStamped in CDR"
+    )

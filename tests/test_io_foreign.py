@@ -12,8 +12,14 @@ from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.writer import Writer as Ros2Writer
 
 from fulcrum_analysis.errors import SessionFormatError
-from fulcrum_analysis.io import SessionTopics, read_session
-from fulcrum_analysis.io._mcap import read_messages
+from fulcrum_analysis.io import SessionTopics, _cdr, read_session
+from fulcrum_analysis.io._mcap import (
+    McapChannel,
+    McapReader,
+    McapSchema,
+    MessageBatch,
+    read_messages,
+)
 
 # Message definitions typed here as a ROS 2 installation would give them (independent of the
 # texts our writer uses), with the rosbag2 separator between the dependencies.
@@ -208,11 +214,9 @@ LAYOUTS = {
 }
 
 
-@pytest.mark.parametrize("layout", sorted(LAYOUTS))
-def test_every_container_layout_with_mixed_frame_ids(tmp_path: Path, layout: str) -> None:
-    """The mcap Writer in each layout; frame ids of different lengths within one topic."""
-    p = planted(2)
-    path = tmp_path / f"{layout}.mcap"
+def write_layout(
+    path: Path, layout: str, p: dict[str, np.ndarray], frames: tuple[str, ...]
+) -> None:
     encoders = {name: serialize_dynamic(name, text)[name] for name, text in DEFS.items()}
     with path.open("wb") as f:
         w = McapWriter(f, chunk_size=3000, **LAYOUTS[layout])
@@ -221,7 +225,7 @@ def test_every_container_layout_with_mixed_frame_ids(tmp_path: Path, layout: str
             name: w.register_schema(name, "ros2msg", text.encode()) for name, text in DEFS.items()
         }
         cids: dict[str, int] = {}
-        for seq, (topic, kind, msg, log) in enumerate(messages(p, ("map", "base_link", "w"))):
+        for seq, (topic, kind, msg, log) in enumerate(messages(p, frames)):
             if topic not in cids:
                 cids[topic] = w.register_channel(topic, "cdr", sids[kind])
             w.add_message(
@@ -231,9 +235,56 @@ def test_every_container_layout_with_mixed_frame_ids(tmp_path: Path, layout: str
             "fulcrum_analysis.session", {"format_version": "1", "patient_id": "L1", "source": "lab"}
         )
         w.finish()
-    check(path, p)
-    assert read_session(path, topics=TOPICS).metadata["patient_id"] == "L1"
+
+
+def decoded_values(path: Path) -> dict[str, np.ndarray]:
+    """Pose and tip values of a file through the loader's own scan and CDR decoders (no rules)."""
+    topic_of: dict[int, str] = {}
+    parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {TOPICS.pose: [], TOPICS.tip: []}
+
+    def wanted(ch: McapChannel, schema: McapSchema | None) -> bool:
+        topic_of[ch.id] = ch.topic
+        return ch.topic in parts
+
+    def sink(b: MessageBatch) -> None:
+        topic = topic_of[b.channel_id]
+        decode = _cdr.decode_pose_stamped if topic == TOPICS.pose else _cdr.decode_point_stamped
+        parts[topic].append((b.index, decode(b.data).values))
+
+    with McapReader(path) as reader:
+        reader.scan(wanted, sink)
+    out = {}
+    for topic, blocks in parts.items():
+        index = np.concatenate([i for i, _ in blocks])
+        values = np.concatenate([v for _, v in blocks])
+        out[topic] = values[np.argsort(index, kind="stable")]
+    return out
+
+
+@pytest.mark.parametrize("layout", sorted(LAYOUTS))
+def test_every_container_layout_with_mixed_frame_ids(tmp_path: Path, layout: str) -> None:
+    """The mcap Writer in each layout; frame ids of different lengths within one topic."""
+    p = planted(2)
+    path = tmp_path / f"{layout}.mcap"
+    write_layout(path, layout, p, ("map", "base_link", "w"))
+    # payloads of three layouts in one topic are all decoded, each at its place
+    values = decoded_values(path)
+    np.testing.assert_array_equal(values[TOPICS.pose][:, :3], p["pos"])
+    np.testing.assert_array_equal(values[TOPICS.pose][:, 3:], p["quat"])
+    np.testing.assert_array_equal(values[TOPICS.tip], p["tip"])
+    # but a session whose poses are in three frames is refused, every frame named
+    with pytest.raises(SessionFormatError) as info:
+        read_session(path, topics=TOPICS)
+    assert str(info.value) == (
+        f"{path}: topic /lab/tool_pose: messages are in 3 frames ('base_link', 'map', 'w'); "
+        "every pose and point of a session must be in one and the same frame"
+    )
     # the generic reader agrees on every message
     msgs = read_messages(path)
     assert len(msgs) == len(messages(p, ("map",)))
     assert [m.sequence for m in msgs] == list(range(len(msgs)))
+    # the same recording in one (lab-named) frame is read in every layout
+    one = tmp_path / f"{layout}-one-frame.mcap"
+    write_layout(one, layout, p, ("base_link",))
+    check(one, p)
+    assert read_session(one, topics=TOPICS).metadata["patient_id"] == "L1"

@@ -26,7 +26,8 @@ def sessions(draw: st.DrawFn) -> Session:
     raw = draw(arrays(np.float64, (n, 3), elements=st.floats(-1, 1, allow_nan=False)))
     raw[np.linalg.norm(raw, axis=1) < 1e-3] = (0.0, 0.0, -1.0)
     axis = raw / np.linalg.norm(raw, axis=1)[:, None]
-    tip = wrist + draw(arrays(np.float64, (n, 3), elements=coords))
+    # anywhere within 5 m per coordinate (under read_session's 10 m limit), not only near W
+    tip = draw(arrays(np.float64, (n, 3), elements=coords))
     idx = sorted(draw(st.sets(st.integers(0, n - 1), max_size=4)))
     sites = draw(
         st.lists(

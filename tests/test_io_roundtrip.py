@@ -30,7 +30,8 @@ def random_session(seed: int, n: int | None = None, *, truth: bool = True) -> Se
     axis = rng.normal(size=(n, 3))
     axis[: min(n, 3)] = [[0, 0, -1.0], [0, 0, 1.0], [1e-9, 0, -1.0]][: min(n, 3)]
     axis /= np.linalg.norm(axis, axis=1)[:, None]
-    tip = wrist + rng.uniform(250, 350) * axis + rng.normal(scale=2.0, size=(n, 3))
+    length_mm = rng.uniform(250, 350)
+    tip = wrist + length_mm * axis + rng.normal(scale=2.0, size=(n, 3))
     k = int(rng.integers(0, 6))
     idx = np.sort(rng.choice(n, size=min(k, n), replace=False))
     sites = [*SYSTEMATIC_SITES, "T1", "T2", "T12"]
@@ -38,7 +39,8 @@ def random_session(seed: int, n: int | None = None, *, truth: bool = True) -> Se
     meta = {
         "patient_id": f"P{seed:03d}",
         "source": "synthetic",
-        "probe_length_m": "0.3",
+        # the probe's own length: readers refuse a median |T - W| more than 2 % off it
+        "probe_length_m": f"{length_mm / 1000:.6g}",
         "note": "é ünïcode ✓",
     }
     tr = {}
@@ -85,8 +87,9 @@ def test_round_trip_without_tip_topic_uses_probe_length(tmp_path: Path) -> None:
     write_session(s, path, write_tip=False)
     r = read_session(path)
     assert_same(s, r, tip=False)
-    # T = W + L u with L = probe_length_m = 0.3 m
-    np.testing.assert_allclose(r.tip_mm, s.wrist_mm + 300.0 * s.axis, rtol=0, atol=1e-9)
+    # T = W + L u with L = probe_length_m
+    length_mm = float(s.metadata["probe_length_m"]) * 1000
+    np.testing.assert_allclose(r.tip_mm, s.wrist_mm + length_mm * s.axis, rtol=0, atol=1e-9)
     with path.open("rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None
@@ -165,7 +168,8 @@ def test_custom_topics_are_only_found_when_named(tmp_path: Path) -> None:
     write_session(s, path)
     r = read_session(path, topics=SessionTopics(tip="/not/there"))
     # without the tip topic, the tip comes from probe_length_m
-    np.testing.assert_allclose(r.tip_mm, s.wrist_mm + 300.0 * s.axis, atol=1e-9)
+    length_mm = float(s.metadata["probe_length_m"]) * 1000
+    np.testing.assert_allclose(r.tip_mm, s.wrist_mm + length_mm * s.axis, atol=1e-9)
 
 
 @pytest.mark.parametrize("seed", range(6))

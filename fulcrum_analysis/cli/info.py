@@ -22,13 +22,24 @@ def _stamp(ns: int | None) -> str:
     return f"{when:%Y-%m-%dT%H:%M:%S}.{ns % 1_000_000_000:09d}Z ({ns} ns)"
 
 
+#: Metadata values longer than this are cut by ``info`` (without ``--full``), characters.
+METADATA_VALUE_WIDTH = 100
+
+
 def _one_line(text: str) -> str:
     """Metadata from a file, printed on one line (control characters escaped)."""
     return text if text.isprintable() else text.encode("unicode_escape").decode("ascii")
 
 
-def format_description(d: FileDescription) -> list[str]:
-    """The lines ``info`` prints for one file."""
+def _value(text: str, full: bool) -> str:
+    """A metadata value on one line, cut after ``METADATA_VALUE_WIDTH`` characters unless full."""
+    if full or len(text) <= METADATA_VALUE_WIDTH:
+        return _one_line(text)
+    return f"{_one_line(text[:METADATA_VALUE_WIDTH])}... ({len(text):,} characters)"
+
+
+def format_description(d: FileDescription, *, full: bool = False) -> list[str]:
+    """The lines ``info`` prints for one file (long metadata values cut unless ``full``)."""
     lines = [
         f"file:        {d.path}",
         f"size:        {d.size_bytes:,} bytes",
@@ -60,7 +71,7 @@ def format_description(d: FileDescription) -> list[str]:
     for name, values in d.metadata:
         lines.append(f"  {name}:")
         for key in sorted(values):
-            lines.append(f"    {_one_line(key)}: {_one_line(values[key])}")
+            lines.append(f"    {_one_line(key)}: {_value(values[key], full)}")
     return lines
 
 
@@ -68,9 +79,16 @@ def format_description(d: FileDescription) -> list[str]:
 @handle_errors
 def info(
     file: Annotated[Path, typer.Argument(help="An MCAP file (a session or any other).")],
+    full: Annotated[
+        bool,
+        typer.Option(
+            "--full",
+            help=f"Print metadata values whole (else cut after {METADATA_VALUE_WIDTH} characters).",
+        ),
+    ] = False,
 ) -> None:
     """Topics, types, message counts, duration and metadata of one MCAP file."""
-    for line in format_description(describe_file(file)):
+    for line in format_description(describe_file(file), full=full):
         typer.echo(line)
 
 
@@ -84,14 +102,16 @@ def validate(
 ) -> None:
     """Check files against the session format (data_schema/); exit 1 if any is invalid.
 
-    Prints one line per file: ``ok: FILE`` or ``invalid: FILE: problem; problem ...``.
+    Prints one line per file: ``ok: FILE`` (with notes such as ``(frame 'base_link', not
+    robot_base)``) or ``invalid: FILE: problem; problem ...``.
     """
     topics = SessionTopics(pose=pose_topic, tip=tip_topic, events=events_topic)
     bad = 0
     for f in files:
         result = validate_file(f, topics=topics)
         if result.ok:
-            typer.echo(f"ok: {f}")
+            notes = f" ({'; '.join(result.notes)})" if result.notes else ""
+            typer.echo(f"ok: {f}{notes}")
         else:
             bad += 1
             typer.echo(f"invalid: {f}: {'; '.join(result.problems)}")

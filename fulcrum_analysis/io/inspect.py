@@ -15,10 +15,11 @@ from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError
 from fulcrum_analysis.io._mcap import McapAttachmentInfo, McapReader
 from fulcrum_analysis.io.session_io import (
     FORMAT_VERSION,
+    FRAME_ID,
     METADATA_NAME,
     SessionTopics,
+    _read_with_frame,
     parse_probe_length_m,
-    read_session,
 )
 
 __all__ = [
@@ -238,10 +239,20 @@ class ValidationResult:
         The file.
     problems : tuple of str
         What is wrong (empty if the file is a valid session).
+    frame_id : str or None
+        The ``header.frame_id`` of the pose (and tip) messages, if the session could be read.
     """
 
     path: str
     problems: tuple[str, ...]
+    frame_id: str | None = None
+
+    @property
+    def notes(self) -> tuple[str, ...]:
+        """Remarks that are not problems: a base frame not named ``robot_base``."""
+        if self.frame_id is None or self.frame_id == FRAME_ID:
+            return ()
+        return (f"frame {self.frame_id!r}, not {FRAME_ID}",)
 
     @property
     def ok(self) -> bool:
@@ -255,9 +266,11 @@ def validate_file(
     """Check a file against the session format; never raises for bad data.
 
     Checks the container (magic, footer, every chunk's CRC, the data-section and summary
-    CRCs), then loads the session as :func:`read_session` would (topics, types, finite values,
-    unit quaternions, stamp order, tip stamps, site labels, probe length), then the
-    ``fulcrum_analysis.session`` metadata record against its JSON Schema's rules.
+    CRCs), then loads the session as :func:`~fulcrum_analysis.io.read_session` would (topics,
+    types, finite values, unit quaternions, stamp order, tip stamps, site labels, probe length,
+    positions in metres, one frame, a pose sample near every biopsy event), then the
+    ``fulcrum_analysis.session`` metadata record against its JSON Schema's rules. A base frame
+    with another name than ``robot_base`` is allowed: it is a note, not a problem.
 
     Parameters
     ----------
@@ -287,11 +300,12 @@ def validate_file(
             merged.update(r)
     if len(records) > 1:
         problems.append(f"{len(records)} {METADATA_NAME} metadata records, expected one")
+    frame: str | None = None
     try:
-        read_session(spath, topics=topics)
+        frame = _read_with_frame(spath, topics=topics)[1]
     except CorruptFileError as err:
         problems.append(err.message)
     except FulcrumAnalysisError as err:
         problems.append(err.message)
     problems.extend(check_metadata(merged))
-    return ValidationResult(spath, tuple(problems))
+    return ValidationResult(spath, tuple(problems), frame)

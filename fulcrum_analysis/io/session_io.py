@@ -18,6 +18,7 @@ import numpy.typing as npt
 
 from fulcrum_analysis.errors import (
     FulcrumAnalysisError,
+    InvalidInputError,
     SessionFormatError,
     UnknownSiteError,
 )
@@ -30,7 +31,9 @@ from fulcrum_analysis.sites import check_site
 __all__ = [
     "FORMAT_VERSION",
     "FRAME_ID",
+    "MAX_POSITION_M",
     "METADATA_NAME",
+    "PROBE_LENGTH_TOLERANCE",
     "QUATERNION_NORM_TOLERANCE",
     "TRUTH_COLUMNS_KEY",
     "TRUTH_PREFIX",
@@ -48,12 +51,20 @@ METADATA_NAME = "fulcrum_analysis.session"
 FORMAT_VERSION = "1"
 #: Frame of every pose and point written.
 FRAME_ID = "robot_base"
-#: Topic prefix of ground-truth series.
+#: Topic prefix of ground-truth series: ``/truth/<name>`` is a PointStamped (metres) for a
+#: 3-column series, a JointState (values unchanged in ``position``) for any other width.
 TRUTH_PREFIX = "/truth/"
 #: Channel metadata key of a ground-truth topic: its number of columns.
 TRUTH_COLUMNS_KEY = "fulcrum_analysis.columns"
 #: How far from 1 a quaternion's norm may be; within it the quaternion is normalised.
 QUATERNION_NORM_TOLERANCE = 1e-3
+#: Farthest a wrist or tip position may be from the robot base, m. Beyond it the file is taken
+#: to be in the wrong unit (millimetres instead of metres): no robot cell is 10 m across.
+MAX_POSITION_M = 10.0
+#: Largest relative difference between the median ``|T - W|`` of the tip topic and the
+#: metadata's ``probe_length_m`` (both present): beyond it one of them is in the wrong unit or
+#: describes another probe.
+PROBE_LENGTH_TOLERANCE = 0.02
 #: Below this norm a quaternion is treated as zero (no orientation at all).
 _ZERO_NORM = 1e-9
 _MM_PER_M = 1000.0
@@ -91,6 +102,17 @@ class SessionTopics:
     pose: str = "/probe/pose"
     tip: str = "/probe/tip"
     events: str = "/biopsy/events"
+
+    def __post_init__(self) -> None:
+        # one topic cannot be two streams: the reader would take it for one and miss the other
+        names = (("pose", self.pose), ("tip", self.tip), ("events", self.events))
+        for i, (role_a, topic_a) in enumerate(names):
+            for role_b, topic_b in names[i + 1 :]:
+                if topic_a == topic_b:
+                    raise InvalidInputError(
+                        f"the {role_a} and {role_b} topics are both {topic_a!r}: each stream "
+                        "needs its own topic (--pose-topic, --tip-topic, --events-topic)"
+                    )
 
 
 # -- geometry ---------------------------------------------------------------------------------
@@ -180,8 +202,9 @@ def write_session(
 
     Topics: ``/probe/pose`` (PoseStamped: W in m, orientation taking +z to u), ``/probe/tip``
     (PointStamped, T in m), ``/biopsy/events`` (BiopsyEvent), and every ``session.truth[name]``
-    as ``/truth/<name>`` (PointStamped in m if it has 3 columns, else JointState with the values
-    unchanged in ``position``). Log time = header stamp. The metadata record
+    as ``/truth/<name>`` (``geometry_msgs/msg/PointStamped`` in m if it has 3 columns, else
+    ``sensor_msgs/msg/JointState`` with the values unchanged in ``position``, e.g. the control
+    study's 9-column ``/truth/jacobian``). Log time = header stamp. The metadata record
     ``fulcrum_analysis.session`` holds ``session.metadata`` (with ``format_version`` "1" added
     when missing). Same session, same bytes.
 
@@ -422,6 +445,55 @@ def _probe_length_mm(meta: Mapping[str, str], path: str, topics: SessionTopics) 
     return length * _MM_PER_M
 
 
+def _max_distance_m(points: np.ndarray) -> float:
+    """Largest ``norm`` of the rows of ``points`` (n, 3), without an (n, 3) temporary."""
+    return float(np.sqrt(np.einsum("ij,ij->i", points, points).max()))
+
+
+def _check_metres(points_m: np.ndarray, path: str, topic: str, what: str) -> None:
+    far = _max_distance_m(points_m)
+    if far > MAX_POSITION_M:
+        raise SessionFormatError(
+            f"topic {topic}: {what} positions up to {far:.4g} m from the robot base (more than "
+            f"{MAX_POSITION_M:g} m): lengths in the file must be metres (is it in millimetres?)",
+            path=path,
+        )
+
+
+def _frame_of(s: _Series, path: str) -> str:
+    if len(s.frames) > 1:
+        found = ", ".join(repr(f) for f in sorted(s.frames))
+        raise SessionFormatError(
+            f"topic {s.topic}: messages are in {len(s.frames)} frames ({found}); every pose and "
+            "point of a session must be in one and the same frame",
+            path=path,
+        )
+    return next(iter(s.frames), "")
+
+
+def _check_probe_length(
+    wrist_mm: np.ndarray, tip_mm: np.ndarray, raw: str, path: str, topics: SessionTopics
+) -> None:
+    length_m = parse_probe_length_m(raw)
+    if length_m is None:
+        return  # a malformed probe_length_m is a metadata problem: validate reports it
+    dist = np.empty(wrist_mm.shape[0], dtype=np.float64)
+    for a in range(0, dist.size, _BLOCK):  # small temporaries (peak memory, DESIGN.md §6)
+        dist[a : a + _BLOCK] = np.linalg.norm(
+            tip_mm[a : a + _BLOCK] - wrist_mm[a : a + _BLOCK], axis=1
+        )
+    median_m = float(np.median(dist)) / _MM_PER_M
+    off = abs(median_m - length_m) / length_m
+    if off > PROBE_LENGTH_TOLERANCE:
+        raise SessionFormatError(
+            f"topic {topics.tip}: the median wrist-to-tip distance |T - W| is {median_m:.4g} m "
+            f"but the metadata probe_length_m is {length_m:g} m (off by {100 * off:.3g} %, more "
+            f"than {100 * PROBE_LENGTH_TOLERANCE:g} %): check that both are in metres and "
+            "describe the same probe",
+            path=path,
+        )
+
+
 def read_session(
     path: str | os.PathLike[str],
     *,
@@ -433,7 +505,8 @@ def read_session(
 
     Positions are converted from metres to millimetres, orientations to the probe axis
     (+z of the pose's frame), the tip is taken from the tip topic or, without one, computed as
-    ``W + L u`` with ``L`` = ``probe_length_m`` of the metadata.
+    ``W + L u`` with ``L`` = ``probe_length_m`` of the metadata. Any ``header.frame_id`` is
+    accepted (labs name their base frame), as long as the pose and tip messages all share it.
 
     Parameters
     ----------
@@ -442,8 +515,10 @@ def read_session(
     topics : SessionTopics, optional
         Topic names (default: those of the session format).
     truth : bool
-        Also read the ``/truth/<name>`` topics into ``Session.truth[name]`` (PointStamped in
-        mm, JointState positions unchanged).
+        Also read the ``/truth/<name>`` topics into ``Session.truth[name]``: a
+        ``geometry_msgs/msg/PointStamped`` topic (a 3-column series, e.g. the true fulcrum)
+        converted to mm, a ``sensor_msgs/msg/JointState`` topic (any other number of columns,
+        e.g. the control study's 9-column ``/truth/jacobian``) with its positions unchanged.
     progress
         Called with (bytes read, bytes in the data section).
 
@@ -461,10 +536,24 @@ def read_session(
     SessionFormatError
         A required topic is missing, a topic has the wrong type, NaN/Inf, a zero-norm
         quaternion, stamps out of order, tip stamps not matching pose stamps, no
-        ``probe_length_m`` without tip topic, ...
+        ``probe_length_m`` without tip topic, positions farther than ``MAX_POSITION_M`` from
+        the base (a file in millimetres), a median ``|T - W|`` off ``probe_length_m`` by more
+        than ``PROBE_LENGTH_TOLERANCE``, pose and tip in different frames, a biopsy event
+        without a pose sample near it (see :class:`~fulcrum_analysis.session.Session`), ...
     UnknownSiteError
         A biopsy event has an unknown site label.
     """
+    return _read_with_frame(path, topics=topics, truth=truth, progress=progress)[0]
+
+
+def _read_with_frame(
+    path: str | os.PathLike[str],
+    *,
+    topics: SessionTopics | None = None,
+    truth: bool = False,
+    progress: ProgressCallback | None = None,
+) -> tuple[Session, str]:
+    """:func:`read_session`, and the ``frame_id`` of the pose (and tip) messages."""
     topics = topics or SessionTopics()
     spath = os.fspath(path)
     with McapReader(spath) as reader:
@@ -477,7 +566,7 @@ def _read(
     topics: SessionTopics,
     truth: bool,
     progress: ProgressCallback | None,
-) -> Session:
+) -> tuple[Session, str]:
     def found_topics(chans: Mapping[int, McapChannel]) -> str:
         names = sorted({c.topic for c in chans.values()})
         return ", ".join(names) if names else "none"
@@ -592,6 +681,8 @@ def _read(
     _check_finite(pose[:, :3], path, topics.pose, "position")
     _check_finite(pose[:, 3:], path, topics.pose, "orientation")
     _check_increasing(stamp, path, topics.pose)
+    frame = _frame_of(series[by_role["pose"]], path)
+    _check_metres(pose[:, :3], path, topics.pose, "wrist")
     wrist_mm = pose[:, :3] * _MM_PER_M
     # block by block: the temporaries of the rotation stay small (peak memory, DESIGN.md §6)
     axis = np.empty((stamp.size, 3), dtype=np.float64)
@@ -619,8 +710,18 @@ def _read(
             )
         del tip_stamp, diff
         _check_finite(tip_m, path, topics.tip, "point")
+        tip_frame = _frame_of(series[by_role["tip"]], path)
+        if tip_frame != frame:
+            raise SessionFormatError(
+                f"topic {topics.tip} is in frame {tip_frame!r}, topic {topics.pose} in frame "
+                f"{frame!r}: the tip and the pose must be in one and the same frame",
+                path=path,
+            )
+        _check_metres(tip_m, path, topics.tip, "tip")
         tip_m *= _MM_PER_M  # in place: the array is ours
         tip_mm = tip_m
+        if "probe_length_m" in meta:
+            _check_probe_length(wrist_mm, tip_mm, meta["probe_length_m"], path, topics)
     else:
         tip_mm = wrist_mm + _probe_length_mm(meta, path, topics) * axis
 
@@ -666,7 +767,7 @@ def _read(
             values = values * _MM_PER_M
         truth_series[s.topic[len(TRUTH_PREFIX) :]] = TruthSeries(t_stamp, values)
 
-    return Session(
+    session = Session(
         stamp_ns=stamp,
         wrist_mm=wrist_mm,
         axis=axis,
@@ -676,3 +777,4 @@ def _read(
         truth=truth_series,
         source_path=path,
     )
+    return session, frame
