@@ -51,6 +51,8 @@ from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 __all__ = [
     "DEFAULT_MIN_SPREAD_DEG",
     "FulcrumTrajectory",
+    "diameter_mm",
+    "mean_axis",
     "track_fulcrum",
     "track_fulcrum_forgetting",
 ]
@@ -230,7 +232,7 @@ class FulcrumTrajectory:
 
         Includes the along-axis wander; see :attr:`lateral_span_mm` and :attr:`axial_span_mm`.
         """
-        return _diameter(self._spaced())
+        return diameter_mm(self._spaced())
 
     @property
     def lateral_travel_mm(self) -> float:
@@ -243,7 +245,7 @@ class FulcrumTrajectory:
 
         The well-determined part of the fulcrum's motion: how far it moved sideways.
         """
-        return _diameter(self._lateral(self._spaced()))
+        return diameter_mm(self._lateral(self._spaced()))
 
     @property
     def axial_span_mm(self) -> float:
@@ -287,17 +289,36 @@ def _path_length(pts: npt.NDArray[np.float64]) -> float:
     return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
 
 
-def _diameter(pts: npt.NDArray[np.float64]) -> float:
-    if pts.shape[0] < 2:
+#: Points :func:`diameter_mm` compares pairwise (plus the extreme point of each coordinate).
+DIAMETER_POINTS = 2000
+
+
+def diameter_mm(points_mm: npt.ArrayLike) -> float:
+    """Largest distance between two points of a path (its diameter), mm.
+
+    Parameters
+    ----------
+    points_mm : (m, 3) float
+        A path (a fulcrum trajectory), mm.
+
+    Exact pairwise distances on at most :data:`DIAMETER_POINTS` evenly spread points plus the
+    extreme point of each coordinate, so a slow, smooth path loses nothing to the subsampling
+    and the cost stays bounded on a million-sample trajectory.
+    """
+    pts = np.asarray(points_mm, dtype=np.float64)
+    m = pts.shape[0]
+    if m < 2:
         return 0.0
-    if pts.shape[0] > 4000:
-        pts = pts[np.linspace(0, pts.shape[0] - 1, 4000).astype(np.intp)]
-    diff = pts[:, None, :] - pts[None, :, :]
+    idx = np.linspace(0, m - 1, min(m, DIAMETER_POINTS)).astype(np.intp)
+    extremes = np.concatenate([np.argmin(pts, axis=0), np.argmax(pts, axis=0)])
+    sub = pts[np.unique(np.concatenate([idx, extremes]))]
+    diff = sub[:, None, :] - sub[None, :, :]
     return float(np.sqrt(np.einsum("ijk,ijk->ij", diff, diff).max()))
 
 
-def _mean_axis(u: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    m = u.mean(axis=0)
+def mean_axis(axis: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """(3,) unit mean of (n, 3) unit probe axes: the direction of a session's probe."""
+    m = np.asarray(axis, dtype=np.float64).mean(axis=0)
     norm = float(np.linalg.norm(m))
     return m / norm if norm > 0 else np.array([0.0, 0.0, 1.0])
 
@@ -531,7 +552,7 @@ def track_fulcrum(
         cov_serial_mm2=cov_serial,
         lag1_autocorrelation=rho,
         n_effective=n_eff,
-        mean_axis=_mean_axis(u),
+        mean_axis=mean_axis(u),
         min_spread_deg=float(min_spread_deg),
     )
 
@@ -702,7 +723,7 @@ def track_fulcrum_forgetting(
         cov_serial_mm2=np.where(ok[:, None, None], s2_serial[:, None, None] * sandwich, np.nan),
         lag1_autocorrelation=np.where(ok, rho, np.nan),
         n_effective=np.where(ok, n_eff, np.nan),
-        mean_axis=_mean_axis(u),
+        mean_axis=mean_axis(u),
         time_constant_s=tau,
         min_spread_deg=float(min_spread_deg),
     )

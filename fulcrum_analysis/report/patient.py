@@ -26,7 +26,7 @@ import numpy.typing as npt
 import pandas as pd
 
 from fulcrum_analysis.analysis import Estimator, analyze_session
-from fulcrum_analysis.core.moving import FulcrumTrajectory
+from fulcrum_analysis.core.moving import FulcrumTrajectory, diameter_mm, mean_axis
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 from fulcrum_analysis.io import SessionTopics, read_session
 from fulcrum_analysis.report.figures import subsample_indices
@@ -41,7 +41,6 @@ __all__ = [
     "Trajectory",
     "analyze_patient",
     "file_sha256",
-    "mean_axis",
     "result_from_session",
 ]
 
@@ -248,28 +247,6 @@ class FailedSession:
         return False
 
 
-def _span_mm(points: npt.NDArray[np.float64]) -> float:
-    """Largest distance between two points of a path (its diameter), mm.
-
-    Exact pairwise distances on at most 2000 evenly spread points plus the extreme point of each
-    coordinate: a slow smooth path (the true fulcrum) loses nothing to this subsampling.
-    """
-    if points.shape[0] < 2:
-        return 0.0
-    idx = subsample_indices(points.shape[0], 2000)
-    extremes = np.concatenate([np.argmin(points, axis=0), np.argmax(points, axis=0)])
-    pts = points[np.unique(np.concatenate([idx, extremes]))]
-    d2 = ((pts[:, None, :] - pts[None, :, :]) ** 2).sum(axis=-1)
-    return float(np.sqrt(d2.max()))
-
-
-def mean_axis(axis: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """Unit mean of (n, 3) unit probe axes (the direction of the session's probe)."""
-    m = np.asarray(axis, dtype=np.float64).mean(axis=0)
-    norm = float(np.linalg.norm(m))
-    return m / norm if norm > 0 else np.array([0.0, 0.0, 1.0])
-
-
 def _trajectory(
     t_s: npt.NDArray[np.float64],
     fulcrum_mm: npt.NDArray[np.float64],
@@ -284,8 +261,8 @@ def _trajectory(
         t_s=np.asarray(t_s[keep], dtype=np.float64),
         fulcrum_mm=np.asarray(fulcrum_mm[keep], dtype=np.float64),
         sd_mm=None if sd_mm is None else np.asarray(sd_mm[keep], dtype=np.float64),
-        span_mm=_span_mm(pts),
-        lateral_span_mm=_span_mm(pts - np.outer(along, axis)),
+        span_mm=diameter_mm(pts),
+        lateral_span_mm=diameter_mm(pts - np.outer(along, axis)),
         axial_span_mm=float(along.max() - along.min()) if along.size > 1 else 0.0,
     )
 

@@ -11,23 +11,10 @@ from typing import Any
 import numpy as np
 
 from fulcrum_analysis.analysis import analyze_session
+from fulcrum_analysis.core.moving import diameter_mm
 from fulcrum_analysis.session import Session
 
-__all__ = ["cohort_summary", "max_pairwise_distance_mm", "session_summary"]
-
-#: Points of a trajectory used for its span (evenly spaced; the span of a smooth path).
-_SPAN_POINTS = 2000
-
-
-def max_pairwise_distance_mm(points_mm: np.ndarray) -> float:
-    """Largest distance between two of up to 2000 evenly spaced points of (m, 3) ``points_mm``."""
-    pts = np.asarray(points_mm, dtype=np.float64)
-    if pts.shape[0] < 2:
-        return 0.0
-    if pts.shape[0] > _SPAN_POINTS:
-        pts = pts[np.linspace(0, pts.shape[0] - 1, _SPAN_POINTS).astype(np.intp)]
-    diff = pts[:, None, :] - pts[None, :, :]
-    return float(np.sqrt(np.einsum("ijk,ijk->ij", diff, diff).max()))
+__all__ = ["cohort_summary", "session_summary"]
 
 
 def session_summary(session: Session) -> dict[str, Any]:
@@ -55,7 +42,7 @@ def session_summary(session: Session) -> dict[str, Any]:
     truth = session.truth.get("fulcrum")
     if truth is not None:
         values = truth.values
-        out["true_fulcrum_span_mm"] = max_pairwise_distance_mm(values)
+        out["true_fulcrum_span_mm"] = diameter_mm(values)
         out["true_fulcrum_range_mm"] = [
             [float(v) for v in values.min(axis=0)],
             [float(v) for v in values.max(axis=0)],
