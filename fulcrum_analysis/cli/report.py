@@ -14,6 +14,7 @@ from typing import Annotated
 
 import typer
 
+from fulcrum_analysis._pool import local_process_pool
 from fulcrum_analysis.cli._app import (
     EventsTopic,
     PoseTopic,
@@ -27,7 +28,6 @@ from fulcrum_analysis.io import SessionTopics
 from fulcrum_analysis.report.cohort import (
     CohortReport,
     check_output_dir,
-    local_process_pool,
     report_cohort,
 )
 from fulcrum_analysis.report.patient import PatientOptions

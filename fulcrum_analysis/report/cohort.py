@@ -32,7 +32,6 @@ import concurrent.futures as cf
 import io
 import json
 import math
-import multiprocessing
 import os
 import re
 import shutil
@@ -52,6 +51,7 @@ from matplotlib.figure import Figure
 
 from fulcrum_analysis import __version__
 from fulcrum_analysis._atomic import replace_directory
+from fulcrum_analysis._pool import local_process_pool
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report import figures as figs
 from fulcrum_analysis.report.html import HtmlSection, Provenance, render_html
@@ -76,7 +76,6 @@ __all__ = [
     "check_output_dir",
     "executor_pool",
     "find_sessions",
-    "local_process_pool",
     "render_boxplot",
     "render_patient_figures",
     "report_cohort",
@@ -350,18 +349,6 @@ def _map_ordered(
 
 def _default_command_line() -> str:
     return " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv else "report_cohort"
-
-
-def local_process_pool(workers: int) -> cf.ProcessPoolExecutor:
-    """A process pool whose workers start from a clean server process (``forkserver``).
-
-    Forking the calling process directly would copy whatever threads it runs at that moment
-    (the demo runs the control study in a thread beside the pool; a notebook has its own), and
-    a lock held by one of them stays held forever in the child.
-    """
-    return cf.ProcessPoolExecutor(
-        max_workers=workers, mp_context=multiprocessing.get_context("forkserver")
-    )
 
 
 @contextmanager
