@@ -39,7 +39,7 @@ from fulcrum_analysis.core.fulcrum import (
     fit_fulcrum_robust,
 )
 from fulcrum_analysis.core.moving import FulcrumTrajectory, track_fulcrum
-from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError, SessionFormatError
+from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 from fulcrum_analysis.session import Session
 from fulcrum_analysis.sites import site_kind
 
@@ -323,15 +323,7 @@ def _site_results(
         return ()
     idx = session.event_indices()
     ev_t = session.event_t_s
-    # an event outside the recorded poses would silently take the first or last pose
-    step = float(np.median(np.diff(t_s))) if session.n_samples > 1 else 0.0
-    for e, t in zip(session.events, ev_t, strict=True):
-        if t < -step or t > session.duration_s + step:
-            raise SessionFormatError(
-                f"biopsy event {e.site} at t = {t:.6g} s is outside the recorded poses "
-                f"(0 to {session.duration_s:.6g} s): the pose at the core is unknown",
-                path=session.source_path,
-            )
+    # Session itself refuses an event with no pose sample near it (in a gap or outside)
     cov, cov_serial = (
         predicted_tip_cov_mm2(session.wrist_mm[idx], fit.fulcrum_mm, errors.length_mm[idx], c)
         for c in (fit.cov_mm2, fit.cov_serial_mm2)
