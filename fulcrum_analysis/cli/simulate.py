@@ -13,11 +13,9 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from fulcrum_analysis._pool import local_process_pool
-from fulcrum_analysis.cli._app import app, handle_errors, stderr_is_tty
+from fulcrum_analysis.cli._app import app, handle_errors, progress_bar
 
 __all__ = ["cohort", "simulate_app"]
 
@@ -83,26 +81,14 @@ def cohort(
         # not a plain fork: the progress bar's refresh thread runs while the pool starts
         executor = local_process_pool(workers or min(patients, os.cpu_count() or 1))
     removed: list[Path] = []
-    with (
-        executor,
-        Progress(
-            TextColumn("simulating"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            console=Console(stderr=True),
-            transient=True,
-            disable=not stderr_is_tty(),
-        ) as bar,
-    ):
-        task = bar.add_task("simulating", total=patients)
+    with executor, progress_bar("simulating") as progress:
         paths = simulate_cohort(
             out_dir,
             n_patients=patients,
             seed=seed,
             procedure=procedure,
             executor=executor,
-            progress=lambda done, total: bar.update(task, completed=done, total=total),
+            progress=progress,
             overwrite=force,
             on_remove=removed.append,
         )

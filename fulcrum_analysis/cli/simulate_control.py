@@ -8,10 +8,9 @@ from typing import Annotated, cast
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from fulcrum_analysis.cli._app import handle_errors, stderr_is_tty
+from fulcrum_analysis.cli._app import handle_errors, progress_bar
 from fulcrum_analysis.cli.simulate import simulate_app
 
 __all__ = ["control"]
@@ -95,21 +94,7 @@ def control(
         raise SimulationError(f"{out_dir}: exists and is not a directory; choose another -o")
     check_control_dir(out_dir)  # before the study runs: a user's directory is never written into
     start = time.perf_counter()
-    console = Console(stderr=True)
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=console,
-        transient=True,
-        disable=not stderr_is_tty(),
-    ) as bar:
-        task = bar.add_task("control periods", total=None)
-
-        def update(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
+    with progress_bar("control periods") as update:
         study = run_control_study(
             seed=seed,
             estimators=names,
@@ -117,7 +102,7 @@ def control(
             law=cast(ControlLaw, law),
             progress=update,
         )
-        bar.update(task, description="writing files", completed=0, total=None)
+        update.stage("writing files")
         outputs = write_control_study(study, out_dir, sessions=sessions, progress=update)
     Console().print(_table1(study))
     typer.echo(
