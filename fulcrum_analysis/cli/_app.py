@@ -122,6 +122,15 @@ def stderr_is_tty() -> bool:
     return sys.stderr.isatty()
 
 
+def console(*, stderr: bool = False) -> Console:
+    """A rich console for tables; into a pipe or a file it is 120 columns wide rather than
+    rich's 80, so that a table of six estimators or eight columns is not cut."""
+    stream = sys.stderr if stderr else sys.stdout
+    return Console(
+        stderr=stderr, highlight=False, soft_wrap=True, width=None if stream.isatty() else 120
+    )
+
+
 class ProgressHook:
     """The ``progress(done, total)`` callback the library takes, drawing one rich task."""
 

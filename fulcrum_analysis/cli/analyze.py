@@ -20,6 +20,7 @@ from fulcrum_analysis.cli._app import (
     PoseTopic,
     TipTopic,
     app,
+    console,
     fail,
     handle_errors,
     progress_bar,
@@ -156,7 +157,7 @@ def analyze(
             f"{json_out}: cannot write the JSON output: no directory {Path(json_out).parent}"
         )
     # with --json -, stdout carries the JSON only and the summary goes to stderr
-    console = Console(stderr=json_out == "-", highlight=False, soft_wrap=True)
+    out = console(stderr=json_out == "-")
     with progress_bar("reading") as progress:
         session = read_session(file, topics=topics, progress=progress)
         progress.stage("analysing")
@@ -175,4 +176,4 @@ def analyze(
             "mean over all samples",
             err=True,
         )
-    _print_summary(res, console)
+    _print_summary(res, out)

@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
@@ -21,6 +20,7 @@ from fulcrum_analysis.cli._app import (
     PoseTopic,
     TipTopic,
     app,
+    console,
     handle_errors,
     refuse_overwriting_input,
 )
@@ -93,7 +93,7 @@ def replay(
     for s in result.scores:
         table.add_row(escape(s.label), f"{s.rms_mm:.3f}", f"{s.median_mm:.3f}",
                       f"{s.p95_mm:.3f}", f"{s.relative:.3f}")  # fmt: skip
-    Console().print(table)
+    console().print(table)
     typer.echo(f"best predictor: {result.score(result.best).label}")
     if csv is not None:
         typer.echo(f"wrote {csv}")

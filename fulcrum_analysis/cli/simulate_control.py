@@ -7,10 +7,9 @@ from pathlib import Path
 from typing import Annotated, cast
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-from fulcrum_analysis.cli._app import handle_errors, progress_bar
+from fulcrum_analysis.cli._app import console, handle_errors, progress_bar
 from fulcrum_analysis.cli.simulate import simulate_app
 
 __all__ = ["control"]
@@ -104,7 +103,7 @@ def control(
         )
         update.stage("writing files")
         outputs = write_control_study(study, out_dir, sessions=sessions, progress=update)
-    Console().print(_table1(study))
+    console().print(_table1(study))
     typer.echo(
         f"wrote {outputs.table_csv}, {len(outputs.figures)} figure files and "
         f"{len(outputs.sessions)} session(s) to {out_dir} in {time.perf_counter() - start:.1f} s"
