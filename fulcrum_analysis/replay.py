@@ -18,8 +18,11 @@ its wrist along its own axis). That holds in a frame that follows the probe, not
 base frame, where a probe tilted by 20 degrees couples the tip's y to the wrist's x. So the
 estimators are fed displacement pairs rotated into the frame of the current measured axis
 (``y = u_k``; ``x`` the mean frame's x made orthogonal to ``u_k``; ``z = x cross y``), and a
-prediction is rotated back: ``dT = R_k^T J_k R_k dW``. The scores are norms, which do not depend
-on the base frame.
+prediction is rotated back: ``dT = R_k^T J_k R_k dW``. The estimators' dead-zone is directional
+(per component of a displacement), so the mean frame's x and z are turned about its y to the
+axes the wrist moves along most (the angle maximising ``sum(d_x^4 + d_z^4)``), found from the
+data rather than from the base frame's x. The scores are norms, which then do not depend on the
+base frame.
 
 Rate. Recordings run at 100-500 Hz. The estimators are per-sample recursions, so the streams
 are decimated to at most ``max_rate_hz`` (50 Hz by default: about 0.1 s per displacement pair at
@@ -206,6 +209,41 @@ def _probe_frame(axis: FloatArray) -> FloatArray:
     return np.vstack([x, y, z])
 
 
+def _align_with_motion(rot: FloatArray, d_w: FloatArray) -> FloatArray:
+    """Turn ``rot``'s x and z about its y to the axes the wrist moves along most.
+
+    The estimators' dead-zone is directional (per component of a displacement, see
+    :mod:`fulcrum_analysis.core.jacobian`), so their transverse axes matter. The angle ``a`` about
+    y that maximises ``sum(d_x^4 + d_z^4)`` over the wrist displacements (the axes along which
+    the motion is most often along one axis at a time: a robot's for a robot that moves one
+    axis at a time) has a closed form: with ``c = d_x + i d_z``, ``4 a = arg(sum c^4)``. It is
+    found from the data, so the frame turns with the recording and the scores do not depend on
+    the base frame (up to quarter turns, which the estimators do not see).
+
+    Parameters
+    ----------
+    rot : (3, 3) float
+        Rows x, y, z of the mean probe frame.
+    d_w : (n, 3) float
+        Wrist displacements, mm, base frame.
+
+    Returns
+    -------
+    (3, 3) float64
+        Rows x', y, z' with x', z' turned about y.
+    """
+    local = d_w @ rot.T
+    c = local[:, 0] + 1j * local[:, 2]
+    moment = complex(np.sum(c**4))
+    scale = float(np.sum(np.abs(c) ** 4))
+    if scale == 0.0 or abs(moment) < 1e-9 * scale:
+        return rot  # isotropic motion: no preferred axes
+    a = np.angle(moment) / 4.0
+    x = np.cos(a) * rot[0] + np.sin(a) * rot[2]
+    z = np.cross(x, rot[1])
+    return np.vstack([x, rot[1], z])
+
+
 def _following_frames(axis: FloatArray, x_ref: FloatArray) -> FloatArray:
     """(n, 3, 3) rotations whose rows are x, y, z with y along each axis, x near ``x_ref``."""
     y = axis / np.linalg.norm(axis, axis=1, keepdims=True)
@@ -326,9 +364,9 @@ def replay_session(
         if fulcrum.shape != (3,) or not np.isfinite(fulcrum).all():
             raise InvalidInputError(f"fulcrum_mm must be 3 finite numbers (mm), got {fulcrum}")
 
-    rot = _probe_frame(session.axis)
     wrist = session.wrist_mm[idx]
     tip = session.tip_mm[idx]
+    rot = _align_with_motion(_probe_frame(session.axis), wrist[lag:] - wrist[:-lag])
     frames = _following_frames(session.axis[idx], rot[0])
     d_w = wrist[h:] - wrist[:-h]
     d_t = tip[h:] - tip[:-h]

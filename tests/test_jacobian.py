@@ -189,6 +189,78 @@ def test_diagonal_ignores_the_other_axis_while_one_moves() -> None:
         assert track.estimate[-1, 2, 2] == pytest.approx(LEVER[2, 2], abs=1e-12), cls.__name__
 
 
+def exciting_then_along_x(
+    rng: np.random.Generator, structure: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """10 s of motion exciting x and z, then 60 s along x only (z still: d_z is pure noise)."""
+    first = exciting_wrist(1000, rng)
+    t = np.arange(6000) / RATE_HZ
+    along_x = first[-1] + np.column_stack([15.0 * np.sin(2 * np.pi * 0.3 * t), 0 * t, 0 * t])
+    w = np.vstack([first, along_x])
+    tip = tips_through(w, np.broadcast_to(TRUE[structure], (w.shape[0], 3, 3)))
+    return measured(w, rng), measured(tip, rng), first, 1000 + LAG
+
+
+#: the z column of J (J_xz, J_zz) as (row, column) entries and as indices of the parameters
+Z_COLUMN = {"diagonal": ([(2, 2)], [1]), "full": ([(0, 2), (2, 2)], [1, 3])}
+
+
+@pytest.mark.parametrize("structure", STRUCTURES)
+@pytest.mark.parametrize("cls", LEARNERS)
+def test_motion_along_x_only_does_not_learn_the_z_column_from_noise(
+    cls: type, structure: str
+) -> None:
+    """The directional dead-zone: while only x moves, d_z is encoder noise; the z column keeps
+    what the exciting motion taught (no errors-in-variables pull of J_zz toward zero) and RLS
+    forgets none of its information about it. The x column goes on learning."""
+    rng = np.random.default_rng(11)
+    w, t, first, k_x = exciting_then_along_x(rng, structure)
+    true = TRUE[structure]
+    track = replay(make(cls, structure), w, t)
+    entries, idx = Z_COLUMN[structure]
+    tol = tolerance(true, lagged(first))
+    for r, c in entries:
+        err = np.abs(track.estimate[k_x:, r, c] - true[r, c]).max()
+        assert err < tol, f"{cls.__name__}/{structure}: J[{r},{c}] off by {err:.4f} > {tol:.4f}"
+        # not updated at all once the exciting rows have left the paper's window (1 s)
+        held = track.estimate[k_x + 100 :, r, c]
+        assert np.abs(held - held[0]).max() < 1e-9, f"{cls.__name__}/{structure}: J[{r},{c}]"
+    assert np.abs(track.estimate[-300:, 0, 0] - true[0, 0]).max() < tol
+    if cls is ForgettingRLS:
+        assert track.covariance is not None
+        before = track.covariance[k_x][np.ix_(idx, idx)]
+        after = track.covariance[-1][np.ix_(idx, idx)]
+        assert np.linalg.eigvalsh(before - after).min() > -1e-12 * np.abs(before).max()
+        np.testing.assert_allclose(after, before, rtol=1e-9)
+
+
+@pytest.mark.parametrize("cls", LEARNERS)
+def test_directional_dead_zone_moves_the_known_part_to_the_left(cls: type) -> None:
+    """A real sub-dead-zone z motion (0.3 mm per pair, every pair): the z column is not learnt
+    from it, but its known part J_hat[:, z] d_z is taken out of the tip displacement, so the x
+    column converges to the truth exactly (dropping the term instead would bias J_xx and J_zx
+    by J_xz d_z / d_x and J_zz d_z / d_x)."""
+    true = TRUE["full"]
+    initial = true.copy()
+    initial[0, 0], initial[2, 0] = LEVER[0, 0], 0.1  # x column wrong, z column right
+    est = cls(initial, structure="full")
+    cov0 = None if est.covariance is None else est.covariance.copy()
+    for k in range(3000):
+        d_w = np.array([(2.5 + 1.5 * np.sin(0.37 * k)) * (-1.0) ** k, 0.0, 0.3])
+        est.update_pair(d_w, true @ d_w)
+        assert est.last_updated
+    np.testing.assert_allclose(est.estimate, true, atol=1e-6)
+    np.testing.assert_array_equal(est.estimate[:, 2], initial[:, 2])
+    if cls is ForgettingRLS:
+        assert cov0 is not None and est.covariance is not None
+        np.testing.assert_allclose(est.covariance[np.ix_([1, 3], [1, 3])], cov0[1::2, 1::2])
+    # neither component above the dead-zone (though |d_w| is): not a regression row at all
+    before = est.estimate.copy()
+    est.update_pair(np.array([0.3, 5.0, 0.3]), np.array([1.0, 5.0, 1.0]))
+    assert not est.last_updated
+    np.testing.assert_array_equal(est.estimate, before)
+
+
 # -- tracking a J that changes -----------------------------------------------------------------
 
 

@@ -7,7 +7,13 @@ import pandas as pd
 import pytest
 
 from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
-from fulcrum_analysis.replay import REPLAY_ESTIMATORS, ReplayResult, replay_session
+from fulcrum_analysis.replay import (
+    REPLAY_ESTIMATORS,
+    ReplayResult,
+    _align_with_motion,
+    _probe_frame,
+    replay_session,
+)
 from fulcrum_analysis.session import Session
 from fulcrum_analysis.sim.lab import default_tissue
 from fulcrum_analysis.sim.tissue import Support, TissueModel
@@ -131,6 +137,28 @@ def test_result_layout(lab_session: Session, lab_result: ReplayResult) -> None:
     assert list(frame["predictor"]) == list(REPLAY_ESTIMATORS)
     assert set(frame.columns) >= {"patient_id", "rms_mm", "median_mm", "p95_mm", "relative"}
     assert (frame["patient_id"] == "replay-test").all()
+
+
+def test_transverse_axes_follow_the_motion_not_the_base_frame() -> None:
+    """The estimators' dead-zone is per axis, so the replay frame's x and z are put along the
+    wrist's motion: a cross of moves along two transverse directions 30 degrees off the base
+    x gets x and z along its arms, in any base frame (up to quarter turns)."""
+    rng = np.random.default_rng(4)
+    a = np.deg2rad(30.0)
+    arm_x = np.array([np.cos(a), 0.0, np.sin(a)])
+    arm_z = np.array([-np.sin(a), 0.0, np.cos(a)])
+    steps = rng.uniform(-3.0, 3.0, 400)
+    d_w = np.where((np.arange(400) % 2 == 0)[:, None], arm_x, arm_z) * steps[:, None]
+    d_w += rng.normal(0.0, 0.05, d_w.shape)
+    axis = np.tile([0.0, 1.0, 0.0], (10, 1))
+    for rot in (np.eye(3), random_rotation(np.random.default_rng(5))):
+        frame = _align_with_motion(_probe_frame(axis @ rot.T), d_w @ rot.T)
+        np.testing.assert_allclose(frame @ frame.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(frame) == pytest.approx(1.0)
+        np.testing.assert_allclose(frame[1], rot @ [0.0, 1.0, 0.0], atol=1e-12)
+        # x along one arm, z along the other (either one, either sign)
+        along = np.abs(frame[[0, 2]] @ rot @ np.column_stack([arm_x, arm_z]))
+        np.testing.assert_allclose(np.sort(along, axis=1), [[0, 1], [0, 1]], atol=0.01)
 
 
 def test_scores_do_not_depend_on_the_base_frame() -> None:

@@ -23,14 +23,25 @@ regressor well above the encoder noise (0.05 mm per sample against ~0.1 mm of mo
 at 10 mm/s and 100 Hz), which would otherwise bias every estimate toward zero (errors in
 variables).
 
-Guard against learning from noise. A regression row whose regressor is smaller than
-``dead_zone_mm`` is not used (for ``"diagonal"`` each output row has its own regressor, so J_xx
-learns during x motion while J_zz keeps its value; for ``"full"`` both rows share ``d_k``). This
-dead-zone is what keeps every estimator, and the covariance of those that have one, bounded while
-the robot holds still: no information arrives, so none is forgotten. The default, 0.4 mm over
-``lag = 5`` samples, is 5.7 standard deviations of a displacement of pure noise for 0.05 mm of
-encoder noise per coordinate on W (``sqrt(2) * 0.05`` mm): a still robot crosses it about once in
-10^7 samples. Scale it with the noise of another robot.
+Guard against learning from noise: a *directional* dead-zone. Each component ``d_j`` of the
+regressor (``j`` in x, z) counts as motion only if ``|d_j| > dead_zone_mm``; a component below it
+is encoder noise and excites nothing. The parameters it multiplies (``J_xj`` and ``J_zj``: column
+``j`` of the transverse block; for ``"diagonal"``, ``J_jj``) are then neither updated nor
+forgotten by that row: the known part ``J_hat[:, j] d_j`` is moved to the left-hand side (it
+stays in the residual ``y - Phi theta``), column ``j`` is dropped from the regressor, and the
+update, gain or secant step is confined to the excited parameters (for the covariances, a
+"consider" update: the unexcited block of the covariance is left exactly as it was). A
+regression row with no component above the dead-zone is not used at all. Without this, a probe
+moving along x only would feed the z column rows whose ``d_z`` is pure noise, and every
+estimator would learn ``J_xz`` and ``J_zz`` from noise (errors in variables: biased toward zero,
+and the covariance along them forgotten). A dead-zone on ``|d|`` as a whole does not prevent it.
+
+The dead-zone is also what keeps every estimator, and the covariance of those that have one,
+bounded while the robot holds still: no information arrives, so none is forgotten. The default,
+0.4 mm over ``lag = 5`` samples, is 5.7 standard deviations of one component of a displacement
+of pure noise for 0.05 mm of encoder noise per coordinate on W (``sqrt(2) * 0.05`` mm): a still
+robot crosses it about once in 3 x 10^7 samples (either component). Scale it with the noise of
+another robot.
 
 The estimators (all share :class:`JacobianEstimator`'s interface):
 
@@ -238,6 +249,52 @@ def lever_jacobian(
     return np.eye(3) - (length / rho) * (np.eye(3) - np.outer(n, n))
 
 
+def _consider_update(
+    theta: _FloatArray,
+    cov: _FloatArray,
+    phi: _FloatArray,
+    resid: _FloatArray,
+    noise_var: float,
+    free: npt.NDArray[np.bool_],
+) -> tuple[_FloatArray, _FloatArray]:
+    """Kalman measurement update of the ``free`` parameters only (Schmidt's "consider" update).
+
+    The gain's rows for the other parameters are zero, so they keep their value, and the Joseph
+    form (valid for any gain) leaves their block of ``cov`` exactly as it was while it updates
+    the free block and the cross-covariance consistently. With every parameter free this is the
+    ordinary Kalman update.
+
+    Parameters
+    ----------
+    theta : (p,) float
+        Current parameters.
+    cov : (p, p) float
+        Their covariance.
+    phi : (m, p) float
+        Regressor rows, zero in the columns of the parameters that are not free.
+    resid : (m,) float
+        Innovation ``y - Phi_full theta``, mm.
+    noise_var : float
+        Variance of one row's noise, mm^2.
+    free : (p,) bool
+        The parameters this measurement may update.
+
+    Returns
+    -------
+    theta, cov
+        Updated (new arrays).
+    """
+    m, p = phi.shape
+    s = phi @ cov @ phi.T + np.eye(m) * noise_var
+    gain = np.linalg.solve(s, phi @ cov).T
+    gain[~free] = 0.0
+    new_theta = theta + gain @ resid
+    ikh = np.eye(p) - gain @ phi
+    # Joseph form: stays symmetric positive definite in floating point
+    new_cov = ikh @ cov @ ikh.T + gain @ gain.T * noise_var
+    return new_theta, 0.5 * (new_cov + new_cov.T)
+
+
 # -- the common interface ----------------------------------------------------------------------
 
 
@@ -377,25 +434,33 @@ class _DisplacementEstimator:
 
     # for the subclasses -----------------------------------------------------------------
 
-    def _rows(self, d_w: _FloatArray, d_t: _FloatArray) -> tuple[_FloatArray, _FloatArray] | None:
-        """Regression rows ``(Phi (m, p), y (m,))`` that pass the dead-zone, or None."""
-        if self.structure == "diagonal":
-            keep = np.abs(d_w) > self.dead_zone_mm
-            if not keep.any():
-                return None
-            phi = np.diag(d_w)[keep]
-            return phi, d_t[keep]
-        if float(np.hypot(d_w[0], d_w[1])) <= self.dead_zone_mm:
+    def _rows(
+        self, d_w: _FloatArray, d_t: _FloatArray
+    ) -> tuple[_FloatArray, _FloatArray, npt.NDArray[np.bool_]] | None:
+        """The regression rows of one pair and the parameters they excite, or None.
+
+        Returns ``(phi (m, p), y (m,), free (p,) bool)``: ``phi`` is the whole regressor (its
+        columns for the parameters that are not ``free`` hold the sub-dead-zone noise), ``free``
+        marks the parameters whose regressor component passed the directional dead-zone. A
+        learner uses ``y - phi @ theta`` as the residual (the known part of the unexcited
+        columns on the left-hand side) and ``phi * free`` to update ``theta[free]`` only.
+        """
+        excited = np.abs(d_w) > self.dead_zone_mm
+        if not excited.any():
             return None
+        if self.structure == "diagonal":
+            # one output row per axis, each with its own regressor: the rows of the unexcited
+            # axes carry no information at all
+            return np.diag(d_w)[excited], d_t[excited], excited.copy()
         phi = np.zeros((2, 4))
         phi[0, :2] = d_w
         phi[1, 2:] = d_w
-        return phi, d_t.copy()
+        return phi, d_t.copy(), np.concatenate([excited, excited])
 
     def _tick(self) -> None:
         """Called once per sample, before any learning (time update)."""
 
-    def _learn(self, phi: _FloatArray, y: _FloatArray) -> None:
+    def _learn(self, phi: _FloatArray, y: _FloatArray, free: npt.NDArray[np.bool_]) -> None:
         raise NotImplementedError
 
     def _reset_state(self) -> None:
@@ -471,10 +536,13 @@ class SmoothedLeastSquares(_DisplacementEstimator):
     """The paper's estimator: ``J_k = (1 - lambda) J_(k-1) + lambda J_inst`` (Eq. 3).
 
     ``J_inst`` is the least-squares solution of the last ``window`` regression rows that passed
-    the dead-zone. The solution is restricted to the directions of parameter space that the
-    window excites (eigenvalues of ``sum Phi^T Phi`` above ``window * dead_zone_mm**2``, i.e.
-    an average excitation of at least ``dead_zone_mm`` per row); along the others ``J_inst``
-    keeps the current estimate. Without that restriction a motion along x alone would make
+    the dead-zone, each row with only its excited columns (a regressor component below the
+    dead-zone is dropped from the row and its known part, at the current estimate, kept in the
+    residual: see the module's directional dead-zone). The solution is also restricted to the
+    directions of parameter space that the window excites (eigenvalues of ``sum Phi^T Phi``
+    above ``window * dead_zone_mm**2``, i.e. an average excitation of at least
+    ``dead_zone_mm`` per row); along the others ``J_inst`` keeps the current estimate. Without
+    the dead-zone's column dropping and this restriction a motion along x alone would make
     ``J_inst`` fit ``J_zz`` (or ``J_xz``) to noise. Note the weakness the restriction only
     reduces: every ``J_inst`` enters Eq. 3 with the same weight ``lambda``, however little the
     window excited it, and a weakly excited least squares is biased toward zero by the noise on
@@ -513,15 +581,19 @@ class SmoothedLeastSquares(_DisplacementEstimator):
         if int(window) != window or window < 1:
             raise InvalidInputError(f"window must be an integer >= 1 (rows), found {window!r}")
         self.window = int(window)
-        self._rows_window: deque[tuple[_FloatArray, _FloatArray]] = deque(maxlen=self.window)
+        self._rows_window: deque[tuple[_FloatArray, _FloatArray, npt.NDArray[np.bool_]]] = deque(
+            maxlen=self.window
+        )
 
     def _reset_state(self) -> None:
         self._rows_window.clear()
 
-    def _learn(self, phi: _FloatArray, y: _FloatArray) -> None:
-        self._rows_window.append((phi, y))
-        a = np.concatenate([r[0] for r in self._rows_window])
-        b = np.concatenate([r[1] for r in self._rows_window])
+    def _learn(self, phi: _FloatArray, y: _FloatArray, free: npt.NDArray[np.bool_]) -> None:
+        self._rows_window.append((phi, y, free))
+        # each row excites only its free parameters; the rest of its regressor (noise below the
+        # dead-zone) stays in the residual, at the current estimate
+        a = np.concatenate([r[0] * r[2] for r in self._rows_window])
+        e = np.concatenate([r[1] - r[0] @ self.theta for r in self._rows_window])
         info = a.T @ a
         vals, vecs = np.linalg.eigh(info)
         threshold = max(self.window * self.dead_zone_mm**2, 1e-12)
@@ -529,7 +601,7 @@ class SmoothedLeastSquares(_DisplacementEstimator):
         if not keep.any():
             return
         v = vecs[:, keep]
-        resid = a.T @ (b - a @ self.theta)
+        resid = a.T @ e
         theta_inst = self.theta + v @ ((v.T @ resid) / vals[keep])
         self.theta = (1.0 - self.gain) * self.theta + self.gain * theta_inst
 
@@ -551,6 +623,14 @@ class ForgettingRLS(_DisplacementEstimator):
     directions that are not excited, so ``P`` would grow without bound while the probe moves
     along one axis only or stands still (wind-up); directional forgetting and the dead-zone leave
     ``R`` untouched there.
+
+    ``Phi`` holds only the excited columns (the directional dead-zone: a component of ``dW``
+    below ``dead_zone_mm`` is dropped, its known part kept in ``y - Phi theta``), so the
+    forgetting acts on the excited parameters only. When the dropped parameters are correlated
+    with the excited ones (``R`` couples them), the measurement update is a "consider" update
+    in covariance form: the gain's rows for the dropped parameters are zero and the Joseph form
+    keeps their block of ``P`` exactly as it was, so while the probe moves along x only the z
+    column of J is neither updated nor forgotten (and its covariance does not grow).
 
     Parameters
     ----------
@@ -595,14 +675,27 @@ class ForgettingRLS(_DisplacementEstimator):
         """(p, p) covariance of the unknown entries (``R^-1``)."""
         return np.linalg.inv(self._info).astype(np.float64)
 
-    def _learn(self, phi: _FloatArray, y: _FloatArray) -> None:
+    def _learn(self, phi: _FloatArray, y: _FloatArray, free: npt.NDArray[np.bool_]) -> None:
         s2 = self.noise_mm**2
+        resid = y - phi @ self.theta
+        phi = phi * free
         r_phi = self._info @ phi.T
         inner = phi @ r_phi
+        # forgetting along the excited directions only: the covariance of the other parameters,
+        # and their cross-covariance with these, is unchanged (Woodbury: P grows by a multiple
+        # of phi^T (phi R phi^T)^-1 phi, which lives in the free block)
         decay = (1.0 - self.forgetting) * r_phi @ np.linalg.solve(inner, r_phi.T)
-        info = self._info - decay + phi.T @ phi / s2
+        if free.all() or not self._info[np.ix_(free, ~free)].any():
+            # nothing to hold, or held parameters uncoupled from the free ones in R: the
+            # ordinary update leaves them exactly as they are
+            info = self._info - decay + phi.T @ phi / s2
+            self._info = 0.5 * (info + info.T)
+            self.theta = self.theta + np.linalg.solve(self._info, phi.T @ resid) / s2
+            return
+        cov: _FloatArray = np.linalg.inv(self._info - decay).astype(np.float64)
+        self.theta, cov = _consider_update(self.theta, cov, phi, resid, s2, free)
+        info = np.linalg.inv(cov).astype(np.float64)
         self._info = 0.5 * (info + info.T)
-        self.theta = self.theta + np.linalg.solve(self._info, phi.T @ (y - phi @ self.theta)) / s2
 
 
 # -- (4) Kalman filter, random walk ------------------------------------------------------------
@@ -613,7 +706,10 @@ class RandomWalkKalman(_DisplacementEstimator):
 
     State ``theta_k = theta_(k-1) + w_k``, ``w_k ~ N(0, q^2 I)`` per sample; measurement
     ``y_k = Phi_k theta_k + v_k``, ``v_k ~ N(0, r^2 I)``. The time update runs every sample,
-    the measurement update only for rows that pass the dead-zone. While nothing is measured the
+    the measurement update only for rows that pass the dead-zone, and only for the excited
+    parameters (directional dead-zone: the gain's rows for the parameters of a component of
+    ``dW`` below the dead-zone are zero, a "consider" update whose Joseph form leaves their
+    block of ``P`` as the time update made it). While nothing is measured the
     random walk makes ``P`` grow linearly; it is capped at the prior covariance (the entries of J
     are never more uncertain than before the first sample), so a long still period leaves the
     filter exactly as uncertain as at the start, no more.
@@ -671,15 +767,11 @@ class RandomWalkKalman(_DisplacementEstimator):
             cov = (vecs * np.minimum(vals, cap)) @ vecs.T
         self._cov = cov
 
-    def _learn(self, phi: _FloatArray, y: _FloatArray) -> None:
-        m = phi.shape[0]
-        s = phi @ self._cov @ phi.T + np.eye(m) * self.noise_mm**2
-        gain = np.linalg.solve(s, phi @ self._cov).T
-        self.theta = self.theta + gain @ (y - phi @ self.theta)
-        ikh = np.eye(self._p) - gain @ phi
-        # Joseph form: stays symmetric positive definite in floating point
-        cov = ikh @ self._cov @ ikh.T + gain @ gain.T * self.noise_mm**2
-        self._cov = 0.5 * (cov + cov.T)
+    def _learn(self, phi: _FloatArray, y: _FloatArray, free: npt.NDArray[np.bool_]) -> None:
+        resid = y - phi @ self.theta
+        self.theta, self._cov = _consider_update(
+            self.theta, self._cov, phi * free, resid, self.noise_mm**2, free
+        )
 
 
 # -- (5) Broyden -------------------------------------------------------------------------------
@@ -695,6 +787,9 @@ class BroydenJacobian(_DisplacementEstimator):
 
     For the full structure this is the classical ``J <- J + beta (dT - J dW) dW^T / (dW^T dW)``
     on the transverse block. ``delta = dead_zone_mm**2`` keeps the step finite for small motions.
+    ``Phi`` holds only the excited columns (directional dead-zone): a component of ``dW`` below
+    the dead-zone stays in the residual with the current estimate, and the secant step does not
+    move its column of J.
 
     Parameters
     ----------
@@ -723,10 +818,12 @@ class BroydenJacobian(_DisplacementEstimator):
         super().__init__(initial, structure=structure, lag=lag, dead_zone_mm=dead_zone_mm)
         self.damping = _fraction("damping", damping, closed_right=True)
 
-    def _learn(self, phi: _FloatArray, y: _FloatArray) -> None:
+    def _learn(self, phi: _FloatArray, y: _FloatArray, free: npt.NDArray[np.bool_]) -> None:
+        resid = y - phi @ self.theta
+        phi = phi * free  # the secant step moves the free parameters only
         m = phi.shape[0]
         gram = phi @ phi.T + np.eye(m) * max(self.dead_zone_mm**2, 1e-12)
-        step = phi.T @ np.linalg.solve(gram, y - phi @ self.theta)
+        step = phi.T @ np.linalg.solve(gram, resid)
         self.theta = self.theta + self.damping * step
 
 

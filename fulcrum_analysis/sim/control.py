@@ -11,10 +11,11 @@ desired tip increment into a wrist increment and sends the robot the set-point
 .. math:: W_d(k) = W_d(k-1) + \hat J_k^{-1}\,\big(T_d(k) - T_d(k-1)\big)
 
 (``law="rate"``, the default). Meanwhile the measured ``(W, T)`` stream feeds the estimator,
-which updates ``J_k`` only while the motion excites it (the dead-zone of
-:mod:`fulcrum_analysis.core.jacobian`). With a constant ``J`` this is exactly the lever model's
-set-point; with an updated one, each increment uses what has been learnt so far, so the first
-step along an axis still carries part of the initial model's error and the later ones much less.
+which updates ``J_k`` only while the motion excites it (the directional dead-zone of
+:mod:`fulcrum_analysis.core.jacobian`: a step along x teaches J's x column only). With a
+constant ``J`` this is exactly the lever model's set-point; with an updated one, each increment
+uses what has been learnt so far, so the first step along an axis still carries part of the
+initial model's error and the later ones much less.
 
 Why this is the paper's Fig. 9: the loop maps the desired tip motion to the wrist set-point
 ``W_d`` through the model (``W`` is what the robot's three actuated joints position), and closes
