@@ -61,6 +61,9 @@ def test_notebook_runs_top_to_bottom(path: Path, tmp_path: Path) -> None:
         assert "3 patients analysed, 0 failed" in text
     assert _repo_files() == before  # the notebook wrote nothing into the repository
     assert list(cwd.iterdir()) == []  # nor into its working directory
-    assert [p.name.split("-")[1] for p in tmp.iterdir()] == [
+    # its data went to the temporary directory (beside multiprocessing's own "pymp-*" folder of
+    # the forkserver, which lives as long as the kernel)
+    made = [p.name for p in tmp.iterdir() if not p.name.startswith("pymp-")]
+    assert [name.split("-")[1] for name in made] == [
         "notebook" if path.stem.startswith("01") else "cohort"
-    ]  # its data went to the temporary directory
+    ]
