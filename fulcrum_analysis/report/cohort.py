@@ -54,6 +54,7 @@ from fulcrum_analysis._atomic import replace_directory
 from fulcrum_analysis._pool import local_process_pool
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report import figures as figs
+from fulcrum_analysis.report._outdir import check_replaceable_dir, has_summary_by
 from fulcrum_analysis.report.html import HtmlSection, Provenance, render_html
 from fulcrum_analysis.report.patient import (
     FailedSession,
@@ -310,26 +311,12 @@ def _check_inputs_outside(paths: Sequence[Path], out_dir: Path) -> None:
 
 def check_output_dir(out_dir: str | os.PathLike[str]) -> None:
     """Raise :class:`InvalidInputError` unless ``out_dir`` is absent, empty or a report of ours."""
-    out_dir = Path(out_dir)
-    if not out_dir.exists():
-        return
-    if not out_dir.is_dir():
-        raise InvalidInputError(
-            "exists and is not a directory: choose another output directory", path=out_dir
-        )
-    if not any(out_dir.iterdir()):
-        return
-    marker = out_dir / "summary.json"
-    try:
-        ok = json.loads(marker.read_text(encoding="utf-8")).get("generator") == GENERATOR
-    except (OSError, ValueError, AttributeError):
-        ok = False
-    if not ok:
-        raise InvalidInputError(
-            "exists and is not a fulcrum-analysis report (no summary.json written by it): "
-            "refusing to replace it; choose a new or empty output directory",
-            path=out_dir,
-        )
+    check_replaceable_dir(
+        out_dir,
+        is_ours=has_summary_by(GENERATOR),
+        refusal="exists and is not a fulcrum-analysis report (no summary.json written by it): "
+        "refusing to replace it; choose a new or empty output directory",
+    )
 
 
 def _map_ordered(

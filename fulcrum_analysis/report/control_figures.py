@@ -31,6 +31,7 @@ from matplotlib.figure import Figure
 
 from fulcrum_analysis._atomic import atomic_path
 from fulcrum_analysis.errors import InvalidInputError
+from fulcrum_analysis.report._outdir import check_replaceable_dir
 
 if TYPE_CHECKING:
     from fulcrum_analysis.sim.control import ControlRun, ControlStudy
@@ -320,27 +321,18 @@ def check_control_dir(out_dir: str | os.PathLike[str]) -> None:
     ``table1.csv`` is a control study's Table 1; any other directory with content is the user's,
     and nothing is written into it.
     """
-    out = Path(out_dir)
-    if not out.exists():
-        return
-    if not out.is_dir():
-        raise InvalidInputError(
-            "exists and is not a directory: choose another output directory", path=out
-        )
-    if not any(out.iterdir()):
-        return
-    try:
+
+    def is_ours(out: Path) -> bool:
         with open(out / "table1.csv", encoding="utf-8") as fh:
-            ours = fh.readline().startswith(_TABLE1_HEADER)
-    except (OSError, UnicodeDecodeError):
-        ours = False
-    if not ours:
-        raise InvalidInputError(
-            "exists and is not the output of an earlier control study (no table1.csv written by "
-            "`simulate control`): refusing to write into it; choose a new or empty output "
-            "directory",
-            path=out,
-        )
+            return fh.readline().startswith(_TABLE1_HEADER)
+
+    check_replaceable_dir(
+        out_dir,
+        is_ours=is_ours,
+        refusal="exists and is not the output of an earlier control study (no table1.csv "
+        "written by `simulate control`): refusing to write into it; choose a new or empty "
+        "output directory",
+    )
 
 
 def write_control_study(

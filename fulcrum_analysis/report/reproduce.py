@@ -36,6 +36,7 @@ import numpy as np
 from fulcrum_analysis import __version__
 from fulcrum_analysis._atomic import replace_directory
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
+from fulcrum_analysis.report._outdir import check_replaceable_dir, has_summary_by
 from fulcrum_analysis.report.cohort import (
     analyze_cohort,
     executor_pool,
@@ -110,18 +111,12 @@ class Reproduction:
 
 
 def _check_replaceable(out: Path) -> None:
-    if not out.exists() or (out.is_dir() and not any(out.iterdir())):
-        return
-    try:
-        ok = json.loads((out / "summary.json").read_text("utf-8")).get("generator") == GENERATOR
-    except (OSError, ValueError, AttributeError):
-        ok = False
-    if not ok:
-        raise InvalidInputError(
-            "exists and is not a reproduction written by fulcrum_analysis.report.reproduce "
-            "(no summary.json of it): refusing to replace it; choose a new or empty directory",
-            path=out,
-        )
+    check_replaceable_dir(
+        out,
+        is_ours=has_summary_by(GENERATOR),
+        refusal="exists and is not a reproduction written by fulcrum_analysis.report.reproduce "
+        "(no summary.json of it): refusing to replace it; choose a new or empty directory",
+    )
 
 
 def _fmt(v: float | None, digits: int = 2) -> str:
