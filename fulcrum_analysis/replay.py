@@ -71,11 +71,9 @@ REPLAY_ESTIMATORS: tuple[str, ...] = ("lever", "paper", "rls", "kalman", "broyde
 
 _LABELS: Mapping[str, str] = {
     "lever": "fixed-fulcrum lever (A fitted on the session)",
-    "paper": "J updated (Eq. 3)",
-    "rls": "RLS, directional forgetting",
-    "kalman": "Kalman, random walk",
-    "broyden": "Broyden, damped",
-}
+    **{c.name: c.label for c in (SmoothedLeastSquares, ForgettingRLS, RandomWalkKalman,
+                                 BroydenJacobian)},
+}  # fmt: skip
 
 
 @dataclass(frozen=True)

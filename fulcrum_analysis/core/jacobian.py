@@ -344,6 +344,8 @@ class _DisplacementEstimator:
     """Shared machinery: the lagged displacement pairs, the regression rows and the guard."""
 
     name = "base"
+    #: Human-readable name (tables, figure legends).
+    label = "on-line estimate of J"
 
     def __init__(
         self,
@@ -488,6 +490,8 @@ class ConstantJacobian(_DisplacementEstimator):
     """
 
     name = "constant"
+    #: Human-readable name (tables, figure legends).
+    label = "J constant (lever)"
 
     def __init__(self, jacobian: npt.ArrayLike, *, structure: Structure = "diagonal") -> None:
         super().__init__(jacobian, structure=structure, lag=1, dead_zone_mm=0.0)
@@ -565,6 +569,8 @@ class SmoothedLeastSquares(_DisplacementEstimator):
     """
 
     name = "paper"
+    #: Human-readable name (tables, figure legends).
+    label = "J updated (Eq. 3)"
 
     def __init__(
         self,
@@ -649,6 +655,8 @@ class ForgettingRLS(_DisplacementEstimator):
     """
 
     name = "rls"
+    #: Human-readable name (tables, figure legends).
+    label = "RLS, directional forgetting"
 
     def __init__(
         self,
@@ -733,6 +741,8 @@ class RandomWalkKalman(_DisplacementEstimator):
     """
 
     name = "kalman"
+    #: Human-readable name (tables, figure legends).
+    label = "Kalman, random walk"
 
     def __init__(
         self,
@@ -805,6 +815,8 @@ class BroydenJacobian(_DisplacementEstimator):
     """
 
     name = "broyden"
+    #: Human-readable name (tables, figure legends).
+    label = "Broyden, damped"
 
     def __init__(
         self,

@@ -110,13 +110,10 @@ ESTIMATORS: tuple[str, ...] = ("constant", "paper", "rls", "kalman", "broyden", 
 
 #: Column titles.
 ESTIMATOR_LABELS: Mapping[str, str] = {
-    "constant": "J constant (lever)",
-    "paper": "J updated (Eq. 3)",
-    "rls": "RLS, directional forgetting",
-    "kalman": "Kalman, random walk",
-    "broyden": "Broyden, damped",
+    **{c.name: c.label for c in (ConstantJacobian, SmoothedLeastSquares, ForgettingRLS,
+                                 RandomWalkKalman, BroydenJacobian)},
     "constant_fit": "J constant (fitted fulcrum)",
-}
+}  # fmt: skip
 
 #: The cross: (axis index, sign) of the 8 steps, x then z.
 CROSS_STEPS: tuple[tuple[int, int], ...] = (
