@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import pytest
@@ -11,10 +10,10 @@ import pytest
 from fulcrum_analysis.errors import SessionFormatError
 from fulcrum_analysis.io import describe_file, read_session
 from fulcrum_analysis.io._mcap import McapReader, read_messages
+from tests.conftest import FIXTURES
 
-# the same place as conftest's fixtures_dir (listed at collection time to parametrize)
-_SHARED = Path(os.environ.get("FULCRUM_SHARED", Path(__file__).resolve().parents[2] / "shared"))
-CONFORMANCE = sorted((_SHARED / "fixtures" / "mcap-conformance").glob("*.mcap"))
+# listed at collection time to parametrize; an absent suite fails in fixture_file
+CONFORMANCE = sorted((FIXTURES / "mcap-conformance").glob("*.mcap"))
 
 
 @pytest.fixture(params=[p.name for p in CONFORMANCE] or ["missing"])
