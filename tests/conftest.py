@@ -1,8 +1,7 @@
-"""Shared test fixtures: paths to the repository and to ../shared/fixtures, Agg backend."""
+"""Shared test fixtures: paths to the repository and to the vendored fixtures in tests/data, Agg backend."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import matplotlib
@@ -11,14 +10,15 @@ import pytest
 matplotlib.use("Agg")  # figures are built, never shown
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = Path(os.environ.get("FULCRUM_SHARED", REPO.parent / "shared"))
-FIXTURES = SHARED / "fixtures"
+# real files from other projects, copied with their licences (tests/data/README.md), so that a
+# clone of the repository alone passes its tests
+FIXTURES = REPO / "tests" / "data"
 
 
 @pytest.fixture(scope="session")
 def fixtures_dir() -> Path:
     if not FIXTURES.is_dir():
-        pytest.fail(f"shared fixtures not found at {FIXTURES} (set FULCRUM_SHARED)")
+        pytest.fail(f"vendored fixtures not found at {FIXTURES}")
     return FIXTURES
 
 

@@ -1,4 +1,4 @@
-"""The container layer against the MCAP conformance fixtures (shared/fixtures/mcap-conformance)."""
+"""The container layer against the MCAP conformance fixtures (tests/data/mcap-conformance)."""
 
 from __future__ import annotations
 
