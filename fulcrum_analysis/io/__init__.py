@@ -1,4 +1,8 @@
-"""io layer (see DESIGN.md §2): sessions as ROS 2 MCAP files, and MCAP files described/checked.
+"""io layer (see DESIGN.md §2): sessions as ROS 2 MCAP files, and recordings described/checked.
+
+Reading is three steps: the source (:mod:`._source`: MCAP, rosbag2 folder, ROS 1 bag -> raw
+payloads per topic), the codec (:data:`._cdr.CODECS`: bulk decoding by message type) and the
+mapping (:mod:`._mapping`: streams -> :class:`~fulcrum_analysis.session.Session`, checked once).
 
 Public API: :func:`write_session`, :func:`read_session`, :class:`SessionTopics`,
 :func:`describe_file` (what ``fulcrum-analysis info`` prints), :func:`validate_file` (what
@@ -19,6 +23,7 @@ from fulcrum_analysis.io.session_io import (
     METADATA_NAME,
     QUATERNION_NORM_TOLERANCE,
     TRUTH_PREFIX,
+    LoadOptions,
     SessionTopics,
     axis_to_quaternion,
     quaternion_to_axis,
@@ -34,6 +39,7 @@ __all__ = [
     "TRUTH_PREFIX",
     "ChannelSummary",
     "FileDescription",
+    "LoadOptions",
     "SessionTopics",
     "ValidationResult",
     "axis_to_quaternion",

@@ -21,8 +21,9 @@ Types handled (their ``ros2msg`` schemas are in :mod:`fulcrum_analysis.io._schem
 from __future__ import annotations
 
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -476,3 +477,303 @@ def decode_biopsy_events(rows: npt.NDArray[np.uint8]) -> DecodedEvents:
         for i in range(k)
     )
     return DecodedEvents(stamp, sites)
+
+
+# -- a vectorised cursor: any layout of header, strings, sequences and doubles -------------------
+
+
+class _Cursor:
+    """Reads the same field of every row at once, each row at its own offset.
+
+    ``rows`` is (k, P); ``pos`` (k,) the byte offset of each row's next field. In ``cdr`` the
+    rows start with the 4-byte encapsulation header and fields are aligned to their size
+    relative to its end; in ``ros1`` there is no header and no alignment. Every read checks
+    that it stays inside the payload.
+    """
+
+    def __init__(self, rows: npt.NDArray[np.uint8], dialect: str) -> None:
+        self.rows = rows
+        self.ros1 = dialect == "ros1"
+        if not self.ros1:
+            _check_encapsulation(rows)
+        self.pos = np.full(rows.shape[0], 0 if self.ros1 else 4, dtype=np.int64)
+        self._k = np.arange(rows.shape[0])[:, None]
+
+    def take(self, rows: npt.NDArray[np.intp]) -> _Cursor:
+        """A cursor over a subset of the rows, at their current offsets."""
+        sub = _Cursor.__new__(_Cursor)
+        sub.rows, sub.ros1, sub.pos = self.rows[rows], self.ros1, self.pos[rows]
+        sub._k = np.arange(rows.size)[:, None]
+        return sub
+
+    def _align(self, size: int) -> None:
+        if not self.ros1:
+            self.pos = 4 + (self.pos - 4 + size - 1) // size * size
+
+    def _bytes(self, n: int, what: str) -> npt.NDArray[np.uint8]:
+        end = self.pos + n
+        size = self.rows.shape[1]
+        if (end > size).any():
+            raise CdrError(f"payload of {size} bytes ends inside {what}")
+        out = self.rows[self._k, self.pos[:, None] + np.arange(n)]
+        self.pos = end
+        return out
+
+    def u32(self, what: str) -> npt.NDArray[np.int64]:
+        self._align(4)
+        return np.ascontiguousarray(self._bytes(4, what)).view("<u4")[:, 0].astype(np.int64)
+
+    def stamp(self) -> npt.NDArray[np.int64]:
+        self._align(4)
+        raw = np.ascontiguousarray(self._bytes(8, "a stamp"))
+        sec = raw[:, :4].copy().view("<u4" if self.ros1 else "<i4")[:, 0]
+        return _join_stamp(sec, raw[:, 4:].copy().view("<u4")[:, 0])
+
+    def string(self, what: str) -> npt.NDArray[np.int64]:
+        """Skip a string; the (k,) index of each row's text among the distinct texts."""
+        n = self.u32(what)
+        if not self.ros1 and (n < 1).any():
+            raise CdrError(f"{what} has length 0 (a CDR string includes its NUL)")
+        n_text = n if self.ros1 else n - 1
+        size = self.rows.shape[1]
+        if (self.pos + n > size).any():
+            raise CdrError(f"payload of {size} bytes ends inside {what}")
+        start = self.pos
+        self.pos = self.pos + n
+        return self._text_index(start, n_text)
+
+    def _text_index(self, start: np.ndarray, n: np.ndarray) -> npt.NDArray[np.int64]:
+        width = int(n.max()) if n.size else 0
+        cols = np.arange(width)
+        idx = np.minimum(start[:, None] + cols, self.rows.shape[1] - 1)
+        text = np.where(cols < n[:, None], self.rows[self._k, idx], 0).astype(np.uint8)
+        # one frame per topic is the rule: compare with the first before sorting them all
+        if (text == text[:1]).all():
+            self.texts: tuple[str, ...] = (_utf8(text[0]),) if text.shape[0] else ()
+            return np.zeros(text.shape[0], dtype=np.int64)
+        uniq, inverse = np.unique(text, axis=0, return_inverse=True)
+        self.texts = tuple(_utf8(u) for u in uniq)
+        return inverse.reshape(-1).astype(np.int64)
+
+    def doubles(self, count: int, what: str) -> npt.NDArray[np.float64]:
+        self._align(8)
+        raw = np.ascontiguousarray(self._bytes(8 * count, what))
+        return raw.view("<f8").astype(np.float64).reshape(-1, count)
+
+
+def _utf8(raw: npt.NDArray[np.uint8]) -> str:
+    return bytes(raw).rstrip(b"\x00").decode("utf-8", errors="replace")
+
+
+def _header(cur: _Cursor) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], tuple[str, ...]]:
+    """std_msgs/Header: (stamps, index of each row's frame id, the frame ids)."""
+    if cur.ros1:
+        cur.u32("header.seq")
+    stamp = cur.stamp()
+    frame = cur.string("header.frame_id")
+    return stamp, frame, cur.texts
+
+
+def _stamped(
+    n_doubles: int, child: bool = False
+) -> Callable[[npt.NDArray[np.uint8], str], CdrBlock]:
+    def decode(rows: npt.NDArray[np.uint8], dialect: str) -> CdrBlock:
+        rows = np.asarray(rows, dtype=np.uint8)
+        if rows.shape[0] == 0:
+            return CdrBlock(np.zeros(0, np.int64), np.zeros((0, n_doubles)), ())
+        cur = _Cursor(rows, dialect)
+        stamp, _, frames = _header(cur)
+        if child:
+            cur.string("child_frame_id")
+        values = cur.doubles(n_doubles, f"{n_doubles} doubles")
+        return CdrBlock(stamp, values, tuple(sorted(frames)))
+
+    return decode
+
+
+@dataclass(frozen=True)
+class TransformBlock:
+    """Decoded transforms (of ``tf2_msgs/msg/TFMessage`` or ``TransformStamped`` messages).
+
+    Attributes
+    ----------
+    message : (m,) int64
+        Row (message) each transform came from.
+    stamp_ns : (m,) int64
+        Header stamps, ns.
+    values : (m, 7) float64
+        Translation x y z (m), rotation x y z w: the child frame's pose in the parent frame.
+    parent, child : (m,) int64
+        Index of each transform's frames in ``frames``.
+    frames : tuple of str
+        Frame names.
+    """
+
+    message: npt.NDArray[np.int64]
+    stamp_ns: npt.NDArray[np.int64]
+    values: npt.NDArray[np.float64]
+    parent: npt.NDArray[np.int64]
+    child: npt.NDArray[np.int64]
+    frames: tuple[str, ...]
+
+
+def _transforms(cur: _Cursor, message: np.ndarray, out: list[tuple[np.ndarray, ...]]) -> None:
+    stamp, parent, parents = _header(cur)
+    child = cur.string("child_frame_id")
+    children = cur.texts
+    values = cur.doubles(7, "a transform")
+    out.append((message, stamp, values, np.array(parents)[parent], np.array(children)[child]))
+
+
+def _block(parts: list[tuple[np.ndarray, ...]]) -> TransformBlock:
+    if not parts:
+        z = np.zeros(0, np.int64)
+        return TransformBlock(z, z, np.zeros((0, 7)), z, z, ())
+    message, stamp, values, parent, child = (np.concatenate(p) for p in zip(*parts, strict=True))
+    frames, inverse = np.unique(np.concatenate([parent, child]), return_inverse=True)
+    m = message.size
+    order = np.lexsort((stamp, message))
+    return TransformBlock(
+        message[order],
+        stamp[order],
+        values[order],
+        inverse[:m][order].astype(np.int64),
+        inverse[m:][order].astype(np.int64),
+        tuple(str(f) for f in frames),
+    )
+
+
+def decode_tf_message(rows: npt.NDArray[np.uint8], dialect: str = "cdr") -> TransformBlock:
+    """Decode ``tf2_msgs/msg/TFMessage`` payloads of equal length.
+
+    Messages are grouped by how many transforms they hold; each group is read field by field
+    for all its rows at once.
+
+    Parameters
+    ----------
+    rows : (k, P) uint8
+        One payload per row.
+    dialect : {"cdr", "ros1"}
+        Serialisation.
+    """
+    rows = np.asarray(rows, dtype=np.uint8)
+    parts: list[tuple[np.ndarray, ...]] = []
+    if rows.shape[0] == 0:
+        return _block(parts)
+    cur = _Cursor(rows, dialect)
+    count = cur.u32("the transform count")
+    if (count * 8 * 7 > rows.shape[1]).any():
+        i = int(np.flatnonzero(count * 8 * 7 > rows.shape[1])[0])
+        raise CdrError(f"message {i} claims {int(count[i])} transforms in {rows.shape[1]} bytes")
+    for c in np.unique(count).tolist():
+        idx = np.flatnonzero(count == c)
+        sub = cur.take(idx)
+        for _ in range(c):
+            _transforms(sub, idx, parts)
+    return _block(parts)
+
+
+def decode_transform_stamped(rows: npt.NDArray[np.uint8], dialect: str = "cdr") -> TransformBlock:
+    """Decode ``geometry_msgs/msg/TransformStamped`` payloads of equal length.
+
+    Parameters
+    ----------
+    rows : (k, P) uint8
+        One payload per row.
+    dialect : {"cdr", "ros1"}
+        Serialisation.
+    """
+    rows = np.asarray(rows, dtype=np.uint8)
+    parts: list[tuple[np.ndarray, ...]] = []
+    if rows.shape[0]:
+        _transforms(_Cursor(rows, dialect), np.arange(rows.shape[0]), parts)
+    return _block(parts)
+
+
+def _joint_state_any(rows: npt.NDArray[np.uint8], dialect: str) -> CdrBlock:
+    rows = np.asarray(rows, dtype=np.uint8)
+    if dialect == "cdr":
+        return decode_joint_state(rows)
+    if rows.shape[0] == 0:
+        return CdrBlock(np.zeros(0, np.int64), np.zeros((0, 0)), ())
+    cur = _Cursor(rows, dialect)
+    stamp, _, frames = _header(cur)
+    n_names = cur.u32("name[]")
+    if (n_names != n_names[0]).any():
+        raise CdrError("JointState messages of equal length differ in their number of names")
+    for _ in range(int(n_names[0])):
+        cur.string("a joint name")
+    n_pos = cur.u32("position[]")
+    if (n_pos != n_pos[0]).any():
+        raise CdrError("JointState messages of equal length differ in their number of positions")
+    return CdrBlock(stamp, cur.doubles(int(n_pos[0]), "position[]"), tuple(sorted(frames)))
+
+
+def _biopsy_events_any(rows: npt.NDArray[np.uint8], dialect: str) -> DecodedEvents:
+    rows = np.asarray(rows, dtype=np.uint8)
+    if dialect == "cdr":
+        return decode_biopsy_events(rows)
+    if rows.shape[0] == 0:
+        return DecodedEvents(np.zeros(0, np.int64), ())
+    cur = _Cursor(rows, dialect)
+    stamp = cur.stamp()
+    site = cur.string("site")
+    texts = cur.texts
+    return DecodedEvents(stamp, tuple(texts[i] for i in site.tolist()))
+
+
+def _fast_or_cursor(
+    fast: Callable[[npt.NDArray[np.uint8]], CdrBlock], n_doubles: int
+) -> Callable[[npt.NDArray[np.uint8], str], CdrBlock]:
+    slow = _stamped(n_doubles)
+
+    def decode(rows: npt.NDArray[np.uint8], dialect: str) -> CdrBlock:
+        return fast(rows) if dialect == "cdr" else slow(rows, dialect)
+
+    return decode
+
+
+@dataclass(frozen=True)
+class Codec:
+    """How to decode one message type in bulk.
+
+    Attributes
+    ----------
+    kind : str
+        What the decoded values are: ``pose`` (CdrBlock, 7 values: position m, quaternion
+        x y z w), ``point`` (CdrBlock, 3 values, m), ``joints`` (CdrBlock, the positions),
+        ``transforms`` (TransformBlock), ``events`` (DecodedEvents).
+    decode : callable
+        ``decode(rows (k, P) uint8, dialect "cdr" | "ros1")``.
+    """
+
+    kind: str
+    decode: Callable[[npt.NDArray[np.uint8], str], Any]
+
+
+#: Every message type the loaders read, by its ROS 2 name (ROS 1 names map onto these through
+#: :func:`codec_for`). To read a new type, add a decoder here and say which role takes it in
+#: ``fulcrum_analysis.io._mapping.ROLE_KINDS``.
+CODECS: dict[str, Codec] = {
+    "geometry_msgs/msg/PoseStamped": Codec("pose", _fast_or_cursor(decode_pose_stamped, 7)),
+    "geometry_msgs/msg/PointStamped": Codec("point", _fast_or_cursor(decode_point_stamped, 3)),
+    "geometry_msgs/msg/TransformStamped": Codec("transforms", decode_transform_stamped),
+    "tf2_msgs/msg/TFMessage": Codec("transforms", decode_tf_message),
+    "sensor_msgs/msg/JointState": Codec("joints", _joint_state_any),
+    "fulcrum_msgs/msg/BiopsyEvent": Codec("events", _biopsy_events_any),
+}
+
+#: ROS 1 names that are not the ROS 2 name without ``/msg/``.
+_ALIASES = {"tf/tfMessage": "tf2_msgs/msg/TFMessage"}
+
+
+def type_key(name: str) -> str:
+    """The :data:`CODECS` key of a type name (``pkg/Type`` or ``pkg/msg/Type``)."""
+    name = _ALIASES.get(name, name)
+    parts = name.split("/")
+    return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else name
+
+
+def codec_for(name: str) -> Codec | None:
+    """The codec of a message type (either ROS generation's name), None if unknown."""
+    return CODECS.get(type_key(name))

@@ -18,7 +18,7 @@ from fulcrum_analysis.io.session_io import (
     FRAME_ID,
     METADATA_NAME,
     SessionTopics,
-    _read_with_frame,
+    load_session,
     parse_probe_length_m,
 )
 
@@ -302,7 +302,7 @@ def validate_file(
         problems.append(f"{len(records)} {METADATA_NAME} metadata records, expected one")
     frame: str | None = None
     try:
-        frame = _read_with_frame(spath, topics=topics)[1]
+        frame = load_session(spath, topics=topics)[1]
     except CorruptFileError as err:
         problems.append(err.message)
     except FulcrumAnalysisError as err:

@@ -1,0 +1,274 @@
+"""The session format's constants, topic names and geometry (shared by reading and writing).
+
+The file holds metres and quaternions (ROS conventions); a :class:`~fulcrum_analysis.session.
+Session` holds millimetres and unit probe axes: the conversions are here and in the mapping.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from fulcrum_analysis.errors import InvalidInputError
+
+#: Name of the metadata record of a session.
+METADATA_NAME = "fulcrum_analysis.session"
+#: The ``format_version`` this code writes and reads.
+FORMAT_VERSION = "1"
+#: Frame of every pose and point written.
+FRAME_ID = "robot_base"
+#: Topic prefix of ground-truth series: ``/truth/<name>`` is a PointStamped (metres) for a
+#: 3-column series, a JointState (values unchanged in ``position``) for any other width.
+TRUTH_PREFIX = "/truth/"
+#: Channel metadata key of a ground-truth topic: its number of columns.
+TRUTH_COLUMNS_KEY = "fulcrum_analysis.columns"
+#: How far from 1 a quaternion's norm may be; within it the quaternion is normalised.
+QUATERNION_NORM_TOLERANCE = 1e-3
+#: Farthest a wrist or tip position may be from the robot base, m. Beyond it the file is taken
+#: to be in the wrong unit (millimetres instead of metres): no robot cell is 10 m across.
+MAX_POSITION_M = 10.0
+#: Largest relative difference between the median ``|T - W|`` of the tip topic and the
+#: metadata's ``probe_length_m`` (both present): beyond it one of them is in the wrong unit or
+#: describes another probe.
+PROBE_LENGTH_TOLERANCE = 0.02
+#: Below this norm a quaternion is treated as zero (no orientation at all).
+_ZERO_NORM = 1e-9
+_MM_PER_M = 1000.0
+_BLOCK = 1 << 16
+
+ProgressCallback = Callable[[int, int], None]
+
+# rosbag2's description of the QoS the topics were "offered" with (reliable, transient local
+# not needed: volatile, keep-last): the ros2 profile requires the key, `ros2 bag play` reads it.
+_QOS = (
+    "- history: 3\n  depth: 0\n  reliability: 1\n  durability: 2\n"
+    "  deadline:\n    sec: 9223372036\n    nsec: 854775807\n"
+    "  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n"
+    "  liveliness: 1\n"
+    "  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n"
+    "  avoid_ros_namespace_conventions: false\n"
+)
+_CHANNEL_META = {"offered_qos_profiles": _QOS}
+
+
+@dataclass(frozen=True)
+class SessionTopics:
+    """Topic names of a session's streams (override them to read a lab's own recordings).
+
+    Attributes
+    ----------
+    pose : str
+        ``geometry_msgs/msg/PoseStamped`` of the wrist centre and probe orientation (required).
+    tip : str
+        ``geometry_msgs/msg/PointStamped`` of the measured tip (optional).
+    events : str
+        ``fulcrum_msgs/msg/BiopsyEvent`` of the biopsy cores (required for clinical sessions).
+    named : frozenset of str
+        The roles (``"tip"``, ``"events"``) whose topic the user named: those must exist (a
+        default topic that is absent is optional, as documented).
+    """
+
+    pose: str = "/probe/pose"
+    tip: str = "/probe/tip"
+    events: str = "/biopsy/events"
+    named: frozenset[str] = field(default=frozenset(), compare=False)
+
+    def __post_init__(self) -> None:
+        # one topic cannot be two streams: the reader would take it for one and miss the other
+        names = (("pose", self.pose), ("tip", self.tip), ("events", self.events))
+        for i, (role_a, topic_a) in enumerate(names):
+            for role_b, topic_b in names[i + 1 :]:
+                if topic_a == topic_b:
+                    raise InvalidInputError(
+                        f"the {role_a} and {role_b} topics are both {topic_a!r}: each stream "
+                        "needs its own topic (--pose-topic, --tip-topic, --events-topic)"
+                    )
+
+
+#: ``--probe-axis`` values: the probe axis u (from W toward the tip) in the pose's own frame.
+PROBE_AXES: dict[str, tuple[float, float, float]] = {
+    "+z": (0.0, 0.0, 1.0),
+    "-z": (0.0, 0.0, -1.0),
+    "+x": (1.0, 0.0, 0.0),
+    "-x": (-1.0, 0.0, 0.0),
+    "+y": (0.0, 1.0, 0.0),
+    "-y": (0.0, -1.0, 0.0),
+}
+#: ``--pose-frames`` reads these topics (``tf2_msgs/msg/TFMessage``).
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
+
+
+@dataclass(frozen=True)
+class LoadOptions:
+    """How to read a recording that is not laid out as the session format says.
+
+    Attributes
+    ----------
+    topics : SessionTopics
+        Topic names.
+    pose_frames : (str, str) or None
+        ``(BASE, PROBE)``: take the probe pose from ``/tf`` + ``/tf_static`` (the chain of
+        transforms from BASE to PROBE) instead of the pose topic.
+    probe_axis : str
+        Which axis of the pose orientation is the probe axis u (a key of :data:`PROBE_AXES`).
+    tip_offset_mm : (float, float, float) or None
+        The tip in the probe (pose) frame, mm: ``T = W + R offset``, used without a tip topic.
+    time : {"header", "log"}
+        Which stamp is the sample time: the message header's or the log (receive) time.
+    patient_id : str or None
+        Patient id to use (else the metadata's, else the file or folder name).
+    probe_length_mm : float or None
+        Wrist-to-tip length for recordings without tip topic nor ``probe_length_m``, mm.
+    """
+
+    topics: SessionTopics = field(default_factory=SessionTopics)
+    pose_frames: tuple[str, str] | None = None
+    probe_axis: str = "+z"
+    tip_offset_mm: tuple[float, float, float] | None = None
+    time: str = "header"
+    patient_id: str | None = None
+    probe_length_mm: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.probe_axis not in PROBE_AXES:
+            raise InvalidInputError(
+                f"probe axis {self.probe_axis!r}: expected one of {', '.join(PROBE_AXES)}"
+            )
+        if self.time not in ("header", "log"):
+            raise InvalidInputError(f"time {self.time!r}: expected header or log")
+        if self.probe_length_mm is not None and not (
+            math.isfinite(self.probe_length_mm) and self.probe_length_mm > 0
+        ):
+            raise InvalidInputError(
+                f"probe length {self.probe_length_mm!r} mm: expected a positive number"
+            )
+        if self.tip_offset_mm is not None and not all(math.isfinite(x) for x in self.tip_offset_mm):
+            raise InvalidInputError(f"tip offset {self.tip_offset_mm!r} mm: expected 3 numbers")
+
+    def to_json_dict(self) -> dict[str, object]:
+        """How the session was loaded, for the ``analyze --json`` document."""
+        return {
+            "pose_frames": list(self.pose_frames) if self.pose_frames else None,
+            "probe_axis": self.probe_axis,
+            "tip_offset_mm": list(self.tip_offset_mm) if self.tip_offset_mm else None,
+            "time": self.time,
+        }
+
+
+# -- geometry ---------------------------------------------------------------------------------
+
+
+def axis_to_quaternion(axis: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """The shortest rotation that takes +z to each unit axis, as quaternions.
+
+    Parameters
+    ----------
+    axis : (n, 3) float64
+        Unit probe axes.
+
+    Returns
+    -------
+    (n, 4) float64
+        Unit quaternions ``x y z w`` (scalar last, ROS order); +z rotated by each is its axis.
+    """
+    u = np.asarray(axis, dtype=np.float64)
+    ux, uy, uz = u[:, 0], u[:, 1], u[:, 2]
+    # q ~ (z x u, 1 + z.u); 1 + uz loses precision near -z, so use (ux^2+uy^2)/(1-uz) there.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.where(uz >= 0, 1.0 + uz, (ux * ux + uy * uy) / (1.0 - uz))
+    q = np.stack([-uy, ux, np.zeros_like(ux), w], axis=1)
+    norm = np.linalg.norm(q, axis=1)
+    flip = norm < 1e-300  # exactly -z: any half-turn about an axis normal to z
+    q[flip] = (1.0, 0.0, 0.0, 0.0)
+    norm[flip] = 1.0
+    q /= norm[:, None]
+    return q
+
+
+def quaternion_to_axis(q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """The +z axis of each (unit) quaternion's rotation.
+
+    Parameters
+    ----------
+    q : (n, 4) float64
+        Unit quaternions ``x y z w``.
+
+    Returns
+    -------
+    (n, 3) float64
+        Unit axes (renormalised against rounding).
+    """
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    u = np.stack(
+        [2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)], axis=1
+    )
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    return u
+
+
+def rotate(q: npt.NDArray[np.float64], v: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Each vector rotated by its (unit) quaternion.
+
+    Parameters
+    ----------
+    q : (n, 4) float64
+        Unit quaternions ``x y z w``.
+    v : (3,) or (n, 3) float64
+        Vectors (any unit).
+
+    Returns
+    -------
+    (n, 3) float64
+    """
+    xyz, w = q[:, :3], q[:, 3:4]
+    t = 2.0 * np.cross(xyz, v)
+    return np.asarray(v + w * t + np.cross(xyz, t), dtype=np.float64)
+
+
+def quaternion_multiply(
+    a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
+    """Hamilton products ``a b`` (the rotation b, then a), rows ``x y z w``.
+
+    Parameters
+    ----------
+    a, b : (n, 4) or (4,) float64
+        Quaternions.
+
+    Returns
+    -------
+    (n, 4) float64
+    """
+    a, b = np.atleast_2d(a), np.atleast_2d(b)
+    ax, ay, az, aw = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+    bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=1,
+    )
+
+
+_DECIMAL = re.compile(r"\s*\+?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?\s*\Z")
+
+
+def parse_probe_length_m(text: str) -> float | None:
+    """``probe_length_m`` as a number of metres, or None if it is not a positive decimal.
+
+    The rule is that of ``data_schema/session-metadata.schema.json`` (a plain decimal such as
+    ``"0.3"`` or ``"3e-1"``; no sign other than ``+``, no ``inf``/``nan``, no ``_``).
+    """
+    if not isinstance(text, str) or _DECIMAL.match(text) is None:
+        return None
+    value = float(text)
+    return value if math.isfinite(value) and value > 0 else None

@@ -1,0 +1,688 @@
+"""Step 3 of reading, the **mapping**: decoded streams -> a :class:`Session`, checked once.
+
+:func:`read_streams` drives a source (step 1, :mod:`fulcrum_analysis.io._source`) with the codec
+table (step 2, :data:`fulcrum_analysis.io._cdr.CODECS`): it says which topics it wants for which
+role, decodes each batch of payloads in bulk, and keeps the stamps and values per role.
+:func:`build_session` turns the streams into a :class:`~fulcrum_analysis.session.Session`:
+metadata (or what is inferred without it), the probe pose (from the pose topic, or composed
+from ``/tf`` + ``/tf_static``), the tool conventions (probe axis, tip offset), the tip, the
+events and the ground truth, with every check of the session format in one pass whatever the
+container was. :class:`PoseStream` is the seam for other ways of getting the probe pose (joint
+logs and forward kinematics): build one and hand it to :func:`build_session`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fulcrum_analysis.errors import SessionFormatError, UnknownSiteError
+from fulcrum_analysis.io import _cdr, _tf
+from fulcrum_analysis.io._format import (
+    _BLOCK,
+    _MM_PER_M,
+    _ZERO_NORM,
+    FORMAT_VERSION,
+    MAX_POSITION_M,
+    METADATA_NAME,
+    PROBE_AXES,
+    PROBE_LENGTH_TOLERANCE,
+    QUATERNION_NORM_TOLERANCE,
+    TF_STATIC_TOPIC,
+    TF_TOPIC,
+    TRUTH_COLUMNS_KEY,
+    TRUTH_PREFIX,
+    LoadOptions,
+    ProgressCallback,
+    SessionTopics,
+    parse_probe_length_m,
+    quaternion_to_axis,
+    rotate,
+)
+from fulcrum_analysis.io._source import RawBatch, Source, Topic
+from fulcrum_analysis.session import BiopsyEvent, Session, TruthSeries
+from fulcrum_analysis.sites import check_site
+
+__all__ = ["PointStream", "PoseStream", "Streams", "build_session", "read_streams"]
+
+#: The codec kinds each role takes (see :data:`fulcrum_analysis.io._cdr.CODECS`), and the type
+#: named in the error when a topic has another one.
+ROLE_KINDS: dict[str, tuple[tuple[str, ...], str]] = {
+    "pose": (("pose", "transform"), "geometry_msgs/msg/PoseStamped"),
+    "tip": (("point",), "geometry_msgs/msg/PointStamped"),
+    "events": (("events",), "fulcrum_msgs/msg/BiopsyEvent"),
+    "tf": (("transforms",), "tf2_msgs/msg/TFMessage"),
+    "truth": (("point", "joints"), "geometry_msgs/msg/PointStamped"),
+}
+#: Serialisations the codecs read.
+_DIALECTS = ("cdr", "ros1")
+
+
+@dataclass
+class PoseStream:
+    """The probe pose over time, as recorded (file units).
+
+    Attributes
+    ----------
+    topic : str
+        Where it came from (named in error messages).
+    stamp_ns : (n,) int64
+        Sample times, ns.
+    position_m : (n, 3) float64
+        Wrist centre W, m.
+    orientation_xyzw : (n, 4) float64
+        Orientation of the probe frame (quaternion, scalar last, not yet normalised).
+    frames : set of str
+        ``header.frame_id`` values seen (one expected).
+    """
+
+    topic: str
+    stamp_ns: np.ndarray
+    position_m: np.ndarray
+    orientation_xyzw: np.ndarray
+    frames: set[str]
+
+
+@dataclass
+class PointStream:
+    """A stream of points (the tip), as recorded (metres)."""
+
+    topic: str
+    stamp_ns: np.ndarray
+    point_m: np.ndarray
+    frames: set[str]
+
+
+@dataclass
+class Streams:
+    """What :func:`read_streams` found in a recording, decoded but not yet checked."""
+
+    path: str
+    topics: dict[int, Topic]
+    metadata: list[tuple[str, dict[str, str]]]
+    has_metadata: bool
+    pose: PoseStream | None = None
+    tip: PointStream | None = None
+    events: list[tuple[np.ndarray, _cdr.DecodedEvents]] | None = None
+    transforms: dict[str, list[_tf.Transforms]] = field(default_factory=dict)
+    truth: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    zero_header: dict[str, bool] = field(default_factory=dict)
+
+    def found(self) -> str:
+        """The topic names found, for error messages."""
+        names = sorted({t.topic for t in self.topics.values()})
+        return ", ".join(names) if names else "none"
+
+
+def _found(topics: Mapping[int, Topic]) -> str:
+    names = sorted({t.topic for t in topics.values()})
+    return ", ".join(names) if names else "none"
+
+
+def _missing_pose(path: str, topics: SessionTopics, found: str) -> SessionFormatError:
+    return SessionFormatError(
+        f"no {topics.pose} topic (geometry_msgs/msg/PoseStamped, the probe pose); topics "
+        f"found: {found}; name the pose topic with --pose-topic",
+        path=path,
+    )
+
+
+class _Collector:
+    """The ``wanted`` and ``sink`` of one read: roles, codecs, and the series they fill."""
+
+    def __init__(self, path: str, options: LoadOptions, truth: bool) -> None:
+        self.path = path
+        self.options = options
+        self.truth = truth
+        t = options.topics
+        self.by_topic: dict[str, str] = {t.tip: "tip", t.events: "events"}
+        if options.pose_frames is None:
+            self.by_topic[t.pose] = "pose"
+        else:
+            self.by_topic[TF_TOPIC] = "tf"
+            self.by_topic[TF_STATIC_TOPIC] = "tf"
+        self.roles: dict[int, tuple[str, _cdr.Codec, str]] = {}  # id -> role, codec, dialect
+        self.series: dict[int, _Series] = {}
+        self.seen_topic: dict[str, int] = {}
+        self.events: list[tuple[np.ndarray, _cdr.DecodedEvents]] = []
+        self.transforms: dict[int, list[_tf.Transforms]] = {}
+        self.zero_header: dict[int, bool] = {}
+
+    def wanted(self, topic: Topic) -> bool:
+        role = self.by_topic.get(topic.topic)
+        codec = _cdr.codec_for(topic.type_name) if topic.type_name else None
+        if role is None and self.truth and topic.topic.startswith(TRUTH_PREFIX):
+            if codec is None or codec.kind not in ROLE_KINDS["truth"][0]:
+                return False  # ground truth of a type we do not read: ignored, as documented
+            if topic.encoding not in _DIALECTS:
+                return False
+            role = "truth"
+        if role is None:
+            return False
+        kinds, expected = ROLE_KINDS[role]
+        if codec is None or codec.kind not in kinds or topic.encoding not in _DIALECTS:
+            got = topic.type_name or "no schema"
+            raise SessionFormatError(
+                f"topic {topic.topic} has type {got!r} (message encoding {topic.encoding!r}),"
+                f" expected {expected} in CDR",
+                path=self.path,
+            )
+        if topic.topic in self.seen_topic:
+            raise SessionFormatError(
+                f"topic {topic.topic} is on two channels ({self.seen_topic[topic.topic]} and "
+                f"{topic.id}); expected one",
+                path=self.path,
+            )
+        self.seen_topic[topic.topic] = topic.id
+        self.roles[topic.id] = (role, codec, topic.encoding)
+        self.zero_header[topic.id] = True
+        if role == "tf":
+            self.transforms[topic.id] = []
+        elif role != "events":
+            width = {"pose": 7, "point": 3}.get(codec.kind if role != "pose" else "pose", 0)
+            columns = topic.metadata.get(TRUTH_COLUMNS_KEY, "")
+            if width == 0 and columns.isdigit():
+                width = int(columns)
+            expected_n = topic.count if role != "truth" else None
+            self.series[topic.id] = _Series(topic.topic, width, expected_n)
+        return True
+
+    def sink(self, batch: RawBatch) -> None:
+        role, codec, dialect = self.roles[batch.topic_id]
+        name = next(t for t, i in self.seen_topic.items() if i == batch.topic_id)
+        try:
+            block = codec.decode(batch.data, dialect)
+        except _cdr.CdrError as err:
+            raise SessionFormatError(f"topic {name}: {err.message}", path=self.path) from err
+        log = self.options.time == "log"
+        if role == "events":
+            if log:
+                block = _cdr.DecodedEvents(batch.log_time, block.sites)
+            self.events.append((batch.index, block))
+            return
+        if isinstance(block, _cdr.TransformBlock):
+            if self.zero_header[batch.topic_id] and block.stamp_ns.any():
+                self.zero_header[batch.topic_id] = False
+            stamp = batch.log_time[block.message] if log else block.stamp_ns
+            if role == "tf":
+                self.transforms[batch.topic_id].append(_tf.Transforms.of(block, stamp))
+                return
+            # a TransformStamped pose topic: the child's pose in the parent frame
+            frames = tuple(block.frames[i] for i in np.unique(block.parent).tolist())
+            index = batch.index[block.message]
+            block = _cdr.CdrBlock(stamp, block.values, frames)
+        else:
+            index = batch.index
+            if self.zero_header[batch.topic_id] and block.stamp_ns.any():
+                self.zero_header[batch.topic_id] = False
+            if log:
+                block = _cdr.CdrBlock(batch.log_time, block.values, block.frame_ids)
+        s = self.series[batch.topic_id]
+        if role == "truth" and s.width == 0:
+            s.width = block.values.shape[1]
+        if block.values.shape[1] != s.width:
+            raise SessionFormatError(
+                f"topic {name}: messages carry {block.values.shape[1]} values, expected "
+                f"{s.width} (the channel's {TRUTH_COLUMNS_KEY} or its earlier messages)",
+                path=self.path,
+            )
+        s.frames.update(block.frame_ids)
+        s.put(index, block.stamp_ns, block.values)
+
+
+def read_streams(
+    source: Source,
+    options: LoadOptions,
+    *,
+    truth: bool = False,
+    progress: ProgressCallback | None = None,
+) -> Streams:
+    """Read and decode the streams a session needs from an open source.
+
+    Parameters
+    ----------
+    source : Source
+        The recording.
+    options : LoadOptions
+        Topics and conventions.
+    truth : bool
+        Also read the ``/truth/...`` topics.
+    progress
+        Passed to the source.
+
+    Raises
+    ------
+    SessionFormatError
+        A wanted topic of the wrong type, on two channels, or whose payloads do not decode;
+        no pose topic (before reading, when the container lists its topics).
+    """
+    path = source.path
+    topics = options.topics
+    known = source.known_topics()
+    if (
+        known
+        and options.pose_frames is None
+        and not any(t.topic == topics.pose for t in known.values())
+    ):
+        raise _missing_pose(path, topics, _found(known))
+    col = _Collector(path, options, truth)
+    scan = source.read(col.wanted, col.sink, progress=progress)
+    streams = Streams(path, scan.topics, scan.metadata, scan.has_metadata)
+    for cid, (role, _, _) in col.roles.items():
+        name = next(t for t, i in col.seen_topic.items() if i == cid)
+        streams.zero_header[name] = col.zero_header[cid]
+        if role == "tf":
+            streams.transforms[name] = col.transforms[cid]
+            continue
+        if role == "events":
+            streams.events = col.events
+            continue
+        s = col.series[cid]
+        stamp, values = s.finish()
+        if role == "pose":
+            streams.pose = PoseStream(name, stamp, values[:, :3], values[:, 3:], s.frames)
+        elif role == "tip":
+            streams.tip = PointStream(name, stamp, values, s.frames)
+        else:
+            if col.roles[cid][1].kind == "point":
+                values = values * _MM_PER_M
+            streams.truth[name] = (stamp, values)
+    return streams
+
+
+def _metadata(streams: Streams, options: LoadOptions) -> tuple[dict[str, str], tuple[str, ...]]:
+    """The session metadata, and which keys were inferred (recordings without our record)."""
+    meta: dict[str, str] = {}
+    for name, record in streams.metadata:
+        if name == METADATA_NAME:
+            meta.update(record)
+    version = meta.get("format_version")
+    if version is not None and version != FORMAT_VERSION:
+        raise SessionFormatError(
+            f"{METADATA_NAME} metadata has format_version {version!r}; this version of "
+            f"fulcrum-analysis reads format_version {FORMAT_VERSION!r}",
+            path=streams.path,
+        )
+    inferred: list[str] = []
+    if options.patient_id is not None:
+        meta["patient_id"] = options.patient_id
+    if options.probe_length_mm is not None:
+        meta["probe_length_m"] = repr(options.probe_length_mm / _MM_PER_M)
+    if not streams.has_metadata:
+        # every bag a lab made: what our metadata record would say, inferred and said so
+        meta.setdefault("format_version", FORMAT_VERSION)
+        if "patient_id" not in meta:
+            meta["patient_id"] = _name_of(streams.path)
+            inferred.append("patient_id")
+        meta.setdefault("source", "clinical")
+        inferred.append("source")
+        meta["inferred"] = ",".join(inferred)
+    return meta, tuple(inferred)
+
+
+def _name_of(path: str) -> str:
+    from pathlib import Path
+
+    p = Path(path)
+    return p.name if p.is_dir() else p.stem
+
+
+def _pose_of(streams: Streams, options: LoadOptions) -> PoseStream:
+    path, topics = streams.path, options.topics
+    if options.pose_frames is not None:
+        base, probe = options.pose_frames
+        dynamic = streams.transforms.get(TF_TOPIC, [])
+        static = streams.transforms.get(TF_STATIC_TOPIC, [])
+        if not dynamic and not static:
+            raise SessionFormatError(
+                f"--pose-frames {base} {probe}: no {TF_TOPIC} or {TF_STATIC_TOPIC} topic "
+                f"(tf2_msgs/msg/TFMessage); topics found: {streams.found()}",
+                path=path,
+            )
+        stamp, position, quat = _tf.chain(
+            _tf.Transforms.join(dynamic), _tf.Transforms.join(static), base, probe, path
+        )
+        return PoseStream(f"{TF_TOPIC} ({base} -> {probe})", stamp, position, quat, {base})
+    if streams.pose is None:
+        raise _missing_pose(path, topics, streams.found())
+    return streams.pose
+
+
+def _check_header_stamps(streams: Streams, pose: PoseStream, options: LoadOptions) -> None:
+    if options.time == "header" and streams.zero_header.get(pose.topic, False):
+        raise SessionFormatError(
+            f"topic {pose.topic}: every header stamp is 0 (the recorder left them empty): "
+            "use the log time as sample time with --time log",
+            path=streams.path,
+        )
+
+
+def build_session(
+    streams: Streams, options: LoadOptions | None = None
+) -> tuple[Session, str, tuple[str, ...]]:
+    """Check the streams of a recording and make them a session (mm, unit probe axes).
+
+    Parameters
+    ----------
+    streams : Streams
+        What :func:`read_streams` decoded (or another producer of a :class:`PoseStream`).
+    options : LoadOptions, optional
+        Topics and conventions (default: the session format's).
+
+    Returns
+    -------
+    session : Session
+    frame : str
+        The frame of the pose (and tip).
+    inferred : tuple of str
+        Metadata keys inferred because the container has no metadata record.
+
+    Raises
+    ------
+    SessionFormatError, UnknownSiteError
+        Every problem :func:`fulcrum_analysis.io.read_session` documents.
+    """
+    options = options or LoadOptions()
+    path, topics = streams.path, options.topics
+    meta, inferred = _metadata(streams, options)
+    for role, stream, topic in (
+        ("tip", streams.tip, topics.tip),
+        ("events", streams.events, topics.events),
+    ):
+        if role in topics.named and stream is None:
+            raise SessionFormatError(
+                f"no {topic} topic (named with --{role}-topic); topics found: {streams.found()}",
+                path=path,
+            )
+    pose = _pose_of(streams, options)
+    stamp = pose.stamp_ns
+    if stamp.size == 0:
+        raise SessionFormatError(f"topic {pose.topic} has no messages", path=path)
+    _check_header_stamps(streams, pose, options)
+    _check_finite(pose.position_m, path, pose.topic, "position")
+    _check_finite(pose.orientation_xyzw, path, pose.topic, "orientation")
+    _check_increasing(stamp, path, pose.topic)
+    frame = _frame_of(pose.topic, pose.frames, path)
+    _check_metres(pose.position_m, path, pose.topic, "wrist")
+    wrist_mm = pose.position_m * _MM_PER_M
+    along = np.array(PROBE_AXES[options.probe_axis])
+    offset = np.array(options.tip_offset_mm or (0.0, 0.0, 0.0), dtype=np.float64)
+    # block by block: the temporaries of the rotation stay small (peak memory, DESIGN.md §6)
+    axis = np.empty((stamp.size, 3), dtype=np.float64)
+    tip_from_offset = np.empty((stamp.size, 3)) if options.tip_offset_mm is not None else None
+    for a in range(0, stamp.size, _BLOCK):
+        q = _normalised(pose.orientation_xyzw[a : a + _BLOCK], path, pose.topic, first=a)
+        axis[a : a + _BLOCK] = (
+            quaternion_to_axis(q) if options.probe_axis == "+z" else rotate(q, along)
+        )
+        if tip_from_offset is not None:
+            tip_from_offset[a : a + _BLOCK] = wrist_mm[a : a + _BLOCK] + rotate(q, offset)
+    # the (n, 7) array of the decoded poses is no longer needed (peak memory, DESIGN.md §6)
+    pose.position_m = pose.orientation_xyzw = np.zeros((0, 3))
+    del q
+
+    if streams.tip is not None:
+        tip_mm = _tip_of(streams.tip, stamp, frame, pose.topic, path)
+        if "probe_length_m" in meta:
+            _check_probe_length(wrist_mm, tip_mm, meta["probe_length_m"], path, streams.tip.topic)
+    elif tip_from_offset is not None:
+        tip_mm = tip_from_offset
+    else:
+        tip_mm = wrist_mm + _probe_length_mm(meta, path, topics) * axis
+
+    biopsies = _events_of(streams, meta, topics)
+    truth_series = {}
+    for topic, (t_stamp, values) in streams.truth.items():
+        if values.size:
+            _check_finite(values, path, topic, "value")
+        truth_series[topic[len(TRUTH_PREFIX) :]] = TruthSeries(t_stamp, values)
+    session = Session(
+        stamp_ns=stamp,
+        wrist_mm=wrist_mm,
+        axis=axis,
+        tip_mm=tip_mm,
+        events=tuple(biopsies),
+        metadata=meta,
+        truth=truth_series,
+        source_path=path,
+    )
+    return session, frame, inferred
+
+
+def _tip_of(
+    tip: PointStream, stamp: np.ndarray, frame: str, pose_topic: str, path: str
+) -> np.ndarray:
+    if tip.stamp_ns.shape != stamp.shape:
+        raise SessionFormatError(
+            f"topic {tip.topic} has {tip.stamp_ns.size} messages, {pose_topic} has "
+            f"{stamp.size}: tip stamps must match pose stamps one for one",
+            path=path,
+        )
+    diff = tip.stamp_ns != stamp
+    if diff.any():
+        i = int(np.flatnonzero(diff)[0])
+        raise SessionFormatError(
+            f"topic {tip.topic}: stamp of message {i} is {int(tip.stamp_ns[i])} ns, the pose "
+            f"at that index is stamped {int(stamp[i])} ns: tip stamps must match pose "
+            "stamps",
+            path=path,
+        )
+    _check_finite(tip.point_m, path, tip.topic, "point")
+    tip_frame = _frame_of(tip.topic, tip.frames, path)
+    if tip_frame != frame:
+        raise SessionFormatError(
+            f"topic {tip.topic} is in frame {tip_frame!r}, topic {pose_topic} in frame "
+            f"{frame!r}: the tip and the pose must be in one and the same frame",
+            path=path,
+        )
+    _check_metres(tip.point_m, path, tip.topic, "tip")
+    tip.point_m *= _MM_PER_M  # in place: the array is ours (peak memory)
+    return tip.point_m
+
+
+def _events_of(
+    streams: Streams, meta: Mapping[str, str], topics: SessionTopics
+) -> list[BiopsyEvent]:
+    path = streams.path
+    biopsies: list[BiopsyEvent] = []
+    if streams.events is not None:
+        events = streams.events
+        order = np.concatenate([i for i, _ in events]) if events else np.zeros(0, np.int64)
+        ev_stamp = np.concatenate([d.stamp_ns for _, d in events]) if events else order
+        ev_sites = [s for _, d in events for s in d.sites]
+        rank = np.argsort(order, kind="stable")
+        for k, j in enumerate(rank.tolist()):
+            site = ev_sites[j]
+            try:
+                check_site(site)
+            except UnknownSiteError as err:
+                raise UnknownSiteError(
+                    f"topic {topics.events}, message {k}: {err.message}", path=path
+                ) from None
+            biopsies.append(BiopsyEvent(int(ev_stamp[j]), site))
+        st = [e.stamp_ns for e in biopsies]
+        for k in range(1, len(st)):
+            if st[k] < st[k - 1]:
+                raise SessionFormatError(
+                    f"topic {topics.events}: stamps go backwards at message {k} "
+                    f"({st[k]} ns after {st[k - 1]} ns); events must be in time order",
+                    path=path,
+                )
+    elif meta.get("source") == "clinical":
+        raise SessionFormatError(
+            f"no {topics.events} topic in a clinical session (source=clinical): the biopsy "
+            f"events are required; topics found: {streams.found()}",
+            path=path,
+        )
+    return biopsies
+
+
+# -- the checks ---------------------------------------------------------------------------------
+
+
+class _Series:
+    """Decoded stamps and values of one topic, placed by message index.
+
+    With the message count known from the file's statistics, the arrays are allocated once and
+    filled chunk by chunk (peak memory); the count is only a hint: the arrays grow if the file
+    holds more, and are cut to what it holds.
+    """
+
+    def __init__(self, topic: str, width: int, expected: int | None) -> None:
+        self.topic = topic
+        self.width = width
+        self.frames: set[str] = set()
+        self.filled = 0
+        self.parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+        if expected is None:
+            self.parts = []
+        else:
+            self.stamp = np.empty(expected, dtype=np.int64)
+            self.values = np.empty((expected, width), dtype=np.float64)
+
+    def put(self, index: np.ndarray, stamp: np.ndarray, values: np.ndarray) -> None:
+        self.filled += index.size
+        if self.parts is not None:
+            self.parts.append((index, stamp, values))
+            return
+        if index.size and int(index.max()) >= self.stamp.shape[0]:
+            size = max(int(index.max()) + 1, 2 * self.stamp.shape[0])
+            grown = np.empty(size, dtype=np.int64)
+            grown[: self.stamp.shape[0]] = self.stamp
+            self.stamp = grown
+            more = np.empty((size, self.width), dtype=np.float64)
+            more[: self.values.shape[0]] = self.values
+            self.values = more
+        self.stamp[index] = stamp
+        self.values[index] = values
+
+    def finish(self) -> tuple[np.ndarray, np.ndarray]:
+        """The (n,) stamps and (n, width) values, in file order; the series lets go of them."""
+        if self.parts is not None:
+            stamp = np.empty(self.filled, dtype=np.int64)
+            values = np.empty((self.filled, self.width), dtype=np.float64)
+            for i, st, v in self.parts:
+                stamp[i] = st
+                values[i] = v
+            self.parts = []
+            return stamp, values
+        # the walk numbers a channel's messages 0, 1, ...: the first `filled` rows are all set
+        out = self.stamp[: self.filled], self.values[: self.filled]
+        del self.stamp, self.values
+        return out
+
+
+def _check_finite(values: np.ndarray, path: str, topic: str, what: str) -> None:
+    bad = ~np.isfinite(values).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise SessionFormatError(
+            f"topic {topic}: {what} is not finite (NaN or Inf) at message {i} "
+            f"({int(bad.sum())} of {values.shape[0]} messages)",
+            path=path,
+        )
+
+
+def _check_increasing(stamp: np.ndarray, path: str, topic: str) -> None:
+    if stamp.size > 1:
+        steps = np.diff(stamp)
+        bad = steps <= 0
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0]) + 1
+            how = "repeat" if steps[i - 1] == 0 else "go backwards"
+            raise SessionFormatError(
+                f"topic {topic}: header stamps {how} at message {i} ({int(stamp[i])} ns after "
+                f"{int(stamp[i - 1])} ns); samples must be in strictly increasing time order",
+                path=path,
+            )
+
+
+def _normalised(q: np.ndarray, path: str, topic: str, first: int = 0) -> np.ndarray:
+    """``q`` (rows ``first``...) normalised in place; zero or non-unit norms are errors."""
+    norm = np.linalg.norm(q, axis=1)
+    zero = norm < _ZERO_NORM
+    if zero.any():
+        i = first + int(np.flatnonzero(zero)[0])
+        raise SessionFormatError(
+            f"topic {topic}: orientation quaternion has zero norm at message {i}; "
+            "every pose needs a unit quaternion (x y z w)",
+            path=path,
+        )
+    off = np.abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE
+    if off.any():
+        j = int(np.flatnonzero(off)[0])
+        i = first + j
+        raise SessionFormatError(
+            f"topic {topic}: orientation quaternion at message {i} has norm {norm[j]:.6g}, "
+            f"expected 1 within {QUATERNION_NORM_TOLERANCE:g}",
+            path=path,
+        )
+    q /= norm[:, None]
+    return q
+
+
+def _probe_length_mm(meta: Mapping[str, str], path: str, topics: SessionTopics) -> float:
+    raw = meta.get("probe_length_m")
+    if raw is None:
+        raise SessionFormatError(
+            f"no {topics.tip} topic and no probe_length_m in the {METADATA_NAME} metadata: "
+            f"cannot compute the tip; record {topics.tip} or add probe_length_m (metres)",
+            path=path,
+        )
+    length = parse_probe_length_m(raw)
+    if length is None:
+        raise SessionFormatError(
+            f"metadata probe_length_m={raw!r}: expected a positive number of metres", path=path
+        )
+    return length * _MM_PER_M
+
+
+def _max_distance_m(points: np.ndarray) -> float:
+    """Largest ``norm`` of the rows of ``points`` (n, 3), without an (n, 3) temporary."""
+    return float(np.sqrt(np.einsum("ij,ij->i", points, points).max()))
+
+
+def _check_metres(points_m: np.ndarray, path: str, topic: str, what: str) -> None:
+    far = _max_distance_m(points_m)
+    if far > MAX_POSITION_M:
+        raise SessionFormatError(
+            f"topic {topic}: {what} positions up to {far:.4g} m from the robot base (more than "
+            f"{MAX_POSITION_M:g} m): lengths in the file must be metres (is it in millimetres?)",
+            path=path,
+        )
+
+
+def _frame_of(topic: str, frames: set[str], path: str) -> str:
+    if len(frames) > 1:
+        found = ", ".join(repr(f) for f in sorted(frames))
+        raise SessionFormatError(
+            f"topic {topic}: messages are in {len(frames)} frames ({found}); every pose and "
+            "point of a session must be in one and the same frame",
+            path=path,
+        )
+    return next(iter(frames), "")
+
+
+def _check_probe_length(
+    wrist_mm: np.ndarray, tip_mm: np.ndarray, raw: str, path: str, tip_topic: str
+) -> None:
+    length_m = parse_probe_length_m(raw)
+    if length_m is None:
+        return  # a malformed probe_length_m is a metadata problem: validate reports it
+    dist = np.empty(wrist_mm.shape[0], dtype=np.float64)
+    for a in range(0, dist.size, _BLOCK):  # small temporaries (peak memory, DESIGN.md §6)
+        dist[a : a + _BLOCK] = np.linalg.norm(
+            tip_mm[a : a + _BLOCK] - wrist_mm[a : a + _BLOCK], axis=1
+        )
+    median_m = float(np.median(dist)) / _MM_PER_M
+    off = abs(median_m - length_m) / length_m
+    if off > PROBE_LENGTH_TOLERANCE:
+        raise SessionFormatError(
+            f"topic {tip_topic}: the median wrist-to-tip distance |T - W| is {median_m:.4g} m "
+            f"but the metadata probe_length_m is {length_m:g} m (off by {100 * off:.3g} %, more "
+            f"than {100 * PROBE_LENGTH_TOLERANCE:g} %): check that both are in metres and "
+            "describe the same probe",
+            path=path,
+        )

@@ -1,0 +1,370 @@
+"""Step 1 of reading, the **source**: which container a recording is, and its raw payloads.
+
+A source knows its topics (name, message type, serialisation, count) and hands the payloads of
+the topics the caller wants to a sink as :class:`RawBatch` objects: ``(k, P)`` byte arrays of
+equal-length payloads with their place among the topic's messages and their log times. It
+decodes nothing (that is the codec's step, :data:`fulcrum_analysis.io._cdr.CODECS`) and checks
+nothing but the container (the mapping's step, :mod:`fulcrum_analysis.io._mapping`).
+
+Containers: our MCAP reader (:mod:`fulcrum_analysis.io._mcap`, any ROS 2 MCAP file); rosbag2
+folders (``metadata.yaml`` with sqlite3 or mcap storage) and ROS 1 ``.bag`` files through the raw
+readers of ``rosbags`` (bytes per message; the only per-message Python work is collecting them).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError, MissingFileError
+from fulcrum_analysis.io._mcap import McapChannel, McapReader, McapSchema, MessageBatch
+
+__all__ = [
+    "RawBatch",
+    "Source",
+    "SourceScan",
+    "Topic",
+    "is_recording",
+    "open_source",
+]
+
+ProgressCallback = Callable[[int, int], None]
+#: Payloads of a rosbags source are handed on in batches of at most this many messages per
+#: topic (peak memory: the bytes objects of one batch).
+_BATCH = 1 << 16
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic (an MCAP channel, a rosbag connection).
+
+    Attributes
+    ----------
+    id : int
+        Channel or connection id.
+    topic : str
+        Topic name.
+    type_name : str
+        Message type as recorded (``pkg/msg/Type`` or ROS 1 ``pkg/Type``); empty if none.
+    encoding : str
+        Serialisation of the payloads: ``cdr``, ``ros1``, or whatever the file says.
+    count : int or None
+        Messages on the topic, if the container says before reading.
+    metadata : mapping of str to str
+        Channel metadata (MCAP).
+    """
+
+    id: int
+    topic: str
+    type_name: str
+    encoding: str
+    count: int | None = None
+    metadata: Mapping[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class RawBatch:
+    """Payloads of one topic with one length.
+
+    Attributes
+    ----------
+    topic_id : int
+        The :attr:`Topic.id`.
+    index : (k,) int64
+        Position of each message among the topic's messages, in file order.
+    log_time : (k,) int64
+        Log (receive) times, ns.
+    data : (k, P) uint8
+        Payloads.
+    """
+
+    topic_id: int
+    index: npt.NDArray[np.int64]
+    log_time: npt.NDArray[np.int64]
+    data: npt.NDArray[np.uint8]
+
+
+@dataclass
+class SourceScan:
+    """What reading a source found besides the payloads.
+
+    Attributes
+    ----------
+    topics : dict of int to Topic
+        Every topic of the recording.
+    metadata : list of (str, dict)
+        Metadata records (MCAP), in file order.
+    has_metadata : bool
+        Whether the container can hold our metadata record at all (MCAP: yes; bags: no).
+    """
+
+    topics: dict[int, Topic]
+    metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)
+    has_metadata: bool = True
+
+
+WantedFn = Callable[[Topic], bool]
+SinkFn = Callable[[RawBatch], None]
+
+
+class Source:
+    """A recording opened for reading (a context manager)."""
+
+    #: What the container is, for ``info``: ``mcap``, ``rosbag2 (sqlite3)``, ...
+    kind = ""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def __enter__(self) -> Source:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the file."""
+
+    def known_topics(self) -> dict[int, Topic] | None:
+        """The topics, if known before reading (a summary or an index); None otherwise."""
+        return None
+
+    def read(
+        self, wanted: WantedFn, sink: SinkFn, *, progress: ProgressCallback | None = None
+    ) -> SourceScan:
+        """Hand the payloads of every topic ``wanted`` says yes to to ``sink``, in file order.
+
+        Parameters
+        ----------
+        wanted
+            Called once per topic, before any of its payloads.
+        sink
+            Called with the :class:`RawBatch` objects of the wanted topics.
+        progress
+            Called with (work done, work in total) in the source's own unit.
+        """
+        raise NotImplementedError
+
+
+# -- MCAP: our own reader -----------------------------------------------------------------------
+
+
+class McapSource(Source):
+    """An MCAP file (ours, rosbag2's, ``mcap_ros2``'s, ...), read by :class:`McapReader`."""
+
+    kind = "mcap"
+
+    def __init__(self, path: str) -> None:
+        super().__init__(path)
+        self.reader = McapReader(path)
+
+    def close(self) -> None:
+        self.reader.close()
+
+    def _topic(
+        self, ch: McapChannel, schema: McapSchema | None, counts: Mapping[int, int]
+    ) -> Topic:
+        return Topic(
+            ch.id,
+            ch.topic,
+            schema.name if schema is not None else "",
+            ch.message_encoding if schema is not None else "",
+            counts.get(ch.id, 0) if self.reader.statistics is not None else None,
+            ch.metadata,
+        )
+
+    def known_topics(self) -> dict[int, Topic] | None:
+        if not self.reader.channels:
+            return None
+        stats = self.reader.statistics
+        counts = dict(stats.channel_message_counts) if stats is not None else {}
+        return {
+            cid: self._topic(ch, self.reader.schemas.get(ch.schema_id), counts)
+            for cid, ch in self.reader.channels.items()
+        }
+
+    def read(
+        self, wanted: WantedFn, sink: SinkFn, *, progress: ProgressCallback | None = None
+    ) -> SourceScan:
+        stats = self.reader.statistics
+        counts = dict(stats.channel_message_counts) if stats is not None else {}
+
+        def want(ch: McapChannel, schema: McapSchema | None) -> bool:
+            return wanted(self._topic(ch, schema, counts))
+
+        def put(b: MessageBatch) -> None:
+            sink(RawBatch(b.channel_id, b.index, b.log_time.astype(np.int64), b.data))
+
+        scan = self.reader.scan(want, put, progress=progress)
+        topics = {
+            cid: self._topic(ch, scan.schemas.get(ch.schema_id), counts)
+            for cid, ch in scan.channels.items()
+        }
+        return SourceScan(topics, list(scan.metadata))
+
+
+# -- rosbags: rosbag2 folders and ROS 1 bags ---------------------------------------------------
+
+
+@contextmanager
+def _rosbags_errors(path: str, what: str) -> Iterator[None]:
+    """Errors of rosbags (and of sqlite, yaml, lz4, zstd under it) as one-line errors."""
+    try:
+        yield
+    except FulcrumAnalysisError:
+        raise
+    except FileNotFoundError as err:
+        raise MissingFileError("no such file or directory", path=path) from err
+    except Exception as err:  # rosbags' own errors and whatever its storage layers let through
+        lines = str(err).strip().splitlines()
+        text = lines[0] if lines else type(err).__name__
+        raise CorruptFileError(f"not a readable {what}: {text}", path=path) from err
+
+
+class _RosbagsSource(Source):
+    """Shared reading of the rosbags readers: bytes per message, gathered into batches."""
+
+    what = ""
+
+    def __init__(self, path: str) -> None:
+        super().__init__(path)
+        with _rosbags_errors(path, self.what):
+            self.reader = self._open(Path(path))
+            self.reader.open()
+
+    def _open(self, path: Path) -> Any:
+        raise NotImplementedError
+
+    def _encoding(self, conn: Any) -> str:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        with _rosbags_errors(self.path, self.what):
+            self.reader.close()
+
+    def known_topics(self) -> dict[int, Topic]:
+        return {
+            c.id: Topic(c.id, c.topic, c.msgtype, self._encoding(c), int(c.msgcount))
+            for c in self.reader.connections
+        }
+
+    def read(
+        self, wanted: WantedFn, sink: SinkFn, *, progress: ProgressCallback | None = None
+    ) -> SourceScan:
+        topics = self.known_topics()
+        conns = [c for c in self.reader.connections if wanted(topics[c.id])]
+        total = sum(topics[c.id].count or 0 for c in conns)
+        if conns:
+            pending: dict[int, tuple[list[bytes], list[int]]] = {c.id: ([], []) for c in conns}
+            done = dict.fromkeys(pending, 0)
+            seen = 0
+            with _rosbags_errors(self.path, self.what):
+                for conn, log_time, raw in self.reader.messages(connections=conns):
+                    data, times = pending[conn.id]
+                    data.append(raw)
+                    times.append(log_time)
+                    if len(data) >= _BATCH:
+                        done[conn.id] = _flush(conn.id, data, times, done[conn.id], sink)
+                        seen += _BATCH
+                        if progress is not None:
+                            progress(seen, total)
+            for cid, (data, times) in pending.items():
+                done[cid] = _flush(cid, data, times, done[cid], sink)
+        if progress is not None:
+            progress(total, total)
+        return SourceScan(topics, [], has_metadata=False)
+
+
+def _flush(cid: int, data: list[bytes], times: list[int], start: int, sink: SinkFn) -> int:
+    """Hand ``data`` on as batches of equal length; empty the lists; the next message index."""
+    n = len(data)
+    if not n:
+        return start
+    lengths = np.fromiter(map(len, data), dtype=np.int64, count=n)
+    log = np.array(times, dtype=np.int64)
+    index = np.arange(start, start + n, dtype=np.int64)
+    for size in np.unique(lengths).tolist():
+        if lengths[0] == size and (lengths == size).all():
+            rows = np.frombuffer(b"".join(data), dtype=np.uint8).reshape(n, size)
+            sink(RawBatch(cid, index, log, rows))
+            break
+        sel = np.flatnonzero(lengths == size)
+        joined = b"".join([data[i] for i in sel.tolist()])
+        rows = np.frombuffer(joined, dtype=np.uint8).reshape(sel.size, size)
+        sink(RawBatch(cid, index[sel], log[sel], rows))
+    data.clear()
+    times.clear()
+    return start + n
+
+
+class Rosbag2Source(_RosbagsSource):
+    """A rosbag2 folder (``metadata.yaml``; sqlite3 or mcap storage)."""
+
+    what = "rosbag2 folder"
+
+    def _open(self, path: Path) -> Any:
+        from rosbags.rosbag2 import Reader
+
+        reader = Reader(path)
+        storage = getattr(reader, "metadata", {}).get("storage_identifier", "")
+        self.kind = f"rosbag2 ({storage})" if storage else "rosbag2"
+        return reader
+
+    def _encoding(self, conn: Any) -> str:
+        return str(getattr(conn.ext, "serialization_format", "cdr"))
+
+
+class Ros1Source(_RosbagsSource):
+    """A ROS 1 ``.bag`` file."""
+
+    kind = "ros1 bag"
+    what = "ROS 1 bag"
+
+    def _open(self, path: Path) -> Any:
+        from rosbags.rosbag1 import Reader
+
+        return Reader(path)
+
+    def _encoding(self, conn: Any) -> str:
+        return "ros1"
+
+
+def is_recording(path: Path) -> bool:
+    """Whether ``path`` is a recording: ``*.mcap``, ``*.bag`` or a rosbag2 folder."""
+    if path.is_dir():
+        return (path / "metadata.yaml").is_file()
+    return path.is_file() and path.suffix.lower() in (".mcap", ".bag")
+
+
+def open_source(path: str | os.PathLike[str]) -> Source:
+    """Open a recording as the source its kind needs.
+
+    A directory is a rosbag2 folder, a ``.bag`` file a ROS 1 bag, anything else MCAP (whose
+    reader says clearly when it is not).
+
+    Raises
+    ------
+    MissingFileError
+        No such file or folder.
+    CorruptFileError
+        The container does not read.
+    """
+    spath = os.fspath(path)
+    p = Path(spath)
+    if p.is_dir():
+        if not (p / "metadata.yaml").is_file():
+            raise CorruptFileError(
+                "is a directory without metadata.yaml: expected a rosbag2 folder or a file",
+                path=spath,
+            )
+        return Rosbag2Source(spath)
+    if p.suffix.lower() == ".bag" and p.is_file():
+        return Ros1Source(spath)
+    return McapSource(spath)
