@@ -52,14 +52,19 @@ def results(sessions: list) -> list[PatientResult]:
 
 def test_site_table_equals_the_analysis_core(sessions: list, results: list) -> None:
     table = site_table(results)
-    assert list(table.columns) == ["patient", "site", "kind", "t_s", "ex", "ey", "ez", "norm"]
+    assert list(table.columns) == [
+        "patient", "session", "file", "site", "kind", "t_s", "ex", "ey", "ez", "norm"
+    ]  # fmt: skip
     assert len(table) == 15 + 12 + 13
-    for s in sessions:
+    for k, s in enumerate(sessions, start=1):
         expected = analyze_session(s).sites_frame()
         expected = expected.iloc[
             sorted(range(len(expected)), key=lambda i: site_sort_key(expected["site"].iloc[i]))
         ].reset_index(drop=True)
         got = table[table["patient"] == s.patient_id].reset_index(drop=True)
+        assert set(got["session"]) == {f"0{k}-{s.patient_id}"}
+        assert set(got["file"]) == {f"{s.patient_id}.mcap"}
+        got = got.drop(columns=["session", "file"])
         pd.testing.assert_frame_equal(got, expected, check_exact=True)
     # scheme order within a patient, systematic sites first
     assert list(table.loc[table["patient"] == "patient-01", "site"]) == [
@@ -117,6 +122,7 @@ def test_cohort_summary_pools_every_core(sessions: list, results: list) -> None:
     norms = np.concatenate([analyze_session(s).site_error_norms_mm for s in sessions])
     per_patient = [analyze_session(s).mean_error_norm_mm for s in sessions]
     assert summary["n_sessions"] == 4 and summary["n_patients"] == 3
+    assert summary["n_analysed"] == 3
     assert summary["n_failed"] == 1 and summary["n_sites"] == norms.size
     assert summary["mean_error_mm"] == pytest.approx(norms.mean(), rel=1e-14)
     assert summary["max_error_mm"] == norms.max()
@@ -174,8 +180,8 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
         "index.html", "summary.json", "tables/sites.csv", "tables/patients.csv",
         "tables/site_summary.csv",
         "tables/cohort_summary.csv", "figures/cohort-boxplot.png", "figures/cohort-boxplot.svg",
-    } | {f"patients/patient-0{k}.json" for k in (1, 2, 3)} | {
-        f"figures/patient-0{k}-{fig}.{ext}"
+    } | {f"patients/0{k}-patient-0{k}.json" for k in (1, 2, 3)} | {
+        f"figures/0{k}-patient-0{k}-{fig}.{ext}"
         for k in (1, 2, 3) for fig in ("sites", "axes", "trajectory") for ext in ("png", "svg")
     }  # fmt: skip
     assert set(rep.files) == expected
@@ -227,7 +233,7 @@ def test_patient_id_with_script_is_escaped(tmp_path: Path) -> None:
     assert "&lt;img src=x onerror=alert(1)&gt;.mcap" in page
     # the id never reaches a file name unsanitised
     names = {p.name for p in (tmp_path / "r").rglob("*")}
-    assert "script_alert_x_script.json" in names
+    assert "01-script_alert_x_script.json" in names
     assert all(re.fullmatch(r"[A-Za-z0-9_.-]+", n) for n in names)
 
 
@@ -237,7 +243,7 @@ def test_replaces_a_report_but_refuses_other_directories(tmp_path: Path, results
     first = (out / "summary.json").read_text()
     write_report(results[1:2], out, workers=1)
     assert (out / "summary.json").read_text() != first
-    assert not (out / "figures" / "patient-01-axes.png").exists()  # nothing left of the old one
+    assert not (out / "figures" / "01-patient-01-axes.png").exists()  # nothing left of the old one
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
     precious = tmp_path / "thesis"

@@ -12,13 +12,18 @@ Output directory layout::
     OUT_DIR/
       index.html                 the self-contained report (figures embedded)
       summary.json               headline numbers, per-patient numbers, failures, provenance
-      tables/sites.csv           one row per biopsy core of every patient
+      tables/sites.csv           one row per biopsy core of every session
       tables/site_summary.csv    one row per site label over the cohort
-      tables/patients.csv        one row per patient
+      tables/patients.csv        one row per session
       tables/cohort_summary.csv  metric, value, unit
       figures/cohort-boxplot.{png,svg}
-      figures/<patient>-{sites,axes,trajectory}.{png,svg}
-      patients/<patient>.json    the ``analyze --json`` document of each session
+      figures/<session>-{sites,axes,trajectory}.{png,svg}
+      patients/<session>.json    the ``analyze --json`` document of each session
+
+Everything is keyed by session, never by patient id (two sessions may carry one id): ``<session>``
+is ``NN-<id>``, ``NN`` the session's position among the analysed ones, so names are unique by
+construction (:mod:`fulcrum_analysis.report._sessions`); the tables carry it in their
+``session`` column, with the session's ``file``.
 
 Everything is written into a temporary directory beside ``OUT_DIR`` and renamed into place at
 the end, so an interrupted run leaves either the previous report or the new one, never half of
@@ -33,13 +38,12 @@ import io
 import json
 import math
 import os
-import re
 import shutil
 import sys
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, TypeVar
@@ -52,19 +56,23 @@ from matplotlib.figure import Figure
 from fulcrum_analysis import __version__
 from fulcrum_analysis._atomic import replace_directory
 from fulcrum_analysis._pool import local_process_pool
+from fulcrum_analysis._text import printable
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report import figures as figs
 from fulcrum_analysis.report._outdir import check_replaceable_dir, has_summary_by
+from fulcrum_analysis.report._sessions import safe_name
 from fulcrum_analysis.report.html import HtmlSection, Provenance, render_html
 from fulcrum_analysis.report.patient import (
     FailedSession,
     PatientOptions,
     PatientResult,
     analyze_patient,
+    failure_message,
 )
 from fulcrum_analysis.report.tables import (
     cohort_summary,
     patient_table,
+    sessions_of,
     site_summary_table,
     site_table,
     write_csv,
@@ -90,30 +98,6 @@ GENERATOR = "fulcrum-analysis report"
 
 ProgressCallback = Callable[[int, int], None]
 T = TypeVar("T")
-
-_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
-
-
-def safe_name(text: str, *, max_len: int = 60) -> str:
-    """A file-name-safe version of ``text`` (an id read from a file): ``[A-Za-z0-9_.-]`` only.
-
-    Runs of other characters (and of dots) become ``_``; leading and trailing ``.``, ``_``, ``-``
-    are removed (no hidden files, no ``..``); an empty result becomes ``"patient"``.
-    """
-    name = re.sub(r"\.{2,}", "_", _UNSAFE.sub("_", text))
-    name = re.sub(r"_{2,}", "_", name).strip("._-")[:max_len].strip("._-")
-    return name or "patient"
-
-
-def _unique_names(ids: Sequence[str]) -> list[str]:
-    seen: dict[str, int] = {}
-    out = []
-    for pid in ids:
-        base = safe_name(pid)
-        n = seen.get(base.lower(), 0)
-        seen[base.lower()] = n + 1
-        out.append(base if n == 0 else f"{base}-{n + 1}")
-    return out
 
 
 def find_sessions(cohort_dir: str | os.PathLike[str]) -> list[Path]:
@@ -192,14 +176,17 @@ def _encode(fig: Figure) -> tuple[bytes, bytes]:
     return png.getvalue(), svg.getvalue()
 
 
-def render_patient_figures(result: PatientResult) -> dict[str, tuple[bytes, bytes]]:
-    """Fig. 7, Fig. 6 and the moving fulcrum of one patient, as ``{key: (png, svg)}``.
+def render_patient_figures(
+    result: PatientResult, label: str | None = None
+) -> dict[str, tuple[bytes, bytes]]:
+    """Fig. 7, Fig. 6 and the moving fulcrum of one session, as ``{key: (png, svg)}``.
 
-    Keys: ``"sites"`` (only if the patient has biopsy events), ``"axes"``, ``"trajectory"``
-    (only if the tracker ran).
+    Keys: ``"sites"`` (only if the session has biopsy events), ``"axes"``, ``"trajectory"``
+    (only if the tracker ran). ``label`` names the session in the titles (default: its
+    patient id); it is shown escaped (:func:`fulcrum_analysis._text.printable`).
     """
     out: dict[str, tuple[bytes, bytes]] = {}
-    pid = result.patient_id
+    pid = printable(result.patient_id if label is None else label)
     if len(result.sites):
         out["sites"] = _encode(
             figs.site_errors_figure(result.sites, title=f"Tip error at the biopsy sites: {pid}")
@@ -262,8 +249,7 @@ def summary_document(
     """The ``summary.json`` document: numbers first, provenance in its own object."""
     per_patient = []
     for row in patients.to_dict(orient="records"):
-        pid = row["patient"]
-        rows = sites[sites["patient"] == pid]
+        rows = sites[sites["session"] == row["session"]]
         entry = {k: _num(v) for k, v in row.items()}
         entry["sites"] = [
             {
@@ -325,13 +311,42 @@ def _map_ordered(
     items: Sequence[Any],
     *args: Any,
     on_done: Callable[[], None],
+    on_error: Callable[[Any, Exception], T] | None = None,
 ) -> list[T]:
+    """``[func(item, *args) for item in items]`` through ``executor``, in order.
+
+    A task that raises (``func`` itself, or the executor: a worker that died, a result that
+    could not be sent back) gives ``on_error(item, error)`` in its place when it is given.
+    """
     futures = {executor.submit(func, item, *args): k for k, item in enumerate(items)}
     out: list[Any] = [None] * len(items)
     for fut in cf.as_completed(futures):
-        out[futures[fut]] = fut.result()
+        k = futures[fut]
+        try:
+            out[k] = fut.result()
+        except Exception as err:
+            if on_error is None:
+                raise
+            out[k] = on_error(items[k], err)
         on_done()
     return out
+
+
+def _failed(path: Path, err: Exception) -> FailedSession:
+    return FailedSession(path.name, "", failure_message(path, err))
+
+
+def _render_session(item: tuple[PatientResult, str]) -> dict[str, tuple[bytes, bytes]] | str:
+    """The figures of one session, or one line saying why they could not be drawn."""
+    result, label = item
+    try:
+        return render_patient_figures(result, label)
+    except Exception as err:  # one session's figures never stop the report
+        return _figure_failure(item, err)
+
+
+def _figure_failure(item: tuple[PatientResult, str], err: Exception) -> str:
+    return f"figures not drawn: {failure_message(item[0].file_name or item[1], err)}"
 
 
 def _default_command_line() -> str:
@@ -405,7 +420,7 @@ def analyze_cohort(
     steps = _Steps(len(files), progress)
     with executor_pool(executor, workers, len(files)) as pool:
         return _map_ordered(pool, analyze_patient, files, options or PatientOptions(),
-                            on_done=steps)  # fmt: skip
+                            on_done=steps, on_error=_failed)  # fmt: skip
 
 
 def report_cohort(
@@ -474,7 +489,8 @@ def report_cohort(
     # steps: each session analysed, each patient's figures, the box plot, the writing
     steps = _Steps(2 * len(paths) + 2, progress)
     with executor_pool(executor, workers, len(paths)) as pool:
-        outcomes = _map_ordered(pool, analyze_patient, paths, opts, on_done=steps)
+        outcomes = _map_ordered(pool, analyze_patient, paths, opts, on_done=steps,
+                                on_error=_failed)  # fmt: skip
         return _write_report(
             outcomes, Path(out_dir), pool=pool, steps=steps, options=opts,
             title=title or f"Fixed-fulcrum tip error: cohort {Path(cohort_dir).name}",
@@ -530,9 +546,17 @@ def _write_report(
     failed = [o for o in outcomes if isinstance(o, FailedSession)]
     for _ in failed:  # failed sessions have no figures: their drawing steps are done
         steps()
+    keys = sessions_of(results)
     sites = site_table(results)
     box_future = pool.submit(render_boxplot, sites) if len(sites) else None
-    rendered = _map_ordered(pool, render_patient_figures, results, on_done=steps)
+    labelled = [(r, k.label) for r, k in zip(results, keys, strict=True)]
+    drawn = _map_ordered(pool, _render_session, labelled, on_done=steps, on_error=_figure_failure)
+    rendered: list[dict[str, tuple[bytes, bytes]]] = []
+    for k, figures_of in enumerate(drawn):
+        if isinstance(figures_of, str):  # the session stays in the report, without figures
+            results[k] = replace(results[k], notes=(*results[k].notes, figures_of))
+            figures_of = {}
+        rendered.append(figures_of)
     boxplot = box_future.result() if box_future is not None else None
     steps()
 
@@ -566,9 +590,8 @@ def _write_report(
                 target.write_bytes(data)
             written.append(rel)
 
-        names = _unique_names([r.patient_id for r in results])
-        site_frames = [sites[sites["patient"] == r.patient_id].reset_index(drop=True)
-                       for r in results]  # fmt: skip
+        names = [k.name for k in keys]  # unique by construction: never two outputs on one path
+        site_frames = [sites[sites["session"] == name].reset_index(drop=True) for name in names]
         if boxplot is not None:
             put("figures/cohort-boxplot.png", boxplot[0])
             put("figures/cohort-boxplot.svg", boxplot[1])
@@ -597,6 +620,7 @@ def _write_report(
             results=results,
             failed=failed,
             site_frames=site_frames,
+            headings=[k.heading for k in keys],
             site_summary=by_site,
             cohort_figures={} if boxplot is None else {"boxplot": boxplot[0]},
             patient_figures=[{k: v[0] for k, v in f.items()} for f in rendered],

@@ -32,7 +32,9 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d import Axes3D
 
+from fulcrum_analysis._text import printable
 from fulcrum_analysis.errors import InvalidInputError
+from fulcrum_analysis.report._sessions import session_labels
 from fulcrum_analysis.sites import site_sort_key
 
 __all__ = [
@@ -271,33 +273,41 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
 
 
 def cohort_boxplot_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figure:
-    """Fig. 8: per-patient distribution of the error norm at the biopsy sites.
+    """Fig. 8: per-session distribution of the error norm at the biopsy sites.
 
     Parameters
     ----------
     sites : DataFrame
-        The cohort's site table: one row per core with columns ``patient`` and ``norm`` (mm).
+        The cohort's site table: one row per core with columns ``patient`` and ``norm`` (mm),
+        and ``session`` (:func:`fulcrum_analysis.report.tables.site_table`): with it, each
+        session is a box of its own, two sessions of a patient being labelled
+        ``"a (session 1 of 2)"``, ``"a (session 2 of 2)"``; without it, a box per patient.
     title
         Figure title.
 
     Returns
     -------
     Figure
-        One axes: one box per patient (in order of first appearance), the cores as points
-        over it (gid ``"cores"``, one collection per patient) and a horizontal line at the
+        One axes: one box per session (in order of first appearance), the cores as points
+        over it (gid ``"cores"``, one collection per box) and a horizontal line at the
         cohort mean of the norm over all cores (gid ``"cohort-mean"``).
     """
     _check_sites(sites, ("patient", "norm"))
     if len(sites) == 0:
         raise InvalidInputError("site table is empty: no biopsy site in the cohort to plot")
-    patients = list(dict.fromkeys(str(p) for p in sites["patient"]))
+    by = "session" if "session" in sites.columns else "patient"
+    keys = list(dict.fromkeys(str(p) for p in sites[by]))
     groups = [
-        sites.loc[sites["patient"].astype(str) == p, "norm"].to_numpy(dtype=np.float64)
-        for p in patients
+        sites.loc[sites[by].astype(str) == p, "norm"].to_numpy(dtype=np.float64) for p in keys
     ]
-    fig = Figure(figsize=(max(6.0, 0.7 * len(patients) + 2.0), 4.5), layout="constrained")
+    if by == "session":
+        first = sites.groupby(sites[by].astype(str), sort=False)["patient"].first()
+        labels = [printable(x) for x in session_labels([str(first[k]) for k in keys])]
+    else:
+        labels = [printable(x) for x in keys]
+    fig = Figure(figsize=(max(6.0, 0.7 * len(keys) + 2.0), 4.5), layout="constrained")
     ax = fig.add_subplot()
-    positions = np.arange(1, len(patients) + 1, dtype=np.float64)
+    positions = np.arange(1, len(keys) + 1, dtype=np.float64)
     ax.boxplot(
         groups, positions=positions, widths=0.55, showfliers=False, medianprops={"color": "#1f77b4"}
     )
@@ -309,7 +319,7 @@ def cohort_boxplot_figure(sites: pd.DataFrame, *, title: str | None = None) -> F
     ax.axhline(
         mean, color="#d62728", linestyle="--", gid="cohort-mean", label=f"cohort mean {mean:.2f} mm"
     )
-    ax.set_xticks(positions, patients, rotation=45 if len(patients) > 6 else 0)
+    ax.set_xticks(positions, labels, rotation=45 if len(keys) > 6 else 0)
     ax.set_xlabel("patient")
     ax.set_ylabel("|eps| at the biopsy sites (mm)")
     ax.set_ylim(bottom=0.0)

@@ -7,7 +7,10 @@ table), and the provenance (package version, command line, every input file with
 date). The CSS is a few lines, so the page reads on a laptop screen and prints.
 
 Every string that comes from data (patient ids, file names, error messages, metadata) goes through
-:func:`html.escape`; anchors are built from positions, never from ids found in files.
+:func:`html.escape`, after :func:`fulcrum_analysis._text.printable` (control and bidirectional
+override characters shown escaped, so an id cannot reverse or hide the text around it); anchors
+are built from positions, never from ids found in files. Sessions are shown by session: two
+sessions of one patient are two sections, "a (session 1 of 2, file x.mcap)" and the next.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from fulcrum_analysis._text import printable
 from fulcrum_analysis.report.patient import FailedSession, PatientResult
 
 __all__ = ["HtmlSection", "Provenance", "render_html", "table_html"]
@@ -49,6 +53,7 @@ code { font-size: 0.85rem; word-break: break-all; }
 #: The columns of the per-patient table shown in the page, with their headings.
 _PATIENT_COLUMNS = {
     "patient": "patient",
+    "file": "file",
     "n_sites": "cores",
     "duration_s": "duration (s)",
     "fulcrum_x_mm": "A_x (mm)",
@@ -103,7 +108,7 @@ class HtmlSection:
 
 
 def _e(value: object) -> str:
-    return html.escape(str(value), quote=True)
+    return html.escape(printable(value), quote=True)
 
 
 def _fmt(value: object, digits: int = 2) -> str:
@@ -157,7 +162,8 @@ def _img(png: bytes, caption: str) -> str:
 #: What each metric of the cohort summary means, for the page.
 _METRIC_LABELS = {
     "n_sessions": "sessions in the cohort",
-    "n_patients": "sessions analysed",
+    "n_analysed": "sessions analysed",
+    "n_patients": "patients analysed (a patient's sessions count once)",
     "n_failed": "sessions that could not be analysed",
     "n_sites": "biopsy cores",
     "mean_error_mm": "mean |eps| over every core (paper: 7.5 mm)",
@@ -195,7 +201,7 @@ def _summary_html(summary: pd.DataFrame) -> str:
 
 
 def _patient_html(
-    k: int, r: PatientResult, figures: Mapping[str, bytes], site_frame: pd.DataFrame
+    k: int, r: PatientResult, figures: Mapping[str, bytes], site_frame: pd.DataFrame, heading: str
 ) -> str:
     norm = r.sites["norm"].to_numpy(dtype=np.float64)
     a, sd = r.fulcrum_mm, r.fulcrum_sd_mm
@@ -240,7 +246,7 @@ def _patient_html(
         for name, value in facts
     )
     parts = [
-        f'<section id="patient-{k}" class="patient"><h2>Patient {_e(r.patient_id)}</h2>',
+        f'<section id="patient-{k}" class="patient"><h2>Patient {_e(heading)}</h2>',
         f"<table>{dl}</table>",
     ]
     parts += [f'<p class="note">{_e(n)}</p>' for n in r.notes]
@@ -262,7 +268,8 @@ def _patient_html(
             parts.append(_img(figures[key], caption))
     if len(site_frame):
         parts.append("<h3>Biopsy sites</h3>")
-        parts.append(table_html(site_frame.drop(columns=["patient"]), digits=2))
+        drop = [c for c in ("patient", "session", "file") if c in site_frame.columns]
+        parts.append(table_html(site_frame.drop(columns=drop), digits=2))
     parts.append("</section>")
     return "".join(parts)
 
@@ -280,6 +287,7 @@ def render_html(
     provenance: Provenance,
     sections: Sequence[HtmlSection] = (),
     site_summary: pd.DataFrame | None = None,
+    headings: Sequence[str] | None = None,
 ) -> str:
     """The whole report as one HTML document (a ``str``).
 
@@ -305,15 +313,20 @@ def render_html(
         Extra sections placed after the cohort summary.
     site_summary
         :func:`fulcrum_analysis.report.tables.site_summary_table` (shown after the patients).
+    headings
+        For each result, how its section is titled after "Patient" (default: its patient id;
+        the report passes :attr:`fulcrum_analysis.report._sessions.SessionKey.heading`, which
+        tells two sessions of one patient apart).
 
     Returns
     -------
     str
         The document; every value from the data is escaped.
     """
+    titles = [r.patient_id for r in results] if headings is None else list(headings)
     nav = ['<a href="#summary">Cohort summary</a>']
     nav += [f'<a href="#{_e(s.anchor)}">{_e(s.title)}</a>' for s in sections]
-    nav += [f'<a href="#patient-{k}">{_e(r.patient_id)}</a>' for k, r in enumerate(results)]
+    nav += [f'<a href="#patient-{k}">{_e(t)}</a>' for k, t in enumerate(titles)]
     nav.append('<a href="#provenance">Provenance</a>')
 
     out = [
@@ -361,8 +374,10 @@ def render_html(
         out += [_img(png, caption) for png, caption in s.figures]
         out.append("</section>")
 
-    for k, (r, figs, sites) in enumerate(zip(results, patient_figures, site_frames, strict=True)):
-        out.append(_patient_html(k, r, figs, sites))
+    for k, (r, figs, sites, heading) in enumerate(
+        zip(results, patient_figures, site_frames, titles, strict=True)
+    ):
+        out.append(_patient_html(k, r, figs, sites, heading))
 
     inputs = "".join(
         f'<tr><td class="text"><code>{_e(name)}</code></td>'

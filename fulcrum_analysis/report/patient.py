@@ -40,6 +40,7 @@ __all__ = [
     "PatientResult",
     "Trajectory",
     "analyze_patient",
+    "failure_message",
     "file_sha256",
     "result_from_session",
 ]
@@ -408,6 +409,24 @@ def analyze_patient(
         if err.path is None:
             err.with_path(p)
         return FailedSession(p.name, sha, str(err))
-    except (OSError, ValueError, KeyError, EOFError) as err:
-        # a library below us that let a bare error through: still one line, still reported
-        return FailedSession(p.name, sha, f"{p}: {type(err).__name__}: {err}")
+    except Exception as err:
+        # whatever a library below us let through (MemoryError included): one bad session
+        # never stops a report; it is listed with its one-line error (DESIGN.md §7)
+        return FailedSession(p.name, sha, failure_message(p, err))
+
+
+def failure_message(path: str | os.PathLike[str], err: BaseException) -> str:
+    """One line naming ``path`` and an error that is not one of the package's own.
+
+    ``"<path>: <ExceptionType>: <message>"`` with the message's whitespace (new lines among it)
+    collapsed; ``"<path>: MemoryError (out of memory)"`` when the error says nothing.
+    """
+    if isinstance(err, FulcrumAnalysisError):
+        return str(err.with_path(path))
+    name = type(err).__name__
+    text = " ".join(str(err).split())
+    if not text:
+        return f"{os.fspath(path)}: {name}" + (
+            " (out of memory)" if isinstance(err, MemoryError) else ""
+        )
+    return f"{os.fspath(path)}: {name}: {text}"

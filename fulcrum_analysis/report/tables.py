@@ -1,18 +1,22 @@
 """The report's tables (pandas DataFrames, written as CSV): per site, per patient, cohort summary.
 
-* :func:`site_table`: one row per biopsy core of every patient, the columns of
-  ``SessionAnalysis.sites_frame()`` (patient, site, kind, t_s, ex, ey, ez, norm), patients in
-  cohort order and sites in scheme order within a patient.
+* :func:`site_table`: one row per biopsy core of every session, columns
+  :data:`SITE_TABLE_COLUMNS` (patient, session, file, site, kind, t_s, ex, ey, ez, norm),
+  sessions in cohort order and sites in scheme order within a session.
 * :func:`site_summary_table`: one row per site label (``RBL`` ... ``T3``) over the cohort: how
   many cores, mean, median and max |eps|, and the mean of each component, in scheme order.
-* :func:`patient_table`: one row per analysed patient: the file, the fit (A, its standard
-  deviations for independent and for serially correlated residuals, conditioning, RMS distance
-  of the axes), the error statistics at the sites, how far the fulcrum moved (tracked: sideways,
-  perpendicular to the mean probe axis, and along it; true for synthetic sessions).
+* :func:`patient_table`: one row per analysed session: the patient, the session, the file, the
+  fit (A, its standard deviations for independent and for serially correlated residuals,
+  conditioning, RMS distance of the axes), the error statistics at the sites, how far the
+  fulcrum moved (tracked: sideways, perpendicular to the mean probe axis, and along it; true for
+  synthetic sessions).
 * :func:`cohort_summary`: the cohort's headline numbers as ``metric, value, unit`` rows, the
   numbers the paper reports (mean tip error over the cohort, how far the fulcrum moved).
 
-All lengths are mm; error statistics are of the norm of eps = T - T_r at the biopsy sites.
+Rows are keyed by session (``session``: the session's output name, unique in the report, see
+:mod:`fulcrum_analysis.report._sessions`), never by patient id: two sessions of one patient are
+two rows with the same ``patient``. All lengths are mm; error statistics are of the norm of
+eps = T - T_r at the biopsy sites.
 """
 
 from __future__ import annotations
@@ -25,13 +29,16 @@ import numpy as np
 import pandas as pd
 
 from fulcrum_analysis._atomic import atomic_path
+from fulcrum_analysis.report._sessions import SessionKey, session_keys
 from fulcrum_analysis.report.patient import SITE_COLUMNS, FailedSession, PatientResult
 from fulcrum_analysis.sites import site_sort_key
 
 __all__ = [
+    "SITE_TABLE_COLUMNS",
     "SPAN_THRESHOLD_MM",
     "cohort_summary",
     "patient_table",
+    "sessions_of",
     "site_summary_table",
     "site_table",
     "write_csv",
@@ -40,17 +47,27 @@ __all__ = [
 #: The paper's "fulcrum point can move more than 2 cm".
 SPAN_THRESHOLD_MM = 20.0
 
+#: The columns of :func:`site_table`: those of a session's sites (:data:`SITE_COLUMNS`) with the
+#: session and its file after the patient.
+SITE_TABLE_COLUMNS: tuple[str, ...] = (SITE_COLUMNS[0], "session", "file", *SITE_COLUMNS[1:])
+
+
+def sessions_of(results: Sequence[PatientResult]) -> list[SessionKey]:
+    """The key (output name, label) of each analysed session, in order."""
+    return session_keys([(r.patient_id, r.file_name) for r in results])
+
 
 def site_table(results: Sequence[PatientResult]) -> pd.DataFrame:
-    """One row per biopsy core of every patient (columns :data:`SITE_COLUMNS`)."""
+    """One row per biopsy core of every session (columns :data:`SITE_TABLE_COLUMNS`)."""
     frames = []
-    for r in results:
+    for r, key in zip(results, sessions_of(results), strict=True):
         s = r.sites.copy()
         order = sorted(range(len(s)), key=lambda i: site_sort_key(str(s["site"].iloc[i])))
-        frames.append(s.iloc[order])
+        s = s.iloc[order]
+        frames.append(s.assign(session=key.name, file=r.file_name))
     if not frames:
-        return pd.DataFrame({c: pd.Series(dtype=_dtype(c)) for c in SITE_COLUMNS})
-    return pd.concat(frames, ignore_index=True)[list(SITE_COLUMNS)]
+        return pd.DataFrame({c: pd.Series(dtype=_dtype(c)) for c in SITE_TABLE_COLUMNS})
+    return pd.concat(frames, ignore_index=True)[list(SITE_TABLE_COLUMNS)]
 
 
 def site_summary_table(results: Sequence[PatientResult]) -> pd.DataFrame:
@@ -83,7 +100,7 @@ def site_summary_table(results: Sequence[PatientResult]) -> pd.DataFrame:
 
 
 def _dtype(column: str) -> str:
-    return "object" if column in ("patient", "site", "kind") else "float64"
+    return "object" if column in ("patient", "session", "file", "site", "kind") else "float64"
 
 
 def _stats(values: np.ndarray) -> tuple[float, float, float]:
@@ -93,11 +110,12 @@ def _stats(values: np.ndarray) -> tuple[float, float, float]:
 
 
 def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
-    """One row per analysed patient.
+    """One row per analysed session (a patient with two sessions has two rows).
 
-    Columns: ``patient``, ``file``, ``n_samples``, ``duration_s``, ``n_sites``,
-    ``n_targeted``, ``fulcrum_x_mm``, ``fulcrum_y_mm``, ``fulcrum_z_mm``, ``fulcrum_sd_x_mm``,
-    ``fulcrum_sd_y_mm``, ``fulcrum_sd_z_mm`` (independent line noise, DESIGN.md §1),
+    Columns: ``patient``, ``session`` (the session's output name, unique), ``file``,
+    ``n_samples``, ``duration_s``, ``n_sites``, ``n_targeted``, ``fulcrum_x_mm``,
+    ``fulcrum_y_mm``, ``fulcrum_z_mm``, ``fulcrum_sd_x_mm``, ``fulcrum_sd_y_mm``,
+    ``fulcrum_sd_z_mm`` (independent line noise, DESIGN.md §1),
     ``fulcrum_sd_serial_x_mm``, ``fulcrum_sd_serial_y_mm``, ``fulcrum_sd_serial_z_mm``
     (serially correlated residuals, ``FulcrumFit.cov_serial_mm2``), ``condition_number``,
     ``axis_rms_mm``, ``mean_error_mm``, ``median_error_mm``, ``max_error_mm``,
@@ -112,7 +130,7 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
     """
     nan = float("nan")
     rows = []
-    for r in results:
+    for r, key in zip(results, sessions_of(results), strict=True):
         norm = r.sites["norm"].to_numpy(dtype=np.float64)
         kind = r.sites["kind"].astype(str).to_numpy()
         mean, median, peak = _stats(norm)
@@ -122,6 +140,7 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
         rows.append(
             {
                 "patient": r.patient_id,
+                "session": key.name,
                 "file": r.file_name,
                 "n_samples": r.n_samples,
                 "duration_s": r.duration_s,
@@ -150,7 +169,7 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
             }
         )
     columns = [
-        "patient", "file", "n_samples", "duration_s", "n_sites", "n_targeted",
+        "patient", "session", "file", "n_samples", "duration_s", "n_sites", "n_targeted",
         "fulcrum_x_mm", "fulcrum_y_mm", "fulcrum_z_mm",
         "fulcrum_sd_x_mm", "fulcrum_sd_y_mm", "fulcrum_sd_z_mm",
         "fulcrum_sd_serial_x_mm", "fulcrum_sd_serial_y_mm", "fulcrum_sd_serial_z_mm",
@@ -169,10 +188,12 @@ def cohort_summary(
 ) -> pd.DataFrame:
     """The cohort's headline numbers as rows ``metric, value, unit``.
 
-    Metrics: ``n_sessions``, ``n_patients`` (analysed), ``n_failed``, ``n_sites``,
-    ``mean_error_mm`` (mean of |eps| over every core of the cohort: the paper's 7.5 mm),
-    ``median_error_mm``, ``max_error_mm``, ``mean_of_patient_means_mm``,
-    ``min_patient_mean_mm``, ``max_patient_mean_mm``, ``max_tracked_lateral_span_mm``,
+    Metrics: ``n_sessions``, ``n_analysed`` (sessions), ``n_patients`` (distinct patient ids
+    among the analysed sessions: a patient with two sessions counts once), ``n_failed``,
+    ``n_sites``, ``mean_error_mm`` (mean of |eps| over every core of the cohort: the paper's
+    7.5 mm), ``median_error_mm``, ``max_error_mm``, ``mean_of_patient_means_mm``,
+    ``min_patient_mean_mm``, ``max_patient_mean_mm`` (means per session),
+    ``max_tracked_lateral_span_mm``,
     ``n_patients_tracked_lateral_span_over_20mm`` (tracked, sideways: perpendicular to the mean
     probe axis), and for synthetic cohorts ``max_true_span_mm`` and
     ``n_patients_true_span_over_20mm`` (span: how far the fulcrum moved in a session).
@@ -192,7 +213,8 @@ def cohort_summary(
 
     rows: list[tuple[str, float, str]] = [
         ("n_sessions", float(len(results) + len(failed)), "count"),
-        ("n_patients", float(len(results)), "count"),
+        ("n_analysed", float(len(results)), "count"),
+        ("n_patients", float(len({r.patient_id for r in results})), "count"),
         ("n_failed", float(len(failed)), "count"),
         ("n_sites", float(norm.size), "count"),
         ("mean_error_mm", mean, "mm"),
