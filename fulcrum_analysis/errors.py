@@ -20,6 +20,7 @@ __all__ = [
     "IllConditionedError",
     "InvalidInputError",
     "MissingFileError",
+    "RobotModelError",
     "SessionFormatError",
     "SimulationError",
     "UnknownSiteError",
@@ -79,3 +80,8 @@ class CorruptFileError(SessionFormatError):
 
 class MissingFileError(FulcrumAnalysisError, FileNotFoundError):
     """An input file does not exist."""
+
+
+class RobotModelError(FulcrumAnalysisError, ValueError):
+    """A robot model (URDF) does not parse, has no chain between the links asked for, holds a
+    joint the kinematics cannot follow, or does not match a joint log."""
