@@ -9,7 +9,20 @@
    error covariance that the uncertainty of A alone would explain;
 4. optionally the moving fulcrum over a sliding window (``window_s``), whose motion is reported
    perpendicular to the session's mean probe axis (lateral: well determined) and along it
-   (axial: mostly estimation wander, since a pivoting probe determines A badly along itself).
+   (axial: mostly estimation wander, since a pivoting probe determines A badly along itself);
+5. the locked holds, detected from the wrist's motion (:mod:`fulcrum_analysis.core.holds`): each
+   site says whether its core was taken inside one (``in_hold``, ``hold_s``);
+6. A and the per-site errors under every *fulcrum definition* (:data:`FULCRUM_DEFINITIONS`): which
+   samples A is fitted on. ``all``: every sample (the paper's, in-sample); ``survey``: the samples
+   before the first core (A registered before any core: the prospective question); ``holds``: the
+   samples inside the locked holds; ``sites``: the pose sample nearest each core (one line per
+   core); ``cross``: leave one core out, the error of core i with A fitted on every sample except
+   those within ``cross_exclude_s`` of core i (:mod:`fulcrum_analysis.core.crossval`, O(n)).
+   ``fulcrum_from`` names the primary definition, which fills ``fit``, ``errors`` and ``sites``
+   (``cross`` has no single A: its ``fit`` and ``errors`` are those of ``all``, its sites' errors
+   are out of sample). A definition that cannot be computed (no sample before the first core, too
+   few lines, ill-conditioned) has no numbers and a ``reason``. Every definition uses the chosen
+   estimator, except ``cross``, which is least squares (running sums have no robust form).
 
 Uncertainty: ``fit.cov_mm2`` is the covariance of DESIGN.md §1 for independent line noise; samples
 of a recording are serially correlated, so ``fit.cov_serial_mm2`` (and each window's
@@ -23,8 +36,8 @@ The result is a frozen :class:`SessionAnalysis` with a tidy per-site table
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -32,22 +45,28 @@ import numpy.typing as npt
 import pandas as pd
 
 from fulcrum_analysis.core.accuracy import TipErrors, predicted_tip_cov_mm2, tip_errors
+from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S, leave_one_out_fulcrum
 from fulcrum_analysis.core.fulcrum import (
     FulcrumFit,
     RobustFulcrumFit,
     fit_fulcrum,
     fit_fulcrum_robust,
 )
+from fulcrum_analysis.core.holds import Holds, detect_holds
 from fulcrum_analysis.core.moving import FulcrumTrajectory, track_fulcrum
-from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
+from fulcrum_analysis.errors import FulcrumAnalysisError, IllConditionedError, InvalidInputError
 from fulcrum_analysis.session import Session
 from fulcrum_analysis.sites import site_kind
 
 __all__ = [
     "ANALYSIS_SCHEMA_VERSION",
     "ESTIMATORS",
+    "FULCRUM_DEFINITIONS",
     "SITE_FRAME_COLUMNS",
+    "DefinitionSite",
     "Estimator",
+    "FulcrumDefinition",
+    "FulcrumFrom",
     "SessionAnalysis",
     "SiteResult",
     "analyze_session",
@@ -56,6 +75,9 @@ __all__ = [
 Estimator = Literal["lsq", "robust"]
 #: The fulcrum estimators :func:`analyze_session` knows.
 ESTIMATORS: tuple[str, ...] = ("lsq", "robust")
+FulcrumFrom = Literal["all", "survey", "holds", "sites", "cross"]
+#: The fulcrum definitions, the paper's first (see the module docstring).
+FULCRUM_DEFINITIONS: tuple[str, ...] = ("all", "survey", "holds", "sites", "cross")
 #: Version of the ``analyze --json`` document (``schema_version`` field).
 ANALYSIS_SCHEMA_VERSION = "1"
 #: Columns of :meth:`SessionAnalysis.sites_frame`.
@@ -93,6 +115,10 @@ class SiteResult:
         (independent line noise: a lower bound on a recording).
     predicted_cov_serial_mm2 : (3, 3) float64
         The same from ``fit.cov_serial_mm2`` (serially correlated residuals), mm^2.
+    in_hold : bool
+        Whether the core was taken inside a detected locked hold.
+    hold_s : float or None
+        That hold's duration, s (None outside a hold).
     """
 
     site: str
@@ -107,6 +133,8 @@ class SiteResult:
     error_norm_mm: float
     predicted_cov_mm2: npt.NDArray[np.float64]
     predicted_cov_serial_mm2: npt.NDArray[np.float64]
+    in_hold: bool = False
+    hold_s: float | None = None
 
     @property
     def predicted_sd_mm(self) -> float:
@@ -117,6 +145,86 @@ class SiteResult:
     def predicted_sd_serial_mm(self) -> float:
         """``sqrt(trace(predicted_cov_serial_mm2))``, mm: the honest one for a recording."""
         return float(np.sqrt(max(float(np.trace(self.predicted_cov_serial_mm2)), 0.0)))
+
+
+@dataclass(frozen=True, eq=False)
+class DefinitionSite:
+    """The tip error at one core under one fulcrum definition.
+
+    Attributes
+    ----------
+    site : str
+        Site label.
+    error_mm : (3,) float64
+        ``eps = T - T_r`` at the core's pose sample, mm.
+    error_norm_mm : float
+        ``|eps|``, mm.
+    fulcrum_mm : (3,) float64 or None
+        The A this core's error used, for ``cross`` (its own leave-one-out fit); None otherwise.
+    """
+
+    site: str
+    error_mm: npt.NDArray[np.float64]
+    error_norm_mm: float
+    fulcrum_mm: npt.NDArray[np.float64] | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class FulcrumDefinition:
+    """A and the per-site tip errors under one fulcrum definition.
+
+    Attributes
+    ----------
+    name : str
+        One of :data:`FULCRUM_DEFINITIONS`.
+    fit : FulcrumFit or None
+        The fit on the definition's samples; None for ``cross`` (one A per core) and when the
+        definition could not be computed.
+    n_samples : int
+        Samples the definition selects (for ``cross``: the fewest any fold was fitted on).
+    sites : tuple of DefinitionSite
+        One per core, in time order (empty if not computed).
+    reason : str or None
+        Why the definition could not be computed; None if it was.
+    """
+
+    name: str
+    fit: FulcrumFit | None
+    n_samples: int
+    sites: tuple[DefinitionSite, ...]
+    reason: str | None = None
+
+    @property
+    def computed(self) -> bool:
+        """True when the definition has numbers."""
+        return self.reason is None
+
+    @property
+    def mean_error_norm_mm(self) -> float | None:
+        """Mean ``|eps|`` over the cores, mm (None if not computed or no core)."""
+        if not self.computed or not self.sites:
+            return None
+        return float(np.mean([s.error_norm_mm for s in self.sites]))
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """The definition's entry of ``analyze --json`` ``definitions``."""
+        fit = self.fit
+        return {
+            "fulcrum_mm": None if fit is None else _floats(fit.fulcrum_mm),
+            "fulcrum_cov_serial_mm2": None if fit is None else _floats(fit.cov_serial_mm2),
+            "n_samples": self.n_samples,
+            "mean_error_norm_mm": self.mean_error_norm_mm,
+            "sites": [
+                {
+                    "site": s.site,
+                    "error_mm": _floats(s.error_mm),
+                    "error_norm_mm": s.error_norm_mm,
+                    **({} if s.fulcrum_mm is None else {"fulcrum_mm": _floats(s.fulcrum_mm)}),
+                }
+                for s in self.sites
+            ],
+            "reason": self.reason,
+        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,6 +257,14 @@ class SessionAnalysis:
         One per biopsy event, in time order.
     moving : FulcrumTrajectory or None
         Moving fulcrum, if ``window_s`` was given.
+    fulcrum_from : str
+        The primary fulcrum definition (fills ``fit``, ``errors`` and ``sites``).
+    definitions : mapping of str to FulcrumDefinition
+        Every definition of :data:`FULCRUM_DEFINITIONS`, in that order.
+    holds : Holds or None
+        The locked holds detected from the wrist's motion.
+    cross_exclude_s : float
+        Half-width of the window ``cross`` leaves out around each core, s.
     """
 
     patient_id: str
@@ -163,6 +279,15 @@ class SessionAnalysis:
     errors: TipErrors
     sites: tuple[SiteResult, ...]
     moving: FulcrumTrajectory | None
+    fulcrum_from: str = "all"
+    definitions: Mapping[str, FulcrumDefinition] = field(default_factory=dict)
+    holds: Holds | None = None
+    cross_exclude_s: float = DEFAULT_EXCLUDE_S
+
+    @property
+    def sites_outside_holds(self) -> tuple[SiteResult, ...]:
+        """The cores not taken inside a detected hold (a late stamp, or taken while moving)."""
+        return tuple(s for s in self.sites if not s.in_hold)
 
     @property
     def site_error_norms_mm(self) -> npt.NDArray[np.float64]:
@@ -237,6 +362,7 @@ class SessionAnalysis:
             "duration_s": self.duration_s,
             "estimator": self.estimator,
             "window_s": self.window_s,
+            "fulcrum_from": self.fulcrum_from,
             "fulcrum_mm": _floats(fit.fulcrum_mm),
             "fulcrum_cov_mm2": _floats(fit.cov_mm2),
             "fulcrum_sd_mm": _floats(fit.sd_mm),
@@ -271,6 +397,8 @@ class SessionAnalysis:
                     "predicted_sd_mm": s.predicted_sd_mm,
                     "predicted_cov_serial_mm2": _floats(s.predicted_cov_serial_mm2),
                     "predicted_sd_serial_mm": s.predicted_sd_serial_mm,
+                    "in_hold": s.in_hold,
+                    "hold_s": s.hold_s,
                 }
                 for s in self.sites
             ],
@@ -286,6 +414,9 @@ class SessionAnalysis:
                 "rms_error_norm_mm": self.errors.rms_norm_mm,
             },
             "moving_fulcrum": None,
+            "holds": None if self.holds is None else _holds_json(self.holds),
+            "cross_exclude_s": self.cross_exclude_s,
+            "definitions": {name: d.to_json_dict() for name, d in self.definitions.items()},
         }
         if self.robust is not None:
             doc["robust"] = {
@@ -303,11 +434,13 @@ class SessionAnalysis:
                 "n_windows": mv.m,
                 "n_valid": int(np.count_nonzero(mv.valid)),
                 "mean_axis": _floats(mv.mean_axis),
-                "lateral_travel_mm": mv.lateral_travel_mm,
-                "lateral_span_mm": mv.lateral_span_mm,
-                "axial_span_mm": mv.axial_span_mm,
-                "travel_mm": mv.travel_mm,
-                "span_mm": mv.span_mm,
+                "determined": mv.determined,
+                # not determined (fewer than two valid windows one window apart): null, never 0
+                "lateral_travel_mm": _finite_or_none(mv.lateral_travel_mm),
+                "lateral_span_mm": _finite_or_none(mv.lateral_span_mm),
+                "axial_span_mm": _finite_or_none(mv.axial_span_mm),
+                "travel_mm": _finite_or_none(mv.travel_mm),
+                "span_mm": _finite_or_none(mv.span_mm),
             }
         return doc
 
@@ -316,18 +449,60 @@ def _floats(a: npt.ArrayLike) -> Any:
     return np.asarray(a, dtype=np.float64).tolist()
 
 
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def _holds_json(h: Holds) -> dict[str, Any]:
+    return {
+        "rule": (
+            f"still where the wrist's RMS motion about its {h.window_s:g} s moving mean is below "
+            f"{h.factor:g} x that of its encoder noise alone, for at least {h.min_hold_s:g} s"
+        ),
+        "window_s": h.window_s,
+        "factor": h.factor,
+        "min_hold_s": h.min_hold_s,
+        "noise_mm": h.noise_mm,
+        "threshold_mm": h.threshold_mm,
+        "n_holds": h.n,
+        "total_s": float(h.durations_s.sum()),
+        "intervals_s": _floats(h.intervals_s.reshape(-1, 2)),
+    }
+
+
 def _site_results(
-    session: Session, fit: FulcrumFit, errors: TipErrors, t_s: npt.NDArray[np.float64]
+    session: Session,
+    fit: FulcrumFit,
+    errors: TipErrors,
+    t_s: npt.NDArray[np.float64],
+    holds: Holds,
+    fold_fulcrum_mm: npt.NDArray[np.float64] | None = None,
 ) -> tuple[SiteResult, ...]:
+    """One SiteResult per event; with ``fold_fulcrum_mm`` (k, 3), core k uses its own A."""
     if not session.events:
         return ()
     idx = session.event_indices()
     ev_t = session.event_t_s
-    # Session itself refuses an event with no pose sample near it (in a gap or outside)
+    wrist, tip, length = session.wrist_mm[idx], session.tip_mm[idx], errors.length_mm[idx]
+    if fold_fulcrum_mm is None:
+        a_at = np.broadcast_to(fit.fulcrum_mm, (idx.size, 3))
+        pred, eps = errors.predicted_tip_mm[idx], errors.error_mm[idx]
+    else:
+        a_at = fold_fulcrum_mm
+        pred, eps = _fold_errors(wrist, tip, length, fold_fulcrum_mm)
+    # Session itself refuses an event with no pose sample near it (in a gap or outside);
+    # for cross, A's covariance is the whole fit's, propagated at each core's own A
     cov, cov_serial = (
-        predicted_tip_cov_mm2(session.wrist_mm[idx], fit.fulcrum_mm, errors.length_mm[idx], c)
+        np.stack(
+            [predicted_tip_cov_mm2(wrist[k : k + 1], a_at[k], length[k : k + 1], c)[0]
+             for k in range(idx.size)]
+        )
+        if fold_fulcrum_mm is not None
+        else predicted_tip_cov_mm2(wrist, fit.fulcrum_mm, length, c)
         for c in (fit.cov_mm2, fit.cov_serial_mm2)
-    )
+    )  # fmt: skip
+    hold_idx = holds.containing(ev_t)
+    dur = holds.durations_s
     return tuple(
         SiteResult(
             site=e.site,
@@ -337,14 +512,130 @@ def _site_results(
             sample_offset_s=float(t_s[i] - ev_t[k]),
             wrist_mm=session.wrist_mm[i].copy(),
             tip_mm=session.tip_mm[i].copy(),
-            predicted_tip_mm=errors.predicted_tip_mm[i].copy(),
-            error_mm=errors.error_mm[i].copy(),
-            error_norm_mm=float(errors.error_norm_mm[i]),
+            predicted_tip_mm=np.array(pred[k], dtype=np.float64),
+            error_mm=np.array(eps[k], dtype=np.float64),
+            error_norm_mm=float(np.sqrt(eps[k] @ eps[k]))
+            if fold_fulcrum_mm is not None
+            else float(errors.error_norm_mm[i]),
             predicted_cov_mm2=cov[k],
             predicted_cov_serial_mm2=cov_serial[k],
+            in_hold=bool(hold_idx[k] >= 0),
+            hold_s=float(dur[hold_idx[k]]) if hold_idx[k] >= 0 else None,
         )
         for k, (e, i) in enumerate(zip(session.events, idx, strict=True))
     )
+
+
+def _fold_errors(
+    wrist: npt.NDArray[np.float64],
+    tip: npt.NDArray[np.float64],
+    length: npt.NDArray[np.float64],
+    fulcrum: npt.NDArray[np.float64],
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Lever-model tip and eps of row k with its own fulcrum ``fulcrum[k]``, (k, 3) each.
+
+    The same arithmetic as :func:`~fulcrum_analysis.core.accuracy.tip_errors`, row by row.
+    """
+    v = fulcrum - wrist
+    e = v / np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
+    pred = wrist + e * length[:, None]
+    return pred, tip - pred
+
+
+def _fit_subset(
+    session: Session, mask: npt.NDArray[np.bool_], estimator: str, seed: int
+) -> FulcrumFit:
+    if estimator == "robust":
+        return fit_fulcrum_robust(session.wrist_mm[mask], session.axis[mask], rng=seed).fit
+    return fit_fulcrum(session.wrist_mm[mask], session.axis[mask])
+
+
+def _definition_sites(
+    session: Session,
+    fulcrum_mm: npt.NDArray[np.float64],
+    per_core: bool = False,
+    errors: TipErrors | None = None,
+) -> tuple[DefinitionSite, ...]:
+    """Each core's eps with one A (or, ``per_core``, row k of ``fulcrum_mm`` for core k).
+
+    ``errors``: the every-sample tip errors of this A, reused as they are (``all``).
+    """
+    idx = session.event_indices()
+    wrist, tip = session.wrist_mm[idx], session.tip_mm[idx]
+    a = fulcrum_mm if per_core else np.broadcast_to(fulcrum_mm, (idx.size, 3))
+    if errors is not None:
+        eps = errors.error_mm[idx]
+    else:
+        _, eps = _fold_errors(wrist, tip, np.linalg.norm(tip - wrist, axis=1), a)
+    norms = np.sqrt(np.einsum("ij,ij->i", eps, eps))
+    return tuple(
+        DefinitionSite(
+            site=e.site,
+            error_mm=eps[k].copy(),
+            error_norm_mm=float(norms[k]),
+            fulcrum_mm=a[k].copy() if per_core else None,
+        )
+        for k, e in enumerate(session.events)
+    )
+
+
+def _definitions(
+    session: Session,
+    all_fit: FulcrumFit,
+    all_errors: TipErrors,
+    holds: Holds,
+    estimator: str,
+    seed: int,
+    cross_exclude_s: float,
+) -> dict[str, FulcrumDefinition]:
+    """Every fulcrum definition of the module docstring; one that cannot be computed says why."""
+    t = session.t_s
+    n = session.n_samples
+    ev_t = session.event_t_s
+    out: dict[str, FulcrumDefinition] = {
+        "all": FulcrumDefinition(
+            "all", all_fit, n, _definition_sites(session, all_fit.fulcrum_mm, errors=all_errors)
+        )
+    }
+    no_core = "the session has no biopsy event"
+    masks: dict[str, tuple[npt.NDArray[np.bool_], str]] = {}
+    if session.events:
+        masks["survey"] = (t < ev_t[0], "before the first core")
+        masks["holds"] = (holds.mask, "inside the detected locked holds")
+        sites_mask = np.zeros(n, dtype=bool)
+        sites_mask[session.event_indices()] = True
+        masks["sites"] = (sites_mask, "at the cores (one line per core)")
+    for name in ("survey", "holds", "sites"):
+        if name not in masks:
+            out[name] = FulcrumDefinition(name, None, 0, (), reason=no_core)
+            continue
+        mask, where = masks[name]
+        count = int(np.count_nonzero(mask))
+        try:
+            fit = _fit_subset(session, mask, estimator, seed)
+            out[name] = FulcrumDefinition(
+                name, fit, count, _definition_sites(session, fit.fulcrum_mm)
+            )
+        except IllConditionedError as err:
+            out[name] = FulcrumDefinition(
+                name, None, count, (), reason=f"{count} samples {where}: {err}"
+            )
+    if not session.events:
+        out["cross"] = FulcrumDefinition("cross", None, 0, (), reason=no_core)
+    else:
+        try:
+            loo = leave_one_out_fulcrum(
+                t, session.wrist_mm, session.axis, ev_t, exclude_s=cross_exclude_s
+            )
+            out["cross"] = FulcrumDefinition(
+                "cross",
+                None,
+                int(loo.n_samples.min()),
+                _definition_sites(session, loo.fulcrum_mm, per_core=True),
+            )
+        except IllConditionedError as err:
+            out["cross"] = FulcrumDefinition("cross", None, 0, (), reason=str(err))
+    return {name: out[name] for name in FULCRUM_DEFINITIONS}
 
 
 def analyze_session(
@@ -353,6 +644,8 @@ def analyze_session(
     estimator: Estimator = "lsq",
     window_s: float | None = None,
     seed: int = 0,
+    fulcrum_from: FulcrumFrom = "all",
+    cross_exclude_s: float = DEFAULT_EXCLUDE_S,
     progress: Callable[[int, int], None] | None = None,
 ) -> SessionAnalysis:
     """Fit the fixed fulcrum of a session and compute the lever-model tip errors.
@@ -368,6 +661,10 @@ def analyze_session(
         Also track the fulcrum over a trailing window of this length, s.
     seed : int
         Seed of the robust fit's random pairs (ignored by ``"lsq"``).
+    fulcrum_from : {"all", "survey", "holds", "sites", "cross"}
+        The primary fulcrum definition (module docstring); every definition is computed.
+    cross_exclude_s : float
+        ``cross`` leaves out the samples within this of each core's stamp, s (>= 0).
     progress : callable, optional
         ``progress(done, total)`` from the moving-fulcrum tracker.
 
@@ -378,7 +675,8 @@ def analyze_session(
     Raises
     ------
     InvalidInputError
-        Unknown estimator or bad window.
+        Unknown estimator or definition, bad window, or the primary definition cannot be
+        computed (the message gives the reason).
     IllConditionedError
         Too few samples or (nearly) parallel probe axes.
     SessionFormatError
@@ -390,6 +688,13 @@ def analyze_session(
         raise InvalidInputError(
             f"unknown estimator {estimator!r}: expected one of {', '.join(ESTIMATORS)}"
         )
+    if fulcrum_from not in FULCRUM_DEFINITIONS:
+        raise InvalidInputError(
+            f"unknown fulcrum definition {fulcrum_from!r}: expected one of "
+            f"{', '.join(FULCRUM_DEFINITIONS)}"
+        )
+    if not cross_exclude_s >= 0:
+        raise InvalidInputError(f"cross_exclude_s must be >= 0 s, got {cross_exclude_s!r}")
     try:
         robust = None
         if estimator == "robust":
@@ -398,8 +703,22 @@ def analyze_session(
         else:
             fit = fit_fulcrum(session.wrist_mm, session.axis)
         t_s = session.t_s
+        holds = detect_holds(t_s, session.wrist_mm)
         errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm)
-        sites = _site_results(session, fit, errors, t_s)
+        definitions = _definitions(session, fit, errors, holds, estimator, seed, cross_exclude_s)
+        primary = definitions[fulcrum_from]
+        if not primary.computed:
+            raise InvalidInputError(
+                f"--fulcrum-from {fulcrum_from}: the definition cannot be computed: "
+                f"{primary.reason}"
+            )
+        if primary.fit is not None and fulcrum_from != "all":
+            fit = primary.fit
+            errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm)
+        fold = None
+        if fulcrum_from == "cross":
+            fold = np.array([s.fulcrum_mm for s in primary.sites], dtype=np.float64)
+        sites = _site_results(session, fit, errors, t_s, holds, fold)
         moving = None
         if window_s is not None:
             moving = track_fulcrum(
@@ -422,4 +741,8 @@ def analyze_session(
         errors=errors,
         sites=sites,
         moving=moving,
+        fulcrum_from=fulcrum_from,
+        definitions=definitions,
+        holds=holds,
+        cross_exclude_s=float(cross_exclude_s),
     )

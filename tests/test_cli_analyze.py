@@ -193,3 +193,65 @@ def test_no_event_is_warned_about(session_file: Path) -> None:
         f"warning: {session_file}: no biopsy event on /nope: mean_error_norm_mm is the mean "
         "over all samples"
     )
+
+
+def test_every_fulcrum_definition_is_in_the_json(
+    session_file: Path, schema: dict, tmp_path: Path
+) -> None:
+    out = tmp_path / "p07.json"
+    args = ["analyze", str(session_file), "--json", str(out), "--fulcrum-from", "sites"]
+    result = runner.invoke(app, [*args, "--cross-exclude-s", "2"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(out.read_text())
+    jsonschema.validate(doc, schema, cls=jsonschema.Draft202012Validator)
+    assert doc["fulcrum_from"] == "sites" and doc["cross_exclude_s"] == 2.0
+    defs = doc["definitions"]
+    assert list(defs) == ["all", "survey", "holds", "sites", "cross"]
+    assert doc["fulcrum_mm"] == defs["sites"]["fulcrum_mm"]
+    assert doc["mean_error_norm_mm"] == pytest.approx(defs["sites"]["mean_error_norm_mm"])
+    assert defs["sites"]["n_samples"] == 14 and defs["cross"]["fulcrum_mm"] is None
+    # the probe never stops: no hold, so no "holds" definition, and a warning per core
+    assert doc["holds"]["n_holds"] == 0 and defs["holds"]["fulcrum_mm"] is None
+    assert defs["holds"]["reason"] == (
+        "0 samples inside the detected locked holds: fulcrum fit needs at least 3 probe axes "
+        "(lines), got 0: record more poses"
+    )
+    assert not any(s["in_hold"] for s in doc["sites"])
+    warnings = [ln for ln in result.stderr.splitlines() if ln.startswith("warning: ")]
+    assert len(warnings) == 14
+    t_rbl = doc["sites"][0]["t_s"]
+    assert warnings[0] == (
+        f"warning: {session_file}: core RBL at {t_rbl:.1f} s is not inside a locked hold (a "
+        "late event stamp, or a core taken while the probe moved)"
+    )
+    text = " ".join(result.stdout.replace("│", " ").split())  # rich wraps and draws boxes
+    assert "holds 0 - not computed: 0 samples inside" in text
+    assert "sites (primary) 14" in text
+
+
+def test_a_primary_definition_that_cannot_be_computed_is_a_one_line_error(
+    session_file: Path,
+) -> None:
+    # 40 s either side of a core leaves none of the 30 s of samples
+    args = ["analyze", str(session_file), "--fulcrum-from", "cross", "--cross-exclude-s", "40"]
+    assert _one_line_error(args) == (
+        f"error: {session_file}: --fulcrum-from cross: the definition cannot be computed: "
+        "leave-one-core-out fit of core 1 at 1.0 s: only 0 samples are left after leaving out "
+        "the samples within 40 s; use a smaller --cross-exclude-s"
+    )
+
+
+def test_a_moving_fulcrum_with_no_determined_window_is_not_determined_not_zero(
+    session_file: Path, schema: dict
+) -> None:
+    result = runner.invoke(app, ["analyze", str(session_file), "--json", "-", "--window-s", "0.01"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    jsonschema.validate(doc, schema, cls=jsonschema.Draft202012Validator)
+    mv = doc["moving_fulcrum"]
+    assert mv["n_valid"] == 0 and mv["determined"] is False
+    for key in ("lateral_travel_mm", "lateral_span_mm", "axial_span_mm", "travel_mm", "span_mm"):
+        assert mv[key] is None
+    text = " ".join(result.stderr.split())
+    assert "motion not determined (fewer than two valid windows one window apart)" in text
+    assert "travel 0.0" not in text

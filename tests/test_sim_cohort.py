@@ -81,10 +81,15 @@ def test_written_sessions_read_back_with_truth(tmp_path: Path) -> None:
     np.testing.assert_allclose(back.tip_mm, direct.tip_mm, atol=1e-9)
     np.testing.assert_allclose(back.axis, direct.axis, atol=1e-9)
     assert back.events == direct.events
-    assert set(back.truth) == {"fulcrum", "anal_rest", "tip"}
+    assert set(back.truth) == {"fulcrum", "anal_rest", "tip", "locked"}
     np.testing.assert_allclose(
         back.truth["fulcrum"].values, direct.truth["fulcrum"].values, atol=1e-9
     )
+    # the robot's mode: locked (1) at every core, free (0) at the start
+    locked = back.truth["locked"]
+    np.testing.assert_array_equal(locked.values, direct.truth["locked"].values)
+    at = np.searchsorted(locked.stamp_ns, [e.stamp_ns for e in back.events])
+    assert locked.values[0, 0] == 0.0 and (locked.values[at - 1, 0] == 1.0).all()
     assert dict(back.metadata) == dict(direct.metadata)
 
 

@@ -14,7 +14,12 @@ from rich.markup import escape
 from rich.table import Table
 
 from fulcrum_analysis._atomic import write_text_atomic
-from fulcrum_analysis.analysis import Estimator, SessionAnalysis, analyze_session
+from fulcrum_analysis.analysis import (
+    Estimator,
+    FulcrumFrom,
+    SessionAnalysis,
+    analyze_session,
+)
 from fulcrum_analysis.cli._app import (
     EventsTopic,
     PoseTopic,
@@ -26,6 +31,7 @@ from fulcrum_analysis.cli._app import (
     progress_bar,
     refuse_overwriting_input,
 )
+from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S
 
 __all__ = ["analyze", "write_json_atomic"]
 
@@ -35,6 +41,16 @@ class EstimatorChoice(str, Enum):
 
     lsq = "lsq"
     robust = "robust"
+
+
+class FulcrumFromChoice(str, Enum):
+    """The fulcrum definitions offered on the command line."""
+
+    all = "all"
+    survey = "survey"
+    holds = "holds"
+    sites = "sites"
+    cross = "cross"
 
 
 def write_json_atomic(doc: dict[str, Any], out: str) -> None:
@@ -55,9 +71,11 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
     console.print(f"[bold]{escape(res.source_path or res.patient_id)}[/bold]")
     console.print(
         f"patient {escape(res.patient_id)}: {res.n_samples} samples over {res.duration_s:.1f} s, "
-        f"{len(res.sites)} biopsy events, estimator {res.estimator}"
+        f"{len(res.sites)} biopsy events, estimator {res.estimator}, fulcrum from "
+        f"{res.fulcrum_from}"
     )
-    console.print(f"fulcrum A      {_vec(fit.fulcrum_mm)} mm  (sd {_vec(fit.sd_mm)} mm)")
+    which = " (from all samples: cross has one A per core)" if res.fulcrum_from == "cross" else ""
+    console.print(f"fulcrum A      {_vec(fit.fulcrum_mm)} mm  (sd {_vec(fit.sd_mm)} mm){which}")
     console.print(
         f"serial         residual lag-1 autocorrelation {fit.lag1_autocorrelation:.4f}: "
         f"{fit.n} samples worth {fit.n_effective:.1f} independent lines, "
@@ -109,14 +127,43 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
                 f"{s.predicted_sd_serial_mm:.2f}",
             )
         console.print(table)
+    if res.holds is not None:
+        h = res.holds
+        console.print(
+            f"locked holds   {h.n} detected, {float(h.durations_s.sum()):.1f} s in all "
+            f"(wrist motion below {h.threshold_mm:.3f} mm, noise {h.noise_mm:.3f} mm)"
+        )
+    if res.definitions:
+        table = Table(title="mean tip error |eps| at the sites under each fulcrum definition")
+        for name in ("definition", "samples", "mean |eps| (mm)", "A (mm)"):
+            table.add_column(name, justify="left" if name == "definition" else "right")
+        for name, d in res.definitions.items():
+            mean = d.mean_error_norm_mm
+            table.add_row(
+                name + (" (primary)" if name == res.fulcrum_from else ""),
+                str(d.n_samples),
+                "-" if mean is None else f"{mean:.2f}",
+                _vec(d.fit.fulcrum_mm, 1)
+                if d.fit is not None
+                else ("one per core" if d.computed else escape(f"not computed: {d.reason}")),
+            )
+        console.print(table)
     if res.moving is not None:
         mv = res.moving
-        console.print(
+        head = (
             f"moving fulcrum ({mv.window_s:g} s window): {int(mv.valid.sum())} of {mv.m} "
-            f"windows determined; sideways (perpendicular to the mean probe axis) travel "
-            f"{mv.lateral_travel_mm:.1f} mm, span {mv.lateral_span_mm:.1f} mm; along the axis "
-            f"(poorly determined) span {mv.axial_span_mm:.1f} mm"
+            "windows determined; "
         )
+        if not mv.determined:
+            console.print(
+                head + "motion not determined (fewer than two valid windows one window apart)"
+            )
+        else:
+            console.print(
+                head + f"sideways (perpendicular to the mean probe axis) travel "
+                f"{mv.lateral_travel_mm:.1f} mm, span {mv.lateral_span_mm:.1f} mm; along the "
+                f"axis (poorly determined) span {mv.axial_span_mm:.1f} mm"
+            )
 
 
 @app.command()
@@ -143,6 +190,23 @@ def analyze(
         typer.Option("--window-s", help="Also track the fulcrum over a trailing window, s."),
     ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the robust fit's random pairs.")] = 0,
+    fulcrum_from: Annotated[
+        FulcrumFromChoice,
+        typer.Option(
+            "--fulcrum-from",
+            help="Which samples the primary A is fitted on: all (the paper's), survey (before "
+            "the first core), holds (locked holds), sites (one pose per core), cross (leave "
+            "one core out). Every definition is computed and written to the JSON.",
+        ),
+    ] = FulcrumFromChoice.all,
+    cross_exclude_s: Annotated[
+        float,
+        typer.Option(
+            "--cross-exclude-s",
+            min=0.0,
+            help="cross: leave out the samples within this of each core's stamp, s.",
+        ),
+    ] = DEFAULT_EXCLUDE_S,
     pose_topic: PoseTopic = "/probe/pose",
     tip_topic: TipTopic = "/probe/tip",
     events_topic: EventsTopic = "/biopsy/events",
@@ -166,6 +230,8 @@ def analyze(
             estimator=cast(Estimator, estimator.value),
             window_s=window_s,
             seed=seed,
+            fulcrum_from=cast(FulcrumFrom, fulcrum_from.value),
+            cross_exclude_s=cross_exclude_s,
             progress=progress,
         )
     if json_out is not None:  # before the summary: a failed write leaves one error line only
@@ -174,6 +240,12 @@ def analyze(
         typer.echo(
             f"warning: {file}: no biopsy event on {events_topic}: mean_error_norm_mm is the "
             "mean over all samples",
+            err=True,
+        )
+    for s in res.sites_outside_holds:
+        typer.echo(
+            f"warning: {file}: core {s.site} at {s.t_s:.1f} s is not inside a locked hold "
+            "(a late event stamp, or a core taken while the probe moved)",
             err=True,
         )
     _print_summary(res, out)

@@ -216,6 +216,15 @@ class FulcrumTrajectory:
         return np.sqrt(np.clip(np.diagonal(self.cov_serial_mm2, axis1=1, axis2=2), 0.0, None))
 
     @property
+    def determined(self) -> bool:
+        """True when at least two valid estimates lie one window apart.
+
+        Otherwise the fulcrum's motion was not determined and every travel and span below is
+        NaN (not 0: no window saying the fulcrum stood still).
+        """
+        return bool(self._spaced().shape[0] >= 2)
+
+    @property
     def travel_mm(self) -> float:
         """3D path length of the fulcrum, mm, through estimates one window apart.
 
@@ -232,7 +241,8 @@ class FulcrumTrajectory:
 
         Includes the along-axis wander; see :attr:`lateral_span_mm` and :attr:`axial_span_mm`.
         """
-        return diameter_mm(self._spaced())
+        pts = self._spaced()
+        return diameter_mm(pts) if pts.shape[0] >= 2 else float("nan")
 
     @property
     def lateral_travel_mm(self) -> float:
@@ -245,7 +255,8 @@ class FulcrumTrajectory:
 
         The well-determined part of the fulcrum's motion: how far it moved sideways.
         """
-        return diameter_mm(self._lateral(self._spaced()))
+        pts = self._spaced()
+        return diameter_mm(self._lateral(pts)) if pts.shape[0] >= 2 else float("nan")
 
     @property
     def axial_span_mm(self) -> float:
@@ -254,7 +265,7 @@ class FulcrumTrajectory:
         The direction a pivoting probe determines worst: mostly estimation wander.
         """
         along = self._spaced() @ self.mean_axis
-        return float(along.max() - along.min()) if along.size > 1 else 0.0
+        return float(along.max() - along.min()) if along.size > 1 else float("nan")
 
     def _lateral(self, pts: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         m = self.mean_axis
@@ -285,7 +296,7 @@ class FulcrumTrajectory:
 
 def _path_length(pts: npt.NDArray[np.float64]) -> float:
     if pts.shape[0] < 2:
-        return 0.0
+        return float("nan")  # not determined
     return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
 
 

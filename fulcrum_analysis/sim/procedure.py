@@ -29,7 +29,8 @@ the recorded wrist to the recorded tip, so the three streams are consistent.
 
 Ground truth (``session.truth``): ``"fulcrum"`` (the true instantaneous fulcrum: the axis point in
 the anal plane), ``"anal_rest"`` (the anal canal's rest point in that plane) and ``"tip"`` (the
-noise-free tip), all (m, 3) mm at every ``truth_every``-th pose stamp.
+noise-free tip), all (m, 3) mm, and ``"locked"`` ((m, 1): 1 while the robot is in locked mode, the
+core's hold, 0 in free mode), at every ``truth_every``-th pose stamp.
 """
 
 from __future__ import annotations
@@ -394,6 +395,8 @@ def simulate_procedure(
     }
     meta.update(dict(metadata or {}))
     every = slice(None, None, params.truth_every)
+    k = np.searchsorted(holds[:, 0], t_s, side="right") - 1
+    locked = ((k >= 0) & (t_s <= holds[np.clip(k, 0, None), 1])).astype(np.float64)
     session = Session(
         stamp_ns=stamps,
         wrist_mm=wrist_meas,
@@ -405,6 +408,7 @@ def simulate_procedure(
             "fulcrum": TruthSeries(stamps[every], eq.fulcrum_mm[every]),
             "anal_rest": TruthSeries(stamps[every], anal_rest[every]),
             "tip": TruthSeries(stamps[every], eq.tip_mm[every]),
+            "locked": TruthSeries(stamps[every], locked[every, None]),
         },
     )
     if progress:

@@ -1,0 +1,157 @@
+"""Leave-one-core-out fulcrum: A for each core fitted without the samples around that core.
+
+The in-sample tip error at a core uses an A fitted on every sample, including the core's own
+poses. The out-of-sample error at core i uses ``A_(-i)``, fitted on every sample except those
+within ``exclude_s`` of core i's stamp. With the normal equations of
+:mod:`fulcrum_analysis.core.fulcrum`::
+
+    S = sum_j P_j,    b = sum_j P_j (W_j - ref),    P_j = I - u_j u_j^T
+
+each fold only subtracts the excluded window's contribution, read off running (prefix) sums of
+``u_j u_j^T``, ``W_j - ref`` and ``u_j (u_j . (W_j - ref))`` in time order::
+
+    S_(-i) = S - (n_w I - sum_w u u^T),    b_(-i) = b - (sum_w (W - ref) - sum_w u (u . (W - ref)))
+
+so all k folds cost one O(n) pass plus k 3x3 solves, not k refits over n samples. ``ref`` is the
+mean wrist, so the running sums are of centred numbers and lose no digits on long sessions.
+
+A fold is refused (:class:`~fulcrum_analysis.errors.IllConditionedError`) as a whole fit would be:
+fewer than :data:`~fulcrum_analysis.core.fulcrum.MIN_LINES` lines left, or a condition number of
+``S_(-i)`` above :data:`~fulcrum_analysis.core.fulcrum.MAX_CONDITION`. The covariance of each
+``A_(-i)`` is not computed (it would need running sums of the residuals' lag products too).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from fulcrum_analysis.core import _checks
+from fulcrum_analysis.core.fulcrum import MAX_CONDITION, MIN_LINES
+from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
+
+__all__ = ["DEFAULT_EXCLUDE_S", "LeaveOneOut", "leave_one_out_fulcrum"]
+
+#: Default half-width of the window of samples left out around each core, s.
+DEFAULT_EXCLUDE_S = 15.0
+
+
+@dataclass(frozen=True, eq=False)
+class LeaveOneOut:
+    """The leave-one-core-out fulcra.
+
+    Attributes
+    ----------
+    fulcrum_mm : (k, 3) float64
+        ``A_(-i)`` for each core, mm.
+    n_samples : (k,) int64
+        Samples each fold was fitted on.
+    n_excluded : (k,) int64
+        Samples each fold left out.
+    condition_number : (k,) float64
+        Condition number of each fold's ``S_(-i)``.
+    exclude_s : float
+        Half-width of the excluded window, s.
+    """
+
+    fulcrum_mm: npt.NDArray[np.float64]
+    n_samples: npt.NDArray[np.int64]
+    n_excluded: npt.NDArray[np.int64]
+    condition_number: npt.NDArray[np.float64]
+    exclude_s: float
+
+
+def leave_one_out_fulcrum(
+    t_s: npt.ArrayLike,
+    wrist_mm: npt.ArrayLike,
+    axis: npt.ArrayLike,
+    event_t_s: npt.ArrayLike,
+    *,
+    exclude_s: float = DEFAULT_EXCLUDE_S,
+    max_condition: float = MAX_CONDITION,
+) -> LeaveOneOut:
+    """Least-squares fulcrum of all samples except those within ``exclude_s`` of each event.
+
+    Parameters
+    ----------
+    t_s : (n,) array_like
+        Sample times, s, non-decreasing.
+    wrist_mm : (n, 3) array_like
+        Wrist centres W, mm.
+    axis : (n, 3) array_like
+        Probe axes u (normalised here).
+    event_t_s : (k,) array_like
+        Core times, s.
+    exclude_s : float
+        Samples with ``|t - t_event| <= exclude_s`` are left out of that core's fit, s (>= 0).
+    max_condition : float
+        Refuse a fold whose condition number exceeds this.
+
+    Returns
+    -------
+    LeaveOneOut
+
+    Raises
+    ------
+    InvalidInputError
+        Wrong shapes, non-finite values, unordered times, negative ``exclude_s``.
+    IllConditionedError
+        A fold with too few lines left or (nearly) parallel axes; the message names the core.
+    """
+    wrist = _checks.points("wrist_mm", wrist_mm)
+    n = wrist.shape[0]
+    u = _checks.unit_axes("axis", axis, n)
+    t = np.asarray(t_s, dtype=np.float64)
+    ev = np.asarray(event_t_s, dtype=np.float64).reshape(-1)
+    if t.shape != (n,):
+        raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
+    _checks.finite("t_s", t)
+    _checks.finite("event_t_s", ev)
+    if n > 1 and (np.diff(t) < 0).any():
+        raise InvalidInputError("t_s must be non-decreasing (samples in time order)")
+    if not exclude_s >= 0:
+        raise InvalidInputError(f"exclude_s must be >= 0 s, got {exclude_s!r}")
+    ref = (np.ones(n) @ wrist) / max(n, 1)
+    d = wrist - ref
+    along = np.einsum("ij,ij->i", u, d)
+    # running sums, with a leading zero row: sum over [lo, hi) = c[hi] - c[lo]
+    per_sample = np.concatenate(
+        [(u[:, :, None] * u[:, None, :]).reshape(n, 9), d, u * along[:, None]], axis=1
+    )
+    csum = np.concatenate([np.zeros((1, 15)), np.cumsum(per_sample, axis=0)], axis=0)
+    lo = np.searchsorted(t, ev - exclude_s, side="left")
+    hi = np.searchsorted(t, ev + exclude_s, side="right")
+    kept = csum[-1][None, :] - (csum[hi] - csum[lo])  # (k, 15): sums over the kept samples
+    n_kept = n - (hi - lo)
+    s_mat = n_kept[:, None, None] * np.eye(3)[None] - kept[:, :9].reshape(-1, 3, 3)
+    b = kept[:, 9:12] - kept[:, 12:15]
+    k = ev.size
+    cond = np.full(k, np.inf)
+    fulcrum = np.zeros((k, 3))
+    if k:
+        evals, evecs = np.linalg.eigh(s_mat)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cond = np.where(evals[:, 0] > 0, evals[:, 2] / evals[:, 0], np.inf)
+        bad = (n_kept < MIN_LINES) | ~(cond <= max_condition)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            what = (
+                f"only {int(n_kept[i])} samples are left"
+                if n_kept[i] < MIN_LINES
+                else f"the remaining axes are (nearly) parallel (condition number {cond[i]:.3g})"
+            )
+            raise IllConditionedError(
+                f"leave-one-core-out fit of core {i + 1} at {ev[i]:.1f} s: {what} after leaving "
+                f"out the samples within {exclude_s:g} s; use a smaller --cross-exclude-s"
+            )
+        inv = np.einsum("kij,kj,klj->kil", evecs, 1.0 / evals, evecs)
+        fulcrum = ref + np.einsum("kij,kj->ki", inv, b)
+    return LeaveOneOut(
+        fulcrum_mm=fulcrum,
+        n_samples=n_kept.astype(np.int64),
+        n_excluded=(hi - lo).astype(np.int64),
+        condition_number=cond.astype(np.float64),
+        exclude_s=float(exclude_s),
+    )
