@@ -25,6 +25,7 @@ import contextlib
 import os
 import struct
 import zlib
+from array import array
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import BinaryIO, Literal
@@ -328,23 +329,150 @@ def _parse_chunk_index(c: _Cursor) -> _ChunkIndex:
     return _ChunkIndex(start, end, off, length, offsets, c.u64(), c.string(), c.u64(), c.u64())
 
 
+#: Records walked one by one before the framing scan looks for a repeating pattern of sizes.
+_WALK = 16
+#: Longest repeating pattern of record sizes the framing scan looks for (pose, tip, ...).
+_MAX_PERIOD = 8
+#: Opcodes a chunk scan parses in Python (the others are messages, or skipped).
+_PARSED_OPS = np.array([Op.HEADER, Op.SCHEMA, Op.CHANNEL, Op.METADATA, Op.ATTACHMENT], np.uint8)
+#: Records record() parses outside chunks (the others are skipped or handled by the walk).
+_TOP_LEVEL_OPS = frozenset({Op.HEADER, Op.SCHEMA, Op.CHANNEL, Op.MESSAGE, Op.METADATA,
+                            Op.ATTACHMENT})  # fmt: skip
+#: Chunks smaller than this (bytes) are scanned by a Python loop, larger ones by numpy.
+_SMALL_CHUNK = 2048
+#: Messages of chunks read that are handed to the sink together, at most.
+_STAGED = 1 << 16
+#: At most this many of them in one chunk (schema and channel ids are u16: twice 65,536 is
+#: already every id defined twice); more is a corrupt or hostile chunk, not a recording.
+_MAX_PARSED_RECORDS = 1 << 17
+#: The chunks a reader decompresses may declare at most this many uncompressed bytes per byte
+#: of the file's data section (plus :data:`DECOMPRESSION_ALLOWANCE`). Recordings of poses
+#: compress 1.7:1 (bench_loader) to 2.5:1 (the simulator's sessions, with their truth topics);
+#: a file claiming more is a decompression bomb, refused before anything is inflated, so that
+#: a 10 MB file costs at most ~180 MB of decompressed data (benchmarks/bench_hostile.py).
+MAX_COMPRESSION_RATIO = 16
+#: Uncompressed bytes allowed on top of the ratio (small files of very compressible chunks).
+DECOMPRESSION_ALLOWANCE = 16 << 20
+
+
+def _u64_at(buf: npt.NDArray[np.uint8], at: npt.NDArray[np.int64]) -> npt.NDArray[np.uint64]:
+    """Little-endian u64 at each (unaligned) offset ``at`` of ``buf`` (each ``at + 8 <= size``)."""
+    if at.size == 0:
+        return np.zeros(0, dtype=np.uint64)
+    win = np.lib.stride_tricks.sliding_window_view(buf, 8)
+    return np.ascontiguousarray(win[at]).view("<u8")[:, 0].astype(np.uint64)
+
+
+def _u16_at(buf: npt.NDArray[np.uint8], at: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    """Little-endian u16 at each offset ``at`` of ``buf``."""
+    return buf[at].astype(np.int64) | (buf[at + 1].astype(np.int64) << 8)
+
+
+def _record_starts(data: bytes | memoryview, path: str, where: str) -> npt.NDArray[np.int64]:
+    """Offsets of the records framed in ``data`` (a chunk's records), in order.
+
+    Record framing is a chain (each record's length gives the next one's offset), so it is
+    walked, but only until the sizes repeat: a recording's chunk is a few record sizes in a
+    fixed pattern (pose, tip, pose, tip, ...), and a run of the pattern is then checked all at
+    once against the length fields (numpy), in blocks that double while the pattern holds.
+    Irregular stretches are walked record by record (a bare loop, ~5 M records/s).
+
+    Raises
+    ------
+    CorruptFileError
+        A record header is cut off, or a record runs past the end of ``data``.
+    """
+    size = len(data)
+    buf = np.frombuffer(data, dtype=np.uint8)
+    unpack = struct.unpack_from
+    parts: list[npt.NDArray[np.int64]] = []
+    walked = array("q")
+    at = 0
+    walk = _WALK
+    while at < size:
+        for _ in range(walk):
+            if at >= size:
+                break
+            if at + 9 > size:
+                raise CorruptFileError(
+                    f"{where}: a record header is cut off at {at}; the chunk is corrupt", path=path
+                )
+            (n,) = unpack("<Q", data, at + 1)
+            if n > size - at - 9:
+                raise CorruptFileError(
+                    f"{where}: the record at {at} claims {n} bytes, {size - at - 9} remain; "
+                    "the chunk is corrupt",
+                    path=path,
+                )
+            walked.append(at)
+            at += 9 + n
+        if at >= size:
+            break
+        sizes = [walked[i + 1] - walked[i] for i in range(len(walked) - _WALK, len(walked) - 1)]
+        sizes.append(at - walked[-1])
+        k = len(sizes)
+        q = next((q for q in range(1, _MAX_PERIOD + 1) if sizes[q:] == sizes[:-q]), 0)
+        if not q:
+            walk = min(2 * walk, 4096)  # irregular: look for a pattern less and less often
+            continue
+        walk = _WALK
+        pattern = np.array([sizes[(k + i) % q] for i in range(q)], dtype=np.int64)
+        period = int(pattern.sum())
+        offs = np.concatenate([[0], np.cumsum(pattern)[:-1]])
+        lens = (pattern - 9).astype(np.uint64)
+        got, block = 0, 64
+        while True:
+            fit = (size - at) // period - got
+            if fit <= 0:
+                break
+            m = min(block, fit)
+            cand = ((at + (got + np.arange(m, dtype=np.int64)) * period)[:, None] + offs).ravel()
+            ok = (_u64_at(buf, cand + 1).reshape(m, q) == lens).all(axis=1)
+            if ok.all():
+                got, block = got + m, block * 2
+                continue
+            got += int(np.argmin(ok))
+            break
+        if got:
+            parts.append(np.frombuffer(walked, dtype=np.int64).copy())
+            walked = array("q")
+            run = (at + np.arange(got, dtype=np.int64) * period)[:, None] + offs
+            parts.append(run.ravel())
+            at += got * period
+    parts.append(np.frombuffer(walked, dtype=np.int64).copy())
+    return np.concatenate(parts)
+
+
 # -- the reader ------------------------------------------------------------------------------
 
 
 def _decompress(
     compression: str, data: bytes | memoryview, size: int, path: str, where: str
 ) -> bytes | memoryview:
+    """Decompress a chunk into at most ``size`` bytes (its header's uncompressed size).
+
+    The cap holds whatever the compressed frame says about its own size: a frame that would
+    produce more (a decompression bomb) is refused after ``size + 1`` bytes, never inflated.
+    """
     try:
         if compression == "":
             out = data
         elif compression == "zstd":
             import zstandard
 
-            out = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+            # not ZstdDecompressor.decompress: it trusts the frame's content size over
+            # max_output_size; a stream reader returns what is asked for and no more
+            reader = zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=True)
+            out = reader.read(size + 1)
+            while 0 < len(out) <= size:
+                more = reader.read(size + 1 - len(out))
+                if not more:
+                    break
+                out += more
         elif compression == "lz4":
             import lz4.frame
 
-            out = lz4.frame.decompress(data)
+            out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
         else:
             raise CorruptFileError(
                 f"{where}: unsupported chunk compression {compression!r} "
@@ -358,6 +486,12 @@ def _decompress(
             f"{where}: {compression} data does not decompress ({err}); the file is corrupt",
             path=path,
         ) from err
+    if len(out) > size:
+        raise CorruptFileError(
+            f"{where}: {compression} data decompresses to more than the {size:,} bytes the "
+            "chunk header declares; refused unread (a decompression bomb or a corrupt file)",
+            path=path,
+        )
     if len(out) != size:
         raise CorruptFileError(
             f"{where}: decompressed to {len(out)} bytes, the chunk "
@@ -480,6 +614,7 @@ class McapReader:
                     f"summary CRC mismatch (stored {summary_crc:#010x}, computed "
                     f"{crc:#010x}); the file is corrupt"
                 )
+        self.summary_verified = bool(self.validate_crcs and summary_crc and summary_start)
         self._parse_summary(summary)
         self.data_end = summary_start if summary_start else self.footer_offset
 
@@ -512,6 +647,23 @@ class McapReader:
             elif op == Op.METADATA_INDEX:
                 self.metadata_index.append((c.u64(), c.u64(), c.string()))
             pos = c.end
+
+    @property
+    def decompression_budget(self) -> int:
+        """Most uncompressed bytes this file's chunks may inflate to, in all (see
+        :data:`MAX_COMPRESSION_RATIO`)."""
+        return MAX_COMPRESSION_RATIO * max(0, self.data_end - 8) + DECOMPRESSION_ALLOWANCE
+
+    def message_count_hint(self, channel_id: int) -> int | None:
+        """The summary's message count of a channel, if the file can hold that many messages.
+
+        For pre-allocation only: a count no file within :attr:`decompression_budget` could
+        hold (a forged Statistics record claiming 2**40 messages) gives None, not terabytes.
+        """
+        if self.statistics is None:
+            return None
+        n = self.statistics.channel_message_counts.get(channel_id, 0)
+        return n if n <= (self.decompression_budget + self.size) // _MSG_HEAD_SIZE else None
 
     # -- the data section walk -------------------------------------------------------------
 
@@ -571,6 +723,12 @@ class _Walk:
         self.out.schemas.update(reader.schemas)
         self.known_upfront = bool(reader.channels)
         self.check_chunks = False
+        self.pending_counts: list[tuple[int, int, int, int]] = []  # of the chunk being read
+        self.budget = reader.decompression_budget
+        self.declared = 0  # uncompressed bytes of the chunks decompressed so far
+        self.chunk_starts: set[int] = set()  # offsets of the chunks read
+        self.staged: list[MessageBatch] = []  # batches of chunks read, not yet handed on
+        self.n_staged = 0
         self._wanted: dict[int, bool] = {}
         self.channel_index: dict[int, int] = {}
         self.total = 0
@@ -644,6 +802,13 @@ class _Walk:
                         )
                     self.out.data_crc_checked = True
                 saw_data_end = True
+                end = pos + 9 + n
+                if end < limit:
+                    raise self.fail(
+                        f"a DataEnd record at offset {pos} ends the data section "
+                        f"{limit - end:,} bytes before its end (offset {limit}): what follows it "
+                        "would be lost; the file is corrupt"
+                    )
                 break
             body = f.read(n)
             if len(body) < n:
@@ -659,7 +824,7 @@ class _Walk:
                     chunk, indexes = None, {}
                 if op == Op.CHUNK:
                     chunk = (pos, body)
-                else:
+                elif op in _TOP_LEVEL_OPS:
                     self.record(op, body, pos)
             pos += 9 + n
             if self.progress is not None and pos - reported >= 1 << 20:
@@ -667,14 +832,49 @@ class _Walk:
                 self.progress(pos, limit)
         if chunk is not None:
             self.chunk(chunk[0], chunk[1], indexes)
+        self.emit_staged()
         if self.progress is not None:
             self.progress(limit, limit)
         if not saw_data_end and pos < limit:
             raise self.fail(f"file is truncated at offset {pos}")
         self.flush()
+        short = self.short_of_summary()
+        if short:
+            raise self.fail(short)
         for cid in list(self.out.channels):
             self.wanted(cid)
         return self.out
+
+    def short_of_summary(self) -> str:
+        """What the data section lacks of what its CRC-checked summary lists ("" if nothing).
+
+        A summary without a CRC is only a hint (a writer may get its counts wrong); one whose
+        CRC matched was written with the file, and a data section holding fewer chunks or
+        messages than it lists lost them (an early DataEnd, a spliced file).
+        """
+        r = self.r
+        if not r.summary_verified:
+            return ""
+        missing = [c for c in r.chunk_indexes if c.chunk_start_offset not in self.chunk_starts]
+        stats = r.statistics
+        short: list[str] = []
+        if stats is not None:
+            for cid in sorted(stats.channel_message_counts):
+                want = stats.channel_message_counts[cid]
+                got = self.out.message_counts.get(cid, 0)
+                if got < want:
+                    ch = self.out.channels.get(cid)
+                    topic = ch.topic if ch is not None else f"channel {cid}"
+                    short.append(f"{got:,} of {want:,} messages on {topic}")
+        if not missing and not short:
+            return ""
+        listed = len(r.chunk_indexes)
+        found = listed - len(missing)
+        return (
+            "the data section holds less than the file's CRC-checked summary lists: "
+            + ", ".join([f"{found:,} of {listed:,} chunks", *short])
+            + "; the file is corrupt or was cut short"
+        )
 
     # -- records ---------------------------------------------------------------------------
 
@@ -749,12 +949,13 @@ class _Walk:
         compression = c.string()
         clen = c.u64()
         c._take(clen)
-        self.out.chunk_count += 1
-        name = compression or "none"
-        self.out.compressions[name] = self.out.compressions.get(name, 0) + 1
+        # what the chunk holds is counted once it has been read whole (salvage drops a chunk
+        # that fails half-way, and nothing of it may reach the counts or the sink)
+        self.pending_counts = []
+        self.chunk_starts.add(pos)
         fast = bool(indexes) and self.known_upfront
+        offsets: dict[int, npt.NDArray[np.uint64]] = {}
         if fast:
-            offsets: dict[int, npt.NDArray[np.uint64]] = {}
             for cid, rec in indexes.items():
                 ic = _Cursor(rec, self.path, f"message index after the {where}")
                 ic.u16()
@@ -767,17 +968,30 @@ class _Walk:
                     )
                 pairs = np.frombuffer(rec, dtype="<u8", count=nbytes // 8, offset=at)
                 pairs = pairs.reshape(-1, 2)
-                if pairs.shape[0]:
-                    self.count(cid, pairs.shape[0], int(pairs[:, 0].min()), int(pairs[:, 0].max()))
                 if cid not in self.out.channels:
                     raise self.fail(
                         f"message index after the {where} names channel {cid}, "
                         "which the file does not define"
                     )
+                if pairs.shape[0]:
+                    t = pairs[:, 0]
+                    self.pending_counts.append((cid, pairs.shape[0], int(t.min()), int(t.max())))
                 if self.wanted(cid) and pairs.shape[0]:
                     offsets[cid] = np.sort(pairs[:, 1])
             if not offsets and not self.check_chunks:
+                self.commit_chunk(compression, [])
                 return
+        if compression:
+            if usize > self.budget - self.declared:
+                data_bytes = self.r.data_end - 8
+                raise self.fail(
+                    f"{where}: declares {usize:,} bytes uncompressed from {clen:,} bytes of "
+                    f"{compression}; with the chunks before it the file would inflate to more "
+                    f"than {MAX_COMPRESSION_RATIO} times its {data_bytes:,}-byte data section "
+                    f"(+{DECOMPRESSION_ALLOWANCE >> 20} MiB): refused unread as a likely "
+                    "decompression bomb"
+                )
+            self.declared += usize
         # a memoryview: the compressed bytes are not copied out of the record
         packed = memoryview(body)[c.pos - clen : c.pos]
         data = _decompress(compression, packed, usize, self.path, where)
@@ -788,14 +1002,144 @@ class _Walk:
                     f"{where}: CRC mismatch (stored {ucrc:#010x}, computed "
                     f"{got:#010x}); the chunk is corrupt"
                 )
+        if not fast and len(data) < _SMALL_CHUNK:
+            small = self.scan_small_chunk(data, pos)
+            self.commit_chunk(compression, [])
+            self.pending.extend(small)
+            if len(self.pending) >= _STAGED:
+                self.flush()
+            return
         if not fast:
             offsets = self.scan_chunk(data, pos)
+        batches: list[MessageBatch] = []
         if offsets and self.sink is not None:
-            self.gather(np.frombuffer(data, dtype=np.uint8), offsets, where)
+            batches = self.gather(np.frombuffer(data, dtype=np.uint8), offsets, where)
+        self.commit_chunk(compression, batches)
+
+    def commit_chunk(self, compression: str, batches: list[MessageBatch]) -> None:
+        """Count a chunk read whole and hand its batches on (numbered in file order)."""
+        self.out.chunk_count += 1
+        name = compression or "none"
+        self.out.compressions[name] = self.out.compressions.get(name, 0) + 1
+        for cid, n, start, end in self.pending_counts:
+            self.count(cid, n, start, end)
+        self.pending_counts = []
+        if not batches:
+            return
+        self.flush()  # messages before these in the file are numbered first
+        base_order = self.total
+        for b in batches:
+            base = self.channel_index.get(b.channel_id, 0)
+            self.staged.append(
+                MessageBatch(
+                    channel_id=b.channel_id,
+                    index=base + b.index,
+                    order=base_order + b.order,
+                    sequence=b.sequence,
+                    log_time=b.log_time,
+                    publish_time=b.publish_time,
+                    data=b.data,
+                )
+            )
+        per_channel: dict[int, int] = {}
+        for b in batches:
+            per_channel[b.channel_id] = per_channel.get(b.channel_id, 0) + b.index.size
+        for cid, k in per_channel.items():
+            self.channel_index[cid] = self.channel_index.get(cid, 0) + k
+        self.total += sum(per_channel.values())
+        self.n_staged += sum(per_channel.values())
+        if self.n_staged >= _STAGED or len(self.staged) >= 256:
+            self.emit_staged()
+
+    def emit_staged(self) -> None:
+        """Hand the staged batches to the sink, merged by channel and payload length (many
+        small chunks make a few batches: the decoders' cost is per batch, not per chunk)."""
+        staged, self.staged, self.n_staged = self.staged, [], 0
+        if not staged or self.sink is None:
+            return
+        groups: dict[tuple[int, int], list[MessageBatch]] = {}
+        for b in staged:
+            groups.setdefault((b.channel_id, b.data.shape[1]), []).append(b)
+        for (cid, _), bs in groups.items():
+            if len(bs) == 1:
+                self.sink(bs[0])
+                continue
+            self.sink(
+                MessageBatch(
+                    channel_id=cid,
+                    index=np.concatenate([b.index for b in bs]),
+                    order=np.concatenate([b.order for b in bs]),
+                    sequence=np.concatenate([b.sequence for b in bs]),
+                    log_time=np.concatenate([b.log_time for b in bs]),
+                    publish_time=np.concatenate([b.publish_time for b in bs]),
+                    data=np.concatenate([b.data for b in bs]),
+                )
+            )
 
     def scan_chunk(self, data: bytes | memoryview, pos: int) -> dict[int, npt.NDArray[np.uint64]]:
-        """Python scan of a chunk's records: returns the wanted messages' offsets."""
-        found: dict[int, list[int]] = {}
+        """Scan a chunk's records (vectorised): returns the wanted messages' offsets."""
+        where = f"chunk at offset {pos}"
+        buf = np.frombuffer(data, dtype=np.uint8)
+        starts = _record_starts(data, self.path, where)
+        if starts.size == 0:
+            return {}
+        ops = buf[starts]
+        is_msg = ops == Op.MESSAGE
+        msg_at = starts[is_msg]
+        short = _u64_at(buf, msg_at + 1) < _MSG_FIXED
+        if short.any():
+            at = int(msg_at[np.argmax(short)])
+            raise self.fail(f"{where}: message record at {at} is too short")
+        # the few other records a chunk holds (schemas, channels), in order, in Python; other
+        # opcodes are skipped (MCAP readers ignore the records they do not know)
+        other = starts[np.isin(ops, _PARSED_OPS)]
+        if other.size > _MAX_PARSED_RECORDS:
+            raise self.fail(
+                f"{where}: {other.size:,} schema, channel or other non-message records, more "
+                f"than {_MAX_PARSED_RECORDS:,}; the chunk is corrupt"
+            )
+        known = set(self.out.channels)
+        defined: dict[int, int] = {}
+        for at in other.tolist():
+            op = int(buf[at])
+            (n,) = struct.unpack_from("<Q", data, at + 1)
+            self.record(op, bytes(data[at + 9 : at + 9 + n]), at, f" in the {where}")
+            if op == Op.CHANNEL:
+                for cid in self.out.channels.keys() - known - defined.keys():
+                    defined[cid] = at
+        if msg_at.size == 0:
+            return {}
+        cids = _u16_at(buf, msg_at + 9)
+        logs = _u64_at(buf, msg_at + 15)
+        found: dict[int, npt.NDArray[np.uint64]] = {}
+        first_bad: int | None = None
+        for cid in np.unique(cids).tolist():
+            sel = np.flatnonzero(cids == cid)
+            if cid not in known:
+                since = defined.get(cid)
+                early = sel if since is None else sel[msg_at[sel] < since]
+                if early.size:
+                    at0 = int(msg_at[early[0]])
+                    first_bad = at0 if first_bad is None else min(first_bad, at0)
+                    continue
+            found[cid] = msg_at[sel].astype(np.uint64)
+            t = logs[sel]
+            self.pending_counts.append((cid, sel.size, int(t.min()), int(t.max())))
+        if first_bad is not None:
+            cid = int(cids[np.searchsorted(msg_at, first_bad)])
+            raise self.fail(
+                f"{where}: message on channel {cid}, which has no Channel record before it"
+            )
+        return {cid: off for cid, off in found.items() if self.wanted(cid)}
+
+    def scan_small_chunk(
+        self, data: bytes | memoryview, pos: int
+    ) -> list[tuple[int, int, int, int, bytes]]:
+        """:meth:`scan_chunk` of a chunk of a few records, in a Python loop (numpy's per-call
+        overhead would dominate: a file of many tiny chunks); returns the wanted messages as
+        top-level messages are kept, ``(channel, sequence, log, publish, payload)``."""
+        found: list[tuple[int, int, int, int, bytes]] = []
+        times: dict[int, list[int]] = {}
         at = 0
         size = len(data)
         unpack = struct.unpack_from
@@ -807,7 +1151,7 @@ class _Walk:
                 )
             op = data[at]
             (n,) = unpack("<Q", data, at + 1)
-            if at + 9 + n > size:
+            if n > size - at - 9:
                 raise self.fail(
                     f"chunk at offset {pos}: the record at {at} claims {n} bytes, "
                     f"{size - at - 9} remain; the chunk is corrupt"
@@ -821,33 +1165,35 @@ class _Walk:
                         f"chunk at offset {pos}: message on channel {cid}, which "
                         "has no Channel record before it"
                     )
-                self.count(cid, 1, log, log)
+                times.setdefault(cid, []).append(log)
                 if self.wanted(cid):
-                    found.setdefault(cid, []).append(at)
-            else:
+                    seq, pub = unpack("<I", data, at + 11)[0], unpack("<Q", data, at + 23)[0]
+                    found.append((cid, seq, log, pub, bytes(data[at + 31 : at + 9 + n])))
+            elif op in _TOP_LEVEL_OPS:
                 self.record(
                     op, bytes(data[at + 9 : at + 9 + n]), at, f" in the chunk at offset {pos}"
                 )
             at += 9 + n
-        return {cid: np.array(v, dtype=np.uint64) for cid, v in found.items()}
+        for cid, t in times.items():
+            self.pending_counts.append((cid, len(t), min(t), max(t)))
+        return found
 
     def gather(
         self, buf: npt.NDArray[np.uint8], offsets: dict[int, npt.NDArray[np.uint64]], where: str
-    ) -> None:
-        assert self.sink is not None
+    ) -> list[MessageBatch]:
+        """The wanted messages of one chunk as batches (index and order counted in the chunk)."""
         size = buf.shape[0]
         all_off = np.concatenate(list(offsets.values()))
         rank = np.arange(all_off.size, dtype=np.int64)
         if len(offsets) > 1:  # file order across channels
             rank[np.argsort(all_off, kind="stable")] = rank.copy()
-        base_order = self.total
-        self.total += all_off.size
         k0 = 0
         heads = (
             np.lib.stride_tricks.sliding_window_view(buf, _MSG_HEAD_SIZE)
             if size >= _MSG_HEAD_SIZE
             else None
         )
+        out: list[MessageBatch] = []
         for cid, off in offsets.items():
             k = off.size
             ranks = rank[k0 : k0 + k]
@@ -863,9 +1209,7 @@ class _Walk:
             plen = hdr["len"].astype(np.int64) - _MSG_FIXED
             if (plen < 0).any() or (off.astype(np.int64) + 9 + plen + _MSG_FIXED > size).any():
                 raise self.fail(f"{where}: a message record runs past the end of the chunk")
-            base = self.channel_index.get(cid, 0)
-            self.channel_index[cid] = base + k
-            index = base + np.arange(k, dtype=np.int64)
+            index = np.arange(k, dtype=np.int64)
             uniform = bool((plen == plen[0]).all())
             lengths = [int(plen[0])] if uniform else np.unique(plen).tolist()
             for length in lengths:
@@ -877,17 +1221,18 @@ class _Walk:
                     win = np.lib.stride_tricks.sliding_window_view(buf, length)
                     data = win[starts]
                 h = hdr[sel]
-                self.sink(
+                out.append(
                     MessageBatch(
                         channel_id=cid,
                         index=index[sel],
-                        order=base_order + ranks[sel],
+                        order=ranks[sel],
                         sequence=h["seq"].astype(np.uint32),
                         log_time=h["log"].astype(np.uint64),
                         publish_time=h["pub"].astype(np.uint64),
                         data=data,
                     )
                 )
+        return out
 
 
 def read_messages(path: str | os.PathLike[str]) -> list[McapMessage]:

@@ -176,7 +176,7 @@ class McapSource(Source):
             ch.topic,
             schema.name if schema is not None else "",
             ch.message_encoding if schema is not None else "",
-            counts.get(ch.id, 0) if self.reader.statistics is not None else None,
+            self.reader.message_count_hint(ch.id),  # a forged 2**40 is no hint
             ch.metadata,
         )
 
