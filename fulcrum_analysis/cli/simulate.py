@@ -9,6 +9,7 @@ from __future__ import annotations
 import concurrent.futures
 import os
 import time
+from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
@@ -17,7 +18,15 @@ import typer
 from fulcrum_analysis._pool import local_process_pool
 from fulcrum_analysis.cli._app import app, handle_errors, progress_bar
 
-__all__ = ["cohort", "simulate_app"]
+__all__ = ["LogKind", "cohort", "simulate_app"]
+
+
+class LogKind(str, Enum):
+    """``--log`` choices."""
+
+    poses = "poses"
+    joints = "joints"
+
 
 simulate_app = typer.Typer(
     help="Simulate synthetic sessions: a patient cohort, or the closed-loop control study.",
@@ -52,6 +61,16 @@ def cohort(
     rate_hz: Annotated[
         float, typer.Option("--rate-hz", min=1.0, help="Pose sample rate, Hz.")
     ] = 150.0,
+    log: Annotated[
+        LogKind,
+        typer.Option(
+            "--log",
+            help="What the files log: the probe pose and tip (poses), or the joints of the "
+            "example robot data_schema/robots/free-wrist.urdf (joints; read them back with "
+            "--robot data_schema/robots/free-wrist.urdf --base-link robot_base --probe-link "
+            "probe_tip).",
+        ),
+    ] = LogKind.poses,
     force: Annotated[
         bool,
         typer.Option(
@@ -91,6 +110,7 @@ def cohort(
             progress=progress,
             overwrite=force,
             on_remove=removed.append,
+            log=log.value,
         )
     elapsed = time.perf_counter() - start
     for p in paths:

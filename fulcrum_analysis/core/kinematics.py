@@ -252,6 +252,22 @@ class KinematicChain:
         ]
         return (*offsets, *lengths)
 
+    def spherical_wrist_link(self) -> str | None:
+        """The link whose origin is the centre of the chain's (last) spherical wrist, if any.
+
+        A spherical wrist is three consecutive moving joints, all rotary, with no translation
+        from the first one's frame to the third one's (fixed joints between them included):
+        their axes meet at the first one's origin whatever the angles. The link returned is the
+        first wrist joint's child, whose origin is that point (W).
+        """
+        moving = [i for i, j in enumerate(self.joints) if j.moves]
+        for a, b, c in reversed(list(zip(moving, moving[1:], moving[2:], strict=False))):
+            if not all(self.joints[i].rotary for i in (a, b, c)):
+                continue
+            if all(not self.joints[i].origin_mm.any() for i in range(a + 1, c + 1)):
+                return self.joints[a].child
+        return None
+
     def _link_index(self, link: str) -> int:
         try:
             return self.links.index(link)

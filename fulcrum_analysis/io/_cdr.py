@@ -96,11 +96,15 @@ class CdrBlock:
         The message's doubles in field order (units of the file: metres for points).
     frame_ids : tuple of str
         The distinct ``header.frame_id`` values of the group.
+    names : tuple of str
+        ``sensor_msgs/msg/JointState``: the joint names of every message of the group (CDR;
+        empty for other types).
     """
 
     stamp_ns: npt.NDArray[np.int64]
     values: npt.NDArray[np.float64]
     frame_ids: tuple[str, ...]
+    names: tuple[str, ...] = ()
 
 
 # -- a tiny scalar CDR writer, used to build one template message per topic ----------------
@@ -224,12 +228,14 @@ def encode_point_stamped(
     return _tile(t, stamp_ns, [("point", point_m)])
 
 
-def _joint_state_template(frame_id: str, k: int) -> _CdrTemplate:
+def _joint_state_template(
+    frame_id: str, k: int, names: Sequence[str] | None = None
+) -> _CdrTemplate:
     t = _CdrTemplate()
     t.header(frame_id)
     t.u32(k)
     for j in range(k):
-        t.string(str(j))
+        t.string(str(j) if names is None else names[j])
     t.u32(k)
     t.doubles("position", k)
     t.u32(0)  # velocity
@@ -238,12 +244,15 @@ def _joint_state_template(frame_id: str, k: int) -> _CdrTemplate:
 
 
 def encode_joint_state(
-    stamp_ns: npt.NDArray[np.int64], values: npt.NDArray[np.float64], frame_id: str
+    stamp_ns: npt.NDArray[np.int64],
+    values: npt.NDArray[np.float64],
+    frame_id: str,
+    names: Sequence[str] | None = None,
 ) -> npt.NDArray[np.uint8]:
     """CDR payloads of ``sensor_msgs/msg/JointState`` carrying k values per sample.
 
-    ``name`` is ``["0", "1", ..., "k-1"]``, ``position`` the values, ``velocity`` and
-    ``effort`` empty.
+    ``name`` is ``names`` (default ``["0", "1", ..., "k-1"]``), ``position`` the values,
+    ``velocity`` and ``effort`` empty.
 
     Parameters
     ----------
@@ -253,13 +262,17 @@ def encode_joint_state(
         Values, written unchanged.
     frame_id : str
         ``header.frame_id`` of every message.
+    names : sequence of str, optional
+        The k joint names.
 
     Returns
     -------
     (n, P) uint8
     """
     values = np.asarray(values, dtype=np.float64)
-    t = _joint_state_template(frame_id, values.shape[1])
+    if names is not None and len(names) != values.shape[1]:
+        raise ValueError(f"{len(names)} joint names for {values.shape[1]} values")
+    t = _joint_state_template(frame_id, values.shape[1], names)
     return _tile(t, stamp_ns, [("position", values)])
 
 
@@ -416,9 +429,12 @@ def decode_joint_state(rows: npt.NDArray[np.uint8]) -> CdrBlock:
         pos = 4 + _align(pos - 4 + 4 + slen, 4)
         (n_names,) = struct.unpack_from("<I", first, pos)
         pos += 4
+        names = []
         for _ in range(n_names):
             pos = 4 + _align(pos - 4, 4)
             (nlen,) = struct.unpack_from("<I", first, pos)
+            raw = first[pos + 4 : pos + 4 + nlen]
+            names.append(raw[:-1].decode("utf-8", errors="replace") if nlen else "")
             pos += 4 + nlen
         pos = 4 + _align(pos - 4, 4)
         (n_pos,) = struct.unpack_from("<I", first, pos)
@@ -431,7 +447,7 @@ def decode_joint_state(rows: npt.NDArray[np.uint8]) -> CdrBlock:
     if (rows[:, 12:at] != rows[0, 12:at]).any():
         raise CdrError("JointState messages of equal length differ in frame_id or joint names")
     stamp = _join_stamp(np.ascontiguousarray(rows[:, 4:8]).view("<i4")[:, 0], _u32(rows, 8))
-    return CdrBlock(stamp, _f8(rows, at, n_pos), (frame,))
+    return CdrBlock(stamp, _f8(rows, at, n_pos), (frame,), tuple(names))
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis.errors import InvalidInputError
+from fulcrum_analysis.io.robot import RobotSpec
 
 #: Name of the metadata record of a session.
 METADATA_NAME = "fulcrum_analysis.session"
@@ -125,6 +126,9 @@ class LoadOptions:
         Patient id to use (else the metadata's, else the file or folder name).
     probe_length_mm : float or None
         Wrist-to-tip length for recordings without tip topic nor ``probe_length_m``, mm.
+    robot : RobotSpec or None
+        Compute W, u and T from a joint log by the forward kinematics of a robot model
+        (:mod:`fulcrum_analysis.io.robot`) instead of reading a pose topic.
     """
 
     topics: SessionTopics = field(default_factory=SessionTopics)
@@ -134,6 +138,7 @@ class LoadOptions:
     time: str = "header"
     patient_id: str | None = None
     probe_length_mm: float | None = None
+    robot: RobotSpec | None = None
 
     def __post_init__(self) -> None:
         if self.probe_axis not in PROBE_AXES:
@@ -158,6 +163,7 @@ class LoadOptions:
             "probe_axis": self.probe_axis,
             "tip_offset_mm": list(self.tip_offset_mm) if self.tip_offset_mm else None,
             "time": self.time,
+            "robot": self.robot.to_json_dict() if self.robot else None,
         }
 
 

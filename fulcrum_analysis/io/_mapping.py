@@ -42,6 +42,7 @@ from fulcrum_analysis.io._format import (
     rotate,
 )
 from fulcrum_analysis.io._source import RawBatch, Source, Topic
+from fulcrum_analysis.io.robot import RobotSpec, load_robot, rotation_to_quaternion
 from fulcrum_analysis.session import BiopsyEvent, Session, TruthSeries
 from fulcrum_analysis.sites import check_site
 
@@ -55,6 +56,7 @@ ROLE_KINDS: dict[str, tuple[tuple[str, ...], str]] = {
     "events": (("events",), "fulcrum_msgs/msg/BiopsyEvent"),
     "tf": (("transforms",), "tf2_msgs/msg/TFMessage"),
     "truth": (("point", "joints"), "geometry_msgs/msg/PointStamped"),
+    "joints": (("joints",), "sensor_msgs/msg/JointState"),
 }
 #: Serialisations the codecs read.
 _DIALECTS = ("cdr", "ros1")
@@ -96,6 +98,16 @@ class PointStream:
 
 
 @dataclass
+class JointStream:
+    """A joint log (``sensor_msgs/msg/JointState``), as recorded (rad, m)."""
+
+    topic: str
+    stamp_ns: np.ndarray
+    positions: np.ndarray
+    names: tuple[str, ...]
+
+
+@dataclass
 class Streams:
     """What :func:`read_streams` found in a recording, decoded but not yet checked."""
 
@@ -109,6 +121,7 @@ class Streams:
     transforms: dict[str, list[_tf.Transforms]] = field(default_factory=dict)
     truth: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     zero_header: dict[str, bool] = field(default_factory=dict)
+    joints: JointStream | None = None
 
     def found(self) -> str:
         """The topic names found, for error messages."""
@@ -138,7 +151,12 @@ class _Collector:
         self.truth = truth
         t = options.topics
         self.by_topic: dict[str, str] = {t.tip: "tip", t.events: "events"}
-        if options.pose_frames is None:
+        self.joint_names: dict[int, tuple[str, ...]] = {}
+        if options.robot is not None:
+            # W, u and T all come from the joint log: a pose or tip topic is not read
+            del self.by_topic[t.tip]
+            self.by_topic[options.robot.joints_topic] = "joints"
+        elif options.pose_frames is None:
             self.by_topic[t.pose] = "pose"
         else:
             self.by_topic[TF_TOPIC] = "tf"
@@ -185,7 +203,7 @@ class _Collector:
             columns = topic.metadata.get(TRUTH_COLUMNS_KEY, "")
             if width == 0 and columns.isdigit():
                 width = int(columns)
-            expected_n = topic.count if role != "truth" else None
+            expected_n = topic.count if role not in ("truth", "joints") else None
             self.series[topic.id] = _Series(topic.topic, width, expected_n)
         return True
 
@@ -218,9 +236,18 @@ class _Collector:
             if self.zero_header[batch.topic_id] and block.stamp_ns.any():
                 self.zero_header[batch.topic_id] = False
             if log:
-                block = _cdr.CdrBlock(batch.log_time, block.values, block.frame_ids)
+                block = _cdr.CdrBlock(batch.log_time, block.values, block.frame_ids, block.names)
         s = self.series[batch.topic_id]
-        if role == "truth" and s.width == 0:
+        if role == "joints":
+            first = self.joint_names.setdefault(batch.topic_id, block.names)
+            if block.names != first:
+                raise SessionFormatError(
+                    f"topic {name}: messages name different joints ({', '.join(first)} and "
+                    f"{', '.join(block.names)}); every message of the joint log must carry "
+                    "the same joints in the same order",
+                    path=self.path,
+                )
+        if role in ("truth", "joints") and s.width == 0:
             s.width = block.values.shape[1]
         if block.values.shape[1] != s.width:
             raise SessionFormatError(
@@ -264,6 +291,7 @@ def read_streams(
     if (
         known
         and options.pose_frames is None
+        and options.robot is None
         and not any(t.topic == topics.pose for t in known.values())
     ):
         raise _missing_pose(path, topics, _found(known))
@@ -285,6 +313,8 @@ def read_streams(
             streams.pose = PoseStream(name, stamp, values[:, :3], values[:, 3:], s.frames)
         elif role == "tip":
             streams.tip = PointStream(name, stamp, values, s.frames)
+        elif role == "joints":
+            streams.joints = JointStream(name, stamp, values, col.joint_names.get(cid, ()))
         else:
             if col.roles[cid][1].kind == "point":
                 values = values * _MM_PER_M
@@ -329,8 +359,37 @@ def _name_of(path: str) -> str:
     return p.name if p.is_dir() else p.stem
 
 
+def _pose_from_joints(streams: Streams, options: LoadOptions, spec: RobotSpec) -> PoseStream:
+    """The probe pose at W (orientation of the probe link) by forward kinematics, and the tip
+    (the probe link's origin, plus ``--tip-offset-mm`` in its frame) as ``streams.tip``."""
+    path = streams.path
+    model = load_robot(spec)
+    log = streams.joints
+    if log is None:
+        raise SessionFormatError(
+            f"no {spec.joints_topic} topic (sensor_msgs/msg/JointState, the joint log that "
+            f"--robot reads); topics found: {streams.found()}; name it with --joints-topic",
+            path=path,
+        )
+    if log.stamp_ns.size and not log.names:
+        raise SessionFormatError(
+            f"topic {log.topic}: the JointState messages carry no joint names", path=path
+        )
+    stamp = log.stamp_ns
+    q = model.coordinates(log.names, log.positions, path, log.topic)
+    wrist_mm, rotation, probe_mm = model.poses(q)
+    if options.tip_offset_mm is not None:
+        probe_mm = probe_mm + rotation @ np.array(options.tip_offset_mm, dtype=np.float64)
+    frames = {spec.base_link}
+    topic = f"{log.topic} ({model.name}: {spec.base_link} -> {spec.probe_link})"
+    streams.tip = PointStream(topic, stamp, probe_mm / _MM_PER_M, frames)
+    return PoseStream(topic, stamp, wrist_mm / _MM_PER_M, rotation_to_quaternion(rotation), frames)
+
+
 def _pose_of(streams: Streams, options: LoadOptions) -> PoseStream:
     path, topics = streams.path, options.topics
+    if options.robot is not None:
+        return _pose_from_joints(streams, options, options.robot)
     if options.pose_frames is not None:
         base, probe = options.pose_frames
         dynamic = streams.transforms.get(TF_TOPIC, [])

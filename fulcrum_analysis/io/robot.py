@@ -8,10 +8,13 @@ only the kinematics matter here.
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
 from xml.etree import ElementTree
 
 import numpy as np
@@ -19,9 +22,28 @@ import numpy as np
 from fulcrum_analysis.core.kinematics import JOINT_KINDS, ChainJoint, KinematicChain
 from fulcrum_analysis.errors import InvalidInputError, MissingFileError, RobotModelError
 
-__all__ = ["load_chain"]
+__all__ = [
+    "JOINTS_TOPIC",
+    "JointLog",
+    "RobotModel",
+    "RobotSpec",
+    "free_wrist_urdf",
+    "load_chain",
+    "load_robot",
+    "rotation_to_quaternion",
+]
 
 _MM_PER_M = 1000.0
+
+
+def free_wrist_urdf() -> Path:
+    """The example robot ``free-wrist.urdf`` (data_schema/robots/): in an installed wheel it
+    is packaged as ``fulcrum_analysis/_data/free-wrist.urdf``, in a source tree it is read from
+    ``data_schema/robots/``."""
+    packaged = Path(__file__).resolve().parents[1] / "_data" / "free-wrist.urdf"
+    if packaged.is_file():
+        return packaged
+    return Path(__file__).resolve().parents[2] / "data_schema" / "robots" / "free-wrist.urdf"
 
 
 @contextmanager
@@ -134,3 +156,249 @@ def load_chain(path: str | os.PathLike[str], base_link: str, tip_link: str) -> K
         except InvalidInputError as err:
             raise RobotModelError(err.message, path=spath) from err
     return KinematicChain(tuple(chain), base_link)
+
+
+# -- joint logs ---------------------------------------------------------------------------------
+
+
+#: Default topic of the joint log (``sensor_msgs/msg/JointState``), as ROS names it.
+JOINTS_TOPIC = "/joint_states"
+
+
+@dataclass(frozen=True, eq=False)
+class JointLog:
+    """A joint log to write (:func:`fulcrum_analysis.io.write_session`, ``joints=``).
+
+    Attributes
+    ----------
+    names : tuple of str
+        Joint names, one per column.
+    positions : (n, k) float64
+        Positions as ROS logs them: rad for rotary joints, m for prismatic ones.
+    """
+
+    names: tuple[str, ...]
+    positions: np.ndarray
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """How to get W, u and T from a joint log: the robot model and its links.
+
+    Attributes
+    ----------
+    urdf : str
+        The URDF file.
+    base_link : str
+        The link of the session's base frame.
+    probe_link : str
+        The probe link: its origin is the tip, one of its axes (``--probe-axis``, default +z)
+        the probe axis u.
+    wrist_link : str or None
+        The link whose origin is the wrist centre W (default: the centre of the chain's
+        spherical wrist, see :meth:`KinematicChain.spherical_wrist_link`).
+    joints_topic : str
+        The ``sensor_msgs/msg/JointState`` topic.
+    """
+
+    urdf: str
+    base_link: str
+    probe_link: str
+    wrist_link: str | None = None
+    joints_topic: str = JOINTS_TOPIC
+
+    def to_json_dict(self) -> dict[str, str | None]:
+        """The spec, for the ``analyze --json`` document."""
+        return {
+            "urdf": self.urdf,
+            "base_link": self.base_link,
+            "probe_link": self.probe_link,
+            "wrist_link": self.wrist_link,
+            "joints_topic": self.joints_topic,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class RobotModel:
+    """A loaded robot model: the chain from the base to the probe link, and the wrist link.
+
+    Attributes
+    ----------
+    spec : RobotSpec
+        What was asked for.
+    chain : KinematicChain
+        From ``spec.base_link`` to ``spec.probe_link``, mm.
+    wrist_link : str
+        The link whose origin is W.
+    all_joints : frozenset of str
+        Every joint of the URDF (a log may carry joints off the chain, not unknown ones).
+    """
+
+    spec: RobotSpec
+    chain: KinematicChain
+    wrist_link: str
+    all_joints: frozenset[str]
+
+    @property
+    def name(self) -> str:
+        """The URDF's file name, for messages."""
+        return os.path.basename(self.spec.urdf)
+
+    def coordinates(
+        self, names: Sequence[str], positions: np.ndarray, path: str, topic: str
+    ) -> np.ndarray:
+        """The chain's coordinates from a joint log's columns (rad, and mm for prismatic).
+
+        Parameters
+        ----------
+        names : sequence of str
+            The log's joint names, one per column of ``positions``.
+        positions : (n, k) float64
+            Joint positions as logged (rad, m).
+        path, topic : str
+            The log file and topic, named in errors.
+
+        Returns
+        -------
+        (n, m) float64
+            Columns in ``chain.joint_names`` order.
+
+        Raises
+        ------
+        RobotModelError
+            A logged joint the URDF lacks, a chain joint the log lacks, a joint logged twice,
+            a non-finite position of a chain joint.
+        """
+        for name in names:
+            if name not in self.all_joints:
+                raise RobotModelError(
+                    f"topic {topic}: joint {name!r} is not in the robot model {self.name} "
+                    f"(its joints: {', '.join(sorted(self.all_joints))})",
+                    path=path,
+                )
+        seen: dict[str, int] = {}
+        for i, name in enumerate(names):
+            if name in seen:
+                raise RobotModelError(
+                    f"topic {topic}: joint {name!r} is logged twice (columns {seen[name]} and {i})",
+                    path=path,
+                )
+            seen[name] = i
+        kinds = {j.name: j.kind for j in self.chain.joints}
+        q = np.empty((positions.shape[0], len(self.chain.joint_names)))
+        for col, name in enumerate(self.chain.joint_names):
+            if name not in seen:
+                raise RobotModelError(
+                    f"topic {topic}: no position for joint {name!r} of the chain from "
+                    f"{self.spec.base_link!r} to {self.spec.probe_link!r} ({self.name}); "
+                    f"joints logged: {', '.join(names) or 'none'}",
+                    path=path,
+                )
+            values = positions[:, seen[name]]
+            bad = ~np.isfinite(values)
+            if bad.any():
+                raise RobotModelError(
+                    f"topic {topic}: joint {name!r} is not finite (NaN or Inf) at message "
+                    f"{int(np.flatnonzero(bad)[0])} ({int(bad.sum())} of {values.size} messages)",
+                    path=path,
+                )
+            q[:, col] = values * _MM_PER_M if kinds[name] == "prismatic" else values
+        return q
+
+    def poses(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """W, the probe frame and its origin by forward kinematics.
+
+        Parameters
+        ----------
+        q : (n, m) float64
+            Chain coordinates (rad, mm).
+
+        Returns
+        -------
+        wrist_mm : (n, 3) float64
+            Origin of the wrist link, mm.
+        probe_rotation : (n, 3, 3) float64
+            Rotation of the probe link.
+        probe_mm : (n, 3) float64
+            Origin of the probe link, mm.
+        """
+        wrist, probe = self.chain.forward_links(q, [self.wrist_link, self.chain.tip_link])
+        return wrist.position_mm, probe.rotation, probe.position_mm
+
+
+@functools.lru_cache(maxsize=8)
+def _load_model(spec: RobotSpec, mtime_ns: int) -> RobotModel:
+    chain = load_chain(spec.urdf, spec.base_link, spec.probe_link)
+    wrist = spec.wrist_link
+    if wrist is None:
+        wrist = chain.spherical_wrist_link()
+        if wrist is None:
+            raise RobotModelError(
+                f"the chain from {spec.base_link!r} to {spec.probe_link!r} has no spherical "
+                "wrist (three rotary joints whose axes meet) to take W from: name the wrist "
+                "link with --wrist-link",
+                path=spec.urdf,
+            )
+    elif wrist not in chain.links:
+        raise RobotModelError(
+            f"wrist link {wrist!r} is not on the chain from {spec.base_link!r} to "
+            f"{spec.probe_link!r} (links: {', '.join(chain.links)})",
+            path=spec.urdf,
+        )
+    import yourdfpy
+
+    with _quiet_parser():
+        urdf = yourdfpy.URDF.load(spec.urdf, build_scene_graph=False, load_meshes=False)
+    return RobotModel(spec, chain, wrist, frozenset(j.name for j in urdf.robot.joints))
+
+
+def load_robot(spec: RobotSpec) -> RobotModel:
+    """Load (once per file version) the robot model a :class:`RobotSpec` names.
+
+    Raises
+    ------
+    MissingFileError, RobotModelError
+        As :func:`load_chain`; also a wrist link not on the chain, or none to be found.
+    """
+    if not os.path.isfile(spec.urdf):
+        raise MissingFileError("no such robot model (URDF) file", path=spec.urdf)
+    return _load_model(spec, os.stat(spec.urdf).st_mtime_ns)
+
+
+def rotation_to_quaternion(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``x y z w`` of rotation matrices (Shepperd's method, vectorised).
+
+    Parameters
+    ----------
+    rotation : (n, 3, 3) float64
+        Rotation matrices.
+
+    Returns
+    -------
+    (n, 4) float64
+    """
+    r = rotation
+    trace = r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2]
+    diag = np.stack([r[:, 0, 0], r[:, 1, 1], r[:, 2, 2], trace], axis=1)
+    pick = np.argmax(diag, axis=1)  # the largest of 4 w^2, 4 x^2, ... for a stable division
+    q = np.empty((r.shape[0], 4))
+    for k in range(4):
+        m = pick == k
+        if not m.any():
+            continue
+        s = r[m]
+        if k == 3:
+            w = np.sqrt(1.0 + trace[m]) * 2.0
+            q[m] = np.stack(
+                [(s[:, 2, 1] - s[:, 1, 2]) / w, (s[:, 0, 2] - s[:, 2, 0]) / w,
+                 (s[:, 1, 0] - s[:, 0, 1]) / w, 0.25 * w], axis=1)  # fmt: skip
+            continue
+        i, j, h = k, (k + 1) % 3, (k + 2) % 3
+        f = np.sqrt(1.0 + s[:, i, i] - s[:, j, j] - s[:, h, h]) * 2.0
+        out = np.empty((s.shape[0], 4))
+        out[:, i] = 0.25 * f
+        out[:, j] = (s[:, j, i] + s[:, i, j]) / f
+        out[:, h] = (s[:, h, i] + s[:, i, h]) / f
+        out[:, 3] = (s[:, h, j] - s[:, j, h]) / f
+        q[m] = out
+    return q / np.linalg.norm(q, axis=1, keepdims=True)

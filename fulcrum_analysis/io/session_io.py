@@ -37,6 +37,7 @@ from fulcrum_analysis.io._mapping import build_session, read_streams
 from fulcrum_analysis.io._mcap import ChannelData
 from fulcrum_analysis.io._mcap import write_mcap as _write_mcap
 from fulcrum_analysis.io._source import open_source
+from fulcrum_analysis.io.robot import JOINTS_TOPIC, JointLog
 from fulcrum_analysis.session import Session, TruthSeries
 
 __all__ = [
@@ -92,6 +93,7 @@ def write_session(
     chunk_size: int = 4 * 1024 * 1024,
     write_tip: bool = True,
     progress: ProgressCallback | None = None,
+    joints: JointLog | None = None,
 ) -> None:
     """Write a session as a ROS 2 MCAP file (atomically: temporary name, then rename).
 
@@ -118,6 +120,11 @@ def write_session(
         ``probe_length_m``, which the metadata must then hold.
     progress
         Called with (chunks written, chunks in total).
+    joints : JointLog, optional
+        Write the pose as a joint log instead: ``/joint_states``
+        (``sensor_msgs/msg/JointState``, one message per sample, the joints' positions in rad
+        and m) replaces ``/probe/pose`` and ``/probe/tip``; readers compute W, u and T from it
+        with the robot model (``--robot``).
 
     Raises
     ------
@@ -145,29 +152,46 @@ def write_session(
         raise SessionFormatError(
             f"stamp_ns starts at {int(stamp[0])}: MCAP log times must be >= 0 ns", path=path
         )
-    channels = [
-        ChannelData(
-            SessionTopics.pose,
-            _schemas.POSE_STAMPED,
-            _schemas.full_text(_schemas.POSE_STAMPED),
-            stamp,
-            _cdr.encode_pose_stamped(
-                stamp, session.wrist_mm / _MM_PER_M, axis_to_quaternion(session.axis), FRAME_ID
-            ),
-            _CHANNEL_META,
-        )
-    ]
-    if write_tip:
-        channels.append(
+    if joints is not None:
+        if joints.positions.shape[0] != stamp.size:
+            raise SessionFormatError(
+                f"the joint log has {joints.positions.shape[0]} samples, the session {stamp.size}",
+                path=path,
+            )
+        channels = [
             ChannelData(
-                SessionTopics.tip,
-                _schemas.POINT_STAMPED,
-                _schemas.full_text(_schemas.POINT_STAMPED),
+                JOINTS_TOPIC,
+                _schemas.JOINT_STATE,
+                _schemas.full_text(_schemas.JOINT_STATE),
                 stamp,
-                _cdr.encode_point_stamped(stamp, session.tip_mm / _MM_PER_M, FRAME_ID),
+                _cdr.encode_joint_state(stamp, joints.positions, "", joints.names),
                 _CHANNEL_META,
             )
-        )
+        ]
+    else:
+        channels = [
+            ChannelData(
+                SessionTopics.pose,
+                _schemas.POSE_STAMPED,
+                _schemas.full_text(_schemas.POSE_STAMPED),
+                stamp,
+                _cdr.encode_pose_stamped(
+                    stamp, session.wrist_mm / _MM_PER_M, axis_to_quaternion(session.axis), FRAME_ID
+                ),
+                _CHANNEL_META,
+            )
+        ]
+        if write_tip:
+            channels.append(
+                ChannelData(
+                    SessionTopics.tip,
+                    _schemas.POINT_STAMPED,
+                    _schemas.full_text(_schemas.POINT_STAMPED),
+                    stamp,
+                    _cdr.encode_point_stamped(stamp, session.tip_mm / _MM_PER_M, FRAME_ID),
+                    _CHANNEL_META,
+                )
+            )
     ev_stamps = [e.stamp_ns for e in session.events]
     if ev_stamps and min(ev_stamps) < 0:
         raise SessionFormatError("biopsy event stamps must be >= 0 ns", path=path)

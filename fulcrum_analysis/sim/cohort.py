@@ -61,6 +61,8 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 Progress = Callable[[int, int], None]
 Compression = Literal["zstd", "lz4", "none"]
+#: What ``simulate_cohort`` logs: the probe pose and tip, or the robot's joints.
+LogKind = Literal["poses", "joints"]
 
 PROBE_LENGTH_MM = 250.0
 # Calibrated against the paper (README, "simulate"): tissue stiffness ranges, N/mm ...
@@ -404,13 +406,28 @@ def _write_patient(
     out_dir: str,
     procedure: ProcedureParams | None,
     compression: Compression,
+    log: LogKind = "poses",
 ) -> str:
     """Simulate and write one patient (module level, so processes can pickle it)."""
     from fulcrum_analysis.io import write_session
 
     session = simulate_patient(patient_index, seed, procedure=procedure)
     final = Path(out_dir) / patient_file_name(patient_index)
-    write_session(session, final, compression=compression)  # atomic: temporary name, rename
+    joints = None
+    if log == "joints":
+        from fulcrum_analysis.sim.robot import FREE_WRIST_BASE, FREE_WRIST_PROBE, joint_log
+
+        joints = joint_log(session)
+        session = replace(
+            session,
+            metadata={
+                **session.metadata,
+                "robot_model": "free-wrist.urdf (data_schema/robots/)",
+                "robot_links": f"{FREE_WRIST_BASE} {FREE_WRIST_PROBE}",
+            },
+        )
+    # atomic: temporary name, rename
+    write_session(session, final, compression=compression, joints=joints)
     return os.fspath(final)
 
 
@@ -425,6 +442,7 @@ def simulate_cohort(
     progress: Progress | None = None,
     overwrite: bool = False,
     on_remove: Callable[[Path], None] | None = None,
+    log: LogKind = "poses",
 ) -> list[Path]:
     """Simulate ``n_patients`` synthetic patients and write ``patient-01.mcap``... in ``out_dir``.
 
@@ -454,6 +472,10 @@ def simulate_cohort(
         larger cohort) are removed once every patient is written. Other files are kept.
     on_remove : callable, optional
         ``on_remove(path)`` for each earlier file removed (``overwrite=True``).
+    log : {"poses", "joints"}
+        ``poses``: ``/probe/pose`` and ``/probe/tip``; ``joints``: the same motion as the
+        ``/joint_states`` of the example robot ``data_schema/robots/free-wrist.urdf``
+        (:mod:`fulcrum_analysis.sim.robot`), read back with ``--robot``.
 
     Returns
     -------
@@ -479,7 +501,7 @@ def simulate_cohort(
     )
     try:
         futures = {
-            pool.submit(_write_patient, i, seed, os.fspath(out), procedure, compression): i
+            pool.submit(_write_patient, i, seed, os.fspath(out), procedure, compression, log): i
             for i in range(n_patients)
         }
         paths: dict[int, Path] = {}
