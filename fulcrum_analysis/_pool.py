@@ -1,4 +1,5 @@
-"""Local process pools: workers start from a clean server process, never by forking the caller.
+"""Local process pools: workers start from a clean server process, never by forking the caller,
+and never outlive it.
 
 Like :mod:`fulcrum_analysis._atomic` this module is below every layer and imports nothing of the
 package, so that sim, report and cli can all use it (sim may not import report).
@@ -7,9 +8,28 @@ package, so that sim, report and cli can all use it (sim may not import report).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import ctypes
 import multiprocessing
+import multiprocessing.connection
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any, TypeVar
 
-__all__ = ["local_process_pool"]
+__all__ = ["in_background", "local_process_pool", "shut_down_after", "stop_pool"]
+
+E = TypeVar("E", bound=cf.Executor)
+T = TypeVar("T")
+
+#: How often a worker's watchdog looks whether the process that made the pool is still there, s.
+WATCH_PERIOD_S = 0.25
+#: How long :func:`stop_pool` waits for the pool's manager thread once the workers are ended, s.
+STOP_WAIT_S = 2.0
+
+_PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
 
 
 def local_process_pool(workers: int) -> cf.ProcessPoolExecutor:
@@ -20,11 +40,102 @@ def local_process_pool(workers: int) -> cf.ProcessPoolExecutor:
     has its refresh thread, a notebook has its own), and a lock held by one of them stays held
     forever in the child.
 
+    The workers end when the process that made the pool ends, however it ends (``kill -9``
+    included), and they ignore Ctrl-C: the terminal sends SIGINT to every process of the
+    foreground group, and an interrupt is the calling process's to handle (:func:`stop_pool`).
+    The server process then ends by itself, once neither the caller nor a worker is left.
+
     Parameters
     ----------
     workers : int
         Number of worker processes (>= 1).
     """
     return cf.ProcessPoolExecutor(
-        max_workers=workers, mp_context=multiprocessing.get_context("forkserver")
+        max_workers=workers,
+        mp_context=multiprocessing.get_context("forkserver"),
+        initializer=_end_with_parent,
     )
+
+
+def stop_pool(pool: cf.Executor) -> None:
+    """Shut ``pool`` down at once: cancel the queued work and terminate the workers.
+
+    For an interrupt (Ctrl-C): ``shutdown(wait=True)`` would wait for the tasks that run, and
+    the interpreter's exit handler for a queue that no worker reads any more. Any other executor
+    is shut down without waiting.
+    """
+    # ProcessPoolExecutor's internals (CPython 3.11-3.13; 3.14 has terminate_workers())
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    queue = getattr(pool, "_call_queue", None)
+    manager = getattr(pool, "_executor_manager_thread", None)
+    if queue is not None:  # its feeder thread may be blocked on a pipe that no worker reads
+        queue.cancel_join_thread()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()
+    if manager is not None:
+        # it sees the workers end and closes its pipes: waited for here, it is not woken at
+        # exit through a closed pipe ("Exception ignored ... Bad file descriptor" on stderr)
+        manager.join(timeout=STOP_WAIT_S)
+
+
+@contextmanager
+def shut_down_after(pool: E) -> Iterator[E]:
+    """``with shut_down_after(pool):`` waits for the pool's work when the block succeeds, and
+    stops the pool at once (:func:`stop_pool`) when it raises, Ctrl-C included."""
+    try:
+        yield pool
+    except BaseException:
+        stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+def in_background(fn: Callable[..., T], /, *args: Any) -> cf.Future[T]:
+    """Run ``fn(*args)`` in a daemon thread of this process; its result comes as a future.
+
+    Unlike a ``ThreadPoolExecutor``, whose threads the interpreter waits for at exit, an
+    interrupt does not wait for the work to finish.
+    """
+    future: cf.Future[T] = cf.Future()
+
+    def run() -> None:
+        if future.set_running_or_notify_cancel():
+            try:
+                future.set_result(fn(*args))
+            except BaseException as err:  # delivered through the future, as a pool would
+                future.set_exception(err)
+
+    threading.Thread(target=run, name=getattr(fn, "__name__", "work"), daemon=True).start()
+    return future
+
+
+def _end_with_parent() -> None:
+    """Initializer of every worker: ignore Ctrl-C, and end when the pool's owner ends.
+
+    Two mechanisms: on Linux the kernel kills the worker when its parent (the forkserver) dies
+    (``PR_SET_PDEATHSIG``); everywhere a daemon thread waits on the owner's sentinel (a pipe the
+    owner holds open until it dies) and checks that the parent is still the same.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent_pid = os.getppid()
+    if sys.platform == "linux":
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):  # no libc to call: the watchdog alone
+            pass
+    owner = multiprocessing.parent_process()
+    sentinel = owner.sentinel if owner is not None else None
+    threading.Thread(
+        target=_watch, args=(sentinel, parent_pid), name="fulcrum-watchdog", daemon=True
+    ).start()
+
+
+def _watch(sentinel: int | None, parent_pid: int) -> None:
+    while True:
+        if sentinel is None:
+            threading.Event().wait(WATCH_PERIOD_S)
+        elif multiprocessing.connection.wait([sentinel], timeout=WATCH_PERIOD_S):
+            os._exit(1)  # the owner is gone: nobody will read our result
+        if os.getppid() != parent_pid:
+            os._exit(1)

@@ -7,14 +7,13 @@ import shlex
 import sys
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
 from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from fulcrum_analysis._pool import local_process_pool
+from fulcrum_analysis._pool import in_background, local_process_pool, shut_down_after
 from fulcrum_analysis.cli._app import (
     EventsTopic,
     PoseTopic,
@@ -160,13 +159,13 @@ def demo(
     parent.mkdir(parents=True, exist_ok=True)
     # the control study runs in a thread of this process while worker processes simulate and
     # analyse the patients (its result holds Sessions, which do not pickle)
-    side = ThreadPoolExecutor(max_workers=1)
-    study = side.submit(run_control_study, seed) if control else None
-    side.shutdown(wait=False)
+    study = in_background(run_control_study, seed) if control else None
     with tempfile.TemporaryDirectory(prefix=f".{output.name}.sessions-", dir=parent) as sessions:
         with (
             progress_bar("simulating") as update,
-            local_process_pool(workers or min(patients, os.cpu_count() or 1)) as pool,
+            shut_down_after(
+                local_process_pool(workers or min(patients, os.cpu_count() or 1))
+            ) as pool,
         ):
             simulate_cohort(
                 sessions, n_patients=patients, seed=seed, executor=pool, progress=update

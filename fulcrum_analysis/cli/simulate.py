@@ -15,7 +15,7 @@ from typing import Annotated
 
 import typer
 
-from fulcrum_analysis._pool import local_process_pool
+from fulcrum_analysis._pool import local_process_pool, shut_down_after
 from fulcrum_analysis.cli._app import app, handle_errors, progress_bar
 
 __all__ = ["LogKind", "cohort", "simulate_app"]
@@ -100,7 +100,7 @@ def cohort(
         # not a plain fork: the progress bar's refresh thread runs while the pool starts
         executor = local_process_pool(workers or min(patients, os.cpu_count() or 1))
     removed: list[Path] = []
-    with executor, progress_bar("simulating") as progress:
+    with shut_down_after(executor), progress_bar("simulating") as progress:
         paths = simulate_cohort(
             out_dir,
             n_patients=patients,

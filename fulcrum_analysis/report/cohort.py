@@ -55,7 +55,7 @@ from matplotlib.figure import Figure
 
 from fulcrum_analysis import __version__
 from fulcrum_analysis._atomic import replace_directory
-from fulcrum_analysis._pool import local_process_pool
+from fulcrum_analysis._pool import local_process_pool, shut_down_after
 from fulcrum_analysis._text import printable
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report import figures as figs
@@ -368,11 +368,8 @@ def executor_pool(
         yield executor
         return
     n = workers or max(1, min(n_tasks, os.cpu_count() or 1))
-    pool: cf.Executor = _InlineExecutor() if n == 1 else local_process_pool(n)
-    try:
+    with shut_down_after(_InlineExecutor() if n == 1 else local_process_pool(n)) as pool:
         yield pool
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
 class _Steps:

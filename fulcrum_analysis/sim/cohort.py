@@ -32,6 +32,7 @@ import json
 import os
 import re
 from collections.abc import Callable, Mapping
+from contextlib import nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -39,7 +40,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from fulcrum_analysis._pool import local_process_pool
+from fulcrum_analysis._pool import local_process_pool, shut_down_after
 from fulcrum_analysis.errors import InvalidInputError, SimulationError
 from fulcrum_analysis.session import Session
 from fulcrum_analysis.sim.anatomy import NeedleGuide, Prostate, make_prostate
@@ -495,11 +496,11 @@ def simulate_cohort(
     out = Path(out_dir)
     stale = _check_cohort_dir(out, n_patients, overwrite)
     out.mkdir(parents=True, exist_ok=True)
-    own = executor is None
-    pool: concurrent.futures.Executor = (
-        local_process_pool(min(n_patients, os.cpu_count() or 1)) if executor is None else executor
-    )
-    try:
+    with (
+        shut_down_after(local_process_pool(min(n_patients, os.cpu_count() or 1)))
+        if executor is None
+        else nullcontext(executor)
+    ) as pool:
         futures = {
             pool.submit(_write_patient, i, seed, os.fspath(out), procedure, compression, log): i
             for i in range(n_patients)
@@ -509,9 +510,6 @@ def simulate_cohort(
             paths[futures[fut]] = Path(fut.result())
             if progress:
                 progress(done, n_patients)
-    finally:
-        if own:
-            pool.shutdown(wait=True, cancel_futures=True)
     # only once the new cohort is complete: a failed run removes nothing it did not rewrite
     for path in stale:
         path.unlink(missing_ok=True)
