@@ -19,17 +19,24 @@ from xml.etree import ElementTree
 
 import numpy as np
 
-from fulcrum_analysis.core.kinematics import JOINT_KINDS, ChainJoint, KinematicChain
+from fulcrum_analysis.core.kinematics import (
+    JOINT_KINDS,
+    ChainJoint,
+    KinematicChain,
+    KinematicParameter,
+)
 from fulcrum_analysis.errors import InvalidInputError, MissingFileError, RobotModelError
 
 __all__ = [
     "JOINTS_TOPIC",
+    "KINEMATIC_SD_KEYS",
     "JointLog",
     "RobotModel",
     "RobotSpec",
     "free_wrist_urdf",
     "load_chain",
     "load_robot",
+    "read_kinematic_sd",
     "rotation_to_quaternion",
 ]
 
@@ -402,3 +409,95 @@ def rotation_to_quaternion(rotation: np.ndarray) -> np.ndarray:
         out[:, 3] = (s[:, h, j] - s[:, j, h]) / f
         q[m] = out
     return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+# -- the kinematic sd file (--kinematic-sd) ----------------------------------------------------
+
+#: Keys of a ``--kinematic-sd`` file and the parameters each applies to.
+KINEMATIC_SD_KEYS = {
+    "encoder_offset_sd_deg": "the zero of every rotary joint's encoder, deg",
+    "prismatic_offset_sd_mm": "the zero of every prismatic joint's encoder, mm",
+    "link_length_sd_mm": "the length of every link (joint origin with a translation), mm",
+}
+
+
+def read_kinematic_sd(path: str | os.PathLike[str], chain: KinematicChain) -> np.ndarray:
+    """The standard deviations of a chain's kinematic parameters, from a YAML or JSON file.
+
+    The file is a mapping with any of the keys of :data:`KINEMATIC_SD_KEYS`; each value is a
+    number (every joint of that kind) or a mapping of joint name to number (those joints;
+    ``"*"`` for the others)::
+
+        encoder_offset_sd_deg: 0.1
+        link_length_sd_mm: {"*": 0.2, probe_shaft: 0.5}
+
+    Parameters
+    ----------
+    path : path-like
+        The file (JSON is YAML too).
+    chain : KinematicChain
+        The chain whose :attr:`~KinematicChain.parameters` the result follows.
+
+    Returns
+    -------
+    (p,) float64
+        sd per parameter, rad for rotary offsets, mm otherwise (0 where the file says nothing).
+
+    Raises
+    ------
+    MissingFileError
+        No such file.
+    InvalidInputError
+        Not YAML/JSON, an unknown key, a joint not on the chain (or of the wrong kind), a
+        negative or non-numeric sd.
+    """
+    import yaml
+
+    spath = os.fspath(path)
+    if not os.path.isfile(spath):
+        raise MissingFileError("no such kinematic sd file", path=spath)
+    try:
+        with open(spath, encoding="utf-8") as fh:
+            doc = yaml.safe_load(fh)
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
+        detail = " ".join(str(err).split())
+        raise InvalidInputError(f"not a YAML or JSON file ({detail})", path=spath) from err
+    if not isinstance(doc, dict):
+        raise InvalidInputError(
+            f"expected a mapping with keys {', '.join(KINEMATIC_SD_KEYS)}", path=spath
+        )
+    for key in doc:
+        if key not in KINEMATIC_SD_KEYS:
+            raise InvalidInputError(
+                f"unknown key {key!r}; expected {', '.join(KINEMATIC_SD_KEYS)}", path=spath
+            )
+
+    def applies(key: str, par: KinematicParameter, rotary: bool) -> bool:
+        if key == "link_length_sd_mm":
+            return par.kind == "length"
+        return par.kind == "offset" and rotary == (key == "encoder_offset_sd_deg")
+
+    rotary = {j.name: j.rotary for j in chain.joints}
+    sd = np.zeros(len(chain.parameters))
+    for key, value in doc.items():
+        targets = [
+            (i, p) for i, p in enumerate(chain.parameters) if applies(key, p, rotary[p.joint])
+        ]
+        names = {p.joint for _, p in targets}
+        table: dict[str, float] = {}
+        for joint, number in (value if isinstance(value, dict) else {"*": value}).items():
+            if joint != "*" and joint not in names:
+                raise InvalidInputError(
+                    f"{key}: joint {joint!r} is not one it applies to on the chain "
+                    f"({', '.join(sorted(names)) or 'none'})",
+                    path=spath,
+                )
+            if isinstance(number, bool) or not isinstance(number, int | float):
+                raise InvalidInputError(f"{key}: {number!r} is not a number", path=spath)
+            if not (np.isfinite(number) and number >= 0):
+                raise InvalidInputError(f"{key}: sd {number!r} must be >= 0", path=spath)
+            table[str(joint)] = float(number)
+        for i, par in targets:
+            value_i = table.get(par.joint, table.get("*", 0.0))
+            sd[i] = np.radians(value_i) if key == "encoder_offset_sd_deg" else value_i
+    return sd

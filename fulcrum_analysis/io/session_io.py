@@ -12,7 +12,8 @@ from typing import Literal
 
 import numpy as np
 
-from fulcrum_analysis.errors import FulcrumAnalysisError, SessionFormatError
+from fulcrum_analysis.core.budget import KinematicBudget, kinematic_budget
+from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError, SessionFormatError
 from fulcrum_analysis.io import _cdr, _schemas
 from fulcrum_analysis.io._format import (
     _CHANNEL_META,
@@ -37,7 +38,7 @@ from fulcrum_analysis.io._mapping import build_session, read_streams
 from fulcrum_analysis.io._mcap import ChannelData
 from fulcrum_analysis.io._mcap import write_mcap as _write_mcap
 from fulcrum_analysis.io._source import open_source
-from fulcrum_analysis.io.robot import JOINTS_TOPIC, JointLog
+from fulcrum_analysis.io.robot import JOINTS_TOPIC, JointLog, load_robot, read_kinematic_sd
 from fulcrum_analysis.session import Session, TruthSeries
 
 __all__ = [
@@ -58,6 +59,7 @@ __all__ = [
     "parse_probe_length_m",
     "quaternion_to_axis",
     "read_session",
+    "session_kinematic_budget",
     "write_session",
 ]
 
@@ -306,3 +308,61 @@ def load_session(
     with open_source(spath) as source:
         streams = read_streams(source, options, truth=truth, progress=progress)
     return build_session(streams, options)
+
+
+def session_kinematic_budget(
+    session: Session,
+    options: LoadOptions,
+    kinematic_sd: str | os.PathLike[str],
+) -> KinematicBudget:
+    """The kinematic error budget of a joint-space session (``analyze --kinematic-sd``).
+
+    Reads the joint log of ``session.source_path`` again (the session holds W, u, T, not the
+    joint coordinates) and propagates the sd of ``kinematic_sd`` (see
+    :func:`~fulcrum_analysis.io.robot.read_kinematic_sd`) to A and eps at every biopsy event
+    (:func:`~fulcrum_analysis.core.budget.kinematic_budget`).
+
+    Parameters
+    ----------
+    session : Session
+        Loaded with ``options`` (``options.robot`` set) from a file.
+    options : LoadOptions
+        How it was loaded.
+    kinematic_sd : path-like
+        The YAML or JSON file of standard deviations.
+
+    Returns
+    -------
+    KinematicBudget
+
+    Raises
+    ------
+    InvalidInputError
+        No robot model in ``options``, a session not read from a file, a bad sd file.
+    """
+    if options.robot is None or session.source_path is None:
+        raise InvalidInputError(
+            "a kinematic budget needs a joint-space session loaded from a file with --robot"
+        )
+    spec = options.robot
+    model = load_robot(spec)
+    sd = read_kinematic_sd(kinematic_sd, model.chain)
+    col_options = replace(options, topics=replace(options.topics, named=frozenset()))
+    with open_source(session.source_path) as source:
+        streams = read_streams(source, col_options)
+    log = streams.joints
+    if log is None or log.stamp_ns.shape != session.stamp_ns.shape:
+        raise SessionFormatError(
+            f"topic {spec.joints_topic}: the joint log changed since the session was read",
+            path=session.source_path,
+        )
+    q = model.coordinates(log.names, log.positions, session.source_path, log.topic)
+    return kinematic_budget(
+        model.chain,
+        q,
+        sd,
+        session.event_indices(),
+        wrist_link=model.wrist_link,
+        probe_axis=PROBE_AXES[options.probe_axis],
+        tip_offset_mm=options.tip_offset_mm or (0.0, 0.0, 0.0),
+    )
