@@ -186,11 +186,16 @@ def test_json_output_may_not_be_the_input(session_file: Path) -> None:
     assert session_file.read_bytes() == before
 
 
-def test_no_event_is_warned_about(session_file: Path) -> None:
-    res = runner.invoke(app, ["analyze", str(session_file), "--events-topic", "/nope"])
+def test_no_event_is_warned_about(session_file: Path, tmp_path: Path) -> None:
+    # (issue 9 item 11: a topic the user names must exist, so the warning is for a session
+    # whose events topic is there but empty)
+    s = read_session(session_file)
+    path = tmp_path / "no-events.mcap"
+    write_session(Session(s.stamp_ns, s.wrist_mm, s.axis, s.tip_mm, metadata=s.metadata), path)
+    res = runner.invoke(app, ["analyze", str(path)])
     assert res.exit_code == 0, res.output
     assert res.stderr.strip().splitlines()[0] == (
-        f"warning: {session_file}: no biopsy event on /nope: mean_error_norm_mm is the mean "
+        f"warning: {path}: no biopsy event on /biopsy/events: mean_error_norm_mm is the mean "
         "over all samples"
     )
 
@@ -255,3 +260,39 @@ def test_a_moving_fulcrum_with_no_determined_window_is_not_determined_not_zero(
     text = " ".join(result.stderr.split())
     assert "motion not determined (fewer than two valid windows one window apart)" in text
     assert "travel 0.0" not in text
+
+
+@pytest.mark.parametrize(
+    ("option", "topic"), [("--tip-topic", "/probe/tipp"), ("--events-topic", "/biopsy/event")]
+)
+@pytest.mark.parametrize("command", ["analyze", "validate", "replay"])
+def test_a_named_topic_must_exist(
+    session_file: Path, command: str, option: str, topic: str
+) -> None:
+    res = runner.invoke(app, [command, str(session_file), option, topic])
+    message = (
+        f"no {topic} topic (named with {option}); topics found: /biopsy/events, /probe/pose, "
+        "/probe/tip"
+    )
+    assert res.exit_code == 1, res.output
+    if command == "validate":
+        assert res.stdout.strip() == f"invalid: {session_file}: {message}"
+    else:
+        assert res.stderr.strip() == f"error: {session_file}: {message}"
+
+
+def test_default_topics_stay_optional(tmp_path: Path, session_file: Path) -> None:
+    s = read_session(session_file)
+    path = tmp_path / "no-tip.mcap"
+    meta = {**s.metadata, "probe_length_m": "0.3"}
+    axis_tip = s.wrist_mm + 300.0 * s.axis
+    session = Session(s.stamp_ns, s.wrist_mm, s.axis, axis_tip, s.events, meta)
+    write_session(session, path, write_tip=False)
+    res = runner.invoke(app, ["analyze", str(path)])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["analyze", str(path), "--tip-topic", "/probe/tip"])
+    assert res.exit_code == 1  # named, so it must exist
+    assert res.stderr.strip() == (
+        f"error: {path}: no /probe/tip topic (named with --tip-topic); topics found: "
+        "/biopsy/events, /probe/pose"
+    )

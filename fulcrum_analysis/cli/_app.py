@@ -8,10 +8,13 @@ turn errors into exit codes (DESIGN.md §4): 0 success, 1 bad data (one line on 
 from __future__ import annotations
 
 import functools
+import inspect
+import math
 import os
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
@@ -28,6 +31,7 @@ from rich.progress import (
 
 from fulcrum_analysis import __version__
 from fulcrum_analysis.errors import FulcrumAnalysisError
+from fulcrum_analysis.io._format import LoadOptions, SessionTopics
 
 app = typer.Typer(
     name="fulcrum-analysis",
@@ -101,20 +105,215 @@ def _root(
     """How wrong is the fixed-fulcrum lever model for a probe through an orifice?"""
 
 
-PoseTopic = Annotated[
-    str,
-    typer.Option("--pose-topic", help="Topic of the probe pose (geometry_msgs/msg/PoseStamped)."),
-]
-TipTopic = Annotated[
-    str,
-    typer.Option("--tip-topic", help="Topic of the measured tip (geometry_msgs/msg/PointStamped)."),
-]
-EventsTopic = Annotated[
-    str,
-    typer.Option(
-        "--events-topic", help="Topic of the biopsy events (fulcrum_msgs/msg/BiopsyEvent)."
+class ProbeAxis(str, Enum):
+    """``--probe-axis`` choices."""
+
+    pz = "+z"
+    mz = "-z"
+    px = "+x"
+    mx = "-x"
+    py = "+y"
+    my = "-y"
+
+
+class TimeSource(str, Enum):
+    """``--time`` choices."""
+
+    header = "header"
+    log = "log"
+
+
+def _tip_offset(text: str | None) -> tuple[float, float, float] | None:
+    if text is None:
+        return None
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise typer.BadParameter(
+            f"expected three numbers X,Y,Z (mm), got {text!r}", param_hint="--tip-offset-mm"
+        )
+    return values[0], values[1], values[2]
+
+
+def _positive(value: float | None) -> float | None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise typer.BadParameter(f"must be a positive number of mm, got {value}")
+    return value
+
+
+#: The options of every command that loads sessions, defined once (name, annotation, default).
+_LOADING: list[tuple[str, Any, Any]] = [
+    (
+        "pose_topic",
+        Annotated[
+            str,
+            typer.Option(
+                "--pose-topic", help="Topic of the probe pose (geometry_msgs/msg/PoseStamped)."
+            ),
+        ],
+        SessionTopics.pose,
+    ),
+    (
+        "tip_topic",
+        Annotated[
+            str | None,
+            typer.Option(
+                "--tip-topic",
+                help="Topic of the measured tip (geometry_msgs/msg/PointStamped); a topic "
+                f"named here must exist.  [default: {SessionTopics.tip}, optional]",
+                show_default=False,
+            ),
+        ],
+        None,
+    ),
+    (
+        "events_topic",
+        Annotated[
+            str | None,
+            typer.Option(
+                "--events-topic",
+                help="Topic of the biopsy events (fulcrum_msgs/msg/BiopsyEvent); a topic named "
+                f"here must exist.  [default: {SessionTopics.events}]",
+                show_default=False,
+            ),
+        ],
+        None,
+    ),
+    (
+        "pose_frames",
+        Annotated[
+            tuple[str, str] | None,
+            typer.Option(
+                "--pose-frames",
+                metavar="BASE PROBE",
+                help="Take the probe pose from /tf + /tf_static: the chain of transforms from "
+                "frame BASE to frame PROBE (instead of --pose-topic).",
+                show_default=False,
+            ),
+        ],
+        None,
+    ),
+    (
+        "probe_axis",
+        Annotated[
+            ProbeAxis,
+            typer.Option(
+                "--probe-axis",
+                help="Axis of the pose orientation that points from W toward the tip.",
+            ),
+        ],
+        ProbeAxis.pz,
+    ),
+    (
+        "tip_offset_mm",
+        Annotated[
+            str | None,
+            typer.Option(
+                "--tip-offset-mm",
+                metavar="X,Y,Z",
+                help="The tip in the probe (pose) frame, mm (e.g. from pivot calibration); "
+                "used when there is no tip topic.",
+                show_default=False,
+            ),
+        ],
+        None,
+    ),
+    (
+        "time_source",
+        Annotated[
+            TimeSource,
+            typer.Option("--time", help="Sample time: the header stamp or the log (receive) time."),
+        ],
+        TimeSource.header,
+    ),
+    (
+        "patient_id",
+        Annotated[
+            str | None,
+            typer.Option(
+                "--patient-id",
+                help="Patient id (default: the metadata's, else the file or folder name).",
+                show_default=False,
+            ),
+        ],
+        None,
+    ),
+    (
+        "probe_length_mm",
+        Annotated[
+            float | None,
+            typer.Option(
+                "--probe-length-mm",
+                help="Wrist-to-tip length, mm, for recordings without tip topic nor "
+                "probe_length_m.",
+                callback=_positive,
+                show_default=False,
+            ),
+        ],
+        None,
     ),
 ]
+
+
+def loading_options(func: F) -> F:
+    """Give a command the loading options (``--pose-topic`` ... ``--probe-length-mm``).
+
+    The command takes a keyword parameter ``load: LoadOptions`` instead; the options are
+    declared here once, for every command that reads sessions.
+    """
+    sig = inspect.signature(func, eval_str=True)
+    params = [p for p in sig.parameters.values() if p.name != "load"]
+    extra = [
+        inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, annotation=ann, default=default)
+        for name, ann, default in _LOADING
+    ]
+
+    @functools.wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        values = {name: kwargs.pop(name) for name, _, _ in _LOADING}
+        kwargs["load"] = load_options_from(**values)
+        return func(*args, **kwargs)
+
+    wrapper.__signature__ = sig.replace(parameters=params + extra)  # type: ignore[attr-defined]
+    # typer reads the signature and the hints above, not the command's own
+    wrapper.__annotations__ = {p.name: p.annotation for p in params + extra}
+    del wrapper.__wrapped__
+    return wrapper  # type: ignore[return-value]
+
+
+def load_options_from(
+    pose_topic: str = SessionTopics.pose,
+    tip_topic: str | None = None,
+    events_topic: str | None = None,
+    pose_frames: tuple[str, str] | None = None,
+    probe_axis: ProbeAxis = ProbeAxis.pz,
+    tip_offset_mm: str | None = None,
+    time_source: TimeSource = TimeSource.header,
+    patient_id: str | None = None,
+    probe_length_mm: float | None = None,
+) -> LoadOptions:
+    """The :class:`LoadOptions` the loading options describe (usage errors exit 2)."""
+    named = frozenset(
+        role for role, value in (("tip", tip_topic), ("events", events_topic)) if value
+    )
+    topics = SessionTopics(
+        pose=pose_topic,
+        tip=tip_topic or SessionTopics.tip,
+        events=events_topic or SessionTopics.events,
+        named=named,
+    )
+    return LoadOptions(
+        topics=topics,
+        pose_frames=pose_frames,
+        probe_axis=ProbeAxis(probe_axis).value,
+        tip_offset_mm=_tip_offset(tip_offset_mm),
+        time=TimeSource(time_source).value,
+        patient_id=patient_id,
+        probe_length_mm=probe_length_mm,
+    )
 
 
 def stderr_is_tty() -> bool:

@@ -21,17 +21,16 @@ from fulcrum_analysis.analysis import (
     analyze_session,
 )
 from fulcrum_analysis.cli._app import (
-    EventsTopic,
-    PoseTopic,
-    TipTopic,
     app,
     console,
     fail,
     handle_errors,
+    loading_options,
     progress_bar,
     refuse_overwriting_input,
 )
 from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S
+from fulcrum_analysis.io._format import LoadOptions
 
 __all__ = ["analyze", "write_json_atomic"]
 
@@ -168,8 +167,15 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
 
 @app.command()
 @handle_errors
+@loading_options
 def analyze(
-    file: Annotated[Path, typer.Argument(help="A session MCAP file.", show_default=False)],
+    file: Annotated[
+        Path,
+        typer.Argument(
+            help="A session: MCAP file, rosbag2 folder (sqlite3 or mcap) or ROS 1 bag.",
+            show_default=False,
+        ),
+    ],
     json_out: Annotated[
         str | None,
         typer.Option(
@@ -207,15 +213,13 @@ def analyze(
             help="cross: leave out the samples within this of each core's stamp, s.",
         ),
     ] = DEFAULT_EXCLUDE_S,
-    pose_topic: PoseTopic = "/probe/pose",
-    tip_topic: TipTopic = "/probe/tip",
-    events_topic: EventsTopic = "/biopsy/events",
+    *,
+    load: LoadOptions,
 ) -> None:
     """Fit the fixed fulcrum A of one session and compute the tip error at every biopsy site."""
-    from fulcrum_analysis.io import SessionTopics, read_session
+    from fulcrum_analysis.io import read_session
 
     refuse_overwriting_input(json_out, file)
-    topics = SessionTopics(pose=pose_topic, tip=tip_topic, events=events_topic)
     if json_out not in (None, "-") and not Path(json_out).parent.is_dir():
         raise fail(
             f"{json_out}: cannot write the JSON output: no directory {Path(json_out).parent}"
@@ -223,7 +227,7 @@ def analyze(
     # with --json -, stdout carries the JSON only and the summary goes to stderr
     out = console(stderr=json_out == "-")
     with progress_bar("reading") as progress:
-        session = read_session(file, topics=topics, progress=progress)
+        session = read_session(file, options=load, progress=progress)
         progress.stage("analysing")
         res = analyze_session(
             session,
@@ -235,10 +239,10 @@ def analyze(
             progress=progress,
         )
     if json_out is not None:  # before the summary: a failed write leaves one error line only
-        write_json_atomic(res.to_json_dict(), json_out)
+        write_json_atomic({**res.to_json_dict(), "loading": load.to_json_dict()}, json_out)
     if not res.sites:  # a mistyped --events-topic must not pass unnoticed
         typer.echo(
-            f"warning: {file}: no biopsy event on {events_topic}: mean_error_norm_mm is the "
+            f"warning: {file}: no biopsy event on {load.topics.events}: mean_error_norm_mm is the "
             "mean over all samples",
             err=True,
         )

@@ -8,11 +8,9 @@ from typing import Annotated
 
 import typer
 
-from fulcrum_analysis.cli._app import EventsTopic, PoseTopic, TipTopic, app, handle_errors
-from fulcrum_analysis.io import SessionTopics, describe_file, validate_file
+from fulcrum_analysis.cli._app import app, handle_errors, loading_options
+from fulcrum_analysis.io import LoadOptions, describe_file, validate_file
 from fulcrum_analysis.io.inspect import FileDescription
-
-_DEFAULT = SessionTopics()
 
 
 def _stamp(ns: int | None) -> str:
@@ -68,6 +66,12 @@ def format_description(d: FileDescription, *, full: bool = False) -> list[str]:
     for a in d.attachments:
         lines.append(f"  {a.name} ({a.media_type or 'no media type'}, {a.size:,} bytes)")
     lines.append(f"metadata:    {len(d.metadata)}")
+    if d.inferred:
+        lines.append(
+            "  none in the container: loading infers patient_id (the file or folder name, or "
+            "--patient-id) and source (clinical); the probe length comes from the tip topic or "
+            "--probe-length-mm"
+        )
     for name, values in d.metadata:
         lines.append(f"  {name}:")
         for key in sorted(values):
@@ -78,7 +82,10 @@ def format_description(d: FileDescription, *, full: bool = False) -> list[str]:
 @app.command()
 @handle_errors
 def info(
-    file: Annotated[Path, typer.Argument(help="An MCAP file (a session or any other).")],
+    file: Annotated[
+        Path,
+        typer.Argument(help="A recording: MCAP file, rosbag2 folder or ROS 1 bag (any topics)."),
+    ],
     full: Annotated[
         bool,
         typer.Option(
@@ -94,21 +101,23 @@ def info(
 
 @app.command()
 @handle_errors
+@loading_options
 def validate(
-    files: Annotated[list[Path], typer.Argument(help="MCAP session files to check.")],
-    pose_topic: PoseTopic = _DEFAULT.pose,
-    tip_topic: TipTopic = _DEFAULT.tip,
-    events_topic: EventsTopic = _DEFAULT.events,
+    files: Annotated[
+        list[Path],
+        typer.Argument(help="Sessions to check (MCAP files, rosbag2 folders, ROS 1 bags)."),
+    ],
+    *,
+    load: LoadOptions,
 ) -> None:
     """Check files against the session format (data_schema/); exit 1 if any is invalid.
 
     Prints one line per file: ``ok: FILE`` (with notes such as ``(frame 'base_link', not
     robot_base)``) or ``invalid: FILE: problem; problem ...``.
     """
-    topics = SessionTopics(pose=pose_topic, tip=tip_topic, events=events_topic)
     bad = 0
     for f in files:
-        result = validate_file(f, topics=topics)
+        result = validate_file(f, options=load)
         if result.ok:
             notes = f" ({'; '.join(result.notes)})" if result.notes else ""
             typer.echo(f"ok: {f}{notes}")

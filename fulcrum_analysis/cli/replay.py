@@ -16,15 +16,13 @@ from rich.table import Table
 
 from fulcrum_analysis._atomic import write_text_atomic
 from fulcrum_analysis.cli._app import (
-    EventsTopic,
-    PoseTopic,
-    TipTopic,
     app,
     console,
     handle_errors,
+    loading_options,
     refuse_overwriting_input,
 )
-from fulcrum_analysis.io import SessionTopics, read_session
+from fulcrum_analysis.io import LoadOptions, read_session
 from fulcrum_analysis.replay import replay_session
 
 __all__ = ["replay"]
@@ -39,6 +37,7 @@ class StructureChoice(str, Enum):
 
 @app.command("replay")
 @handle_errors
+@loading_options
 def replay(
     file: Annotated[Path, typer.Argument(help="An MCAP session (clinical, synthetic or lab).")],
     horizon_s: Annotated[
@@ -56,9 +55,8 @@ def replay(
         str | None,
         typer.Option("--csv", metavar="OUT", help="Also write the scores as CSV ('-': stdout)."),
     ] = None,
-    pose_topic: PoseTopic = SessionTopics.pose,
-    tip_topic: TipTopic = SessionTopics.tip,
-    events_topic: EventsTopic = SessionTopics.events,
+    *,
+    load: LoadOptions,
 ) -> None:
     """How well each estimator of J, run causally over the recording, predicts the tip's motion.
 
@@ -69,8 +67,7 @@ def replay(
     if not horizon_s > 0:
         raise typer.BadParameter(f"must be > 0, got {horizon_s}", param_hint="--horizon-s")
     refuse_overwriting_input(csv, file)
-    topics = SessionTopics(pose=pose_topic, tip=tip_topic, events=events_topic)
-    session = read_session(file, topics=topics)
+    session = read_session(file, options=load)
     result = replay_session(
         session, structure=structure.value, horizon_s=horizon_s, min_motion_mm=min_motion_mm
     )

@@ -15,15 +15,13 @@ import typer
 
 from fulcrum_analysis._pool import in_background, local_process_pool, shut_down_after
 from fulcrum_analysis.cli._app import (
-    EventsTopic,
-    PoseTopic,
-    TipTopic,
     app,
     fail,
     handle_errors,
+    loading_options,
     progress_bar,
 )
-from fulcrum_analysis.io import SessionTopics
+from fulcrum_analysis.io import LoadOptions
 from fulcrum_analysis.report.cohort import (
     CohortReport,
     check_output_dir,
@@ -85,10 +83,14 @@ WindowS = Annotated[
 
 @app.command("report")
 @handle_errors
+@loading_options
 def report(
     ctx: typer.Context,
     cohort_dir: Annotated[
-        Path, typer.Argument(help="Directory of .mcap sessions, one per patient.")
+        Path,
+        typer.Argument(
+            help="Directory of sessions, one per patient (MCAP, rosbag2 folders, ROS 1 bags)."
+        ),
     ],
     output: Annotated[
         Path, typer.Option("--output", "-o", help="Report directory to write (replaced).")
@@ -99,9 +101,8 @@ def report(
     strict: Annotated[
         bool, typer.Option("--strict", help="Exit 1 if any session could not be analysed.")
     ] = False,
-    pose_topic: PoseTopic = SessionTopics.pose,
-    tip_topic: TipTopic = SessionTopics.tip,
-    events_topic: EventsTopic = SessionTopics.events,
+    *,
+    load: LoadOptions,
 ) -> None:
     """Analyse every session of COHORT_DIR and write figures, tables, summary.json, index.html.
 
@@ -112,7 +113,7 @@ def report(
     options = PatientOptions(
         estimator=estimator.value,
         window_s=window_s or None,
-        topics=SessionTopics(pose=pose_topic, tip=tip_topic, events=events_topic),
+        load=load,
     )
     start = time.perf_counter()
     with progress_bar("analysing") as update:

@@ -9,6 +9,7 @@ Public API: :func:`write_session`, :func:`read_session`, :class:`SessionTopics`,
 ``fulcrum-analysis validate`` checks). The format itself is specified in ``data_schema/``.
 """
 
+from fulcrum_analysis.io._source import is_recording
 from fulcrum_analysis.io.inspect import (
     ChannelSummary,
     FileDescription,
@@ -45,6 +46,7 @@ __all__ = [
     "axis_to_quaternion",
     "check_metadata",
     "describe_file",
+    "is_recording",
     "quaternion_to_axis",
     "read_session",
     "validate_file",

@@ -312,13 +312,21 @@ class Rosbag2Source(_RosbagsSource):
     def _open(self, path: Path) -> Any:
         from rosbags.rosbag2 import Reader
 
-        reader = Reader(path)
-        storage = getattr(reader, "metadata", {}).get("storage_identifier", "")
+        storage = _storage_of(path / "metadata.yaml")
         self.kind = f"rosbag2 ({storage})" if storage else "rosbag2"
-        return reader
+        return Reader(path)
 
     def _encoding(self, conn: Any) -> str:
         return str(getattr(conn.ext, "serialization_format", "cdr"))
+
+
+def _storage_of(metadata: Path) -> str:
+    """The ``storage_identifier`` of a rosbag2 ``metadata.yaml`` (``sqlite3``, ``mcap``)."""
+    for line in metadata.read_text(encoding="utf-8", errors="replace").splitlines():
+        key, _, value = line.strip().partition(":")
+        if key == "storage_identifier":
+            return value.strip().strip("'\"")
+    return ""
 
 
 class Ros1Source(_RosbagsSource):

@@ -10,9 +10,12 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
 from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError
-from fulcrum_analysis.io._mcap import McapAttachmentInfo, McapReader
+from fulcrum_analysis.io._format import LoadOptions
+from fulcrum_analysis.io._mcap import McapAttachmentInfo
+from fulcrum_analysis.io._source import McapSource, Source, open_source
 from fulcrum_analysis.io.session_io import (
     FORMAT_VERSION,
     FRAME_ID,
@@ -107,6 +110,9 @@ class FileDescription:
         Attachments (name, media type, times, size).
     has_summary : bool
         Whether the file has a summary section.
+    inferred : tuple of str
+        Metadata keys a loader infers because the container cannot hold our metadata record
+        (bags): the patient id from the file or folder name, the source ``clinical``.
     """
 
     path: str
@@ -123,6 +129,7 @@ class FileDescription:
     metadata: tuple[tuple[str, Mapping[str, str]], ...]
     attachments: tuple[McapAttachmentInfo, ...]
     has_summary: bool
+    inferred: tuple[str, ...] = ()
 
     @property
     def duration_s(self) -> float:
@@ -146,7 +153,12 @@ def describe_file(path: str | os.PathLike[str]) -> FileDescription:
         No such file; not MCAP, truncated or corrupt.
     """
     spath = os.fspath(path)
-    with McapReader(spath) as reader:
+    source = open_source(spath)
+    if not isinstance(source, McapSource):
+        with source:
+            return _describe_bag(source)
+    with source:
+        reader = source.reader
         scan = reader.scan()
         size = reader.size
     channels = []
@@ -180,6 +192,46 @@ def describe_file(path: str | os.PathLike[str]) -> FileDescription:
         metadata=tuple((name, dict(values)) for name, values in scan.metadata),
         attachments=tuple(scan.attachments),
         has_summary=scan.has_summary,
+    )
+
+
+def _describe_bag(source: Source) -> FileDescription:
+    """A rosbag2 folder or a ROS 1 bag, described from its index (no message is read)."""
+    p = Path(source.path)
+    files = [f for f in p.iterdir() if f.is_file()] if p.is_dir() else [p]
+    topics = source.known_topics() or {}
+    reader = getattr(source, "reader", None)
+    count = sum(t.count or 0 for t in topics.values())
+    start = int(reader.start_time) if reader is not None and count else None
+    # rosbags' end time is one past the last message's
+    end = int(reader.end_time) - 1 if reader is not None and count else None
+    channels = tuple(
+        ChannelSummary(
+            id=t.id,
+            topic=t.topic,
+            schema_name=t.type_name,
+            schema_encoding="ros1msg" if t.encoding == "ros1" else "ros2msg",
+            message_encoding=t.encoding,
+            message_count=t.count or 0,
+        )
+        for t in sorted(topics.values(), key=lambda t: t.id)
+    )
+    return FileDescription(
+        path=source.path,
+        size_bytes=sum(f.stat().st_size for f in files),
+        profile=source.kind,
+        library="",
+        channels=channels,
+        schema_count=len({t.type_name for t in topics.values()}),
+        message_count=count,
+        start_ns=start,
+        end_ns=end,
+        chunk_count=0,
+        compressions={},
+        metadata=(),
+        attachments=(),
+        has_summary=True,
+        inferred=("patient_id", "source"),
     )
 
 
@@ -241,18 +293,25 @@ class ValidationResult:
         What is wrong (empty if the file is a valid session).
     frame_id : str or None
         The ``header.frame_id`` of the pose (and tip) messages, if the session could be read.
+    inferred : tuple of str
+        Metadata keys inferred (a bag has no metadata record).
     """
 
     path: str
     problems: tuple[str, ...]
     frame_id: str | None = None
+    inferred: tuple[str, ...] = ()
 
     @property
     def notes(self) -> tuple[str, ...]:
-        """Remarks that are not problems: a base frame not named ``robot_base``."""
-        if self.frame_id is None or self.frame_id == FRAME_ID:
-            return ()
-        return (f"frame {self.frame_id!r}, not {FRAME_ID}",)
+        """Remarks that are not problems: a base frame not named ``robot_base``, metadata
+        inferred (a bag has no metadata record)."""
+        notes = []
+        if self.frame_id is not None and self.frame_id != FRAME_ID:
+            notes.append(f"frame {self.frame_id!r}, not {FRAME_ID}")
+        if self.inferred:
+            notes.append(f"inferred: {', '.join(self.inferred)}")
+        return tuple(notes)
 
     @property
     def ok(self) -> bool:
@@ -261,7 +320,10 @@ class ValidationResult:
 
 
 def validate_file(
-    path: str | os.PathLike[str], *, topics: SessionTopics | None = None
+    path: str | os.PathLike[str],
+    *,
+    topics: SessionTopics | None = None,
+    options: LoadOptions | None = None,
 ) -> ValidationResult:
     """Check a file against the session format; never raises for bad data.
 
@@ -277,7 +339,9 @@ def validate_file(
     path : path-like
         The file.
     topics : SessionTopics, optional
-        Topic names (default: those of the session format).
+        Topic names (default: those of the session format; overrides ``options.topics``).
+    options : LoadOptions, optional
+        How to read the recording (TF, probe axis, ...).
 
     Returns
     -------
@@ -286,8 +350,10 @@ def validate_file(
     spath = os.fspath(path)
     problems: list[str] = []
     try:
-        with McapReader(spath) as reader:
-            scan = reader.scan(check_chunks=True)
+        with open_source(spath) as source:
+            if not isinstance(source, McapSource):
+                return _validate_bag(spath, topics, options)
+            scan = source.reader.scan(check_chunks=True)
     except FulcrumAnalysisError as err:
         return ValidationResult(spath, (err.message,))
     except OSError as err:
@@ -302,10 +368,21 @@ def validate_file(
         problems.append(f"{len(records)} {METADATA_NAME} metadata records, expected one")
     frame: str | None = None
     try:
-        frame = load_session(spath, topics=topics)[1]
+        frame = load_session(spath, topics=topics, options=options)[1]
     except CorruptFileError as err:
         problems.append(err.message)
     except FulcrumAnalysisError as err:
         problems.append(err.message)
     problems.extend(check_metadata(merged))
     return ValidationResult(spath, tuple(problems), frame)
+
+
+def _validate_bag(
+    path: str, topics: SessionTopics | None, options: LoadOptions | None
+) -> ValidationResult:
+    """A bag: the session as the loader sees it, with the metadata it infers noted."""
+    try:
+        session, frame, inferred = load_session(path, topics=topics, options=options)
+    except FulcrumAnalysisError as err:
+        return ValidationResult(path, (err.message,))
+    return ValidationResult(path, tuple(check_metadata(session.metadata)), frame, inferred)

@@ -58,6 +58,7 @@ from fulcrum_analysis._atomic import replace_directory
 from fulcrum_analysis._pool import local_process_pool, shut_down_after
 from fulcrum_analysis._text import printable
 from fulcrum_analysis.errors import InvalidInputError
+from fulcrum_analysis.io import is_recording
 from fulcrum_analysis.report import figures as figs
 from fulcrum_analysis.report._outdir import check_replaceable_dir, has_summary_by
 from fulcrum_analysis.report._sessions import safe_name
@@ -113,7 +114,7 @@ def find_sessions(cohort_dir: str | os.PathLike[str]) -> list[Path]:
         raise InvalidInputError(
             "is not a directory: expected a cohort directory of .mcap session files", path=d
         )
-    files = sorted(p for p in d.iterdir() if p.suffix.lower() == ".mcap" and p.is_file())
+    files = sorted(p for p in d.iterdir() if is_recording(p))
     if not files:
         raise InvalidInputError(
             "holds no .mcap session file: write one with `fulcrum-analysis simulate cohort` "

@@ -28,7 +28,7 @@ import pandas as pd
 from fulcrum_analysis.analysis import Estimator, analyze_session
 from fulcrum_analysis.core.moving import FulcrumTrajectory, diameter_mm, mean_axis
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
-from fulcrum_analysis.io import SessionTopics, read_session
+from fulcrum_analysis.io import LoadOptions, SessionTopics, read_session
 from fulcrum_analysis.report.figures import subsample_indices
 from fulcrum_analysis.session import Session
 
@@ -53,11 +53,19 @@ TRUE_FULCRUM_TOPIC = "fulcrum"
 
 
 def file_sha256(path: str | os.PathLike[str]) -> str:
-    """SHA-256 of a file's bytes, as 64 hex digits (read in 1 MiB blocks)."""
+    """SHA-256 of a file's bytes, as 64 hex digits (read in 1 MiB blocks).
+
+    A folder (a rosbag2 recording) hashes the names and bytes of its files, in name order.
+    """
     digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
+    p = Path(path)
+    files = sorted(f for f in p.iterdir() if f.is_file()) if p.is_dir() else [p]
+    for name in files:
+        if p.is_dir():
+            digest.update(name.name.encode("utf-8") + b"\x00")
+        with open(name, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                digest.update(block)
     return digest.hexdigest()
 
 
@@ -80,6 +88,9 @@ class PatientOptions:
         At most this many points of the tracked (and of the true) fulcrum are kept.
     topics
         Topic names to read (default: those of the session format).
+    load
+        How to read the recordings (TF, probe axis, tip offset, ...; ``topics`` overrides its
+        topic names).
     """
 
     estimator: Estimator = "lsq"
@@ -87,6 +98,7 @@ class PatientOptions:
     max_lines: int = 150
     max_trajectory_points: int = 600
     topics: SessionTopics | None = None
+    load: LoadOptions | None = None
 
     def __post_init__(self) -> None:
         if self.estimator not in ("lsq", "robust"):
@@ -403,7 +415,7 @@ def analyze_patient(
     except OSError as err:
         return FailedSession(p.name, "", f"{p}: cannot read the file: {err.strerror or err}")
     try:
-        session = read_session(p, topics=opts.topics, truth=True)
+        session = read_session(p, topics=opts.topics, options=opts.load, truth=True)
         return result_from_session(session, opts, file_name=p.name, sha256=sha)
     except FulcrumAnalysisError as err:
         if err.path is None:

@@ -1,0 +1,278 @@
+"""Lab recordings: rosbag2 folders (sqlite3, mcap), ROS 1 bags, TF trees, tool conventions.
+
+The round trips take the default cohort's first session (``simulate_patient(0, 0)``, the
+``patient-01.mcap`` of ``simulate cohort``), write it with rosbags' own serialisers and writers in
+each layout a lab may have, and check that ``analyze`` finds the same fulcrum A and the same tip
+errors eps as on the toolkit's own file, to 1e-6 mm.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from fulcrum_analysis.cli import app
+from fulcrum_analysis.errors import CorruptFileError, SessionFormatError
+from fulcrum_analysis.io import LoadOptions, read_session, validate_file, write_session
+from fulcrum_analysis.session import BiopsyEvent, Session
+from fulcrum_analysis.sim.cohort import simulate_patient
+
+from ._bags import _T as T
+from ._bags import KINDS, TF, pose_streams, write_bag
+from ._bags import _ser as ser
+from ._bags import _transform as transform
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def first(tmp_path_factory: pytest.TempPathFactory) -> tuple[Session, Path]:
+    session = simulate_patient(0, 0)
+    path = tmp_path_factory.mktemp("cohort") / "patient-01.mcap"
+    write_session(session, path)
+    return session, path
+
+
+@pytest.fixture(scope="module")
+def reference(first: tuple[Session, Path]) -> dict:
+    return analyze_json(first[1])
+
+
+def analyze_json(path: Path, *options: str) -> dict:
+    res = runner.invoke(app, ["analyze", str(path), "--json", "-", *options])
+    assert res.exit_code == 0, res.output
+    return json.loads(res.stdout)
+
+
+def assert_same_analysis(doc: dict, ref: dict) -> None:
+    np.testing.assert_allclose(doc["fulcrum_mm"], ref["fulcrum_mm"], rtol=0, atol=1e-6)
+    assert [s["site"] for s in doc["sites"]] == [s["site"] for s in ref["sites"]]
+    got = np.array([s["error_mm"] for s in doc["sites"]])
+    want = np.array([s["error_mm"] for s in ref["sites"]])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
+    assert doc["n_samples"] == ref["n_samples"]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_bag_round_trip_gives_the_same_fulcrum_and_errors(
+    first: tuple[Session, Path], reference: dict, tmp_path: Path, kind: str
+) -> None:
+    session, _ = first
+    path = write_bag(
+        tmp_path / ("run.bag" if kind == "ros1" else "run"), kind, pose_streams(session)
+    )
+    doc = analyze_json(path)
+    assert_same_analysis(doc, reference)
+    assert doc["patient_id"] == "run"  # from the file or folder name: a bag has no metadata
+
+
+def test_tf_round_trip_with_the_probe_along_minus_x(
+    first: tuple[Session, Path], reference: dict, tmp_path: Path
+) -> None:
+    session, _ = first
+    streams = pose_streams(session, tf=True, probe_axis="-x")
+    path = write_bag(tmp_path / "tf", "sqlite3", streams)
+    doc = analyze_json(path, "--pose-frames", "robot_base", "probe", "--probe-axis", "-x")
+    assert_same_analysis(doc, reference)
+    assert doc["loading"] == {
+        "pose_frames": ["robot_base", "probe"],
+        "probe_axis": "-x",
+        "tip_offset_mm": None,
+        "time": "header",
+    }
+
+
+def test_probe_along_minus_x_on_the_pose_topic(
+    first: tuple[Session, Path], reference: dict, tmp_path: Path
+) -> None:
+    session, _ = first
+    path = write_bag(tmp_path / "mx.bag", "ros1", pose_streams(session, probe_axis="-x"))
+    assert_same_analysis(analyze_json(path, "--probe-axis", "-x"), reference)
+
+
+def small_session(n: int = 400) -> Session:
+    t = np.arange(n) / 50.0
+    axis = np.stack([0.2 * np.sin(t), np.ones(n), 0.2 * np.cos(0.7 * t)], axis=1)
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    wrist = np.array([0.0, 400.0, 0.0]) - 150.0 * axis
+    stamp = 1_700_000_000 * 10**9 + np.arange(n, dtype=np.int64) * 20_000_000
+    events = (BiopsyEvent(int(stamp[n // 4]), "RBL"), BiopsyEvent(int(stamp[3 * n // 4]), "LAM"))
+    return Session(stamp, wrist, axis, wrist + 300.0 * axis, events, {"patient_id": "S"})
+
+
+def test_tip_offset_replaces_the_tip_topic(tmp_path: Path) -> None:
+    s = small_session()
+    streams = [st for st in pose_streams(s, probe_axis="-x") if st[0] != "/probe/tip"]
+    path = write_bag(tmp_path / "off", "mcap", streams)
+    got = read_session(path, options=LoadOptions(probe_axis="-x", tip_offset_mm=(-300.0, 0, 0)))
+    np.testing.assert_allclose(got.tip_mm, s.tip_mm, atol=1e-9)
+    doc = analyze_json(path, "--probe-axis", "-x", "--tip-offset-mm", "-300,0,0")
+    assert doc["loading"]["tip_offset_mm"] == [-300.0, 0.0, 0.0]
+    res = runner.invoke(app, ["analyze", str(path), "--probe-axis", "-x"])
+    assert res.exit_code == 1
+    assert res.stderr.strip() == (
+        f"error: {path}: no /probe/tip topic and no probe_length_m in the "
+        "fulcrum_analysis.session metadata: cannot compute the tip; record /probe/tip or add "
+        "probe_length_m (metres)"
+    )
+    length = read_session(path, options=LoadOptions(probe_axis="-x", probe_length_mm=300.0))
+    np.testing.assert_allclose(length.tip_mm, s.tip_mm, atol=1e-9)
+
+
+def test_patient_id_option_and_what_validate_and_info_say(tmp_path: Path) -> None:
+    path = write_bag(tmp_path / "lab-7.bag", "ros1", pose_streams(small_session()))
+    assert read_session(path).patient_id == "lab-7"
+    assert read_session(path, options=LoadOptions(patient_id="P9")).patient_id == "P9"
+    res = runner.invoke(app, ["validate", str(path)])
+    assert res.exit_code == 0
+    assert res.stdout.strip() == f"ok: {path} (inferred: patient_id, source)"
+    info = runner.invoke(app, ["info", str(path)])
+    assert info.exit_code == 0
+    assert "profile:     ros1 bag" in info.stdout
+    assert "  (0) /probe/pose" in info.stdout
+    assert "loading infers patient_id" in info.stdout
+
+
+def test_a_cohort_folder_may_mix_kinds(tmp_path: Path) -> None:
+    cohort = tmp_path / "cohort"
+    cohort.mkdir()
+    s = small_session()
+    write_session(s, cohort / "a.mcap")
+    write_bag(cohort / "b.bag", "ros1", pose_streams(s))
+    write_bag(cohort / "c", "sqlite3", pose_streams(s))
+    res = runner.invoke(app, ["report", str(cohort), "-o", str(tmp_path / "rep"), "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    text = json.dumps(summary)
+    for name in ("a.mcap", "b.bag", '"c"'):
+        assert name in text
+
+
+def test_log_time_for_recorders_that_leave_headers_empty(tmp_path: Path) -> None:
+    s = small_session()
+    # the header stamps of the pose and tip payloads zeroed (bytes 4..12 of the CDR payload)
+    zeroed = []
+    for topic, ty, msgs in pose_streams(s):
+        if topic in ("/probe/pose", "/probe/tip"):
+            msgs = [(ns, raw[:4] + bytes(8) + raw[12:]) for ns, raw in msgs]
+        zeroed.append((topic, ty, msgs))
+    path = write_bag(tmp_path / "zero", "sqlite3", zeroed)
+    res = runner.invoke(app, ["analyze", str(path)])
+    assert res.exit_code == 1
+    assert res.stderr.strip() == (
+        f"error: {path}: topic /probe/pose: every header stamp is 0 (the recorder left them "
+        "empty): use the log time as sample time with --time log"
+    )
+    got = read_session(path, options=LoadOptions(time="log"))
+    np.testing.assert_array_equal(got.stamp_ns, s.stamp_ns)
+    assert [e.site for e in got.events] == ["RBL", "LAM"]
+
+
+# -- bad input ---------------------------------------------------------------------------------
+
+
+def test_corrupt_sqlite3_file(tmp_path: Path) -> None:
+    path = write_bag(tmp_path / "bad", "sqlite3", pose_streams(small_session(50)))
+    (db,) = path.glob("*.db3")
+    db.write_bytes(b"this is not an SQLite database" * 100)
+    res = runner.invoke(app, ["analyze", str(path)])
+    assert res.exit_code == 1
+    message = f"not a readable rosbag2 folder: Cannot open database {db}: file is not a database"
+    assert res.stderr.strip() == f"error: {path}: {message}"
+    assert validate_file(path).problems == (message,)
+
+
+def test_truncated_sqlite3_table(tmp_path: Path) -> None:
+    path = write_bag(tmp_path / "trunc", "sqlite3", pose_streams(small_session(50)))
+    (db,) = path.glob("*.db3")
+    with sqlite3.connect(db) as con:
+        con.execute("DROP TABLE messages")
+    with pytest.raises(CorruptFileError) as err:
+        read_session(path)
+    assert str(err.value) == (
+        f"{path}: not a readable rosbag2 folder: Cannot open database {db} or database missing "
+        "tables."
+    )
+
+
+def test_bag_without_the_pose_connection(tmp_path: Path) -> None:
+    streams = [s for s in pose_streams(small_session(50)) if s[0] != "/probe/pose"]
+    path = write_bag(tmp_path / "nopose.bag", "ros1", streams)
+    res = runner.invoke(app, ["analyze", str(path)])
+    assert res.exit_code == 1
+    assert res.stderr.strip() == (
+        f"error: {path}: no /probe/pose topic (geometry_msgs/msg/PoseStamped, the probe pose); "
+        "topics found: /biopsy/events, /probe/tip; name the pose topic with --pose-topic"
+    )
+
+
+def _tf_bag(tmp_path: Path, edges: list[tuple[str, str]], static: list[tuple[str, str]]) -> Path:
+    stamps = [10**9 + i * 10**7 for i in range(20)]
+    q = (0.0, 0.0, 0.0, 1.0)
+    dyn = [
+        (ns, ser(T[TF](transforms=[transform(ns, p, c, (0.1, 0, 0), q) for p, c in edges]), ""))
+        for ns in stamps
+    ]
+    sta = [
+        (
+            stamps[0],
+            ser(
+                T[TF](transforms=[transform(stamps[0], p, c, (0, 0, 0.1), q) for p, c in static]),
+                "",
+            ),
+        )
+    ]
+    return write_bag(tmp_path / "tf.bag", "ros1", [("/tf", TF, dyn), ("/tf_static", TF, sta)])
+
+
+def test_tf_chain_with_a_loop(tmp_path: Path) -> None:
+    path = _tf_bag(tmp_path, [("flange", "probe")], [("probe", "flange")])
+    res = runner.invoke(app, ["analyze", str(path), "--pose-frames", "robot_base", "probe"])
+    assert res.exit_code == 1
+    assert res.stderr.strip() == (
+        f"error: {path}: the TF tree has a loop (probe -> flange -> probe): every frame needs "
+        "one parent and no frame may be its own ancestor"
+    )
+
+
+def test_tf_chain_with_a_missing_link(tmp_path: Path) -> None:
+    path = _tf_bag(tmp_path, [("flange", "probe")], [("world", "robot_base")])
+    with pytest.raises(SessionFormatError) as err:
+        read_session(path, options=LoadOptions(pose_frames=("robot_base", "probe")))
+    assert err.value.message == (
+        "no chain of transforms from 'robot_base' to 'probe' in /tf and /tf_static; frames "
+        "found: flange, probe, robot_base, world"
+    )
+
+
+def test_tf_chain_interpolates_a_second_dynamic_edge(tmp_path: Path) -> None:
+    # base -> a moves at 100 Hz, a -> probe at 50 Hz: composed at the busier edge's stamps
+    fast = [10**9 + i * 10**7 for i in range(101)]
+    slow = fast[::2]
+    q0 = (0.0, 0.0, 0.0, 1.0)
+    dyn = [(ns, ser(T[TF](transforms=[transform(ns, "base", "a", (i * 1e-3, 0, 0), q0)]), ""))
+           for i, ns in enumerate(fast)]  # fmt: skip
+    dyn += [(ns, ser(T[TF](transforms=[transform(ns, "a", "probe", (0, j * 2e-3, 0.2), q0)]), ""))
+            for j, ns in enumerate(slow)]  # fmt: skip
+    dyn.sort()
+    from fulcrum_analysis.io._mapping import read_streams
+    from fulcrum_analysis.io._source import open_source
+    from fulcrum_analysis.io._tf import Transforms, chain
+
+    path = write_bag(tmp_path / "two.bag", "ros1", [("/tf", TF, dyn)])
+    opts = LoadOptions(pose_frames=("base", "probe"))
+    with open_source(path) as src:
+        streams = read_streams(src, opts)
+    stamp, pos, quat = chain(
+        Transforms.join(streams.transforms["/tf"]), Transforms.join([]), "base", "probe", ""
+    )
+    np.testing.assert_array_equal(stamp, fast)
+    i = np.arange(101)
+    np.testing.assert_allclose(pos[:, 0], i * 1e-3, atol=1e-12)
+    np.testing.assert_allclose(pos[:, 1], i * 1e-3, atol=1e-12)  # interpolated halfway
+    np.testing.assert_allclose(quat, np.tile(q0, (101, 1)), atol=1e-12)
