@@ -12,13 +12,34 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import shutil
 import tempfile
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_path", "replace_directory", "write_bytes_atomic", "write_text_atomic"]
+try:
+    import fcntl
+except ImportError:  # Windows: no advisory locks, runs into one directory are not serialised
+    fcntl = None  # type: ignore[assignment]
+
+__all__ = [
+    "MANIFEST_NAME",
+    "atomic_path",
+    "read_manifest",
+    "remove_leftovers",
+    "replace_directory",
+    "staged_directory",
+    "write_bytes_atomic",
+    "write_text_atomic",
+]
+
+#: The file of a staged directory that lists every file the toolkit wrote there, one a line.
+MANIFEST_NAME = ".fulcrum-analysis-files"
+#: How long a run waits for another run that writes the same directory before it gives up, s.
+LOCK_WAIT_S = 60.0
 
 
 def _umask() -> int:
@@ -92,3 +113,97 @@ def replace_directory(stage: str | os.PathLike[str], target: str | os.PathLike[s
     finally:
         shutil.rmtree(aside, ignore_errors=True)
     return target
+
+
+@contextmanager
+def staged_directory(target: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield an empty directory beside ``target``; when the block succeeds it replaces ``target``.
+
+    While the block runs, a lock beside ``target`` (``.NAME.lock``) makes another run that
+    writes ``target`` wait (two runs into one directory are serialised, the later one wins).
+    Holding it, the leftovers of an interrupted run are removed first (:func:`remove_leftovers`).
+    The finished directory holds :data:`MANIFEST_NAME`, the list of the files written there.
+    """
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with _lock_beside(target):
+        remove_leftovers(target)
+        stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+        try:
+            yield stage
+            files = sorted(p.relative_to(stage).as_posix() for p in stage.rglob("*")
+                           if not p.is_dir())  # fmt: skip
+            (stage / MANIFEST_NAME).write_text("".join(f"{f}\n" for f in files), encoding="utf-8")
+            replace_directory(stage, target)
+        finally:
+            shutil.rmtree(stage, ignore_errors=True)
+
+
+def read_manifest(directory: str | os.PathLike[str]) -> set[str] | None:
+    """The files that :func:`staged_directory` wrote into ``directory`` (None: no manifest)."""
+    try:
+        text = (Path(directory) / MANIFEST_NAME).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None
+    return {*text.splitlines(), MANIFEST_NAME}
+
+
+def remove_leftovers(target: str | os.PathLike[str]) -> list[Path]:
+    """Remove what an interrupted :func:`staged_directory` left beside ``target``; return it.
+
+    Only our own temporary names are touched: ``.NAME.tmp-XXXXXXXX`` (a stage never swapped in)
+    and ``.NAME.old-XXXXXXXX`` (the earlier ``target`` moved aside). If the run was cut between
+    the two renames of the swap, ``target`` is missing and the earlier one is put back first.
+    Call it holding the lock, so as not to remove the stage of a run in progress.
+    """
+    target = Path(target)
+    ours = re.compile(rf"\.{re.escape(target.name)}\.(tmp|old)-[a-z0-9_]{{8}}")
+    removed = []
+    for p in sorted(target.parent.iterdir()):
+        match = ours.fullmatch(p.name)
+        if match is None or p.is_symlink() or not p.is_dir():
+            continue
+        previous = p / "previous"
+        if match[1] == "old" and previous.is_dir() and not os.path.lexists(target):
+            os.replace(previous, target)
+        shutil.rmtree(p, ignore_errors=True)
+        removed.append(p)
+    return removed
+
+
+@contextmanager
+def _lock_beside(target: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``.NAME.lock`` beside ``target``; the file is removed after."""
+    if fcntl is None:
+        yield
+        return
+    lock = target.parent / f".{target.name}.lock"
+    deadline = time.monotonic() + LOCK_WAIT_S
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            if time.monotonic() > deadline:
+                raise BlockingIOError(
+                    errno.EAGAIN,
+                    f"another run is writing it (waited {LOCK_WAIT_S:g} s on {lock.name}); "
+                    "run again once it has finished, or choose another output directory",
+                    str(target),
+                ) from None
+            time.sleep(0.05)
+            continue
+        # the run we waited for removes the file as it ends: lock the file that is there now
+        try:
+            same = os.path.samestat(os.fstat(fd), os.stat(lock))
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        yield
+    finally:
+        lock.unlink(missing_ok=True)
+        os.close(fd)

@@ -82,3 +82,63 @@ def test_errors_name_the_target_not_the_temporary(tmp_path: Path) -> None:
         write_text_atomic(missing, "x")
     assert err2.value.filename == str(missing)
     assert "cannot write" in str(err2.value)
+
+
+def _failed_only_report(out: Path) -> None:
+    from fulcrum_analysis.report.cohort import write_report
+    from fulcrum_analysis.report.patient import FailedSession
+
+    write_report([FailedSession("x.mcap", "", "x.mcap: broken")], out, workers=1)
+
+
+def test_a_report_removes_what_an_interrupted_run_left_beside_it(tmp_path: Path) -> None:
+    out = tmp_path / "rep"
+    _failed_only_report(out)
+    # what a run killed during its writing or its swap leaves (tempfile.mkdtemp's names) ...
+    for name in (".rep.tmp-abcd_123", ".rep.old-k2j4h5g6/previous"):
+        (tmp_path / name).mkdir(parents=True)
+        (tmp_path / name / "index.html").write_text("half")
+    # ... and names that are not ours
+    for name in (".rep.tmp-notours", ".other.tmp-abcd_123", "rep.tmp-abcd_123"):
+        (tmp_path / name).mkdir()
+    _failed_only_report(out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        ".other.tmp-abcd_123", ".rep.tmp-notours", "rep", "rep.tmp-abcd_123"
+    ]  # fmt: skip
+
+
+def test_leftovers_of_a_run_cut_inside_the_swap_give_the_earlier_directory_back(
+    tmp_path: Path,
+) -> None:
+    from fulcrum_analysis._atomic import remove_leftovers
+
+    aside = tmp_path / ".rep.old-k2j4h5g6"
+    (aside / "previous").mkdir(parents=True)
+    (aside / "previous" / "index.html").write_text("earlier report")
+    (tmp_path / ".rep.tmp-abcd_123").mkdir()  # the new one, never swapped in
+    removed = remove_leftovers(tmp_path / "rep")
+    assert [p.name for p in removed] == [".rep.old-k2j4h5g6", ".rep.tmp-abcd_123"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
+    assert (tmp_path / "rep" / "index.html").read_text() == "earlier report"
+
+
+def test_a_run_waits_for_another_that_writes_the_same_directory(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import fulcrum_analysis._atomic as atomic
+
+    monkeypatch.setattr(atomic, "LOCK_WAIT_S", 0.3)
+    with atomic.staged_directory(tmp_path / "rep") as stage:
+        (stage / "a.txt").write_text("first")
+        with pytest.raises(BlockingIOError) as err:
+            with atomic.staged_directory(tmp_path / "rep"):
+                pass
+    assert err.value.filename == str(tmp_path / "rep")
+    assert err.value.strerror == (
+        "another run is writing it (waited 0.3 s on .rep.lock); run again once it has "
+        "finished, or choose another output directory"
+    )
+    assert sorted(p.name for p in (tmp_path / "rep").iterdir()) == [
+        ".fulcrum-analysis-files", "a.txt"
+    ]  # fmt: skip
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]  # the lock file is gone too

@@ -188,3 +188,24 @@ def test_ctrl_c_ends_the_command_at_once_in_one_line(
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
     if command == "report":  # the earlier report is still there, whole
         assert sorted(p.name for p in (tmp_path / "rep").iterdir()) == ["summary.json"]
+
+
+_WRITE_REPORTS = """
+import sys, time
+from fulcrum_analysis.report.cohort import write_report
+from fulcrum_analysis.report.patient import FailedSession
+end = time.monotonic() + float(sys.argv[2])
+while time.monotonic() < end:
+    write_report([FailedSession("x.mcap", "", "x.mcap: broken")], sys.argv[1], workers=1)
+"""
+
+
+def test_two_processes_writing_one_report_folder_are_serialised(tmp_path: Path) -> None:
+    """Two processes replace one report again and again (a few hundred swaps in all)."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    args = [sys.executable, "-c", _WRITE_REPORTS, str(tmp_path / "rep"), "3"]
+    procs = [subprocess.Popen(args, env=env, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    results = [(p.wait(timeout=60), p.communicate()[1]) for p in procs]
+    assert results == [(0, ""), (0, "")]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
+    assert json.loads((tmp_path / "rep" / "summary.json").read_text())["generator"] == GENERATOR

@@ -180,6 +180,7 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
         "index.html", "summary.json", "tables/sites.csv", "tables/patients.csv",
         "tables/site_summary.csv",
         "tables/cohort_summary.csv", "figures/cohort-boxplot.png", "figures/cohort-boxplot.svg",
+        ".fulcrum-analysis-files",  # the list of these files (a user's own are told apart)
     } | {f"patients/0{k}-patient-0{k}.json" for k in (1, 2, 3)} | {
         f"figures/0{k}-patient-0{k}-{fig}.{ext}"
         for k in (1, 2, 3) for fig in ("sites", "axes", "trajectory") for ext in ("png", "svg")

@@ -40,7 +40,6 @@ import math
 import os
 import shutil
 import sys
-import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
@@ -54,7 +53,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from fulcrum_analysis import __version__
-from fulcrum_analysis._atomic import replace_directory
+from fulcrum_analysis._atomic import MANIFEST_NAME, staged_directory
 from fulcrum_analysis._pool import local_process_pool, shut_down_after
 from fulcrum_analysis._text import printable
 from fulcrum_analysis.errors import InvalidInputError
@@ -575,9 +574,8 @@ def _write_report(
     )
 
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     written: list[str] = []
-    try:
+    with staged_directory(out) as tmp:
 
         def put(rel: str, data: bytes | str) -> None:
             target = tmp / rel
@@ -631,9 +629,7 @@ def _write_report(
             target.parent.mkdir(exist_ok=True)
             shutil.copy2(p, target)
             written.append(f"sessions/{p.name}")
-        replace_directory(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    written.append(MANIFEST_NAME)
     steps()
     return CohortReport(
         out_dir=out,
