@@ -32,6 +32,7 @@ from rich.progress import (
 from fulcrum_analysis import __version__
 from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io._format import LoadOptions, SessionTopics
+from fulcrum_analysis.io.robot import JOINTS_TOPIC, RobotSpec
 
 app = typer.Typer(
     name="fulcrum-analysis",
@@ -255,6 +256,69 @@ _LOADING: list[tuple[str, Any, Any]] = [
         ],
         None,
     ),
+    (
+        "robot",
+        Annotated[
+            Path | None,
+            typer.Option(
+                "--robot",
+                metavar="URDF",
+                help="Compute W, u and T from a joint log (sensor_msgs/msg/JointState) by the "
+                "forward kinematics of this robot model (URDF), instead of a pose topic; needs "
+                "--base-link and --probe-link.",
+                show_default=False,
+            ),
+        ],
+        None,
+    ),
+    (
+        "base_link",
+        Annotated[
+            str | None,
+            typer.Option(
+                "--base-link",
+                help="--robot: the link of the session's base frame.",
+                show_default=False,
+            ),
+        ],
+        None,
+    ),
+    (
+        "probe_link",
+        Annotated[
+            str | None,
+            typer.Option(
+                "--probe-link",
+                help="--robot: the probe link (origin at the tip; --probe-axis is its probe axis).",
+                show_default=False,
+            ),
+        ],
+        None,
+    ),
+    (
+        "wrist_link",
+        Annotated[
+            str | None,
+            typer.Option(
+                "--wrist-link",
+                help="--robot: the link whose origin is the wrist centre W (default: the centre of "
+                "the chain's spherical wrist).",
+                show_default=False,
+            ),
+        ],
+        None,
+    ),
+    (
+        "joints_topic",
+        Annotated[
+            str,
+            typer.Option(
+                "--joints-topic",
+                help="--robot: the joint log's topic (sensor_msgs/msg/JointState).",
+            ),
+        ],
+        JOINTS_TOPIC,
+    ),
 ]
 
 
@@ -294,8 +358,30 @@ def load_options_from(
     time_source: TimeSource = TimeSource.header,
     patient_id: str | None = None,
     probe_length_mm: float | None = None,
+    robot: Path | None = None,
+    base_link: str | None = None,
+    probe_link: str | None = None,
+    wrist_link: str | None = None,
+    joints_topic: str = JOINTS_TOPIC,
 ) -> LoadOptions:
     """The :class:`LoadOptions` the loading options describe (usage errors exit 2)."""
+    spec = None
+    if robot is None:
+        given = [f for f, v in (("--base-link", base_link), ("--probe-link", probe_link),
+                                ("--wrist-link", wrist_link)) if v is not None]  # fmt: skip
+        if given:
+            raise typer.BadParameter(f"{given[0]} needs --robot URDF", param_hint=given[0])
+    else:
+        for flag, value in (("--base-link", base_link), ("--probe-link", probe_link)):
+            if value is None:
+                raise typer.BadParameter(f"--robot needs {flag}", param_hint=flag)
+        if pose_frames is not None:
+            raise typer.BadParameter(
+                "--robot and --pose-frames both say where the pose comes from: give one",
+                param_hint="--robot",
+            )
+        assert base_link is not None and probe_link is not None
+        spec = RobotSpec(os.fspath(robot), base_link, probe_link, wrist_link, joints_topic)
     named = frozenset(
         role for role, value in (("tip", tip_topic), ("events", events_topic)) if value
     )
@@ -313,6 +399,7 @@ def load_options_from(
         time=TimeSource(time_source).value,
         patient_id=patient_id,
         probe_length_mm=probe_length_mm,
+        robot=spec,
     )
 
 

@@ -29,6 +29,7 @@ from fulcrum_analysis.cli._app import (
     progress_bar,
     refuse_overwriting_input,
 )
+from fulcrum_analysis.core.budget import KinematicBudget
 from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S
 from fulcrum_analysis.io._format import LoadOptions
 
@@ -165,6 +166,26 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
             )
 
 
+def _print_budget(budget: KinematicBudget, labels: list[str], console: Console) -> None:
+    console.print(
+        f"kinematic budget: mean |eps| {budget.mean_error_norm_mm:.2f} mm (fixed-fulcrum model "
+        f"error) against a kinematic part of {budget.rms_kinematic_sd_mm:.3f} mm rms "
+        f"({100 * budget.kinematic_share:.2g} % of the mean squared error); A moves by "
+        f"{float(np.sqrt(np.trace(budget.fulcrum_cov_mm2))):.3f} mm rms"
+    )
+    table = Table(title="tip error and the part the kinematic uncertainty explains (mm)")
+    for name in ("site", "|eps|", "kinematic sd", "sd of |eps|"):
+        table.add_column(name, justify="left" if name == "site" else "right")
+    for label, s in zip(labels, budget.sites, strict=True):
+        table.add_row(
+            escape(label),
+            f"{s.error_norm_mm:.2f}",
+            f"{s.kinematic_sd_mm:.3f}",
+            f"{s.kinematic_norm_sd_mm:.3f}",
+        )
+    console.print(table)
+
+
 @app.command()
 @handle_errors
 @loading_options
@@ -213,11 +234,28 @@ def analyze(
             help="cross: leave out the samples within this of each core's stamp, s.",
         ),
     ] = DEFAULT_EXCLUDE_S,
+    kinematic_sd: Annotated[
+        Path | None,
+        typer.Option(
+            "--kinematic-sd",
+            metavar="FILE",
+            help="With --robot: the kinematic error budget. A YAML or JSON file of standard "
+            "deviations (encoder_offset_sd_deg, prismatic_offset_sd_mm, link_length_sd_mm: a "
+            "number, or {joint: sd}); propagated to A and to eps at each site, beside |eps|.",
+            show_default=False,
+        ),
+    ] = None,
     *,
     load: LoadOptions,
 ) -> None:
     """Fit the fixed fulcrum A of one session and compute the tip error at every biopsy site."""
     from fulcrum_analysis.io import read_session
+    from fulcrum_analysis.io.session_io import session_kinematic_budget
+
+    if kinematic_sd is not None and load.robot is None:
+        raise typer.BadParameter(
+            "needs --robot (the budget is of the robot's kinematics)", param_hint="--kinematic-sd"
+        )
 
     refuse_overwriting_input(json_out, file)
     if json_out not in (None, "-") and not Path(json_out).parent.is_dir():
@@ -238,8 +276,15 @@ def analyze(
             cross_exclude_s=cross_exclude_s,
             progress=progress,
         )
+        budget = None
+        if kinematic_sd is not None:
+            progress.stage("kinematic budget")
+            budget = session_kinematic_budget(session, load, kinematic_sd)
     if json_out is not None:  # before the summary: a failed write leaves one error line only
-        write_json_atomic({**res.to_json_dict(), "loading": load.to_json_dict()}, json_out)
+        doc = {**res.to_json_dict(), "loading": load.to_json_dict()}
+        if budget is not None:
+            doc["kinematic_budget"] = budget.to_json_dict([e.site for e in session.events])
+        write_json_atomic(doc, json_out)
     if not res.sites:  # a mistyped --events-topic must not pass unnoticed
         typer.echo(
             f"warning: {file}: no biopsy event on {load.topics.events}: mean_error_norm_mm is the "
@@ -253,3 +298,5 @@ def analyze(
             err=True,
         )
     _print_summary(res, out)
+    if budget is not None:
+        _print_budget(budget, [e.site for e in session.events], out)

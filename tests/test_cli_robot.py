@@ -1,0 +1,102 @@
+"""The joint-space options on the command line: simulate --log joints, --robot, --kinematic-sd."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jsonschema
+import pytest
+from typer.testing import CliRunner
+
+from fulcrum_analysis.cli import app
+from tests._robots import FREE_WRIST
+
+runner = CliRunner()
+ROBOT_ARGS = [
+    "--robot",
+    str(FREE_WRIST),
+    "--base-link",
+    "robot_base",
+    "--probe-link",
+    "probe_tip",
+]
+
+
+@pytest.fixture(scope="module")
+def cohort(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    base = tmp_path_factory.mktemp("cli-robot")
+    out = {}
+    for log in ("poses", "joints"):
+        args = ["simulate", "cohort", str(base / log), "-n", "1", "--rate-hz", "10"]
+        result = runner.invoke(app, [*args, "--log", log, "--workers", "1"])
+        assert result.exit_code == 0, result.output
+        out[log] = base / log / "patient-01.mcap"
+    sd = base / "sd.yaml"
+    sd.write_text("encoder_offset_sd_deg: 0.1\nlink_length_sd_mm: 0.2\n")
+    out["sd"] = sd
+    return out
+
+
+def test_analyze_joint_log_equals_pose_file(
+    cohort: dict[str, Path], tmp_path: Path, repo_dir: Path
+) -> None:
+    pose_json, joint_json = tmp_path / "pose.json", tmp_path / "joint.json"
+    result = runner.invoke(app, ["analyze", str(cohort["poses"]), "--json", str(pose_json)])
+    assert result.exit_code == 0, result.output
+    args = ["analyze", str(cohort["joints"]), *ROBOT_ARGS, "--json", str(joint_json)]
+    result = runner.invoke(app, [*args, "--kinematic-sd", str(cohort["sd"])])
+    assert result.exit_code == 0, result.output
+    assert "kinematic budget: mean |eps|" in result.output
+    pose, joint = json.loads(pose_json.read_text()), json.loads(joint_json.read_text())
+    schema = json.loads((repo_dir / "data_schema" / "analyze-output.schema.json").read_text())
+    jsonschema.validate(joint, schema, cls=jsonschema.Draft202012Validator)
+    for a, b in zip(joint["fulcrum_mm"], pose["fulcrum_mm"], strict=True):
+        assert abs(a - b) < 1e-6
+    for a, b in zip(joint["sites"], pose["sites"], strict=True):
+        assert a["site"] == b["site"]
+        assert max(abs(x - y) for x, y in zip(a["error_mm"], b["error_mm"], strict=True)) < 1e-6
+    budget = joint["kinematic_budget"]
+    assert [s["site"] for s in budget["sites"]] == [s["site"] for s in pose["sites"]]
+    assert 0 < budget["rms_kinematic_sd_mm"] < budget["mean_error_norm_mm"]
+    assert joint["loading"]["robot"]["probe_link"] == "probe_tip"
+
+
+def test_robot_usage_errors(cohort: dict[str, Path]) -> None:
+    f = str(cohort["joints"])
+    result = runner.invoke(app, ["analyze", f, "--robot", str(FREE_WRIST)])
+    assert result.exit_code == 2
+    assert "--robot needs --base-link" in result.output
+    result = runner.invoke(app, ["analyze", f, "--probe-link", "probe_tip"])
+    assert result.exit_code == 2
+    assert "--probe-link needs --robot URDF" in result.output
+    result = runner.invoke(app, ["analyze", f, "--kinematic-sd", str(cohort["sd"])])
+    assert result.exit_code == 2
+    assert "needs --robot" in result.output
+
+
+def test_robot_data_errors_are_one_line(cohort: dict[str, Path], tmp_path: Path) -> None:
+    f = str(cohort["joints"])
+    broken = tmp_path / "broken.urdf"
+    broken.write_text(FREE_WRIST.read_text()[:500])
+    args = ["analyze", f, "--robot", str(broken), "--base-link", "robot_base"]
+    result = runner.invoke(app, [*args, "--probe-link", "probe_tip"])
+    assert result.exit_code == 1
+    assert result.stderr.startswith(f"error: {broken}: not a URDF robot model that parses (")
+    assert result.stderr.count("\n") == 1
+    result = runner.invoke(app, ["analyze", f, *ROBOT_ARGS[:-1], "wrist_yoke_typo"])
+    assert result.exit_code == 1
+    assert result.stderr.startswith(f"error: {FREE_WRIST}: no link 'wrist_yoke_typo' (the probe")
+    # a pose file read as a joint log: the missing topic is named
+    result = runner.invoke(app, ["analyze", str(cohort["poses"]), *ROBOT_ARGS])
+    assert result.exit_code == 1
+    assert "no /joint_states topic (sensor_msgs/msg/JointState" in result.stderr
+
+
+def test_validate_and_replay_take_the_robot(cohort: dict[str, Path]) -> None:
+    f = str(cohort["joints"])
+    result = runner.invoke(app, ["validate", f, *ROBOT_ARGS])
+    assert result.exit_code == 0, result.output
+    assert result.output.startswith(f"ok: {f}")
+    result = runner.invoke(app, ["replay", f, *ROBOT_ARGS])
+    assert result.exit_code == 0, result.output
