@@ -1,4 +1,4 @@
-"""Shared test fixtures: paths to the repository and to the vendored fixtures in tests/data, Agg backend."""
+"""Shared test fixtures: repository paths, the vendored fixtures in tests/data, Agg backend."""
 
 from __future__ import annotations
 
