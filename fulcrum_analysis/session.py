@@ -22,6 +22,7 @@ __all__ = [
     "EVENT_GAP_MIN_S",
     "EVENT_GAP_PERIODS",
     "BiopsyEvent",
+    "SalvageReport",
     "Session",
     "TruthSeries",
 ]
@@ -82,6 +83,94 @@ class TruthSeries:
         return (TruthSeries, (self.stamp_ns, self.values))
 
 
+@dataclass(frozen=True)
+class SalvageReport:
+    """What a salvaging read (``read_session(..., salvage=True)``) recovered and lost.
+
+    Attributes
+    ----------
+    damage : tuple of str
+        What was found wrong with the file, in file order (empty: nothing).
+    chunks_read : int
+        Chunks read whole, CRC-valid.
+    chunks_lost : int
+        Chunks damaged, cut off, or listed by the summary and never reached.
+    chunks_listed : int or None
+        Chunks the file's summary lists (None without a usable summary).
+    samples : int
+        Pose samples recovered.
+    samples_listed : int or None
+        Pose messages the summary's statistics list (None without them).
+    events : int
+        Biopsy events recovered.
+    events_listed : int or None
+        Biopsy event messages the summary lists.
+    start_ns, end_ns : int
+        Stamps of the first and last pose sample recovered, ns.
+    lost_ns : tuple of (int, int)
+        Log-time ranges of the lost chunks whose headers (or index) say, ns.
+    bytes_skipped : int
+        Bytes of the data section no complete record was read from.
+    """
+
+    damage: tuple[str, ...]
+    chunks_read: int
+    chunks_lost: int
+    chunks_listed: int | None
+    samples: int
+    samples_listed: int | None
+    events: int
+    events_listed: int | None
+    start_ns: int
+    end_ns: int
+    lost_ns: tuple[tuple[int, int], ...] = ()
+    bytes_skipped: int = 0
+
+    @property
+    def lost_anything(self) -> bool:
+        """Whether anything was found wrong or left out."""
+        return bool(
+            self.damage
+            or self.chunks_lost
+            or self.bytes_skipped
+            or (self.samples_listed is not None and self.samples < self.samples_listed)
+            or (self.events_listed is not None and self.events < self.events_listed)
+        )
+
+    def summary(self) -> str:
+        """One line: what was recovered, what was lost, the first damage found."""
+
+        def of(n: int, listed: int | None) -> str:
+            return f"{n:,}" if listed is None or listed == n else f"{n:,} of {listed:,}"
+
+        def n_(k: int, what: str) -> str:
+            return f"{k:,} {what}" if k == 1 else f"{k:,} {what}s"
+
+        chunks = of(self.chunks_read, self.chunks_listed or self.chunks_read + self.chunks_lost)
+        span = (self.end_ns - self.start_ns) * 1e-9
+        text = (
+            f"recovered {chunks} chunks, {of(self.samples, self.samples_listed)} pose samples "
+            f"(0 to {span:.3f} s), {of(self.events, self.events_listed)} biopsy events"
+        )
+        if not self.lost_anything:
+            return text + "; nothing lost"
+        lost = [n_(self.chunks_lost, "chunk")] if self.chunks_lost else []
+        if self.samples_listed is not None and self.samples < self.samples_listed:
+            lost.append(n_(self.samples_listed - self.samples, "pose sample"))
+        if self.events_listed is not None and self.events < self.events_listed:
+            lost.append(n_(self.events_listed - self.events, "biopsy event"))
+        if self.bytes_skipped:
+            lost.append(n_(self.bytes_skipped, "damaged byte"))
+        ranges = ", ".join(
+            f"{(a - self.start_ns) * 1e-9:.3f} to {(b - self.start_ns) * 1e-9:.3f} s"
+            for a, b in self.lost_ns[:3]
+        )
+        more = f" (+{len(self.lost_ns) - 3} more)" if len(self.lost_ns) > 3 else ""
+        when = f" (log time {ranges}{more})" if ranges else ""
+        first = f"; first damage: {self.damage[0]}" if self.damage else ""
+        return f"{text}; lost {', '.join(lost) or 'nothing read'}{when}{first}"
+
+
 def _frozen(a: npt.ArrayLike, dtype: type) -> np.ndarray:
     arr: np.ndarray = np.array(a, dtype=dtype, copy=True)
     arr.setflags(write=False)
@@ -111,6 +200,8 @@ class Session:
         Ground truth by topic name (empty unless the loader was asked for it).
     source_path : str or None
         The file the session was read from, if any (used to name it in messages).
+    salvage : SalvageReport or None
+        What a salvaging read recovered and lost (None: the file was read whole, unsalvaged).
     """
 
     stamp_ns: npt.NDArray[np.int64]
@@ -121,6 +212,7 @@ class Session:
     metadata: Mapping[str, str] = field(default_factory=dict)
     truth: Mapping[str, TruthSeries] = field(default_factory=dict)
     source_path: str | None = None
+    salvage: SalvageReport | None = None
 
     def __post_init__(self) -> None:
         for name, dtype in (
@@ -201,7 +293,7 @@ class Session:
         return (
             Session,
             (self.stamp_ns, self.wrist_mm, self.axis, self.tip_mm, self.events,
-             dict(self.metadata), dict(self.truth), self.source_path),
+             dict(self.metadata), dict(self.truth), self.source_path, self.salvage),
         )  # fmt: skip
 
     # -- derived views -------------------------------------------------------------------

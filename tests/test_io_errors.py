@@ -130,9 +130,16 @@ def test_truncated_file(tmp_path: Path, keep: float) -> None:
     data = good.read_bytes()
     path = tmp_path / "cut.mcap"
     path.write_bytes(data[: int(len(data) * keep)])
+    # the refusal names --salvage and what it would recover, never a tool we do not install
+    recover = (
+        ""
+        if keep == 0.5  # cut inside the only chunk: nothing to recover
+        else "; --salvage would recover 1 complete chunk: 102 messages (50 on /probe/pose, "
+        "50 on /probe/tip, 2 on /biopsy/events) over 0.098 s of log time"
+    )
     assert error_of(path, CorruptFileError) == (
         "file is truncated (or was not closed by its writer): no MCAP footer and closing "
-        "magic at the end; re-export the recording or recover it with `mcap recover`"
+        "magic at the end" + recover
     )
 
 
@@ -455,7 +462,10 @@ def test_summary_crc_mismatch(tmp_path: Path) -> None:
     path.write_bytes(bytes(data))
     msg = error_of(path, CorruptFileError)
     assert msg.startswith("summary CRC mismatch (stored 0x")
-    assert msg.endswith("); the file is corrupt")
+    assert msg.endswith(
+        "); the file is corrupt; --salvage would recover 1 complete chunk: 102 messages (50 on "
+        "/probe/pose, 50 on /probe/tip, 2 on /biopsy/events) over 0.098 s of log time"
+    )
 
 
 def test_event_in_a_gap_of_the_pose_stream(tmp_path: Path) -> None:

@@ -51,9 +51,13 @@ def test_a_stray_data_end_is_refused_not_read_as_the_end(tmp_path: Path) -> None
     path.write_bytes(bytes(bad))
     with McapReader(path) as r:
         data_end = r.data_end
+    n = small_session().n_samples  # the chunk the DataEnd overwrote held 7 poses and 8 tips
     assert refusal(path) == (
         f"a DataEnd record at offset {at} ends the data section {data_end - at - 13:,} bytes "
         f"before its end (offset {data_end}): what follows it would be lost; the file is corrupt"
+        f"; --salvage would recover {len(offsets) - 1} complete chunks of {len(offsets)}: "
+        f"{n - 7 + n - 8 + 1} messages ({n - 7} on /probe/pose, {n - 8} on /probe/tip, 1 on "
+        "/biopsy/events) over 0.059 s of log time"
     )
 
 
@@ -94,6 +98,9 @@ def test_a_data_section_shorter_than_its_summary_is_refused(tmp_path: Path) -> N
     assert refusal(path) == (
         f"the data section holds less than the file's CRC-checked summary lists: 1 of "
         f"{len(offsets)} chunks, {', '.join(short)}; the file is corrupt or was cut short"
+        f"; --salvage would recover 1 complete chunk of {len(offsets)}: {sum(kept)} messages "
+        f"({kept[0]} on /probe/pose, {kept[1]} on /probe/tip, {kept[2]} on /biopsy/events) "
+        "over 0.007 s of log time"
     )
 
 
@@ -109,6 +116,8 @@ def test_a_forged_message_count_is_refused_without_allocating_it(tmp_path: Path)
         "the data section holds less than the file's CRC-checked summary lists: "
         f"{k} of {k} chunks, "
         f"{n:,} of {2**40:,} messages on /probe/pose; the file is corrupt or was cut short"
+        f"; --salvage would recover {k} complete chunks: {2 * n + 1} messages ({n} on "
+        f"/probe/pose, {n} on /probe/tip, 1 on /biopsy/events) over 0.059 s of log time"
     )
     with McapReader(path) as r:
         assert r.message_count_hint(1) is None  # not 2**40 rows of float64

@@ -319,6 +319,18 @@ _LOADING: list[tuple[str, Any, Any]] = [
         ],
         JOINTS_TOPIC,
     ),
+    (
+        "salvage",
+        Annotated[
+            bool,
+            typer.Option(
+                "--salvage",
+                help="Read the complete, CRC-valid chunks of a truncated or damaged recording "
+                "and say what was recovered and lost, instead of refusing it.",
+            ),
+        ],
+        False,
+    ),
 ]
 
 
@@ -363,6 +375,7 @@ def load_options_from(
     probe_link: str | None = None,
     wrist_link: str | None = None,
     joints_topic: str = JOINTS_TOPIC,
+    salvage: bool = False,
 ) -> LoadOptions:
     """The :class:`LoadOptions` the loading options describe (usage errors exit 2)."""
     spec = None
@@ -400,6 +413,7 @@ def load_options_from(
         patient_id=patient_id,
         probe_length_mm=probe_length_mm,
         robot=spec,
+        salvage=salvage,
     )
 
 

@@ -65,6 +65,20 @@ def format_description(d: FileDescription, *, full: bool = False) -> list[str]:
     lines.append(f"attachments: {len(d.attachments)}")
     for a in d.attachments:
         lines.append(f"  {a.name} ({a.media_type or 'no media type'}, {a.size:,} bytes)")
+    if d.salvage is not None:
+        sv = d.salvage
+        lost = len(sv.lost_chunks)
+        lines.append(
+            f"salvage:     {sv.chunks_read} chunks read, {lost} lost, "
+            f"{sv.bytes_skipped:,} damaged bytes skipped"
+            + ("" if lost or sv.damage or sv.bytes_skipped else " (nothing lost)")
+        )
+        for lc in sv.lost_chunks:
+            span = "" if lc.start_ns is None else f", log time {_stamp(lc.start_ns)}"
+            span += "" if lc.end_ns is None else f" to {_stamp(lc.end_ns)}"
+            lines.append(f"  lost chunk at offset {lc.offset}: {_one_line(lc.reason)}{span}")
+        for text in sv.damage:
+            lines.append(f"  damage: {_one_line(text)}")
     lines.append(f"metadata:    {len(d.metadata)}")
     if d.inferred:
         lines.append(
@@ -93,9 +107,17 @@ def info(
             help=f"Print metadata values whole (else cut after {METADATA_VALUE_WIDTH} characters).",
         ),
     ] = False,
+    salvage: Annotated[
+        bool,
+        typer.Option(
+            "--salvage",
+            help="Describe the complete, CRC-valid chunks of a truncated or damaged MCAP file "
+            "and what was lost, instead of refusing it.",
+        ),
+    ] = False,
 ) -> None:
     """Topics, types, message counts, duration and metadata of one MCAP file."""
-    for line in format_description(describe_file(file), full=full):
+    for line in format_description(describe_file(file, salvage=salvage), full=full):
         typer.echo(line)
 
 
@@ -119,7 +141,7 @@ def validate(
     for f in files:
         result = validate_file(f, options=load)
         if result.ok:
-            notes = f" ({'; '.join(result.notes)})" if result.notes else ""
+            notes = f" ({_one_line('; '.join(result.notes))})" if result.notes else ""
             typer.echo(f"ok: {f}{notes}")
         else:
             bad += 1

@@ -126,6 +126,9 @@ class LoadOptions:
         Patient id to use (else the metadata's, else the file or folder name).
     probe_length_mm : float or None
         Wrist-to-tip length for recordings without tip topic nor ``probe_length_m``, mm.
+    salvage : bool
+        Read every complete, CRC-valid chunk of a truncated or damaged MCAP file instead of
+        refusing it (``Session.salvage`` says what was recovered and lost).
     robot : RobotSpec or None
         Compute W, u and T from a joint log by the forward kinematics of a robot model
         (:mod:`fulcrum_analysis.io.robot`) instead of reading a pose topic.
@@ -139,6 +142,7 @@ class LoadOptions:
     patient_id: str | None = None
     probe_length_mm: float | None = None
     robot: RobotSpec | None = None
+    salvage: bool = False
 
     def __post_init__(self) -> None:
         if self.probe_axis not in PROBE_AXES:

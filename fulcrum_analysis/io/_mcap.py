@@ -22,6 +22,7 @@ offsets) and the CRCs. The output depends only on its input (no clock, no random
 from __future__ import annotations
 
 import contextlib
+import mmap
 import os
 import struct
 import zlib
@@ -183,6 +184,59 @@ class MessageBatch:
     data: npt.NDArray[np.uint8]
 
 
+@dataclass(frozen=True)
+class LostChunk:
+    """A chunk a salvaging read could not use.
+
+    Attributes
+    ----------
+    offset : int
+        Where its record starts in the file.
+    reason : str
+        What is wrong with it (or "not reached": the data section ended before it).
+    start_ns, end_ns : int or None
+        The log-time range its header (or the summary's chunk index) gives, ns.
+    """
+
+    offset: int
+    reason: str
+    start_ns: int | None = None
+    end_ns: int | None = None
+
+
+@dataclass(frozen=True)
+class McapSalvage:
+    """What a salvaging read (``McapReader(..., salvage=True)``) found wrong and left out.
+
+    Attributes
+    ----------
+    damage : tuple of str
+        What was wrong, in file order (each a one-line message; the first few only).
+    chunks_read : int
+        Chunks read whole and CRC-valid.
+    lost_chunks : tuple of LostChunk
+        Chunks that were damaged, cut off, or listed by the summary and never reached.
+    chunks_listed : int or None
+        Chunks the file's summary lists (None without a usable summary).
+    listed_counts : mapping of int to int, or None
+        Messages per channel id the summary's statistics list (None without them).
+    bytes_skipped : int
+        Bytes of the data section that no complete record was read from.
+    """
+
+    damage: tuple[str, ...]
+    chunks_read: int
+    lost_chunks: tuple[LostChunk, ...]
+    chunks_listed: int | None
+    listed_counts: Mapping[int, int] | None
+    bytes_skipped: int
+
+    @property
+    def complete(self) -> bool:
+        """Whether nothing was found wrong."""
+        return not self.damage and not self.lost_chunks and not self.bytes_skipped
+
+
 @dataclass
 class McapScan:
     """What a pass over the data section found (plus the summary, when there is one)."""
@@ -202,6 +256,7 @@ class McapScan:
     statistics: McapStatistics | None = None
     has_summary: bool = False
     data_crc_checked: bool = False
+    salvage: McapSalvage | None = None
 
     @property
     def message_count(self) -> int:
@@ -522,6 +577,67 @@ def _unexpected_as_corrupt(path: str) -> Iterator[None]:
         ) from err
 
 
+def _next_chunk(buf: npt.NDArray[np.uint8], start: int, limit: int) -> int | None:
+    """The first offset in ``buf[start:limit]`` where a plausible Chunk record starts.
+
+    Plausible: opcode 0x06, a length that fits, a compression name of 0, 3 or 4 bytes
+    (none, lz4, zstd), and a compressed size that is exactly what the length leaves. Checked
+    vectorised over every 0x06 byte, a block at a time.
+    """
+    block = 1 << 22
+    at = start
+    while at < limit - 49:
+        stop = min(limit - 49, at + block)
+        cand = np.flatnonzero(buf[at:stop] == Op.CHUNK).astype(np.int64) + at
+        at = stop
+        if cand.size == 0:
+            continue
+        n = _u64_at(buf, cand + 1)
+        room = (limit - cand - 9).astype(np.uint64)
+        ok = (n >= 40) & (n <= room)
+        slen = _u16_at(buf, cand + 37) | (_u16_at(buf, cand + 39) << 16)
+        ok &= (slen == 0) | (slen == 3) | (slen == 4)
+        cand, n, slen = cand[ok], n[ok], slen[ok]
+        if cand.size == 0:
+            continue
+        clen = _u64_at(buf, cand + 41 + slen)
+        ok = clen == n - (40 + slen).astype(np.uint64)
+        hits = cand[ok]
+        for q in hits.tolist():
+            name = bytes(buf[q + 41 : q + 41 + int(_u16_at(buf, np.array([q + 37]))[0])])
+            if name in (b"", b"lz4", b"zstd"):
+                return int(q)
+    return None
+
+
+def _with_salvage_hint(err: CorruptFileError, path: str) -> CorruptFileError:
+    """``err``, saying what ``--salvage`` would recover from the file (when it would)."""
+    try:
+        with McapReader(path, salvage=True) as r:
+            scan = r.scan()
+    except FulcrumAnalysisError:
+        return err
+    sv = scan.salvage
+    if sv is None or scan.message_count == 0:
+        return err
+    k = sv.chunks_read
+    listed = f" of {k + len(sv.lost_chunks)}" if sv.lost_chunks else ""
+    tops = sorted(scan.message_counts.items(), key=lambda kv: -kv[1])[:3]
+    per = ", ".join(
+        f"{n:,} on {scan.channels[cid].topic if cid in scan.channels else cid}" for cid, n in tops
+    )
+    span = ""
+    if scan.message_start_time is not None and scan.message_end_time is not None:
+        span = f" over {(scan.message_end_time - scan.message_start_time) * 1e-9:.3f} s"
+    hinted = CorruptFileError(
+        f"{err.message}; --salvage would recover {k} complete chunk{'s' * (k != 1)}{listed}: "
+        f"{scan.message_count:,} messages ({per}){span} of log time",
+        path=err.path or path,
+    )
+    hinted.__cause__ = err
+    return hinted
+
+
 class McapReader:
     """Reads one MCAP file: header, summary, and the messages of the channels asked for.
 
@@ -540,9 +656,13 @@ class McapReader:
         Not an MCAP file, truncated, or a CRC does not match.
     """
 
-    def __init__(self, path: str | os.PathLike[str], *, validate_crcs: bool = True) -> None:
+    def __init__(
+        self, path: str | os.PathLike[str], *, validate_crcs: bool = True, salvage: bool = False
+    ) -> None:
         self.path = os.fspath(path)
         self.validate_crcs = validate_crcs
+        self.salvage = salvage
+        self.damage: list[str] = []  # what a salvaging open found wrong
         try:
             self._f: BinaryIO = open(self.path, "rb")  # closed by close()
         except FileNotFoundError as err:
@@ -552,6 +672,11 @@ class McapReader:
         try:
             with _unexpected_as_corrupt(self.path):
                 self._open()
+        except CorruptFileError as err:
+            self._f.close()
+            if salvage or not getattr(err, "salvageable", True):
+                raise
+            raise _with_salvage_hint(err, self.path) from err.__cause__
         except BaseException:
             self._f.close()
             raise
@@ -574,9 +699,37 @@ class McapReader:
         self.size = os.fstat(f.fileno()).st_size
         head = f.read(8)
         if head != MAGIC:
-            raise self._fail(
+            err = self._fail(
                 f"not an MCAP file: it starts with {head[:8]!r}, expected the MCAP magic {MAGIC!r}"
             )
+            err.salvageable = False  # type: ignore[attr-defined]
+            raise err
+        self.schemas: dict[int, McapSchema] = {}
+        self.channels: dict[int, McapChannel] = {}
+        self.statistics: McapStatistics | None = None
+        self.chunk_indexes: list[_ChunkIndex] = []
+        self.metadata_index: list[tuple[int, int, str]] = []
+        self.summary_verified = False
+        if not self.salvage:
+            self._open_summary()
+            return
+        try:
+            self._open_summary()
+        except CorruptFileError as err:  # the data section may still hold complete chunks
+            self.damage.append(err.message)
+            self.schemas, self.channels, self.statistics = {}, {}, None
+            self.chunk_indexes, self.metadata_index = [], []
+            self.summary_verified = self.has_summary = False
+            self.summary_start = 0
+            footer = self.size - _FOOTER_SIZE - 8
+            f.seek(max(footer, 0))
+            intact = f.read(_FOOTER_SIZE + 8)
+            closed = len(intact) == _FOOTER_SIZE + 8 and intact[-8:] == MAGIC
+            self.footer_offset = footer if closed and intact[0] == Op.FOOTER else self.size
+            self.data_end = self.footer_offset
+
+    def _open_summary(self) -> None:
+        f = self._f
         if self.size < 8 + _FOOTER_SIZE + 8:
             raise self._fail(
                 f"file is truncated: {self.size} bytes, too short for an MCAP file with a footer"
@@ -586,18 +739,12 @@ class McapReader:
         if tail[-8:] != MAGIC or tail[0] != Op.FOOTER:
             raise self._fail(
                 "file is truncated (or was not closed by its writer): no MCAP footer and "
-                "closing magic at the end; re-export the recording or recover it with "
-                "`mcap recover`"
+                "closing magic at the end"
             )
         summary_start, summary_offset_start, summary_crc = struct.unpack_from("<QQI", tail, 9)
         self.footer_offset = self.size - _FOOTER_SIZE - 8
         self.summary_start = summary_start
         self.summary_offset_start = summary_offset_start
-        self.schemas: dict[int, McapSchema] = {}
-        self.channels: dict[int, McapChannel] = {}
-        self.statistics: McapStatistics | None = None
-        self.chunk_indexes: list[_ChunkIndex] = []
-        self.metadata_index: list[tuple[int, int, str]] = []
         self.has_summary = summary_start != 0
         if summary_start and not (8 <= summary_start <= self.footer_offset):
             raise self._fail(
@@ -697,8 +844,13 @@ class McapReader:
         """
         walk = _Walk(self, wanted, sink, progress)
         walk.check_chunks = check_chunks
-        with _unexpected_as_corrupt(self.path):
-            return walk.run()
+        try:
+            with _unexpected_as_corrupt(self.path):
+                return walk.run_salvage() if self.salvage else walk.run()
+        except CorruptFileError as err:
+            if self.salvage or not getattr(err, "salvageable", True):
+                raise
+            raise _with_salvage_hint(err, self.path) from err.__cause__
 
 
 class _Walk:
@@ -727,6 +879,7 @@ class _Walk:
         self.budget = reader.decompression_budget
         self.declared = 0  # uncompressed bytes of the chunks decompressed so far
         self.chunk_starts: set[int] = set()  # offsets of the chunks read
+        self.chunk_pos = 0
         self.staged: list[MessageBatch] = []  # batches of chunks read, not yet handed on
         self.n_staged = 0
         self._wanted: dict[int, bool] = {}
@@ -845,6 +998,110 @@ class _Walk:
             self.wanted(cid)
         return self.out
 
+    def run_salvage(self) -> McapScan:
+        """:meth:`run` for a damaged file: every complete, CRC-valid chunk and record is read,
+        the rest is skipped and described (:class:`McapSalvage`); never raises for damage.
+
+        The data section is mapped (not read into memory). Where the framing breaks (a cut, a
+        byte missing or added), the walk resumes at the next offset that holds a plausible
+        Chunk record; a DataEnd before the end of a data section bounded by a CRC-checked
+        summary is stepped over.
+        """
+        r = self.r
+        for cid in list(self.out.channels):
+            self.wanted(cid)
+        damage = list(r.damage)
+        lost: list[LostChunk] = []
+        skipped = 0
+        limit = r.data_end
+        if limit <= 8:
+            m: bytes | mmap.mmap = b""
+        else:
+            m = mmap.mmap(r._f.fileno(), 0, access=mmap.ACCESS_READ)
+        try:
+            buf = np.frombuffer(m, dtype=np.uint8) if limit > 8 else np.zeros(0, np.uint8)
+            pos = 8
+            while pos < limit:
+                if pos + 9 > limit:
+                    damage.append(f"the data section ends inside a record header at offset {pos}")
+                    skipped += limit - pos
+                    break
+                op = m[pos]
+                (n,) = struct.unpack_from("<Q", m, pos + 1)
+                if n > limit - pos - 9:
+                    what = "is cut off" if op == Op.CHUNK else "runs past the data section"
+                    damage.append(
+                        f"the record at offset {pos} (opcode {op:#04x}) claims {n:,} bytes, "
+                        f"{limit - pos - 9:,} remain: it {what}"
+                    )
+                    if op == Op.CHUNK:
+                        lost.append(self._lost_chunk(m, pos, limit, "cut off"))
+                    nxt = _next_chunk(buf, pos + 1, limit)
+                    skipped += (nxt if nxt is not None else limit) - pos
+                    if nxt is None:
+                        break
+                    pos = nxt
+                    continue
+                end = pos + 9 + n
+                if op == Op.DATA_END:
+                    if end < limit and r.summary_verified:
+                        damage.append(
+                            f"a DataEnd record at offset {pos} ends the data section "
+                            f"{limit - end:,} bytes early; read on past it"
+                        )
+                        pos = end
+                        continue
+                    break
+                body = bytes(m[pos + 9 : end])
+                if op == Op.CHUNK:
+                    try:
+                        self.chunk(pos, body, {})
+                    except CorruptFileError as err:
+                        damage.append(err.message)
+                        lost.append(self._lost_chunk(m, pos, limit, err.message))
+                elif op in _TOP_LEVEL_OPS:
+                    try:
+                        self.record(op, body, pos)
+                    except CorruptFileError as err:
+                        damage.append(err.message)
+                        skipped += 9 + n
+                pos = end
+            self.emit_staged()
+            self.flush()
+        finally:
+            del buf
+            if not isinstance(m, bytes):
+                m.close()
+        if r.summary_verified or r.chunk_indexes:
+            read = self.chunk_starts | {c.offset for c in lost}
+            for ci in r.chunk_indexes:
+                if ci.chunk_start_offset not in read:
+                    lost.append(
+                        LostChunk(
+                            ci.chunk_start_offset, "not reached", ci.message_start_time,
+                            ci.message_end_time,
+                        )
+                    )  # fmt: skip
+        stats = r.statistics
+        self.out.salvage = McapSalvage(
+            damage=tuple(damage),
+            chunks_read=self.out.chunk_count,
+            lost_chunks=tuple(sorted(lost, key=lambda c: c.offset)),
+            chunks_listed=len(r.chunk_indexes) if r.chunk_indexes else None,
+            listed_counts=dict(stats.channel_message_counts) if stats is not None else None,
+            bytes_skipped=skipped,
+        )
+        for cid in list(self.out.channels):
+            self.wanted(cid)
+        return self.out
+
+    def _lost_chunk(self, m: bytes | mmap.mmap, pos: int, limit: int, reason: str) -> LostChunk:
+        """A lost chunk, with the time range of its header if the header is there."""
+        if pos + 9 + 16 <= limit:
+            start, end = struct.unpack_from("<QQ", m, pos + 9)
+            return LostChunk(pos, reason, int(start), int(end))
+        return LostChunk(pos, reason)
+
     def short_of_summary(self) -> str:
         """What the data section lacks of what its CRC-checked summary lists ("" if nothing).
 
@@ -952,7 +1209,7 @@ class _Walk:
         # what the chunk holds is counted once it has been read whole (salvage drops a chunk
         # that fails half-way, and nothing of it may reach the counts or the sink)
         self.pending_counts = []
-        self.chunk_starts.add(pos)
+        self.chunk_pos = pos
         fast = bool(indexes) and self.known_upfront
         offsets: dict[int, npt.NDArray[np.uint64]] = {}
         if fast:
@@ -1018,6 +1275,7 @@ class _Walk:
 
     def commit_chunk(self, compression: str, batches: list[MessageBatch]) -> None:
         """Count a chunk read whole and hand its batches on (numbered in file order)."""
+        self.chunk_starts.add(self.chunk_pos)
         self.out.chunk_count += 1
         name = compression or "none"
         self.out.compressions[name] = self.out.compressions.get(name, 0) + 1

@@ -24,7 +24,13 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError, MissingFileError
-from fulcrum_analysis.io._mcap import McapChannel, McapReader, McapSchema, MessageBatch
+from fulcrum_analysis.io._mcap import (
+    McapChannel,
+    McapReader,
+    McapSalvage,
+    McapSchema,
+    MessageBatch,
+)
 
 __all__ = [
     "RawBatch",
@@ -161,9 +167,10 @@ class McapSource(Source):
 
     kind = "mcap"
 
-    def __init__(self, path: str) -> None:
+    def __init__(self, path: str, *, salvage: bool = False) -> None:
         super().__init__(path)
-        self.reader = McapReader(path)
+        self.reader = McapReader(path, salvage=salvage)
+        self.salvage: McapSalvage | None = None  # what a salvaging read found, once read
 
     def close(self) -> None:
         self.reader.close()
@@ -203,6 +210,7 @@ class McapSource(Source):
             sink(RawBatch(b.channel_id, b.index, b.log_time.astype(np.int64), b.data))
 
         scan = self.reader.scan(want, put, progress=progress)
+        self.salvage = scan.salvage
         topics = {
             cid: self._topic(ch, scan.schemas.get(ch.schema_id), counts)
             for cid, ch in scan.channels.items()
@@ -351,11 +359,12 @@ def is_recording(path: Path) -> bool:
     return path.is_file() and path.suffix.lower() in (".mcap", ".bag")
 
 
-def open_source(path: str | os.PathLike[str]) -> Source:
+def open_source(path: str | os.PathLike[str], *, salvage: bool = False) -> Source:
     """Open a recording as the source its kind needs.
 
     A directory is a rosbag2 folder, a ``.bag`` file a ROS 1 bag, anything else MCAP (whose
-    reader says clearly when it is not).
+    reader says clearly when it is not). ``salvage``: read the complete chunks of a damaged
+    MCAP file (:class:`~fulcrum_analysis.io._mcap.McapSalvage`); bags are read as they are.
 
     Raises
     ------
@@ -375,4 +384,4 @@ def open_source(path: str | os.PathLike[str]) -> Source:
         return Rosbag2Source(spath)
     if p.suffix.lower() == ".bag" and p.is_file():
         return Ros1Source(spath)
-    return McapSource(spath)
+    return McapSource(spath, salvage=salvage)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError
 from fulcrum_analysis.io._format import LoadOptions
-from fulcrum_analysis.io._mcap import McapAttachmentInfo
+from fulcrum_analysis.io._mcap import McapAttachmentInfo, McapSalvage
 from fulcrum_analysis.io._source import McapSource, Source, open_source
 from fulcrum_analysis.io.session_io import (
     FORMAT_VERSION,
@@ -24,6 +24,7 @@ from fulcrum_analysis.io.session_io import (
     load_session,
     parse_probe_length_m,
 )
+from fulcrum_analysis.session import SalvageReport
 
 __all__ = [
     "METADATA_SOURCES",
@@ -110,6 +111,8 @@ class FileDescription:
         Attachments (name, media type, times, size).
     has_summary : bool
         Whether the file has a summary section.
+    salvage : McapSalvage or None
+        With ``describe_file(..., salvage=True)``: what was damaged and left out.
     inferred : tuple of str
         Metadata keys a loader infers because the container cannot hold our metadata record
         (bags): the patient id from the file or folder name, the source ``clinical``.
@@ -129,6 +132,7 @@ class FileDescription:
     metadata: tuple[tuple[str, Mapping[str, str]], ...]
     attachments: tuple[McapAttachmentInfo, ...]
     has_summary: bool
+    salvage: McapSalvage | None = None
     inferred: tuple[str, ...] = ()
 
     @property
@@ -139,13 +143,16 @@ class FileDescription:
         return (self.end_ns - self.start_ns) * 1e-9
 
 
-def describe_file(path: str | os.PathLike[str]) -> FileDescription:
+def describe_file(path: str | os.PathLike[str], *, salvage: bool = False) -> FileDescription:
     """Describe any MCAP file: header, channels with types and counts, times, metadata.
 
     Parameters
     ----------
     path : path-like
         The file.
+    salvage : bool
+        Describe what the complete chunks of a damaged MCAP file hold (``salvage`` of the
+        result then says what was wrong and what was left out) instead of refusing it.
 
     Raises
     ------
@@ -153,7 +160,7 @@ def describe_file(path: str | os.PathLike[str]) -> FileDescription:
         No such file; not MCAP, truncated or corrupt.
     """
     spath = os.fspath(path)
-    source = open_source(spath)
+    source = open_source(spath, salvage=salvage)
     if not isinstance(source, McapSource):
         with source:
             return _describe_bag(source)
@@ -192,6 +199,7 @@ def describe_file(path: str | os.PathLike[str]) -> FileDescription:
         metadata=tuple((name, dict(values)) for name, values in scan.metadata),
         attachments=tuple(scan.attachments),
         has_summary=scan.has_summary,
+        salvage=scan.salvage,
     )
 
 
@@ -295,12 +303,16 @@ class ValidationResult:
         The ``header.frame_id`` of the pose (and tip) messages, if the session could be read.
     inferred : tuple of str
         Metadata keys inferred (a bag has no metadata record).
+    salvage : SalvageReport or None
+        With ``options.salvage``: what was recovered and lost (the session checked is what
+        was recovered; the damage is a note, not a problem).
     """
 
     path: str
     problems: tuple[str, ...]
     frame_id: str | None = None
     inferred: tuple[str, ...] = ()
+    salvage: SalvageReport | None = None
 
     @property
     def notes(self) -> tuple[str, ...]:
@@ -311,6 +323,8 @@ class ValidationResult:
             notes.append(f"frame {self.frame_id!r}, not {FRAME_ID}")
         if self.inferred:
             notes.append(f"inferred: {', '.join(self.inferred)}")
+        if self.salvage is not None and self.salvage.lost_anything:
+            notes.append(f"salvaged: {self.salvage.summary()}")
         return tuple(notes)
 
     @property
@@ -350,7 +364,7 @@ def validate_file(
     spath = os.fspath(path)
     problems: list[str] = []
     try:
-        with open_source(spath) as source:
+        with open_source(spath, salvage=options is not None and options.salvage) as source:
             if not isinstance(source, McapSource):
                 return _validate_bag(spath, topics, options)
             scan = source.reader.scan(check_chunks=True)
@@ -367,14 +381,16 @@ def validate_file(
     if len(records) > 1:
         problems.append(f"{len(records)} {METADATA_NAME} metadata records, expected one")
     frame: str | None = None
+    report: SalvageReport | None = None
     try:
-        frame = load_session(spath, topics=topics, options=options)[1]
+        session, frame, _ = load_session(spath, topics=topics, options=options)
+        report = session.salvage
     except CorruptFileError as err:
         problems.append(err.message)
     except FulcrumAnalysisError as err:
         problems.append(err.message)
     problems.extend(check_metadata(merged))
-    return ValidationResult(spath, tuple(problems), frame)
+    return ValidationResult(spath, tuple(problems), frame, salvage=report)
 
 
 def _validate_bag(

@@ -37,6 +37,7 @@ from fulcrum_analysis.io._format import (
 from fulcrum_analysis.io._mapping import build_session, read_streams
 from fulcrum_analysis.io._mcap import ChannelData
 from fulcrum_analysis.io._mcap import write_mcap as _write_mcap
+from fulcrum_analysis.io._salvage import keep_what_pairs, with_salvage_report
 from fulcrum_analysis.io._source import open_source
 from fulcrum_analysis.io.robot import JOINTS_TOPIC, JointLog, load_robot, read_kinematic_sd
 from fulcrum_analysis.session import Session, TruthSeries
@@ -235,6 +236,7 @@ def read_session(
     options: LoadOptions | None = None,
     truth: bool = False,
     progress: ProgressCallback | None = None,
+    salvage: bool = False,
 ) -> Session:
     """Read a session from a recording: a ROS 2 MCAP file (ours, rosbag2's, ``mcap_ros2``'s,
     ...), a rosbag2 folder (sqlite3 or mcap storage) or a ROS 1 bag.
@@ -259,6 +261,10 @@ def read_session(
         e.g. the control study's 9-column ``/truth/jacobian``) with its positions unchanged.
     progress
         Called with (bytes read, bytes in the data section).
+    salvage : bool
+        Read every complete, CRC-valid chunk of a truncated or damaged MCAP file instead of
+        refusing it (as ``options.salvage``); ``Session.salvage`` then says what was recovered
+        and what was lost.
 
     Returns
     -------
@@ -281,6 +287,8 @@ def read_session(
     UnknownSiteError
         A biopsy event has an unknown site label.
     """
+    if salvage:
+        options = replace(options or LoadOptions(), salvage=True)
     return load_session(path, topics=topics, options=options, truth=truth, progress=progress)[0]
 
 
@@ -305,9 +313,14 @@ def load_session(
     if topics is not None:
         options = replace(options, topics=topics)
     spath = os.fspath(path)
-    with open_source(spath) as source:
+    with open_source(spath, salvage=options.salvage) as source:
         streams = read_streams(source, options, truth=truth, progress=progress)
-    return build_session(streams, options)
+    if options.salvage:
+        keep_what_pairs(streams)
+    session, frame, inferred = build_session(streams, options)
+    if options.salvage:
+        session = with_salvage_report(session, source, options.topics)
+    return session, frame, inferred
 
 
 def session_kinematic_budget(

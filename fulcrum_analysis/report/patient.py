@@ -309,6 +309,8 @@ def result_from_session(
     """
     opts = options or PatientOptions()
     notes: list[str] = []
+    if session.salvage is not None and session.salvage.lost_anything:
+        notes.append(f"salvaged: {session.salvage.summary()}")
     try:
         analysis = analyze_session(session, estimator=opts.estimator, window_s=opts.window_s)
     except FulcrumAnalysisError as err:
