@@ -13,8 +13,10 @@ readers of ``rosbags`` (bytes per message; the only per-message Python work is c
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Callable, Iterator, Mapping
+import sqlite3
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -269,7 +271,11 @@ class _RosbagsSource(Source):
         topics = self.known_topics()
         conns = [c for c in self.reader.connections if wanted(topics[c.id])]
         total = sum(topics[c.id].count or 0 for c in conns)
+        bulk = False
         if conns:
+            with _rosbags_errors(self.path, self.what):
+                bulk = self._bulk(conns, sink)
+        if conns and not bulk:
             pending: dict[int, tuple[list[bytes], list[int]]] = {c.id: ([], []) for c in conns}
             done = dict.fromkeys(pending, 0)
             seen = 0
@@ -289,8 +295,13 @@ class _RosbagsSource(Source):
             progress(total, total)
         return SourceScan(topics, [], has_metadata=False)
 
+    def _bulk(self, conns: list[Any], sink: SinkFn) -> bool:
+        """Read the payloads of ``conns`` without rosbags' per-message iteration, if this
+        container allows it (False: use :meth:`read`'s generic path)."""
+        return False
 
-def _flush(cid: int, data: list[bytes], times: list[int], start: int, sink: SinkFn) -> int:
+
+def _flush(cid: int, data: Sequence[bytes], times: Sequence[int], start: int, sink: SinkFn) -> int:
     """Hand ``data`` on as batches of equal length; empty the lists; the next message index."""
     n = len(data)
     if not n:
@@ -307,8 +318,9 @@ def _flush(cid: int, data: list[bytes], times: list[int], start: int, sink: Sink
         joined = b"".join([data[i] for i in sel.tolist()])
         rows = np.frombuffer(joined, dtype=np.uint8).reshape(sel.size, size)
         sink(RawBatch(cid, index[sel], log[sel], rows))
-    data.clear()
-    times.clear()
+    if isinstance(data, list) and isinstance(times, list):
+        data.clear()
+        times.clear()
     return start + n
 
 
@@ -326,6 +338,34 @@ class Rosbag2Source(_RosbagsSource):
 
     def _encoding(self, conn: Any) -> str:
         return str(getattr(conn.ext, "serialization_format", "cdr"))
+
+    def _bulk(self, conns: list[Any], sink: SinkFn) -> bool:
+        # sqlite3 storage, uncompressed: one query per topic and file, rows fetched in blocks
+        # (rosbags' own reader is a SELECT too, yielding one tuple per message to Python)
+        from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
+
+        storages = getattr(self.reader.storage, "storages", None)
+        compressed = getattr(self.reader, "compression_mode", "") not in ("", "none", None)
+        if not storages or compressed or not all(isinstance(s, Sqlite3Reader) for s in storages):
+            return False
+        done = {c.id: 0 for c in conns}
+        for storage in storages:
+            uri = Path(storage.path).absolute().as_uri() + "?mode=ro&immutable=1"
+            with contextlib.closing(sqlite3.connect(uri, uri=True)) as db:
+                for conn in conns:
+                    found = db.execute("SELECT id FROM topics WHERE name = ?", (conn.topic,))
+                    ids = [row[0] for row in found]
+                    if not ids:
+                        continue
+                    cursor = db.execute(
+                        "SELECT timestamp, data FROM messages WHERE topic_id = ? "
+                        "ORDER BY timestamp",
+                        (ids[0],),
+                    )
+                    while block := cursor.fetchmany(_BATCH):
+                        times, data = zip(*block, strict=True)
+                        done[conn.id] = _flush(conn.id, data, times, done[conn.id], sink)
+        return True
 
 
 def _storage_of(metadata: Path) -> str:
@@ -350,6 +390,97 @@ class Ros1Source(_RosbagsSource):
 
     def _encoding(self, conn: Any) -> str:
         return "ros1"
+
+    def _bulk(self, conns: list[Any], sink: SinkFn) -> bool:
+        # rosbags has read the index at open: (time, chunk, offset) of every message. Each chunk
+        # is decompressed once (by rosbags' decompressor) and its message records are framed
+        # with numpy at those offsets, instead of one record header parsed per message.
+        reader = self.reader
+        entries = []
+        for conn in conns:
+            index = np.array(reader.indexes[conn.id], dtype=np.int64).reshape(-1, 3)
+            number = np.arange(index.shape[0], dtype=np.int64)
+            entries.append(np.column_stack([np.full_like(number, conn.id), number, index]))
+        table = np.concatenate(entries) if entries else np.zeros((0, 5), np.int64)
+        table = table[np.lexsort((table[:, 4], table[:, 3]))]  # by chunk, then offset
+        cuts = np.flatnonzero(np.diff(table[:, 3])) + 1
+        for part in np.split(table, cuts):
+            if not part.size:
+                continue
+            chunk = reader.chunks[int(part[0, 3])]
+            reader.bio.seek(chunk.datapos)
+            raw = chunk.decompressor(reader.bio.read(chunk.datasize))
+            buf = np.frombuffer(raw, dtype=np.uint8)
+            start, size = _ros1_records(buf, part[:, 4], part[:, 0], int(part[0, 3]))
+            for cid in np.unique(part[:, 0]).tolist():
+                mine = part[:, 0] == cid
+                _gather(cid, buf, start[mine], size[mine], part[mine, 1], part[mine, 2], sink)
+        return True
+
+
+def _u32_at(buf: npt.NDArray[np.uint8], at: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
+    if at.size and (int(at.min()) < 0 or int(at.max()) + 4 > buf.size):
+        raise ValueError("a record runs past the end of its chunk")
+    return buf[at[:, None] + np.arange(4)].copy().view("<u4")[:, 0].astype(np.int64)
+
+
+def _ros1_records(
+    buf: npt.NDArray[np.uint8], offset: npt.NDArray[np.int64], conn: npt.NDArray[np.int64], at: int
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """Where the payload of each message record at ``offset`` in a ROS 1 chunk is, and its size.
+
+    A record is ``header_len u32 | header | data_len u32 | data``; the header is fields
+    ``len u32 | name=value``. Each record's ``op`` must be 2 (message data) and its ``conn``
+    the one the index names; a connection record (op 7) in the way is stepped over, as rosbags
+    does.
+    """
+    pos = offset.copy()
+    for _ in range(8):
+        head = _u32_at(buf, pos)
+        end = pos + 4 + head
+        op = np.full(pos.size, -1, dtype=np.int64)
+        cid = np.full(pos.size, -1, dtype=np.int64)
+        field = pos + 4
+        for _ in range(16):  # a message header has 3 fields (op, conn, time); allow more
+            live = field < end
+            if not live.any():
+                break
+            flen = np.where(live, _u32_at(buf, np.where(live, field, 0)), 0)
+            name = buf[np.minimum(field[:, None] + 4 + np.arange(5), buf.size - 1)]
+            is_op = live & (name[:, :3] == np.frombuffer(b"op=", np.uint8)).all(axis=1)
+            is_conn = live & (name == np.frombuffer(b"conn=", np.uint8)).all(axis=1)
+            op = np.where(is_op, buf[np.minimum(field + 7, buf.size - 1)], op)
+            cid = np.where(is_conn, _u32_at(buf, np.where(is_conn, field + 9, 0)), cid)
+            field = np.where(live, field + 4 + flen, field)
+        size = _u32_at(buf, end)
+        skip = op == 7
+        if not skip.any():
+            break
+        pos = np.where(skip, end + 4 + size, pos)
+    bad = (op != 2) | (cid != conn) | (end + 4 + size > buf.size)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"the index points at offset {int(offset[i])} of the chunk at {at}, which holds no "
+            f"message of connection {int(conn[i])}"
+        )
+    return end + 4, size
+
+
+def _gather(
+    cid: int,
+    buf: npt.NDArray[np.uint8],
+    start: npt.NDArray[np.int64],
+    size: npt.NDArray[np.int64],
+    number: npt.NDArray[np.int64],
+    log_time: npt.NDArray[np.int64],
+    sink: SinkFn,
+) -> None:
+    """Hand the payloads ``buf[start:start + size]`` on as batches of equal length."""
+    for length in np.unique(size).tolist():
+        sel = np.flatnonzero(size == length)
+        rows = buf[start[sel, None] + np.arange(length)]
+        sink(RawBatch(cid, number[sel], log_time[sel], rows))
 
 
 def is_recording(path: Path) -> bool:
