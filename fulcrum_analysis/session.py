@@ -25,7 +25,25 @@ __all__ = [
     "SalvageReport",
     "Session",
     "TruthSeries",
+    "patient_id_problem",
 ]
+
+
+def patient_id_problem(patient_id: str) -> str | None:
+    """What is wrong with a patient id (metadata ``patient_id``), or ``None`` if it is one.
+
+    The one rule for ids, used by ``validate`` (which refuses such an id) and by every loader
+    (a session whose id breaks it is named after its file, as one without an id), and the
+    ``"pattern": "\\S"`` of ``data_schema/session-metadata.schema.json``: an id is a pseudonym
+    with at least one character that is not white space. Empty or blank (``"   "``) ids are not
+    ids. Anything else is kept as it is (``CON``, an id with control characters or a
+    bidirectional override): what shows an id escapes it
+    (:func:`fulcrum_analysis._text.printable`), and what makes a file name of it sanitises it.
+    """
+    if not patient_id.strip():
+        return "metadata patient_id is empty, expected a pseudonym"
+    return None
+
 
 #: How far from 1 the norm of a probe axis may be (numerical noise of a quaternion rotation).
 AXIS_NORM_TOLERANCE = 1e-6
@@ -325,9 +343,13 @@ class Session:
 
     @property
     def patient_id(self) -> str:
-        """The pseudonym in the metadata, or the file's stem, or ``"unknown"``."""
+        """The pseudonym in the metadata, or the file's stem, or ``"unknown"``.
+
+        A metadata ``patient_id`` that is not an id (:func:`patient_id_problem`: empty, blank)
+        counts as absent.
+        """
         pid = self.metadata.get("patient_id")
-        if pid:
+        if pid is not None and patient_id_problem(pid) is None:
             return pid
         if self.source_path:
             from pathlib import Path

@@ -28,8 +28,10 @@ from rich.progress import (
     TextColumn,
     TimeElapsedColumn,
 )
+from rich.text import Text
 
 from fulcrum_analysis import __version__
+from fulcrum_analysis._text import printable
 from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io._format import LoadOptions, SessionTopics
 from fulcrum_analysis.io.robot import JOINTS_TOPIC, RobotSpec
@@ -49,9 +51,20 @@ app = typer.Typer(
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+def say(text: object, *, err: bool = False) -> None:
+    """Print one line (stdout, or stderr with ``err``), file-derived text in it made safe.
+
+    Every line a command prints that may hold text from a file (a patient id, a topic name, a
+    file name, an error message quoting them) goes through here, :func:`fail` or
+    :func:`console`: one sanitiser, :func:`fulcrum_analysis._text.printable`, so that an escape
+    sequence in a file never reaches the terminal and a line stays one line.
+    """
+    typer.echo(printable(text), err=err)
+
+
 def fail(message: str) -> typer.Exit:
-    """Print ``error: message`` on stderr and return the exit to raise (code 1)."""
-    typer.echo(f"error: {message}", err=True)
+    """Print ``error: message`` on stderr (one line, made safe) and return the exit to raise."""
+    say(f"error: {message}", err=True)
     return typer.Exit(code=1)
 
 
@@ -422,11 +435,20 @@ def stderr_is_tty() -> bool:
     return sys.stderr.isatty()
 
 
+class _SafeConsole(Console):
+    """A rich console that shows every string it renders through :func:`printable` (rich
+    strips a few control characters, not ESC: an id's ``ESC[2J`` would clear the screen)."""
+
+    def render_str(self, text: str, **kwargs: Any) -> Text:
+        return super().render_str(printable(text), **kwargs)
+
+
 def console(*, stderr: bool = False) -> Console:
     """A rich console for tables; into a pipe or a file it is 120 columns wide rather than
-    rich's 80, so that a table of six estimators or eight columns is not cut."""
+    rich's 80, so that a table of six estimators or eight columns is not cut. Every string it
+    prints (table cells and titles included) is made safe (:func:`say`)."""
     stream = sys.stderr if stderr else sys.stdout
-    return Console(
+    return _SafeConsole(
         stderr=stderr, highlight=False, soft_wrap=True, width=None if stream.isatty() else 120
     )
 

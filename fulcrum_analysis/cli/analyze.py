@@ -28,6 +28,7 @@ from fulcrum_analysis.cli._app import (
     loading_options,
     progress_bar,
     refuse_overwriting_input,
+    say,
 )
 from fulcrum_analysis.core.budget import KinematicBudget
 from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S
@@ -286,13 +287,13 @@ def analyze(
             doc["kinematic_budget"] = budget.to_json_dict([e.site for e in session.events])
         write_json_atomic(doc, json_out)
     if not res.sites:  # a mistyped --events-topic must not pass unnoticed
-        typer.echo(
+        say(
             f"warning: {file}: no biopsy event on {load.topics.events}: mean_error_norm_mm is the "
             "mean over all samples",
             err=True,
         )
     for s in res.sites_outside_holds:
-        typer.echo(
+        say(
             f"warning: {file}: core {s.site} at {s.t_s:.1f} s is not inside a locked hold "
             "(a late event stamp, or a core taken while the probe moved)",
             err=True,

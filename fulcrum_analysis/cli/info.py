@@ -8,7 +8,8 @@ from typing import Annotated
 
 import typer
 
-from fulcrum_analysis.cli._app import app, handle_errors, loading_options
+from fulcrum_analysis._text import printable
+from fulcrum_analysis.cli._app import app, handle_errors, loading_options, say
 from fulcrum_analysis.io import LoadOptions, describe_file, validate_file
 from fulcrum_analysis.io.inspect import FileDescription
 
@@ -24,20 +25,19 @@ def _stamp(ns: int | None) -> str:
 METADATA_VALUE_WIDTH = 100
 
 
-def _one_line(text: str) -> str:
-    """Metadata from a file, printed on one line (control characters escaped)."""
-    return text if text.isprintable() else text.encode("unicode_escape").decode("ascii")
-
-
 def _value(text: str, full: bool) -> str:
     """A metadata value on one line, cut after ``METADATA_VALUE_WIDTH`` characters unless full."""
     if full or len(text) <= METADATA_VALUE_WIDTH:
-        return _one_line(text)
-    return f"{_one_line(text[:METADATA_VALUE_WIDTH])}... ({len(text):,} characters)"
+        return printable(text)
+    return f"{printable(text[:METADATA_VALUE_WIDTH])}... ({len(text):,} characters)"
 
 
 def format_description(d: FileDescription, *, full: bool = False) -> list[str]:
-    """The lines ``info`` prints for one file (long metadata values cut unless ``full``)."""
+    """The lines ``info`` prints for one file (long metadata values cut unless ``full``).
+
+    Text from the file (topics, types, names, metadata) is shown escaped
+    (:func:`fulcrum_analysis._text.printable`): one line each, no terminal escape.
+    """
     lines = [
         f"file:        {d.path}",
         f"size:        {d.size_bytes:,} bytes",
@@ -53,18 +53,20 @@ def format_description(d: FileDescription, *, full: bool = False) -> list[str]:
     lines.append(f"summary:     {'yes' if d.has_summary else 'no'}")
     lines.append(f"schemas:     {d.schema_count}")
     lines.append(f"channels:    {len(d.channels)}")
-    width = max((len(c.topic) for c in d.channels), default=0)
+    width = max((len(printable(c.topic)) for c in d.channels), default=0)
     for c in d.channels:
         hz = c.rate_hz
         rate = "" if hz is None else f" ({hz:.1f} Hz)" if hz >= 0.1 else f" ({hz:.2g} Hz)"
         kind = c.schema_name or "(no schema)"
         enc = f" [{c.message_encoding}]" if c.message_encoding else ""
         lines.append(
-            f"  ({c.id}) {c.topic:<{width}}  {c.message_count:>10,} msgs{rate}  {kind}{enc}"
+            f"  ({c.id}) {printable(c.topic):<{width}}  {c.message_count:>10,} msgs{rate}  "
+            f"{printable(kind)}{printable(enc)}"
         )
     lines.append(f"attachments: {len(d.attachments)}")
     for a in d.attachments:
-        lines.append(f"  {a.name} ({a.media_type or 'no media type'}, {a.size:,} bytes)")
+        media = printable(a.media_type or "no media type")
+        lines.append(f"  {printable(a.name)} ({media}, {a.size:,} bytes)")
     if d.salvage is not None:
         sv = d.salvage
         lost = len(sv.lost_chunks)
@@ -76,9 +78,9 @@ def format_description(d: FileDescription, *, full: bool = False) -> list[str]:
         for lc in sv.lost_chunks:
             span = "" if lc.start_ns is None else f", log time {_stamp(lc.start_ns)}"
             span += "" if lc.end_ns is None else f" to {_stamp(lc.end_ns)}"
-            lines.append(f"  lost chunk at offset {lc.offset}: {_one_line(lc.reason)}{span}")
+            lines.append(f"  lost chunk at offset {lc.offset}: {printable(lc.reason)}{span}")
         for text in sv.damage:
-            lines.append(f"  damage: {_one_line(text)}")
+            lines.append(f"  damage: {printable(text)}")
     lines.append(f"metadata:    {len(d.metadata)}")
     if d.inferred:
         lines.append(
@@ -89,7 +91,7 @@ def format_description(d: FileDescription, *, full: bool = False) -> list[str]:
     for name, values in d.metadata:
         lines.append(f"  {name}:")
         for key in sorted(values):
-            lines.append(f"    {_one_line(key)}: {_value(values[key], full)}")
+            lines.append(f"    {printable(key)}: {_value(values[key], full)}")
     return lines
 
 
@@ -118,7 +120,7 @@ def info(
 ) -> None:
     """Topics, types, message counts, duration and metadata of one MCAP file."""
     for line in format_description(describe_file(file, salvage=salvage), full=full):
-        typer.echo(line)
+        say(line)  # topic, schema and attachment names are the file's text too
 
 
 @app.command()
@@ -141,10 +143,10 @@ def validate(
     for f in files:
         result = validate_file(f, options=load)
         if result.ok:
-            notes = f" ({_one_line('; '.join(result.notes))})" if result.notes else ""
-            typer.echo(f"ok: {f}{notes}")
+            notes = f" ({'; '.join(result.notes)})" if result.notes else ""
+            say(f"ok: {f}{notes}")
         else:
             bad += 1
-            typer.echo(f"invalid: {f}: {'; '.join(result.problems)}")
+            say(f"invalid: {f}: {'; '.join(result.problems)}")
     if bad:
         raise typer.Exit(code=1)

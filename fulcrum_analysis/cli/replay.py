@@ -24,6 +24,7 @@ from fulcrum_analysis.cli._app import (
 )
 from fulcrum_analysis.io import LoadOptions, read_session
 from fulcrum_analysis.replay import replay_session
+from fulcrum_analysis.report.tables import csv_text
 
 __all__ = ["replay"]
 
@@ -71,12 +72,12 @@ def replay(
     result = replay_session(
         session, structure=structure.value, horizon_s=horizon_s, min_motion_mm=min_motion_mm
     )
-    frame = result.to_frame()
+    text = csv_text(result.to_frame(), float_format="%.6g")  # the patient id may be a formula
     if csv == "-":
-        typer.echo(frame.to_csv(index=False, float_format="%.6g"), nl=False)
+        typer.echo(text, nl=False)
         return
     if csv is not None:  # before printing: a failed write must not follow a table
-        write_text_atomic(csv, frame.to_csv(index=False, float_format="%.6g"))
+        write_text_atomic(csv, text)
     table = Table(
         title=(
             f"{escape(result.patient_id)}: tip motion predicted {result.horizon_s:.2f} s ahead "

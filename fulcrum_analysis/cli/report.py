@@ -20,6 +20,7 @@ from fulcrum_analysis.cli._app import (
     handle_errors,
     loading_options,
     progress_bar,
+    say,
 )
 from fulcrum_analysis.io import LoadOptions
 from fulcrum_analysis.report.cohort import (
@@ -47,15 +48,15 @@ def _command_line(ctx: typer.Context) -> str:
 def _print_summary(rep: CohortReport, elapsed_s: float) -> None:
     n_ok, n_bad = len(rep.results), len(rep.failed)
     for f in rep.failed:
-        typer.echo(f"warning: skipped {f.error}", err=True)
+        say(f"warning: skipped {f.error}", err=True)
     n_sites = int(rep.metric("n_sites"))
     errors = (
         f"mean |eps| at the biopsy sites {rep.metric('mean_error_mm'):.2f} mm over {n_sites} cores"
         if n_sites
         else "no biopsy event in any session"
     )
-    typer.echo(f"{n_ok} session(s) analysed, {n_bad} failed, in {elapsed_s:.1f} s; {errors}")
-    typer.echo(f"report: {rep.index_html}")
+    say(f"{n_ok} session(s) analysed, {n_bad} failed, in {elapsed_s:.1f} s; {errors}")
+    say(f"report: {rep.index_html}")
 
 
 Workers = Annotated[
@@ -123,7 +124,7 @@ def report(
         )  # fmt: skip
     if not rep.results:
         for f in rep.failed:
-            typer.echo(f"error: {f.error}", err=True)
+            say(f"error: {f.error}", err=True)
         raise fail(f"{cohort_dir}: no session could be analysed (report written to {output})")
     _print_summary(rep, time.perf_counter() - start)
     if strict and rep.failed:

@@ -16,7 +16,7 @@ from typing import Annotated
 import typer
 
 from fulcrum_analysis._pool import local_process_pool, shut_down_after
-from fulcrum_analysis.cli._app import app, handle_errors, progress_bar
+from fulcrum_analysis.cli._app import app, handle_errors, progress_bar, say
 
 __all__ = ["LogKind", "cohort", "simulate_app"]
 
@@ -125,8 +125,8 @@ def cohort(
         for p in out_dir.iterdir()
         if p.suffix.lower() == ".mcap" and p.is_file() and p not in written
     )
-    if others:
-        typer.echo(
+    if others:  # names found in the directory: shown escaped
+        say(
             f"note: {out_dir} also holds {len(others)} .mcap file(s) not written by this run "
             f"({', '.join(others)}): `fulcrum-analysis report {out_dir}` would include them",
             err=True,

@@ -201,6 +201,31 @@ def axis_to_quaternion(axis: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]
     return q
 
 
+def row_norms(x: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """The Euclidean norm of each row of ``x``, without overflow.
+
+    Parameters
+    ----------
+    x : (n, k) float64
+        Finite rows (quaternions, positions) as read from a file: a component may be 1e200.
+
+    Returns
+    -------
+    (n,) float64
+        ``np.linalg.norm(x, axis=1)``, bit for bit, where the squares do not overflow; the rows
+        whose squares do (a component beyond ~1e154) are computed with ``hypot``, so a file's
+        1e200 is reported as 1e200, not as inf, and no RuntimeWarning reaches the user's
+        terminal before the one-line error.
+    """
+    with np.errstate(over="ignore"):
+        norm = np.linalg.norm(x, axis=1)
+    big = np.isinf(norm)
+    if big.any():
+        with np.errstate(over="ignore"):  # beyond 1.8e308 the norm is inf, and says so
+            norm[big] = np.hypot.reduce(x[big], axis=1)
+    return np.asarray(norm, dtype=np.float64)
+
+
 def quaternion_to_axis(q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """The +z axis of each (unit) quaternion's rotation.
 

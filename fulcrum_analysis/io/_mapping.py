@@ -13,6 +13,7 @@ logs and forward kinematics): build one and hand it to :func:`build_session`.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -40,6 +41,7 @@ from fulcrum_analysis.io._format import (
     parse_probe_length_m,
     quaternion_to_axis,
     rotate,
+    row_norms,
 )
 from fulcrum_analysis.io._source import RawBatch, Source, Topic
 from fulcrum_analysis.io.robot import RobotSpec, load_robot, rotation_to_quaternion
@@ -660,7 +662,7 @@ def _check_increasing(stamp: np.ndarray, path: str, topic: str) -> None:
 
 def _normalised(q: np.ndarray, path: str, topic: str, first: int = 0) -> np.ndarray:
     """``q`` (rows ``first``...) normalised in place; zero or non-unit norms are errors."""
-    norm = np.linalg.norm(q, axis=1)
+    norm = row_norms(q)
     zero = norm < _ZERO_NORM
     if zero.any():
         i = first + int(np.flatnonzero(zero)[0])
@@ -700,7 +702,12 @@ def _probe_length_mm(meta: Mapping[str, str], path: str, topics: SessionTopics) 
 
 def _max_distance_m(points: np.ndarray) -> float:
     """Largest ``norm`` of the rows of ``points`` (n, 3), without an (n, 3) temporary."""
-    return float(np.sqrt(np.einsum("ij,ij->i", points, points).max()))
+    with np.errstate(over="ignore"):
+        squares = np.einsum("ij,ij->i", points, points)
+    far = float(np.sqrt(squares.max()))
+    if math.isinf(far):  # a coordinate beyond ~1e154: say how far, not inf
+        far = float(row_norms(points[np.isinf(squares)]).max())
+    return far
 
 
 def _check_metres(points_m: np.ndarray, path: str, topic: str, what: str) -> None:

@@ -16,7 +16,7 @@ import numpy as np
 
 from fulcrum_analysis.errors import SessionFormatError
 from fulcrum_analysis.io._cdr import TransformBlock
-from fulcrum_analysis.io._format import quaternion_multiply, rotate
+from fulcrum_analysis.io._format import quaternion_multiply, rotate, row_norms
 
 __all__ = ["Transforms", "chain"]
 
@@ -61,7 +61,7 @@ class Transforms:
 
 
 def _normalise(q: np.ndarray, path: str, what: str) -> np.ndarray:
-    norm = np.linalg.norm(q, axis=1)
+    norm = row_norms(q)  # no overflow warning for a component of 1e200
     if not np.isfinite(q).all() or (norm < 1e-9).any():
         raise SessionFormatError(
             f"{what}: a rotation is not finite or has zero norm; every transform needs a unit "

@@ -24,7 +24,7 @@ from fulcrum_analysis.io.session_io import (
     load_session,
     parse_probe_length_m,
 )
-from fulcrum_analysis.session import SalvageReport
+from fulcrum_analysis.session import SalvageReport, patient_id_problem
 
 __all__ = [
     "METADATA_SOURCES",
@@ -247,7 +247,8 @@ def check_metadata(metadata: Mapping[str, str] | None) -> list[str]:
     """Problems of a ``fulcrum_analysis.session`` record against its rules.
 
     The rules are those of ``data_schema/session-metadata.schema.json``: ``format_version``
-    "1", a non-empty ``patient_id``, ``source`` one of clinical/synthetic/lab,
+    "1", a ``patient_id`` with a visible character (:func:`~fulcrum_analysis.session.
+    patient_id_problem`), ``source`` one of clinical/synthetic/lab,
     ``probe_length_m`` (if present) a positive number, every value a string.
 
     Parameters
@@ -273,8 +274,9 @@ def check_metadata(metadata: Mapping[str, str] | None) -> list[str]:
     if version is not None and version != FORMAT_VERSION:
         problems.append(f"metadata format_version is {version!r}, expected {FORMAT_VERSION!r}")
     pid = metadata.get("patient_id")
-    if pid is not None and not str(pid).strip():
-        problems.append("metadata patient_id is empty, expected a pseudonym")
+    pid_problem = patient_id_problem(pid) if isinstance(pid, str) else None
+    if pid_problem is not None:  # the rule the loaders follow: one rule for ids
+        problems.append(pid_problem)
     source = metadata.get("source")
     if source is not None and source not in METADATA_SOURCES:
         problems.append(

@@ -32,6 +32,7 @@ from matplotlib.figure import Figure
 from fulcrum_analysis._atomic import atomic_path
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report._outdir import check_replaceable_dir
+from fulcrum_analysis.report.tables import write_csv
 
 if TYPE_CHECKING:
     from fulcrum_analysis.sim.control import ControlRun, ControlStudy
@@ -392,7 +393,8 @@ def write_control_study(
             progress(done, total)
 
     table = study.table()
-    csv = _replace_into(out / "table1.csv", lambda p: table.to_csv(p, index=False))
+    # the step directions (+x, -z) are the simulator's labels, not a file's text
+    csv = write_csv(table, out / "table1.csv", float_format=None, verbatim=("direction",))
     tick()
     written: list[Path] = []
     for stem, make in figures:

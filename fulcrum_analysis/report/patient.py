@@ -30,7 +30,7 @@ from fulcrum_analysis.core.moving import FulcrumTrajectory, diameter_mm, mean_ax
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 from fulcrum_analysis.io import LoadOptions, SessionTopics, read_session
 from fulcrum_analysis.report.figures import subsample_indices
-from fulcrum_analysis.session import Session
+from fulcrum_analysis.session import Session, patient_id_problem
 
 __all__ = [
     "SITE_COLUMNS",
@@ -319,6 +319,11 @@ def result_from_session(
         # the whole-session fit may still stand when the sliding windows do not: say so
         analysis = analyze_session(session, estimator=opts.estimator)
         notes.append(f"moving-fulcrum tracker ({opts.window_s:g} s window) failed: {err.message}")
+
+    pid = session.metadata.get("patient_id")
+    pid_problem = patient_id_problem(pid) if isinstance(pid, str) else None
+    if pid_problem is not None:  # the rule validate applies: the session goes by its file
+        notes.append(f"{pid_problem}; the session is named after its file: {session.patient_id}")
 
     fit = analysis.fit
     sites = analysis.sites_frame().reindex(columns=list(SITE_COLUMNS))

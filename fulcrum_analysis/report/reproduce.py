@@ -383,7 +383,7 @@ def reproduce(
         write_csv(patients, stage / "tables" / "patients.csv")
         write_csv(summary, stage / "tables" / "cohort_summary.csv")
         if study is not None:
-            write_csv(table1_frame(study), stage / "tables" / "table1.csv")
+            write_csv(table1_frame(study), stage / "tables" / "table1.csv", verbatim=("direction",))
             for fig, caption, stem in control_figures(study):
                 rel = f"figures/{stem}.png"
                 fig.savefig(stage / rel, dpi=110, metadata={"Software": None})

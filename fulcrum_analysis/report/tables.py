@@ -22,6 +22,7 @@ eps = T - T_r at the biopsy sites.
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -37,6 +38,8 @@ __all__ = [
     "SITE_TABLE_COLUMNS",
     "SPAN_THRESHOLD_MM",
     "cohort_summary",
+    "csv_safe",
+    "csv_text",
     "patient_table",
     "sessions_of",
     "site_summary_table",
@@ -239,9 +242,75 @@ def cohort_summary(
     return pd.DataFrame(rows, columns=["metric", "value", "unit"])
 
 
-def write_csv(frame: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
-    """Write ``frame`` as CSV (no index, 10 significant digits) to ``path`` atomically."""
+#: What a spreadsheet reads as the start of a formula (OWASP, "CSV Injection").
+_FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+_NUMBER = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?")
+
+
+def csv_safe(frame: pd.DataFrame, *, verbatim: Sequence[str] = ()) -> pd.DataFrame:
+    """``frame`` with every text cell that a spreadsheet would run as a formula neutralised.
+
+    A text cell that begins with ``=``, ``+``, ``-``, ``@``, tab or carriage return gets a single
+    quote in front (``=HYPERLINK(...)`` becomes ``'=HYPERLINK(...)``), as OWASP recommends, so
+    that Excel, LibreOffice or Google Sheets show it as text instead of evaluating it. Numbers
+    stay numbers: numeric columns are untouched, and so is a text cell that is a plain number
+    (``-5``, ``+1.5e3``), which a spreadsheet reads as that number and nothing else.
+    ``verbatim`` columns hold only the package's own labels, never a file's text (Table 1's
+    step directions ``+x``, ``-z``), and are left as they are.
+    """
+    text = [c for c in _text_columns(frame) if c not in verbatim]
+    if not text:
+        return frame
+    out = frame.copy()
+    for c in text:
+        out[c] = out[c].map(_csv_cell)
+    return out
+
+
+def _text_columns(frame: pd.DataFrame) -> list[str]:
+    return [
+        c for c in frame.columns
+        if frame[c].dtype == object or pd.api.types.is_string_dtype(frame[c].dtype)
+    ]  # fmt: skip
+
+
+def _csv_cell(value: object) -> object:
+    if isinstance(value, str) and value.startswith(_FORMULA_START) and not _NUMBER.fullmatch(value):
+        return "'" + value
+    return value
+
+
+def csv_text(
+    frame: pd.DataFrame, *, float_format: str | None = "%.10g", verbatim: Sequence[str] = ()
+) -> str:
+    """``frame`` as CSV text: no index, ``\\n`` line ends, formulas neutralised (:func:`csv_safe`).
+
+    ``float_format`` as for :meth:`pandas.DataFrame.to_csv` (``None``: shortest round trip);
+    ``verbatim`` as for :func:`csv_safe`.
+    A text cell holding a carriage return, which the writer would leave unquoted under ``\\n``
+    row ends and readers take for the end of a row, makes the rows end with ``\\r\\n`` (RFC
+    4180), under which the writer quotes it. Every CSV the package writes goes through this
+    function (or :func:`write_csv`).
+    """
+    safe = csv_safe(frame, verbatim=verbatim)
+    has_cr = any(
+        safe[c].map(lambda v: isinstance(v, str) and "\r" in v).any() for c in _text_columns(safe)
+    )
+    return safe.to_csv(
+        index=False, float_format=float_format, lineterminator="\r\n" if has_cr else "\n"
+    )
+
+
+def write_csv(
+    frame: pd.DataFrame,
+    path: str | os.PathLike[str],
+    *,
+    float_format: str | None = "%.10g",
+    verbatim: Sequence[str] = (),
+) -> Path:
+    """Write ``frame`` as CSV (:func:`csv_text`, 10 significant digits) to ``path`` atomically."""
     target = Path(path)
+    text = csv_text(frame, float_format=float_format, verbatim=verbatim)
     with atomic_path(target) as tmp:
-        frame.to_csv(tmp, index=False, float_format="%.10g", lineterminator="\n")
+        tmp.write_text(text, encoding="utf-8", newline="")
     return target
