@@ -299,7 +299,7 @@ def analyze(
             err=True,
         )
     if session.salvage is not None:  # what was recovered and lost, before the results
-        typer.echo(f"salvage: {file}: {session.salvage.summary()}", err=True)
+        say(f"salvage: {file}: {session.salvage.summary()}", err=True)
     _print_summary(res, out)
     if budget is not None:
         _print_budget(budget, [e.site for e in session.events], out)
