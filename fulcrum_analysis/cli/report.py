@@ -59,6 +59,14 @@ def _print_summary(rep: CohortReport, elapsed_s: float) -> None:
     say(f"report: {rep.index_html}")
 
 
+Force = Annotated[
+    bool,
+    typer.Option(
+        "--force",
+        help="Replace an earlier report even if it holds files it did not write (your notes, "
+        "notebooks): they are deleted with it.",
+    ),
+]
 Workers = Annotated[
     int | None,
     typer.Option("--workers", "-j", min=1, help="Worker processes (default: one per CPU)."),
@@ -102,6 +110,7 @@ def report(
     strict: Annotated[
         bool, typer.Option("--strict", help="Exit 1 if any session could not be analysed.")
     ] = False,
+    force: Force = False,
     *,
     load: LoadOptions,
 ) -> None:
@@ -120,7 +129,7 @@ def report(
     with progress_bar("analysing") as update:
         rep = report_cohort(
             cohort_dir, output, workers=workers, options=options,
-            command_line=_command_line(ctx), progress=update,
+            command_line=_command_line(ctx), force=force, progress=update,
         )  # fmt: skip
     if not rep.results:
         for f in rep.failed:
@@ -145,6 +154,7 @@ def demo(
         bool,
         typer.Option("--control/--no-control", help="Also run the control study (Table 1)."),
     ] = True,
+    force: Force = False,
 ) -> None:
     """Simulate the default synthetic cohort, report it, and print where the report is.
 
@@ -155,7 +165,7 @@ def demo(
     from fulcrum_analysis.sim.cohort import simulate_cohort
     from fulcrum_analysis.sim.control import run_control_study
 
-    check_output_dir(output)  # before minutes of simulation, not after
+    check_output_dir(output, force=force)  # before minutes of simulation, not after
     start = time.perf_counter()
     parent = output.resolve().parent
     parent.mkdir(parents=True, exist_ok=True)
@@ -190,7 +200,8 @@ def demo(
                 sessions, output, workers=workers, command_line=_command_line(ctx),
                 title=f"Fixed-fulcrum tip error: synthetic cohort, {patients} patients, "
                 f"seed {seed}",
-                sections=sections, extra_summary=extra, copy_inputs=True, progress=update,
+                sections=sections, extra_summary=extra, copy_inputs=True, force=force,
+                progress=update,
             )  # fmt: skip
     _print_summary(rep, time.perf_counter() - start)
     typer.echo(f"open it with: python -m webbrowser {rep.index_html.resolve().as_uri()}")

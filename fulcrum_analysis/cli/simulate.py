@@ -77,7 +77,7 @@ def cohort(
             "--force",
             help="Write into an OUT_DIR that already holds .mcap files: replace its "
             "patient-NN.mcap files and remove those of an earlier, larger run (other files are "
-            "kept).",
+            "kept; a patient-NN.mcap this command did not write is refused).",
         ),
     ] = False,
 ) -> None:

@@ -13,15 +13,24 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
+from fulcrum_analysis._atomic import read_manifest
 from fulcrum_analysis.errors import InvalidInputError
 
 __all__ = ["check_replaceable_dir", "has_summary_by"]
 
 
 def check_replaceable_dir(
-    out_dir: str | os.PathLike[str], *, is_ours: Callable[[Path], bool], refusal: str
+    out_dir: str | os.PathLike[str],
+    *,
+    is_ours: Callable[[Path], bool],
+    refusal: str,
+    force: bool = False,
 ) -> None:
     """Raise :class:`InvalidInputError` unless ``out_dir`` is absent, empty or ``is_ours``.
+
+    An earlier output that holds files it did not write itself (not in its list of files,
+    :data:`~fulcrum_analysis._atomic.MANIFEST_NAME`: the user's notes, a notebook) is refused
+    too, naming them, unless ``force``.
 
     Parameters
     ----------
@@ -32,6 +41,8 @@ def check_replaceable_dir(
         it reads counts as "not ours".
     refusal
         The message of the error for a directory that is not ours (the path is prefixed).
+    force
+        Replace an earlier output even if it holds files of the user's (they are deleted).
     """
     out = Path(out_dir)
     if not out.exists():
@@ -48,6 +59,23 @@ def check_replaceable_dir(
         ours = False
     if not ours:
         raise InvalidInputError(refusal, path=out)
+    listed = read_manifest(out)
+    if force or listed is None:  # no list: a report from before they had one
+        return
+    added = sorted(
+        rel
+        for p in out.rglob("*")
+        if (p.is_symlink() or not p.is_dir())
+        and (rel := p.relative_to(out).as_posix()) not in listed
+    )
+    if added:
+        shown = ", ".join(added[:5]) + (f", ... ({len(added)} in all)" if len(added) > 5 else "")
+        raise InvalidInputError(
+            f"holds {len(added)} file(s) that fulcrum-analysis did not write ({shown}): "
+            "replacing the directory would delete them; move them elsewhere, or pass "
+            "force=True (--force) to delete them",
+            path=out,
+        )
 
 
 def has_summary_by(generator: str) -> Callable[[Path], bool]:

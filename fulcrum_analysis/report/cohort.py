@@ -295,13 +295,15 @@ def _check_inputs_outside(paths: Sequence[Path], out_dir: Path) -> None:
             )
 
 
-def check_output_dir(out_dir: str | os.PathLike[str]) -> None:
-    """Raise :class:`InvalidInputError` unless ``out_dir`` is absent, empty or a report of ours."""
+def check_output_dir(out_dir: str | os.PathLike[str], *, force: bool = False) -> None:
+    """Raise :class:`InvalidInputError` unless ``out_dir`` is absent, empty or a report of ours
+    (holding no file of the user's, unless ``force``)."""
     check_replaceable_dir(
         out_dir,
         is_ours=has_summary_by(GENERATOR),
         refusal="exists and is not a fulcrum-analysis report (no summary.json written by it): "
         "refusing to replace it; choose a new or empty output directory",
+        force=force,
     )
 
 
@@ -433,6 +435,7 @@ def report_cohort(
     extra_summary: dict[str, Any] | None = None,
     files: Sequence[str | os.PathLike[str]] | None = None,
     copy_inputs: bool = False,
+    force: bool = False,
     progress: ProgressCallback | None = None,
 ) -> CohortReport:
     """Analyse every session of ``cohort_dir`` and write the report into ``out_dir``.
@@ -464,6 +467,9 @@ def report_cohort(
     copy_inputs
         Also copy the session files into ``out_dir/sessions/`` (the demo keeps its synthetic
         sessions with its report this way).
+    force
+        Replace an earlier report even if files the user added there (not in its list of
+        files) would be deleted with it; without it they are named in the error.
     progress
         Called as ``progress(done, total)`` after each step (sessions analysed, figures drawn,
         files written).
@@ -476,11 +482,12 @@ def report_cohort(
     ------
     InvalidInputError
         If ``cohort_dir`` holds no session, ``workers`` is not positive, or ``out_dir`` exists
-        and is not a report this function wrote. A session that cannot be read or analysed
-        does not raise: it is listed in the report with its error.
+        and is not a report this function wrote, or holds files it did not write (unless
+        ``force``). A session that cannot be read or analysed does not raise: it is listed in
+        the report with its error.
     """
     paths = [Path(f) for f in files] if files is not None else find_sessions(cohort_dir)
-    check_output_dir(Path(out_dir))
+    check_output_dir(Path(out_dir), force=force)
     _check_inputs_outside(paths, Path(out_dir))
     opts = options or PatientOptions()
     # steps: each session analysed, each patient's figures, the box plot, the writing
@@ -507,6 +514,7 @@ def write_report(
     command_line: str | None = None,
     sections: Iterable[HtmlSection] = (),
     extra_summary: dict[str, Any] | None = None,
+    force: bool = False,
     progress: ProgressCallback | None = None,
 ) -> CohortReport:
     """Write the report of patients already analysed (e.g. with :func:`result_from_session`).
@@ -516,7 +524,7 @@ def write_report(
     ``options`` only describe, in the provenance, how they were analysed.
     """
     out = Path(out_dir)
-    check_output_dir(out)
+    check_output_dir(out, force=force)
     steps = _Steps(len(outcomes) + 2, progress)
     with executor_pool(executor, workers, len(outcomes)) as pool:
         return _write_report(

@@ -41,7 +41,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis._pool import local_process_pool, shut_down_after
-from fulcrum_analysis.errors import InvalidInputError, SimulationError
+from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError, SimulationError
 from fulcrum_analysis.session import Session
 from fulcrum_analysis.sim.anatomy import NeedleGuide, Prostate, make_prostate
 from fulcrum_analysis.sim.procedure import ProcedureParams, SimulatedProcedure, simulate_procedure
@@ -108,8 +108,23 @@ def patient_file_name(patient_index: int) -> str:
     return f"patient-{patient_index + 1:02d}.mcap"
 
 
-#: The names :func:`patient_file_name` gives (the only files ``overwrite=True`` ever removes).
+#: The names :func:`patient_file_name` gives: the only files ``overwrite=True`` ever replaces or
+#: removes, and only once their metadata shows they are sessions of ours (:func:`_simulated`).
 _PATIENT_FILE = re.compile(r"patient-[0-9]{2,}\.mcap")
+#: The ``generator`` of the ``sim_params`` that :func:`simulate_patient` writes in a session.
+_GENERATOR = "fulcrum_analysis.sim.cohort.simulate_patient"
+
+
+def _simulated(path: Path) -> bool:
+    """Whether ``path`` is a session this simulator wrote (source synthetic, its sim_params)."""
+    from fulcrum_analysis.io import METADATA_NAME, describe_file
+
+    try:
+        meta = dict(describe_file(path).metadata).get(METADATA_NAME, {})
+        params = json.loads(meta.get("sim_params", "{}"))
+        return meta.get("source") == "synthetic" and params.get("generator") == _GENERATOR
+    except (FulcrumAnalysisError, OSError, ValueError, AttributeError):  # not a session of ours
+        return False
 
 
 def _session_files(directory: Path) -> list[Path]:
@@ -146,8 +161,18 @@ def _check_cohort_dir(out: Path, n_patients: int, overwrite: bool) -> list[Path]
             "pass overwrite=True (--force) to replace the patient-NN.mcap files of an earlier run",
             path=out,
         )
+    named = [p for p in existing if _PATIENT_FILE.fullmatch(p.name)]
+    foreign = [p for p in named if not _simulated(p)]
+    if foreign:
+        raise InvalidInputError(
+            f"holds {len(foreign)} file(s) named like the sessions of a cohort that are not "
+            f"sessions this simulator wrote ({_listing(foreign)}; their metadata has no "
+            f"sim_params of {_GENERATOR}): refusing to replace or remove them, even with "
+            "overwrite=True (--force); move them elsewhere or choose another directory",
+            path=out,
+        )
     rewritten = {patient_file_name(i) for i in range(n_patients)}
-    return [p for p in existing if _PATIENT_FILE.fullmatch(p.name) and p.name not in rewritten]
+    return [p for p in named if p.name not in rewritten]
 
 
 @dataclass(frozen=True)
@@ -291,7 +316,7 @@ def simulate_patient_procedure(
     proc = replace(setup.procedure, start_ns=start)
     base = procedure or ProcedureParams()
     sim_params: dict[str, Any] = {
-        "generator": "fulcrum_analysis.sim.cohort.simulate_patient",
+        "generator": _GENERATOR,
         "seed": seed,
         "patient_index": patient_index,
         "rectal_support": rectal_support,
@@ -390,7 +415,7 @@ def regenerate_session(metadata: Mapping[str, str]) -> Session:
             f"metadata: expected the sim_params of fulcrum_analysis.sim.cohort "
             f"(JSON with generator, seed, patient_index, procedure_base), found none ({err!r})"
         ) from None
-    if generator != "fulcrum_analysis.sim.cohort.simulate_patient" or version != SIM_VERSION:
+    if generator != _GENERATOR or version != SIM_VERSION:
         raise SimulationError(
             f"metadata: sim_params come from {generator} version {version}; this is "
             f"fulcrum_analysis.sim.cohort.simulate_patient version {SIM_VERSION}: install the "
@@ -470,7 +495,9 @@ def simulate_cohort(
     overwrite : bool
         Write into a directory that already holds ``.mcap`` files: ``patient-NN.mcap`` files
         are replaced, and those of an earlier run that this one does not rewrite (an earlier,
-        larger cohort) are removed once every patient is written. Other files are kept.
+        larger cohort) are removed once every patient is written. Other files are kept, and a
+        ``patient-NN.mcap`` that is not a session this simulator wrote (by its metadata) is
+        refused before anything is written.
     on_remove : callable, optional
         ``on_remove(path)`` for each earlier file removed (``overwrite=True``).
     log : {"poses", "joints"}
