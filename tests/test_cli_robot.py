@@ -100,3 +100,19 @@ def test_validate_and_replay_take_the_robot(cohort: dict[str, Path]) -> None:
     assert result.output.startswith(f"ok: {f}")
     result = runner.invoke(app, ["replay", f, *ROBOT_ARGS])
     assert result.exit_code == 0, result.output
+
+
+def test_report_with_the_kinematic_budget(cohort: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "report"
+    args = ["report", str(cohort["joints"].parent), "-o", str(out), "--workers", "1"]
+    result = runner.invoke(app, [*args, *ROBOT_ARGS, "--kinematic-sd", str(cohort["sd"])])
+    assert result.exit_code == 0, result.output
+    page = (out / "index.html").read_text()
+    assert "Kinematic error budget" in page
+    summary = json.loads((out / "summary.json").read_text())
+    rows = summary["kinematic_budget"]["sessions"]
+    assert [r["file"] for r in rows] == ["patient-01.mcap"]
+    assert 0 < rows[0]["rms_kinematic_sd_mm"] < rows[0]["mean_error_norm_mm"]
+    result = runner.invoke(app, [*args, "--kinematic-sd", str(cohort["sd"])])
+    assert result.exit_code == 2
+    assert "needs --robot" in result.output

@@ -111,6 +111,16 @@ def report(
         bool, typer.Option("--strict", help="Exit 1 if any session could not be analysed.")
     ] = False,
     force: Force = False,
+    kinematic_sd: Annotated[
+        Path | None,
+        typer.Option(
+            "--kinematic-sd",
+            metavar="FILE",
+            help="With --robot: add the kinematic error budget of every session (a YAML or "
+            "JSON file of sd, as for analyze).",
+            show_default=False,
+        ),
+    ] = None,
     *,
     load: LoadOptions,
 ) -> None:
@@ -126,10 +136,29 @@ def report(
         load=load,
     )
     start = time.perf_counter()
+    sections, extra = [], {}
+    if kinematic_sd is not None:
+        from fulcrum_analysis.io.robot import load_robot, read_kinematic_sd
+        from fulcrum_analysis.report.budget_section import budget_rows, budget_section
+        from fulcrum_analysis.report.cohort import find_sessions
+
+        if load.robot is None:
+            raise typer.BadParameter(
+                "needs --robot (the budget is of the robot's kinematics)",
+                param_hint="--kinematic-sd",
+            )
+        read_kinematic_sd(kinematic_sd, load_robot(load.robot).chain)  # a bad file: fail now
+        with progress_bar("kinematic budget") as update:
+            pool = local_process_pool(workers or os.cpu_count() or 1)
+            with shut_down_after(pool):
+                rows = budget_rows(find_sessions(cohort_dir), load, kinematic_sd, pool)
+        sections.append(budget_section(rows, os.fspath(kinematic_sd)))
+        extra["kinematic_budget"] = {"kinematic_sd": os.fspath(kinematic_sd), "sessions": rows}
     with progress_bar("analysing") as update:
         rep = report_cohort(
             cohort_dir, output, workers=workers, options=options,
             command_line=_command_line(ctx), force=force, progress=update,
+            sections=sections, extra_summary=extra,
         )  # fmt: skip
     if not rep.results:
         for f in rep.failed:

@@ -1,0 +1,112 @@
+"""The kinematic error budget of a joint-space cohort as a section of the report.
+
+``report COHORT --robot URDF ... --kinematic-sd FILE`` maps :func:`session_budget_row` over the
+sessions (the budget itself is :func:`fulcrum_analysis.core.budget.kinematic_budget`, reached
+through :func:`fulcrum_analysis.io.session_io.session_kinematic_budget`) and lays the rows out
+as one table, per patient: the fixed-fulcrum model error (mean ``|eps|`` at the sites) beside
+the part of it that the robot's kinematic uncertainty explains.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from fulcrum_analysis.errors import FulcrumAnalysisError
+from fulcrum_analysis.io._format import LoadOptions
+from fulcrum_analysis.report.html import HtmlSection, table_html
+
+__all__ = ["budget_rows", "budget_section", "session_budget_row"]
+
+
+def session_budget_row(
+    path: str | os.PathLike[str], load: LoadOptions, kinematic_sd: str | os.PathLike[str]
+) -> dict[str, Any]:
+    """One session's budget in a row (module level: it runs in worker processes).
+
+    Returns
+    -------
+    dict
+        ``file``, ``patient_id``, ``n_sites``, ``mean_error_norm_mm``,
+        ``rms_kinematic_sd_mm``, ``max_kinematic_sd_mm``, ``kinematic_share``,
+        ``fulcrum_kinematic_sd_mm``, the largest parameter part (``top_parameter``,
+        ``top_parameter_mm``); or ``file`` and ``error`` if the session fails.
+    """
+    from fulcrum_analysis.io import read_session
+    from fulcrum_analysis.io.session_io import session_kinematic_budget
+
+    p = Path(path)
+    try:
+        session = read_session(p, options=load)
+        budget = session_kinematic_budget(session, load, kinematic_sd)
+    except FulcrumAnalysisError as err:
+        return {"file": p.name, "error": str(err.with_path(p))}
+    contrib = budget.parameter_contributions_mm()
+    top = int(np.argmax(contrib)) if contrib.size else 0
+    par = budget.parameters[top] if budget.parameters else None
+    return {
+        "file": p.name,
+        "patient_id": session.patient_id,
+        "n_sites": len(budget.sites),
+        "mean_error_norm_mm": budget.mean_error_norm_mm,
+        "rms_kinematic_sd_mm": budget.rms_kinematic_sd_mm,
+        "max_kinematic_sd_mm": max((s.kinematic_sd_mm for s in budget.sites), default=0.0),
+        "kinematic_share": budget.kinematic_share,
+        "fulcrum_kinematic_sd_mm": float(np.sqrt(np.trace(budget.fulcrum_cov_mm2))),
+        "top_parameter": f"{par.joint} {par.kind}" if par else "",
+        "top_parameter_mm": float(contrib[top]) if contrib.size else 0.0,
+    }
+
+
+def budget_rows(
+    paths: Sequence[str | os.PathLike[str]],
+    load: LoadOptions,
+    kinematic_sd: str | os.PathLike[str],
+    executor: cf.Executor | None = None,
+) -> list[dict[str, Any]]:
+    """:func:`session_budget_row` of every session, in order (through ``executor`` if given)."""
+    if executor is None:
+        return [session_budget_row(p, load, kinematic_sd) for p in paths]
+    futures = [executor.submit(session_budget_row, p, load, kinematic_sd) for p in paths]
+    return [f.result() for f in futures]
+
+
+def budget_section(rows: Sequence[dict[str, Any]], kinematic_sd: str) -> HtmlSection:
+    """The report's section: one row per patient, model error beside the kinematic part."""
+    ok = [r for r in rows if "error" not in r]
+    frame = pd.DataFrame(
+        {
+            "patient": [r["patient_id"] for r in ok],
+            "file": [r["file"] for r in ok],
+            "sites": [r["n_sites"] for r in ok],
+            "mean |eps| (mm)": [r["mean_error_norm_mm"] for r in ok],
+            "kinematic sd, rms (mm)": [r["rms_kinematic_sd_mm"] for r in ok],
+            "kinematic sd, max (mm)": [r["max_kinematic_sd_mm"] for r in ok],
+            "share of mean eps^2 (%)": [100 * r["kinematic_share"] for r in ok],
+            "A: kinematic sd (mm)": [r["fulcrum_kinematic_sd_mm"] for r in ok],
+            "largest part": [r["top_parameter"] for r in ok],
+        }
+    )
+    from html import escape
+
+    intro = (
+        "<p>The robot's kinematic parameters perturbed by the standard deviations of "
+        f"<code>{escape(os.path.basename(kinematic_sd))}</code> (an offset of every joint's "
+        "encoder, the length of every link) and propagated to the fulcrum A and to the tip "
+        "error eps at each site, to first order through the Jacobian of the forward "
+        "kinematics. <em>kinematic sd</em> is the rms size of the change of eps that this "
+        "uncertainty makes; set beside mean |eps|, the fixed-fulcrum model error, it says how "
+        "much of the error the robot could explain.</p>"
+    )
+    failed = [r for r in rows if "error" in r]
+    tail = "".join(f"<p>not computed: {escape(r['error'])}</p>" for r in failed)
+    body = intro + table_html(frame, digits=3, text_columns=("patient", "file", "largest part"))
+    return HtmlSection(
+        title="Kinematic error budget", anchor="kinematic-budget", body_html=body + tail
+    )
