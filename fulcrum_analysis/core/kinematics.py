@@ -381,15 +381,17 @@ class KinematicChain:
                 qj = q[:, col]
                 col += 1
                 if j.rotary:
+                    if not cols.flags.writeable:  # the constant before the first motion
+                        cols = cols.copy()
+                    # in place: cols is the product just made (views of earlier ones are kept)
                     c = np.cos(qj)
                     s = np.sin(qj)
-                    moved = np.empty((3, 3, n))
-                    np.multiply(cols[0], c, out=moved[0])
-                    moved[0] += cols[1] * s
-                    np.multiply(cols[1], c, out=moved[1])
-                    moved[1] -= cols[0] * s
-                    moved[2] = cols[2]
-                    cols = moved
+                    x, y = cols[0], cols[1]
+                    sx = x * s
+                    x *= c
+                    x += y * s
+                    y *= c
+                    y -= sx
                 else:
                     pos = pos + qj * cols[2]
                 batched = True
