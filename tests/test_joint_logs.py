@@ -191,3 +191,25 @@ def test_rotation_to_quaternion_matches_scipy() -> None:
         ref = r.as_quat()
         err = np.minimum(np.abs(got - ref).max(axis=1), np.abs(got + ref).max(axis=1))
         assert err.max() < 1e-12
+
+
+def test_messages_naming_other_joints_are_refused(tmp_path: Path, small_session: Session) -> None:
+    """A log whose messages do not all name the same joints (two publishers on one topic)."""
+    from fulcrum_analysis.io import _cdr, _schemas
+    from fulcrum_analysis.io._mcap import ChannelData, write_mcap
+
+    log = joint_log(small_session)
+    stamp = small_session.stamp_ns
+    full = _cdr.encode_joint_state(stamp, log.positions, "", log.names)
+    part = _cdr.encode_joint_state(stamp, log.positions[:, :3], "", log.names[:3])
+    payload = [bytes(full[i]) if i % 2 == 0 else bytes(part[i]) for i in range(stamp.size)]
+    text = _schemas.full_text(_schemas.JOINT_STATE)
+    path = tmp_path / "mixed.mcap"
+    write_mcap(path, [ChannelData("/joint_states", _schemas.JOINT_STATE, text, stamp, payload)])
+    with pytest.raises(SessionFormatError) as err:
+        read_session(path, options=ROBOT)
+    message = str(err.value)
+    assert message.startswith(f"{path}: topic /joint_states: messages name different joints (")
+    assert message.endswith(
+        "every message of the joint log must carry the same joints in the same order"
+    )
