@@ -13,6 +13,7 @@ from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io import (
     _cdr,
     _schemas,
+    check_metadata,
     describe_file,
     read_session,
     validate_file,
@@ -80,15 +81,39 @@ def test_random_damage_never_escapes_as_another_exception(tmp_path: Path, kind: 
             at = int(rng.integers(8, len(data) - 8))
             del damaged[at : at + int(rng.integers(1, 40))]
         bad.write_bytes(bytes(damaged))
+        refusal: str | None = None
         try:
-            read_session(bad)
+            session = read_session(bad)
             outcomes["read"] += 1
         except FulcrumAnalysisError as err:
             assert "\n" not in str(err) and str(err).startswith(f"{bad}: ")
             outcomes["refused"] += 1
+            refusal = err.message
         try:
             describe_file(bad)
         except FulcrumAnalysisError:
             pass
-        assert isinstance(validate_file(bad).ok, bool)
+        # validate agrees with the loader: what read_session refuses is invalid (validate
+        # checks every chunk first, so it may name another damage); what it reads is invalid
+        # only for its metadata record (damaged values)
+        result = validate_file(bad)
+        if refusal is not None:
+            assert not result.ok and result.problems
+        else:
+            assert set(result.problems) <= set(check_metadata(dict(session.metadata)))
     assert outcomes["refused"] > 50
+
+
+def test_seeded_fuzzing_of_several_sessions(tmp_path: Path) -> None:
+    """20,000 mutants (bit flips, insertions, deletions, truncations, forged lengths,
+    duplicated ranges, splices) of five valid sessions: each is read or refused with a
+    FulcrumAnalysisError, nothing else (warnings are errors here). benchmarks/fuzz_loader.py
+    runs the same for longer and prints times and memory."""
+    from tests._fuzz import fuzz
+
+    stats = fuzz(tmp_path, seed=2026, inputs=20_000)
+    assert stats.inputs == 20_000
+    assert set(stats.outcomes) <= {"read", "CorruptFileError", "SessionFormatError",
+                                   "UnknownSiteError", "MissingFileError"}  # fmt: skip
+    assert stats.outcomes["read"] > 200  # mutants that keep a session (a flipped pose bit)
+    assert stats.outcomes["CorruptFileError"] > 10_000
