@@ -164,8 +164,9 @@ def test_nan_pose_gives_a_one_line_error(tmp_path: Path) -> None:
 def test_other_bad_input(session_file: Path, tmp_path: Path) -> None:
     line = _one_line_error(["analyze", str(tmp_path / "missing.mcap")])
     assert line.startswith(f"error: {tmp_path / 'missing.mcap'}")
-    line = _one_line_error(["analyze", str(session_file), "--window-s", "-2"])
-    assert line == f"error: {session_file}: window_s must be a positive number of seconds, got -2.0"
+    bad_window = runner.invoke(app, ["analyze", str(session_file), "--window-s", "-2"])
+    assert bad_window.exit_code == 2  # a usage error naming the option (tests/test_cli_options.py)
+    assert "Invalid value for '--window-s'" in bad_window.stderr
     line = _one_line_error(["analyze", str(session_file), "--pose-topic", "/robot/pose"])
     assert "/robot/pose" in line
     out = tmp_path / "no" / "x.json"

@@ -100,9 +100,9 @@ def test_cli_bad_input_is_one_line_exit_1(tmp_path: Path) -> None:
         f"error: {afile}: exists and is not a directory; choose another -o"
     )
     res = runner.invoke(app, ["simulate", "control", "--structure", "dense"])
-    assert res.exit_code == 1
+    assert res.exit_code == 2  # a usage error (tests/test_cli_options.py)
     assert "Traceback" not in res.output
-    assert res.output.strip() == "error: --structure: expected 'diagonal' or 'full', got 'dense'"
+    assert "Invalid value for '--structure'" in res.stderr
 
 
 def _not_ours(directory: Path) -> str:

@@ -202,7 +202,7 @@ def test_report_warnings_show_file_text_escaped(
     tmp_path: Path, evil_id_file: Path, evil_topic_file: Path
 ) -> None:
     res = _invoke("report", str(tmp_path), "-o", str(tmp_path.parent / "out"), "-j", "1",
-                  "--window-s", "0")  # fmt: skip
+                  "--window-s", "off")  # fmt: skip
     assert res.exit_code == 0, res.output
     _no_escape(res.output)
     assert res.stderr.splitlines() == [

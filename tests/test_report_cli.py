@@ -52,7 +52,7 @@ def test_report_lists_the_corrupt_file_and_reports_the_others(cohort: Path, tmp_
 
 def test_report_strict_exits_1_when_a_session_failed(cohort: Path, tmp_path: Path) -> None:
     res = runner.invoke(app, ["report", str(cohort), "-o", str(tmp_path / "r"), "-j", "1",
-                              "--window-s", "0", "--strict"])  # fmt: skip
+                              "--window-s", "off", "--strict"])  # fmt: skip
     assert res.exit_code == 1
     assert (tmp_path / "r" / "index.html").is_file()
 

@@ -32,6 +32,7 @@ from rich.text import Text
 
 from fulcrum_analysis import __version__
 from fulcrum_analysis._text import printable
+from fulcrum_analysis.cli._options import POSITIVE, checked
 from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io._format import LoadOptions, SessionTopics
 from fulcrum_analysis.io.robot import JOINTS_TOPIC, RobotSpec
@@ -152,12 +153,6 @@ def _tip_offset(text: str | None) -> tuple[float, float, float] | None:
     return values[0], values[1], values[2]
 
 
-def _positive(value: float | None) -> float | None:
-    if value is not None and not (math.isfinite(value) and value > 0):
-        raise typer.BadParameter(f"must be a positive number of mm, got {value}")
-    return value
-
-
 #: The options of every command that loads sessions, defined once (name, annotation, default).
 _LOADING: list[tuple[str, Any, Any]] = [
     (
@@ -263,7 +258,7 @@ _LOADING: list[tuple[str, Any, Any]] = [
                 "--probe-length-mm",
                 help="Wrist-to-tip length, mm, for recordings without tip topic nor "
                 "probe_length_m.",
-                callback=_positive,
+                callback=checked(POSITIVE),
                 show_default=False,
             ),
         ],

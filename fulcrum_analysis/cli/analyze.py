@@ -30,6 +30,7 @@ from fulcrum_analysis.cli._app import (
     refuse_overwriting_input,
     say,
 )
+from fulcrum_analysis.cli._options import NON_NEGATIVE, SEED, WindowS, checked
 from fulcrum_analysis.core.budget import KinematicBudget
 from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S
 from fulcrum_analysis.io._format import LoadOptions
@@ -213,11 +214,10 @@ def analyze(
             "samples with a wrong pose (RANSAC + Tukey)."
         ),
     ] = EstimatorChoice.lsq,
-    window_s: Annotated[
-        float | None,
-        typer.Option("--window-s", help="Also track the fulcrum over a trailing window, s."),
-    ] = None,
-    seed: Annotated[int, typer.Option(help="Seed of the robust fit's random pairs.")] = 0,
+    window_s: WindowS = None,
+    seed: Annotated[
+        int, typer.Option(callback=checked(SEED), help="Seed of the robust fit's random pairs.")
+    ] = 0,
     fulcrum_from: Annotated[
         FulcrumFromChoice,
         typer.Option(
@@ -231,7 +231,7 @@ def analyze(
         float,
         typer.Option(
             "--cross-exclude-s",
-            min=0.0,
+            callback=checked(NON_NEGATIVE),
             help="cross: leave out the samples within this of each core's stamp, s.",
         ),
     ] = DEFAULT_EXCLUDE_S,

@@ -22,6 +22,7 @@ from fulcrum_analysis.cli._app import (
     loading_options,
     refuse_overwriting_input,
 )
+from fulcrum_analysis.cli._options import NON_NEGATIVE, POSITIVE, checked
 from fulcrum_analysis.io import LoadOptions, read_session
 from fulcrum_analysis.replay import replay_session
 from fulcrum_analysis.report.tables import csv_text
@@ -42,7 +43,8 @@ class StructureChoice(str, Enum):
 def replay(
     file: Annotated[Path, typer.Argument(help="An MCAP session (clinical, synthetic or lab).")],
     horizon_s: Annotated[
-        float, typer.Option("--horizon-s", help="Prediction horizon, s (> 0).")
+        float,
+        typer.Option("--horizon-s", callback=checked(POSITIVE), help="Prediction horizon, s."),
     ] = 0.3,
     structure: Annotated[
         StructureChoice,
@@ -50,7 +52,11 @@ def replay(
     ] = StructureChoice.full,
     min_motion_mm: Annotated[
         float,
-        typer.Option("--min-motion-mm", min=0.0, help="Score only where the wrist moves more."),
+        typer.Option(
+            "--min-motion-mm",
+            callback=checked(NON_NEGATIVE),
+            help="Score only where the wrist moves more.",
+        ),
     ] = 1.0,
     csv: Annotated[
         str | None,
@@ -65,8 +71,6 @@ def replay(
     W(k+h) - W(k); the fixed-fulcrum lever model about the session's least-squares fulcrum is the
     baseline. 'relative' is the RMS error over the RMS of the tip's motion itself.
     """
-    if not horizon_s > 0:
-        raise typer.BadParameter(f"must be > 0, got {horizon_s}", param_hint="--horizon-s")
     refuse_overwriting_input(csv, file)
     session = read_session(file, options=load)
     result = replay_session(

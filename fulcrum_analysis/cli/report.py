@@ -22,6 +22,7 @@ from fulcrum_analysis.cli._app import (
     progress_bar,
     say,
 )
+from fulcrum_analysis.cli._options import AT_LEAST_ONE, SEED, WindowS, checked
 from fulcrum_analysis.io import LoadOptions
 from fulcrum_analysis.report.cohort import (
     CohortReport,
@@ -69,7 +70,12 @@ Force = Annotated[
 ]
 Workers = Annotated[
     int | None,
-    typer.Option("--workers", "-j", min=1, help="Worker processes (default: one per CPU)."),
+    typer.Option(
+        "--workers",
+        "-j",
+        callback=checked(AT_LEAST_ONE),
+        help="Worker processes (default: one per CPU).",
+    ),
 ]
 
 
@@ -83,10 +89,6 @@ class EstimatorChoice(str, Enum):
 Estimator = Annotated[
     EstimatorChoice,
     typer.Option("--estimator", help="Fulcrum fit: 'lsq' (the paper's) or 'robust'."),
-]
-WindowS = Annotated[
-    float,
-    typer.Option("--window-s", min=0.0, help="Window of the moving-fulcrum tracker, s (0: off)."),
 ]
 
 
@@ -132,7 +134,7 @@ def report(
     """
     options = PatientOptions(
         estimator=estimator.value,
-        window_s=window_s or None,
+        window_s=window_s,
         load=load,
     )
     start = time.perf_counter()
@@ -176,8 +178,11 @@ def demo(
     output: Annotated[
         Path, typer.Option("--output", "-o", help="Report directory to write (replaced).")
     ] = DEFAULT_DEMO_DIR,
-    patients: Annotated[int, typer.Option("--patients", min=1, help="Patients to simulate.")] = 9,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Cohort seed.")] = 0,
+    patients: Annotated[
+        int,
+        typer.Option("--patients", callback=checked(AT_LEAST_ONE), help="Patients to simulate."),
+    ] = 9,
+    seed: Annotated[int, typer.Option("--seed", callback=checked(SEED), help="Cohort seed.")] = 0,
     workers: Workers = None,
     control: Annotated[
         bool,

@@ -17,6 +17,7 @@ import typer
 
 from fulcrum_analysis._pool import local_process_pool, shut_down_after
 from fulcrum_analysis.cli._app import app, handle_errors, progress_bar, say
+from fulcrum_analysis.cli._options import AT_LEAST_ONE, SEED, Range, checked
 
 __all__ = ["LogKind", "cohort", "simulate_app"]
 
@@ -52,14 +53,22 @@ def cohort(
             "holds .mcap files, unless --force)."
         ),
     ],
-    patients: Annotated[int, typer.Option("--patients", "-n", min=1, help="Patients.")] = 9,
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Cohort seed.")] = 0,
+    patients: Annotated[
+        int, typer.Option("--patients", "-n", callback=checked(AT_LEAST_ONE), help="Patients.")
+    ] = 9,
+    seed: Annotated[int, typer.Option("--seed", callback=checked(SEED), help="Cohort seed.")] = 0,
     workers: Annotated[
         int | None,
-        typer.Option("--workers", "-j", min=1, help="Worker processes (default: one per CPU)."),
+        typer.Option(
+            "--workers",
+            "-j",
+            callback=checked(AT_LEAST_ONE),
+            help="Worker processes (default: one per CPU).",
+        ),
     ] = None,
     rate_hz: Annotated[
-        float, typer.Option("--rate-hz", min=1.0, help="Pose sample rate, Hz.")
+        float,
+        typer.Option("--rate-hz", callback=checked(Range(low=1.0)), help="Pose sample rate, Hz."),
     ] = 150.0,
     log: Annotated[
         LogKind,

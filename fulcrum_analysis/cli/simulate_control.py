@@ -10,6 +10,7 @@ import typer
 from rich.table import Table
 
 from fulcrum_analysis.cli._app import console, handle_errors, progress_bar
+from fulcrum_analysis.cli._options import SEED, checked
 from fulcrum_analysis.cli.simulate import simulate_app
 
 __all__ = ["control"]
@@ -51,7 +52,12 @@ def control(
         typer.Option("--out-dir", "-o", help="Directory for table1.csv, figures and sessions."),
     ] = DEFAULT_OUT_DIR,
     seed: Annotated[
-        int, typer.Option("--seed", min=0, help="Seed of the fulcrum measurement and the noise.")
+        int,
+        typer.Option(
+            "--seed",
+            callback=checked(SEED),
+            help="Seed of the fulcrum measurement and the noise.",
+        ),
     ] = 0,
     estimators: Annotated[
         str,
@@ -62,11 +68,20 @@ def control(
         ),
     ] = "",
     structure: Annotated[
-        str, typer.Option("--structure", help="J model: diagonal (the lab set-up) or full (Eq. 1).")
+        str,
+        typer.Option(
+            "--structure",
+            callback=checked(("diagonal", "full")),
+            help="J model: diagonal (the lab set-up) or full (Eq. 1).",
+        ),
     ] = "diagonal",
     law: Annotated[
         str,
-        typer.Option("--law", help="Set-point law: rate (resolved rate) or step (re-resolved)."),
+        typer.Option(
+            "--law",
+            callback=checked(("rate", "step")),
+            help="Set-point law: rate (resolved rate) or step (re-resolved).",
+        ),
     ] = "rate",
     sessions: Annotated[
         bool, typer.Option("--sessions/--no-sessions", help="Write an MCAP session per run.")
@@ -79,16 +94,12 @@ def control(
     MCAP session per run under OUT_DIR/sessions/. An OUT_DIR with content is refused unless it
     is the output of an earlier run (its table1.csv), whose files are then replaced.
     """
-    from fulcrum_analysis.core.jacobian import STRUCTURES, Structure
+    from fulcrum_analysis.core.jacobian import Structure
     from fulcrum_analysis.errors import SimulationError
     from fulcrum_analysis.report.control_figures import check_control_dir, write_control_study
     from fulcrum_analysis.sim.control import ESTIMATORS, ControlLaw, run_control_study
 
     names = [e.strip() for e in estimators.split(",") if e.strip()] or list(ESTIMATORS)
-    if structure not in STRUCTURES:
-        raise SimulationError(f"--structure: expected 'diagonal' or 'full', got {structure!r}")
-    if law not in ("rate", "step"):
-        raise SimulationError(f"--law: expected 'rate' or 'step', got {law!r}")
     if out_dir.exists() and not out_dir.is_dir():
         raise SimulationError(f"{out_dir}: exists and is not a directory; choose another -o")
     check_control_dir(out_dir)  # before the study runs: a user's directory is never written into

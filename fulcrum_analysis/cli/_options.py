@@ -1,0 +1,76 @@
+"""Option values checked as usage errors: exit 2, naming the option, in one wording.
+
+The wording is :func:`fulcrum_analysis.core._checks.option_problem`'s (the library's checks say the
+same); typer prefixes it with the option, e.g.
+``Invalid value for '--window-s': expected a number > 0 or 'off', got 'nan'``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Collection
+from typing import Annotated, Any
+
+import typer
+
+from fulcrum_analysis.core._checks import (
+    NON_NEGATIVE,
+    POSITIVE,
+    Range,
+    option_problem,
+)
+
+__all__ = [
+    "AT_LEAST_ONE",
+    "NON_NEGATIVE",
+    "POSITIVE",
+    "SEED",
+    "WINDOW",
+    "Range",
+    "WindowS",
+    "checked",
+]
+
+#: Counts of things (patients, worker processes).
+AT_LEAST_ONE = Range(low=1, integer=True)
+#: Seeds of numpy's generators.
+SEED = Range(low=0, integer=True)
+#: ``--window-s`` of ``analyze`` and ``report``: one meaning, a window in s or no tracker.
+WINDOW = Range(low=0.0, low_open=True, words=("off",))
+
+
+def checked(allowed: Range | Collection[object]) -> Callable[[Any], Any]:
+    """A typer ``callback``: a value outside ``allowed`` is a usage error naming the option."""
+
+    def callback(value: Any) -> Any:
+        problem = None if value is None else option_problem(value, allowed)
+        if problem is not None:
+            raise typer.BadParameter(problem)
+        return value
+
+    return callback
+
+
+def _window(text: str | float) -> float | None:
+    if isinstance(text, float):  # the default
+        return text
+    if text.strip().lower() == "off":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not WINDOW.admits(value):  # the words of option_problem, with the text as typed
+        raise typer.BadParameter(f"expected {WINDOW}, got {text!r}")
+    return value
+
+
+WindowS = Annotated[
+    float | None,
+    typer.Option(
+        "--window-s",
+        parser=_window,
+        metavar="S|off",
+        help="Window of the moving-fulcrum tracker, s ('off': no tracker).",
+    ),
+]
