@@ -289,3 +289,15 @@ def test_reserved_and_bidi_ids_are_safe_file_names_and_shown_escaped(tmp_path: P
     res = _invoke("analyze", str(path))
     _no_escape(res.output)
     assert "patient P\\u202e1gnp.exe: 600 samples" in res.stdout
+
+
+def test_a_blank_patient_id_option_is_a_usage_error(evil_id_file: Path) -> None:
+    for command in ("analyze", "validate"):
+        res = _invoke(command, str(evil_id_file), "--patient-id", "   ")
+        assert res.exit_code == 2
+        assert "got '   '" in res.stderr
+        text = " ".join(res.stderr.replace("│", " ").split())
+        assert (
+            "Invalid value for --patient-id: expected a pseudonym with a character that is not "
+            "white space, got"
+        ) in text

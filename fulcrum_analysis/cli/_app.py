@@ -36,6 +36,7 @@ from fulcrum_analysis.cli._options import POSITIVE, checked
 from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io._format import LoadOptions, SessionTopics
 from fulcrum_analysis.io.robot import JOINTS_TOPIC, RobotSpec
+from fulcrum_analysis.session import patient_id_problem
 
 app = typer.Typer(
     name="fulcrum-analysis",
@@ -403,6 +404,12 @@ def load_options_from(
             )
         assert base_link is not None and probe_link is not None
         spec = RobotSpec(os.fspath(robot), base_link, probe_link, wrist_link, joints_topic)
+    if patient_id is not None and patient_id_problem(patient_id) is not None:
+        # the rule validate applies to the metadata's id: a blank one would be ignored
+        raise typer.BadParameter(
+            f"expected a pseudonym with a character that is not white space, got {patient_id!r}",
+            param_hint="--patient-id",
+        )
     named = frozenset(
         role for role, value in (("tip", tip_topic), ("events", events_topic)) if value
     )
