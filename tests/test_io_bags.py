@@ -17,8 +17,15 @@ import pytest
 from typer.testing import CliRunner
 
 from fulcrum_analysis.cli import app
-from fulcrum_analysis.errors import CorruptFileError, SessionFormatError
-from fulcrum_analysis.io import LoadOptions, read_session, validate_file, write_session
+from fulcrum_analysis.errors import CorruptFileError, SessionFormatError, UnknownSiteError
+from fulcrum_analysis.io import (
+    LoadOptions,
+    axis_to_quaternion,
+    load_csv_session,
+    read_session,
+    validate_file,
+    write_session,
+)
 from fulcrum_analysis.session import BiopsyEvent, Session
 from fulcrum_analysis.sim.cohort import simulate_patient
 
@@ -277,3 +284,127 @@ def test_tf_chain_interpolates_a_second_dynamic_edge(tmp_path: Path) -> None:
     np.testing.assert_allclose(pos[:, 0], i * 1e-3, atol=1e-12)
     np.testing.assert_allclose(pos[:, 1], i * 1e-3, atol=1e-12)  # interpolated halfway
     np.testing.assert_allclose(quat, np.tile(q0, (101, 1)), atol=1e-12)
+
+
+# -- CSV and convert ---------------------------------------------------------------------------
+
+
+def write_csv(session: Session, path: Path, *, mm: bool = False, axis: bool = False) -> Path:
+    """Poses as a controller would export them: t in ns, W (and T) in m or mm, q or u."""
+    scale = 1.0 if mm else 1e-3
+    cols = {"t": session.stamp_ns.astype(str)}
+    for j, c in enumerate("xyz"):
+        cols[f"w{c}"] = [repr(v) for v in (session.wrist_mm[:, j] * scale).tolist()]
+    if axis:
+        for j, c in enumerate("xyz"):
+            cols[f"u{c}"] = [repr(v) for v in session.axis[:, j].tolist()]
+    else:
+        q = axis_to_quaternion(session.axis)
+        for j, c in enumerate("xyzw"):
+            cols[f"q{c}"] = [repr(v) for v in q[:, j].tolist()]
+    for j, c in enumerate("xyz"):
+        cols[f"t{c}"] = [repr(v) for v in (session.tip_mm[:, j] * scale).tolist()]
+    lines = [",".join(cols)] + [",".join(row) for row in zip(*cols.values(), strict=True)]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def write_events_csv(session: Session, path: Path) -> Path:
+    rows = ["t,site"] + [f"{e.stamp_ns},{e.site}" for e in session.events]
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def test_csv_round_trip_through_convert(
+    first: tuple[Session, Path], reference: dict, tmp_path: Path
+) -> None:
+    session, _ = first
+    csv = write_csv(session, tmp_path / "poses.csv")
+    ev = write_events_csv(session, tmp_path / "events.csv")
+    out = tmp_path / "poses.mcap"
+    args = ["convert", str(csv), "--events", str(ev), "--time-unit", "ns", "-o", str(out)]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    assert res.stdout.startswith(f"wrote {out}: {session.n_samples} samples")
+    doc = analyze_json(out)
+    assert_same_analysis(doc, reference)
+    got = read_session(out)
+    assert got.metadata["patient_id"] == "poses" and got.metadata["source"] == "clinical"
+    assert got.metadata["inferred"] == "patient_id,source"
+
+
+def test_csv_in_mm_and_ms_with_the_axis_columns(tmp_path: Path) -> None:
+    s = small_session()
+    path = write_csv(s, tmp_path / "ax.csv", mm=True, axis=True)
+    text = path.read_text().splitlines()
+    # the t column in ms (exact: the stamps are whole ms)
+    start = int(s.stamp_ns[0])
+    rows = [text[0]] + [
+        ",".join([str((int(r.split(",")[0]) - start) // 1_000_000), *r.split(",")[1:]])
+        for r in text[1:]
+    ]
+    path.write_text("\n".join(rows) + "\n")
+    got = load_csv_session(path, units="mm", time_unit="ms")[0]
+    np.testing.assert_array_equal(got.stamp_ns, s.stamp_ns - start)
+    np.testing.assert_allclose(got.wrist_mm, s.wrist_mm, atol=1e-9)
+    np.testing.assert_allclose(got.axis, s.axis, atol=1e-12)
+    np.testing.assert_allclose(got.tip_mm, s.tip_mm, atol=1e-9)
+    assert got.metadata["source"] == "lab"  # no events CSV: not a clinical session
+
+
+def test_convert_a_bag_then_open_it_as_a_session(
+    first: tuple[Session, Path], tmp_path: Path
+) -> None:
+    path = write_bag(tmp_path / "lab.bag", "ros1", pose_streams(small_session()))
+    out = tmp_path / "lab.mcap"
+    res = runner.invoke(app, ["convert", str(path), "-o", str(out), "--patient-id", "L1"])
+    assert res.exit_code == 0, res.output
+    a, b = read_session(path), read_session(out)
+    np.testing.assert_array_equal(a.wrist_mm, b.wrist_mm)
+    np.testing.assert_array_equal(a.tip_mm, b.tip_mm)
+    assert b.patient_id == "L1" and validate_file(out).ok
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("t,wx,wy,wz,qx,qy,qz,qw\n", "holds a header and no data (line 1 only): expected one "
+         "row per pose"),
+        ("", "is empty: expected a header line (t, wx, wy, wz, qx, qy, qz, qw) and one row per "
+         "pose"),
+        ("t,wx,wz,qx,qy,qz,qw\n0,0,0,0,0,0,1\n", "line 1: missing column wy (columns found: t, "
+         "wx, wz, qx, qy, qz, qw); see data_schema/README.md, CSV input"),
+        ("t,wx,wy,wz,qx,qy,qz,qw\n0,0,0,0,0,0,0,1\n1,0,abc,0,0,0,0,1\n",
+         "line 3, column wy: 'abc' is not a finite number"),
+        ("t,wx,wy,wz,qx,qy,qz,qw\n0,0,0,0,0,0,0,1\n2,0,0,0,0,0,0,1\n1,0,0,0,0,0,0,1\n",
+         "line 4: time 1 is not after line 3's 2: rows must be in strictly increasing time "
+         "order"),
+    ],
+)  # fmt: skip
+def test_bad_csv(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    res = runner.invoke(app, ["convert", str(path), "-o", str(tmp_path / "out.mcap")])
+    assert res.exit_code == 1
+    assert res.stderr.strip() == f"error: {path}: {message}"
+    assert not (tmp_path / "out.mcap").exists()
+
+
+def test_bad_events_csv_names_the_line(tmp_path: Path) -> None:
+    s = small_session()
+    csv = write_csv(s, tmp_path / "p.csv")
+    ev = tmp_path / "ev.csv"
+    ev.write_text(f"t,site\n{s.stamp_ns[10]},RBL\n{s.stamp_ns[20]},XYZ\n")
+    with pytest.raises(UnknownSiteError) as err:
+        load_csv_session(csv, events=ev, time_unit="ns")
+    assert str(err.value).startswith(f"{ev}: line 3: ")
+
+
+@pytest.mark.parametrize(
+    "args",
+    [["--tip-offset-mm", "1,2"], ["--tip-offset-mm", "1,nan,2"], ["--probe-axis", "z"],
+     ["--probe-length-mm", "-3"], ["--time", "wall"], ["--pose-frames", "base"]],
+)  # fmt: skip
+def test_bad_loading_options_are_usage_errors(first: tuple[Session, Path], args: list) -> None:
+    res = runner.invoke(app, ["analyze", str(first[1]), *args])
+    assert res.exit_code == 2, res.output

@@ -10,6 +10,7 @@ from fulcrum_analysis.cli._app import app
 from fulcrum_analysis.cli import info as _info  # noqa: F401
 from fulcrum_analysis.cli import analyze as _analyze  # noqa: F401
 from fulcrum_analysis.cli import replay as _replay  # noqa: F401
+from fulcrum_analysis.cli import convert as _convert  # noqa: F401
 from fulcrum_analysis.cli import simulate as _simulate  # noqa: F401
 from fulcrum_analysis.cli import simulate_control as _simulate_control  # noqa: F401
 from fulcrum_analysis.cli import report as _report  # noqa: F401

@@ -56,6 +56,8 @@ __all__ = [
     "LoadedSession",
     "SessionTopics",
     "axis_to_quaternion",
+    "convert_recording",
+    "load_csv_session",
     "load_session",
     "parse_probe_length_m",
     "quaternion_to_axis",
@@ -379,3 +381,75 @@ def session_kinematic_budget(
         probe_axis=PROBE_AXES[options.probe_axis],
         tip_offset_mm=options.tip_offset_mm or (0.0, 0.0, 0.0),
     )
+
+
+def load_csv_session(
+    path: str | os.PathLike[str],
+    *,
+    events: str | os.PathLike[str] | None = None,
+    units: str = "m",
+    time_unit: str = "s",
+    options: LoadOptions | None = None,
+) -> LoadedSession:
+    """A session from a CSV of poses (and one of events), checked as every recording is.
+
+    The columns are those of ``data_schema/README.md`` ("CSV input").
+
+    Parameters
+    ----------
+    path : path-like
+        The poses CSV.
+    events : path-like, optional
+        The events CSV (``t``, ``site``).
+    units : {"m", "mm"}
+        Unit of the position columns.
+    time_unit : {"s", "ms", "ns"}
+        Unit of the ``t`` columns.
+    options : LoadOptions, optional
+        Probe axis, tip offset, patient id, probe length (the topics do not apply).
+
+    Returns
+    -------
+    session, frame, inferred
+        As :func:`load_session`.
+
+    Raises
+    ------
+    SessionFormatError
+        A bad CSV (one line, naming the file and the line), or any check of the format.
+    """
+    from fulcrum_analysis.io._csv import CsvFormat, read_csv_streams
+
+    streams = read_csv_streams(path, CsvFormat(units, time_unit), events=events)
+    return build_session(streams, options or LoadOptions())
+
+
+def convert_recording(
+    source: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    *,
+    events: str | os.PathLike[str] | None = None,
+    units: str = "m",
+    time_unit: str = "s",
+    options: LoadOptions | None = None,
+) -> Session:
+    """Write a recording (CSV, MCAP, rosbag2 folder, ROS 1 bag) as a session MCAP file.
+
+    The session is read and checked as ``analyze`` reads it (CSV: :func:`load_csv_session`,
+    else :func:`load_session`), then written by :func:`write_session` (atomically). Metadata
+    the container could not hold is inferred and listed under ``inferred``.
+
+    Returns
+    -------
+    Session
+        What was written.
+    """
+    suffix = os.fspath(source).lower()
+    if suffix.endswith(".csv"):
+        session = load_csv_session(
+            source, events=events, units=units, time_unit=time_unit, options=options
+        )[0]
+    else:
+        session = load_session(source, options=options)[0]
+    write_session(session, out)
+    return session

@@ -1,0 +1,84 @@
+"""``convert IN -o OUT.mcap``: a CSV, a bag or a rosbag2 folder into the session format."""
+
+from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from fulcrum_analysis.cli._app import (
+    app,
+    fail,
+    handle_errors,
+    loading_options,
+    refuse_overwriting_input,
+)
+from fulcrum_analysis.io import LoadOptions
+
+__all__ = ["convert"]
+
+
+class Units(str, Enum):
+    """``--units`` choices."""
+
+    m = "m"
+    mm = "mm"
+
+
+class TimeUnit(str, Enum):
+    """``--time-unit`` choices."""
+
+    s = "s"
+    ms = "ms"
+    ns = "ns"
+
+
+@app.command()
+@handle_errors
+@loading_options
+def convert(
+    source: Annotated[
+        Path,
+        typer.Argument(
+            help="A CSV of poses (columns in data_schema/README.md), an MCAP file, a rosbag2 "
+            "folder or a ROS 1 bag.",
+            show_default=False,
+        ),
+    ],
+    output: Annotated[Path, typer.Option("--output", "-o", help="The session MCAP file to write.")],
+    events: Annotated[
+        Path | None,
+        typer.Option(
+            "--events", help="CSV input: a CSV of the biopsy cores (t, site).", show_default=False
+        ),
+    ] = None,
+    units: Annotated[
+        Units, typer.Option("--units", help="CSV input: unit of the position columns.")
+    ] = Units.m,
+    time_unit: Annotated[
+        TimeUnit, typer.Option("--time-unit", help="CSV input: unit of the t columns.")
+    ] = TimeUnit.s,
+    *,
+    load: LoadOptions,
+) -> None:
+    """Write a recording in the toolkit's session format (ROS 2 MCAP, opens in Foxglove).
+
+    The recording is read and checked as analyze reads it; the metadata it cannot hold (the
+    patient id, the source) is inferred and listed under 'inferred' in the output's record.
+    """
+    from fulcrum_analysis.io import convert_recording
+
+    refuse_overwriting_input(output, source, *([events] if events else []))
+    if not output.parent.is_dir():
+        raise fail(f"{output}: cannot write the session: no directory {output.parent}")
+    if events is not None and source.suffix.lower() != ".csv":
+        raise typer.BadParameter("applies to CSV input only", param_hint="--events")
+    session = convert_recording(
+        source, output, events=events, units=units.value, time_unit=time_unit.value, options=load
+    )
+    typer.echo(
+        f"wrote {output}: {session.n_samples} samples over {session.duration_s:.1f} s, "
+        f"{len(session.events)} biopsy events, patient {session.patient_id}"
+    )

@@ -1,0 +1,197 @@
+"""A CSV of poses (and one of events) as streams for the mapping: what ``convert`` reads.
+
+The columns are specified in ``data_schema/README.md`` ("CSV input"): ``t``; ``wx wy wz`` (the
+wrist centre W); ``qx qy qz qw`` (the probe frame's orientation, its ``--probe-axis`` along the
+probe) or ``ux uy uz`` (the probe axis itself); optionally ``tx ty tz`` (the measured tip). An
+events CSV has ``t`` and ``site``. Cells are parsed by pandas' C reader and checked column by
+column with numpy; a bad cell is reported with its line number (the header is line 1).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from fulcrum_analysis.errors import SessionFormatError, UnknownSiteError
+from fulcrum_analysis.io import _cdr
+from fulcrum_analysis.io._format import METADATA_NAME, axis_to_quaternion
+from fulcrum_analysis.io._mapping import PointStream, PoseStream, Streams
+from fulcrum_analysis.sites import check_site
+
+__all__ = ["CSV_TIME_UNITS", "CSV_UNITS", "CsvFormat", "read_csv_streams"]
+
+#: ``--units``: metres per unit of the position columns.
+CSV_UNITS = {"m": 1.0, "mm": 1e-3}
+#: ``--time-unit``: nanoseconds per unit of the ``t`` column.
+CSV_TIME_UNITS = {"s": 1_000_000_000, "ms": 1_000_000, "ns": 1}
+_W = ("wx", "wy", "wz")
+_Q = ("qx", "qy", "qz", "qw")
+_U = ("ux", "uy", "uz")
+_T = ("tx", "ty", "tz")
+
+
+@dataclass(frozen=True)
+class CsvFormat:
+    """Units of a CSV of poses.
+
+    Attributes
+    ----------
+    units : {"m", "mm"}
+        Unit of the position columns (W and the tip).
+    time_unit : {"s", "ms", "ns"}
+        Unit of the ``t`` column.
+    """
+
+    units: str = "m"
+    time_unit: str = "s"
+
+
+def _table(path: str, required: tuple[str, ...], what: str) -> pd.DataFrame:
+    try:
+        frame = pd.read_csv(
+            path, dtype=str, keep_default_na=False, skip_blank_lines=False, skipinitialspace=True
+        )
+    except FileNotFoundError:
+        raise
+    except pd.errors.EmptyDataError:
+        raise SessionFormatError(
+            f"is empty: expected a header line ({', '.join(required)}) and one row per {what}",
+            path=path,
+        ) from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as err:
+        text = str(err).strip().splitlines()[0]
+        raise SessionFormatError(f"is not a readable CSV: {text}", path=path) from err
+    frame.columns = [str(c).strip() for c in frame.columns]
+    missing = [c for c in required if c not in frame.columns]
+    if missing:
+        raise SessionFormatError(
+            f"line 1: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
+            f"(columns found: {', '.join(frame.columns)}); see data_schema/README.md, CSV input",
+            path=path,
+        )
+    # trailing blank lines are fine, blank lines inside are not
+    blank = (frame[list(required)] == "").all(axis=1).to_numpy()
+    last = len(blank) - int(np.argmin(blank[::-1])) if (~blank).any() else 0
+    frame = frame.iloc[:last]
+    if frame.empty:
+        raise SessionFormatError(
+            f"holds a header and no data (line 1 only): expected one row per {what}", path=path
+        )
+    return frame
+
+
+def _numbers(frame: pd.DataFrame, columns: tuple[str, ...], path: str) -> np.ndarray:
+    out = np.empty((len(frame), len(columns)), dtype=np.float64)
+    for j, name in enumerate(columns):
+        cells = frame[name]
+        values = pd.to_numeric(cells, errors="coerce").to_numpy(dtype=np.float64)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise SessionFormatError(
+                f"line {i + 2}, column {name}: {cells.iloc[i]!r} is not a finite number",
+                path=path,
+            )
+        out[:, j] = values
+    return out
+
+
+def _stamps(frame: pd.DataFrame, path: str, unit: str) -> np.ndarray:
+    cells = frame["t"]
+    if unit == "ns":  # integers, exactly (a float64 holds 1.7e18 ns to within 256 ns only)
+        ok = cells.str.fullmatch(r"[+-]?[0-9]+").to_numpy(dtype=bool)
+        if not ok.all():
+            i = int(np.flatnonzero(~ok)[0])
+            raise SessionFormatError(
+                f"line {i + 2}, column t: {cells.iloc[i]!r} is not an integer number of ns",
+                path=path,
+            )
+        return cells.astype(np.int64).to_numpy()
+    t = _numbers(frame, ("t",), path)[:, 0]
+    return np.round(t * CSV_TIME_UNITS[unit]).astype(np.int64)
+
+
+def _check_order(stamp: np.ndarray, cells: pd.Series, path: str) -> None:
+    bad = np.flatnonzero(np.diff(stamp) <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise SessionFormatError(
+            f"line {i + 2}: time {cells.iloc[i]} is not after line {i + 1}'s "
+            f"{cells.iloc[i - 1]}: rows must be in strictly increasing time order",
+            path=path,
+        )
+
+
+def read_csv_streams(
+    path: str | os.PathLike[str],
+    fmt: CsvFormat,
+    *,
+    events: str | os.PathLike[str] | None = None,
+) -> Streams:
+    """The streams of a CSV of poses (and of an events CSV), ready for the mapping.
+
+    Parameters
+    ----------
+    path : path-like
+        The poses CSV.
+    fmt : CsvFormat
+        Units of its columns.
+    events : path-like, optional
+        The events CSV (``t`` in the same time unit, ``site``).
+
+    Returns
+    -------
+    Streams
+        A pose stream (quaternions; from ``ux uy uz`` the shortest rotation taking +z to u), a
+        tip stream if the tip columns are there, the events; the metadata record absent (the
+        patient id is inferred from the file name, the source is ``clinical`` with events and
+        ``lab`` without).
+
+    Raises
+    ------
+    SessionFormatError
+        Empty file, header only, missing columns, a cell that is not a number, time not
+        strictly increasing, an unknown site: each naming the line.
+    """
+    spath = os.fspath(path)
+    head = pd.read_csv(spath, nrows=0).columns if os.path.getsize(spath) else []
+    names = {str(c).strip() for c in head}
+    orient = _U if set(_U) <= names and not set(_Q) <= names else _Q
+    frame = _table(spath, ("t", *_W, *orient), "pose")
+    stamp = _stamps(frame, spath, fmt.time_unit)
+    _check_order(stamp, frame["t"], spath)
+    scale = CSV_UNITS[fmt.units]
+    wrist = _numbers(frame, _W, spath) * scale
+    rot = _numbers(frame, orient, spath)
+    if orient == _U:
+        norm = np.linalg.norm(rot, axis=1)
+        if (norm < 1e-12).any():
+            i = int(np.flatnonzero(norm < 1e-12)[0])
+            raise SessionFormatError(
+                f"line {i + 2}: the probe axis (ux, uy, uz) is zero", path=spath
+            )
+        rot = axis_to_quaternion(rot / norm[:, None])
+    frame_id = "robot_base"
+    streams = Streams(spath, {}, [], has_metadata=False)
+    streams.pose = PoseStream("poses", stamp, wrist, rot, {frame_id})
+    if set(_T) <= set(frame.columns):
+        tip = _numbers(frame, _T, spath) * scale
+        streams.tip = PointStream("tip", stamp.copy(), tip, {frame_id})
+    if events is not None:
+        epath = os.fspath(events)
+        ev = _table(epath, ("t", "site"), "biopsy core")
+        ev_stamp = _stamps(ev, epath, fmt.time_unit)
+        sites = [str(s).strip() for s in ev["site"]]
+        for i, site in enumerate(sites):
+            try:
+                check_site(site)
+            except UnknownSiteError as err:
+                raise UnknownSiteError(f"line {i + 2}: {err.message}", path=epath) from None
+        order = np.arange(len(sites), dtype=np.int64)
+        streams.events = [(order, _cdr.DecodedEvents(ev_stamp, tuple(sites)))]
+    else:
+        streams.metadata = [(METADATA_NAME, {"source": "lab"})]  # no cores: not clinical
+    return streams
