@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import json
 import re
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import numpy as np
@@ -161,3 +163,54 @@ def test_a_session_whose_figures_fail_is_still_reported(
     assert not any(f.startswith("figures/02-") for f in rep.files)
     assert "figures/03-P3-axes.png" in rep.files
     assert "figures not drawn: patient-02.mcap: MemoryError" in rep.index_html.read_text()
+
+
+class _DiesOn(cf.Executor):
+    """Runs each task here, as a process pool would, until the task of ``culprit`` "kills its
+    worker": that task and every later one fail with BrokenProcessPool, as in a real pool."""
+
+    def __init__(self, culprit: str) -> None:
+        self.culprit, self.broken, self.ran = culprit, False, []
+
+    def submit(self, fn, /, *args, **kwargs):  # type: ignore[no-untyped-def]
+        fut: cf.Future = cf.Future()
+        if self.broken or (args and getattr(args[0], "name", None) == self.culprit):
+            self.broken = True
+            fut.set_exception(BrokenProcessPool("A process in the process pool was terminated"))
+        else:
+            self.ran.append(getattr(args[0], "name", fn.__name__))
+            fut.set_result(fn(*args, **kwargs))
+        return fut
+
+
+def test_a_session_that_kills_its_worker_loses_only_itself(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from fulcrum_analysis.report import cohort as cohort_mod
+
+    paths = _cohort(tmp_path / "c")
+    pool = _DiesOn("patient-02.mcap")
+    alone: list[_DiesOn] = []
+
+    def solo(workers: int) -> _DiesOn:  # each retry in a "process" of its own, which dies again
+        assert workers == 1
+        alone.append(_DiesOn("patient-02.mcap"))
+        return alone[-1]
+
+    monkeypatch.setattr(cohort_mod, "local_process_pool", solo)
+    rep = report_cohort(tmp_path / "c", tmp_path / "r", executor=pool, options=OPTS)
+    assert pool.ran == ["patient-01.mcap"] and [a.ran for a in alone] == [[], ["patient-03.mcap"]]
+    assert [r.patient_id for r in rep.results] == ["P1", "P3"]
+    assert [(f.file_name, f.error) for f in rep.failed] == [
+        ("patient-02.mcap", f"{paths[1]}: {cohort_mod.DIED}")
+    ]
+    assert {"figures/01-P1-axes.png", "figures/02-P3-axes.png"} <= set(rep.files)
+    doc = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert doc["failed"] == [{"file": "patient-02.mcap", "error": f"{paths[1]}: {cohort_mod.DIED}"}]
+
+
+def test_sessions_queued_behind_a_dying_worker_are_analysed_again(tmp_path: Path) -> None:
+    _cohort(tmp_path / "c")
+    pool = _DiesOn("patient-02.mcap")  # dies once; the retry runs in a real process of its own
+    rep = report_cohort(tmp_path / "c", tmp_path / "r", executor=pool, options=OPTS)
+    assert [r.patient_id for r in rep.results] == ["P1", "P2", "P3"] and not rep.failed

@@ -338,6 +338,43 @@ def _failed(path: Path, err: Exception) -> FailedSession:
     return FailedSession(path.name, "", failure_message(path, err))
 
 
+#: What a session whose worker process died is listed with (a session that exhausts the memory
+#: gets its process killed by the system rather than a MemoryError).
+DIED = "the process analysing it died (killed by the system: out of memory?); not analysed"
+
+
+def _analyze_all(
+    pool: cf.Executor, paths: Sequence[Path], options: PatientOptions, on_done: Callable[[], None]
+) -> tuple[list[PatientResult | FailedSession], bool]:
+    """Every session through ``pool``, in order, and whether the pool broke.
+
+    A worker process that dies (killed for its memory, a crash in a compiled library) breaks a
+    process pool: the session it ran and every session still queued fail with it. Each of those
+    is analysed again in a process of its own, so that only the session that kills its process
+    is lost, and listed with :data:`DIED`; the others are reported.
+    """
+
+    def on_error(path: Path, err: Exception) -> PatientResult | FailedSession | None:
+        return None if isinstance(err, cf.BrokenExecutor) else _failed(path, err)
+
+    outcomes = _map_ordered(pool, analyze_patient, paths, options, on_done=on_done,
+                            on_error=on_error)  # fmt: skip
+    lost = [k for k, o in enumerate(outcomes) if o is None]
+    for k in lost:
+        outcomes[k] = _analyze_alone(paths[k], options)
+    return [o for o in outcomes if o is not None], bool(lost)
+
+
+def _analyze_alone(path: Path, options: PatientOptions) -> PatientResult | FailedSession:
+    with shut_down_after(local_process_pool(1)) as solo:
+        try:
+            return solo.submit(analyze_patient, path, options).result()
+        except cf.BrokenExecutor:
+            return FailedSession(path.name, "", f"{path}: {DIED}")
+        except Exception as err:
+            return _failed(path, err)
+
+
 def _render_session(item: tuple[PatientResult, str]) -> dict[str, tuple[bytes, bytes]] | str:
     """The figures of one session, or one line saying why they could not be drawn."""
     result, label = item
@@ -418,8 +455,7 @@ def analyze_cohort(
     files = [Path(p) for p in paths]
     steps = _Steps(len(files), progress)
     with executor_pool(executor, workers, len(files)) as pool:
-        return _map_ordered(pool, analyze_patient, files, options or PatientOptions(),
-                            on_done=steps, on_error=_failed)  # fmt: skip
+        return _analyze_all(pool, files, options or PatientOptions(), steps)[0]
 
 
 def report_cohort(
@@ -493,10 +529,10 @@ def report_cohort(
     # steps: each session analysed, each patient's figures, the box plot, the writing
     steps = _Steps(2 * len(paths) + 2, progress)
     with executor_pool(executor, workers, len(paths)) as pool:
-        outcomes = _map_ordered(pool, analyze_patient, paths, opts, on_done=steps,
-                                on_error=_failed)  # fmt: skip
+        outcomes, broken = _analyze_all(pool, paths, opts, steps)
         return _write_report(
-            outcomes, Path(out_dir), pool=pool, steps=steps, options=opts,
+            outcomes, Path(out_dir), pool=_InlineExecutor() if broken else pool,
+            steps=steps, options=opts,
             title=title or f"Fixed-fulcrum tip error: cohort {Path(cohort_dir).name}",
             command_line=command_line, sections=tuple(sections),
             extra_summary=extra_summary, inputs=paths if copy_inputs else (),
