@@ -301,3 +301,12 @@ def test_a_blank_patient_id_option_is_a_usage_error(evil_id_file: Path) -> None:
             "Invalid value for --patient-id: expected a pseudonym with a character that is not "
             "white space, got"
         ) in text
+
+
+def test_convert_shows_the_id_escaped(evil_id_file: Path, tmp_path: Path) -> None:
+    out = tmp_path / "converted.mcap"
+    res = _invoke("convert", str(evil_id_file), "-o", str(out))
+    assert res.exit_code == 0, res.output
+    _no_escape(res.output)
+    assert res.stdout.endswith(f"15 biopsy events, patient {ESCAPES_SHOWN}\n")
+    assert read_session(out).patient_id == ESCAPES  # the data itself is kept as it is

@@ -14,6 +14,7 @@ from fulcrum_analysis.cli._app import (
     handle_errors,
     loading_options,
     refuse_overwriting_input,
+    say,
 )
 from fulcrum_analysis.io import LoadOptions
 
@@ -78,7 +79,7 @@ def convert(
     session = convert_recording(
         source, output, events=events, units=units.value, time_unit=time_unit.value, options=load
     )
-    typer.echo(
+    say(  # the patient id is the recording's text: shown escaped
         f"wrote {output}: {session.n_samples} samples over {session.duration_s:.1f} s, "
         f"{len(session.events)} biopsy events, patient {session.patient_id}"
     )
