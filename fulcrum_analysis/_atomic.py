@@ -28,8 +28,10 @@ except ImportError:  # Windows: no advisory locks, runs into one directory are n
 __all__ = [
     "MANIFEST_NAME",
     "atomic_path",
+    "locked_beside",
     "read_manifest",
     "remove_leftovers",
+    "remove_partial_files",
     "replace_directory",
     "staged_directory",
     "write_bytes_atomic",
@@ -126,7 +128,7 @@ def staged_directory(target: str | os.PathLike[str]) -> Iterator[Path]:
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    with _lock_beside(target):
+    with locked_beside(target):
         remove_leftovers(target)
         stage = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
         try:
@@ -171,9 +173,27 @@ def remove_leftovers(target: str | os.PathLike[str]) -> list[Path]:
     return removed
 
 
+def remove_partial_files(directory: str | os.PathLike[str], names: str) -> list[Path]:
+    """Remove the temporaries that :func:`atomic_path` left in ``directory`` (its writer killed)
+    for the files whose names match the regular expression ``names``; return them.
+
+    Call it holding :func:`locked_beside` on ``directory``: a run in progress has its own.
+    """
+    ours = re.compile(rf"\.(?:{names})\.[a-z0-9_]{{8}}\.tmp")
+    found = sorted(p for p in Path(directory).iterdir() if ours.fullmatch(p.name) and p.is_file())
+    for p in found:
+        p.unlink(missing_ok=True)
+    return found
+
+
 @contextmanager
-def _lock_beside(target: Path) -> Iterator[None]:
-    """Hold an exclusive lock on ``.NAME.lock`` beside ``target``; the file is removed after."""
+def locked_beside(target: str | os.PathLike[str]) -> Iterator[None]:
+    """Hold an exclusive lock on ``.NAME.lock`` beside ``target`` while the block runs.
+
+    Another run that asks for it waits (at most :data:`LOCK_WAIT_S`, then a one-line
+    ``BlockingIOError`` naming ``target``). The lock file is removed after.
+    """
+    target = Path(target)
     if fcntl is None:
         yield
         return

@@ -19,7 +19,13 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
-__all__ = ["in_background", "local_process_pool", "shut_down_after", "stop_pool"]
+__all__ = [
+    "SerialThreadExecutor",
+    "in_background",
+    "local_process_pool",
+    "shut_down_after",
+    "stop_pool",
+]
 
 E = TypeVar("E", bound=cf.Executor)
 T = TypeVar("T")
@@ -108,6 +114,35 @@ def in_background(fn: Callable[..., T], /, *args: Any) -> cf.Future[T]:
 
     threading.Thread(target=run, name=getattr(fn, "__name__", "work"), daemon=True).start()
     return future
+
+
+class SerialThreadExecutor(cf.Executor):
+    """Runs the tasks one at a time, each in a daemon thread of this process (``--workers 1``).
+
+    A ``ThreadPoolExecutor`` would do the same, but the interpreter waits for its threads at exit:
+    Ctrl-C would wait for the task that runs (a patient takes seconds to simulate).
+    """
+
+    def __init__(self) -> None:
+        self._turn = threading.Lock()
+        self._futures: list[cf.Future[Any]] = []
+        self._cancelled = False
+
+    def submit(self, fn: Callable[..., T], /, *args: Any, **kwargs: Any) -> cf.Future[T]:
+        def one_at_a_time() -> T:
+            with self._turn:
+                if self._cancelled:
+                    raise cf.CancelledError
+                return fn(*args, **kwargs)
+
+        future = in_background(one_at_a_time)
+        self._futures.append(future)
+        return future
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._cancelled |= cancel_futures
+        if wait:
+            cf.wait(self._futures)
 
 
 def _end_with_parent() -> None:

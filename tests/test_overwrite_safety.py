@@ -1,11 +1,14 @@
-"""Replacing an earlier output never deletes a file the toolkit did not write (issue 9, item 13)."""
+"""Replacing an earlier output never deletes a file the toolkit did not write (issue 9, item 13),
+and a run cleans up after a killed one (item 9) and waits for a running one (item 10)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
+from fulcrum_analysis._pool import SerialThreadExecutor
 from fulcrum_analysis.cli import app
 from fulcrum_analysis.io import write_session
 from tests._report_sessions import make_session
@@ -67,3 +70,30 @@ def test_simulate_cohort_force_replaces_only_sessions_it_wrote(tmp_path: Path) -
     forced = runner.invoke(app, [*args, "-n", "1"])  # its own sessions: replaced and removed
     assert forced.exit_code == 0, forced.output
     assert sorted(p.name for p in out.iterdir()) == ["patient-01.mcap"]
+
+
+def test_simulate_cohort_removes_what_a_killed_run_left_and_waits_for_a_running_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import fulcrum_analysis._atomic as atomic
+    from fulcrum_analysis.sim.cohort import simulate_cohort
+    from fulcrum_analysis.sim.procedure import ProcedureParams
+
+    fast = ProcedureParams(rate_hz=5.0)
+    out = tmp_path / "cohort"
+    out.mkdir()
+    # atomic_path's temporaries: of a worker killed while writing patient 2, and of another file
+    (out / ".patient-02.mcap.k2j4h5g6.tmp").write_bytes(b"half a session")
+    (out / ".notes.txt.k2j4h5g6.tmp").write_text("not ours")
+    simulate_cohort(out, 1, procedure=fast, executor=SerialThreadExecutor())
+    assert sorted(p.name for p in out.iterdir()) == [".notes.txt.k2j4h5g6.tmp", "patient-01.mcap"]
+
+    monkeypatch.setattr(atomic, "LOCK_WAIT_S", 0.2)
+    with atomic.locked_beside(out):  # another run is writing the cohort
+        with pytest.raises(BlockingIOError) as err:
+            simulate_cohort(out, 1, procedure=fast, overwrite=True)
+    assert f"error: {err.value.filename}: {err.value.strerror}" == (
+        f"error: {out}: another run is writing it (waited 0.2 s on .cohort.lock); run again once "
+        "it has finished, or choose another output directory"
+    )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cohort"]

@@ -209,3 +209,34 @@ def test_two_processes_writing_one_report_folder_are_serialised(tmp_path: Path) 
     assert results == [(0, ""), (0, "")]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
     assert json.loads((tmp_path / "rep" / "summary.json").read_text())["generator"] == GENERATOR
+
+
+def _interrupt_when(proc: subprocess.Popen[str], ready: Path | None) -> tuple[int, str]:
+    """Ctrl-C once ``ready`` exists (None: at once), then the exit code and stderr."""
+    deadline = time.monotonic() + 60
+    while ready is not None and not ready.exists() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=DEADLINE_S)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"still running {DEADLINE_S} s after Ctrl-C")
+    return proc.returncode, err
+
+
+def test_ctrl_c_while_one_worker_simulates_in_this_process(tmp_path: Path) -> None:
+    # -j 1: the patients are simulated in a thread of the command, which Ctrl-C does not wait for
+    proc = _start(["simulate", "cohort", "out", "-n", "2", "--rate-hz", "150", "-j", "1"], tmp_path)
+    try:
+        assert _interrupt_when(proc, tmp_path / "out") == (130, "interrupted\n")
+    finally:
+        _end_group(proc)
+
+
+def test_ctrl_c_while_the_commands_load(tmp_path: Path) -> None:
+    proc = _start(["simulate", "cohort", "out"], tmp_path)
+    try:
+        time.sleep(0.3)  # Python runs, matplotlib and pandas are still being imported
+        assert _interrupt_when(proc, None) == (130, "interrupted\n")
+    finally:
+        _end_group(proc)

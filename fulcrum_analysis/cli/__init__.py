@@ -2,19 +2,26 @@
 
 from __future__ import annotations
 
-from fulcrum_analysis.cli._app import app
+import sys
 
-# Each module registers its commands on ``app`` when imported, and --help lists them in this
-# order (the order of the work: look at a file, analyse it, simulate, report), not alphabetically.
-# isort: off
-from fulcrum_analysis.cli import info as _info  # noqa: F401
-from fulcrum_analysis.cli import analyze as _analyze  # noqa: F401
-from fulcrum_analysis.cli import replay as _replay  # noqa: F401
-from fulcrum_analysis.cli import convert as _convert  # noqa: F401
-from fulcrum_analysis.cli import simulate as _simulate  # noqa: F401
-from fulcrum_analysis.cli import simulate_control as _simulate_control  # noqa: F401
-from fulcrum_analysis.cli import report as _report  # noqa: F401
-# isort: on
+try:  # loading the commands takes seconds (matplotlib, pandas): Ctrl-C then is one line too
+    from fulcrum_analysis.cli._app import app
+
+    # Each module registers its commands on ``app`` when imported, and --help lists them in this
+    # order (the order of the work: look at a file, analyse it, simulate, report), not
+    # alphabetically.
+    # isort: off
+    from fulcrum_analysis.cli import info as _info  # noqa: F401
+    from fulcrum_analysis.cli import analyze as _analyze  # noqa: F401
+    from fulcrum_analysis.cli import replay as _replay  # noqa: F401
+    from fulcrum_analysis.cli import convert as _convert  # noqa: F401
+    from fulcrum_analysis.cli import simulate as _simulate  # noqa: F401
+    from fulcrum_analysis.cli import simulate_control as _simulate_control  # noqa: F401
+    from fulcrum_analysis.cli import report as _report  # noqa: F401
+    # isort: on
+except KeyboardInterrupt:
+    sys.stderr.write("interrupted\n")
+    raise SystemExit(130) from None
 
 __all__ = ["app", "main"]
 

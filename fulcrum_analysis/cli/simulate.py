@@ -15,7 +15,7 @@ from typing import Annotated
 
 import typer
 
-from fulcrum_analysis._pool import local_process_pool, shut_down_after
+from fulcrum_analysis._pool import SerialThreadExecutor, local_process_pool, shut_down_after
 from fulcrum_analysis.cli._app import app, handle_errors, progress_bar, say
 from fulcrum_analysis.cli._options import AT_LEAST_ONE, SEED, Range, checked
 
@@ -104,7 +104,7 @@ def cohort(
     start = time.perf_counter()
     executor: concurrent.futures.Executor
     if workers == 1:
-        executor = concurrent.futures.ThreadPoolExecutor(max_workers=1)
+        executor = SerialThreadExecutor()
     else:
         # not a plain fork: the progress bar's refresh thread runs while the pool starts
         executor = local_process_pool(workers or min(patients, os.cpu_count() or 1))

@@ -40,6 +40,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._atomic import locked_beside, remove_partial_files
 from fulcrum_analysis._pool import local_process_pool, shut_down_after
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError, SimulationError
 from fulcrum_analysis.session import Session
@@ -521,8 +522,31 @@ def simulate_cohort(
     if not isinstance(seed, int) or seed < 0:
         raise SimulationError(f"seed: expected an integer >= 0, got {seed!r}")
     out = Path(out_dir)
-    stale = _check_cohort_dir(out, n_patients, overwrite)
-    out.mkdir(parents=True, exist_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with locked_beside(out):  # a second run into `out` waits; and the first's files are its own
+        stale = _check_cohort_dir(out, n_patients, overwrite)
+        out.mkdir(parents=True, exist_ok=True)
+        remove_partial_files(out, _PATIENT_FILE.pattern)  # of a run killed while writing
+        return _simulate_into(
+            out, n_patients, seed, stale, procedure=procedure, executor=executor,
+            compression=compression, progress=progress, on_remove=on_remove, log=log,
+        )  # fmt: skip
+
+
+def _simulate_into(
+    out: Path,
+    n_patients: int,
+    seed: int,
+    stale: list[Path],
+    *,
+    procedure: ProcedureParams | None,
+    executor: concurrent.futures.Executor | None,
+    compression: Compression,
+    progress: Progress | None,
+    on_remove: Callable[[Path], None] | None,
+    log: LogKind,
+) -> list[Path]:
+    """The work of :func:`simulate_cohort` once ``out`` is checked (and locked)."""
     with (
         shut_down_after(local_process_pool(min(n_patients, os.cpu_count() or 1)))
         if executor is None
