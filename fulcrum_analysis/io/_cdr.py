@@ -531,7 +531,11 @@ class _Cursor:
         size = self.rows.shape[1]
         if (end > size).any():
             raise CdrError(f"payload of {size} bytes ends inside {what}")
-        out = self.rows[self._k, self.pos[:, None] + np.arange(n)]
+        first = int(self.pos[0]) if self.pos.size else 0
+        if (self.pos == first).all():  # one layout for all rows (the rule): a plain slice
+            out = self.rows[:, first : first + n]
+        else:
+            out = self.rows[self._k, self.pos[:, None] + np.arange(n)]
         self.pos = end
         return out
 

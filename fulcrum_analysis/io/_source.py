@@ -301,7 +301,9 @@ class _RosbagsSource(Source):
         return False
 
 
-def _flush(cid: int, data: Sequence[bytes], times: Sequence[int], start: int, sink: SinkFn) -> int:
+def _flush(
+    cid: int, data: Sequence[bytes], times: Sequence[int] | np.ndarray, start: int, sink: SinkFn
+) -> int:
     """Hand ``data`` on as batches of equal length; empty the lists; the next message index."""
     n = len(data)
     if not n:
@@ -357,15 +359,23 @@ class Rosbag2Source(_RosbagsSource):
                     ids = [row[0] for row in found]
                     if not ids:
                         continue
-                    cursor = db.execute(
-                        "SELECT timestamp, data FROM messages WHERE topic_id = ? "
-                        "ORDER BY timestamp",
-                        (ids[0],),
-                    )
+                    # one column a query, rows as bare values: no tuple per message
+                    where = "FROM messages WHERE topic_id = ? ORDER BY timestamp, id"
+                    db.row_factory = _first_column
+                    times = db.execute(f"SELECT timestamp {where}", (ids[0],)).fetchall()
+                    log = np.array(times, dtype=np.int64)
+                    cursor = db.execute(f"SELECT data {where}", (ids[0],))
+                    got = 0
                     while block := cursor.fetchmany(_BATCH):
-                        times, data = zip(*block, strict=True)
-                        done[conn.id] = _flush(conn.id, data, times, done[conn.id], sink)
+                        part = log[got : got + len(block)]
+                        done[conn.id] = _flush(conn.id, block, part, done[conn.id], sink)
+                        got += len(block)
+                    db.row_factory = None
         return True
+
+
+def _first_column(cursor: sqlite3.Cursor, row: tuple[Any, ...]) -> Any:
+    return row[0]
 
 
 def _storage_of(metadata: Path) -> str:
@@ -377,6 +387,39 @@ def _storage_of(metadata: Path) -> str:
     return ""
 
 
+_INDEX_ENTRY = np.dtype([("sec", "<u4"), ("nsec", "<u4"), ("offset", "<u4")])
+
+
+def _fast_ros1_reader(path: Path) -> Any:
+    """rosbags' ROS 1 reader, reading each chunk's index as one numpy array.
+
+    rosbags builds one Python tuple per message of the index at open (about 5 us a message, as
+    long as deserialising it); here :meth:`read_index_data` keeps each index record's entries
+    as one array, so ``indexes[conn]`` is a list of ``(chunk position, entries)``. Everything
+    else (the bag header, connections, chunk infos, chunk records, decompressors) is rosbags'.
+    """
+    from rosbags.rosbag1 import Reader
+    from rosbags.rosbag1.reader import Header, ReaderError, RecordType, read_uint32
+
+    class FastIndexReader(Reader):
+        def read_index_data(self, pos: int, indexes: dict[int, list[Any]]) -> None:
+            bio = self.bio
+            if bio is None:
+                raise ReaderError("Rosbag is not open.")
+            header = Header.read(bio, RecordType.IDXDATA)
+            conn = header.get_uint32("conn")
+            count = header.get_uint32("count")
+            size = read_uint32(bio)
+            if size != count * _INDEX_ENTRY.itemsize:
+                raise ReaderError(f"index data of {size} bytes for {count} entries")
+            raw = bio.read(size)
+            if len(raw) != size:
+                raise ReaderError("index data record is truncated")
+            indexes[conn].append((pos, np.frombuffer(raw, dtype=_INDEX_ENTRY)))
+
+    return FastIndexReader(path)
+
+
 class Ros1Source(_RosbagsSource):
     """A ROS 1 ``.bag`` file."""
 
@@ -384,21 +427,39 @@ class Ros1Source(_RosbagsSource):
     what = "ROS 1 bag"
 
     def _open(self, path: Path) -> Any:
-        from rosbags.rosbag1 import Reader
-
-        return Reader(path)
+        return _fast_ros1_reader(path)
 
     def _encoding(self, conn: Any) -> str:
         return "ros1"
 
+    def _index(self, cid: int) -> npt.NDArray[np.int64]:
+        """(time ns, chunk position, offset) of each message of a connection, in time order."""
+        parts = [
+            np.column_stack(
+                [
+                    e["sec"].astype(np.int64) * 1_000_000_000 + e["nsec"],
+                    np.full(e.size, pos, dtype=np.int64),
+                    e["offset"].astype(np.int64),
+                ]
+            )
+            for pos, e in self.reader.indexes.get(cid, [])
+        ]
+        table = np.concatenate(parts) if parts else np.zeros((0, 3), np.int64)
+        return table[np.argsort(table[:, 0], kind="stable")]  # rosbags' order: by time
+
+    def known_topics(self) -> dict[int, Topic]:
+        return {
+            c.id: Topic(c.id, c.topic, c.msgtype, "ros1", int(self._index(c.id).shape[0]))
+            for c in self.reader.connections
+        }
+
     def _bulk(self, conns: list[Any], sink: SinkFn) -> bool:
-        # rosbags has read the index at open: (time, chunk, offset) of every message. Each chunk
-        # is decompressed once (by rosbags' decompressor) and its message records are framed
-        # with numpy at those offsets, instead of one record header parsed per message.
+        # each chunk is decompressed once (by rosbags' decompressor) and its message records
+        # are framed with numpy at the index's offsets, instead of one record parsed per message
         reader = self.reader
         entries = []
         for conn in conns:
-            index = np.array(reader.indexes[conn.id], dtype=np.int64).reshape(-1, 3)
+            index = self._index(conn.id)
             number = np.arange(index.shape[0], dtype=np.int64)
             entries.append(np.column_stack([np.full_like(number, conn.id), number, index]))
         table = np.concatenate(entries) if entries else np.zeros((0, 5), np.int64)
@@ -479,7 +540,16 @@ def _gather(
     """Hand the payloads ``buf[start:start + size]`` on as batches of equal length."""
     for length in np.unique(size).tolist():
         sel = np.flatnonzero(size == length)
-        rows = buf[start[sel, None] + np.arange(length)]
+        at = start[sel]
+        steps = np.diff(at)
+        if at.size > 1 and (steps == steps[0]).all() and steps[0] >= length:
+            # records of one connection at a constant stride (the usual chunk): a strided view
+            view = np.lib.stride_tricks.as_strided(
+                buf[int(at[0]) :], shape=(at.size, length), strides=(int(steps[0]), 1)
+            )
+            rows = np.array(view)
+        else:
+            rows = buf[at[:, None] + np.arange(length)]
         sink(RawBatch(cid, number[sel], log_time[sel], rows))
 
 
