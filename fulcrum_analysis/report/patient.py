@@ -444,8 +444,5 @@ def failure_message(path: str | os.PathLike[str], err: BaseException) -> str:
         return str(err.with_path(path))
     name = type(err).__name__
     text = " ".join(str(err).split())
-    if not text:
-        return f"{os.fspath(path)}: {name}" + (
-            " (out of memory)" if isinstance(err, MemoryError) else ""
-        )
-    return f"{os.fspath(path)}: {name}: {text}"
+    said = f": {text}" if text else " (out of memory)" if isinstance(err, MemoryError) else ""
+    return f"{os.fspath(path)}: {name}{said}"
