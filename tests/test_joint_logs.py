@@ -213,3 +213,24 @@ def test_messages_naming_other_joints_are_refused(tmp_path: Path, small_session:
     assert message.endswith(
         "every message of the joint log must carry the same joints in the same order"
     )
+
+
+def test_joint_log_with_empty_header_stamps(tmp_path: Path, small_session: Session) -> None:
+    """A recorder that left the header stamps at 0: the advice is --time log, which works."""
+    from fulcrum_analysis.io import _cdr, _schemas
+    from fulcrum_analysis.io._mcap import ChannelData, write_mcap
+
+    log = joint_log(small_session)
+    stamp = small_session.stamp_ns
+    payload = _cdr.encode_joint_state(np.zeros_like(stamp), log.positions, "", log.names)
+    text = _schemas.full_text(_schemas.JOINT_STATE)
+    path = tmp_path / "zero.mcap"
+    write_mcap(path, [ChannelData("/joint_states", _schemas.JOINT_STATE, text, stamp, payload)])
+    with pytest.raises(SessionFormatError) as err:
+        read_session(path, options=ROBOT)
+    assert str(err.value) == (
+        f"{path}: topic /joint_states (free-wrist.urdf: robot_base -> probe_tip): every header "
+        "stamp is 0 (the recorder left them empty): use the log time as sample time with --time log"
+    )
+    session = read_session(path, options=LoadOptions(robot=SPEC, time="log"))
+    np.testing.assert_allclose(session.wrist_mm, small_session.wrist_mm, atol=1e-9)

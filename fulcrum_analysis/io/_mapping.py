@@ -384,6 +384,8 @@ def _pose_from_joints(streams: Streams, options: LoadOptions, spec: RobotSpec) -
         probe_mm = probe_mm + rotation @ np.array(options.tip_offset_mm, dtype=np.float64)
     frames = {spec.base_link}
     topic = f"{log.topic} ({model.name}: {spec.base_link} -> {spec.probe_link})"
+    # --time header on a log whose header stamps are all 0: the same advice as for poses
+    streams.zero_header[topic] = streams.zero_header.get(log.topic, False)
     streams.tip = PointStream(topic, stamp, probe_mm / _MM_PER_M, frames)
     return PoseStream(topic, stamp, wrist_mm / _MM_PER_M, rotation_to_quaternion(rotation), frames)
 
