@@ -181,6 +181,7 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
         "tables/site_summary.csv",
         "tables/cohort_summary.csv", "figures/cohort-boxplot.png", "figures/cohort-boxplot.svg",
         ".fulcrum-analysis-files",  # the list of these files (a user's own are told apart)
+        "tables/cohort_intervals.csv", "figures/sensitivity.png", "figures/sensitivity.svg",
     } | {f"patients/0{k}-patient-0{k}.json" for k in (1, 2, 3)} | {
         f"figures/0{k}-patient-0{k}-{fig}.{ext}"
         for k in (1, 2, 3) for fig in ("sites", "axes", "trajectory") for ext in ("png", "svg")
@@ -203,6 +204,18 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
     assert len(doc["patients"][0]["sites"]) == 15
     assert doc["failed"] == [{"file": "broken.mcap", "error": "broken.mcap: chunk CRC mismatch"}]
     assert doc["provenance"]["command_line"] == "pytest"
+    # the cohort mean's bootstrap interval, for the paper's definition and every other
+    lo, hi = doc["cohort"]["mean_error_mm_ci95"]
+    assert lo < doc["cohort"]["mean_error_mm"] < hi
+    defs = doc["cohort"]["definitions"]
+    assert list(defs) == ["all", "survey", "holds", "sites", "cross"]
+    assert defs["all"]["mean_error_mm"] == pytest.approx(doc["cohort"]["mean_error_mm"])
+    assert defs["all"]["mean_error_mm_ci95"] == [lo, hi]
+    assert doc["cohort"]["bootstrap"]["n_resamples"] == 9999
+    intervals = pd.read_csv(out / "tables/cohort_intervals.csv")
+    first = intervals.iloc[0]
+    assert (first["definition"], first["group"]) == ("all", "all")
+    assert first["ci95_low_mm"] == pytest.approx(lo) and first["n_patients"] == 3
     assert [i["file"] for i in doc["provenance"]["inputs"]] == [
         "patient-01.mcap", "broken.mcap", "patient-02.mcap", "patient-03.mcap"
     ]  # fmt: skip
@@ -211,9 +224,10 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
     assert "<title>Test cohort</title>" in page
     assert "http://" not in page.replace("http://www.w3.org", "")  # nothing fetched from a network
     headings = re.findall(r"<h2>(.*?)</h2>", page)
-    assert headings == ["Cohort summary", "Patient patient-01", "Patient patient-02",
+    assert headings == ["Cohort summary", "Cohort statistics and fulcrum definitions",
+                        "Patient patient-01", "Patient patient-02",
                         "Patient patient-03", "Provenance"]  # fmt: skip
-    assert page.count("data:image/png;base64,") == 1 + 3 * 3
+    assert page.count("data:image/png;base64,") == 2 + 3 * 3
     assert f'data-metric="mean_error_mm">{rep.metric("mean_error_mm"):.2f}<' in page
     assert f"{results[0].sites['norm'].mean():.2f}" in page
     assert "Sessions that could not be analysed (1)" in page
@@ -321,9 +335,8 @@ def test_control_study_section_and_summary(tmp_path: Path, results: list) -> Non
     page = rep.index_html.read_text()
     assert re.findall(r"<h2>(.*?)</h2>", page)[:2] == ["Cohort summary", "Control study (Table 1)"]
     assert '<a href="#control">Control study (Table 1)</a>' in page
-    control_html = page[
-        page.index('<section id="control">') : page.index('<section id="patient-0"')
-    ]
+    start = page.index('<section id="control">')
+    control_html = page[start : page.index("<section id=", start + 1)]
     assert control_html.count("data:image/png;base64,") == 3
     for name in ("constant", "paper"):
         assert f"<td>{means[name]:.2f}</td>" in control_html

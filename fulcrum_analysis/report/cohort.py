@@ -16,7 +16,10 @@ Output directory layout::
       tables/site_summary.csv    one row per site label over the cohort
       tables/patients.csv        one row per session
       tables/cohort_summary.csv  metric, value, unit
+      tables/cohort_intervals.csv cohort mean |eps| with its 95 % interval, per fulcrum
+                                 definition and group (report.statistics)
       figures/cohort-boxplot.{png,svg}
+      figures/sensitivity.{png,svg}  the cohort mean under each fulcrum definition
       figures/<session>-{sites,axes,trajectory}.{png,svg}
       patients/<session>.json    the ``analyze --json`` document of each session
 
@@ -68,6 +71,11 @@ from fulcrum_analysis.report.patient import (
     PatientResult,
     analyze_patient,
     failure_message,
+)
+from fulcrum_analysis.report.statistics import (
+    PAPER_MEAN_ERROR_MM,
+    interval_summary,
+    interval_table,
 )
 from fulcrum_analysis.report.tables import (
     cohort_summary,
@@ -188,8 +196,13 @@ def render_patient_figures(
     out: dict[str, tuple[bytes, bytes]] = {}
     pid = printable(result.patient_id if label is None else label)
     if len(result.sites):
+        sites = result.sites
+        entries = result.analysis_json.get("sites") or []
+        if [e.get("site") for e in entries] == [str(x) for x in sites["site"]]:
+            # the tip error that A's own (serial) uncertainty explains, as error bars
+            sites = sites.assign(sd_serial=[float(e["predicted_sd_serial_mm"]) for e in entries])
         out["sites"] = _encode(
-            figs.site_errors_figure(result.sites, title=f"Tip error at the biopsy sites: {pid}")
+            figs.site_errors_figure(sites, title=f"Tip error at the biopsy sites: {pid}")
         )
     out["axes"] = _encode(
         figs.probe_axes_figure(
@@ -221,9 +234,40 @@ def render_patient_figures(
     return out
 
 
-def render_boxplot(sites: pd.DataFrame) -> tuple[bytes, bytes]:
-    """Fig. 8 of a cohort's site table as ``(png, svg)``."""
-    return _encode(figs.cohort_boxplot_figure(sites))
+def render_boxplot(
+    sites: pd.DataFrame, mean_ci_mm: tuple[float, float] | None = None
+) -> tuple[bytes, bytes]:
+    """Fig. 8 of a cohort's site table (with the cohort mean's interval) as ``(png, svg)``."""
+    return _encode(figs.cohort_boxplot_figure(sites, mean_ci_mm=mean_ci_mm))
+
+
+def render_sensitivity(intervals: pd.DataFrame) -> tuple[bytes, bytes]:
+    """The sensitivity figure of :func:`~fulcrum_analysis.report.statistics.interval_table`."""
+    return _encode(figs.sensitivity_figure(intervals, paper_mm=PAPER_MEAN_ERROR_MM))
+
+
+def _statistics_section(intervals: pd.DataFrame, png: bytes | None) -> HtmlSection:
+    from fulcrum_analysis.report.html import table_html
+
+    shown = intervals[
+        intervals["group"].isin(["all", "systematic", "targeted", "systematic - targeted"])
+    ][["definition", "group", "n_patients", "n_cores", "mean_error_mm", "ci95_low_mm",
+       "ci95_high_mm", "note"]]  # fmt: skip
+    body = (
+        "<p>The cohort mean |eps| with a 95 % interval from a bootstrap over patients (the "
+        "cores of a patient are resampled together; BCa, 9999 resamples, seed 0), under each "
+        "definition of the samples A is fitted on: <b>all</b> (every sample, the paper's, "
+        "in-sample), <b>survey</b> (before the first core: A known before any core), "
+        "<b>holds</b> (the locked holds), <b>sites</b> (one pose per core), <b>cross</b> "
+        "(leave one core out, 15 s either side). With few patients a bootstrap interval is "
+        "too narrow; per site, see <code>tables/cohort_intervals.csv</code>.</p>"
+        + table_html(shown, digits=2, text_columns=("definition", "group", "note"))
+    )
+    figures = () if png is None else (
+        (png, f"The cohort mean under each definition with its 95 % interval; the dashed "
+              f"line is the paper's {PAPER_MEAN_ERROR_MM:g} mm"),
+    )  # fmt: skip
+    return HtmlSection("Cohort statistics and fulcrum definitions", "statistics", body, figures)
 
 
 # -- summary.json ----------------------------------------------------------------------------
@@ -589,7 +633,15 @@ def _write_report(
         steps()
     keys = sessions_of(results)
     sites = site_table(results)
-    box_future = pool.submit(render_boxplot, sites) if len(sites) else None
+    intervals = interval_table(results) if len(sites) else None
+    stats_doc = interval_summary(intervals) if intervals is not None else None
+    ci = None if stats_doc is None else stats_doc["mean_error_mm_ci95"]
+    box_future = (
+        pool.submit(render_boxplot, sites, None if ci is None else (ci[0], ci[1]))
+        if len(sites)
+        else None
+    )
+    sens_future = pool.submit(render_sensitivity, intervals) if intervals is not None else None
     labelled = [(r, k.label) for r, k in zip(results, keys, strict=True)]
     drawn = _map_ordered(pool, _render_session, labelled, on_done=steps, on_error=_figure_failure)
     rendered: list[dict[str, tuple[bytes, bytes]]] = []
@@ -599,6 +651,9 @@ def _write_report(
             figures_of = {}
         rendered.append(figures_of)
     boxplot = box_future.result() if box_future is not None else None
+    sensitivity = sens_future.result() if sens_future is not None else None
+    if intervals is not None:
+        sections = (*sections, _statistics_section(intervals, sensitivity and sensitivity[0]))
     steps()
 
     summary = cohort_summary(results, failed)
@@ -635,6 +690,9 @@ def _write_report(
         if boxplot is not None:
             put("figures/cohort-boxplot.png", boxplot[0])
             put("figures/cohort-boxplot.svg", boxplot[1])
+        if sensitivity is not None:
+            put("figures/sensitivity.png", sensitivity[0])
+            put("figures/sensitivity.svg", sensitivity[1])
         for name, r, figures_of in zip(names, results, rendered, strict=True):
             for key, (png, svg) in figures_of.items():
                 put(f"figures/{name}-{key}.png", png)
@@ -646,10 +704,13 @@ def _write_report(
             ("tables/site_summary.csv", by_site),
             ("tables/patients.csv", patients),
             ("tables/cohort_summary.csv", summary),
+            *((("tables/cohort_intervals.csv", intervals),) if intervals is not None else ()),
         ):
             write_csv(frame, tmp / rel)
             written.append(rel)
         doc = summary_document(summary, patients, sites, failed, provenance)
+        if stats_doc is not None:
+            doc["cohort"].update(stats_doc)
         if extra_summary:
             doc.update(extra_summary)
         put("summary.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")

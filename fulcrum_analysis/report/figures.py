@@ -42,6 +42,7 @@ __all__ = [
     "cohort_boxplot_figure",
     "fulcrum_trajectory_figure",
     "probe_axes_figure",
+    "sensitivity_figure",
     "site_errors_figure",
     "subsample_indices",
 ]
@@ -210,7 +211,9 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
         One row per biopsy core with columns ``site``, ``kind``, ``ex``, ``ey``, ``ez`` and
         ``norm`` (mm), e.g. ``SessionAnalysis.sites_frame()``. Rows may come in any order;
         they are drawn in scheme order (:func:`fulcrum_analysis.sites.site_sort_key`): the 12
-        systematic sites, then the targeted cores.
+        systematic sites, then the targeted cores. An optional column ``sd_serial`` (mm): the
+        sd of the tip error that the uncertainty of A explains (serially correlated
+        residuals, ``SiteResult.predicted_sd_serial_mm``), drawn as an error bar on each norm.
     title
         Figure title.
 
@@ -219,8 +222,9 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
     Figure
         Two axes sharing the site axis: the top one has one bar per site and component
         (gids ``"ex"``, ``"ey"``, ``"ez"``), the bottom one one bar per site for the norm (gid
-        ``"norm"``) and a horizontal line at the mean norm (gid ``"mean-norm"``). A dotted
-        vertical line (gid ``"targeted-divider"``) separates the targeted cores, if any.
+        ``"norm"``), with ``sd_serial`` error bars (gid ``"sd-from-A"``) if given, and a
+        horizontal line at the mean norm (gid ``"mean-norm"``). A dotted vertical line (gid
+        ``"targeted-divider"``) separates the targeted cores, if any.
     """
     _check_sites(sites, _SITE_COLUMNS)
     if len(sites) == 0:
@@ -248,6 +252,14 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
     norm = rows["norm"].to_numpy(dtype=np.float64)
     colours = ["#444444" if k == "systematic" else "#9467bd" for k in rows["kind"]]
     ax_n.bar(x, norm, width=0.6, color=colours, gid="norm")
+    if "sd_serial" in rows.columns:
+        sd = rows["sd_serial"].to_numpy(dtype=np.float64)
+        bars = ax_n.errorbar(  # a norm is never below 0: the lower bar stops there
+            x, norm, yerr=np.vstack([np.minimum(sd, norm), sd]), fmt="none",
+            ecolor="#d62728", capsize=3, linewidth=1.0, label="±1 sd from A (serial)",
+        )  # fmt: skip
+        for artist in bars.lines[2]:
+            artist.set_gid("sd-from-A")
     mean = float(norm.mean())
     ax_n.axhline(
         mean, color="#ff7f0e", linestyle="--", gid="mean-norm", label=f"mean {mean:.2f} mm"
@@ -272,7 +284,12 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
     return fig
 
 
-def cohort_boxplot_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figure:
+def cohort_boxplot_figure(
+    sites: pd.DataFrame,
+    *,
+    title: str | None = None,
+    mean_ci_mm: tuple[float, float] | None = None,
+) -> Figure:
     """Fig. 8: per-session distribution of the error norm at the biopsy sites.
 
     Parameters
@@ -284,6 +301,9 @@ def cohort_boxplot_figure(sites: pd.DataFrame, *, title: str | None = None) -> F
         ``"a (session 1 of 2)"``, ``"a (session 2 of 2)"``; without it, a box per patient.
     title
         Figure title.
+    mean_ci_mm : (float, float), optional
+        The cohort mean's 95 % interval (bootstrap over patients), mm, drawn as a band about
+        the mean line (gid ``"cohort-mean-ci"``).
 
     Returns
     -------
@@ -319,6 +339,10 @@ def cohort_boxplot_figure(sites: pd.DataFrame, *, title: str | None = None) -> F
     ax.axhline(
         mean, color="#d62728", linestyle="--", gid="cohort-mean", label=f"cohort mean {mean:.2f} mm"
     )
+    if mean_ci_mm is not None:
+        lo, hi = mean_ci_mm
+        ax.axhspan(lo, hi, color="#d62728", alpha=0.15, linewidth=0, gid="cohort-mean-ci",
+                   label=f"95 % interval {lo:.2f} to {hi:.2f} mm")  # fmt: skip
     ax.set_xticks(positions, labels, rotation=45 if len(keys) > 6 else 0)
     ax.set_xlabel("patient")
     ax.set_ylabel("|eps| at the biopsy sites (mm)")
@@ -437,4 +461,57 @@ def fulcrum_trajectory_figure(
     fig.legend(handles, labels, loc="outside lower center", fontsize="small", ncols=len(labels))
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(title or "Fulcrum over the session")
+    return fig
+
+
+def sensitivity_figure(
+    intervals: pd.DataFrame, *, paper_mm: float | None = 7.5, title: str | None = None
+) -> Figure:
+    """The cohort mean tip error under each fulcrum definition, with its 95 % interval.
+
+    Parameters
+    ----------
+    intervals : DataFrame
+        :func:`fulcrum_analysis.report.statistics.interval_table` (its ``group == "all"`` rows
+        are drawn, in table order): columns ``definition``, ``group``, ``mean_error_mm``,
+        ``ci95_low_mm``, ``ci95_high_mm``.
+    paper_mm : float, optional
+        The paper's cohort mean, drawn as a horizontal line (gid ``"paper"``).
+    title
+        Figure title.
+
+    Returns
+    -------
+    Figure
+        One axes: a point per definition (gid ``"means"``) with its interval as an error bar
+        (gid ``"ci95"``); a definition no session could compute is labelled "not computed".
+    """
+    rows = intervals[intervals["group"] == "all"]
+    if rows.empty:
+        raise InvalidInputError("interval table has no 'all' row: nothing to plot")
+    names = [str(d) for d in rows["definition"]]
+    mean = rows["mean_error_mm"].to_numpy(dtype=np.float64)
+    lo = rows["ci95_low_mm"].to_numpy(dtype=np.float64)
+    hi = rows["ci95_high_mm"].to_numpy(dtype=np.float64)
+    x = np.arange(len(names), dtype=np.float64)
+    fig = Figure(figsize=(6.5, 4.0), layout="constrained")
+    ax = fig.add_subplot()
+    ok = np.isfinite(mean)
+    has_ci = ok & np.isfinite(lo) & np.isfinite(hi)
+    ax.errorbar(
+        x[has_ci], mean[has_ci], yerr=np.vstack([mean - lo, hi - mean])[:, has_ci], fmt="none",
+        ecolor="#1f77b4", capsize=5, gid="ci95", label="95 % interval (bootstrap over patients)",
+    )  # fmt: skip
+    ax.scatter(x[ok], mean[ok], color="#1f77b4", zorder=3, gid="means", label="cohort mean")
+    for k in np.flatnonzero(~ok):
+        ax.annotate("not computed", (x[k], 0.0), ha="center", va="bottom", fontsize="small")
+    if paper_mm is not None:
+        ax.axhline(paper_mm, color="#d62728", linestyle="--", gid="paper",
+                   label=f"paper {paper_mm:g} mm")  # fmt: skip
+    ax.set_xticks(x, names)
+    ax.set_xlabel("samples A is fitted on")
+    ax.set_ylabel("mean |eps| at the biopsy sites (mm)")
+    ax.set_ylim(bottom=0.0)
+    ax.legend(loc="upper left", fontsize="small")
+    ax.set_title(title or "Cohort mean tip error under each fulcrum definition")
     return fig

@@ -251,7 +251,12 @@ def _patient_html(
     ]
     parts += [f'<p class="note">{_e(n)}</p>' for n in r.notes]
     for key, caption in (
-        ("sites", "Fig. 7: fixed-fulcrum tip error eps = T − T_r at each biopsy site"),
+        (
+            "sites",
+            "Fig. 7: fixed-fulcrum tip error eps = T − T_r at each biopsy site; the "
+            "error bars are ±1 sd of the tip error that the uncertainty of A alone explains "
+            "(serially correlated residuals), often as large as the error itself",
+        ),
         ("axes", "Fig. 6: probe axes over the session and the least-squares fulcrum A"),
         (
             "trajectory",
@@ -346,7 +351,11 @@ def render_html(
     ]
     if "boxplot" in cohort_figures:
         out.append(
-            _img(cohort_figures["boxplot"], "Fig. 8: |eps| at the biopsy sites, per patient")
+            _img(
+                cohort_figures["boxplot"],
+                "Fig. 8: |eps| at the biopsy sites, per patient, with the cohort mean and its "
+                "95 % interval (bootstrap over patients)",
+            )
         )
     out.append("<h3>Patients</h3>")
     shown = [c for c in _PATIENT_COLUMNS if c in patients.columns]

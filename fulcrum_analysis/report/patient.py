@@ -325,6 +325,11 @@ def result_from_session(
     if pid_problem is not None:  # the rule validate applies: the session goes by its file
         notes.append(f"{pid_problem}; the session is named after its file: {session.patient_id}")
 
+    notes += [
+        f"core {s.site} at {s.t_s:.1f} s is not inside a locked hold (a late event stamp, or a "
+        "core taken while the probe moved)"
+        for s in analysis.sites_outside_holds
+    ]
     fit = analysis.fit
     sites = analysis.sites_frame().reindex(columns=list(SITE_COLUMNS))
 

@@ -1,0 +1,206 @@
+"""Cohort statistics of the report: the mean tip error with a 95 % interval, under every definition.
+
+The cores of a patient are not independent (one anatomy, one fulcrum fit), so every interval
+resamples *patients* (:func:`fulcrum_analysis.core.bootstrap.cohort_mean_ci`: BCa,
+:data:`~fulcrum_analysis.core.bootstrap.N_RESAMPLES` resamples, seed :data:`BOOTSTRAP_SEED`).
+Sessions that carry one patient id are one patient here.
+
+:func:`interval_table` has one row per fulcrum definition
+(:data:`~fulcrum_analysis.analysis.FULCRUM_DEFINITIONS`) and group: ``all`` (every core),
+``systematic``, ``targeted``, ``systematic - targeted`` (the difference of the two pooled means,
+the patients resampled once for both) and each site label. Its ``group == "all"`` rows are the
+sensitivity table: how much the cohort mean depends on which samples A is fitted on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from fulcrum_analysis.analysis import FULCRUM_DEFINITIONS
+from fulcrum_analysis.core.bootstrap import (
+    CONFIDENCE,
+    N_RESAMPLES,
+    CohortInterval,
+    cohort_difference_ci,
+    cohort_mean_ci,
+)
+from fulcrum_analysis.report.patient import PatientResult
+from fulcrum_analysis.sites import site_kind, site_sort_key
+
+__all__ = [
+    "BOOTSTRAP_SEED",
+    "INTERVAL_COLUMNS",
+    "PAPER_MEAN_ERROR_MM",
+    "definition_errors",
+    "interval_summary",
+    "interval_table",
+]
+
+#: Seed of every cohort bootstrap of the report.
+BOOTSTRAP_SEED = 0
+#: The paper's cohort mean tip error (§2.3, Fig. 8), mm.
+PAPER_MEAN_ERROR_MM = 7.5
+#: Columns of :func:`interval_table`.
+INTERVAL_COLUMNS: tuple[str, ...] = (
+    "definition", "group", "n_patients", "n_cores", "mean_error_mm",
+    "ci95_low_mm", "ci95_high_mm", "method", "n_resamples", "note",
+)  # fmt: skip
+_DIFFERENCE = "systematic - targeted"
+
+
+def definition_errors(results: Sequence[PatientResult]) -> pd.DataFrame:
+    """|eps| of every core under every definition, one row each.
+
+    Columns: ``patient``, ``definition``, ``site``, ``kind``, ``norm`` (mm). A definition a
+    session could not compute contributes no row for that session.
+    """
+    rows: list[dict[str, Any]] = []
+    for r in results:
+        defs = r.analysis_json.get("definitions") or {}
+        for name in FULCRUM_DEFINITIONS:
+            d = defs.get(name)
+            if not d or d.get("reason") is not None:
+                continue
+            for s in d["sites"]:
+                rows.append(
+                    {
+                        "patient": r.patient_id,
+                        "definition": name,
+                        "site": s["site"],
+                        "kind": site_kind(s["site"]),
+                        "norm": float(s["error_norm_mm"]),
+                    }
+                )
+    return pd.DataFrame(rows, columns=["patient", "definition", "site", "kind", "norm"])
+
+
+def _per_patient(frame: pd.DataFrame, patients: Sequence[str]) -> list[np.ndarray]:
+    groups = {str(p): g["norm"].to_numpy(dtype=np.float64) for p, g in frame.groupby("patient")}
+    return [groups.get(p, np.zeros(0)) for p in patients]
+
+
+def _row(definition: str, group: str, ci: CohortInterval | None, note: str = "") -> dict:
+    if ci is None:
+        return {
+            "definition": definition, "group": group, "n_patients": 0, "n_cores": 0,
+            "mean_error_mm": np.nan, "ci95_low_mm": np.nan, "ci95_high_mm": np.nan,
+            "method": "", "n_resamples": N_RESAMPLES, "note": note,
+        }  # fmt: skip
+    return {
+        "definition": definition,
+        "group": group,
+        "n_patients": ci.n_patients,
+        "n_cores": ci.n_cores,
+        "mean_error_mm": ci.estimate,
+        "ci95_low_mm": np.nan if ci.low is None else ci.low,
+        "ci95_high_mm": np.nan if ci.high is None else ci.high,
+        "method": ci.method if ci.low is not None else "",
+        "n_resamples": ci.n_resamples,
+        "note": note if ci.low is not None else (note or "fewer than 2 patients: no interval"),
+    }
+
+
+def interval_table(results: Sequence[PatientResult], *, seed: int = BOOTSTRAP_SEED) -> pd.DataFrame:
+    """Cohort mean |eps| with its bootstrap interval, per definition and group.
+
+    Parameters
+    ----------
+    results
+        The analysed sessions.
+    seed
+        Seed of the bootstraps (each row uses it, so rows are reproducible one by one).
+
+    Returns
+    -------
+    DataFrame
+        Columns :data:`INTERVAL_COLUMNS`; lengths in mm. For ``systematic - targeted`` the
+        mean is the difference of the pooled means. A definition no session could compute has
+        one ``all`` row with NaN numbers and a ``note``.
+    """
+    errors = definition_errors(results)
+    patients = list(dict.fromkeys(r.patient_id for r in results))
+    rows = []
+    for name in FULCRUM_DEFINITIONS:
+        e = errors[errors["definition"] == name]
+        if e.empty:
+            rows.append(_row(name, "all", None, "not computed for any session"))
+            continue
+        n_missing = len(set(patients) - set(e["patient"].astype(str)))
+        note = f"{n_missing} patient(s) could not compute it" if n_missing else ""
+        rows.append(_row(name, "all", cohort_mean_ci(_per_patient(e, patients), seed=seed), note))
+        by_kind = {k: _per_patient(e[e["kind"] == k], patients) for k in ("systematic", "targeted")}
+        for kind, data in by_kind.items():
+            if any(a.size for a in data):
+                rows.append(_row(name, kind, cohort_mean_ci(data, seed=seed)))
+        if all(any(a.size for a in v) for v in by_kind.values()):
+            sys_, tgt = by_kind["systematic"], by_kind["targeted"]
+            if any(a.size and b.size for a, b in zip(sys_, tgt, strict=True)):
+                rows.append(_row(name, _DIFFERENCE, cohort_difference_ci(sys_, tgt, seed=seed)))
+        for label in sorted(set(e["site"].astype(str)), key=site_sort_key):
+            data = _per_patient(e[e["site"] == label], patients)
+            rows.append(_row(name, label, cohort_mean_ci(data, seed=seed)))
+    return pd.DataFrame(rows, columns=list(INTERVAL_COLUMNS))
+
+
+def _ci(row: pd.Series) -> list[float] | None:
+    lo, hi = float(row["ci95_low_mm"]), float(row["ci95_high_mm"])
+    return [lo, hi] if np.isfinite(lo) and np.isfinite(hi) else None
+
+
+def interval_summary(table: pd.DataFrame, primary: str = "all") -> dict[str, Any]:
+    """The ``summary.json`` entries of :func:`interval_table` (merged into ``cohort``).
+
+    Returns
+    -------
+    dict
+        ``mean_error_mm_ci95`` (the primary definition's ``[lo, hi]``),
+        ``systematic_minus_targeted_mm`` and its ``_ci95``, ``bootstrap`` (how the intervals
+        were made) and ``definitions``: per definition its ``mean_error_mm``,
+        ``mean_error_mm_ci95``, ``n_patients``, ``n_cores``, systematic / targeted means
+        with intervals, and ``note``.
+    """
+
+    def pick(definition: str, group: str) -> pd.Series | None:
+        hit = table[(table["definition"] == definition) & (table["group"] == group)]
+        return None if hit.empty else hit.iloc[0]
+
+    definitions: dict[str, Any] = {}
+    for name in FULCRUM_DEFINITIONS:
+        row = pick(name, "all")
+        if row is None:
+            continue
+        mean = float(row["mean_error_mm"])
+        entry: dict[str, Any] = {
+            "mean_error_mm": mean if np.isfinite(mean) else None,
+            "mean_error_mm_ci95": _ci(row),
+            "n_patients": int(row["n_patients"]),
+            "n_cores": int(row["n_cores"]),
+        }
+        for group, key in (("systematic", "systematic"), ("targeted", "targeted"),
+                           (_DIFFERENCE, "systematic_minus_targeted")):  # fmt: skip
+            g = pick(name, group)
+            if g is not None:
+                entry[f"{key}_mm"] = float(g["mean_error_mm"])
+                entry[f"{key}_mm_ci95"] = _ci(g)
+        entry["note"] = str(row["note"])
+        definitions[name] = entry
+    primary_row = pick(primary, "all")
+    diff = pick(primary, _DIFFERENCE)
+    return {
+        "mean_error_mm_ci95": None if primary_row is None else _ci(primary_row),
+        "systematic_minus_targeted_mm": None if diff is None else float(diff["mean_error_mm"]),
+        "systematic_minus_targeted_mm_ci95": None if diff is None else _ci(diff),
+        "bootstrap": {
+            "resampled": "patients (every core of a resampled patient comes along)",
+            "statistic": "pooled mean |eps| over the cores",
+            "method": "scipy.stats.bootstrap, BCa",
+            "n_resamples": N_RESAMPLES,
+            "confidence": CONFIDENCE,
+            "seed": BOOTSTRAP_SEED,
+        },
+        "definitions": definitions,
+    }

@@ -1,0 +1,109 @@
+"""The report's cohort statistics: intervals per definition and group, and their figures."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fulcrum_analysis.analysis import FULCRUM_DEFINITIONS, analyze_session
+from fulcrum_analysis.core.bootstrap import cohort_difference_ci, cohort_mean_ci
+from fulcrum_analysis.report.figures import (
+    cohort_boxplot_figure,
+    sensitivity_figure,
+    site_errors_figure,
+)
+from fulcrum_analysis.report.patient import PatientOptions, result_from_session
+from fulcrum_analysis.report.statistics import interval_summary, interval_table
+from fulcrum_analysis.report.tables import site_table
+from tests._report_sessions import make_session
+
+OPTS = PatientOptions(window_s=None, max_lines=30)
+
+
+@pytest.fixture(scope="module")
+def sessions() -> list:
+    return [
+        make_session("p1", n=1500, seed=1),
+        make_session("p2", n=1200, seed=2, n_targeted=0, drift_mm=6.0),
+        make_session("p3", n=1300, seed=3, n_targeted=1),
+        make_session("p1", n=1100, seed=4),  # a second session of p1: resampled with it
+    ]
+
+
+@pytest.fixture(scope="module")
+def table(sessions: list) -> pd.DataFrame:
+    results = [result_from_session(s, OPTS, file_name=f"{k}.mcap") for k, s in enumerate(sessions)]
+    return interval_table(results)
+
+
+def _norms(sessions: list, name: str, keep=lambda site: True) -> list[np.ndarray]:
+    """Per patient (p1, p2, p3) the |eps| of its cores under a definition, from the analysis."""
+    out: dict[str, list[float]] = {}
+    for s in sessions:
+        d = analyze_session(s).definitions[name]
+        out.setdefault(s.patient_id, []).extend(x.error_norm_mm for x in d.sites if keep(x.site))
+    return [np.array(out[p]) for p in ("p1", "p2", "p3")]
+
+
+def test_every_definition_has_its_cohort_interval_resampling_patients(sessions, table) -> None:
+    for name in FULCRUM_DEFINITIONS:
+        row = table[(table["definition"] == name) & (table["group"] == "all")].iloc[0]
+        norms = _norms(sessions, name)
+        if not any(a.size for a in norms):  # these sessions never stop: no hold
+            assert name == "holds" and row["note"] == "not computed for any session"
+            assert np.isnan(row["mean_error_mm"])
+            continue
+        ref = cohort_mean_ci(norms, seed=0)
+        assert row["n_patients"] == 3 and row["n_cores"] == ref.n_cores
+        assert row["mean_error_mm"] == pytest.approx(ref.estimate, rel=1e-12)
+        assert (row["ci95_low_mm"], row["ci95_high_mm"]) == pytest.approx((ref.low, ref.high))
+
+
+def test_systematic_targeted_and_per_site_rows(sessions, table) -> None:
+    sys_ = _norms(sessions, "all", lambda s: not s.startswith("T"))
+    tgt = _norms(sessions, "all", lambda s: s.startswith("T"))
+    diff = cohort_difference_ci(sys_, tgt, seed=0)
+    row = table[(table["definition"] == "all") & (table["group"] == "systematic - targeted")]
+    assert row.iloc[0]["mean_error_mm"] == pytest.approx(diff.estimate, rel=1e-12)
+    assert row.iloc[0]["n_patients"] == 2  # p2 has no targeted core
+    rbl = table[(table["definition"] == "survey") & (table["group"] == "RBL")].iloc[0]
+    ref = cohort_mean_ci(_norms(sessions, "survey", lambda s: s == "RBL"), seed=0)
+    assert rbl["mean_error_mm"] == pytest.approx(ref.estimate, rel=1e-12)
+    summary = interval_summary(table)
+    assert summary["mean_error_mm_ci95"] == [
+        pytest.approx(cohort_mean_ci(_norms(sessions, "all"), seed=0).low),
+        pytest.approx(cohort_mean_ci(_norms(sessions, "all"), seed=0).high),
+    ]
+    assert summary["systematic_minus_targeted_mm"] == pytest.approx(diff.estimate)
+    assert list(summary["definitions"]) == list(FULCRUM_DEFINITIONS)
+
+
+def test_sensitivity_figure_marks_the_paper_and_each_interval(table) -> None:
+    fig = sensitivity_figure(table, paper_mm=7.5)
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == list(FULCRUM_DEFINITIONS)
+    paper = [ln for ln in ax.lines if ln.get_gid() == "paper"]
+    assert len(paper) == 1 and paper[0].get_ydata()[0] == 7.5
+    means = next(c for c in ax.collections if c.get_gid() == "means").get_offsets()[:, 1]
+    rows = table[table["group"] == "all"]
+    np.testing.assert_allclose(means, rows["mean_error_mm"].dropna())
+    assert [t.get_text() for t in ax.texts] == ["not computed"]  # holds: no session has one
+
+
+def test_fig8_shows_the_interval_and_fig7_the_sd_from_a(sessions) -> None:
+    results = [result_from_session(s, OPTS, file_name=f"{k}.mcap") for k, s in enumerate(sessions)]
+    fig = cohort_boxplot_figure(site_table(results), mean_ci_mm=(4.0, 6.0))
+    band = [p for p in fig.axes[0].patches if p.get_gid() == "cohort-mean-ci"]
+    assert len(band) == 1
+    y0, height = band[0].get_y(), band[0].get_height()  # data units along y
+    assert (y0, y0 + height) == (4.0, 6.0)
+    a = analyze_session(sessions[0])
+    frame = a.sites_frame().assign(sd_serial=[s.predicted_sd_serial_mm for s in a.sites])
+    fig7 = site_errors_figure(frame)
+    bars = [c for c in fig7.axes[1].collections if c.get_gid() == "sd-from-A"]
+    assert len(bars) == 1 and len(bars[0].get_segments()) == len(a.sites)
