@@ -13,9 +13,63 @@ from fulcrum_analysis.cli._app import console, handle_errors, progress_bar
 from fulcrum_analysis.cli._options import SEED, checked
 from fulcrum_analysis.cli.simulate import simulate_app
 
-__all__ = ["control"]
+__all__ = ["control", "parse_seeds"]
 
 DEFAULT_OUT_DIR = Path("control-study")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"A-B"`` (inclusive) or ``"N"`` as a list of seeds; :class:`typer.BadParameter` else."""
+    parts = text.split("-")
+    try:
+        if len(parts) == 1:
+            lo = hi = int(parts[0])
+        elif len(parts) == 2:
+            lo, hi = int(parts[0]), int(parts[1])
+        else:
+            raise ValueError(text)
+    except ValueError:
+        raise typer.BadParameter(f"expected A-B or N (seeds >= 0), got {text!r}") from None
+    if lo < 0 or hi < lo:
+        raise typer.BadParameter(f"expected 0 <= A <= B, got {text!r}")
+    return list(range(lo, hi + 1))
+
+
+def _check_seeds(value: str | None) -> str | None:
+    if value is not None:
+        parse_seeds(value)  # a usage error (exit 2) naming --seeds, before anything runs
+    return value
+
+
+def _table1_seeds(seeds: object) -> Table:
+    from fulcrum_analysis.sim.control import ControlSeeds
+
+    assert isinstance(seeds, ControlSeeds)
+    s = seeds.seeds
+    table = Table(
+        title=f"Table 1 over seeds {s[0]}-{s[-1]} ({len(s)} lab plants drawn, one per seed): "
+        "achieved displacement for 10 mm steps, mean ± sd over seeds",
+        title_justify="left",
+    )
+    table.add_column("step")
+    for e in seeds.estimators:
+        table.add_column(e, justify="right")
+    frame = seeds.table()
+    for row in frame.to_dict(orient="records"):
+        if row["step"] == "mean":
+            table.add_section()
+            table.add_row(
+                "mean error",
+                *(f"{row[f'{e}_error_mm']:.2f} ± {row[f'{e}_error_sd_mm']:.2f} mm"
+                  for e in seeds.estimators),
+            )  # fmt: skip
+        else:
+            table.add_row(
+                f"{row['step']} {row['direction']}",
+                *(f"{row[f'{e}_displacement_mm']:.2f} ± {row[f'{e}_displacement_sd_mm']:.2f}"
+                  for e in seeds.estimators),
+            )  # fmt: skip
+    return table
 
 
 def _table1(study: object) -> Table:
@@ -86,6 +140,17 @@ def control(
     sessions: Annotated[
         bool, typer.Option("--sessions/--no-sessions", help="Write an MCAP session per run.")
     ] = True,
+    seeds: Annotated[
+        str | None,
+        typer.Option(
+            "--seeds",
+            metavar="A-B",
+            callback=_check_seeds,
+            help="Also run Table 1 once per seed A..B, each seed drawing its own lab plant "
+            "(stiffnesses and support depths), and print it as mean ± sd over the seeds "
+            "(OUT_DIR/table1-seeds.csv).",
+        ),
+    ] = None,
 ) -> None:
     """Run the cross experiment of the paper's lab set-up once per estimator of J.
 
@@ -103,6 +168,7 @@ def control(
     if out_dir.exists() and not out_dir.is_dir():
         raise SimulationError(f"{out_dir}: exists and is not a directory; choose another -o")
     check_control_dir(out_dir)  # before the study runs: a user's directory is never written into
+    seed_list = parse_seeds(seeds) if seeds is not None else None
     start = time.perf_counter()
     with progress_bar("control periods") as update:
         study = run_control_study(
@@ -115,6 +181,17 @@ def control(
         update.stage("writing files")
         outputs = write_control_study(study, out_dir, sessions=sessions, progress=update)
     console().print(_table1(study))
+    if seed_list is not None:
+        from fulcrum_analysis.report.tables import write_csv
+        from fulcrum_analysis.sim.control import run_control_seeds
+
+        with progress_bar("seeds") as update:
+            over = run_control_seeds(
+                seed_list, names, structure=cast(Structure, structure),
+                law=cast(ControlLaw, law), progress=update,
+            )  # fmt: skip
+        write_csv(over.table(), out_dir / "table1-seeds.csv")
+        console().print(_table1_seeds(over))
     typer.echo(
         f"wrote {outputs.table_csv}, {len(outputs.figures)} figure files and "
         f"{len(outputs.sessions)} session(s) to {out_dir} in {time.perf_counter() - start:.1f} s"

@@ -43,6 +43,7 @@ from fulcrum_analysis.report.cohort import (
     find_sessions,
     render_boxplot,
     render_patient_figures,
+    render_sensitivity,
     summary_document,
 )
 from fulcrum_analysis.report.control_section import (
@@ -53,6 +54,7 @@ from fulcrum_analysis.report.control_section import (
 )
 from fulcrum_analysis.report.html import Provenance
 from fulcrum_analysis.report.patient import FailedSession, PatientOptions, PatientResult
+from fulcrum_analysis.report.statistics import interval_summary, interval_table
 from fulcrum_analysis.report.tables import (
     cohort_summary,
     patient_table,
@@ -76,6 +78,8 @@ __all__ = [
 GENERATOR = "fulcrum-analysis reproduce"
 DEFAULT_PATIENTS = 9
 DEFAULT_SEED = 0
+#: The seeds of Table 1 as mean and spread (``simulate control --seeds 0-9``).
+CONTROL_SEEDS: tuple[int, ...] = tuple(range(10))
 
 #: The paper's numbers that the synthetic cohort is compared with.
 PAPER: dict[str, float] = {
@@ -123,6 +127,39 @@ def _fmt(v: float | None, digits: int = 2) -> str:
     return "–" if v is None or not np.isfinite(v) else f"{v:.{digits}f}"
 
 
+def _interval(ci: Sequence[float] | None) -> str:
+    return "–" if not ci else f"{ci[0]:.2f} to {ci[1]:.2f}"
+
+
+#: What each fulcrum definition fits A on (the README's sensitivity table).
+_DEFINITION_TEXT = {
+    "all": "every pose sample (the paper's; in-sample)",
+    "survey": "the samples before the first core (A known before any core is taken)",
+    "holds": "the samples inside the locked holds (detected from the wrist's motion)",
+    "sites": "the pose nearest each core (one line per core)",
+    "cross": "every sample except those within 15 s of the core (leave one core out)",
+}
+
+#: The README's "tuned to the paper / emerges" table: what the simulator was made to give,
+#: and what it gives without being asked.
+_CALIBRATION = (
+    ("cohort mean tip error about 7.5 mm (Fig. 8)", "tuned",
+     "the drift amplitudes of the supports (sim.cohort) were scaled until the cohort mean "
+     "over seeds was near the paper's 7.5 mm; `python benchmarks/calibrate_cohort.py --seeds "
+     "1-30` prints its distribution over seeds"),
+    ("fulcrum moving by more than 2 cm", "input",
+     "the true fulcrum's motion is an input of the simulator (drift of the rest points), not "
+     "a finding; only its tracked estimate is an output of the analysis"),
+    ("Table 1, J constant errs by about 2.4 mm per step", "tuned",
+     "the lab supports' stiffnesses and depths (sim.lab) were chosen so that the constant "
+     "lever-model J errs as in Table 1"),
+    ("Table 1, J updated on line (Eq. 3) about 0.8 mm", "emerges",
+     "the Eq. 3 gains (lambda) were never tuned to the paper"),
+    ("per-site pattern, per-patient spread, interval widths, survey/holds/cross errors",
+     "emerges", "not asked of the simulator"),
+)  # fmt: skip
+
+
 def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
     c = doc["cohort"]
     ctl = doc.get("control")
@@ -162,6 +199,8 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
         f"{c['n_patients_tracked_lateral_span_over_20mm']:.0f} |",
         f"| biopsy cores per patient | 12 systematic + 3 targeted | "
         f"{c['n_sites'] / max(c['n_patients'], 1):.0f} |",
+        f"| 95 % interval of the cohort mean, bootstrap over patients (mm) | – | "
+        f"{_interval(c.get('mean_error_mm_ci95'))} |",
     ]
     if ctl:
         m = ctl["mean_error_mm"]
@@ -177,6 +216,41 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
             lines.append(
                 f"| control study, mean step error, {labels.get(e, e)} (mm) | – | {_fmt(m[e])} |"
             )
+    over = (ctl or {}).get("over_seeds")
+    if over:
+        seeds = over["seeds"]
+        labels = ctl.get("labels", {}) if ctl else {}
+        pr = over["plant_ranges"]
+        first = over["first_step_displacement_mm"]
+        lines += [
+            "",
+            f"**Table 1 over {len(seeds)} seeds** (`fulcrum-analysis simulate control --seeds "
+            f"{seeds[0]}-{seeds[-1]}`): each seed draws its own lab plant (every stiffness "
+            f"times a log-uniform factor in {pr['stiffness_factor'][0]:.2f}-"
+            f"{pr['stiffness_factor'][1]:.2f}, each support's depth moved by "
+            f"{pr['depth_mm'][0]:+.0f} to {pr['depth_mm'][1]:+.0f} mm) as well as its measured "
+            "fulcrum and encoder noise; the single run above keeps the calibrated plant "
+            f"(seed {ctl['seed'] if ctl else 0}).",
+            "",
+            "| estimator | paper (mm) | single run (mm) | mean ± sd over seeds (mm) |",
+            "|---|---|---|---|",
+        ]
+        paper_t1 = {"constant": PAPER["control_constant_mm"], "paper": PAPER["control_updated_mm"]}
+        for e, v in over["mean_error_mm"].items():
+            single = (ctl or {}).get("mean_error_mm", {}).get(e)
+            lines.append(
+                f"| {labels.get(e, e)} | {_fmt(paper_t1.get(e))} | {_fmt(single)} | "
+                f"{v['mean']:.2f} ± {v['sd']:.2f} |"
+            )
+        if "paper" in first:
+            lines += [
+                "",
+                "Where the per-step pattern differs from the paper's: the paper's first "
+                "updated-J step on each axis overshoots the 10 mm; ours undershoots (first "
+                f"step along x {first['paper']['x']:.2f} mm, along z {first['paper']['z']:.2f} "
+                "mm, mean over seeds), because here J is learnt during that step from the "
+                "lever model's, which is too large in magnitude.",
+            ]
     lines += [
         "",
         "How the fulcrum's motion is measured: *true* is the largest distance between two "
@@ -216,11 +290,57 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
                 f"{_fmt(r['max_error_mm'])} | {r['mean_ex_mm']:.1f}, {r['mean_ey_mm']:.1f}, "
                 f"{r['mean_ez_mm']:.1f} |"
             )
+    defs = c.get("definitions") or {}
+    if defs:
+        boot = c.get("bootstrap", {})
+        lines += [
+            "",
+            "## How much the cohort mean depends on where A comes from",
+            "",
+            "The paper fits A on every sample of the session, then measures the error at poses "
+            "that were part of the fit (in-sample). The same cohort under each definition of "
+            "the samples A is fitted on, with the cohort mean's 95 % interval from a bootstrap "
+            f"over patients (the cores of a patient resampled together; BCa, "
+            f"{boot.get('n_resamples', '–')} resamples, seed {boot.get('seed', '–')}). With 9 "
+            "patients a bootstrap interval is too narrow (it covers about 90 % of the time, not "
+            "95 %). `analyze --fulcrum-from NAME` picks the definition for one session.",
+            "",
+            "| definition | A fitted on | mean (mm) | 95 % interval (mm) | systematic (mm) "
+            "| targeted (mm) | systematic − targeted (mm) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for name, d in defs.items():
+            diff = d.get("systematic_minus_targeted_mm")
+            lines.append(
+                f"| {name} | {_DEFINITION_TEXT.get(name, name)} | {_fmt(d['mean_error_mm'])} | "
+                f"{_interval(d['mean_error_mm_ci95'])} | {_fmt(d.get('systematic_mm'))} | "
+                f"{_fmt(d.get('targeted_mm'))} | {_fmt(diff)} "
+                f"({_interval(d.get('systematic_minus_targeted_mm_ci95'))}) |"
+            )
+        lines += [
+            "",
+            "Per site, every definition's interval is in `tables/cohort_intervals.csv`.",
+        ]
+    lines += [
+        "",
+        "## Tuned to the paper, or emerging",
+        "",
+        "Agreement with the paper on synthetic data is a consistency check, not evidence: "
+        "some of the paper's numbers were put into the simulator.",
+        "",
+        "| number | tuned / input / emerges | how |",
+        "|---|---|---|",
+        *(f"| {what} | {kind} | {how} |" for what, kind, how in _CALIBRATION),
+    ]
     lines += ["", "## Figures", ""]
     captions = {
-        "fig8": "Fig. 8: tip error at the biopsy sites, per patient, with the cohort mean",
+        "fig8": "Fig. 8: tip error at the biopsy sites, per patient, with the cohort mean and "
+        "its 95 % interval (bootstrap over patients)",
+        "sensitivity": "The cohort mean under each fulcrum definition with its 95 % interval; "
+        "the dashed line is the paper's 7.5 mm",
         "fig7": f"Fig. 7: tip error at the 15 sites of {typical} (the patient nearest the "
-        "cohort mean)",
+        "cohort mean); the error bars are ±1 sd of the tip error that the uncertainty of A "
+        "alone explains (serially correlated residuals): often as large as the error itself",
         "fig6": f"Fig. 6: probe axes of {typical} and the least-squares fulcrum A, with the "
         "true fulcrum's path",
         "trajectory": f"The fulcrum of {typical} tracked over sliding windows, against the "
@@ -235,8 +355,9 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
         "",
         "- `summary.json`: all the numbers above, per site and per patient, and provenance.",
         "- `tables/sites.csv` (every core), `tables/site_summary.csv` (per site label), "
-        "`tables/patients.csv`, `tables/cohort_summary.csv`"
-        + (", `tables/table1.csv`" if ctl else "")
+        "`tables/patients.csv`, `tables/cohort_summary.csv`, `tables/cohort_intervals.csv` "
+        "(the cohort mean's interval per definition, group and site)"
+        + (", `tables/table1.csv`, `tables/table1-seeds.csv` (Table 1 over seeds)" if ctl else "")
         + ".",
         "- `figures/`: the figures above (PNG).",
         "",
@@ -309,14 +430,16 @@ def reproduce(
             else:
                 sessions = Path(cohort_dir)
                 tick(n_patients)
-            study_future = None
+            study_future = seeds_future = None
             if control:
-                from fulcrum_analysis.sim.control import run_control_study
+                from fulcrum_analysis.sim.control import run_control_seeds, run_control_study
 
                 # in a thread of this process (its result holds Sessions, which do not pickle),
                 # so that it runs while the pool's processes analyse the patients
                 side = cf.ThreadPoolExecutor(max_workers=1)
                 study_future = side.submit(run_control_study, seed)
+                # Table 1 over CONTROL_SEEDS, each seed with its own lab plant
+                seeds_future = side.submit(run_control_seeds, CONTROL_SEEDS)
                 side.shutdown(wait=False)
             options = PatientOptions()
             outcomes = analyze_cohort(
@@ -337,10 +460,16 @@ def reproduce(
             means = patients["mean_error_mm"].to_numpy(dtype=np.float64)
             k = int(np.argmin(np.abs(means - float(np.mean(sites["norm"])))))
             typical = results[k]
-            box = pool.submit(render_boxplot, sites)
+            intervals = interval_table(results)
+            stats = interval_summary(intervals)
+            ci = stats["mean_error_mm_ci95"]
+            box = pool.submit(render_boxplot, sites, None if ci is None else (ci[0], ci[1]))
+            sensitivity = pool.submit(render_sensitivity, intervals)
             drawn = render_patient_figures(typical)
             boxplot = box.result()
+            sensitivity_png = sensitivity.result()[0]
             study = study_future.result() if study_future is not None else None
+            over_seeds = seeds_future.result() if seeds_future is not None else None
             tick()
 
         provenance = Provenance(
@@ -351,6 +480,7 @@ def reproduce(
             extra=(("estimator", options.estimator),),
         )
         doc = summary_document(summary, patients, sites, failed, provenance)
+        doc["cohort"].update(stats)
         by_site = site_summary_table(results)
         doc["site_summary"] = [
             {k: (v if isinstance(v, str) else float(v)) for k, v in row.items()}
@@ -364,12 +494,29 @@ def reproduce(
         )
         if study is not None:
             doc["control"] = control_summary(study)
+        if over_seeds is not None and "control" in doc:
+            from fulcrum_analysis.sim.lab import PLANT_RANGES
+
+            doc["control"]["over_seeds"] = {
+                "seeds": list(over_seeds.seeds),
+                "plant_ranges": {k: list(v) for k, v in PLANT_RANGES.items()},
+                "mean_error_mm": over_seeds.summary(),
+                "first_step_displacement_mm": {
+                    e: {
+                        "x": float(over_seeds.displacement_mm[:, k, 0].mean()),
+                        "z": float(over_seeds.displacement_mm[:, k, 4].mean()),
+                    }
+                    for k, e in enumerate(over_seeds.estimators)
+                },
+            }
 
         stage = work / "out"
         (stage / "figures").mkdir(parents=True)
         (stage / "tables").mkdir()
         figures: dict[str, str] = {"fig8": "figures/fig8-cohort-boxplot.png"}
         (stage / figures["fig8"]).write_bytes(boxplot[0])
+        figures["sensitivity"] = "figures/sensitivity.png"
+        (stage / figures["sensitivity"]).write_bytes(sensitivity_png)
         for key, name, rel in (
             ("fig7", "sites", "figures/fig7-sites.png"),
             ("fig6", "axes", "figures/fig6-probe-axes.png"),
@@ -382,6 +529,9 @@ def reproduce(
         write_csv(by_site, stage / "tables" / "site_summary.csv")
         write_csv(patients, stage / "tables" / "patients.csv")
         write_csv(summary, stage / "tables" / "cohort_summary.csv")
+        write_csv(intervals, stage / "tables" / "cohort_intervals.csv")
+        if over_seeds is not None:
+            write_csv(over_seeds.table(), stage / "tables" / "table1-seeds.csv")
         if study is not None:
             write_csv(table1_frame(study), stage / "tables" / "table1.csv", verbatim=("direction",))
             for fig, caption, stem in control_figures(study):

@@ -82,7 +82,7 @@ from fulcrum_analysis.core.jacobian import (
 )
 from fulcrum_analysis.errors import SimulationError
 from fulcrum_analysis.session import Session, TruthSeries
-from fulcrum_analysis.sim.lab import LabApparatus, LabPlant
+from fulcrum_analysis.sim.lab import LabApparatus, LabPlant, draw_tissue
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -92,10 +92,12 @@ __all__ = [
     "ESTIMATORS",
     "ESTIMATOR_LABELS",
     "ControlRun",
+    "ControlSeeds",
     "ControlStudy",
     "CrossStep",
     "JacobianController",
     "make_estimator",
+    "run_control_seeds",
     "run_control_study",
     "run_cross",
     "run_crosses",
@@ -716,4 +718,130 @@ def run_control_study(
         fitted_fulcrum_mm=fitted,
         initial_jacobian=initial,
         apparatus=app,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class ControlSeeds:
+    """Table 1 over several seeds, each seed with its own lab plant and noise.
+
+    Attributes
+    ----------
+    seeds : tuple of int
+        The seeds, in order.
+    estimators : tuple of str
+        The estimators, in the order of Table 1's columns.
+    displacement_mm : (n_seeds, n_estimators, 8) float
+        Achieved displacement of each step, mm.
+    error_mm : (n_seeds, n_estimators, 8) float
+        Its error ``| 10 mm - displacement |``, mm.
+    plants : tuple of dict
+        Each seed's drawn plant (``LabApparatus.to_dict()`` of its tissue), for the record.
+    """
+
+    seeds: tuple[int, ...]
+    estimators: tuple[str, ...]
+    displacement_mm: FloatArray
+    error_mm: FloatArray
+    plants: tuple[dict[str, Any], ...] = ()
+
+    @property
+    def mean_error_mm(self) -> FloatArray:
+        """(n_seeds, n_estimators) mean step error of each run, mm."""
+        return np.asarray(self.error_mm.mean(axis=2), dtype=np.float64)
+
+    def summary(self) -> dict[str, dict[str, float]]:
+        """Per estimator: ``mean`` and ``sd`` (ddof 1) over seeds of the mean step error, mm."""
+        m = self.mean_error_mm
+        sd = m.std(axis=0, ddof=1) if m.shape[0] > 1 else np.full(m.shape[1], np.nan)
+        return {
+            e: {"mean": float(m[:, k].mean()), "sd": float(sd[k])}
+            for k, e in enumerate(self.estimators)
+        }
+
+    def table(self) -> pd.DataFrame:
+        """Table 1 as mean and sd over seeds: one row per step and a last row ``mean``.
+
+        Columns ``step``, ``direction`` and, per estimator, ``<name>_displacement_mm`` and
+        ``<name>_displacement_sd_mm`` (over seeds) and ``<name>_error_mm``,
+        ``<name>_error_sd_mm``.
+        """
+        import pandas as pd
+
+        ddof = 1 if len(self.seeds) > 1 else 0
+        rows: list[dict[str, Any]] = []
+        for i, (ax, sign) in enumerate(CROSS_STEPS):
+            row: dict[str, Any] = {"step": i + 1, "direction": f"{'+-'[sign < 0]}{_AXIS_NAMES[ax]}"}
+            for k, e in enumerate(self.estimators):
+                d, err = self.displacement_mm[:, k, i], self.error_mm[:, k, i]
+                row[f"{e}_displacement_mm"] = float(d.mean())
+                row[f"{e}_displacement_sd_mm"] = float(d.std(ddof=ddof))
+                row[f"{e}_error_mm"] = float(err.mean())
+                row[f"{e}_error_sd_mm"] = float(err.std(ddof=ddof))
+            rows.append(row)
+        mean: dict[str, Any] = {"step": "mean", "direction": ""}
+        for k, e in enumerate(self.estimators):
+            d = self.displacement_mm[:, k, :].mean(axis=1)
+            m = self.mean_error_mm[:, k]
+            mean[f"{e}_displacement_mm"] = float(d.mean())
+            mean[f"{e}_displacement_sd_mm"] = float(d.std(ddof=ddof))
+            mean[f"{e}_error_mm"] = float(m.mean())
+            mean[f"{e}_error_sd_mm"] = float(m.std(ddof=ddof))
+        rows.append(mean)
+        return pd.DataFrame(rows)
+
+
+def plant_rng(seed: int) -> np.random.Generator:
+    """The generator of seed ``seed``'s lab plant (independent of its noise and fulcrum draws)."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), 0x1AB]))
+
+
+def run_control_seeds(
+    seeds: Sequence[int],
+    estimators: Sequence[str] = ESTIMATORS,
+    *,
+    structure: Structure = "diagonal",
+    law: ControlLaw = "rate",
+    progress: Progress | None = None,
+) -> ControlSeeds:
+    """Table 1 once per seed, each seed drawing its own lab plant.
+
+    A seed ``s`` draws the plant with :func:`plant_rng` ``(s)`` (stiffnesses and support depths
+    within :data:`~fulcrum_analysis.sim.lab.PLANT_RANGES` of the calibrated ones) and then runs
+    :func:`run_control_study` ``(s)`` on it (its measured fulcrum and encoder noise). The
+    single run of ``simulate control --seed`` keeps the calibrated plant.
+
+    Parameters
+    ----------
+    seeds
+        The seeds (at least one, each >= 0).
+    estimators, structure, law
+        As for :func:`run_control_study`.
+    progress
+        ``progress(done, total)`` in seeds.
+
+    Returns
+    -------
+    ControlSeeds
+    """
+    seeds = [int(x) for x in seeds]
+    if not seeds or min(seeds) < 0:
+        raise SimulationError(f"seeds: expected at least one seed >= 0, got {seeds}")
+    disp, err, plants = [], [], []
+    names: tuple[str, ...] = ()
+    for k, seed in enumerate(seeds):
+        app = LabApparatus(tissue=draw_tissue(plant_rng(seed)))
+        study = run_control_study(seed, estimators, structure=structure, apparatus=app, law=law)
+        names = study.estimators
+        disp.append([[st.displacement_mm for st in r.steps] for r in study.runs])
+        err.append([[st.error_mm for st in r.steps] for r in study.runs])
+        plants.append(app.tissue.to_dict())
+        if progress is not None:
+            progress(k + 1, len(seeds))
+    return ControlSeeds(
+        seeds=tuple(seeds),
+        estimators=names,
+        displacement_mm=np.asarray(disp, dtype=np.float64),
+        error_mm=np.asarray(err, dtype=np.float64),
+        plants=tuple(plants),
     )

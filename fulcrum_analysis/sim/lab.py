@@ -60,10 +60,12 @@ from fulcrum_analysis.errors import SimulationError
 from fulcrum_analysis.sim.tissue import Support, TissueModel
 
 __all__ = [
+    "PLANT_RANGES",
     "LabApparatus",
     "LabPlant",
     "LabSample",
     "default_tissue",
+    "draw_tissue",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -96,6 +98,48 @@ def default_tissue(probe_length_mm: float = 250.0) -> TissueModel:
         stiffening_mm=10.0,
     )
     return TissueModel((anal, rectal), probe_length_mm=probe_length_mm)
+
+
+#: How :func:`draw_tissue` varies the calibrated plant from seed to seed: every diagonal stiffness
+#: of each block is multiplied by a log-uniform factor in ``stiffness_factor`` (independently:
+#: the anisotropies vary too), and each block's depth moves by a uniform ``depth_mm`` offset.
+PLANT_RANGES: dict[str, tuple[float, float]] = {
+    "stiffness_factor": (0.7, 1.0 / 0.7),
+    "depth_mm": (-10.0, 10.0),
+}
+
+
+def draw_tissue(rng: np.random.Generator, probe_length_mm: float = 250.0) -> TissueModel:
+    """A lab plant drawn around the calibrated one (:func:`default_tissue`, :data:`PLANT_RANGES`).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Draws the four stiffness factors and the two depth offsets.
+    probe_length_mm : float
+        Wrist-to-tip length, mm.
+
+    Returns
+    -------
+    TissueModel
+        The two blocks with their stiffnesses and depths drawn, the anal block still in front of
+        the rectal one.
+    """
+    base = default_tissue(probe_length_mm)
+    lo, hi = PLANT_RANGES["stiffness_factor"]
+    d_lo, d_hi = PLANT_RANGES["depth_mm"]
+    supports = []
+    for sup in base.supports:
+        factor = np.exp(rng.uniform(np.log(lo), np.log(hi), 2))
+        supports.append(
+            Support(
+                y_mm=float(sup.y_mm + rng.uniform(d_lo, d_hi)),
+                rest_mm=np.zeros(2),
+                stiffness_n_per_mm=np.diag(np.diag(sup.stiffness_n_per_mm) * factor),
+                stiffening_mm=sup.stiffening_mm,
+            )
+        )
+    return TissueModel(tuple(supports), probe_length_mm=probe_length_mm)
 
 
 @dataclass(frozen=True, eq=False)
