@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -107,3 +109,25 @@ def test_fig8_shows_the_interval_and_fig7_the_sd_from_a(sessions) -> None:
     fig7 = site_errors_figure(frame)
     bars = [c for c in fig7.axes[1].collections if c.get_gid() == "sd-from-A"]
     assert len(bars) == 1 and len(bars[0].get_segments()) == len(a.sites)
+
+
+def test_report_warns_about_cores_outside_a_hold(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from fulcrum_analysis.cli import app
+    from fulcrum_analysis.io import write_session
+
+    cohort = tmp_path / "cohort"
+    cohort.mkdir()
+    session = make_session("p9", n=900, seed=9, n_targeted=0)
+    write_session(session, cohort / "p9.mcap")
+    args = ["report", str(cohort), "-o", str(tmp_path / "out"), "--workers", "1"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    warnings = [ln for ln in result.stderr.splitlines() if "not inside a locked hold" in ln]
+    assert len(warnings) == len(session.events)  # this probe never stops
+    first = analyze_session(session).sites[0]
+    assert warnings[0] == (
+        f"warning: p9.mcap: core {first.site} at {first.t_s:.1f} s is not inside a locked hold "
+        "(a late event stamp, or a core taken while the probe moved)"
+    )

@@ -50,6 +50,10 @@ def _print_summary(rep: CohortReport, elapsed_s: float) -> None:
     n_ok, n_bad = len(rep.results), len(rep.failed)
     for f in rep.failed:
         say(f"warning: skipped {f.error}", err=True)
+    for r in rep.results:  # a core outside a locked hold: a late stamp, or taken while moving
+        for note in r.notes:
+            if "not inside a locked hold" in note:
+                say(f"warning: {r.file_name or r.patient_id}: {note}", err=True)
     n_sites = int(rep.metric("n_sites"))
     errors = (
         f"mean |eps| at the biopsy sites {rep.metric('mean_error_mm'):.2f} mm over {n_sites} cores"
