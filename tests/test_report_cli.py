@@ -36,8 +36,11 @@ def test_report_lists_the_corrupt_file_and_reports_the_others(cohort: Path, tmp_
     assert res.exit_code == 0, res.output
     assert "2 session(s) analysed, 1 failed" in res.stdout
     assert f"report: {out / 'index.html'}" in res.stdout
-    (warning,) = [ln for ln in res.stderr.splitlines() if ln.startswith("warning:")]
+    warnings = [ln for ln in res.stderr.splitlines() if ln.startswith("warning:")]
+    (warning,) = [ln for ln in warnings if ln.startswith("warning: skipped")]
     assert warning.startswith(f"warning: skipped {cohort / 'patient-03.mcap'}: file is truncated")
+    # the others: these probes never stop, so no core is inside a locked hold
+    assert all("is not inside a locked hold" in ln for ln in warnings if ln != warning)
     assert "Traceback" not in res.output
     doc = json.loads((out / "summary.json").read_text())
     assert doc["generator"] == GENERATOR
