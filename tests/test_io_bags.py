@@ -408,3 +408,30 @@ def test_bad_events_csv_names_the_line(tmp_path: Path) -> None:
 def test_bad_loading_options_are_usage_errors(first: tuple[Session, Path], args: list) -> None:
     res = runner.invoke(app, ["analyze", str(first[1]), *args])
     assert res.exit_code == 2, res.output
+
+
+def test_truncated_and_foreign_ros1_bags(tmp_path: Path) -> None:
+    path = write_bag(tmp_path / "cut.bag", "ros1", pose_streams(small_session(200)))
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    res = runner.invoke(app, ["analyze", str(path)])
+    assert res.exit_code == 1
+    assert res.stderr.strip() == (
+        f"error: {path}: not a readable ROS 1 bag: Bag index looks damaged: ('Header could not "
+        "be read from file.',)"
+    )
+    other = tmp_path / "notes.bag"
+    other.write_text("hello")
+    with pytest.raises(CorruptFileError) as err:
+        read_session(other)
+    assert str(err.value) == f"{other}: not a readable ROS 1 bag: File magic is invalid."
+
+
+def test_truncated_file_of_a_rosbag2_mcap_folder(tmp_path: Path) -> None:
+    path = write_bag(tmp_path / "m", "mcap", pose_streams(small_session(200)))
+    (mcap,) = path.glob("*.mcap")
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CorruptFileError) as err:
+        read_session(path)
+    assert str(err.value).startswith(f"{path}: not a readable rosbag2 folder: ")

@@ -344,11 +344,16 @@ class Rosbag2Source(_RosbagsSource):
     def _bulk(self, conns: list[Any], sink: SinkFn) -> bool:
         # sqlite3 storage, uncompressed: one query per topic and file, rows fetched in blocks
         # (rosbags' own reader is a SELECT too, yielding one tuple per message to Python)
+        from rosbags.rosbag2.storage_mcap import McapReader as RosbagsMcap
         from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
 
         storages = getattr(self.reader.storage, "storages", None)
         compressed = getattr(self.reader, "compression_mode", "") not in ("", "none", None)
-        if not storages or compressed or not all(isinstance(s, Sqlite3Reader) for s in storages):
+        if not storages or compressed:
+            return False
+        if all(isinstance(s, RosbagsMcap) for s in storages):
+            return self._bulk_mcap([Path(s.path) for s in storages], conns, sink)
+        if not all(isinstance(s, Sqlite3Reader) for s in storages):
             return False
         done = {c.id: 0 for c in conns}
         for storage in storages:
@@ -372,6 +377,40 @@ class Rosbag2Source(_RosbagsSource):
                         got += len(block)
                     db.row_factory = None
         return True
+
+    def _bulk_mcap(self, files: list[Path], conns: list[Any], sink: SinkFn) -> bool:
+        # mcap storage: our own MCAP reader on each file (CRCs checked, chunks in bulk), its
+        # channels matched to rosbags' connections by topic, message numbers carried on
+        by_topic = {c.topic: c.id for c in conns}
+        done = dict.fromkeys(by_topic.values(), 0)
+        for file in files:
+            for cid, n in _read_mcap_file(file, by_topic, done, sink).items():
+                done[cid] += n
+        return True
+
+
+def _read_mcap_file(
+    file: Path, by_topic: Mapping[str, int], first: Mapping[int, int], sink: SinkFn
+) -> dict[int, int]:
+    """Hand on the payloads of the topics ``by_topic`` of one MCAP file of a rosbag2 folder,
+    numbered from ``first[connection]``; the number of messages of each."""
+    ids: dict[int, int] = {}
+    counts: dict[int, int] = {}
+
+    def want(ch: McapChannel, schema: McapSchema | None) -> bool:
+        if ch.topic in by_topic:
+            ids[ch.id] = by_topic[ch.topic]
+        return ch.topic in by_topic
+
+    def put(b: MessageBatch) -> None:
+        cid = ids[b.channel_id]
+        if b.index.size:
+            counts[cid] = max(counts.get(cid, 0), int(b.index.max()) + 1)
+        sink(RawBatch(cid, b.index + first[cid], b.log_time.astype(np.int64), b.data))
+
+    with McapReader(os.fspath(file)) as reader:
+        reader.scan(want, put)
+    return counts
 
 
 def _first_column(cursor: sqlite3.Cursor, row: tuple[Any, ...]) -> Any:
