@@ -6,8 +6,9 @@ Builds the files of ``tests/_hostile.py`` (decompression bombs in zstd and lz4, 
 1 GiB chunk of zeros, a dense chunk of 1.5 M messages, 12 M records of random sizes, floods of
 tiny chunks and records, unchunked messages) and a session whose CRC-protected Statistics claim
 2**40 pose messages, then runs ``read_session``, ``validate_file`` and ``describe_file`` on each
-in a fresh subprocess, and prints the outcome, the wall time of the call and the peak resident
-memory of the subprocess (``VmHWM``, imports included).
+in a fresh subprocess, and prints the outcome, the wall and CPU time of the call (on a shared
+machine the CPU time is the one to compare) and the peak resident memory of the subprocess
+(``VmHWM``, imports included).
 """
 
 from __future__ import annotations
@@ -31,18 +32,18 @@ from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io import describe_file, read_session, validate_file
 op = {"read_session": read_session, "validate_file": validate_file,
       "describe_file": describe_file}[sys.argv[1]]
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 try:
     res = op(sys.argv[2])
     out = "read" if not hasattr(res, "ok") else ("ok" if res.ok else "invalid: " + res.problems[0])
 except FulcrumAnalysisError as err:
     out = "refused: " + err.message
-dt = time.perf_counter() - t0
+dt, cpu = time.perf_counter() - t0, time.process_time() - c0
 # VmHWM, not ru_maxrss: Linux carries ru_maxrss over exec from the parent
 hwm = [l for l in open("/proc/self/status") if l.startswith("VmHWM:")]
 rusage = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 rss = int(hwm[0].split()[1]) / 1024 if hwm else rusage / 1024
-print(json.dumps({"outcome": out, "seconds": dt, "peak_mb": rss}))
+print(json.dumps({"outcome": out, "seconds": dt, "cpu_s": cpu, "peak_mb": rss}))
 """
 
 
@@ -93,8 +94,8 @@ def main() -> None:
                 failures += over
                 worst_t, worst_m = max(worst_t, r["seconds"]), max(worst_m, r["peak_mb"])
                 print(
-                    f"  {op:14s} {r['seconds']:6.2f} s  {r['peak_mb']:6.0f} MB  "
-                    f"{'OVER  ' if over else ''}{r['outcome'][:110]}"
+                    f"  {op:14s} {r['seconds']:6.2f} s ({r['cpu_s']:5.2f} s CPU) "
+                    f"{r['peak_mb']:5.0f} MB  {'OVER  ' if over else ''}{r['outcome'][:100]}"
                 )
             path.unlink()
     print(

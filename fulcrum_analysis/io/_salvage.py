@@ -64,35 +64,34 @@ def with_salvage_report(session: Session, source: Source, topics: SessionTopics)
     session
         The session built from what was recovered.
     source
-        The source it was read from, after reading (MCAP: its salvage record; other
-        containers are read whole or refused, and say nothing was lost).
+        The source it was read from, after reading (MCAP: its salvage record; bags are read
+        whole or refused by their readers, and the session is returned as it is).
     topics
         The topic names of the pose and the events streams.
     """
     sv = source.salvage if isinstance(source, McapSource) else None
-    listed_by_topic: dict[str, int] = {}
-    if sv is not None and sv.listed_counts is not None:
-        chans = source.reader.channels if isinstance(source, McapSource) else {}
-        for cid, n in sv.listed_counts.items():
-            if cid in chans:
-                listed_by_topic[chans[cid].topic] = n
-    has_stats = sv is not None and sv.listed_counts is not None
+    if sv is None or not isinstance(source, McapSource):
+        return session
+    listed: dict[str, int] | None = None
+    if sv.listed_counts is not None:
+        chans = source.reader.channels
+        listed = {chans[c].topic: n for c, n in sv.listed_counts.items() if c in chans}
     report = SalvageReport(
-        damage=sv.damage if sv is not None else (),
-        chunks_read=sv.chunks_read if sv is not None else 0,
-        chunks_lost=len(sv.lost_chunks) if sv is not None else 0,
-        chunks_listed=sv.chunks_listed if sv is not None else None,
+        damage=sv.damage,
+        chunks_read=sv.chunks_read,
+        chunks_lost=len(sv.lost_chunks),
+        chunks_listed=sv.chunks_listed,
         samples=session.n_samples,
-        samples_listed=listed_by_topic.get(topics.pose, 0) if has_stats else None,
+        samples_listed=None if listed is None else listed.get(topics.pose),
         events=len(session.events),
-        events_listed=listed_by_topic.get(topics.events, 0) if has_stats else None,
+        events_listed=None if listed is None else listed.get(topics.events),
         start_ns=session.start_ns,
         end_ns=int(session.stamp_ns[-1]),
         lost_ns=tuple(
             (c.start_ns, c.end_ns)
-            for c in (sv.lost_chunks if sv is not None else ())
+            for c in sv.lost_chunks
             if c.start_ns is not None and c.end_ns is not None
         ),
-        bytes_skipped=sv.bytes_skipped if sv is not None else 0,
+        bytes_skipped=sv.bytes_skipped,
     )
     return dataclasses.replace(session, salvage=report)
