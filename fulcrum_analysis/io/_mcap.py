@@ -397,6 +397,8 @@ _TOP_LEVEL_OPS = frozenset({Op.HEADER, Op.SCHEMA, Op.CHANNEL, Op.MESSAGE, Op.MET
 _SMALL_CHUNK = 2048
 #: Messages of chunks read that are handed to the sink together, at most.
 _STAGED = 1 << 16
+#: Batches of fewer messages are merged with others before the sink sees them.
+_STAGED_BELOW = 4096
 #: At most this many of them in one chunk (schema and channel ids are u16: twice 65,536 is
 #: already every id defined twice); more is a corrupt or hostile chunk, not a recording.
 _MAX_PARSED_RECORDS = 1 << 17
@@ -1288,17 +1290,19 @@ class _Walk:
         base_order = self.total
         for b in batches:
             base = self.channel_index.get(b.channel_id, 0)
-            self.staged.append(
-                MessageBatch(
-                    channel_id=b.channel_id,
-                    index=base + b.index,
-                    order=base_order + b.order,
-                    sequence=b.sequence,
-                    log_time=b.log_time,
-                    publish_time=b.publish_time,
-                    data=b.data,
-                )
+            placed = MessageBatch(
+                channel_id=b.channel_id,
+                index=base + b.index,
+                order=base_order + b.order,
+                sequence=b.sequence,
+                log_time=b.log_time,
+                publish_time=b.publish_time,
+                data=b.data,
             )
+            if b.index.size >= _STAGED_BELOW and self.sink is not None:
+                self.sink(placed)  # big enough for the decoders: no merging copy
+            else:
+                self.staged.append(placed)
         per_channel: dict[int, int] = {}
         for b in batches:
             per_channel[b.channel_id] = per_channel.get(b.channel_id, 0) + b.index.size
