@@ -1020,8 +1020,8 @@ class _Walk:
             m: bytes | mmap.mmap = b""
         else:
             m = mmap.mmap(r._f.fileno(), 0, access=mmap.ACCESS_READ)
+        buf = np.frombuffer(m, dtype=np.uint8) if limit > 8 else np.zeros(0, np.uint8)
         try:
-            buf = np.frombuffer(m, dtype=np.uint8) if limit > 8 else np.zeros(0, np.uint8)
             pos = 8
             while pos < limit:
                 if pos + 9 > limit:
@@ -1071,9 +1071,10 @@ class _Walk:
             self.emit_staged()
             self.flush()
         finally:
-            del buf
+            buf = np.zeros(0, np.uint8)  # drop the view before closing the map
             if not isinstance(m, bytes):
-                m.close()
+                with contextlib.suppress(BufferError):  # a view kept by a traceback: GC closes
+                    m.close()
         if r.summary_verified or r.chunk_indexes:
             read = self.chunk_starts | {c.offset for c in lost}
             for ci in r.chunk_indexes:
