@@ -435,3 +435,21 @@ def test_truncated_file_of_a_rosbag2_mcap_folder(tmp_path: Path) -> None:
     with pytest.raises(CorruptFileError) as err:
         read_session(path)
     assert str(err.value).startswith(f"{path}: not a readable rosbag2 folder: ")
+
+
+def test_a_transform_stamped_pose_topic(tmp_path: Path) -> None:
+    s = small_session()
+    q = axis_to_quaternion(s.axis)
+    msgs = [
+        (ns, ser(transform(ns, "robot_base", "probe", p, r), ""))
+        for ns, p, r in zip(
+            s.stamp_ns.tolist(), (s.wrist_mm / 1000).tolist(), q.tolist(), strict=True
+        )
+    ]
+    streams = [st for st in pose_streams(s) if st[0] != "/probe/pose"]
+    streams.append(("/probe/pose", "geometry_msgs/msg/TransformStamped", msgs))
+    for kind in ("ros1", "sqlite3"):
+        path = write_bag(tmp_path / ("t.bag" if kind == "ros1" else "t"), kind, streams)
+        got = read_session(path)
+        np.testing.assert_allclose(got.wrist_mm, s.wrist_mm, atol=1e-9)
+        np.testing.assert_allclose(got.axis, s.axis, atol=1e-12)

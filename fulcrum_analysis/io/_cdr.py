@@ -762,7 +762,9 @@ class Codec:
     kind : str
         What the decoded values are: ``pose`` (CdrBlock, 7 values: position m, quaternion
         x y z w), ``point`` (CdrBlock, 3 values, m), ``joints`` (CdrBlock, the positions),
-        ``transforms`` (TransformBlock), ``events`` (DecodedEvents).
+        ``transforms`` (TransformBlock, any number per message), ``transform``
+        (TransformBlock, one per message: a pose topic may be one), ``events``
+        (DecodedEvents).
     decode : callable
         ``decode(rows (k, P) uint8, dialect "cdr" | "ros1")``.
     """
@@ -777,7 +779,7 @@ class Codec:
 CODECS: dict[str, Codec] = {
     "geometry_msgs/msg/PoseStamped": Codec("pose", _fast_or_cursor(decode_pose_stamped, 7)),
     "geometry_msgs/msg/PointStamped": Codec("point", _fast_or_cursor(decode_point_stamped, 3)),
-    "geometry_msgs/msg/TransformStamped": Codec("transforms", decode_transform_stamped),
+    "geometry_msgs/msg/TransformStamped": Codec("transform", decode_transform_stamped),
     "tf2_msgs/msg/TFMessage": Codec("transforms", decode_tf_message),
     "sensor_msgs/msg/JointState": Codec("joints", _joint_state_any),
     "fulcrum_msgs/msg/BiopsyEvent": Codec("events", _biopsy_events_any),
