@@ -13,7 +13,13 @@ below 95 %).
 The drift amplitudes of ``fulcrum_analysis.sim.cohort`` were scaled so that over seeds 1-30
 the ``all`` cohort mean is centred on the paper's 7.5 mm; seed 0 (the default cohort) was not
 tuned by itself. Agreement with the paper on synthetic data is a consistency check, not
-evidence. Takes about 10 s per seed per worker.
+evidence. Takes about 10 s per seed per worker on an idle machine.
+
+Measured here (``--seeds 1-30``, 9 patients each): cohort mean under ``all`` median 7.47 mm
+(quartiles 6.35-8.37, range 4.29-10.89; mean over every seed's cores 7.46 mm); ``survey`` median
+13.95 mm (range 7.62-21.03); ``holds`` 7.40; ``sites`` 7.49; ``cross`` 7.81 mm. A seed's 95 %
+interval covered the all-seed mean in 26 of 30 seeds for ``all`` and ``cross``, 24 of 30 for
+the others.
 """
 
 from __future__ import annotations

@@ -9,8 +9,10 @@ cores along. :func:`cohort_difference_ci` does the same for the difference of tw
 (systematic minus targeted), resampling the patients once for both groups.
 
 With few patients every bootstrap interval is too narrow (it uses the resampled spread with no
-small-sample correction): for 9 patients it covers the truth about 90 % of the time instead of
-95 %; ``benchmarks/calibrate_cohort.py`` measures it.
+small-sample correction): for 9 patients it covers the truth 87-91 % of the time on planted
+cohorts (200 cohorts of Gamma-distributed patient means, 2000-9999 resamples) and in 24-26 of 30
+seeds of the simulator (``python benchmarks/calibrate_cohort.py --seeds 1-30``), not 95 %; with
+30 patients it is close to 95 % (the coverage test).
 """
 
 from __future__ import annotations

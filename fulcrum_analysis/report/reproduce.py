@@ -302,8 +302,10 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
             "the samples A is fitted on, with the cohort mean's 95 % interval from a bootstrap "
             f"over patients (the cores of a patient resampled together; BCa, "
             f"{boot.get('n_resamples', '–')} resamples, seed {boot.get('seed', '–')}). With 9 "
-            "patients a bootstrap interval is too narrow (it covers about 90 % of the time, not "
-            "95 %). `analyze --fulcrum-from NAME` picks the definition for one session.",
+            "patients a bootstrap interval is too narrow: over seeds 1-30 of the simulator a "
+            "seed's interval covers the all-seed mean in 24-26 of 30 (`python "
+            "benchmarks/calibrate_cohort.py --seeds 1-30`), not 95 %. `analyze --fulcrum-from "
+            "NAME` picks the definition for one session.",
             "",
             "| definition | A fitted on | mean (mm) | 95 % interval (mm) | systematic (mm) "
             "| targeted (mm) | systematic − targeted (mm) |",

@@ -57,6 +57,21 @@ def test_default_cohort_matches_the_pinned_summary(summaries: list[dict[str, Any
     np.testing.assert_allclose(
         cohort_summary(summaries)["mean_error_mm"], pinned["cohort"]["mean_error_mm"], rtol=RTOL
     )
+    # every fulcrum definition (issue 10), and the holds detected against the simulator's truth
+    for got, want in zip(summaries, pinned["patients"], strict=True):
+        where = f"{want['patient_id']} (regenerate on purpose with: {REGENERATE})"
+        assert got["definition_mean_error_mm"].keys() == want["definition_mean_error_mm"].keys()
+        for name, value in want["definition_mean_error_mm"].items():
+            np.testing.assert_allclose(
+                got["definition_mean_error_mm"][name], value, rtol=RTOL, atol=ATOL,
+                err_msg=f"{name} of {where}",
+            )  # fmt: skip
+        assert (got["n_holds"], got["n_events_in_hold"]) == (
+            want["n_holds"],
+            want["n_events_in_hold"],
+        )
+        assert got["n_events_in_hold"] == got["n_events"], where  # every core taken while locked
+        assert got["hold_precision"] > 0.95 and got["hold_recall"] > 0.95, where
 
 
 def test_default_cohort_reproduces_the_papers_magnitudes(
