@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -70,7 +71,7 @@ def main() -> None:
     builders["forged-count"] = forged_statistics_file
     what = {name: w for name, (_, w) in _hostile.BOMBS.items()}
     what["forged-count"] = "Statistics claiming 2**40 pose messages (CRC recomputed)"
-    worst_t, worst_m, failures = 0.0, 0.0, 0
+    worst_t, worst_wall, worst_m, failures = 0.0, 0.0, 0.0, 0
     with tempfile.TemporaryDirectory() as tmp:
         for name, build in builders.items():
             if args.only and name not in args.only:
@@ -90,16 +91,21 @@ def main() -> None:
                     print(f"  {op:14s} CRASHED: {tail[0]}")
                     continue
                 r = json.loads(proc.stdout)
-                over = r["seconds"] > TIME_LIMIT_S or r["peak_mb"] > MEMORY_LIMIT_MB
+                # CPU time: on a quiet machine it is the wall time, on a shared one it is what
+                # the file cost (the load average is printed at the end)
+                over = r["cpu_s"] > TIME_LIMIT_S or r["peak_mb"] > MEMORY_LIMIT_MB
                 failures += over
-                worst_t, worst_m = max(worst_t, r["seconds"]), max(worst_m, r["peak_mb"])
+                worst_t, worst_m = max(worst_t, r["cpu_s"]), max(worst_m, r["peak_mb"])
+                worst_wall = max(worst_wall, r["seconds"])
                 print(
                     f"  {op:14s} {r['seconds']:6.2f} s ({r['cpu_s']:5.2f} s CPU) "
                     f"{r['peak_mb']:5.0f} MB  {'OVER  ' if over else ''}{r['outcome'][:100]}"
                 )
             path.unlink()
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(
-        f"worst: {worst_t:.2f} s (limit {TIME_LIMIT_S:g} s), {worst_m:.0f} MB peak RSS "
+        f"worst: {worst_t:.2f} s CPU (limit {TIME_LIMIT_S:g} s; {worst_wall:.2f} s wall at a load "
+        f"average of {load:.1f} on {os.cpu_count()} cores), {worst_m:.0f} MB peak RSS "
         f"(limit {MEMORY_LIMIT_MB:g} MB); {failures} over a limit or crashed"
     )
 
