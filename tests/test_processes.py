@@ -127,12 +127,17 @@ def _wait_for_an_idle_worker(workers: set[int]) -> None:
     """Until a worker waits for work (blocked reading the pool's pipe), twice in a row."""
     deadline, seen = time.monotonic() + 60, 0
     while time.monotonic() < deadline:
-        idle = False
+        idle, known = False, False
         for pid in workers:
             try:
-                idle |= "pipe" in Path(f"/proc/{pid}/wchan").read_text()
+                wchan = Path(f"/proc/{pid}/wchan").read_text()
             except OSError:
-                pass
+                continue
+            known |= wchan not in ("", "0")  # "0": the kernel does not tell
+            idle |= "pipe" in wchan
+        if not known:  # cannot see it: give the quick worker time to finish its broken files
+            time.sleep(2.0)
+            return
         seen = seen + 1 if idle else 0
         if seen >= 2:
             return
