@@ -34,6 +34,7 @@ __all__ = [
     "remove_partial_files",
     "replace_directory",
     "staged_directory",
+    "work_directory",
     "write_bytes_atomic",
     "write_text_atomic",
 ]
@@ -171,6 +172,36 @@ def remove_leftovers(target: str | os.PathLike[str]) -> list[Path]:
         shutil.rmtree(p, ignore_errors=True)
         removed.append(p)
     return removed
+
+
+@contextmanager
+def work_directory(target: str | os.PathLike[str], label: str) -> Iterator[Path]:
+    """A private directory beside ``target`` for intermediate files, removed after the block.
+
+    Its name, ``.NAME.LABEL-PID-XXXXXXXX``, carries the id of this process: the directories that
+    a process that no longer runs left (killed, the machine stopped) are removed first, and those
+    of a run in progress are not touched.
+    """
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    theirs = re.compile(rf"\.{re.escape(target.name)}\.{re.escape(label)}-([0-9]+)-[a-z0-9_]{{8}}")
+    for p in target.parent.iterdir():
+        match = theirs.fullmatch(p.name)
+        if match and p.is_dir() and not p.is_symlink() and not _running(int(match[1])):
+            shutil.rmtree(p, ignore_errors=True)
+    prefix = f".{target.name}.{label}-{os.getpid()}-"
+    with tempfile.TemporaryDirectory(prefix=prefix, dir=target.parent) as work:
+        yield Path(work)
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # another user's process, or a system that cannot tell: it may run
+        return True
+    return True
 
 
 def remove_partial_files(directory: str | os.PathLike[str], names: str) -> list[Path]:

@@ -142,3 +142,24 @@ def test_a_run_waits_for_another_that_writes_the_same_directory(
         ".fulcrum-analysis-files", "a.txt"
     ]  # fmt: skip
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]  # the lock file is gone too
+
+
+def test_work_directories_of_a_process_that_ended_are_removed_by_the_next_run(
+    tmp_path: Path,
+) -> None:
+    import subprocess
+    import sys
+
+    from fulcrum_analysis._atomic import work_directory
+
+    ended = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                           capture_output=True, text=True, check=True)  # fmt: skip
+    dead = tmp_path / f".demo.sessions-{int(ended.stdout)}-k2j4h5g6"  # a demo killed with -9
+    alive = tmp_path / f".demo.sessions-{os.getppid()}-k2j4h5g6"  # a demo still running
+    for d in (dead, alive):
+        (d / "patient-01.mcap").parent.mkdir()
+        (d / "patient-01.mcap").write_bytes(b"a session")
+    with work_directory(tmp_path / "demo", "sessions") as work:
+        assert work.name.startswith(f".demo.sessions-{os.getpid()}-")
+        assert sorted(p.name for p in tmp_path.iterdir()) == sorted([alive.name, work.name])
+    assert [p.name for p in tmp_path.iterdir()] == [alive.name]

@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import shlex
 import sys
-import tempfile
 import time
 from enum import Enum
 from pathlib import Path
@@ -13,6 +12,7 @@ from typing import Annotated
 
 import typer
 
+from fulcrum_analysis._atomic import work_directory
 from fulcrum_analysis._pool import in_background, local_process_pool, shut_down_after
 from fulcrum_analysis.cli._app import (
     app,
@@ -205,12 +205,10 @@ def demo(
 
     check_output_dir(output, force=force)  # before minutes of simulation, not after
     start = time.perf_counter()
-    parent = output.resolve().parent
-    parent.mkdir(parents=True, exist_ok=True)
     # the control study runs in a thread of this process while worker processes simulate and
     # analyse the patients (its result holds Sessions, which do not pickle)
     study = in_background(run_control_study, seed) if control else None
-    with tempfile.TemporaryDirectory(prefix=f".{output.name}.sessions-", dir=parent) as sessions:
+    with work_directory(output.resolve(), "sessions") as sessions:
         with (
             progress_bar("simulating") as update,
             shut_down_after(
