@@ -16,8 +16,14 @@ import pytest
 from typer.testing import CliRunner
 
 from fulcrum_analysis.cli import app
-from fulcrum_analysis.core._checks import POSITIVE, Range, check_option, option_problem
-from fulcrum_analysis.errors import InvalidInputError
+from fulcrum_analysis.core._checks import (
+    AT_LEAST_ONE,
+    POSITIVE,
+    Range,
+    check_option,
+    option_problem,
+)
+from fulcrum_analysis.errors import InvalidInputError, SimulationError
 from fulcrum_analysis.io import write_session
 from tests._report_sessions import make_session
 
@@ -102,3 +108,6 @@ def test_check_option_wording() -> None:
     assert option_problem(4, Range(low=1, high=3, integer=True)) == (
         "expected an integer >= 1 and <= 3, got 4"
     )
+    with pytest.raises(SimulationError) as sim_err:  # the library's own error classes
+        check_option("n_patients", 2.0, AT_LEAST_ONE, error=SimulationError)
+    assert str(sim_err.value) == "n_patients: expected an integer >= 1, got 2.0"

@@ -14,8 +14,10 @@ from typing import Annotated, Any
 import typer
 
 from fulcrum_analysis.core._checks import (
+    AT_LEAST_ONE,
     NON_NEGATIVE,
     POSITIVE,
+    SEED,
     Range,
     option_problem,
 )
@@ -31,10 +33,6 @@ __all__ = [
     "checked",
 ]
 
-#: Counts of things (patients, worker processes).
-AT_LEAST_ONE = Range(low=1, integer=True)
-#: Seeds of numpy's generators.
-SEED = Range(low=0, integer=True)
 #: ``--window-s`` of ``analyze`` and ``report``: one meaning, a window in s or no tracker.
 WINDOW = Range(low=0.0, low_open=True, words=("off",))
 

@@ -15,7 +15,7 @@ from typing import TypeVar
 import numpy as np
 import numpy.typing as npt
 
-from fulcrum_analysis.errors import InvalidInputError
+from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 
 T = TypeVar("T")
 
@@ -125,6 +125,10 @@ class Range:
 POSITIVE = Range(low=0.0, low_open=True)
 #: Zero or more (a margin, a threshold).
 NON_NEGATIVE = Range(low=0.0)
+#: Counts of things (patients, worker processes).
+AT_LEAST_ONE = Range(low=1, integer=True)
+#: Seeds of numpy's generators, and indices.
+SEED = Range(low=0, integer=True)
 
 
 def option_problem(value: object, allowed: Range | Collection[object]) -> str | None:
@@ -133,8 +137,9 @@ def option_problem(value: object, allowed: Range | Collection[object]) -> str | 
     ``allowed`` is a :class:`Range` for numbers, or the collection of the allowed values.
     """
     if isinstance(allowed, Range):
+        kinds = (int, np.integer) if allowed.integer else (int, float, np.integer, np.floating)
         ok = (
-            isinstance(value, (int, float, np.integer, np.floating))
+            isinstance(value, kinds)
             and not isinstance(value, bool)
             and allowed.admits(float(value))
         )
@@ -144,8 +149,14 @@ def option_problem(value: object, allowed: Range | Collection[object]) -> str | 
     return f"expected one of {', '.join(repr(a) for a in allowed)}, got {value!r}"
 
 
-def check_option(name: str, value: T, allowed: Range | Collection[object]) -> T:
-    """Return ``value`` if ``allowed``; else raise :class:`InvalidInputError` naming ``name``.
+def check_option(
+    name: str,
+    value: T,
+    allowed: Range | Collection[object],
+    *,
+    error: type[FulcrumAnalysisError] = InvalidInputError,
+) -> T:
+    """Return ``value`` if ``allowed``; else raise ``error`` (a one-line message naming ``name``).
 
     The one wording of every argument check (after MNE-Python's ``_check_option``):
     ``"window_s: expected a number > 0, got nan"``,
@@ -153,5 +164,5 @@ def check_option(name: str, value: T, allowed: Range | Collection[object]) -> T:
     """
     problem = option_problem(value, allowed)
     if problem is not None:
-        raise InvalidInputError(f"{name}: {problem}")
+        raise error(f"{name}: {problem}")
     return value

@@ -42,6 +42,7 @@ import numpy.typing as npt
 
 from fulcrum_analysis._atomic import locked_beside, remove_partial_files
 from fulcrum_analysis._pool import local_process_pool, shut_down_after
+from fulcrum_analysis.core._checks import AT_LEAST_ONE, SEED, check_option
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError, SimulationError
 from fulcrum_analysis.session import Session
 from fulcrum_analysis.sim.anatomy import NeedleGuide, Prostate, make_prostate
@@ -91,10 +92,8 @@ class PatientSetup:
 
 def patient_seeds(seed: int, patient_index: int) -> tuple[np.random.SeedSequence, ...]:
     """The (anatomy, procedure) seed sequences of patient ``patient_index`` (0-based)."""
-    if patient_index < 0:
-        raise SimulationError(f"patient_index: expected >= 0, got {patient_index}")
-    if seed < 0:
-        raise SimulationError(f"seed: expected an integer >= 0, got {seed}")
+    check_option("patient_index", patient_index, SEED, error=SimulationError)
+    check_option("seed", seed, SEED, error=SimulationError)
     root = np.random.SeedSequence(seed, spawn_key=(patient_index,))
     return tuple(root.spawn(2))
 
@@ -517,10 +516,8 @@ def simulate_cohort(
         ``out_dir`` is not a directory, or already holds ``.mcap`` files and ``overwrite`` is
         False (checked before any simulation starts).
     """
-    if not isinstance(n_patients, int) or n_patients < 1:
-        raise SimulationError(f"n_patients: expected an integer >= 1, got {n_patients!r}")
-    if not isinstance(seed, int) or seed < 0:
-        raise SimulationError(f"seed: expected an integer >= 0, got {seed!r}")
+    check_option("n_patients", n_patients, AT_LEAST_ONE, error=SimulationError)
+    check_option("seed", seed, SEED, error=SimulationError)
     out = Path(out_dir)
     out.parent.mkdir(parents=True, exist_ok=True)
     with locked_beside(out):  # a second run into `out` waits; and the first's files are its own
