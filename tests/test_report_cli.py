@@ -139,6 +139,15 @@ def test_demo_simulates_reports_and_says_where(
     page = (out / "index.html").read_text()
     assert re.findall(r"<h2>(.*?)</h2>", page)[:2] == ["Cohort summary", "Control study (Table 1)"]
     assert f"<td>{means['paper']:.2f}</td>" in page and "<td>0.81</td>" in page
+    # the control study's table and figures are files beside the cohort's, not only in the page
+    table1 = (out / "tables" / "table1.csv").read_text().splitlines()
+    assert table1[0] == "step,direction,constant,paper" and table1[-1].startswith("mean,")
+    for stem in ("control-fig11-12-steps", "control-fig13-cross", "control-table1"):
+        assert (out / "figures" / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert re.search(
+        r"^the whole demo \(simulation, control study, analysis, report\) took [0-9.]+ s$",
+        res.stdout, re.M,
+    )  # fmt: skip
     assert sorted(p.name for p in tmp_path.iterdir()) == ["demo"]  # no temporary left
 
 

@@ -56,7 +56,8 @@ def test_committed_files_are_those_a_reproduction_writes(
 ) -> None:
     reports = repo_dir / "reports"
     committed_files = sorted(str(p.relative_to(reports)) for p in reports.rglob("*") if p.is_file())
-    assert committed_files == sorted(fresh.files)
+    shots = ["screenshots/report-narrow.png", "screenshots/report-wide.png"]  # browser test's
+    assert committed_files == sorted([*fresh.files, *shots])
     readme = (reports / "README.md").read_text()
     links = re.findall(r"\]\((figures/[^)]+)\)", readme)
     expected = {

@@ -46,7 +46,8 @@ def _command_line(ctx: typer.Context) -> str:
     return f"{ctx.command_path} ({params})"
 
 
-def _print_summary(rep: CohortReport, elapsed_s: float) -> None:
+def _print_summary(rep: CohortReport, elapsed_s: float, timed: str) -> None:
+    """The closing lines; ``timed`` says what ``elapsed_s`` covers (printed before it)."""
     n_ok, n_bad = len(rep.results), len(rep.failed)
     for f in rep.failed:
         say(f"warning: skipped {f.error}", err=True)
@@ -60,7 +61,8 @@ def _print_summary(rep: CohortReport, elapsed_s: float) -> None:
         if n_sites
         else "no biopsy event in any session"
     )
-    say(f"{n_ok} session(s) analysed, {n_bad} failed, in {elapsed_s:.1f} s; {errors}")
+    say(f"{n_ok} session(s) analysed, {n_bad} failed; {errors}")
+    say(f"{timed} {elapsed_s:.1f} s")
     say(f"report: {rep.index_html}")
 
 
@@ -170,7 +172,7 @@ def report(
         for f in rep.failed:
             say(f"error: {f.error}", err=True)
         raise fail(f"{cohort_dir}: no session could be analysed (report written to {output})")
-    _print_summary(rep, time.perf_counter() - start)
+    _print_summary(rep, time.perf_counter() - start, "reading, analysing and drawing took")
     if strict and rep.failed:
         raise typer.Exit(code=1)
 
@@ -219,7 +221,8 @@ def demo(
                 sessions, n_patients=patients, seed=seed, executor=pool, progress=update
             )
         typer.echo(
-            f"simulated {patients} patient(s) (seed {seed}) in {time.perf_counter() - start:.1f} s"
+            f"simulated {patients} patient(s) (seed {seed}); the simulation took "
+            f"{time.perf_counter() - start:.1f} s"
         )
         sections, extra = [], {}
         if study is not None:
@@ -239,5 +242,6 @@ def demo(
                 sections=sections, extra_summary=extra, copy_inputs=True, force=force,
                 progress=update,
             )  # fmt: skip
-    _print_summary(rep, time.perf_counter() - start)
+    timed = "the whole demo (simulation" + (", control study" if control else "")
+    _print_summary(rep, time.perf_counter() - start, timed + ", analysis, report) took")
     typer.echo(f"open it with: python -m webbrowser {rep.index_html.resolve().as_uri()}")

@@ -708,6 +708,9 @@ def _write_report(
         ):
             write_csv(frame, tmp / rel)
             written.append(rel)
+        for section in sections:  # e.g. the control study's table1.csv and figures
+            for rel, data in section.files:
+                put(rel, data)
         doc = summary_document(summary, patients, sites, failed, provenance)
         if stats_doc is not None:
             doc["cohort"].update(stats_doc)

@@ -1,8 +1,9 @@
 """The control study (paper §3, Table 1) as a section of the HTML report and of summary.json.
 
 The study itself is :func:`fulcrum_analysis.sim.control.run_control_study`; its figures (Fig.
-11-13) are drawn by :mod:`fulcrum_analysis.report.control_figures` when that module is present.
-This module only lays them out: Table 1 side by side with the paper's numbers, and the figures.
+11-13) are drawn by :mod:`fulcrum_analysis.report.control_figures`. This module only lays them
+out: Table 1 side by side with the paper's numbers, and the figures, which the report also
+writes as files (``tables/table1.csv``, ``figures/control-*.png``).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from fulcrum_analysis.report.html import HtmlSection, table_html
+from fulcrum_analysis.report.tables import csv_text
 
 if TYPE_CHECKING:
     from fulcrum_analysis.sim.control import ControlStudy
@@ -62,14 +64,10 @@ def control_summary(study: ControlStudy) -> dict[str, Any]:
 def control_figures(study: ControlStudy) -> list[tuple[Figure, str, str]]:
     """Fig. 11-13 and Table 1 of the study as ``(figure, caption, file stem)``.
 
-    Drawn by :mod:`fulcrum_analysis.report.control_figures`; empty if that module is absent.
+    Drawn by :mod:`fulcrum_analysis.report.control_figures`.
     """
-    import importlib
+    from fulcrum_analysis.report import control_figures as cf  # matplotlib: imported when drawn
 
-    try:
-        cf = importlib.import_module("fulcrum_analysis.report.control_figures")
-    except ImportError:  # drawn by another module that may not be there: the table stands alone
-        return []
     out: list[tuple[Figure, str, str]] = []
     for name, caption, stem in (
         (
@@ -84,9 +82,7 @@ def control_figures(study: ControlStudy) -> list[tuple[Figure, str, str]]:
         ),
         ("table1_figure", "Table 1: error of each step per estimator", "control-table1"),
     ):
-        make = getattr(cf, name, None)
-        if callable(make):
-            out.append((make(study), caption, stem))
+        out.append((getattr(cf, name)(study), caption, stem))
     return out
 
 
@@ -146,14 +142,19 @@ def control_section(
         )
     body.append("<h3>Table 1: error of each step (mm)</h3>")
     body.append(table_html(table1_frame(study), digits=2, text_columns=("step", "direction")))
-    pngs = (
-        tuple(figures)
-        if figures is not None
-        else tuple((_png(f), c) for f, c, _ in control_figures(study))
-    )
+    files: list[tuple[str, bytes | str]] = [
+        ("tables/table1.csv", csv_text(table1_frame(study), verbatim=("direction",)))
+    ]
+    if figures is not None:
+        pngs = tuple(figures)
+    else:
+        drawn = [(_png(f), c, stem) for f, c, stem in control_figures(study)]
+        pngs = tuple((png, c) for png, c, _ in drawn)
+        files += [(f"figures/{stem}.png", png) for png, _, stem in drawn]
     return HtmlSection(
         title="Control study (Table 1)",
         anchor="control",
         body_html="".join(body),
         figures=pngs,
+        files=tuple(files),
     )

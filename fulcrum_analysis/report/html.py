@@ -1,10 +1,14 @@
 """A self-contained HTML report: one file, figures embedded as base64 PNG, no network.
 
-Layout: a header (title, date, package version), the cohort summary (headline numbers, Fig. 8,
-the per-patient table, the sessions that failed with their error), optional extra sections (the
-control study), one section per patient (key numbers, Fig. 7, Fig. 6, the moving fulcrum, the site
-table), and the provenance (package version, command line, every input file with its SHA-256,
-date). The CSS is a few lines, so the page reads on a laptop screen and prints.
+Layout: a table of contents (sticky at the left on a wide screen, a wrapping link bar above
+the page on a narrow one), a header (title, date, package version), the cohort summary
+(headline numbers, Fig. 8, the per-patient table, the sessions that failed with their error),
+optional extra sections (the control study), one section per patient that folds
+(``<details>``: key numbers, the sd of A with serially correlated residuals first and the
+independent-noise one as its lower bound, Fig. 7, Fig. 6, the moving fulcrum, the site table
+with each site's sd from A), and the provenance (package version, command line, every input
+file with its SHA-256, date). The CSS is inline and there is no script (no network), so the
+page works offline, reads on a laptop or a phone, and prints.
 
 Every string that comes from data (patient ids, file names, error messages, metadata) goes through
 :func:`html.escape`, after :func:`fulcrum_analysis._text.printable` (control and bidirectional
@@ -32,21 +36,40 @@ __all__ = ["HtmlSection", "Provenance", "render_html", "table_html"]
 _CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 0;
        color: #222; background: #fafafa; line-height: 1.45; }
-main { max-width: 1100px; margin: 0 auto; padding: 1rem 1.5rem 3rem; background: #fff; }
+.layout { display: flex; align-items: flex-start; max-width: 1400px; margin: 0 auto; }
+nav.toc { position: sticky; top: 0; flex: 0 0 14rem; max-height: 100vh; overflow-y: auto;
+          box-sizing: border-box; padding: 1rem 0.8rem; font-size: 0.9rem; }
+nav.toc ul { list-style: none; margin: 0; padding: 0; }
+nav.toc li { margin: 0.15rem 0; } nav.toc li.sub { padding-left: 0.8rem; }
+nav.toc a { color: #0645ad; text-decoration: none; overflow-wrap: anywhere; }
+nav.toc a:hover { text-decoration: underline; }
+main { flex: 1 1 auto; min-width: 0; max-width: 1100px; padding: 1rem 1.5rem 3rem;
+       background: #fff; box-sizing: border-box; }
+@media (max-width: 900px) {
+  .layout { display: block; }
+  nav.toc { position: static; max-height: none; background: #fff; padding: 0.4rem 0.8rem;
+            border-bottom: 1px solid #ddd; }
+  nav.toc ul { display: flex; flex-wrap: wrap; gap: 0.2rem 0.8rem; }
+  nav.toc li, nav.toc li.sub { margin: 0; padding: 0; }
+  main { padding: 0.5rem 0.8rem 2rem; }
+}
 h1 { font-size: 1.6rem; margin-bottom: 0.2rem; }
 h2 { font-size: 1.3rem; border-bottom: 2px solid #ddd; padding-bottom: 0.2rem; margin-top: 2.2rem; }
 h3 { font-size: 1.05rem; margin-top: 1.4rem; }
+section { scroll-margin-top: 0.5rem; }
+details > summary { cursor: pointer; } details > summary h2 { display: inline; border: 0; }
+section.patient { border-bottom: 2px solid #ddd; margin-top: 1.2rem; padding-bottom: 0.3rem; }
 .meta { color: #666; font-size: 0.9rem; }
-nav { font-size: 0.9rem; margin: 0.8rem 0; }
-nav a { margin-right: 0.7rem; white-space: nowrap; }
 table { border-collapse: collapse; margin: 0.6rem 0; font-size: 0.85rem; }
 th, td { border: 1px solid #ddd; padding: 0.2rem 0.5rem; text-align: right; }
 th { background: #f0f0f0; } td.text, th.text { text-align: left; }
-.scroll { overflow-x: auto; }
+.scroll { overflow-x: auto; max-width: 100%; }
 figure { margin: 1rem 0; } figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
 figcaption { font-size: 0.85rem; color: #555; }
 .error { color: #a40000; } .note { color: #8a5a00; }
+ul.notes { font-size: 0.85rem; margin: 0.4rem 0; padding-left: 1.2rem; }
 code { font-size: 0.85rem; word-break: break-all; }
+@media print { nav.toc { display: none; } }
 """
 
 
@@ -98,13 +121,15 @@ class HtmlSection:
     """An extra section of the report (e.g. the control study), placed after the summary.
 
     ``body_html`` is trusted HTML built by this package; ``figures`` are PNG bytes shown in
-    order with their captions.
+    order with their captions; ``files`` are ``(path relative to the report, contents)`` that
+    the report writes beside its own (the section's tables and figures as files).
     """
 
     title: str
     anchor: str
     body_html: str = ""
     figures: tuple[tuple[bytes, str], ...] = field(default_factory=tuple)
+    files: tuple[tuple[str, bytes | str], ...] = field(default_factory=tuple)
 
 
 def _e(value: object) -> str:
@@ -194,29 +219,42 @@ def _summary_html(summary: pd.DataFrame) -> str:
             f'<td class="text">{_e(unit)}</td></tr>'
         )
     return (
-        '<table class="summary"><thead><tr><th class="text">what</th>'
+        '<div class="scroll"><table class="summary"><thead><tr><th class="text">what</th>'
         '<th class="text">metric</th><th>value</th><th class="text">unit</th></tr></thead>'
-        f"<tbody>{''.join(rows)}</tbody></table>"
+        f"<tbody>{''.join(rows)}</tbody></table></div>"
     )
+
+
+def _site_sd_from_a(r: PatientResult, sites: pd.DataFrame) -> list[float] | None:
+    """Each site's sd of the tip error that A's serial uncertainty explains, mm (or None)."""
+    entries = r.analysis_json.get("sites") or []
+    by_site = {str(e.get("site")): e.get("predicted_sd_serial_mm") for e in entries}
+    if (
+        len(by_site) != len(entries)
+        or "site" not in sites.columns
+        or not all(str(x) in by_site for x in sites["site"])
+    ):
+        return None
+    return [float(by_site[str(x)]) for x in sites["site"]]
 
 
 def _patient_html(
     k: int, r: PatientResult, figures: Mapping[str, bytes], site_frame: pd.DataFrame, heading: str
 ) -> str:
     norm = r.sites["norm"].to_numpy(dtype=np.float64)
-    a, sd = r.fulcrum_mm, r.fulcrum_sd_mm
+    a, sd = r.fulcrum_mm, r.fulcrum_sd_serial_mm
     facts = [
         ("file", r.file_name),
         ("source", r.source or "–"),
         ("samples", f"{r.n_samples} over {r.duration_s:.1f} s"),
         ("biopsy cores", str(norm.size)),
         (
-            "fulcrum A (mm)",
+            "fulcrum A ± sd, serially correlated residuals (mm)",
             f"({a[0]:.2f}, {a[1]:.2f}, {a[2]:.2f}) ± ({sd[0]:.2f}, {sd[1]:.2f}, {sd[2]:.2f})",
         ),
         (
-            "sd of A allowing for serially correlated residuals (mm)",
-            "({:.2f}, {:.2f}, {:.2f})".format(*r.fulcrum_sd_serial_mm),
+            "sd of A for independent noise: a lower bound (mm)",
+            "({:.2f}, {:.2f}, {:.2f})".format(*r.fulcrum_sd_mm),
         ),
         ("RMS distance of the axes to A (mm)", f"{r.rms_mm:.2f}"),
         (
@@ -246,10 +284,13 @@ def _patient_html(
         for name, value in facts
     )
     parts = [
-        f'<section id="patient-{k}" class="patient"><h2>Patient {_e(heading)}</h2>',
-        f"<table>{dl}</table>",
+        f'<section id="patient-{k}" class="patient"><details open><summary>'
+        f"<h2>Patient {_e(heading)}</h2></summary>",
+        f'<div class="scroll"><table>{dl}</table></div>',
     ]
-    parts += [f'<p class="note">{_e(n)}</p>' for n in r.notes]
+    if r.notes:
+        notes = "".join(f'<li class="note">{_e(n)}</li>' for n in r.notes)
+        parts.append(f'<ul class="notes">{notes}</ul>')
     for key, caption in (
         (
             "sites",
@@ -274,8 +315,12 @@ def _patient_html(
     if len(site_frame):
         parts.append("<h3>Biopsy sites</h3>")
         drop = [c for c in ("patient", "session", "file") if c in site_frame.columns]
-        parts.append(table_html(site_frame.drop(columns=drop), digits=2))
-    parts.append("</section>")
+        shown = site_frame.drop(columns=drop)
+        sd_from_a = _site_sd_from_a(r, shown)
+        if sd_from_a is not None:
+            shown = shown.assign(**{"sd from A, serial (mm)": sd_from_a})
+        parts.append(table_html(shown, digits=2))
+    parts.append("</details></section>")
     return "".join(parts)
 
 
@@ -329,20 +374,23 @@ def render_html(
         The document; every value from the data is escaped.
     """
     titles = [r.patient_id for r in results] if headings is None else list(headings)
-    nav = ['<a href="#summary">Cohort summary</a>']
-    nav += [f'<a href="#{_e(s.anchor)}">{_e(s.title)}</a>' for s in sections]
-    nav += [f'<a href="#patient-{k}">{_e(t)}</a>' for k, t in enumerate(titles)]
-    nav.append('<a href="#provenance">Provenance</a>')
+    nav = ['<li><a href="#summary">Cohort summary</a></li>']
+    nav += [f'<li><a href="#{_e(s.anchor)}">{_e(s.title)}</a></li>' for s in sections]
+    nav += [
+        f'<li class="sub"><a href="#patient-{k}">{_e(t)}</a></li>' for k, t in enumerate(titles)
+    ]
+    nav.append('<li><a href="#provenance">Provenance</a></li>')
 
     out = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
-        f"<title>{_e(title)}</title><style>{_CSS}</style></head><body><main>",
+        f"<title>{_e(title)}</title><style>{_CSS}</style></head>",
+        '<body><div class="layout">',
+        f'<nav class="toc" aria-label="Contents"><ul>{"".join(nav)}</ul></nav><main>',
         f"<h1>{_e(title)}</h1>",
         f'<p class="meta">Made {_e(provenance.created_utc)} by fulcrum-analysis '
         f"{_e(provenance.package_version)}</p>",
-        f"<nav>{''.join(nav)}</nav>",
         '<section id="summary"><h2>Cohort summary</h2>',
         "<p>Tip error of the fixed-fulcrum lever model at the biopsy sites: eps = T − T_r, "
         "where T is the measured tip and T_r the tip the lever about the session's "
@@ -410,6 +458,6 @@ def render_html(
         '<table class="inputs"><thead><tr><th class="text">file</th>'
         '<th class="text">SHA-256</th></tr></thead>',
         f"<tbody>{inputs}</tbody></table></section>",
-        "</main></body></html>",
+        "</main></div></body></html>",
     ]
     return "\n".join(out)

@@ -544,6 +544,8 @@ def reproduce(
         (stage / "summary.json").write_text(text, encoding="utf-8")
         (stage / "README.md").write_text(_readme(doc, figures, _command(out)), encoding="utf-8")
         files = tuple(sorted(str(p.relative_to(stage)) for p in stage.rglob("*") if p.is_file()))
+        if (out / "screenshots").is_dir():  # the browser test's, committed by hand: kept
+            shutil.copytree(out / "screenshots", stage / "screenshots")
         replace_directory(stage, out)
         tick()
         return Reproduction(out_dir=out, results=tuple(results), summary=doc, files=files)
