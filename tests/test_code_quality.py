@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -24,3 +25,28 @@ def test_ruff_lint_and_format() -> None:
 def test_mypy_on_the_package() -> None:
     result = _run(sys.executable, "-m", "mypy", "fulcrum_analysis")
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def _lint_imports(cwd: Path) -> subprocess.CompletedProcess[str]:
+    exe = Path(sys.executable).parent / "lint-imports"
+    return subprocess.run(
+        [str(exe), "--config", str(cwd / "pyproject.toml"), "--no-cache"],
+        cwd=cwd, capture_output=True, text=True, check=False,
+        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(cwd)},
+    )  # fmt: skip
+
+
+def test_the_layers_of_design_2_hold() -> None:
+    result = _lint_imports(REPO)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "Contracts: 1 kept, 0 broken." in result.stdout
+
+
+def test_the_layers_contract_catches_an_import_upwards(tmp_path: Path) -> None:
+    shutil.copytree(REPO / "fulcrum_analysis", tmp_path / "fulcrum_analysis")
+    shutil.copyfile(REPO / "pyproject.toml", tmp_path / "pyproject.toml")
+    core = tmp_path / "fulcrum_analysis" / "core" / "__init__.py"
+    core.write_text(core.read_text() + "\nimport fulcrum_analysis.report.tables  # noqa\n")
+    result = _lint_imports(tmp_path)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "fulcrum_analysis.core -> fulcrum_analysis.report.tables" in result.stdout
