@@ -1,0 +1,101 @@
+"""The release: the wheel and sdist that ``python -m build`` makes, checked and installed.
+
+One slow test builds both from this tree, checks them with ``twine check`` and
+``check-wheel-contents``, lists what they hold, installs the wheel into a fresh virtual environment
+(with the system's site packages for numpy and the rest, but the package itself from the wheel) and
+runs ``fulcrum-analysis demo`` on a one-patient cohort from there (issue 15).
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import tarfile
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(*cmd: str | Path, cwd: Path | None = None) -> str:
+    done = subprocess.run(
+        [str(c) for c in cmd], cwd=cwd, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, f"{cmd} failed:\n{done.stdout}\n{done.stderr}"
+    return done.stdout
+
+
+@pytest.mark.slow
+def test_wheel_and_sdist_build_check_and_run_demo_from_a_fresh_venv(tmp_path: Path) -> None:
+    # a copy of the tracked files, so that a build never sees (or leaves) anything untracked
+    src = tmp_path / "src"
+    files = _run("git", "ls-files", "-z", cwd=ROOT).split("\0")
+    for name in filter(None, files):
+        if (ROOT / name).is_file():
+            (src / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, src / name)
+    dist = tmp_path / "dist"
+    _run(sys.executable, "-m", "build", "--outdir", dist, src)
+    (wheel,) = dist.glob("*.whl")
+    (sdist,) = dist.glob("*.tar.gz")
+
+    assert "PASSED" in _run(sys.executable, "-m", "twine", "check", "--strict", wheel, sdist)
+    assert "OK" in _run(sys.executable, "-m", "check_wheel_contents", wheel)
+
+    # the wheel: the package's modules, py.typed, the robot; no tests, no reports, no data schemas
+    with zipfile.ZipFile(wheel) as z:
+        names = set(z.namelist())
+    info = {n for n in names if ".dist-info/" in n}
+    package = names - info
+    expected_py = {
+        p.relative_to(ROOT).as_posix() for p in (ROOT / "fulcrum_analysis").rglob("*.py")
+    }
+    assert package == expected_py | {
+        "fulcrum_analysis/py.typed",
+        "fulcrum_analysis/_data/free-wrist.urdf",
+    }
+    licences = {n.split(".dist-info/licenses/", 1)[1] for n in info if "/licenses/" in n}
+    assert licences == {
+        "LICENSE",
+        "tests/data/mcap-conformance/LICENSE-mcap",
+        "tests/data/pivot/LICENSE-LSQRRecipes",
+        "tests/data/pivot/LICENSE-scikit-surgerycore",
+    }
+
+    # the sdist: the licences of the vendored fixtures next to them, the citation, the changelog
+    with tarfile.open(sdist) as t:
+        top = {n.split("/", 1)[1] for n in t.getnames() if "/" in n}
+    for name in (
+        "LICENSE",
+        "CITATION.cff",
+        "CHANGELOG.md",
+        "tests/data/mcap-conformance/LICENSE-mcap",
+        "tests/data/pivot/LICENSE-LSQRRecipes",
+        "tests/data/pivot/LICENSE-scikit-surgerycore",
+        "data_schema/robots/free-wrist.urdf",
+    ):
+        assert name in top, name
+    assert not any(n.startswith("reports/") for n in top)
+
+    # installed in a fresh venv, the package is the wheel's and its demo runs
+    venv = tmp_path / "venv"
+    _run(sys.executable, "-m", "venv", "--system-site-packages", venv)
+    py = venv / "bin" / "python"
+    _run(py, "-m", "pip", "install", "--no-deps", "--no-index", "--quiet", wheel)
+    where = _run(py, "-I", "-c", "import fulcrum_analysis; print(fulcrum_analysis.__file__)")
+    assert Path(where.strip()).resolve().is_relative_to(venv.resolve()), where
+    out = tmp_path / "demo"
+    run = subprocess.run(
+        [venv / "bin" / "fulcrum-analysis", "demo", "-o", out, "--patients", "1", "--no-control"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={"PATH": f"{venv / 'bin'}:/usr/bin:/bin", "HOME": str(tmp_path)},
+    )
+    assert run.returncode == 0, run.stderr
+    assert "1 session(s) analysed, 0 failed" in run.stdout
+    assert (out / "index.html").is_file() and (out / "summary.json").is_file()
