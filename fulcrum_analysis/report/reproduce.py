@@ -167,8 +167,11 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
     lines = [
         "# The paper reproduced on the default synthetic cohort",
         "",
-        "Chalard et al., *Precisely positioning the tip of an instrument inserted through an "
-        "orifice with a free wrist robot* (`../shared/reference/paper.txt`): the fixed-fulcrum "
+        "R. Chalard, D. Reversat, G. Morel, P. Mozer and M.-A. Vitrani, *Precisely positioning "
+        "the tip of an instrument inserted through an orifice with a free wrist robot. "
+        "Application to prostate biopsies*, International Journal of Computer Assisted "
+        "Radiology and Surgery, 2018 (how to cite it and this toolkit: "
+        "[`CITATION.cff`](../CITATION.cff)): the fixed-fulcrum "
         "analysis of §2 (Fig. 6-8) on the toolkit's synthetic cohort of "
         f"{c['n_patients']} patients (seed {doc['seed']}), and the control study of §3 "
         "(Table 1) on the simulated lab apparatus. Every file here is written by one command:",
