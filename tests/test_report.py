@@ -179,12 +179,12 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
     expected = {
         "index.html", "summary.json", "tables/sites.csv", "tables/patients.csv",
         "tables/site_summary.csv",
-        "tables/cohort_summary.csv", "figures/cohort-boxplot.png", "figures/cohort-boxplot.svg",
+        "tables/cohort_summary.csv", "figures/cohort-boxplot.png",
         ".fulcrum-analysis-files",  # the list of these files (a user's own are told apart)
-        "tables/cohort_intervals.csv", "figures/sensitivity.png", "figures/sensitivity.svg",
+        "tables/cohort_intervals.csv", "figures/sensitivity.png",
     } | {f"patients/0{k}-patient-0{k}.json" for k in (1, 2, 3)} | {
-        f"figures/0{k}-patient-0{k}-{fig}.{ext}"
-        for k in (1, 2, 3) for fig in ("sites", "axes", "trajectory") for ext in ("png", "svg")
+        f"figures/0{k}-patient-0{k}-{fig}.png"  # PNG only unless asked for (formats=)
+        for k in (1, 2, 3) for fig in ("sites", "axes", "trajectory")
     }  # fmt: skip
     assert set(rep.files) == expected
     assert {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} == expected

@@ -93,8 +93,10 @@ def test_the_box_plot_has_one_box_per_session(same_ids: list) -> None:
     ]  # fmt: skip
     cores = [c for c in ax.collections if isinstance(c, PathCollection) and c.get_gid() == "cores"]
     assert [len(c.get_offsets()) for c in cores] == [15, 15, 15]
-    png, svg = render_boxplot(site_table(results))
-    assert png.startswith(b"\x89PNG") and svg.startswith(b"<?xml")
+    drawn = render_boxplot(site_table(results), formats=("svg",))  # PNG always (the HTML's)
+    assert list(drawn) == ["png", "svg"]
+    assert drawn["png"].startswith(b"\x89PNG") and drawn["svg"].startswith(b"<?xml")
+    assert list(render_boxplot(site_table(results))) == ["png"]
 
 
 def _cohort(d: Path) -> list[Path]:
@@ -149,10 +151,10 @@ def test_a_session_whose_figures_fail_is_still_reported(
     _cohort(tmp_path / "c")
     real = cohort_mod.render_patient_figures
 
-    def render(result: object, label: str | None = None) -> object:
+    def render(result: object, label: str | None = None, formats: tuple = ("png",)) -> object:
         if label == "P2":
             raise MemoryError("no room for the figure")
-        return real(result, label)  # type: ignore[arg-type]
+        return real(result, label, formats)  # type: ignore[arg-type]
 
     monkeypatch.setattr(cohort_mod, "render_patient_figures", render)
     rep = report_cohort(tmp_path / "c", tmp_path / "r", workers=1, options=OPTS)

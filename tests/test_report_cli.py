@@ -86,6 +86,34 @@ def test_report_bad_inputs_are_one_line_errors(tmp_path: Path, cohort: Path) -> 
     assert res.exit_code == 2  # usage error, typer's own
 
 
+def test_report_formats_writes_each_figure_once_per_format(cohort: Path, tmp_path: Path) -> None:
+    out = tmp_path / "r"
+    res = runner.invoke(app, ["report", str(cohort), "-o", str(out), "-j", "1",
+                              "--formats", "svg,png"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    figures = sorted(p.name for p in (out / "figures").iterdir())
+    stems = sorted({p.rsplit(".", 1)[0] for p in figures})
+    assert figures == sorted(f"{s}.{ext}" for s in stems for ext in ("png", "svg"))
+    assert "01-patient-01-axes" in stems and "cohort-boxplot" in stems
+    assert (out / "figures/01-patient-01-axes.svg").read_bytes().startswith(b"<?xml")
+    # SVG alone: no PNG file, but the HTML still embeds its PNG images
+    res = runner.invoke(app, ["report", str(cohort), "-o", str(out), "-j", "1",
+                              "--formats", "svg"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert {p.suffix for p in (out / "figures").iterdir()} == {".svg"}
+    assert "data:image/png;base64," in (out / "index.html").read_text()
+
+
+def test_report_formats_unknown_is_a_usage_error(cohort: Path, tmp_path: Path) -> None:
+    res = runner.invoke(app, ["report", str(cohort), "-o", str(tmp_path / "r"),
+                              "--formats", "png,pdf"])  # fmt: skip
+    assert res.exit_code == 2
+    assert "Invalid value for '--formats': expected one or more of png, svg, got 'pdf'" in (
+        " ".join(res.stderr.replace("│", " ").split())
+    )
+    assert not (tmp_path / "r").exists()
+
+
 def test_report_exits_1_when_no_session_can_be_analysed(tmp_path: Path) -> None:
     d = tmp_path / "bad"
     d.mkdir()

@@ -52,14 +52,17 @@ def test_probe_axes_figure_lines_fulcrum_and_truth() -> None:
         s.wrist_mm, s.axis, s.probe_length_mm, a,
         true_fulcrum_mm=s.truth["fulcrum"].values, max_lines=40,
     )  # fmt: skip
-    axes = _gid(fig, "probe-axis")
-    assert len(axes) == 40
+    (axes,) = _gid(fig, "probe-axis")  # one collection, not an artist per line
+    segments = np.asarray(axes._segments3d)
+    assert segments.shape == (40, 2, 3)
     # each drawn axis runs from W_i to the tip W_i + L u_i of a sample, the first and last included
-    first = np.array(axes[0].get_data_3d())
-    np.testing.assert_allclose(first[:, 0], s.wrist_mm[0])
-    np.testing.assert_allclose(first[:, 1], s.tip_mm[0])
-    last = np.array(axes[-1].get_data_3d())
-    np.testing.assert_allclose(last[:, 1], s.tip_mm[-1])
+    np.testing.assert_allclose(segments[0, 0], s.wrist_mm[0])
+    np.testing.assert_allclose(segments[0, 1], s.tip_mm[0])
+    np.testing.assert_allclose(segments[-1, 1], s.tip_mm[-1])
+    # the view holds every drawn axis (a collection does not scale the axes by itself)
+    lo = np.array([fig.axes[0].get_xlim3d()[0], fig.axes[0].get_ylim3d()[0],
+                   fig.axes[0].get_zlim3d()[0]])  # fmt: skip
+    assert np.all(segments.reshape(-1, 3).min(axis=0) >= lo - 1e-9)
     (fulcrum,) = _gid(fig, "fulcrum")
     np.testing.assert_allclose(np.array(fulcrum.get_data_3d()).ravel(), a)
     (truth,) = _gid(fig, "true-fulcrum")
@@ -75,7 +78,8 @@ def test_probe_axes_figure_lines_fulcrum_and_truth() -> None:
 def test_probe_axes_figure_without_truth_and_bad_shape() -> None:
     s = make_session(n=50, truth=False)
     fig = figs.probe_axes_figure(s.wrist_mm, s.axis, 250.0, np.zeros(3))
-    assert len(_gid(fig, "probe-axis")) == 50
+    (axes,) = _gid(fig, "probe-axis")
+    assert np.asarray(axes._segments3d).shape == (50, 2, 3)
     assert _gid(fig, "true-fulcrum") == []
     legend = fig.axes[0].get_legend().get_texts()[0].get_text()
     assert legend == "probe axis (50 of 50 samples)"
@@ -160,7 +164,10 @@ def test_fulcrum_trajectory_figure_panels_band_truth() -> None:
     assert len(fig.axes) == 3
     assert len(_gid(fig, "tracked")) == 3 and len(_gid(fig, "band")) == 3
     assert len(_gid(fig, "true")) == 3 and len(_gid(fig, "fixed")) == 3
-    assert len(_gid(fig, "event")) == 3
+    (events,) = _gid(fig, "event")  # one collection, a vertical segment per event
+    np.testing.assert_allclose([seg[:, 0] for seg in events.get_segments()],
+                               [[10.0, 10.0], [20.0, 20.0], [30.0, 30.0]])  # fmt: skip
+    assert fig.axes[2].get_xlim() == pytest.approx((-5.0, 105.0))  # events do not move the view
     (legend,) = fig.legends  # one legend for the three panels
     assert [t.get_text() for t in legend.get_texts()] == [
         "±2 sd", "tracked (sliding window)", "true (simulation)", "whole-session A"

@@ -23,9 +23,12 @@ from fulcrum_analysis.cli._app import (
     say,
 )
 from fulcrum_analysis.cli._options import AT_LEAST_ONE, SEED, WindowS, checked
+from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import LoadOptions
 from fulcrum_analysis.report.cohort import (
+    DEFAULT_FORMATS,
     CohortReport,
+    check_formats,
     check_output_dir,
     report_cohort,
 )
@@ -85,6 +88,28 @@ Workers = Annotated[
 ]
 
 
+def _formats(text: str | None) -> str | None:
+    if text is None:
+        return None
+    try:
+        return ",".join(check_formats(text.split(",")))
+    except InvalidInputError as err:
+        raise typer.BadParameter(str(err).removeprefix("formats: ")) from None
+
+
+Formats = Annotated[
+    str | None,
+    typer.Option(
+        "--formats",
+        metavar="png[,svg]",
+        callback=_formats,
+        help="Figure files to write, comma-separated (default: png). The HTML embeds PNG "
+        "images in any case; each figure is rendered once per format.",
+        show_default=False,
+    ),
+]
+
+
 class EstimatorChoice(str, Enum):
     """The fulcrum fits of :func:`fulcrum_analysis.analysis.analyze_session`."""
 
@@ -119,6 +144,7 @@ def report(
         bool, typer.Option("--strict", help="Exit 1 if any session could not be analysed.")
     ] = False,
     force: Force = False,
+    formats: Formats = None,
     kinematic_sd: Annotated[
         Path | None,
         typer.Option(
@@ -167,6 +193,7 @@ def report(
             cohort_dir, output, workers=workers, options=options,
             command_line=_command_line(ctx), force=force, progress=update,
             sections=sections, extra_summary=extra,
+            formats=DEFAULT_FORMATS if formats is None else formats.split(","),
         )  # fmt: skip
     if not rep.results:
         for f in rep.failed:

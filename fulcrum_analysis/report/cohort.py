@@ -18,9 +18,9 @@ Output directory layout::
       tables/cohort_summary.csv  metric, value, unit
       tables/cohort_intervals.csv cohort mean |eps| with its 95 % interval, per fulcrum
                                  definition and group (report.statistics)
-      figures/cohort-boxplot.{png,svg}
-      figures/sensitivity.{png,svg}  the cohort mean under each fulcrum definition
-      figures/<session>-{sites,axes,trajectory}.{png,svg}
+      figures/cohort-boxplot.png     (and .svg with formats=("png", "svg"))
+      figures/sensitivity.png        the cohort mean under each fulcrum definition
+      figures/<session>-{sites,axes,trajectory}.png
       patients/<session>.json    the ``analyze --json`` document of each session
 
 Everything is keyed by session, never by patient id (two sessions may carry one id): ``<session>``
@@ -175,25 +175,58 @@ class CohortReport:
 # -- figures ---------------------------------------------------------------------------------
 
 
-def _encode(fig: Figure) -> tuple[bytes, bytes]:
-    """PNG and SVG bytes of a figure; SVG made reproducible (no date, fixed ids)."""
-    png, svg = io.BytesIO(), io.BytesIO()
-    fig.savefig(png, format="png", dpi=110, metadata={"Software": None})
-    with matplotlib.rc_context({"svg.hashsalt": "fulcrum-analysis", "svg.fonttype": "path"}):
-        fig.savefig(svg, format="svg", metadata={"Date": None})
-    return png.getvalue(), svg.getvalue()
+#: The formats a report's figures can be written in; PNG is always rendered (the HTML embeds it).
+FIGURE_FORMATS: tuple[str, ...] = ("png", "svg")
+#: The figure files a report writes unless asked for others.
+DEFAULT_FORMATS: tuple[str, ...] = ("png",)
+
+
+def check_formats(formats: Iterable[str]) -> tuple[str, ...]:
+    """``formats`` without repeats, in order, each one of :data:`FIGURE_FORMATS`.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``formats`` is empty or names another format.
+    """
+    out = tuple(dict.fromkeys(f.strip().lower() for f in formats))
+    bad = [f for f in out if f not in FIGURE_FORMATS]
+    if bad or not out:
+        raise InvalidInputError(
+            f"formats: expected one or more of {', '.join(FIGURE_FORMATS)}, got "
+            f"{', '.join(repr(f) for f in bad) if bad else 'none'}"
+        )
+    return out
+
+
+def _encode(fig: Figure, formats: Sequence[str] = DEFAULT_FORMATS) -> dict[str, bytes]:
+    """The figure rendered once per format, ``{format: bytes}``: PNG always (the HTML embeds it),
+    and each other of ``formats``; SVG made reproducible (no date, fixed ids)."""
+    out = {}
+    for fmt in dict.fromkeys(("png", *formats)):
+        buf = io.BytesIO()
+        if fmt == "png":
+            fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+        else:
+            with matplotlib.rc_context(
+                {"svg.hashsalt": "fulcrum-analysis", "svg.fonttype": "path"}
+            ):
+                fig.savefig(buf, format=fmt, metadata={"Date": None})
+        out[fmt] = buf.getvalue()
+    return out
 
 
 def render_patient_figures(
-    result: PatientResult, label: str | None = None
-) -> dict[str, tuple[bytes, bytes]]:
-    """Fig. 7, Fig. 6 and the moving fulcrum of one session, as ``{key: (png, svg)}``.
+    result: PatientResult, label: str | None = None, formats: Sequence[str] = DEFAULT_FORMATS
+) -> dict[str, dict[str, bytes]]:
+    """Fig. 7, Fig. 6 and the moving fulcrum of one session, as ``{key: {format: bytes}}``.
 
     Keys: ``"sites"`` (only if the session has biopsy events), ``"axes"``, ``"trajectory"``
     (only if the tracker ran). ``label`` names the session in the titles (default: its
-    patient id); it is shown escaped (:func:`fulcrum_analysis._text.printable`).
+    patient id); it is shown escaped (:func:`fulcrum_analysis._text.printable`). Each figure is
+    rendered once per format: PNG always, and each other of ``formats``.
     """
-    out: dict[str, tuple[bytes, bytes]] = {}
+    out: dict[str, dict[str, bytes]] = {}
     pid = printable(result.patient_id if label is None else label)
     if len(result.sites):
         sites = result.sites
@@ -202,7 +235,7 @@ def render_patient_figures(
             # the tip error that A's own (serial) uncertainty explains, as error bars
             sites = sites.assign(sd_serial=[float(e["predicted_sd_serial_mm"]) for e in entries])
         out["sites"] = _encode(
-            figs.site_errors_figure(sites, title=f"Tip error at the biopsy sites: {pid}")
+            figs.site_errors_figure(sites, title=f"Tip error at the biopsy sites: {pid}"), formats
         )
     out["axes"] = _encode(
         figs.probe_axes_figure(
@@ -214,7 +247,8 @@ def render_patient_figures(
             max_lines=max(1, result.lines_wrist_mm.shape[0]),
             n_samples=result.n_samples,
             title=f"Probe axes and fulcrum A: {pid}",
-        )
+        ),
+        formats,
     )
     tr = result.tracked
     if tr is not None and tr.sd_mm is not None:
@@ -229,21 +263,27 @@ def render_patient_figures(
                 event_t_s=result.event_t_s,
                 band_label="±2 sd (serially correlated residuals)",
                 title=f"Moving fulcrum: {pid}",
-            )
+            ),
+            formats,
         )
     return out
 
 
 def render_boxplot(
-    sites: pd.DataFrame, mean_ci_mm: tuple[float, float] | None = None
-) -> tuple[bytes, bytes]:
-    """Fig. 8 of a cohort's site table (with the cohort mean's interval) as ``(png, svg)``."""
-    return _encode(figs.cohort_boxplot_figure(sites, mean_ci_mm=mean_ci_mm))
+    sites: pd.DataFrame,
+    mean_ci_mm: tuple[float, float] | None = None,
+    formats: Sequence[str] = DEFAULT_FORMATS,
+) -> dict[str, bytes]:
+    """Fig. 8 of a cohort's site table (with the cohort mean's interval), ``{format: bytes}``."""
+    return _encode(figs.cohort_boxplot_figure(sites, mean_ci_mm=mean_ci_mm), formats)
 
 
-def render_sensitivity(intervals: pd.DataFrame) -> tuple[bytes, bytes]:
-    """The sensitivity figure of :func:`~fulcrum_analysis.report.statistics.interval_table`."""
-    return _encode(figs.sensitivity_figure(intervals, paper_mm=PAPER_MEAN_ERROR_MM))
+def render_sensitivity(
+    intervals: pd.DataFrame, formats: Sequence[str] = DEFAULT_FORMATS
+) -> dict[str, bytes]:
+    """The sensitivity figure of :func:`~fulcrum_analysis.report.statistics.interval_table`,
+    ``{format: bytes}``."""
+    return _encode(figs.sensitivity_figure(intervals, paper_mm=PAPER_MEAN_ERROR_MM), formats)
 
 
 def _statistics_section(intervals: pd.DataFrame, png: bytes | None) -> HtmlSection:
@@ -419,11 +459,13 @@ def _analyze_alone(path: Path, options: PatientOptions) -> PatientResult | Faile
             return _failed(path, err)
 
 
-def _render_session(item: tuple[PatientResult, str]) -> dict[str, tuple[bytes, bytes]] | str:
+def _render_session(
+    item: tuple[PatientResult, str], formats: Sequence[str] = DEFAULT_FORMATS
+) -> dict[str, dict[str, bytes]] | str:
     """The figures of one session, or one line saying why they could not be drawn."""
     result, label = item
     try:
-        return render_patient_figures(result, label)
+        return render_patient_figures(result, label, formats)
     except Exception as err:  # one session's figures never stop the report
         return _figure_failure(item, err)
 
@@ -516,6 +558,7 @@ def report_cohort(
     files: Sequence[str | os.PathLike[str]] | None = None,
     copy_inputs: bool = False,
     force: bool = False,
+    formats: Sequence[str] = DEFAULT_FORMATS,
     progress: ProgressCallback | None = None,
 ) -> CohortReport:
     """Analyse every session of ``cohort_dir`` and write the report into ``out_dir``.
@@ -550,6 +593,9 @@ def report_cohort(
     force
         Replace an earlier report even if files the user added there (not in its list of
         files) would be deleted with it; without it they are named in the error.
+    formats
+        The figure files to write: ``"png"`` and/or ``"svg"`` (:data:`FIGURE_FORMATS`). Each
+        figure is rendered once per format; the HTML embeds the PNG, rendered in any case.
     progress
         Called as ``progress(done, total)`` after each step (sessions analysed, figures drawn,
         files written).
@@ -561,12 +607,14 @@ def report_cohort(
     Raises
     ------
     InvalidInputError
-        If ``cohort_dir`` holds no session, ``workers`` is not positive, or ``out_dir`` exists
+        If ``cohort_dir`` holds no session, ``workers`` is not positive, ``formats`` names an
+        unknown format, or ``out_dir`` exists
         and is not a report this function wrote, or holds files it did not write (unless
         ``force``). A session that cannot be read or analysed does not raise: it is listed in
         the report with its error.
     """
     paths = [Path(f) for f in files] if files is not None else find_sessions(cohort_dir)
+    formats = check_formats(formats)
     check_output_dir(Path(out_dir), force=force)
     _check_inputs_outside(paths, Path(out_dir))
     opts = options or PatientOptions()
@@ -579,7 +627,7 @@ def report_cohort(
             steps=steps, options=opts,
             title=title or f"Fixed-fulcrum tip error: cohort {Path(cohort_dir).name}",
             command_line=command_line, sections=tuple(sections),
-            extra_summary=extra_summary, inputs=paths if copy_inputs else (),
+            extra_summary=extra_summary, inputs=paths if copy_inputs else (), formats=formats,
         )  # fmt: skip
 
 
@@ -595,6 +643,7 @@ def write_report(
     sections: Iterable[HtmlSection] = (),
     extra_summary: dict[str, Any] | None = None,
     force: bool = False,
+    formats: Sequence[str] = DEFAULT_FORMATS,
     progress: ProgressCallback | None = None,
 ) -> CohortReport:
     """Write the report of patients already analysed (e.g. with :func:`result_from_session`).
@@ -604,13 +653,14 @@ def write_report(
     ``options`` only describe, in the provenance, how they were analysed.
     """
     out = Path(out_dir)
+    formats = check_formats(formats)
     check_output_dir(out, force=force)
     steps = _Steps(len(outcomes) + 2, progress)
     with executor_pool(executor, workers, len(outcomes)) as pool:
         return _write_report(
             outcomes, out, pool=pool, steps=steps, options=options or PatientOptions(),
             title=title, command_line=command_line, sections=tuple(sections),
-            extra_summary=extra_summary, inputs=(),
+            extra_summary=extra_summary, inputs=(), formats=formats,
         )  # fmt: skip
 
 
@@ -626,6 +676,7 @@ def _write_report(
     sections: tuple[HtmlSection, ...],
     extra_summary: dict[str, Any] | None,
     inputs: Sequence[Path],
+    formats: tuple[str, ...],
 ) -> CohortReport:
     results = [o for o in outcomes if isinstance(o, PatientResult)]
     failed = [o for o in outcomes if isinstance(o, FailedSession)]
@@ -637,14 +688,17 @@ def _write_report(
     stats_doc = interval_summary(intervals) if intervals is not None else None
     ci = None if stats_doc is None else stats_doc["mean_error_mm_ci95"]
     box_future = (
-        pool.submit(render_boxplot, sites, None if ci is None else (ci[0], ci[1]))
+        pool.submit(render_boxplot, sites, None if ci is None else (ci[0], ci[1]), formats)
         if len(sites)
         else None
     )
-    sens_future = pool.submit(render_sensitivity, intervals) if intervals is not None else None
+    sens_future = (
+        pool.submit(render_sensitivity, intervals, formats) if intervals is not None else None
+    )
     labelled = [(r, k.label) for r, k in zip(results, keys, strict=True)]
-    drawn = _map_ordered(pool, _render_session, labelled, on_done=steps, on_error=_figure_failure)
-    rendered: list[dict[str, tuple[bytes, bytes]]] = []
+    drawn = _map_ordered(pool, _render_session, labelled, formats, on_done=steps,
+                         on_error=_figure_failure)  # fmt: skip
+    rendered: list[dict[str, dict[str, bytes]]] = []
     for k, figures_of in enumerate(drawn):
         if isinstance(figures_of, str):  # the session stays in the report, without figures
             results[k] = replace(results[k], notes=(*results[k].notes, figures_of))
@@ -653,7 +707,8 @@ def _write_report(
     boxplot = box_future.result() if box_future is not None else None
     sensitivity = sens_future.result() if sens_future is not None else None
     if intervals is not None:
-        sections = (*sections, _statistics_section(intervals, sensitivity and sensitivity[0]))
+        png = None if sensitivity is None else sensitivity["png"]
+        sections = (*sections, _statistics_section(intervals, png))
     steps()
 
     summary = cohort_summary(results, failed)
@@ -687,16 +742,15 @@ def _write_report(
 
         names = [k.name for k in keys]  # unique by construction: never two outputs on one path
         site_frames = [sites[sites["session"] == name].reset_index(drop=True) for name in names]
-        if boxplot is not None:
-            put("figures/cohort-boxplot.png", boxplot[0])
-            put("figures/cohort-boxplot.svg", boxplot[1])
-        if sensitivity is not None:
-            put("figures/sensitivity.png", sensitivity[0])
-            put("figures/sensitivity.svg", sensitivity[1])
+        for fmt in formats:
+            if boxplot is not None:
+                put(f"figures/cohort-boxplot.{fmt}", boxplot[fmt])
+            if sensitivity is not None:
+                put(f"figures/sensitivity.{fmt}", sensitivity[fmt])
         for name, r, figures_of in zip(names, results, rendered, strict=True):
-            for key, (png, svg) in figures_of.items():
-                put(f"figures/{name}-{key}.png", png)
-                put(f"figures/{name}-{key}.svg", svg)
+            for key, by_format in figures_of.items():
+                for fmt in formats:
+                    put(f"figures/{name}-{key}.{fmt}", by_format[fmt])
             put(f"patients/{name}.json", json.dumps(r.analysis_json, indent=2) + "\n")
         (tmp / "tables").mkdir()
         for rel, frame in (
@@ -726,8 +780,8 @@ def _write_report(
             site_frames=site_frames,
             headings=[k.heading for k in keys],
             site_summary=by_site,
-            cohort_figures={} if boxplot is None else {"boxplot": boxplot[0]},
-            patient_figures=[{k: v[0] for k, v in f.items()} for f in rendered],
+            cohort_figures={} if boxplot is None else {"boxplot": boxplot["png"]},
+            patient_figures=[{k: v["png"] for k, v in f.items()} for f in rendered],
             provenance=provenance,
             sections=sections,
         )

@@ -29,8 +29,10 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d import Axes3D
+from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
 from fulcrum_analysis._text import printable
 from fulcrum_analysis.errors import InvalidInputError
@@ -130,7 +132,8 @@ def probe_axes_figure(
     Returns
     -------
     Figure
-        One 3D axes; artists with gid ``"probe-axis"`` (one per drawn axis), ``"fulcrum"``
+        One 3D axes; a :class:`~mpl_toolkits.mplot3d.art3d.Line3DCollection` with gid
+        ``"probe-axis"`` (one segment per drawn axis, ``(W_i, tip_i)``), artists ``"fulcrum"``
         and, if given, ``"true-fulcrum"``.
     """
     w = _as_points("wrist_mm", wrist_mm)
@@ -146,17 +149,19 @@ def probe_axes_figure(
 
     fig = Figure(figsize=(7.0, 6.0), layout="constrained")
     ax = cast(Axes3D, fig.add_subplot(projection="3d"))
-    for k, (p, q) in enumerate(zip(w[idx], tips, strict=True)):
-        ax.plot(
-            [p[0], q[0]],
-            [p[1], q[1]],
-            [p[2], q[2]],
-            color="#7f7f7f",
-            linewidth=0.6,
+    # one collection for every axis: drawing 150 Line3D artists costs ten times more
+    segments = np.stack([w[idx], tips], axis=1)
+    ax.add_collection3d(
+        Line3DCollection(
+            segments,
+            colors="#7f7f7f",
+            linewidths=0.6,
             alpha=0.5,
             gid="probe-axis",
-            label=f"probe axis ({idx.size} of {n_total} samples)" if k == 0 else None,
+            label=f"probe axis ({idx.size} of {n_total} samples)",
         )
+    )
+    ax.auto_scale_xyz(segments[..., 0], segments[..., 1], segments[..., 2], had_data=False)
     ax.plot(
         [a[0]],
         [a[1]],
@@ -394,7 +399,9 @@ def fulcrum_trajectory_figure(
     -------
     Figure
         Three axes (x, y, z); in each, a line with gid ``"tracked"``, a band with gid
-        ``"band"``, and if given lines with gids ``"fixed"`` and ``"true"``.
+        ``"band"``, and if given lines with gids ``"fixed"`` and ``"true"``; the events are
+        one :class:`~matplotlib.collections.LineCollection` (gid ``"event"``, a segment each)
+        on the bottom panel.
     """
     t = np.asarray(t_s, dtype=np.float64).reshape(-1)
     a = _as_points("fulcrum_mm", fulcrum_mm)
@@ -455,8 +462,13 @@ def fulcrum_trajectory_figure(
         ax.set_ylabel(f"A_{name} (mm)")
     if event_t_s is not None:
         ev = np.asarray(event_t_s, dtype=np.float64).reshape(-1)
-        for e in ev:
-            axes[-1].axvline(e, color="#9467bd", linewidth=0.5, alpha=0.6, gid="event")
+        if ev.size:  # one collection of vertical lines, not an artist per event
+            ticks = LineCollection(
+                list(np.stack([np.c_[ev, np.zeros_like(ev)], np.c_[ev, np.ones_like(ev)]], 1)),
+                transform=axes[-1].get_xaxis_transform(),  # x in s, y over the whole panel
+                colors="#9467bd", linewidths=0.5, alpha=0.6, gid="event",
+            )  # fmt: skip
+            axes[-1].add_collection(ticks, autolim=False)
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", fontsize="small", ncols=len(labels))
     axes[-1].set_xlabel("time (s)")

@@ -472,7 +472,7 @@ def reproduce(
             sensitivity = pool.submit(render_sensitivity, intervals)
             drawn = render_patient_figures(typical)
             boxplot = box.result()
-            sensitivity_png = sensitivity.result()[0]
+            sensitivity_png = sensitivity.result()["png"]
             study = study_future.result() if study_future is not None else None
             over_seeds = seeds_future.result() if seeds_future is not None else None
             tick()
@@ -519,7 +519,7 @@ def reproduce(
         (stage / "figures").mkdir(parents=True)
         (stage / "tables").mkdir()
         figures: dict[str, str] = {"fig8": "figures/fig8-cohort-boxplot.png"}
-        (stage / figures["fig8"]).write_bytes(boxplot[0])
+        (stage / figures["fig8"]).write_bytes(boxplot["png"])
         figures["sensitivity"] = "figures/sensitivity.png"
         (stage / figures["sensitivity"]).write_bytes(sensitivity_png)
         for key, name, rel in (
@@ -528,7 +528,7 @@ def reproduce(
             ("trajectory", "trajectory", "figures/fulcrum-trajectory.png"),
         ):
             if name in drawn:
-                (stage / rel).write_bytes(drawn[name][0])
+                (stage / rel).write_bytes(drawn[name]["png"])
                 figures[key] = rel
         write_csv(sites, stage / "tables" / "sites.csv")
         write_csv(by_site, stage / "tables" / "site_summary.csv")

@@ -1,0 +1,97 @@
+"""Where the time of a cohort report goes: loading, analysis, figures, writing.
+
+Run: ``python benchmarks/bench_report.py [COHORT_DIR] [--formats png,svg] [--repeat 1]``
+
+``COHORT_DIR`` defaults to the default synthetic cohort, simulated into a temporary directory
+(``fulcrum-analysis simulate cohort``: 9 patients, seed 0). Everything runs in this process, one
+session after the other (the report with ``workers=1``), so that the split is of the work itself:
+
+1. load: ``read_session`` of every session (truth included, as the report reads them);
+2. analysis: ``result_from_session`` of each (fits, moving fulcrum, cross-validation, sites);
+3. figures: every figure of the report, rendered once per format (PNG always, for the HTML);
+4. writing: the rest of the report (tables, statistics over the cohort, summary.json, HTML),
+   i.e. the whole ``report_cohort(workers=1)`` minus the three above.
+
+It prints the split and the ratio report / (load + analysis) (target <= 2x). The machine's load
+average is printed too: on a shared machine, compare ratios of one run, not times across runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from fulcrum_analysis.io import read_session
+from fulcrum_analysis.report.cohort import (
+    check_formats,
+    find_sessions,
+    render_boxplot,
+    render_patient_figures,
+    render_sensitivity,
+    report_cohort,
+)
+from fulcrum_analysis.report.patient import PatientOptions, result_from_session
+from fulcrum_analysis.report.statistics import interval_summary, interval_table
+from fulcrum_analysis.report.tables import sessions_of, site_table
+from fulcrum_analysis.sim.cohort import simulate_cohort
+
+
+def split(paths: list[Path], out: Path, formats: tuple[str, ...]) -> dict[str, float]:
+    """Seconds spent in each stage, and the whole report, for the sessions ``paths``."""
+    opts = PatientOptions()
+    t0 = time.perf_counter()
+    sessions = [read_session(p, topics=opts.topics, options=opts.load, truth=True) for p in paths]
+    t1 = time.perf_counter()
+    results = [
+        result_from_session(s, opts, file_name=p.name) for s, p in zip(sessions, paths, strict=True)
+    ]
+    t2 = time.perf_counter()
+    for r, k in zip(results, sessions_of(results), strict=True):
+        render_patient_figures(r, k.label, formats)
+    sites = site_table(results)
+    intervals = interval_table(results)
+    ci = interval_summary(intervals)["mean_error_mm_ci95"]
+    render_boxplot(sites, None if ci is None else (ci[0], ci[1]), formats)
+    render_sensitivity(intervals, formats)
+    t3 = time.perf_counter()
+    del sessions
+    report_cohort(paths[0].parent, out, files=paths, workers=1, options=opts, formats=formats,
+                  force=True)  # fmt: skip
+    t4 = time.perf_counter()
+    load, analysis, figures, total = t1 - t0, t2 - t1, t3 - t2, t4 - t3
+    return {"load": load, "analysis": analysis, "figures": figures,
+            "writing": max(0.0, total - load - analysis - figures), "report": total}  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("cohort", nargs="?", type=Path, help="directory of .mcap sessions")
+    parser.add_argument("--formats", default="png", help="figure formats (default png)")
+    parser.add_argument("--repeat", type=int, default=1, help="runs (the best is printed)")
+    args = parser.parse_args()
+    formats = check_formats(args.formats.split(","))
+    with tempfile.TemporaryDirectory() as tmp:
+        cohort = args.cohort
+        if cohort is None:
+            cohort = Path(tmp) / "cohort"
+            t0 = time.perf_counter()
+            simulate_cohort(cohort)
+            print(f"simulated the default cohort in {time.perf_counter() - t0:.1f} s")
+        paths = find_sessions(cohort)
+        runs = [split(paths, Path(tmp) / "report", formats) for _ in range(max(1, args.repeat))]
+    best = min(runs, key=lambda r: r["report"])
+    print(f"load average (1, 5, 15 min): {', '.join(f'{x:.1f}' for x in os.getloadavg())} "
+          f"on {os.cpu_count()} CPUs")  # fmt: skip
+    print(f"report of {len(paths)} sessions, one worker, figures as {','.join(formats)}:")
+    for stage in ("load", "analysis", "figures", "writing"):
+        print(f"  {stage:9s} {best[stage]:7.2f} s  ({100 * best[stage] / best['report']:4.1f} %)")
+    print(f"  {'report':9s} {best['report']:7.2f} s  (the whole report_cohort(workers=1))")
+    ratio = best["report"] / (best["load"] + best["analysis"])
+    print(f"report / (load + analysis) = {ratio:.2f}x (target <= 2x)")
+
+
+if __name__ == "__main__":
+    main()
