@@ -8,7 +8,7 @@ import sys
 import time
 from enum import Enum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -22,6 +22,7 @@ from fulcrum_analysis.cli._app import (
     progress_bar,
     say,
 )
+from fulcrum_analysis.cli._cluster import Scheduler, on_cluster
 from fulcrum_analysis.cli._options import AT_LEAST_ONE, SEED, WindowS, checked
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import LoadOptions
@@ -138,6 +139,7 @@ def report(
         Path, typer.Option("--output", "-o", help="Report directory to write (replaced).")
     ],
     workers: Workers = None,
+    scheduler: Scheduler = None,
     estimator: Estimator = EstimatorChoice.lsq,
     window_s: WindowS = 60.0,
     strict: Annotated[
@@ -162,8 +164,30 @@ def report(
 
     A session that cannot be read or analysed is listed in the report with its error (and on
     stderr); the others are still reported. Exit 0 when at least one session was analysed
-    (1 with --strict if any failed), 1 when none was.
+    (1 with --strict if any failed), 1 when none was. With --scheduler the sessions are
+    analysed (and their figures drawn) on a Dask cluster; the report is written here.
     """
+    with on_cluster(scheduler, workers) as cluster:
+        _report(ctx, cohort_dir, output, workers, cluster, estimator, window_s, strict, force,
+                formats, kinematic_sd, load)  # fmt: skip
+
+
+def _report(
+    ctx: typer.Context,
+    cohort_dir: Path,
+    output: Path,
+    workers: int | None,
+    cluster: Any,
+    estimator: EstimatorChoice,
+    window_s: float | None,
+    strict: bool,
+    force: bool,
+    formats: str | None,
+    kinematic_sd: Path | None,
+    load: LoadOptions,
+) -> None:
+    if cluster is not None:  # the workers' working directories are not ours
+        cohort_dir = cohort_dir.absolute()
     options = PatientOptions(
         estimator=estimator.value,
         window_s=window_s,
@@ -183,14 +207,16 @@ def report(
             )
         read_kinematic_sd(kinematic_sd, load_robot(load.robot).chain)  # a bad file: fail now
         with progress_bar("kinematic budget") as update:
-            pool = local_process_pool(workers or os.cpu_count() or 1)
-            with shut_down_after(pool):
-                rows = budget_rows(find_sessions(cohort_dir), load, kinematic_sd, pool)
+            if cluster is not None:
+                rows = budget_rows(find_sessions(cohort_dir), load, kinematic_sd, cluster)
+            else:
+                with shut_down_after(local_process_pool(workers or os.cpu_count() or 1)) as pool:
+                    rows = budget_rows(find_sessions(cohort_dir), load, kinematic_sd, pool)
         sections.append(budget_section(rows, os.fspath(kinematic_sd)))
         extra["kinematic_budget"] = {"kinematic_sd": os.fspath(kinematic_sd), "sessions": rows}
     with progress_bar("analysing") as update:
         rep = report_cohort(
-            cohort_dir, output, workers=workers, options=options,
+            cohort_dir, output, executor=cluster, workers=workers, options=options,
             command_line=_command_line(ctx), force=force, progress=update,
             sections=sections, extra_summary=extra,
             formats=DEFAULT_FORMATS if formats is None else formats.split(","),

@@ -17,6 +17,7 @@ import typer
 
 from fulcrum_analysis._pool import SerialThreadExecutor, local_process_pool, shut_down_after
 from fulcrum_analysis.cli._app import app, handle_errors, progress_bar, say
+from fulcrum_analysis.cli._cluster import Scheduler, on_cluster
 from fulcrum_analysis.cli._options import AT_LEAST_ONE, SEED, Range, checked
 
 __all__ = ["LogKind", "cohort", "simulate_app"]
@@ -66,6 +67,7 @@ def cohort(
             help="Worker processes (default: one per CPU).",
         ),
     ] = None,
+    scheduler: Scheduler = None,
     rate_hz: Annotated[
         float,
         typer.Option("--rate-hz", callback=checked(Range(low=1.0)), help="Pose sample rate, Hz."),
@@ -95,7 +97,9 @@ def cohort(
     Patient i depends only on (SEED, i): the same seed gives the same files whatever the
     number of workers. Each file holds the probe pose and tip, the biopsy events, the ground
     truth under /truth/..., and every generating parameter in its metadata. An OUT_DIR that
-    already holds .mcap files is refused unless --force is given.
+    already holds .mcap files is refused unless --force is given. With --scheduler the
+    patients are simulated on a Dask cluster, whose workers write the files into OUT_DIR (a
+    folder they share, at the same path): the same bytes as a local run.
     """
     from fulcrum_analysis.sim.cohort import simulate_cohort
     from fulcrum_analysis.sim.procedure import ProcedureParams
@@ -103,24 +107,28 @@ def cohort(
     procedure = ProcedureParams(rate_hz=rate_hz)
     start = time.perf_counter()
     executor: concurrent.futures.Executor
-    if workers == 1:
-        executor = SerialThreadExecutor()
-    else:
-        # not a plain fork: the progress bar's refresh thread runs while the pool starts
-        executor = local_process_pool(workers or min(patients, os.cpu_count() or 1))
     removed: list[Path] = []
-    with shut_down_after(executor), progress_bar("simulating") as progress:
-        paths = simulate_cohort(
-            out_dir,
-            n_patients=patients,
-            seed=seed,
-            procedure=procedure,
-            executor=executor,
-            progress=progress,
-            overwrite=force,
-            on_remove=removed.append,
-            log=log.value,
-        )
+    with on_cluster(scheduler, workers) as cluster:
+        if isinstance(cluster, concurrent.futures.Executor):  # its workers write the files
+            executor = cluster
+            out_dir = out_dir.absolute()  # the workers' working directories are not ours
+        elif workers == 1:
+            executor = SerialThreadExecutor()
+        else:
+            # not a plain fork: the progress bar's refresh thread runs while the pool starts
+            executor = local_process_pool(workers or min(patients, os.cpu_count() or 1))
+        with shut_down_after(executor), progress_bar("simulating") as progress:
+            paths = simulate_cohort(
+                out_dir,
+                n_patients=patients,
+                seed=seed,
+                procedure=procedure,
+                executor=executor,
+                progress=progress,
+                overwrite=force,
+                on_remove=removed.append,
+                log=log.value,
+            )
     elapsed = time.perf_counter() - start
     for p in paths:
         typer.echo(str(p))

@@ -1,0 +1,80 @@
+"""A Dask distributed cluster as a :class:`concurrent.futures.Executor` (``--scheduler ADDRESS``).
+
+The cohort code maps one function over sessions through an executor (DESIGN.md §2); this is the
+executor for a cluster: one ``dask scheduler`` and ``dask worker`` processes on any number of
+machines. ``distributed`` is an optional dependency (``pip install 'fulcrum-analysis[dask]'``),
+imported only here and only when a scheduler is asked for.
+
+Like :mod:`fulcrum_analysis._pool`, this module sits below every layer, so that sim, report and
+cli can all use it.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any, TypeVar
+
+from fulcrum_analysis.errors import InvalidInputError
+
+__all__ = ["CONNECT_TIMEOUT_S", "ClusterExecutor", "cluster_executor"]
+
+T = TypeVar("T")
+
+#: How long to wait for the scheduler to answer, s.
+CONNECT_TIMEOUT_S = 10.0
+#: How long closing the connection may take (after Ctrl-C too), s.
+CLOSE_TIMEOUT_S = 2.0
+
+
+class ClusterExecutor(cf.Executor):
+    """The tasks of a ``distributed.Client``, as :class:`concurrent.futures.Future` objects.
+
+    ``Client.get_executor()`` with two differences: tasks are never deduplicated (``pure=False``:
+    a file read twice may have changed in between), and ``shutdown`` takes ``cancel_futures``
+    as every executor of the standard library does (an interrupt cancels the cluster's tasks).
+    """
+
+    def __init__(self, client: Any) -> None:
+        self.client = client
+        self._inner = client.get_executor(pure=False)
+
+    def submit(self, fn: Callable[..., T], /, *args: Any, **kwargs: Any) -> cf.Future[T]:
+        future: cf.Future[T] = self._inner.submit(fn, *args, **kwargs)
+        return future
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._inner.shutdown(wait=wait and not cancel_futures)
+
+
+@contextmanager
+def cluster_executor(address: str) -> Iterator[ClusterExecutor]:
+    """Connect to the Dask scheduler at ``address`` (``tcp://host:8786``) for the block.
+
+    The connection is closed at the end, within :data:`CLOSE_TIMEOUT_S` even after Ctrl-C; the
+    cluster itself (scheduler and workers) is the user's and stays up.
+
+    Raises
+    ------
+    InvalidInputError
+        If ``distributed`` is not installed, or no scheduler answers at ``address`` within
+        :data:`CONNECT_TIMEOUT_S`.
+    """
+    try:
+        from distributed import Client
+    except ImportError:
+        raise InvalidInputError(
+            f"{address}: --scheduler needs Dask distributed: pip install 'fulcrum-analysis[dask]'"
+        ) from None
+    try:
+        client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as err:
+        raise InvalidInputError(
+            f"{address}: no Dask scheduler answers there ({type(err).__name__}: {err}); start "
+            "one with `dask scheduler` and give its tcp://host:port"
+        ) from None
+    try:
+        yield ClusterExecutor(client)
+    finally:
+        client.close(timeout=CLOSE_TIMEOUT_S)
