@@ -9,7 +9,10 @@ reversed). Every command that prints such text, and the report that shows it, pa
 
 from __future__ import annotations
 
-__all__ = ["printable"]
+import html
+from collections.abc import Sequence
+
+__all__ = ["printable", "summary_html", "summary_repr"]
 
 
 def printable(text: object) -> str:
@@ -39,3 +42,21 @@ def printable(text: object) -> str:
         ch if ch.isprintable() else ch.encode("unicode_escape", "backslashreplace").decode("ascii")
         for ch in s
     )
+
+
+def summary_repr(name: str, rows: Sequence[tuple[str, object]]) -> str:
+    """A one-line ``repr`` of a record: ``Name(key=value, ...)``, every value :func:`printable`.
+
+    For the ``__repr__`` of large records (a session's arrays would be kilobytes of numbers).
+    """
+    return f"{name}(" + ", ".join(f"{k}={printable(v)}" for k, v in rows) + ")"
+
+
+def summary_html(name: str, rows: Sequence[tuple[str, object]]) -> str:
+    """The same as a small HTML table, for Jupyter's ``_repr_html_`` (every value escaped)."""
+    body = "".join(
+        f"<tr><th style='text-align:left'>{html.escape(k)}</th>"
+        f"<td style='text-align:left'>{html.escape(printable(v))}</td></tr>"
+        for k, v in rows
+    )
+    return f"<table><caption>{html.escape(name)}</caption>{body}</table>"

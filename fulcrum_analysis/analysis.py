@@ -44,6 +44,7 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
+from fulcrum_analysis._text import summary_html, summary_repr
 from fulcrum_analysis.core.accuracy import TipErrors, predicted_tip_cov_mm2, tip_errors
 from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S, leave_one_out_fulcrum
 from fulcrum_analysis.core.fulcrum import (
@@ -283,6 +284,31 @@ class SessionAnalysis:
     definitions: Mapping[str, FulcrumDefinition] = field(default_factory=dict)
     holds: Holds | None = None
     cross_exclude_s: float = DEFAULT_EXCLUDE_S
+
+    def _summary_rows(self) -> list[tuple[str, object]]:
+        a, sd = self.fit.fulcrum_mm, self.fit.sd_serial_mm
+        rows: list[tuple[str, object]] = [
+            ("patient_id", self.patient_id),
+            ("file", self.source_path or "–"),
+            ("samples", self.n_samples),
+            ("duration_s", f"{self.duration_s:.1f}"),
+            ("estimator", self.estimator),
+            ("fulcrum_from", self.fulcrum_from),
+            ("A_mm", "({:.2f}, {:.2f}, {:.2f})".format(*a)),
+            ("A_sd_serial_mm", "({:.2f}, {:.2f}, {:.2f})".format(*sd)),
+            ("cores", len(self.sites)),
+        ]
+        if self.sites:
+            rows.append(("mean_error_norm_mm", f"{self.mean_error_norm_mm:.2f}"))
+        return rows
+
+    def __repr__(self) -> str:
+        """One line: the session, A with its serial sd, the mean ``|eps|`` (not the arrays)."""
+        return summary_repr("SessionAnalysis", self._summary_rows())
+
+    def _repr_html_(self) -> str:
+        """Jupyter: the same as a small table."""
+        return summary_html("SessionAnalysis", self._summary_rows())
 
     @property
     def sites_outside_holds(self) -> tuple[SiteResult, ...]:

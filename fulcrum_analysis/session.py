@@ -14,6 +14,7 @@ from types import MappingProxyType
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._text import summary_html, summary_repr
 from fulcrum_analysis.errors import SessionFormatError
 from fulcrum_analysis.sites import check_site, site_kind
 
@@ -356,6 +357,25 @@ class Session:
 
             return Path(self.source_path).stem
         return "unknown"
+
+    def _summary_rows(self) -> list[tuple[str, object]]:
+        return [
+            ("patient_id", self.patient_id),
+            ("file", self.source_path or "–"),
+            ("samples", self.n_samples),
+            ("duration_s", f"{self.duration_s:.1f}"),
+            ("events", len(self.events)),
+            ("source", self.metadata.get("source", "–")),
+            ("truth", ", ".join(sorted(self.truth)) or "–"),
+        ]
+
+    def __repr__(self) -> str:
+        """One line: id, file, samples, duration, events (not the arrays)."""
+        return summary_repr("Session", self._summary_rows())
+
+    def _repr_html_(self) -> str:
+        """Jupyter: the same as a small table."""
+        return summary_html("Session", self._summary_rows())
 
     @property
     def event_t_s(self) -> npt.NDArray[np.float64]:

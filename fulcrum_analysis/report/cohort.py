@@ -58,7 +58,7 @@ from matplotlib.figure import Figure
 from fulcrum_analysis import __version__
 from fulcrum_analysis._atomic import MANIFEST_NAME, staged_directory
 from fulcrum_analysis._pool import local_process_pool, shut_down_after
-from fulcrum_analysis._text import printable
+from fulcrum_analysis._text import printable, summary_html, summary_repr
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import is_recording
 from fulcrum_analysis.report import figures as figs
@@ -163,6 +163,25 @@ class CohortReport:
     results: tuple[PatientResult, ...]
     failed: tuple[FailedSession, ...]
     files: tuple[str, ...] = field(default_factory=tuple)
+
+    def _summary_rows(self) -> list[tuple[str, object]]:
+        rows: list[tuple[str, object]] = [
+            ("index_html", self.index_html),
+            ("sessions_analysed", len(self.results)),
+            ("sessions_failed", len(self.failed)),
+        ]
+        if len(self.sites):
+            rows.append(("cores", len(self.sites)))
+            rows.append(("mean_error_mm", f"{self.metric('mean_error_mm'):.2f}"))
+        return rows
+
+    def __repr__(self) -> str:
+        """One line: where the report is, sessions analysed and failed, the mean ``|eps|``."""
+        return summary_repr("CohortReport", self._summary_rows())
+
+    def _repr_html_(self) -> str:
+        """Jupyter: the same as a small table."""
+        return summary_html("CohortReport", self._summary_rows())
 
     def metric(self, name: str) -> float:
         """One value of :attr:`summary` by metric name."""

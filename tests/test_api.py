@@ -1,0 +1,65 @@
+"""The package's top level and the short reprs that Jupyter shows."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import fulcrum_analysis as fa
+from fulcrum_analysis.analysis import analyze_session
+from fulcrum_analysis.io import read_session, write_session
+from tests._report_sessions import make_session
+
+
+def test_the_top_level_names_are_the_entry_points() -> None:
+    from fulcrum_analysis.report.cohort import report_cohort
+    from fulcrum_analysis.sim.cohort import simulate_cohort
+
+    assert fa.read_session is read_session and fa.write_session is write_session
+    assert fa.analyze_session is analyze_session
+    assert fa.report_cohort is report_cohort and fa.simulate_cohort is simulate_cohort
+    assert sorted(n for n in fa.__all__ if n != "__version__") == sorted(fa._EXPORTS)
+    assert all(getattr(fa, n) is not None for n in fa.__all__)
+
+
+def test_importing_the_package_does_not_import_matplotlib() -> None:
+    code = "import sys, fulcrum_analysis; print('matplotlib' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_session_and_analysis_show_a_summary_not_their_arrays(tmp_path: Path) -> None:
+    s = make_session("patient-01", n=1500, seed=1)
+    write_session(s, tmp_path / "p.mcap")
+    s = read_session(tmp_path / "p.mcap")
+    text = repr(s)
+    assert text.startswith("Session(patient_id=patient-01, file=") and "samples=1500" in text
+    assert f"events={len(s.events)}" in text and len(text) < 300 and "\n" not in text
+    a = analyze_session(s)
+    text = repr(a)
+    x, y, z = a.fit.fulcrum_mm
+    assert f"A_mm=({x:.2f}, {y:.2f}, {z:.2f})" in text and len(text) < 400
+    assert f"mean_error_norm_mm={a.mean_error_norm_mm:.2f}" in text
+    page = a._repr_html_()
+    assert page.startswith("<table><caption>SessionAnalysis</caption>") and len(page) < 2000
+    assert "<th style='text-align:left'>patient_id</th>" in page
+
+
+def test_a_hostile_id_is_escaped_in_the_html_repr() -> None:
+    s = make_session('<script>alert("x")</script>', n=600, seed=5)
+    assert "<script" not in s._repr_html_() and "&lt;script&gt;" in s._repr_html_()
+    assert "\x1b" not in repr(make_session("a\x1b[2Jb", n=600, seed=5))
+
+
+def test_a_cohort_report_shows_where_it_is_and_its_mean(tmp_path: Path) -> None:
+    from fulcrum_analysis.report.cohort import write_report
+    from fulcrum_analysis.report.patient import PatientOptions, result_from_session
+
+    opts = PatientOptions(window_s=20.0, max_lines=30, max_trajectory_points=100)
+    res = result_from_session(make_session("p1", n=900, seed=2), opts, file_name="p1.mcap")
+    rep = write_report([res], tmp_path / "r", workers=1)
+    text = repr(rep)
+    assert text.startswith(f"CohortReport(index_html={rep.index_html}, sessions_analysed=1,")
+    assert f"mean_error_mm={rep.metric('mean_error_mm'):.2f})" in text
+    assert "<caption>CohortReport</caption>" in rep._repr_html_()
