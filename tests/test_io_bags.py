@@ -103,11 +103,13 @@ def test_probe_along_minus_x_on_the_pose_topic(
     assert_same_analysis(analyze_json(path, "--probe-axis", "-x"), reference)
 
 
-def small_session(n: int = 400) -> Session:
+def small_session(n: int = 400, seed: int | None = None) -> Session:
     t = np.arange(n) / 50.0
     axis = np.stack([0.2 * np.sin(t), np.ones(n), 0.2 * np.cos(0.7 * t)], axis=1)
     axis /= np.linalg.norm(axis, axis=1)[:, None]
     wrist = np.array([0.0, 400.0, 0.0]) - 150.0 * axis
+    if seed is not None:  # sessions that differ (a cohort of copies has no spread)
+        wrist = wrist + np.random.default_rng(seed).normal(scale=0.5, size=wrist.shape)
     stamp = 1_700_000_000 * 10**9 + np.arange(n, dtype=np.int64) * 20_000_000
     events = (BiopsyEvent(int(stamp[n // 4]), "RBL"), BiopsyEvent(int(stamp[3 * n // 4]), "LAM"))
     return Session(stamp, wrist, axis, wrist + 300.0 * axis, events, {"patient_id": "S"})
@@ -149,10 +151,9 @@ def test_patient_id_option_and_what_validate_and_info_say(tmp_path: Path) -> Non
 def test_a_cohort_folder_may_mix_kinds(tmp_path: Path) -> None:
     cohort = tmp_path / "cohort"
     cohort.mkdir()
-    s = small_session()
-    write_session(s, cohort / "a.mcap")
-    write_bag(cohort / "b.bag", "ros1", pose_streams(s))
-    write_bag(cohort / "c", "sqlite3", pose_streams(s))
+    write_session(small_session(seed=1), cohort / "a.mcap")
+    write_bag(cohort / "b.bag", "ros1", pose_streams(small_session(seed=2)))
+    write_bag(cohort / "c", "sqlite3", pose_streams(small_session(seed=3)))
     res = runner.invoke(app, ["report", str(cohort), "-o", str(tmp_path / "rep"), "--workers", "1"])
     assert res.exit_code == 0, res.output
     summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
