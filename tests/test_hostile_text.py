@@ -47,6 +47,11 @@ def _invoke(*args: str):
     return res
 
 
+def _is_hold_warning(line: str) -> bool:
+    """The note on a core outside a locked hold (make_session's probe never stops)."""
+    return re.search(r"core \S+ at [0-9.]+ s is not inside a locked hold", line) is not None
+
+
 def _no_escape(text: str) -> None:
     assert "\x1b" not in text and "\x07" not in text and "\u202e" not in text
 
@@ -205,7 +210,8 @@ def test_report_warnings_show_file_text_escaped(
                   "--window-s", "off")  # fmt: skip
     assert res.exit_code == 0, res.output
     _no_escape(res.output)
-    assert res.stderr.splitlines() == [
+    # the synthetic probe never stops, so every core also draws a hold warning (issue 10)
+    assert [line for line in res.stderr.splitlines() if not _is_hold_warning(line)] == [
         f"warning: skipped {evil_topic_file}: no /probe/pose topic (geometry_msgs/msg/"
         f"PoseStamped, the probe pose); topics found: {EVIL_TOPIC_SHOWN}; name the pose topic "
         "with --pose-topic"
@@ -258,7 +264,7 @@ def test_a_blank_id_is_no_id_for_validate_and_report_alike(tmp_path: Path) -> No
     rep = report_cohort(d, tmp_path / "r", workers=1, options=OPTS)
     (r,) = rep.results
     assert r.patient_id == "visit-3" and r.analysis_json["patient_id"] == "visit-3"
-    assert r.notes == (
+    assert tuple(n for n in r.notes if not _is_hold_warning(n)) == (
         "metadata patient_id is empty, expected a pseudonym; the session is named after its "
         "file: visit-3",
     )
