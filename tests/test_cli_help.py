@@ -1,0 +1,33 @@
+"""Every command's --help names its arguments and values plainly (no Python types, no braces)."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+from typer.testing import CliRunner
+
+from fulcrum_analysis.cli import app
+
+runner = CliRunner()
+COMMANDS = [
+    [], ["info"], ["validate"], ["analyze"], ["replay"], ["convert"], ["report"], ["demo"],
+    ["simulate"], ["simulate", "cohort"], ["simulate", "control"],
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("command", COMMANDS, ids=lambda c: " ".join(c) or "top")
+def test_help_has_no_python_types(command: list[str]) -> None:
+    res = runner.invoke(app, [*command, "--help"], env={"COLUMNS": "200"})
+    assert res.exit_code == 0, res.output
+    assert re.findall(r"<(?:bool|list\[[A-Za-z]+\]|Path|str|int|float)>", res.output) == []
+    assert re.findall(r"Usage: .*\{", res.output) == []
+
+
+def test_the_usage_names_the_arguments_in_capitals() -> None:
+    res = runner.invoke(app, ["analyze", "--help"], env={"COLUMNS": "200"})
+    assert re.search(r"Usage: .*analyze \[OPTIONS\] FILE\b", res.output)
+    res = runner.invoke(app, ["validate", "--help"], env={"COLUMNS": "200"})
+    assert re.search(r"Usage: .*validate \[OPTIONS\] FILES\.\.\.", res.output)
+    assert "--estimator" in runner.invoke(app, ["analyze", "--help"]).output
+    assert "lsq|robust" in runner.invoke(app, ["analyze", "--help"], env={"COLUMNS": "200"}).output
