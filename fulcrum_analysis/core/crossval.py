@@ -116,17 +116,23 @@ def leave_one_out_fulcrum(
     ref = (np.ones(n) @ wrist) / max(n, 1)
     d = wrist - ref
     along = np.einsum("ij,ij->i", u, d)
-    # running sums, with a leading zero row: sum over [lo, hi) = c[hi] - c[lo]
-    per_sample = np.concatenate(
-        [(u[:, :, None] * u[:, None, :]).reshape(n, 9), d, u * along[:, None]], axis=1
-    )
-    csum = np.concatenate([np.zeros((1, 15)), np.cumsum(per_sample, axis=0)], axis=0)
+    # running sums in one (n + 1, 12) array, a leading zero row: sum over [lo, hi) is
+    # c[hi] - c[lo]; columns: the 6 distinct entries of u u^T, W - ref, u (u . (W - ref))
+    iu, ju = np.triu_indices(3)
+    csum = np.zeros((n + 1, 12))
+    csum[1:, :6] = u[:, iu] * u[:, ju]
+    csum[1:, 6:9] = d
+    csum[1:, 9:12] = u * along[:, None]
+    np.cumsum(csum, axis=0, out=csum)
     lo = np.searchsorted(t, ev - exclude_s, side="left")
     hi = np.searchsorted(t, ev + exclude_s, side="right")
-    kept = csum[-1][None, :] - (csum[hi] - csum[lo])  # (k, 15): sums over the kept samples
+    kept = csum[-1][None, :] - (csum[hi] - csum[lo])  # (k, 12): sums over the kept samples
     n_kept = n - (hi - lo)
-    s_mat = n_kept[:, None, None] * np.eye(3)[None] - kept[:, :9].reshape(-1, 3, 3)
-    b = kept[:, 9:12] - kept[:, 12:15]
+    uu = np.zeros((ev.size, 3, 3))
+    uu[:, iu, ju] = kept[:, :6]
+    uu[:, ju, iu] = kept[:, :6]
+    s_mat = n_kept[:, None, None] * np.eye(3)[None] - uu
+    b = kept[:, 6:9] - kept[:, 9:12]
     k = ev.size
     cond = np.full(k, np.inf)
     fulcrum = np.zeros((k, 3))
