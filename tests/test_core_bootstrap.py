@@ -54,3 +54,9 @@ def test_difference_resamples_patients_with_both_groups() -> None:
     assert d.low < 3.0 < d.high and d.n_patients == 9 and d.n_cores == 135
     with pytest.raises(InvalidInputError, match=r"^cohort difference: 9 patients in the first"):
         cohort_difference_ci(first, second[:2])
+
+
+def test_identical_patients_give_a_point_interval_without_a_warning() -> None:
+    # BCa is degenerate here (scipy warns, and warnings are errors in the test suite)
+    ci = cohort_mean_ci([np.array([2.0, 4.0]), np.array([2.0, 4.0]), np.array([3.0])])
+    assert (ci.estimate, ci.low, ci.high, ci.method) == (3.0, 3.0, 3.0, "percentile")

@@ -17,6 +17,7 @@ seeds of the simulator (``python benchmarks/calibrate_cohort.py --seeds 1-30``),
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -110,7 +111,10 @@ def _interval(
     if n_patients < 2:
         return CohortInterval(estimate, None, None, n_patients, n_cores, confidence, n_resamples)
     for method in ("BCa", "percentile"):
-        with np.errstate(divide="ignore", invalid="ignore"):
+        # BCa is undefined when the resamples are degenerate (e.g. every patient equal): scipy
+        # warns and returns NaN; the percentile interval is then used
+        with np.errstate(divide="ignore", invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", stats.DegenerateDataWarning)
             res = stats.bootstrap(
                 data,
                 statistic,
