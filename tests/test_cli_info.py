@@ -95,7 +95,7 @@ def test_info_and_validate_on_bad_files_print_one_line(tmp_path: Path) -> None:
     )
     missing = tmp_path / "missing.mcap"
     r = run("info", str(missing))
-    assert (r.exit_code, r.output) == (1, f"error: {missing}: no such file\n")
+    assert (r.exit_code, r.output) == (1, f"error: {missing}: does not exist\n")
     good = tmp_path / "good.mcap"
     write_session(session(), good)
     r = run("validate", str(good), str(bad), str(missing))
@@ -104,7 +104,7 @@ def test_info_and_validate_on_bad_files_print_one_line(tmp_path: Path) -> None:
         f"ok: {good}",
         f"invalid: {bad}: not an MCAP file: it starts with b'PK\\x03\\x04 not', expected the MCAP "
         "magic b'\\x89MCAP0\\r\\n'",
-        f"invalid: {missing}: no such file",
+        f"invalid: {missing}: does not exist",
     ]
 
 

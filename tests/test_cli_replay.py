@@ -50,7 +50,7 @@ def test_table_names_the_best_predictor_and_writes_csv(lab_file: Path, tmp_path:
 def test_missing_file_is_one_line(tmp_path: Path) -> None:
     res = runner.invoke(app, ["replay", str(tmp_path / "none.mcap")])
     assert res.exit_code == 1
-    assert res.stderr.strip().splitlines() == [f"error: {tmp_path / 'none.mcap'}: no such file"]
+    assert res.stderr.strip().splitlines() == [f"error: {tmp_path / 'none.mcap'}: does not exist"]
 
 
 def test_refuses_to_write_over_its_input(lab_file: Path) -> None:

@@ -112,8 +112,14 @@ def test_raw_writer_makes_a_good_session(tmp_path: Path) -> None:
 
 def test_file_not_found(tmp_path: Path) -> None:
     path = tmp_path / "nope.mcap"
-    assert error_of(path, MissingFileError) == "no such file"
+    assert error_of(path, MissingFileError) == "does not exist"
     assert isinstance(MissingFileError("x"), FileNotFoundError)
+
+
+def test_empty_file(tmp_path: Path) -> None:
+    path = tmp_path / "empty.mcap"
+    path.write_bytes(b"")
+    assert error_of(path, CorruptFileError) == "file is empty: expected an MCAP file"
 
 
 def test_not_an_mcap_file(tmp_path: Path) -> None:

@@ -71,8 +71,13 @@ def test_report_bad_inputs_are_one_line_errors(tmp_path: Path, cohort: Path) -> 
     )
     res = runner.invoke(app, ["report", str(tmp_path / "nope"), "-o", str(tmp_path / "r")])
     assert res.exit_code == 1
+    assert (
+        res.stderr == f"error: {tmp_path / 'nope'}: does not exist: expected a cohort directory\n"
+    )
+    (tmp_path / "a-file").write_text("x")
+    res = runner.invoke(app, ["report", str(tmp_path / "a-file"), "-o", str(tmp_path / "r")])
     assert res.stderr == (
-        f"error: {tmp_path / 'nope'}: is not a directory: expected a cohort directory of "
+        f"error: {tmp_path / 'a-file'}: is not a directory: expected a cohort directory of "
         ".mcap session files\n"
     )
     notes = tmp_path / "notes"

@@ -668,7 +668,7 @@ class McapReader:
         try:
             self._f: BinaryIO = open(self.path, "rb")  # closed by close()
         except FileNotFoundError as err:
-            raise MissingFileError("no such file", path=self.path) from err
+            raise MissingFileError("does not exist", path=self.path) from err
         except IsADirectoryError as err:
             raise CorruptFileError("is a directory, expected an MCAP file", path=self.path) from err
         try:
@@ -700,6 +700,10 @@ class McapReader:
         f = self._f
         self.size = os.fstat(f.fileno()).st_size
         head = f.read(8)
+        if not head:
+            err = self._fail("file is empty: expected an MCAP file")
+            err.salvageable = False  # type: ignore[attr-defined]
+            raise err
         if head != MAGIC:
             err = self._fail(
                 f"not an MCAP file: it starts with {head[:8]!r}, expected the MCAP magic {MAGIC!r}"

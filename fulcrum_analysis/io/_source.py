@@ -231,7 +231,7 @@ def _rosbags_errors(path: str, what: str) -> Iterator[None]:
     except FulcrumAnalysisError:
         raise
     except FileNotFoundError as err:
-        raise MissingFileError("no such file or directory", path=path) from err
+        raise MissingFileError("does not exist", path=path) from err
     except Exception as err:  # rosbags' own errors and whatever its storage layers let through
         lines = str(err).strip().splitlines()
         text = lines[0] if lines else type(err).__name__

@@ -117,6 +117,8 @@ def find_sessions(cohort_dir: str | os.PathLike[str]) -> list[Path]:
         If ``cohort_dir`` is not a directory or holds no ``.mcap`` file.
     """
     d = Path(cohort_dir)
+    if not d.exists():
+        raise InvalidInputError("does not exist: expected a cohort directory", path=d)
     if not d.is_dir():
         raise InvalidInputError(
             "is not a directory: expected a cohort directory of .mcap session files", path=d
