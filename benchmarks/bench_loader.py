@@ -12,11 +12,18 @@ a temporary directory, then times
 
 and prints both times, their ratio (target >= 20x), and the peak memory of ``read_session``
 (tracemalloc) against the size of the arrays it returns (target < 3x).
+
+It also prints the loader against its floor: reading the file and decompressing its chunks, one
+after the other in one thread (:func:`floor`), which any reader of the file pays at least once
+(target: ``read_session`` within 2x of it). The machine's load average is printed with it: on a
+shared machine, compare the ratios of one run, not times across runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import struct
 import tempfile
 import time
 import tracemalloc
@@ -47,6 +54,29 @@ def build_session(n: int, seed: int = 0) -> Session:
     )
     meta = {"patient_id": "BENCH", "source": "synthetic", "probe_length_m": "0.3"}
     return Session(stamp, wrist, axis, tip, events=events, metadata=meta)
+
+
+def floor(path: Path) -> int:
+    """Read the file and decompress every chunk, in one thread; returns the bytes inflated."""
+    from fulcrum_analysis.io._mcap import _decompress
+
+    data = path.read_bytes()
+    view = memoryview(data)
+    pos, total = 8, 0
+    while pos + 9 <= len(data):
+        op, n = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
+        if op == 0x06:  # a Chunk: start, end, uncompressed size, crc, compression, records
+            body = pos + 9
+            usize = struct.unpack_from("<Q", data, body + 16)[0]
+            (k,) = struct.unpack_from("<I", data, body + 28)
+            compression = bytes(view[body + 32 : body + 32 + k]).decode()
+            at = body + 32 + k
+            (clen,) = struct.unpack_from("<Q", data, at)
+            total += len(_decompress(compression, view[at + 8 : at + 8 + clen], usize, "", ""))
+        elif op in (0x0F, 0x02):  # DataEnd, Footer
+            break
+        pos += 9 + n
+    return total
 
 
 def baseline(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -94,6 +124,12 @@ def main() -> None:
             s = read_session(path)
             times.append(time.perf_counter() - t0)
         t_ours = sorted(times)[1]  # the median of 3 runs
+        floors = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            floor(path)
+            floors.append(time.perf_counter() - t0)
+        t_floor = sorted(floors)[1]
 
         tracemalloc.start()
         s2 = read_session(path)
@@ -116,7 +152,13 @@ def main() -> None:
     print(
         f"mcap_ros2 DecoderFactory (pose only): {t_base:6.3f} s  ({n / t_base / 1e3:.1f} k msg/s)"
     )
+    print(
+        f"floor: read + decompress, 1 thread:   {t_floor:6.3f} s  (read_session = "
+        f"{t_ours / t_floor:.2f}x the floor, target <= 2x)"
+    )
     print(f"speed-up: {t_base / t_ours:.1f}x (target >= 20x)")
+    print(f"load average (1, 5, 15 min): {', '.join(f'{x:.1f}' for x in os.getloadavg())} "
+          f"on {os.cpu_count()} CPUs")  # fmt: skip
     print(
         f"peak memory of read_session: {peak / 1e6:.1f} MB for {returned / 1e6:.1f} MB of "
         f"returned arrays = {peak / returned:.2f}x (target < 3x)"
