@@ -185,3 +185,43 @@ def test_fulcrum_trajectory_figure_panels_band_truth() -> None:
 def test_fulcrum_trajectory_figure_shape_mismatch() -> None:
     with pytest.raises(InvalidInputError, match="trajectory: t_s"):
         figs.fulcrum_trajectory_figure(np.arange(3.0), np.zeros((4, 3)), np.zeros((4, 3)))
+
+
+def test_probe_axes_figure_has_a_view_along_the_mean_axis() -> None:
+    rng = np.random.default_rng(4)
+    p = np.array([10.0, 20.0, 30.0])
+    u = np.array([0.0, 0.0, 1.0]) + 0.2 * rng.standard_normal((60, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    wrist = p - 120.0 * u  # every axis passes through p, 120 mm from its wrist centre
+    fig = figs.probe_axes_figure(wrist, u, 250.0, p)
+    ax3d, ax2d = fig.axes[0], fig.axes[1]
+    # the 3D view: a cube centred on A with equal aspect
+    lims = np.array([ax3d.get_xlim3d(), ax3d.get_ylim3d(), ax3d.get_zlim3d()])
+    np.testing.assert_allclose(lims.mean(axis=1), p)
+    np.testing.assert_allclose(np.ptp(lims, axis=1), np.ptp(lims[0]))
+    (crossings,) = _gid(fig, "crossings")
+    np.testing.assert_allclose(crossings.get_offsets(), 0.0, atol=1e-9)  # all through A
+    # A 3 mm off sideways: every crossing 3 mm from it
+    off = p + np.array([3.0, 0.0, 0.0])
+    fig = figs.probe_axes_figure(wrist, u, 250.0, off)
+    (crossings,) = _gid(fig, "crossings")
+    np.testing.assert_allclose(np.linalg.norm(crossings.get_offsets(), axis=1), 3.0, rtol=0.02)
+    labels = [t.get_text() for t in ax2d.get_legend().get_texts()]
+    assert labels == ["probe axis crossing the plane", "A"]
+
+
+def test_every_png_of_a_session_is_at_least_150_dpi() -> None:
+    import io
+
+    from PIL import Image
+
+    from fulcrum_analysis.report.cohort import render_patient_figures
+    from fulcrum_analysis.report.patient import PatientOptions, result_from_session
+
+    opts = PatientOptions(window_s=20.0, max_lines=30, max_trajectory_points=100)
+    r = result_from_session(make_session("p", n=900, seed=2), opts, file_name="p.mcap")
+    drawn = render_patient_figures(r)
+    assert set(drawn) == {"sites", "axes", "trajectory"}
+    for key, by_format in drawn.items():
+        dpi = Image.open(io.BytesIO(by_format["png"])).info["dpi"]
+        assert min(dpi) >= 149.9, (key, dpi)

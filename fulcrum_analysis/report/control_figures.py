@@ -32,6 +32,7 @@ from matplotlib.figure import Figure
 from fulcrum_analysis._atomic import atomic_path
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report._outdir import check_replaceable_dir
+from fulcrum_analysis.report.figures import PNG_DPI
 from fulcrum_analysis.report.tables import write_csv
 
 if TYPE_CHECKING:
@@ -158,8 +159,8 @@ def tip_steps_figure(
         bottom.set_xlabel("time (s)")
         top.grid(alpha=0.3)
         bottom.grid(alpha=0.3)
-    grid[0, 0].legend(fontsize=7, loc="best")
-    grid[1, 0].legend(fontsize=7, loc="best")
+    grid[0, 0].legend(fontsize=9, loc="best")
+    grid[1, 0].legend(fontsize=9, loc="best")
     return fig
 
 
@@ -185,29 +186,40 @@ def cross_figure(study: ControlStudy, estimator: str = "paper", *, n_axes: int =
         axes pass through.
     """
     run = study.run(estimator) if estimator in study.estimators else study.runs[0]
-    fig = Figure(figsize=(14.0, 4.8), layout="constrained")
+    fig = Figure(figsize=(12.0, 4.6), layout="constrained")
     plane, side_x, side_z = fig.subplots(1, 3)
     plane.plot(
-        run.wrist_mm[:, 0], run.wrist_mm[:, 2], color="#999999", lw=0.6, label="W", gid="wrist-path"
+        run.wrist_mm[:, 0],
+        run.wrist_mm[:, 2],
+        color="#999999",
+        lw=0.6,
+        label="wrist W",
+        gid="wrist-path",
     )
     plane.plot(
         run.tip_mm[:, 0],
         run.tip_mm[:, 2],
         color=_colour(run.estimator),
         lw=0.8,
-        label="T",
+        label="tip T",
         gid="tip-path",
     )
     ends = np.append(run.step_start[1:], run.t_s.size) - 1
     desired_ends = run.tip_desired_mm[ends]
     plane.plot(
-        desired_ends[:, 0], desired_ends[:, 2], "ko", mfc="none", ms=7, label="asked", gid="desired"
+        desired_ends[:, 0],
+        desired_ends[:, 2],
+        "ko",
+        mfc="none",
+        ms=7,
+        label="tip asked",
+        gid="desired",
     )
     plane.set_aspect("equal", adjustable="datalim")
     plane.set_xlabel("x (mm)")
     plane.set_ylabel("z (mm)")
     plane.set_title(f"Fig. 13: the cross ({_label(run.estimator)})")
-    plane.legend(fontsize=8)
+    plane.legend(fontsize=10)
     plane.grid(alpha=0.3)
 
     # steady states: the end of the hold, then the end of each step
@@ -229,9 +241,9 @@ def cross_figure(study: ControlStudy, estimator: str = "paper", *, n_axes: int =
         ax.plot(f[c], f[1], "b+", ms=10, mew=2, label="fitted fulcrum", gid="fitted-fulcrum")
         ax.set_xlabel(f"{name} (mm)")
         ax.set_ylabel("y, penetration (mm)")
-        ax.set_title(f"side view {name}-y: probe axes at the steady states")
+        ax.set_title(f"side view {name}-y: probe axes at steady state")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower left")
+        ax.legend(fontsize=10, loc="lower left")
     return fig
 
 
@@ -269,7 +281,7 @@ def table1_figure(study: ControlStudy, estimators: Sequence[str] | None = None) 
     ax.set_xticks(x, labels)
     ax.set_ylabel("|10 mm - achieved| (mm)")
     ax.set_title("Table 1: step errors along the cross")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=10)
     ax.grid(axis="y", alpha=0.3)
     return fig
 
@@ -306,7 +318,7 @@ def _replace_into(path: Path, write: Callable[[Path], None]) -> Path:
 def _saver(fig: Figure, ext: str, meta: dict[str, None]) -> Callable[[Path], None]:
     def save(path: Path) -> None:
         # no date or software version in the files: same seed, same bytes
-        fig.savefig(path, format=ext, dpi=120, metadata=meta)
+        fig.savefig(path, format=ext, dpi=PNG_DPI, metadata=meta)
 
     return save
 

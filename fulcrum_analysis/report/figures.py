@@ -31,16 +31,22 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d import Axes3D
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
 from fulcrum_analysis._text import printable
+from fulcrum_analysis.core.moving import mean_axis
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report._sessions import session_labels
 from fulcrum_analysis.sites import site_sort_key
 
+#: Resolution of every PNG the package writes, dots per inch.
+PNG_DPI = 150
+
 __all__ = [
     "COMPONENT_COLOURS",
+    "PNG_DPI",
     "cohort_boxplot_figure",
     "fulcrum_trajectory_figure",
     "probe_axes_figure",
@@ -132,9 +138,12 @@ def probe_axes_figure(
     Returns
     -------
     Figure
-        One 3D axes; a :class:`~mpl_toolkits.mplot3d.art3d.Line3DCollection` with gid
-        ``"probe-axis"`` (one segment per drawn axis, ``(W_i, tip_i)``), artists ``"fulcrum"``
-        and, if given, ``"true-fulcrum"``.
+        A 3D axes (the first; a cube centred on A with equal aspect): a
+        :class:`~mpl_toolkits.mplot3d.art3d.Line3DCollection` with gid ``"probe-axis"`` (one
+        segment per drawn axis, ``(W_i, tip_i)``), artists ``"fulcrum"`` and, if given,
+        ``"true-fulcrum"``; beside it the 2D view along the mean probe axis: where each drawn
+        axis crosses the plane through A perpendicular to it (``"crossings"``, mm from A), A
+        (``"fulcrum-2d"``) and the true fulcrum's sideways path (``"true-fulcrum-2d"``).
     """
     w = _as_points("wrist_mm", wrist_mm)
     u = _as_points("axis", axis)
@@ -147,8 +156,8 @@ def probe_axes_figure(
     n_total = w.shape[0] if n_samples is None else int(n_samples)
     tips = w[idx] + length[idx, None] * u[idx]
 
-    fig = Figure(figsize=(7.0, 6.0), layout="constrained")
-    ax = cast(Axes3D, fig.add_subplot(projection="3d"))
+    fig = Figure(figsize=(12.0, 5.8), layout="constrained")
+    ax = cast(Axes3D, fig.add_subplot(1, 2, 1, projection="3d"))
     # one collection for every axis: drawing 150 Line3D artists costs ten times more
     segments = np.stack([w[idx], tips], axis=1)
     ax.add_collection3d(
@@ -161,7 +170,16 @@ def probe_axes_figure(
             label=f"probe axis ({idx.size} of {n_total} samples)",
         )
     )
-    ax.auto_scale_xyz(segments[..., 0], segments[..., 1], segments[..., 2], had_data=False)
+    # a cube centred on A that holds every drawn axis: equal aspect, A in the middle
+    half = float(np.abs(segments.reshape(-1, 3) - a).max()) if segments.size else 1.0
+    half = max(half, 1.0) * 1.02
+    ax.set_xlim3d(a[0] - half, a[0] + half)
+    ax.set_ylim3d(a[1] - half, a[1] + half)
+    ax.set_zlim3d(a[2] - half, a[2] + half)
+    ax.set_box_aspect((1.0, 1.0, 1.0))
+    for axis_ in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis_.set_major_locator(MaxNLocator(4))  # a few ticks: their labels never overlap
+    ax.tick_params(labelsize=8, pad=1)
     ax.plot(
         [a[0]],
         [a[1]],
@@ -173,8 +191,8 @@ def probe_axes_figure(
         gid="fulcrum",
         label=f"A = ({a[0]:.1f}, {a[1]:.1f}, {a[2]:.1f}) mm",
     )
-    if true_fulcrum_mm is not None:
-        path = _as_points("true_fulcrum_mm", true_fulcrum_mm)
+    path = None if true_fulcrum_mm is None else _as_points("true_fulcrum_mm", true_fulcrum_mm)
+    if path is not None:
         ax.plot(
             path[:, 0],
             path[:, 1],
@@ -187,10 +205,43 @@ def probe_axes_figure(
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
-    ax.set_aspect("equal")  # lengths are comparable along every axis: no distortion of angles
-    ax.set_title(title or "Probe axes and least-squares fulcrum A")
+    ax.set_title(title or "Probe axes and least-squares fulcrum A", fontsize="medium")
     ax.legend(loc="upper left", fontsize="small")
+    _crossings_panel(fig.add_subplot(1, 2, 2), w[idx], u[idx], a, path)
     return fig
+
+
+def _crossings_panel(
+    ax: Axes,
+    wrist: npt.NDArray[np.float64],
+    axis: npt.NDArray[np.float64],
+    a: npt.NDArray[np.float64],
+    truth: npt.NDArray[np.float64] | None,
+) -> None:
+    """Where each drawn axis crosses the plane through A perpendicular to the mean axis."""
+    m = mean_axis(axis)
+    e1 = np.cross(m, [1.0, 0.0, 0.0] if abs(m[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(m, e1)
+    along = axis @ m
+    ok = np.abs(along) > 1e-9
+    t = ((a - wrist[ok]) @ m) / along[ok]
+    cross = wrist[ok] + t[:, None] * axis[ok] - a
+    ax.scatter(cross @ e1, cross @ e2, s=10, color="#7f7f7f", alpha=0.7, gid="crossings",
+               label="probe axis crossing the plane")  # fmt: skip
+    ax.plot([0.0], [0.0], marker="o", markersize=9, linestyle="none", color="#d62728",
+            gid="fulcrum-2d", label="A")  # fmt: skip
+    if truth is not None:
+        d = truth - a
+        ax.plot(d @ e1, d @ e2, color="#1f77b4", linewidth=1.8, gid="true-fulcrum-2d",
+                label="true fulcrum, sideways (simulation)")  # fmt: skip
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("e1 (mm), perpendicular to the mean probe axis")
+    ax.set_ylabel("e2 (mm)")
+    ax.set_title("Seen along the mean probe axis: the sideways spread about A",
+                 fontsize="medium")  # fmt: skip
+    ax.grid(True, linewidth=0.4, alpha=0.5)
+    ax.legend(loc="upper right", fontsize="small")
 
 
 def _check_sites(sites: pd.DataFrame, columns: Sequence[str]) -> None:
