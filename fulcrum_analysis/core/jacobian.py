@@ -1,63 +1,15 @@
 """On-line estimators of the local map ``dT = J dW`` between wrist and tip displacements.
 
-A free-wrist robot moves the wrist centre W; the tissue around the probe decides where the tip T
-goes. Over small motions the map is linear (paper, Eq. 1)::
-
-        | J_xx  0  J_xz |
-    J = |  0    1   0   |        (y is the penetration axis: a rigid probe moves T with W along y)
-        | J_zx  0  J_zz |
-
-so only the transverse block is unknown. Two structures are supported:
-
-``"diagonal"``
-    the lab set-up of the paper (anisotropic supports aligned with x and z, ``J_xz = J_zx = 0``):
-    parameters ``theta = [J_xx, J_zz]``;
-``"full"``
-    Eq. 1: ``theta = [J_xx, J_xz, J_zx, J_zz]``.
-
-Every estimator reads a stream of samples ``(W_k, T_k)`` and works on the linear regression
-``y_k = Phi_k theta`` with ``y_k = (T_k - T_{k-h})_{x,z}`` and ``Phi_k`` built from
-``d_k = (W_k - W_{k-h})_{x,z}``: displacements over ``h = lag`` samples, i.e. velocities times
-``h`` sample periods (paper, Eq. 2). A displacement over several samples rather than one keeps the
-regressor well above the encoder noise (0.05 mm per sample against ~0.1 mm of motion per sample
-at 10 mm/s and 100 Hz), which would otherwise bias every estimate toward zero (errors in
-variables).
-
-Guard against learning from noise: a *directional* dead-zone. Each component ``d_j`` of the
-regressor (``j`` in x, z) counts as motion only if ``|d_j| > dead_zone_mm``; a component below it
-is encoder noise and excites nothing. The parameters it multiplies (``J_xj`` and ``J_zj``: column
-``j`` of the transverse block; for ``"diagonal"``, ``J_jj``) are then neither updated nor
-forgotten by that row: the known part ``J_hat[:, j] d_j`` is moved to the left-hand side (it
-stays in the residual ``y - Phi theta``), column ``j`` is dropped from the regressor, and the
-update, gain or secant step is confined to the excited parameters (for the covariances, a
-"consider" update: the unexcited block of the covariance is left exactly as it was). A
-regression row with no component above the dead-zone is not used at all. Without this, a probe
-moving along x only would feed the z column rows whose ``d_z`` is pure noise, and every
-estimator would learn ``J_xz`` and ``J_zz`` from noise (errors in variables: biased toward zero,
-and the covariance along them forgotten). A dead-zone on ``|d|`` as a whole does not prevent it.
-
-The dead-zone is also what keeps every estimator, and the covariance of those that have one,
-bounded while the robot holds still: no information arrives, so none is forgotten. The default,
-0.4 mm over ``lag = 5`` samples, is 5.7 standard deviations of one component of a displacement
-of pure noise for 0.05 mm of encoder noise per coordinate on W (``sqrt(2) * 0.05`` mm): a still
-robot crosses it about once in 3 x 10^7 samples (either component). Scale it with the noise of
-another robot.
-
-The estimators (all share :class:`JacobianEstimator`'s interface):
-
-- :class:`ConstantJacobian`: the baseline, a fixed J, usually the lever model about a measured
-  fulcrum (:func:`lever_jacobian`);
-- :class:`SmoothedLeastSquares`: the paper's: least squares over the last ``window`` rows gives
-  ``J_inst``, then ``J_k = (1 - lambda) J_(k-1) + lambda J_inst`` (Eq. 3), restricted to the
-  directions the window actually excites;
-- :class:`ForgettingRLS`: recursive least squares with *directional* forgetting (only the
-  information along the excited directions decays) plus the dead-zone, so the covariance cannot
-  wind up when the motion stops or stays along one axis;
-- :class:`RandomWalkKalman`: a Kalman filter on ``theta`` with a random-walk model, whose
-  covariance is capped at the prior so that a long still period cannot blow it up;
-- :class:`BroydenJacobian`: Broyden's damped rank-one (secant) update.
-
-:func:`replay` runs an estimator over recorded arrays. Pure numpy: no files, no plotting.
+Only the transverse block of ``J`` is unknown (paper, Eq. 1): structure ``"diagonal"``
+(``theta = [J_xx, J_zz]``) or ``"full"`` (``theta = [J_xx, J_xz, J_zx, J_zz]``). Every estimator
+reads samples ``(W_k, T_k)`` and regresses tip displacements on wrist displacements over ``lag``
+samples (Eq. 2), learning a column of J only while the motion along its axis exceeds a directional
+dead-zone. The estimators share :class:`JacobianEstimator`'s interface:
+:class:`ConstantJacobian` (the lever model, :func:`lever_jacobian`), :class:`SmoothedLeastSquares`
+(the paper's, Eq. 3), :class:`ForgettingRLS`, :class:`RandomWalkKalman` and
+:class:`BroydenJacobian`; :func:`replay` runs one over recorded arrays. The regression, the
+dead-zone and each estimator are derived in the documentation, :doc:`/models/jacobian`
+(``docs/models/jacobian.rst``). Pure numpy: no files, no plotting.
 """
 
 from __future__ import annotations

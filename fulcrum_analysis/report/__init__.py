@@ -1,18 +1,18 @@
 """report layer (DESIGN.md §2): the paper's figures, tables and the HTML report of a cohort.
 
-=====================================================  ==========================================
-:func:`~fulcrum_analysis.report.cohort.report_cohort`  analyse a directory of sessions and write
-                                                       figures, CSV tables, summary.json and a
-                                                       self-contained index.html (atomically)
-:func:`~fulcrum_analysis.report.cohort.write_report`   the same for patients already analysed
-:func:`~fulcrum_analysis.report.cohort.analyze_cohort` the per-patient work mapped through an
-                                                       executor, without writing anything
-:mod:`~fulcrum_analysis.report.figures`                Fig. 6, 7, 8 and the moving fulcrum, each
-                                                       a function that returns a Figure
-:mod:`~fulcrum_analysis.report.tables`                 per-site, per-patient, cohort tables
-:mod:`~fulcrum_analysis.report.reproduce`              ``reports/``: the paper reproduced on the
-                                                       default synthetic cohort
-=====================================================  ==========================================
+======================================================  ==========================================
+:func:`~fulcrum_analysis.report.cohort.report_cohort`   analyse a directory of sessions and write
+                                                        figures, CSV tables, summary.json and a
+                                                        self-contained index.html (atomically)
+:func:`~fulcrum_analysis.report.cohort.write_report`    the same for patients already analysed
+:func:`~fulcrum_analysis.report.cohort.analyze_cohort`  the per-patient work mapped through an
+                                                        executor, without writing anything
+:mod:`~fulcrum_analysis.report.figures`                 Fig. 6, 7, 8 and the moving fulcrum, each
+                                                        a function that returns a Figure
+:mod:`~fulcrum_analysis.report.tables`                  per-site, per-patient, cohort tables
+:mod:`~fulcrum_analysis.report.reproduce`               ``reports/``: the paper reproduced on the
+                                                        default synthetic cohort
+======================================================  ==========================================
 
 The submodules are imported on demand, so ``import fulcrum_analysis.report.figures`` does not load
 the MCAP reader or the simulator.

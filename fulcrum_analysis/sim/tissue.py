@@ -1,85 +1,12 @@
 r"""A rigid probe held by compliant tissue supports: the plant of every simulation.
 
-Frame and units
----------------
-Robot base frame, y the penetration axis (the probe goes in along roughly +y), x left-right, z
-the other lateral direction (antero-posterior in the clinical set-up). Lengths mm, time s,
-forces N.
-
-The model
----------
-The probe is rigid, its wrist centre ``W`` is positioned by the robot and its orientation is free
-(spherical, unactuated wrist). Its axis is the line
-
-.. math::  p(s) = W + s\,u, \qquad u = \frac{(m_x, 1, m_z)}{\sqrt{1 + m_x^2 + m_z^2}},
-
-written with the two *slopes* ``m = (u_x/u_y, u_z/u_y)``. The probe is held by ``k`` supports
-(``supports[0]`` is the anal canal, the others e.g. the rectal wall near the tip). Support ``j``
-acts in the plane ``y = y_j``, at depth ``h_j = y_j - W_y > 0`` in front of the wrist, where the
-probe crosses it at the lateral (x, z) point
-
-.. math::  c_j = W_{xz} + h_j\,m .
-
-The tissue has a rest point ``r_j(t)`` in that plane (it drifts slowly: relaxation, patient
-motion, see :class:`DriftingRest`) and pushes the probe back with the lateral force
-
-.. math::  F_j = -g_j(d_j)\,K_j\,d_j, \qquad d_j = c_j - r_j(t), \qquad
-           g_j(d) = 1 + \frac{d^\top K_j d}{\bar k_j\,d_{0,j}^2},
-
-with ``K_j`` a symmetric positive definite 2x2 stiffness (N/mm; anisotropic, possibly rotated),
-``\bar k_j = \operatorname{tr}(K_j)/2`` and ``d_{0,j}`` the *stiffening length* (mm; ``None``
-means linear tissue, ``g = 1``). For isotropic ``K = k I`` this is ``K (1 + |d|^2/d_0^2)``: the
-tissue stiffens as it is pushed further. The force derives from the elastic energy
-
-.. math::  E_j(d) = \tfrac12 s + \frac{s^2}{4 \bar k_j d_{0,j}^2}, \qquad s = d^\top K_j d,
-
-which is strictly convex in ``d``.
-
-Simplifications: the supports push in their planes (laterally, x and z), not exactly normal to a
-tilted probe (the simulated biopsies tilt it by about 20 deg at most, cos 20 deg = 0.94); they
-hold the probe at one depth each (no friction along the axis, no moment of their own); and their
-planes do not move along y (the drift is lateral).
-
-The robot holds the wrist, so there is no force balance to satisfy (the robot supplies the
-reaction) but the free wrist transmits no moment: the moments about ``W`` vanish. The forces act at
-``W + h_j (m_x, 1, m_z)``, and the x and z components of the total moment give the two equations
-
-.. math::  R(m) = \sum_j h_j\, g_j(d_j)\, K_j\, d_j = 0
-
-for the two unknown slopes (the y component then vanishes too). ``R`` is the gradient in ``m`` of
-the total elastic energy ``U(m) = \sum_j E_j(c_j(m) - r_j)``, which is strictly convex, so the
-equilibrium exists and is unique. With linear tissue it is the 2x2 solve
-
-.. math::  \Big(\sum_j h_j^2 K_j\Big)\, m = -\sum_j h_j K_j\,(W_{xz} - r_j);
-
-with stiffening, Newton steps on ``R`` (tangent ``\sum_j h_j^2 G_j``,
-``G_j = g_j K_j + 2 (K_j d_j)(K_j d_j)^\top / (\bar k_j d_{0,j}^2)``, symmetric positive
-definite) from that linear solution, halved while they do not decrease ``U``; all samples at once.
-
-The tip is ``T = W + L u`` (rigid probe, wrist-to-tip length ``L``) and the *true instantaneous
-fulcrum* is the axis point in the anal plane, ``(c_0, y_0)``.
-
-Why a fixed fulcrum is wrong
-----------------------------
-With one support, nothing drifting, ``R = 0`` forces ``d_0 = 0``: the probe passes exactly through
-``r_0``, the ideal lever about a fixed point, whatever the stiffness. With two linear isotropic
-supports (``K_j = k_j I``) and a wrist at constant depth, the probe still passes through one
-fixed point, the stiffness-weighted mean ``\sum h_j k_j r_j / \sum h_j k_j`` of the rest points,
-at depth ``\sum h_j^2 k_j / \sum h_j k_j`` (a lever, just not about the anus). What breaks the
-lever is what real tissue does: anisotropic supports whose x and z pivots sit at different depths,
-stiffening (the pivot depth depends on how hard the probe pushes), insertion changes (``h_j``
-changes with ``W_y``) and drifting rest points.
-
-The local map
--------------
-:meth:`TissueModel.jacobian` returns ``dT/dW`` by implicit differentiation of ``R = 0``:
-``dm/dW = -H^{-1} \partial R/\partial W`` with ``H = \sum h_j^2 G_j``,
-``\partial R/\partial W_{xz} = \sum h_j G_j`` and
-``\partial R/\partial W_y = -\sum_j (g_j K_j d_j + h_j G_j m)``; then
-``dT/dW = I + L\,(I - u u^\top)/\sqrt{1+|m|^2}\; \partial(m_x, 1, m_z)/\partial W``. Its middle
-row is the paper's ``[0 1 0]`` only for a probe along y: for a tilted probe ``u_y`` changes with the
-tilt, so ``dT_y/dW`` has small off-diagonal terms (of order ``|m|`` times the lateral terms) and a
-diagonal term slightly different from 1.
+Robot base frame (y the penetration axis), mm, s, N. The probe ``p(s) = W + s u`` is held by
+``k`` supports, each pushing it back toward a drifting rest point with an anisotropic, stiffening
+lateral force; the free wrist transmits no moment, so the slopes of the axis solve
+``sum_j h_j g_j(d_j) K_j d_j = 0`` (a strictly convex energy: one equilibrium), and
+:meth:`TissueModel.jacobian` gives ``dT/dW`` by implicit differentiation. The model, its
+simplifications, why a fixed fulcrum is wrong for it and the local map are derived in the
+documentation, :doc:`/models/plant` (``docs/models/plant.rst``).
 """
 
 from __future__ import annotations
