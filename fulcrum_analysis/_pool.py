@@ -15,7 +15,7 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
@@ -23,6 +23,7 @@ __all__ = [
     "SerialThreadExecutor",
     "in_background",
     "local_process_pool",
+    "map_ordered",
     "shut_down_after",
     "stop_pool",
 ]
@@ -36,6 +37,37 @@ WATCH_PERIOD_S = 0.25
 STOP_WAIT_S = 2.0
 
 _PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
+
+
+def map_ordered(
+    executor: cf.Executor,
+    func: Callable[..., T],
+    items: Sequence[Any],
+    *args: Any,
+    on_done: Callable[[int, int], None] | None = None,
+    on_error: Callable[[Any, Exception], T] | None = None,
+) -> list[T]:
+    """``[func(item, *args) for item in items]`` through ``executor``, in order.
+
+    The one map of the package over a cohort (sessions simulated, analysed, drawn, budgeted):
+    every task is submitted at once, and ``on_done(done, len(items))`` is called as each one
+    completes, in completion order. A task that raises (``func`` itself, or the executor: a
+    worker that died, a result that could not be sent back) gives ``on_error(item, error)`` in
+    its place when it is given, else the error is raised.
+    """
+    futures = {executor.submit(func, item, *args): k for k, item in enumerate(items)}
+    out: list[Any] = [None] * len(items)
+    for done, fut in enumerate(cf.as_completed(futures), start=1):
+        k = futures[fut]
+        try:
+            out[k] = fut.result()
+        except Exception as err:
+            if on_error is None:
+                raise
+            out[k] = on_error(items[k], err)
+        if on_done is not None:
+            on_done(done, len(items))
+    return out
 
 
 def local_process_pool(workers: int) -> cf.ProcessPoolExecutor:

@@ -35,7 +35,7 @@ from fulcrum_analysis._text import printable
 from fulcrum_analysis.cli._help import plain_help
 from fulcrum_analysis.cli._options import POSITIVE, checked
 from fulcrum_analysis.errors import FulcrumAnalysisError
-from fulcrum_analysis.io._format import LoadOptions, SessionTopics
+from fulcrum_analysis.io import LoadOptions, SessionTopics
 from fulcrum_analysis.io.robot import JOINTS_TOPIC, RobotSpec
 from fulcrum_analysis.session import patient_id_problem
 

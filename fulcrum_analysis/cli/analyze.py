@@ -33,7 +33,7 @@ from fulcrum_analysis.cli._app import (
 from fulcrum_analysis.cli._options import NON_NEGATIVE, SEED, WindowS, checked
 from fulcrum_analysis.core.budget import KinematicBudget
 from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S
-from fulcrum_analysis.io._format import LoadOptions
+from fulcrum_analysis.io import LoadOptions
 
 __all__ = ["analyze", "write_json_atomic"]
 

@@ -18,8 +18,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from fulcrum_analysis._pool import map_ordered
 from fulcrum_analysis.errors import FulcrumAnalysisError
-from fulcrum_analysis.io._format import LoadOptions
+from fulcrum_analysis.io import LoadOptions
 from fulcrum_analysis.report.html import HtmlSection, table_html
 
 __all__ = ["budget_rows", "budget_section", "session_budget_row"]
@@ -73,8 +74,7 @@ def budget_rows(
     """:func:`session_budget_row` of every session, in order (through ``executor`` if given)."""
     if executor is None:
         return [session_budget_row(p, load, kinematic_sd) for p in paths]
-    futures = [executor.submit(session_budget_row, p, load, kinematic_sd) for p in paths]
-    return [f.result() for f in futures]
+    return map_ordered(executor, session_budget_row, paths, load, kinematic_sd)
 
 
 def budget_section(rows: Sequence[dict[str, Any]], kinematic_sd: str) -> HtmlSection:

@@ -57,7 +57,7 @@ from matplotlib.figure import Figure
 
 from fulcrum_analysis import __version__
 from fulcrum_analysis._atomic import MANIFEST_NAME, staged_directory
-from fulcrum_analysis._pool import local_process_pool, shut_down_after
+from fulcrum_analysis._pool import local_process_pool, map_ordered, shut_down_after
 from fulcrum_analysis._text import printable, summary_html, summary_repr
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import is_recording
@@ -412,33 +412,6 @@ def check_output_dir(out_dir: str | os.PathLike[str], *, force: bool = False) ->
     )
 
 
-def _map_ordered(
-    executor: cf.Executor,
-    func: Callable[..., T],
-    items: Sequence[Any],
-    *args: Any,
-    on_done: Callable[[], None],
-    on_error: Callable[[Any, Exception], T] | None = None,
-) -> list[T]:
-    """``[func(item, *args) for item in items]`` through ``executor``, in order.
-
-    A task that raises (``func`` itself, or the executor: a worker that died, a result that
-    could not be sent back) gives ``on_error(item, error)`` in its place when it is given.
-    """
-    futures = {executor.submit(func, item, *args): k for k, item in enumerate(items)}
-    out: list[Any] = [None] * len(items)
-    for fut in cf.as_completed(futures):
-        k = futures[fut]
-        try:
-            out[k] = fut.result()
-        except Exception as err:
-            if on_error is None:
-                raise
-            out[k] = on_error(items[k], err)
-        on_done()
-    return out
-
-
 def _failed(path: Path, err: Exception) -> FailedSession:
     return FailedSession(path.name, "", failure_message(path, err))
 
@@ -449,7 +422,7 @@ DIED = "the process analysing it died (killed by the system: out of memory?); no
 
 
 def _analyze_all(
-    pool: cf.Executor, paths: Sequence[Path], options: PatientOptions, on_done: Callable[[], None]
+    pool: cf.Executor, paths: Sequence[Path], options: PatientOptions, on_done: Callable[..., None]
 ) -> tuple[list[PatientResult | FailedSession], bool]:
     """Every session through ``pool``, in order, and whether the pool broke.
 
@@ -462,7 +435,7 @@ def _analyze_all(
     def on_error(path: Path, err: Exception) -> PatientResult | FailedSession | None:
         return None if isinstance(err, cf.BrokenExecutor) else _failed(path, err)
 
-    outcomes = _map_ordered(pool, analyze_patient, paths, options, on_done=on_done,
+    outcomes = map_ordered(pool, analyze_patient, paths, options, on_done=on_done,
                             on_error=on_error)  # fmt: skip
     lost = [k for k, o in enumerate(outcomes) if o is None]
     for k in lost:
@@ -526,7 +499,7 @@ class _Steps:
         if progress is not None:
             progress(0, total)
 
-    def __call__(self) -> None:
+    def __call__(self, *_of_map: int) -> None:  # map_ordered's (done, total) are not ours
         self.done += 1
         if self.progress is not None:
             self.progress(min(self.done, self.total), self.total)
@@ -717,7 +690,7 @@ def _write_report(
         pool.submit(render_sensitivity, intervals, formats) if intervals is not None else None
     )
     labelled = [(r, k.label) for r, k in zip(results, keys, strict=True)]
-    drawn = _map_ordered(pool, _render_session, labelled, formats, on_done=steps,
+    drawn = map_ordered(pool, _render_session, labelled, formats, on_done=steps,
                          on_error=_figure_failure)  # fmt: skip
     rendered: list[dict[str, dict[str, bytes]]] = []
     for k, figures_of in enumerate(drawn):

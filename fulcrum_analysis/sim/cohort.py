@@ -41,7 +41,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis._atomic import locked_beside, remove_partial_files
-from fulcrum_analysis._pool import local_process_pool, shut_down_after
+from fulcrum_analysis._pool import local_process_pool, map_ordered, shut_down_after
 from fulcrum_analysis.core._checks import AT_LEAST_ONE, SEED, check_option
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError, SimulationError
 from fulcrum_analysis.session import Session
@@ -549,18 +549,11 @@ def _simulate_into(
         if executor is None
         else nullcontext(executor)
     ) as pool:
-        futures = {
-            pool.submit(_write_patient, i, seed, os.fspath(out), procedure, compression, log): i
-            for i in range(n_patients)
-        }
-        paths: dict[int, Path] = {}
-        for done, fut in enumerate(concurrent.futures.as_completed(futures), start=1):
-            paths[futures[fut]] = Path(fut.result())
-            if progress:
-                progress(done, n_patients)
+        written = map_ordered(pool, _write_patient, range(n_patients), seed, os.fspath(out),
+                              procedure, compression, log, on_done=progress)  # fmt: skip
     # only once the new cohort is complete: a failed run removes nothing it did not rewrite
     for path in stale:
         path.unlink(missing_ok=True)
         if on_remove is not None:
             on_remove(path)
-    return [paths[i] for i in range(n_patients)]
+    return [Path(p) for p in written]
