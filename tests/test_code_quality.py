@@ -50,3 +50,34 @@ def test_the_layers_contract_catches_an_import_upwards(tmp_path: Path) -> None:
     result = _lint_imports(tmp_path)
     assert result.returncode == 1, result.stdout + result.stderr
     assert "fulcrum_analysis.core -> fulcrum_analysis.report.tables" in result.stdout
+
+
+#: Private modules that other packages still import (each a shared helper to be made public).
+PRIVATE_SHARED = {"fulcrum_analysis.core._checks"}
+
+
+def _private_imports_across_packages() -> list[str]:
+    import ast
+
+    found = []
+    for f in sorted((REPO / "fulcrum_analysis").rglob("*.py")):
+        module = ".".join(f.relative_to(REPO).with_suffix("").parts)
+        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+            if not (isinstance(node, ast.ImportFrom) and (node.module or "").startswith("fulcrum")):
+                continue
+            parts = str(node.module).split(".")
+            for i, part in enumerate(parts[1:], start=1):
+                owner = ".".join(parts[:i])  # the package that holds the private module
+                if part.startswith("_") and owner != "fulcrum_analysis":
+                    if (
+                        not f"{module}.".startswith(f"{owner}.")
+                        and node.module not in PRIVATE_SHARED
+                    ):
+                        found.append(f"{module}:{node.lineno} imports {node.module}")
+                    break
+    return found
+
+
+def test_no_module_imports_another_packages_private_module() -> None:
+    # the base modules at the top (_atomic, _pool, _text) are shared by every layer by design
+    assert _private_imports_across_packages() == []
