@@ -15,9 +15,9 @@ import pytest
 
 from fulcrum_analysis.io import read_session
 from fulcrum_analysis.session import Session
-from fulcrum_analysis.sim._summary import cohort_summary, session_summary
 from fulcrum_analysis.sim.cohort import patient_file_name, patient_pseudonym, regenerate_session
 from fulcrum_analysis.sites import SYSTEMATIC_SITES
+from tests.regression._summary import cohort_summary, session_summary
 
 PINNED = Path(__file__).with_name("default_cohort.json")
 REGENERATE = "python tests/regression/update_default_cohort.py"

@@ -26,10 +26,11 @@ SEED = 0
 
 
 def build() -> dict:
+    sys.path.insert(0, str(HERE.parents[1]))  # run as a script: the repository, for tests/
     from fulcrum_analysis.io import read_session
-    from fulcrum_analysis.sim._summary import cohort_summary, session_summary
     from fulcrum_analysis.sim.cohort import simulate_cohort
     from fulcrum_analysis.sim.procedure import SIM_VERSION
+    from tests.regression._summary import cohort_summary, session_summary
 
     with tempfile.TemporaryDirectory() as tmp:
         with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:

@@ -1,7 +1,7 @@
 """Per-patient summary of a simulated session: the numbers the regression file pins.
 
 Used by ``tests/regression/`` (the check and the script that regenerates
-``tests/regression/default_cohort.json``) and handy to compare cohorts by hand.
+``tests/regression/default_cohort.json``); test code, so it lives here, not in the package.
 """
 
 from __future__ import annotations
