@@ -12,8 +12,10 @@ session after the other (the report with ``workers=1``), so that the split is of
 4. writing: the rest of the report (tables, statistics over the cohort, summary.json, HTML),
    i.e. the whole ``report_cohort(workers=1)`` minus the three above.
 
-It prints the split and the ratio report / (load + analysis) (target <= 2x). The machine's load
-average is printed too: on a shared machine, compare ratios of one run, not times across runs.
+It prints the split and the ratio report / (load + analysis) (target <= 2x), in CPU time of this
+process (everything runs in it, so CPU time is the work, whatever else the machine runs) and in
+wall time. The machine's load average is printed too: on a shared machine wall times vary by 2x
+from one run to the next; compare the CPU ratios.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import argparse
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from fulcrum_analysis.io import read_session
@@ -39,16 +42,18 @@ from fulcrum_analysis.report.tables import sessions_of, site_table
 from fulcrum_analysis.sim.cohort import simulate_cohort
 
 
-def split(paths: list[Path], out: Path, formats: tuple[str, ...]) -> dict[str, float]:
-    """Seconds spent in each stage, and the whole report, for the sessions ``paths``."""
+def split(
+    paths: list[Path], out: Path, formats: tuple[str, ...], clock: Callable[[], float]
+) -> dict[str, float]:
+    """Seconds (of ``clock``) spent in each stage, and the whole report, for ``paths``."""
     opts = PatientOptions()
-    t0 = time.perf_counter()
+    t0 = clock()
     sessions = [read_session(p, topics=opts.topics, options=opts.load, truth=True) for p in paths]
-    t1 = time.perf_counter()
+    t1 = clock()
     results = [
         result_from_session(s, opts, file_name=p.name) for s, p in zip(sessions, paths, strict=True)
     ]
-    t2 = time.perf_counter()
+    t2 = clock()
     for r, k in zip(results, sessions_of(results), strict=True):
         render_patient_figures(r, k.label, formats)
     sites = site_table(results)
@@ -56,11 +61,11 @@ def split(paths: list[Path], out: Path, formats: tuple[str, ...]) -> dict[str, f
     ci = interval_summary(intervals)["mean_error_mm_ci95"]
     render_boxplot(sites, None if ci is None else (ci[0], ci[1]), formats)
     render_sensitivity(intervals, formats)
-    t3 = time.perf_counter()
+    t3 = clock()
     del sessions
     report_cohort(paths[0].parent, out, files=paths, workers=1, options=opts, formats=formats,
                   force=True)  # fmt: skip
-    t4 = time.perf_counter()
+    t4 = clock()
     load, analysis, figures, total = t1 - t0, t2 - t1, t3 - t2, t4 - t3
     return {"load": load, "analysis": analysis, "figures": figures,
             "writing": max(0.0, total - load - analysis - figures), "report": total}  # fmt: skip
@@ -81,16 +86,22 @@ def main() -> None:
             simulate_cohort(cohort)
             print(f"simulated the default cohort in {time.perf_counter() - t0:.1f} s")
         paths = find_sessions(cohort)
-        runs = [split(paths, Path(tmp) / "report", formats) for _ in range(max(1, args.repeat))]
-    best = min(runs, key=lambda r: r["report"])
-    print(f"load average (1, 5, 15 min): {', '.join(f'{x:.1f}' for x in os.getloadavg())} "
-          f"on {os.cpu_count()} CPUs")  # fmt: skip
-    print(f"report of {len(paths)} sessions, one worker, figures as {','.join(formats)}:")
-    for stage in ("load", "analysis", "figures", "writing"):
-        print(f"  {stage:9s} {best[stage]:7.2f} s  ({100 * best[stage] / best['report']:4.1f} %)")
-    print(f"  {'report':9s} {best['report']:7.2f} s  (the whole report_cohort(workers=1))")
-    ratio = best["report"] / (best["load"] + best["analysis"])
-    print(f"report / (load + analysis) = {ratio:.2f}x (target <= 2x)")
+        for clock, name in ((time.process_time, "CPU"), (time.perf_counter, "wall")):
+            runs = [
+                split(paths, Path(tmp) / "report", formats, clock)
+                for _ in range(max(1, args.repeat))
+            ]
+            best = min(runs, key=lambda r: r["report"])
+            load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+            print(f"load average (1, 5, 15 min): {load} on {os.cpu_count()} CPUs")
+            print(f"report of {len(paths)} sessions, one worker, figures as {','.join(formats)}, "
+                  f"{name} time:")  # fmt: skip
+            for stage in ("load", "analysis", "figures", "writing"):
+                share = 100 * best[stage] / best["report"]
+                print(f"  {stage:9s} {best[stage]:7.2f} s  ({share:4.1f} %)")
+            print(f"  {'report':9s} {best['report']:7.2f} s  (the whole report_cohort(workers=1))")
+            ratio = best["report"] / (best["load"] + best["analysis"])
+            print(f"report / (load + analysis) = {ratio:.2f}x in {name} time (target <= 2x)")
 
 
 if __name__ == "__main__":
