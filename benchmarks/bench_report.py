@@ -86,6 +86,8 @@ def main() -> None:
             simulate_cohort(cohort)
             print(f"simulated the default cohort in {time.perf_counter() - t0:.1f} s")
         paths = find_sessions(cohort)
+        # warm up (imports, matplotlib's font cache) on one session: not timed
+        split(paths[:1], Path(tmp) / "report", formats, time.perf_counter)
         for clock, name in ((time.process_time, "CPU"), (time.perf_counter, "wall")):
             runs = [
                 split(paths, Path(tmp) / "report", formats, clock)
