@@ -12,7 +12,8 @@ about a point, 12 biopsy events) is written with our writer (zstd), then timed, 
 * report: the report's whole work on the session, ``result_from_session`` (every fulcrum
   definition, the tracker, the sites) and its three figures (PNG).
 
-Each stage prints its time per sample (ns; constant down a column when the cost is linear) and
+Each stage prints its CPU time per sample (ns; constant down a column when the cost is linear;
+CPU time of this process, as every stage runs in one thread: the machines are shared) and
 its peak memory (tracemalloc) against the session's arrays (stamps, W, u, tip: 80 bytes a
 sample; target < 3x). The last column is the growth exponent of the report's time between the
 size and the one before it (1.0 = linear). The machine's load average is printed: on a shared
@@ -50,11 +51,11 @@ OPTIONS = PatientOptions(window_s=WINDOW_S)
 
 
 def measure(fn: Callable[[], Any]) -> tuple[float, int]:
-    """Wall time (s) and peak traced memory (bytes) of ``fn()``."""
+    """CPU time of this process (s) and peak traced memory (bytes) of ``fn()``."""
     tracemalloc.start()
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     fn()
-    elapsed = time.perf_counter() - t0
+    elapsed = time.process_time() - t0
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     return elapsed, peak
