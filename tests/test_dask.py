@@ -41,7 +41,12 @@ def cluster() -> Iterator[Any]:
         [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]
     )
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        # ":0": the scheduler's HTTP server starts even without a dashboard, on 8787 unless told
+        # otherwise, and a busy 8787 (another cluster on the machine) is a warning, so an error here
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=":0",
     ) as c:
         yield c
 
