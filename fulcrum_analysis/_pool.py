@@ -88,11 +88,34 @@ def local_process_pool(workers: int) -> cf.ProcessPoolExecutor:
     workers : int
         Number of worker processes (>= 1).
     """
+    _start_server_deaf_to_ctrl_c()
     return cf.ProcessPoolExecutor(
         max_workers=workers,
         mp_context=multiprocessing.get_context("forkserver"),
         initializer=_end_with_parent,
     )
+
+
+def _start_server_deaf_to_ctrl_c() -> None:
+    """Start the forkserver (if it does not run yet) with SIGINT ignored.
+
+    A worker is forked from the server, which hands it the SIGINT handler the server started
+    with: Python's, so a Ctrl-C in the instant between a worker's birth and its initializer
+    printed a ``KeyboardInterrupt`` traceback. A Python started with SIGINT ignored keeps it
+    ignored (the signal mask, by contrast, is reset on the way), so the server is started so; a
+    Ctrl-C in the few milliseconds of that start is lost. Handlers can be set from the main
+    thread only; from another, the server starts as it is.
+    """
+    from multiprocessing import forkserver
+
+    if threading.current_thread() is not threading.main_thread():
+        forkserver.ensure_running()
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        forkserver.ensure_running()
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def stop_pool(pool: cf.Executor) -> None:

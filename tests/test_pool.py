@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import ast
 import concurrent.futures
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -78,3 +83,39 @@ def test_cli_simulate_cohort_uses_the_local_process_pool(
     res = CliRunner().invoke(app, [*args, str(tmp_path / "b")])
     assert res.exit_code == 0, res.output
     assert recorder.workers == [2, 1]  # default: one per CPU, at most one per patient
+
+
+_CTRL_C_AT_BIRTH = """
+import multiprocessing, os, signal, sys, time
+sys.path.insert(0, sys.argv[1])
+from fulcrum_analysis._pool import local_process_pool
+from tests.test_pool import interrupt_myself
+
+if __name__ == "__main__":
+    with local_process_pool(1) as pool:
+        pool.submit(int).result()
+    # a bare process of the same server, without the pool's initializer: a worker at birth
+    p = multiprocessing.get_context("forkserver").Process(target=interrupt_myself)
+    p.start()
+    p.join(20)
+    print(p.exitcode)
+"""
+
+
+def interrupt_myself() -> None:
+    """Ctrl-C to oneself, as a worker that the terminal's SIGINT reaches before its initializer."""
+    os.kill(os.getpid(), signal.SIGINT)
+    time.sleep(0.2)
+
+
+def test_a_worker_ignores_ctrl_c_from_birth(tmp_path: Path) -> None:
+    # a fresh interpreter: the forkserver is one per process, and this one's may run already
+    script = tmp_path / "ctrl_c_at_birth.py"
+    script.write_text(_CTRL_C_AT_BIRTH)
+    res = subprocess.run(
+        [sys.executable, str(script), str(Path(__file__).resolve().parents[1])],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert (res.returncode, res.stdout, res.stderr) == (0, "0\n", "")
