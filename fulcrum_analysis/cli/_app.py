@@ -44,7 +44,8 @@ app = typer.Typer(
     name="fulcrum-analysis",
     help=(
         "How wrong is the fixed-fulcrum lever model for a probe through an orifice? "
-        "Load MCAP sessions, fit the fulcrum, compute tip errors, simulate, report."
+        "Load recordings (MCAP, rosbag2, ROS 1 bags, joint logs), fit the fulcrum, "
+        "compute tip errors, simulate, report."
     ),
     no_args_is_help=True,
     add_completion=False,

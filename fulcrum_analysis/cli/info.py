@@ -118,7 +118,7 @@ def info(
         ),
     ] = False,
 ) -> None:
-    """Topics, types, message counts, duration and metadata of one MCAP file."""
+    """Topics, types, counts, duration and metadata of one recording (MCAP, rosbag2, ROS 1 bag)."""
     for line in format_description(describe_file(file, salvage=salvage), full=full):
         say(line)  # topic, schema and attachment names are the file's text too
 
