@@ -18,8 +18,8 @@ from fulcrum_analysis.io._mcap import (
     McapReader,
     McapSchema,
     MessageBatch,
-    read_messages,
 )
+from tests._mcap_messages import read_messages
 
 # Message definitions typed here as a ROS 2 installation would give them (independent of the
 # texts our writer uses), with the rosbag2 separator between the dependencies.

@@ -47,14 +47,12 @@ __all__ = [
     "ChannelData",
     "McapAttachmentInfo",
     "McapChannel",
-    "McapMessage",
     "McapReader",
     "McapScan",
     "McapSchema",
     "McapStatistics",
     "MessageBatch",
     "Op",
-    "read_messages",
     "write_mcap",
 ]
 
@@ -140,17 +138,6 @@ class McapAttachmentInfo:
     log_time: int
     create_time: int
     size: int
-
-
-@dataclass(frozen=True)
-class McapMessage:
-    """One message as a Python object (for tests and small files, not the hot path)."""
-
-    channel_id: int
-    sequence: int
-    log_time: int
-    publish_time: int
-    data: bytes
 
 
 @dataclass(frozen=True, eq=False)
@@ -1500,37 +1487,6 @@ class _Walk:
                     )
                 )
         return out
-
-
-def read_messages(path: str | os.PathLike[str]) -> list[McapMessage]:
-    """Every message of a file, in file order, as Python objects (for tests and small files).
-
-    Parameters
-    ----------
-    path : path-like
-        The MCAP file.
-    """
-    found: list[tuple[int, McapMessage]] = []
-
-    def sink(b: MessageBatch) -> None:
-        for i in range(b.index.size):
-            found.append(
-                (
-                    int(b.order[i]),
-                    McapMessage(
-                        b.channel_id,
-                        int(b.sequence[i]),
-                        int(b.log_time[i]),
-                        int(b.publish_time[i]),
-                        bytes(b.data[i]),
-                    ),
-                )
-            )
-
-    with McapReader(path) as r:
-        r.scan(lambda ch, schema: True, sink)
-    found.sort(key=lambda t: t[0])
-    return [m for _, m in found]
 
 
 # -- the writer ------------------------------------------------------------------------------
