@@ -1,7 +1,7 @@
 """Bad option values are usage errors (exit 2) naming the option, in one wording (issue 9 item 12).
 
-The wording is :func:`fulcrum_analysis.core._checks.option_problem`'s, shared with the library's
-:func:`~fulcrum_analysis.core._checks.check_option`.
+The wording is :func:`fulcrum_analysis.core.checks.option_problem`'s, shared with the library's
+:func:`~fulcrum_analysis.core.checks.check_option`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import pytest
 from typer.testing import CliRunner
 
 from fulcrum_analysis.cli import app
-from fulcrum_analysis.core._checks import (
+from fulcrum_analysis.core.checks import (
     AT_LEAST_ONE,
     POSITIVE,
     Range,

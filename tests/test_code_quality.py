@@ -52,32 +52,37 @@ def test_the_layers_contract_catches_an_import_upwards(tmp_path: Path) -> None:
     assert "fulcrum_analysis.core -> fulcrum_analysis.report.tables" in result.stdout
 
 
-#: Private modules that other packages still import (each a shared helper to be made public).
-PRIVATE_SHARED = {"fulcrum_analysis.core._checks"}
-
-
-def _private_imports_across_packages() -> list[str]:
+def _private_imports_across_packages(root: Path = REPO) -> list[str]:
+    """``from a.b import _c`` or ``from a._b import c`` in a module outside the package ``a``."""
     import ast
 
     found = []
-    for f in sorted((REPO / "fulcrum_analysis").rglob("*.py")):
-        module = ".".join(f.relative_to(REPO).with_suffix("").parts)
+    for f in sorted((root / "fulcrum_analysis").rglob("*.py")):
+        module = ".".join(f.relative_to(root).with_suffix("").parts)
         for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
             if not (isinstance(node, ast.ImportFrom) and (node.module or "").startswith("fulcrum")):
                 continue
-            parts = str(node.module).split(".")
-            for i, part in enumerate(parts[1:], start=1):
-                owner = ".".join(parts[:i])  # the package that holds the private module
-                if part.startswith("_") and owner != "fulcrum_analysis":
-                    if (
-                        not f"{module}.".startswith(f"{owner}.")
-                        and node.module not in PRIVATE_SHARED
-                    ):
-                        found.append(f"{module}:{node.lineno} imports {node.module}")
-                    break
+            for alias in node.names:
+                parts = f"{node.module}.{alias.name}".split(".")
+                for i, part in enumerate(parts[1:], start=1):
+                    owner = ".".join(parts[:i])  # the package that holds the private name
+                    if part.startswith("_") and not part.startswith("__"):
+                        if owner != "fulcrum_analysis" and not f"{module}.".startswith(f"{owner}."):
+                            found.append(f"{module}:{node.lineno} imports {'.'.join(parts)}")
+                        break
     return found
 
 
 def test_no_module_imports_another_packages_private_module() -> None:
     # the base modules at the top (_atomic, _pool, _text) are shared by every layer by design
     assert _private_imports_across_packages() == []
+
+
+def test_the_private_import_check_catches_one(tmp_path: Path) -> None:
+    shutil.copytree(REPO / "fulcrum_analysis", tmp_path / "fulcrum_analysis")
+    sim = tmp_path / "fulcrum_analysis" / "sim" / "__init__.py"
+    sim.write_text(sim.read_text() + "\nfrom fulcrum_analysis.core import _checks  # noqa\n")
+    lineno = sim.read_text().count("\n")
+    assert _private_imports_across_packages(tmp_path) == [
+        f"fulcrum_analysis.sim.__init__:{lineno} imports fulcrum_analysis.core._checks"
+    ]

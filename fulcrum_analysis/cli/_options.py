@@ -1,6 +1,6 @@
 """Option values checked as usage errors: exit 2, naming the option, in one wording.
 
-The wording is :func:`fulcrum_analysis.core._checks.option_problem`'s (the library's checks say the
+The wording is :func:`fulcrum_analysis.core.checks.option_problem`'s (the library's checks say the
 same); typer prefixes it with the option, e.g.
 ``Invalid value for '--window-s': expected a number > 0 or 'off', got 'nan'``.
 """
@@ -13,7 +13,7 @@ from typing import Annotated, Any
 
 import typer
 
-from fulcrum_analysis.core._checks import (
+from fulcrum_analysis.core.checks import (
     AT_LEAST_ONE,
     NON_NEGATIVE,
     POSITIVE,

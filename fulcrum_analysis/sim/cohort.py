@@ -42,7 +42,7 @@ import numpy.typing as npt
 
 from fulcrum_analysis._atomic import locked_beside, remove_partial_files
 from fulcrum_analysis._pool import local_process_pool, map_ordered, shut_down_after
-from fulcrum_analysis.core._checks import AT_LEAST_ONE, SEED, check_option
+from fulcrum_analysis.core.checks import AT_LEAST_ONE, SEED, check_option
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError, SimulationError
 from fulcrum_analysis.session import Session
 from fulcrum_analysis.sim.anatomy import NeedleGuide, Prostate, make_prostate
