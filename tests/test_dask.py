@@ -104,9 +104,9 @@ def test_the_progress_follows_the_clusters_futures(
         rep = report_cohort(cohort, tmp_path / "r", executor=ex,
                             options=PatientOptions(window_s=None),
                             progress=lambda d, t: seen.append((d, t)))  # fmt: skip
-    # 4 sessions analysed, the figures of the 3 good ones (+ the failed one's step), box plot,
-    # writing: counted one by one as the cluster's futures complete
-    assert seen == [(k, 10) for k in range(11)]
+    # the 4 sessions (one of them broken), counted one by one as the cluster's futures
+    # complete; the figures and the writing are not counted as more sessions
+    assert seen == [(k, 4) for k in range(5)]
     assert [r.patient_id for r in rep.results] == ["patient-01", "patient-02", "patient-03"]
 
 

@@ -296,8 +296,8 @@ def test_caller_executor_and_progress(tmp_path: Path, results: list) -> None:
         rep = write_report(results[1:], tmp_path / "r", executor=pool,
                            progress=lambda d, t: calls.append((d, t)))  # fmt: skip
     assert len(rep.results) == 2
-    assert calls[0] == (0, 4) and calls[-1] == (4, 4)
-    assert [d for d, _ in calls] == sorted(d for d, _ in calls)
+    # sessions whose figures are drawn, of the 2 sessions: the cohort's figures are not counted
+    assert calls == [(0, 2), (1, 2), (2, 2)]
 
 
 def test_workers_must_be_positive(tmp_path: Path, results: list) -> None:

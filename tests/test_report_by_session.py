@@ -133,7 +133,12 @@ def test_any_exception_of_one_session_is_listed_and_the_others_reported(
         return real(path, **kw)
 
     monkeypatch.setattr(patient_mod, "read_session", read)
-    rep = report_cohort(tmp_path / "c", tmp_path / "r", workers=1, options=OPTS)
+    calls: list[tuple[int, int]] = []
+    rep = report_cohort(tmp_path / "c", tmp_path / "r", workers=1, options=OPTS,
+                        progress=lambda d, t: calls.append((d, t)))  # fmt: skip
+    # the bar counts sessions (the failed one too) and ends at 3/3: the figures and the
+    # writing that follow are not counted as more sessions
+    assert calls == [(0, 3), (1, 3), (2, 3), (3, 3)]
     assert [r.patient_id for r in rep.results] == ["P1", "P3"]
     (failed,) = rep.failed
     assert failed.file_name == "patient-02.mcap"

@@ -235,3 +235,27 @@ def test_report_refuses_an_output_directory_that_holds_its_inputs(tmp_path: Path
         "it: choose an output directory outside the sessions' folder"
     )
     assert session.is_file()
+
+
+def test_the_bar_counts_sessions_and_then_says_what_follows() -> None:
+    import io
+
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from fulcrum_analysis.cli._app import ProgressHook
+    from fulcrum_analysis.cli.report import WRITING
+
+    with Progress(console=Console(file=io.StringIO())) as bar:
+        hook = ProgressHook(bar, bar.add_task("analysing sessions", total=None), then=WRITING)
+        seen = []
+        for done in range(4):
+            hook(done, 3)
+            (task,) = bar.tasks
+            seen.append((task.completed, task.total, task.description))
+    assert seen == [
+        (0, 3, "analysing sessions"),
+        (1, 3, "analysing sessions"),
+        (2, 3, "analysing sessions"),
+        (3, 3, "drawing the figures, writing the report"),
+    ]

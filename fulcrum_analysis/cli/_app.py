@@ -459,13 +459,20 @@ def console(*, stderr: bool = False) -> Console:
 
 
 class ProgressHook:
-    """The ``progress(done, total)`` callback the library takes, drawing one rich task."""
+    """The ``progress(done, total)`` callback the library takes, drawing one rich task.
 
-    def __init__(self, bar: Progress, task: TaskID) -> None:
-        self._bar, self._task = bar, task
+    ``then``: the description once ``done`` reaches ``total`` (the work that follows the counted
+    items, e.g. the report's writing after the last session), so that a full bar does not look
+    stuck.
+    """
+
+    def __init__(self, bar: Progress, task: TaskID, then: str | None = None) -> None:
+        self._bar, self._task, self._then = bar, task, then
 
     def __call__(self, done: int, total: int) -> None:
         self._bar.update(self._task, completed=done, total=total)
+        if self._then is not None and done >= total:
+            self._bar.update(self._task, description=self._then)
 
     def stage(self, description: str) -> None:
         """Start a new stage of the work under another description."""
@@ -473,8 +480,9 @@ class ProgressHook:
 
 
 @contextmanager
-def progress_bar(description: str) -> Iterator[ProgressHook]:
-    """A progress bar on stderr, drawn only on a terminal (never into a pipe or a log file)."""
+def progress_bar(description: str, then: str | None = None) -> Iterator[ProgressHook]:
+    """A progress bar on stderr, drawn only on a terminal (never into a pipe or a log file);
+    ``then`` as for :class:`ProgressHook`."""
     with Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -484,4 +492,4 @@ def progress_bar(description: str) -> Iterator[ProgressHook]:
         transient=True,
         disable=not stderr_is_tty(),
     ) as bar:
-        yield ProgressHook(bar, bar.add_task(description, total=None))
+        yield ProgressHook(bar, bar.add_task(description, total=None), then)

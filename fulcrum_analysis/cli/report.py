@@ -38,6 +38,8 @@ from fulcrum_analysis.report.patient import PatientOptions
 __all__ = ["demo", "report"]
 
 DEFAULT_DEMO_DIR = Path("fulcrum-demo")
+#: The bar's description after the last session is analysed (the figures and files follow).
+WRITING = "drawing the figures, writing the report"
 
 
 def _command_line(ctx: typer.Context) -> str:
@@ -214,7 +216,7 @@ def _report(
                     rows = budget_rows(find_sessions(cohort_dir), load, kinematic_sd, pool)
         sections.append(budget_section(rows, os.fspath(kinematic_sd)))
         extra["kinematic_budget"] = {"kinematic_sd": os.fspath(kinematic_sd), "sessions": rows}
-    with progress_bar("analysing") as update:
+    with progress_bar("analysing sessions", then=WRITING) as update:
         rep = report_cohort(
             cohort_dir, output, executor=cluster, workers=workers, options=options,
             command_line=_command_line(ctx), force=force, progress=update,
@@ -287,7 +289,7 @@ def demo(
                 "control study: mean step error "
                 + ", ".join(f"{k} {v:.2f} mm" for k, v in means.items())
             )
-        with progress_bar("analysing") as update:
+        with progress_bar("analysing sessions", then=WRITING) as update:
             rep = report_cohort(
                 sessions, output, workers=workers, command_line=_command_line(ctx),
                 title=f"Fixed-fulcrum tip error: synthetic cohort, {patients} patients, "

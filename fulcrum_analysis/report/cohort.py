@@ -422,7 +422,10 @@ DIED = "the process analysing it died (killed by the system: out of memory?); no
 
 
 def _analyze_all(
-    pool: cf.Executor, paths: Sequence[Path], options: PatientOptions, on_done: Callable[..., None]
+    pool: cf.Executor,
+    paths: Sequence[Path],
+    options: PatientOptions,
+    on_done: ProgressCallback | None,
 ) -> tuple[list[PatientResult | FailedSession], bool]:
     """Every session through ``pool``, in order, and whether the pool broke.
 
@@ -491,20 +494,6 @@ def executor_pool(
         yield pool
 
 
-class _Steps:
-    """Counts the steps of a run and reports them as ``progress(done, total)``."""
-
-    def __init__(self, total: int, progress: ProgressCallback | None) -> None:
-        self.total, self.done, self.progress = total, 0, progress
-        if progress is not None:
-            progress(0, total)
-
-    def __call__(self, *_of_map: int) -> None:  # map_ordered's (done, total) are not ours
-        self.done += 1
-        if self.progress is not None:
-            self.progress(min(self.done, self.total), self.total)
-
-
 def analyze_cohort(
     paths: Sequence[str | os.PathLike[str]],
     *,
@@ -524,7 +513,8 @@ def analyze_cohort(
     executor, workers
         As for :func:`report_cohort`.
     progress
-        ``progress(done, total)`` in sessions.
+        ``progress(done, total)``: sessions analysed of all sessions, as for
+        :func:`report_cohort`.
 
     Returns
     -------
@@ -533,9 +523,10 @@ def analyze_cohort(
         :class:`FailedSession`, it does not raise.
     """
     files = [Path(p) for p in paths]
-    steps = _Steps(len(files), progress)
+    if progress is not None:
+        progress(0, len(files))
     with executor_pool(executor, workers, len(files)) as pool:
-        return _analyze_all(pool, files, options or PatientOptions(), steps)[0]
+        return _analyze_all(pool, files, options or PatientOptions(), progress)[0]
 
 
 def report_cohort(
@@ -591,8 +582,10 @@ def report_cohort(
         The figure files to write: ``"png"`` and/or ``"svg"`` (:data:`FIGURE_FORMATS`). Each
         figure is rendered once per format; the HTML embeds the PNG, rendered in any case.
     progress
-        Called as ``progress(done, total)`` after each step (sessions analysed, figures drawn,
-        files written).
+        ``progress(done, total)``: ``done`` sessions analysed of ``total``, the number of
+        sessions; called with ``(0, total)`` first, then once per session as it finishes (one
+        that fails counts too), up to ``(total, total)``. The cohort's figures and the writing
+        come after the last call and are not counted as sessions.
 
     Returns
     -------
@@ -612,13 +605,13 @@ def report_cohort(
     check_output_dir(Path(out_dir), force=force)
     _check_inputs_outside(paths, Path(out_dir))
     opts = options or PatientOptions()
-    # steps: each session analysed, each patient's figures, the box plot, the writing
-    steps = _Steps(2 * len(paths) + 2, progress)
+    if progress is not None:
+        progress(0, len(paths))
     with executor_pool(executor, workers, len(paths)) as pool:
-        outcomes, broken = _analyze_all(pool, paths, opts, steps)
+        outcomes, broken = _analyze_all(pool, paths, opts, progress)
         return _write_report(
             outcomes, Path(out_dir), pool=_InlineExecutor() if broken else pool,
-            steps=steps, options=opts,
+            drawn=None, options=opts,
             title=title or f"Fixed-fulcrum tip error: cohort {Path(cohort_dir).name}",
             command_line=command_line, sections=tuple(sections),
             extra_summary=extra_summary, inputs=paths if copy_inputs else (), formats=formats,
@@ -644,15 +637,16 @@ def write_report(
 
     Parameters are those of :func:`report_cohort`; ``outcomes`` are the per-patient records
     (:class:`PatientResult` or :class:`FailedSession`) in the order to report them, and
-    ``options`` only describe, in the provenance, how they were analysed.
+    ``options`` only describe, in the provenance, how they were analysed. ``progress(done,
+    total)`` counts the sessions whose figures are drawn (a failed one has none: it counts at
+    once), ``total`` the number of sessions; the cohort's figures and the writing come after.
     """
     out = Path(out_dir)
     formats = check_formats(formats)
     check_output_dir(out, force=force)
-    steps = _Steps(len(outcomes) + 2, progress)
     with executor_pool(executor, workers, len(outcomes)) as pool:
         return _write_report(
-            outcomes, out, pool=pool, steps=steps, options=options or PatientOptions(),
+            outcomes, out, pool=pool, drawn=progress, options=options or PatientOptions(),
             title=title, command_line=command_line, sections=tuple(sections),
             extra_summary=extra_summary, inputs=(), formats=formats,
         )  # fmt: skip
@@ -663,7 +657,7 @@ def _write_report(
     out: Path,
     *,
     pool: cf.Executor,
-    steps: _Steps,
+    drawn: ProgressCallback | None,
     options: PatientOptions,
     title: str,
     command_line: str | None,
@@ -674,8 +668,8 @@ def _write_report(
 ) -> CohortReport:
     results = [o for o in outcomes if isinstance(o, PatientResult)]
     failed = [o for o in outcomes if isinstance(o, FailedSession)]
-    for _ in failed:  # failed sessions have no figures: their drawing steps are done
-        steps()
+    if drawn is not None:  # sessions whose figures are drawn; a failed one has none to draw
+        drawn(len(failed), len(outcomes))
     keys = sessions_of(results)
     sites = site_table(results)
     intervals = interval_table(results) if len(sites) else None
@@ -690,10 +684,11 @@ def _write_report(
         pool.submit(render_sensitivity, intervals, formats) if intervals is not None else None
     )
     labelled = [(r, k.label) for r, k in zip(results, keys, strict=True)]
-    drawn = map_ordered(pool, _render_session, labelled, formats, on_done=steps,
-                         on_error=_figure_failure)  # fmt: skip
+    on_drawn = None if drawn is None else (lambda k, _: drawn(len(failed) + k, len(outcomes)))
+    by_session = map_ordered(pool, _render_session, labelled, formats, on_done=on_drawn,
+                             on_error=_figure_failure)  # fmt: skip
     rendered: list[dict[str, dict[str, bytes]]] = []
-    for k, figures_of in enumerate(drawn):
+    for k, figures_of in enumerate(by_session):
         if isinstance(figures_of, str):  # the session stays in the report, without figures
             results[k] = replace(results[k], notes=(*results[k].notes, figures_of))
             figures_of = {}
@@ -703,7 +698,6 @@ def _write_report(
     if intervals is not None:
         png = None if sensitivity is None else sensitivity["png"]
         sections = (*sections, _statistics_section(intervals, png))
-    steps()
 
     summary = cohort_summary(results, failed)
     patients = patient_table(results)
@@ -786,7 +780,6 @@ def _write_report(
             shutil.copy2(p, target)
             written.append(f"sessions/{p.name}")
     written.append(MANIFEST_NAME)
-    steps()
     return CohortReport(
         out_dir=out,
         index_html=out / "index.html",
