@@ -13,7 +13,6 @@ from fulcrum_analysis.sim.control import (
     ControlStudy,
     JacobianController,
     make_estimator,
-    minimum_jerk,
     run_control_study,
     run_cross,
 )
@@ -246,12 +245,6 @@ def test_controller_resolves_through_j_and_guards_its_inverse() -> None:
     tiny = np.diag([-0.01, 1.0, -0.4])
     np.testing.assert_allclose(ctl.increment(tiny, np.zeros(3), np.array([1.0, 0, 0])), [-2, 0, 0])
     assert ctl.rejected == 2
-
-
-def test_minimum_jerk_profile() -> None:
-    assert minimum_jerk(-1.0) == 0.0 and minimum_jerk(0.0) == 0.0
-    assert minimum_jerk(0.5) == pytest.approx(0.5)
-    assert minimum_jerk(1.0) == pytest.approx(1.0) and minimum_jerk(2.0) == 1.0
 
 
 def test_study_argument_errors() -> None:

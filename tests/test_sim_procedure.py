@@ -48,6 +48,12 @@ def test_minimum_jerk_is_rest_to_rest() -> None:
         minimum_jerk(t, [0.0, 0.0], knots[:2])
 
 
+def test_minimum_jerk_is_clipped_outside_its_knots() -> None:
+    # the control study's ramp: 0 before a step, half way at mid-ramp, 1 once the ramp is over
+    ramp = minimum_jerk([-1.0, 0.0, 0.5, 1.0, 2.0], (0.0, 1.0), ((0.0,), (1.0,)))[:, 0]
+    np.testing.assert_array_equal(ramp, [0.0, 0.0, 0.5, 1.0, 1.0])
+
+
 @pytest.fixture(scope="module")
 def procedure() -> SimulatedProcedure:
     return simulate_patient_procedure(2, seed=5, procedure=FAST)

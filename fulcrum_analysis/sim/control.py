@@ -83,6 +83,7 @@ from fulcrum_analysis.core.jacobian import (
 from fulcrum_analysis.errors import SimulationError
 from fulcrum_analysis.session import Session, TruthSeries
 from fulcrum_analysis.sim.lab import LabApparatus, LabPlant, draw_tissue
+from fulcrum_analysis.sim.procedure import minimum_jerk
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -125,12 +126,6 @@ CROSS_STEPS: tuple[tuple[int, int], ...] = (
 
 _AXIS_NAMES = {0: "x", 1: "y", 2: "z"}
 _STAMP0_NS = 1_700_000_000_000_000_000  # an arbitrary epoch for the lab sessions' stamps
-
-
-def minimum_jerk(s: float) -> float:
-    """The minimum-jerk profile ``10 s^3 - 15 s^4 + 6 s^5`` on [0, 1], clipped outside."""
-    s = min(max(float(s), 0.0), 1.0)
-    return s**3 * (10.0 + s * (-15.0 + 6.0 * s))
 
 
 def make_estimator(
@@ -509,6 +504,9 @@ def run_crosses(
     jac = np.empty((m, n, 3, 3))
     step_of = np.searchsorted(starts, np.arange(n), side="right") - 1  # -1 during the hold
     ramp = max(round(ramp_s * apparatus.rate_hz), 1)
+    # the fraction of the current step's displacement aimed at, on a minimum-jerk ramp
+    into_step = np.arange(n) - starts[np.maximum(step_of, 0)] + 1
+    ramped = minimum_jerk(into_step / ramp, (0.0, 1.0), ((0.0,), (1.0,)))[:, 0]
     w_d = np.repeat(apparatus.wrist0_mm[None, :], m, axis=0)
     w_ref = w_d.copy()
     t_ref = np.zeros((m, 3))
@@ -528,7 +526,7 @@ def run_crosses(
             t_step[ax] = sign * step_mm
         t_des_prev = t_des
         if i >= 0:
-            t_des = t_ref + minimum_jerk((k - starts[i] + 1) / ramp) * t_step
+            t_des = t_ref + ramped[k] * t_step
         for j, (est, ctl) in enumerate(zip(estimators, controllers, strict=True)):
             est.update(s.wrist_measured_mm[j], s.tip_measured_mm[j])
             jac[j, k] = est.estimate
