@@ -42,13 +42,10 @@ import numpy.typing as npt
 from fulcrum_analysis.core.accuracy import lever_tip_mm
 from fulcrum_analysis.core.fulcrum import fit_fulcrum
 from fulcrum_analysis.core.jacobian import (
-    BroydenJacobian,
-    ForgettingRLS,
-    JacobianEstimator,
-    RandomWalkKalman,
-    SmoothedLeastSquares,
+    ESTIMATORS,
     Structure,
     lever_jacobian,
+    make_estimator,
     structured,
 )
 from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
@@ -71,9 +68,8 @@ REPLAY_ESTIMATORS: tuple[str, ...] = ("lever", "paper", "rls", "kalman", "broyde
 
 _LABELS: Mapping[str, str] = {
     "lever": "fixed-fulcrum lever (A fitted on the session)",
-    **{c.name: c.label for c in (SmoothedLeastSquares, ForgettingRLS, RandomWalkKalman,
-                                 BroydenJacobian)},
-}  # fmt: skip
+    **{name: ESTIMATORS[name].label for name in REPLAY_ESTIMATORS[1:]},
+}
 
 
 @dataclass(frozen=True)
@@ -251,16 +247,6 @@ def _following_frames(axis: FloatArray, x_ref: FloatArray) -> FloatArray:
     return np.stack([x, y, z], axis=1)
 
 
-def _estimator(name: str, initial: FloatArray, structure: Structure) -> JacobianEstimator:
-    if name == "paper":
-        return SmoothedLeastSquares(initial, structure=structure)
-    if name == "rls":
-        return ForgettingRLS(initial, structure=structure)
-    if name == "kalman":
-        return RandomWalkKalman(initial, structure=structure)
-    return BroydenJacobian(initial, structure=structure)
-
-
 def _score(name: str, err: FloatArray, motion_rms: float) -> PredictionScore:
     rms = float(np.sqrt(np.mean(err**2)))
     return PredictionScore(
@@ -394,7 +380,7 @@ def replay_session(
     total = len(learners) * n
     local_d_w = np.einsum("kab,kb->ka", frames[:-h][moving], d_w[moving])
     for j, name in enumerate(learners):
-        est = _estimator(name, initial, structure)
+        est = make_estimator(name, initial, structure=structure)
         jac = np.empty((n, 3, 3))
         for k in range(n):
             if k >= lag:

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from fulcrum_analysis.core.jacobian import (
+    ESTIMATORS,
     STRUCTURES,
     BroydenJacobian,
     ConstantJacobian,
@@ -20,6 +21,7 @@ from fulcrum_analysis.core.jacobian import (
     SmoothedLeastSquares,
     jacobian_from_params,
     lever_jacobian,
+    make_estimator,
     n_params,
     params_from_jacobian,
     replay,
@@ -400,3 +402,20 @@ def test_bad_input_messages() -> None:
         r"finite and > 0, found -1",
     ):
         lever_jacobian([0.0, 150.0, 0.0], [0.0, 0.0, 0.0], -1.0)
+
+
+def test_the_registry_builds_each_estimator_with_its_class_settings() -> None:
+    assert list(ESTIMATORS) == ["constant", "paper", "rls", "kalman", "broyden"]
+    for name, cls in ESTIMATORS.items():
+        est = make_estimator(name, LEVER, structure="full")
+        assert type(est) is cls and est.name == name and est.structure == "full"
+        np.testing.assert_array_equal(
+            est.estimate, LEVER if name == "constant" else structured(LEVER, "full")
+        )
+    paper, rls, broyden = (make_estimator(n, LEVER) for n in ("paper", "rls", "broyden"))
+    assert (paper.gain, paper.window, rls.forgetting, broyden.damping) == (0.05, 20, 0.97, 0.05)
+    with pytest.raises(InvalidInputError) as err:
+        make_estimator("newton", LEVER)
+    assert str(err.value) == (
+        "estimator: expected one of 'constant', 'paper', 'rls', 'kalman', 'broyden', got 'newton'"
+    )

@@ -15,16 +15,18 @@ dead-zone and each estimator are derived in the documentation, :doc:`/models/jac
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis.core.checks import check_option
 from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
 
 __all__ = [
+    "ESTIMATORS",
     "STRUCTURES",
     "BroydenJacobian",
     "ConstantJacobian",
@@ -36,6 +38,7 @@ __all__ = [
     "Structure",
     "jacobian_from_params",
     "lever_jacobian",
+    "make_estimator",
     "n_params",
     "params_from_jacobian",
     "replay",
@@ -789,6 +792,37 @@ class BroydenJacobian(_DisplacementEstimator):
         gram = phi @ phi.T + np.eye(m) * max(self.dead_zone_mm**2, 1e-12)
         step = phi.T @ np.linalg.solve(gram, resid)
         self.theta = self.theta + self.damping * step
+
+
+#: The estimators by name, the one table of the control study and of the replay: each is built
+#: with its class's settings (the study's), by :func:`make_estimator`.
+ESTIMATORS: Mapping[str, type[_DisplacementEstimator]] = {
+    c.name: c
+    for c in (
+        ConstantJacobian,
+        SmoothedLeastSquares,
+        ForgettingRLS,
+        RandomWalkKalman,
+        BroydenJacobian,
+    )
+}
+
+
+def make_estimator(
+    name: str, initial: npt.ArrayLike, *, structure: Structure = "diagonal"
+) -> JacobianEstimator:
+    """The estimator ``name`` of :data:`ESTIMATORS`, starting from ``initial``.
+
+    Parameters
+    ----------
+    name
+        ``"constant"``, ``"paper"``, ``"rls"``, ``"kalman"`` or ``"broyden"``.
+    initial : (3, 3) float
+        Starting J (for ``"constant"``, the J it keeps).
+    structure
+        ``"diagonal"`` or ``"full"`` (Eq. 1).
+    """
+    return ESTIMATORS[check_option("estimator", name, ESTIMATORS)](initial, structure=structure)
 
 
 # -- replay ------------------------------------------------------------------------------------

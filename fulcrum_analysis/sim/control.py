@@ -69,17 +69,14 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis.core.jacobian import ESTIMATORS as JACOBIAN_ESTIMATORS
 from fulcrum_analysis.core.jacobian import (
-    BroydenJacobian,
-    ConstantJacobian,
-    ForgettingRLS,
     JacobianEstimator,
-    RandomWalkKalman,
-    SmoothedLeastSquares,
     Structure,
     lever_jacobian,
     structured,
 )
+from fulcrum_analysis.core.jacobian import make_estimator as make_jacobian_estimator
 from fulcrum_analysis.errors import SimulationError
 from fulcrum_analysis.session import Session, TruthSeries
 from fulcrum_analysis.sim.lab import LabApparatus, LabPlant, draw_tissue
@@ -113,10 +110,9 @@ ESTIMATORS: tuple[str, ...] = ("constant", "paper", "rls", "kalman", "broyden", 
 
 #: Column titles.
 ESTIMATOR_LABELS: Mapping[str, str] = {
-    **{c.name: c.label for c in (ConstantJacobian, SmoothedLeastSquares, ForgettingRLS,
-                                 RandomWalkKalman, BroydenJacobian)},
+    **{name: c.label for name, c in JACOBIAN_ESTIMATORS.items()},
     "constant_fit": "J constant (fitted fulcrum)",
-}  # fmt: skip
+}
 
 #: The cross: (axis index, sign) of the 8 steps, x then z.
 CROSS_STEPS: tuple[tuple[int, int], ...] = (
@@ -131,33 +127,28 @@ _STAMP0_NS = 1_700_000_000_000_000_000  # an arbitrary epoch for the lab session
 def make_estimator(
     name: str, initial: npt.ArrayLike, *, structure: Structure = "diagonal"
 ) -> JacobianEstimator:
-    """One of :data:`ESTIMATORS`, with the study's settings, starting from ``initial``.
+    """One of :data:`ESTIMATORS`, starting from ``initial``.
 
     Parameters
     ----------
     name
-        ``"constant"``, ``"paper"``, ``"rls"``, ``"kalman"``, ``"broyden"`` or ``"constant_fit"``
-        (a constant J too: the caller passes the lever about the fitted fulcrum).
+        One of :data:`fulcrum_analysis.core.jacobian.ESTIMATORS` (with its settings), or
+        ``"constant_fit"``: a constant J too (the caller passes the lever about the fitted
+        fulcrum).
     initial : (3, 3) float
         Starting J (the lever model about the measured fulcrum).
     structure
         ``"diagonal"`` (the lab set-up) or ``"full"`` (Eq. 1).
     """
-    if name in ("constant", "constant_fit"):
-        est = ConstantJacobian(initial, structure=structure)
-        est.name = name
-        return est
-    if name == "paper":
-        return SmoothedLeastSquares(initial, structure=structure, gain=0.05, window=20)
-    if name == "rls":
-        return ForgettingRLS(initial, structure=structure, forgetting=0.97)
-    if name == "kalman":
-        return RandomWalkKalman(initial, structure=structure)
-    if name == "broyden":
-        return BroydenJacobian(initial, structure=structure, damping=0.05)
-    raise SimulationError(
-        f"estimators: unknown estimator {name!r}; expected some of {', '.join(ESTIMATORS)}"
+    if name not in ESTIMATORS:
+        raise SimulationError(
+            f"estimators: unknown estimator {name!r}; expected some of {', '.join(ESTIMATORS)}"
+        )
+    est = make_jacobian_estimator(
+        "constant" if name == "constant_fit" else name, initial, structure=structure
     )
+    est.name = name
+    return est
 
 
 class JacobianController:
