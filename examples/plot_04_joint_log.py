@@ -38,7 +38,9 @@ from_joints = analyze_session(read_session(joints, options=LoadOptions(robot=rob
 from_poses = analyze_session(read_session(poses))
 print("A from joints:", np.round(from_joints.fit.fulcrum_mm, 4), "mm")
 print("A from poses: ", np.round(from_poses.fit.fulcrum_mm, 4), "mm")
-gap = np.abs(from_joints.sites_frame()["norm"] - from_poses.sites_frame()["norm"]).max()
+gap = np.abs(
+    from_joints.sites_frame()["error_norm_mm"] - from_poses.sites_frame()["error_norm_mm"]
+).max()
 print(f"largest difference of |eps| at the sites: {gap:.1e} mm")
 
 # %%

@@ -82,7 +82,16 @@ FULCRUM_DEFINITIONS: tuple[str, ...] = ("all", "survey", "holds", "sites", "cros
 #: Version of the ``analyze --json`` document (``schema_version`` field).
 ANALYSIS_SCHEMA_VERSION = "1"
 #: Columns of :meth:`SessionAnalysis.sites_frame`.
-SITE_FRAME_COLUMNS: tuple[str, ...] = ("patient", "site", "kind", "t_s", "ex", "ey", "ez", "norm")
+SITE_FRAME_COLUMNS: tuple[str, ...] = (
+    "patient",
+    "site",
+    "kind",
+    "t_s",
+    "ex_mm",
+    "ey_mm",
+    "ez_mm",
+    "error_norm_mm",
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -346,31 +355,31 @@ class SessionAnalysis:
     def sites_frame(self) -> pd.DataFrame:
         """Tidy table, one row per biopsy event.
 
-        Columns: ``patient``, ``site``, ``kind``, ``t_s`` (s), ``ex``, ``ey``, ``ez`` (eps, mm),
-        ``norm`` (``|eps|``, mm). Empty (with these columns) when there are no events.
+        Columns: ``patient``, ``site``, ``kind``, ``t_s``, ``ex_mm``, ``ey_mm``, ``ez_mm`` (eps)
+        and ``error_norm_mm`` (``|eps|``). Empty (with these columns) when there are no events.
         """
         rows = {
             "patient": [self.patient_id] * len(self.sites),
             "site": [s.site for s in self.sites],
             "kind": [s.kind for s in self.sites],
             "t_s": np.array([s.t_s for s in self.sites], dtype=np.float64),
-            "ex": np.array([s.error_mm[0] for s in self.sites], dtype=np.float64),
-            "ey": np.array([s.error_mm[1] for s in self.sites], dtype=np.float64),
-            "ez": np.array([s.error_mm[2] for s in self.sites], dtype=np.float64),
-            "norm": self.site_error_norms_mm,
+            "ex_mm": np.array([s.error_mm[0] for s in self.sites], dtype=np.float64),
+            "ey_mm": np.array([s.error_mm[1] for s in self.sites], dtype=np.float64),
+            "ez_mm": np.array([s.error_mm[2] for s in self.sites], dtype=np.float64),
+            "error_norm_mm": self.site_error_norms_mm,
         }
         return pd.DataFrame(rows, columns=list(SITE_FRAME_COLUMNS))
 
     def samples_frame(self) -> pd.DataFrame:
-        """Tip error of every sample: ``t_s``, ``ex``, ``ey``, ``ez``, ``norm`` (s, mm)."""
+        """Every sample's tip error: ``t_s``, ``ex_mm``, ``ey_mm``, ``ez_mm``, ``error_norm_mm``."""
         eps = self.errors.error_mm
         return pd.DataFrame(
             {
                 "t_s": self.t_s,
-                "ex": eps[:, 0],
-                "ey": eps[:, 1],
-                "ez": eps[:, 2],
-                "norm": self.errors.error_norm_mm,
+                "ex_mm": eps[:, 0],
+                "ey_mm": eps[:, 1],
+                "ez_mm": eps[:, 2],
+                "error_norm_mm": self.errors.error_norm_mm,
             }
         )
 

@@ -81,7 +81,9 @@ def test_sites_frame_is_tidy() -> None:
     assert list(frame["site"]) == [*SYSTEMATIC_SITES, "T1", "T2"]
     assert list(frame["kind"]) == ["systematic"] * 12 + ["targeted"] * 2
     assert (frame["patient"] == "P07").all()
-    np.testing.assert_allclose(frame["norm"], np.linalg.norm(frame[["ex", "ey", "ez"]], axis=1))
+    np.testing.assert_allclose(
+        frame["error_norm_mm"], np.linalg.norm(frame[["ex_mm", "ey_mm", "ez_mm"]], axis=1)
+    )
     assert frame["t_s"].is_monotonic_increasing and frame["t_s"].iloc[0] == pytest.approx(1.003)
 
 

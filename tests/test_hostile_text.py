@@ -100,8 +100,8 @@ def test_report_tables_neutralise_a_formula_id(tmp_path: Path) -> None:
         back = pd.read_csv(tmp_path / "r" / "tables" / f"{table}.csv")
         assert back["patient"].iloc[0] == "'" + FORMULA
     sites = pd.read_csv(tmp_path / "r" / "tables" / "sites.csv")
-    assert sites["ex"].dtype == np.float64 and (sites["ex"] < 0).any()  # numbers stay numbers
-    np.testing.assert_allclose(sites["ex"], rep.sites["ex"], rtol=1e-9)
+    assert sites["ex_mm"].dtype == np.float64 and (sites["ex_mm"] < 0).any()  # numbers stay numbers
+    np.testing.assert_allclose(sites["ex_mm"], rep.sites["ex_mm"], rtol=1e-9)
     # the in-memory tables and the JSON keep the id as it is
     assert rep.patients["patient"].iloc[0] == FORMULA
     doc = json.loads((tmp_path / "r" / "summary.json").read_text())

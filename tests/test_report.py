@@ -53,7 +53,8 @@ def results(sessions: list) -> list[PatientResult]:
 def test_site_table_equals_the_analysis_core(sessions: list, results: list) -> None:
     table = site_table(results)
     assert list(table.columns) == [
-        "patient", "session", "file", "site", "kind", "t_s", "ex", "ey", "ez", "norm"
+        "patient", "session", "file", "site", "kind", "t_s",
+        "ex_mm", "ey_mm", "ez_mm", "error_norm_mm",
     ]  # fmt: skip
     assert len(table) == 15 + 12 + 13
     for k, s in enumerate(sessions, start=1):
@@ -155,9 +156,9 @@ def test_site_summary_table_aggregates_the_core_per_site(sessions: list, results
     for label, group in frames.groupby("site"):
         row = table.loc[label]
         assert row["n_cores"] == len(group)
-        assert row["mean_error_mm"] == pytest.approx(group["norm"].mean(), rel=1e-14)
-        assert row["max_error_mm"] == group["norm"].max()
-        assert row["mean_ez_mm"] == pytest.approx(group["ez"].mean(), rel=1e-12, abs=1e-12)
+        assert row["mean_error_mm"] == pytest.approx(group["error_norm_mm"].mean(), rel=1e-14)
+        assert row["max_error_mm"] == group["error_norm_mm"].max()
+        assert row["mean_ez_mm"] == pytest.approx(group["ez_mm"].mean(), rel=1e-12, abs=1e-12)
     # patient-01 has T1-T3, patient-02 none, patient-03 only T1
     assert table.loc["T1", "n_cores"] == 2 and table.loc["T3", "n_cores"] == 1
     assert table.loc["RBL", "n_cores"] == 3 and table.loc["T2", "kind"] == "targeted"
@@ -192,7 +193,7 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
 
     # CSVs read back equal the in-memory tables
     sites = pd.read_csv(out / "tables/sites.csv")
-    np.testing.assert_allclose(sites["norm"], rep.sites["norm"], rtol=1e-9)
+    np.testing.assert_allclose(sites["error_norm_mm"], rep.sites["error_norm_mm"], rtol=1e-9)
     assert list(sites["site"]) == list(rep.sites["site"])
 
     doc = json.loads((out / "summary.json").read_text())
@@ -229,7 +230,7 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
                         "Patient patient-03", "Provenance"]  # fmt: skip
     assert page.count("data:image/png;base64,") == 2 + 3 * 3
     assert f'data-metric="mean_error_mm">{rep.metric("mean_error_mm"):.2f}<' in page
-    assert f"{results[0].sites['norm'].mean():.2f}" in page
+    assert f"{results[0].sites['error_norm_mm'].mean():.2f}" in page
     assert "Sessions that could not be analysed (1)" in page
     assert "<h3>Per biopsy site, over the cohort</h3>" in page
     assert "broken.mcap: chunk CRC mismatch" in page

@@ -62,7 +62,7 @@ def test_two_sessions_of_one_id_stay_two_sessions(tmp_path: Path, same_ids: list
         "01-a": "x.mcap", "02-a": "y.mcap", "03-a-2": "z.mcap"
     }  # fmt: skip
     for (s, _), name in zip(same_ids, ["01-a", "02-a", "03-a-2"], strict=True):
-        norms = sites.loc[sites["session"] == name, "norm"].to_numpy()
+        norms = sites.loc[sites["session"] == name, "error_norm_mm"].to_numpy()
         expected = analyze_session(s).site_error_norms_mm
         np.testing.assert_allclose(np.sort(norms), np.sort(expected), rtol=1e-9)
     patients = pd.read_csv(out / "tables" / "patients.csv")

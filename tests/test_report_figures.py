@@ -28,10 +28,10 @@ def _site_frame(labels: list[str], seed: int = 0, patient: str = "p") -> pd.Data
             "site": labels,
             "kind": ["targeted" if s.startswith("T") else "systematic" for s in labels],
             "t_s": np.arange(len(labels), dtype=float),
-            "ex": e[:, 0],
-            "ey": e[:, 1],
-            "ez": e[:, 2],
-            "norm": np.linalg.norm(e, axis=1),
+            "ex_mm": e[:, 0],
+            "ey_mm": e[:, 1],
+            "ez_mm": e[:, 2],
+            "error_norm_mm": np.linalg.norm(e, axis=1),
         }
     )
 
@@ -101,14 +101,16 @@ def test_site_errors_figure_scheme_order_bars_and_divider() -> None:
     expected = [*SYSTEMATIC_SITES, "T1", "T2", "T3"]
     assert [t.get_text() for t in ax_n.get_xticklabels()] == expected
     by_site = frame.set_index("site")
-    for comp in ("ex", "ey", "ez"):
+    for comp in ("ex_mm", "ey_mm", "ez_mm"):
         bars = [p for p in ax_c.patches if p.get_gid() == comp]
         assert len(bars) == 15
         np.testing.assert_allclose([b.get_height() for b in bars], by_site.loc[expected, comp])
-    norms = [p for p in ax_n.patches if p.get_gid() == "norm"]
-    np.testing.assert_allclose([b.get_height() for b in norms], by_site.loc[expected, "norm"])
+    norms = [p for p in ax_n.patches if p.get_gid() == "error_norm_mm"]
+    np.testing.assert_allclose(
+        [b.get_height() for b in norms], by_site.loc[expected, "error_norm_mm"]
+    )
     (mean,) = _gid(fig, "mean-norm")
-    assert mean.get_ydata()[0] == pytest.approx(frame["norm"].mean())
+    assert mean.get_ydata()[0] == pytest.approx(frame["error_norm_mm"].mean())
     dividers = _gid(fig, "targeted-divider")
     assert len(dividers) == 2 and dividers[0].get_xdata()[0] == pytest.approx(11.5)
     assert fig.get_suptitle() == "Fixed-fulcrum tip error at the biopsy sites patient-07"
@@ -120,15 +122,17 @@ def test_site_errors_figure_patient_without_targeted_cores() -> None:
     fig = figs.site_errors_figure(_site_frame(list(SYSTEMATIC_SITES)))
     ax_n = fig.axes[1]
     assert [t.get_text() for t in ax_n.get_xticklabels()] == list(SYSTEMATIC_SITES)
-    assert len([p for p in ax_n.patches if p.get_gid() == "norm"]) == 12
+    assert len([p for p in ax_n.patches if p.get_gid() == "error_norm_mm"]) == 12
     assert _gid(fig, "targeted-divider") == []
 
 
 def test_site_errors_figure_rejects_empty_and_missing_columns() -> None:
     with pytest.raises(InvalidInputError, match="site table is empty"):
         figs.site_errors_figure(_site_frame([]))
-    with pytest.raises(InvalidInputError, match=re.escape("site table lacks column(s) ez, norm")):
-        figs.site_errors_figure(_site_frame(["RBL"]).drop(columns=["ez", "norm"]))
+    with pytest.raises(
+        InvalidInputError, match=re.escape("site table lacks column(s) ez_mm, error_norm_mm")
+    ):
+        figs.site_errors_figure(_site_frame(["RBL"]).drop(columns=["ez_mm", "error_norm_mm"]))
 
 
 def test_cohort_boxplot_one_box_per_patient_points_and_mean() -> None:
@@ -143,14 +147,17 @@ def test_cohort_boxplot_one_box_per_patient_points_and_mean() -> None:
     points = _gid(fig, "cores")
     assert [len(p.get_offsets()) for p in points] == [12, 14, 12, 14]
     for p, f in zip(points, frames, strict=True):
-        np.testing.assert_allclose(np.asarray(p.get_offsets())[:, 1], f["norm"])
+        np.testing.assert_allclose(np.asarray(p.get_offsets())[:, 1], f["error_norm_mm"])
     medians = [ln for ln in ax.lines if ln.get_color() == "#1f77b4"]
     assert len(medians) == 4
     np.testing.assert_allclose([m.get_ydata()[0] for m in medians],
-                               [np.median(f["norm"]) for f in frames])  # fmt: skip
+                               [np.median(f["error_norm_mm"]) for f in frames])  # fmt: skip
     (mean,) = _gid(fig, "cohort-mean")
-    assert mean.get_ydata()[0] == pytest.approx(sites["norm"].mean())
-    assert ax.get_legend().get_texts()[0].get_text() == f"cohort mean {sites['norm'].mean():.2f} mm"
+    assert mean.get_ydata()[0] == pytest.approx(sites["error_norm_mm"].mean())
+    assert (
+        ax.get_legend().get_texts()[0].get_text()
+        == f"cohort mean {sites['error_norm_mm'].mean():.2f} mm"
+    )
 
 
 def test_fulcrum_trajectory_figure_panels_band_truth() -> None:

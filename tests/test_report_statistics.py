@@ -105,7 +105,7 @@ def test_fig8_shows_the_interval_and_fig7_the_sd_from_a(sessions) -> None:
     y0, height = band[0].get_y(), band[0].get_height()  # data units along y
     assert (y0, y0 + height) == (4.0, 6.0)
     a = analyze_session(sessions[0])
-    frame = a.sites_frame().assign(sd_serial=[s.predicted_sd_serial_mm for s in a.sites])
+    frame = a.sites_frame().assign(sd_serial_mm=[s.predicted_sd_serial_mm for s in a.sites])
     fig7 = site_errors_figure(frame)
     bars = [c for c in fig7.axes[1].collections if c.get_gid() == "sd-from-A"]
     assert len(bars) == 1 and len(bars[0].get_segments()) == len(a.sites)

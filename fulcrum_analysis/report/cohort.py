@@ -254,7 +254,7 @@ def render_patient_figures(
         entries = result.analysis_json.get("sites") or []
         if [e.get("site") for e in entries] == [str(x) for x in sites["site"]]:
             # the tip error that A's own (serial) uncertainty explains, as error bars
-            sites = sites.assign(sd_serial=[float(e["predicted_sd_serial_mm"]) for e in entries])
+            sites = sites.assign(sd_serial_mm=[float(e["predicted_sd_serial_mm"]) for e in entries])
         out["sites"] = _encode(
             figs.site_errors_figure(sites, title=f"Tip error at the biopsy sites: {pid}"), formats
         )
@@ -361,8 +361,8 @@ def summary_document(
                 "site": str(s["site"]),
                 "kind": str(s["kind"]),
                 "t_s": _num(s["t_s"]),
-                "error_mm": [_num(s["ex"]), _num(s["ey"]), _num(s["ez"])],
-                "error_norm_mm": _num(s["norm"]),
+                "error_mm": [_num(s["ex_mm"]), _num(s["ey_mm"]), _num(s["ez_mm"])],
+                "error_norm_mm": _num(s["error_norm_mm"]),
             }
             for s in rows.to_dict(orient="records")
         ]

@@ -94,12 +94,9 @@ def _png(fig: Figure) -> bytes:
 
 
 def table1_frame(study: ControlStudy) -> pd.DataFrame:
-    """Table 1 compact: one row per step, the error of each estimator (mm), then the mean."""
-    table = study.table()
+    """Table 1 compact: one row per step, each estimator's tip error ``<name>_error_mm``."""
     cols = ["step", "direction", *(f"{e}_error_mm" for e in study.estimators)]
-    out = table[cols].copy()
-    out.columns = ["step", "direction", *study.estimators]
-    return out
+    return study.table()[cols].copy()
 
 
 def control_section(

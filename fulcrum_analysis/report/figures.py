@@ -57,13 +57,13 @@ __all__ = [
 
 #: Colours of the x, y, z components (and of the norm) in every figure.
 COMPONENT_COLOURS: dict[str, str] = {
-    "ex": "#1f77b4",
-    "ey": "#2ca02c",
-    "ez": "#d62728",
-    "norm": "#444444",
+    "ex_mm": "#1f77b4",
+    "ey_mm": "#2ca02c",
+    "ez_mm": "#d62728",
+    "error_norm_mm": "#444444",
 }
 
-_SITE_COLUMNS = ("site", "kind", "ex", "ey", "ez", "norm")
+_SITE_COLUMNS = ("site", "kind", "ex_mm", "ey_mm", "ez_mm", "error_norm_mm")
 
 
 def subsample_indices(n: int, k: int) -> npt.NDArray[np.intp]:
@@ -249,7 +249,8 @@ def _check_sites(sites: pd.DataFrame, columns: Sequence[str]) -> None:
     if missing:
         raise InvalidInputError(
             f"site table lacks column(s) {', '.join(missing)}; expected the columns of "
-            f"SessionAnalysis.sites_frame(): patient, site, kind, t_s, ex, ey, ez, norm"
+            f"SessionAnalysis.sites_frame(): patient, site, kind, t_s, ex_mm, ey_mm, ez_mm, "
+            "error_norm_mm"
         )
 
 
@@ -264,10 +265,11 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
     Parameters
     ----------
     sites : DataFrame
-        One row per biopsy core with columns ``site``, ``kind``, ``ex``, ``ey``, ``ez`` and
-        ``norm`` (mm), e.g. ``SessionAnalysis.sites_frame()``. Rows may come in any order;
-        they are drawn in scheme order (:func:`fulcrum_analysis.sites.site_sort_key`): the 12
-        systematic sites, then the targeted cores. An optional column ``sd_serial`` (mm): the
+        One row per biopsy core with columns ``site``, ``kind``, ``ex_mm``, ``ey_mm``,
+        ``ez_mm`` and ``error_norm_mm``, e.g. ``SessionAnalysis.sites_frame()``. Rows may come
+        in any order; they are drawn in scheme order
+        (:func:`fulcrum_analysis.sites.site_sort_key`): the 12 systematic sites, then the
+        targeted cores. An optional column ``sd_serial_mm``: the
         sd of the tip error that the uncertainty of A explains (serially correlated
         residuals, ``SiteResult.predicted_sd_serial_mm``), drawn as an error bar on each norm.
     title
@@ -277,10 +279,10 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
     -------
     Figure
         Two axes sharing the site axis: the top one has one bar per site and component
-        (gids ``"ex"``, ``"ey"``, ``"ez"``), the bottom one one bar per site for the norm (gid
-        ``"norm"``), with ``sd_serial`` error bars (gid ``"sd-from-A"``) if given, and a
-        horizontal line at the mean norm (gid ``"mean-norm"``). A dotted vertical line (gid
-        ``"targeted-divider"``) separates the targeted cores, if any.
+        (gids ``"ex_mm"``, ``"ey_mm"``, ``"ez_mm"``), the bottom one one bar per site for the
+        norm (gid ``"error_norm_mm"``), with ``sd_serial_mm`` error bars (gid ``"sd-from-A"``)
+        if given, and a horizontal line at the mean norm (gid ``"mean-norm"``). A dotted
+        vertical line (gid ``"targeted-divider"``) separates the targeted cores, if any.
     """
     _check_sites(sites, _SITE_COLUMNS)
     if len(sites) == 0:
@@ -292,7 +294,7 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
     fig = Figure(figsize=(max(6.0, 0.5 * len(rows) + 2.0), 6.0), layout="constrained")
     ax_c, ax_n = cast(tuple[Axes, Axes], fig.subplots(2, 1, sharex=True))
     width = 0.26
-    for k, comp in enumerate(("ex", "ey", "ez")):
+    for k, comp in enumerate(("ex_mm", "ey_mm", "ez_mm")):
         ax_c.bar(
             x + (k - 1) * width,
             rows[comp].to_numpy(dtype=np.float64),
@@ -305,11 +307,11 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
     ax_c.set_ylabel("component of eps (mm)")
     ax_c.legend(loc="best", fontsize="small", ncols=3)
 
-    norm = rows["norm"].to_numpy(dtype=np.float64)
+    norm = rows["error_norm_mm"].to_numpy(dtype=np.float64)
     colours = ["#444444" if k == "systematic" else "#9467bd" for k in rows["kind"]]
-    ax_n.bar(x, norm, width=0.6, color=colours, gid="norm")
-    if "sd_serial" in rows.columns:
-        sd = rows["sd_serial"].to_numpy(dtype=np.float64)
+    ax_n.bar(x, norm, width=0.6, color=colours, gid="error_norm_mm")
+    if "sd_serial_mm" in rows.columns:
+        sd = rows["sd_serial_mm"].to_numpy(dtype=np.float64)
         bars = ax_n.errorbar(  # a norm is never below 0: the lower bar stops there
             x, norm, yerr=np.vstack([np.minimum(sd, norm), sd]), fmt="none",
             ecolor="#d62728", capsize=3, linewidth=1.0, label="±1 sd from A (serial)",
@@ -351,7 +353,7 @@ def cohort_boxplot_figure(
     Parameters
     ----------
     sites : DataFrame
-        The cohort's site table: one row per core with columns ``patient`` and ``norm`` (mm),
+        The cohort's site table: one row per core with columns ``patient`` and ``error_norm_mm``,
         and ``session`` (:func:`fulcrum_analysis.report.tables.site_table`): with it, each
         session is a box of its own, two sessions of a patient being labelled
         ``"a (session 1 of 2)"``, ``"a (session 2 of 2)"``; without it, a box per patient.
@@ -368,13 +370,14 @@ def cohort_boxplot_figure(
         over it (gid ``"cores"``, one collection per box) and a horizontal line at the
         cohort mean of the norm over all cores (gid ``"cohort-mean"``).
     """
-    _check_sites(sites, ("patient", "norm"))
+    _check_sites(sites, ("patient", "error_norm_mm"))
     if len(sites) == 0:
         raise InvalidInputError("site table is empty: no biopsy site in the cohort to plot")
     by = "session" if "session" in sites.columns else "patient"
     keys = list(dict.fromkeys(str(p) for p in sites[by]))
     groups = [
-        sites.loc[sites[by].astype(str) == p, "norm"].to_numpy(dtype=np.float64) for p in keys
+        sites.loc[sites[by].astype(str) == p, "error_norm_mm"].to_numpy(dtype=np.float64)
+        for p in keys
     ]
     if by == "session":
         first = sites.groupby(sites[by].astype(str), sort=False)["patient"].first()
@@ -391,7 +394,7 @@ def cohort_boxplot_figure(
     for pos, g in zip(positions, groups, strict=True):
         jitter = rng.uniform(-0.12, 0.12, size=g.size)
         ax.scatter(pos + jitter, g, s=10, color="#444444", alpha=0.7, zorder=3, gid="cores")
-    mean = float(sites["norm"].to_numpy(dtype=np.float64).mean())
+    mean = float(sites["error_norm_mm"].to_numpy(dtype=np.float64).mean())
     ax.axhline(
         mean, color="#d62728", linestyle="--", gid="cohort-mean", label=f"cohort mean {mean:.2f} mm"
     )

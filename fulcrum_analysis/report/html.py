@@ -241,7 +241,7 @@ def _site_sd_from_a(r: PatientResult, sites: pd.DataFrame) -> list[float] | None
 def _patient_html(
     k: int, r: PatientResult, figures: Mapping[str, bytes], site_frame: pd.DataFrame, heading: str
 ) -> str:
-    norm = r.sites["norm"].to_numpy(dtype=np.float64)
+    norm = r.sites["error_norm_mm"].to_numpy(dtype=np.float64)
     a, sd = r.fulcrum_mm, r.fulcrum_sd_serial_mm
     facts = [
         ("file", r.file_name),

@@ -46,7 +46,16 @@ __all__ = [
 ]
 
 #: The columns of a site table (``SessionAnalysis.sites_frame()``), in this order.
-SITE_COLUMNS: tuple[str, ...] = ("patient", "site", "kind", "t_s", "ex", "ey", "ez", "norm")
+SITE_COLUMNS: tuple[str, ...] = (
+    "patient",
+    "site",
+    "kind",
+    "t_s",
+    "ex_mm",
+    "ey_mm",
+    "ez_mm",
+    "error_norm_mm",
+)
 
 #: The ground-truth topic of the simulator's true instantaneous fulcrum.
 TRUE_FULCRUM_TOPIC = "fulcrum"

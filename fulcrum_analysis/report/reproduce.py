@@ -464,7 +464,7 @@ def reproduce(
             patients = patient_table(results)
             summary = cohort_summary(results, failed)
             means = patients["mean_error_mm"].to_numpy(dtype=np.float64)
-            k = int(np.argmin(np.abs(means - float(np.mean(sites["norm"])))))
+            k = int(np.argmin(np.abs(means - float(np.mean(sites["error_norm_mm"])))))
             typical = results[k]
             intervals = interval_table(results)
             stats = interval_summary(intervals)
@@ -537,7 +537,9 @@ def reproduce(
         write_csv(summary, stage / "tables" / "cohort_summary.csv")
         write_csv(intervals, stage / "tables" / "cohort_intervals.csv")
         if over_seeds is not None:
-            write_csv(over_seeds.table(), stage / "tables" / "table1-seeds.csv")
+            write_csv(
+                over_seeds.table(), stage / "tables" / "table1-seeds.csv", verbatim=("direction",)
+            )
         if study is not None:
             write_csv(table1_frame(study), stage / "tables" / "table1.csv", verbatim=("direction",))
             for fig, caption, stem in control_figures(study):

@@ -55,7 +55,7 @@ _DIFFERENCE = "systematic - targeted"
 def definition_errors(results: Sequence[PatientResult]) -> pd.DataFrame:
     """|eps| of every core under every definition, one row each.
 
-    Columns: ``patient``, ``definition``, ``site``, ``kind``, ``norm`` (mm). A definition a
+    Columns: ``patient``, ``definition``, ``site``, ``kind``, ``error_norm_mm``. A definition a
     session could not compute contributes no row for that session.
     """
     rows: list[dict[str, Any]] = []
@@ -72,14 +72,16 @@ def definition_errors(results: Sequence[PatientResult]) -> pd.DataFrame:
                         "definition": name,
                         "site": s["site"],
                         "kind": site_kind(s["site"]),
-                        "norm": float(s["error_norm_mm"]),
+                        "error_norm_mm": float(s["error_norm_mm"]),
                     }
                 )
-    return pd.DataFrame(rows, columns=["patient", "definition", "site", "kind", "norm"])
+    return pd.DataFrame(rows, columns=["patient", "definition", "site", "kind", "error_norm_mm"])
 
 
 def _per_patient(frame: pd.DataFrame, patients: Sequence[str]) -> list[np.ndarray]:
-    groups = {str(p): g["norm"].to_numpy(dtype=np.float64) for p, g in frame.groupby("patient")}
+    groups = {
+        str(p): g["error_norm_mm"].to_numpy(dtype=np.float64) for p, g in frame.groupby("patient")
+    }
     return [groups.get(p, np.zeros(0)) for p in patients]
 
 

@@ -1,8 +1,8 @@
 """The report's tables (pandas DataFrames, written as CSV): per site, per patient, cohort summary.
 
 * :func:`site_table`: one row per biopsy core of every session, columns
-  :data:`SITE_TABLE_COLUMNS` (patient, session, file, site, kind, t_s, ex, ey, ez, norm),
-  sessions in cohort order and sites in scheme order within a session.
+  :data:`SITE_TABLE_COLUMNS` (patient, session, file, site, kind, t_s, ex_mm, ey_mm, ez_mm,
+  error_norm_mm), sessions in cohort order and sites in scheme order within a session.
 * :func:`site_summary_table`: one row per site label (``RBL`` ... ``T3``) over the cohort: how
   many cores, mean, median and max |eps|, and the mean of each component, in scheme order.
 * :func:`patient_table`: one row per analysed session: the patient, the session, the file, the
@@ -85,7 +85,7 @@ def site_summary_table(results: Sequence[PatientResult]) -> pd.DataFrame:
     rows = []
     for label in sorted(set(sites["site"].astype(str)), key=site_sort_key):
         g = sites[sites["site"] == label]
-        norm = g["norm"].to_numpy(dtype=np.float64)
+        norm = g["error_norm_mm"].to_numpy(dtype=np.float64)
         rows.append(
             {
                 "site": label,
@@ -94,9 +94,9 @@ def site_summary_table(results: Sequence[PatientResult]) -> pd.DataFrame:
                 "mean_error_mm": float(norm.mean()),
                 "median_error_mm": float(np.median(norm)),
                 "max_error_mm": float(norm.max()),
-                "mean_ex_mm": float(g["ex"].mean()),
-                "mean_ey_mm": float(g["ey"].mean()),
-                "mean_ez_mm": float(g["ez"].mean()),
+                "mean_ex_mm": float(g["ex_mm"].mean()),
+                "mean_ey_mm": float(g["ey_mm"].mean()),
+                "mean_ez_mm": float(g["ez_mm"].mean()),
             }
         )
     return pd.DataFrame(rows, columns=columns)
@@ -134,7 +134,7 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
     nan = float("nan")
     rows = []
     for r, key in zip(results, sessions_of(results), strict=True):
-        norm = r.sites["norm"].to_numpy(dtype=np.float64)
+        norm = r.sites["error_norm_mm"].to_numpy(dtype=np.float64)
         kind = r.sites["kind"].astype(str).to_numpy()
         mean, median, peak = _stats(norm)
         sd = r.fulcrum_sd_mm
@@ -202,7 +202,7 @@ def cohort_summary(
     ``n_patients_true_span_over_20mm`` (span: how far the fulcrum moved in a session).
     """
     sites = site_table(results)
-    norm = sites["norm"].to_numpy(dtype=np.float64)
+    norm = sites["error_norm_mm"].to_numpy(dtype=np.float64)
     per_patient = patient_table(results)
     means = per_patient["mean_error_mm"].to_numpy(dtype=np.float64)
     means = means[np.isfinite(means)]
