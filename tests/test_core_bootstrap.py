@@ -60,3 +60,39 @@ def test_identical_patients_give_a_point_interval_without_a_warning() -> None:
     # BCa is degenerate here (scipy warns, and warnings are errors in the test suite)
     ci = cohort_mean_ci([np.array([2.0, 4.0]), np.array([2.0, 4.0]), np.array([3.0])])
     assert (ci.estimate, ci.low, ci.high, ci.method) == (3.0, 3.0, 3.0, "percentile")
+
+
+def _scipy_pooled_low(per_patient: list[np.ndarray], seed: int = 0) -> float:
+    sums = np.array([p.sum() for p in per_patient])
+    counts = np.array([float(p.size) for p in per_patient])
+    res = stats.bootstrap(
+        (sums, counts), lambda s, c, axis=-1: s.sum(axis) / c.sum(axis), paired=True,
+        vectorized=True, n_resamples=9999, method="BCa", random_state=np.random.default_rng(seed),
+    )  # fmt: skip
+    return float(res.confidence_interval.low)
+
+
+def test_the_interval_is_scipys_bca_when_no_resample_ties_the_estimate() -> None:
+    # with 30 patients a resample drawing each patient once has probability 30!/30^30 ~ 1e-12:
+    # no tie, and the same draws and arithmetic as scipy.stats.bootstrap give its interval
+    rng = np.random.default_rng(3)
+    cohort = planted_cohort(rng, 30)
+    for seed in (0, 1):
+        ci = cohort_mean_ci(cohort, seed=seed)
+        assert ci.method == "BCa"
+        assert ci.low == pytest.approx(_scipy_pooled_low(cohort, seed), rel=1e-12)
+
+
+def test_rounding_of_the_inputs_does_not_move_the_interval() -> None:
+    # 9 patients: about 9 of 9999 resamples draw each patient once and equal the estimate; they
+    # are exact ties here, so perturbing the inputs by a few ulps (what another CPU's rounding
+    # does to the site errors) moves the interval by rounding only. Summed in draw order, as
+    # scipy.stats.bootstrap does, those resamples fall either side of the estimate by rounding:
+    # on these cohorts its lower end spread over 2.8e-3 mm
+    rng = np.random.default_rng(7)
+    base = planted_cohort(rng, 9)
+    lows = []
+    for _ in range(20):
+        ulps = 1.0 + rng.integers(-4, 5, 9) * 2.0**-52
+        lows.append(cohort_mean_ci([p * u for p, u in zip(base, ulps, strict=True)]).low)
+    assert np.ptp(lows) < 1e-12

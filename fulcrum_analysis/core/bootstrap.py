@@ -2,11 +2,12 @@
 
 The cores of one patient share that patient's anatomy and fulcrum fit, so they are not independent
 draws: the cohort mean's uncertainty comes from the patients. :func:`cohort_mean_ci` resamples
-*patients* with replacement (``scipy.stats.bootstrap``, BCa interval, :data:`N_RESAMPLES`
-resamples, seeded) and recomputes the pooled mean ``sum_p sum_c |eps| / sum_p n_p`` of each
-resample: every core counts once, as in the cohort mean itself, and a patient brings all of its
-cores along. :func:`cohort_difference_ci` does the same for the difference of two groups of cores
-(systematic minus targeted), resampling the patients once for both groups.
+*patients* with replacement (BCa interval, :data:`N_RESAMPLES` resamples, seeded; the draws and
+arithmetic of ``scipy.stats.bootstrap``, with exact ties: see ``_interval``) and recomputes the
+pooled mean ``sum_p sum_c |eps| / sum_p n_p`` of each resample: every core counts once, as in the
+cohort mean itself, and a patient brings all of its cores along. :func:`cohort_difference_ci`
+does the same for the difference of two groups of cores (systematic minus targeted), resampling
+the patients once for both groups.
 
 With few patients every bootstrap interval is too narrow (it uses the resampled spread with no
 small-sample correction): for 9 patients it covers the truth 87-91 % of the time on planted
@@ -17,13 +18,12 @@ seeds of the simulator (``python benchmarks/calibrate_cohort.py --seeds 1-30``),
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy import stats
+from scipy import special
 
 from fulcrum_analysis.errors import InvalidInputError
 
@@ -61,7 +61,7 @@ class CohortInterval:
     n_resamples : int
         Bootstrap resamples.
     method : str
-        scipy's interval method (``"BCa"``, or ``"percentile"`` where BCa is degenerate).
+        The interval's method: ``"BCa"``, or ``"percentile"`` where BCa is degenerate.
     """
 
     estimate: float
@@ -94,43 +94,67 @@ def _groups(
     return np.asarray(sums, dtype=np.float64), np.asarray(counts, dtype=np.float64)
 
 
-def _pooled(s: npt.NDArray[np.float64], c: npt.NDArray[np.float64], axis: int = -1) -> object:
-    return np.sum(s, axis=axis) / np.sum(c, axis=axis)
+def _pooled(s: npt.NDArray[np.float64], c: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    return np.sum(s, axis=-1) / np.sum(c, axis=-1)
+
+
+def _difference(
+    s1: npt.NDArray[np.float64],
+    c1: npt.NDArray[np.float64],
+    s2: npt.NDArray[np.float64],
+    c2: npt.NDArray[np.float64],
+) -> npt.NDArray[np.float64]:
+    return _pooled(s1, c1) - _pooled(s2, c2)
 
 
 def _interval(
-    data: tuple[npt.NDArray[np.float64], ...],
-    statistic: object,
-    estimate: float,
-    n_patients: int,
+    values: tuple[npt.NDArray[np.float64], ...],
+    statistic: Callable[..., npt.NDArray[np.float64]],
     n_cores: int,
     seed: int,
     n_resamples: int,
     confidence: float,
 ) -> CohortInterval:
-    if n_patients < 2:
-        return CohortInterval(estimate, None, None, n_patients, n_cores, confidence, n_resamples)
-    for method in ("BCa", "percentile"):
-        # BCa is undefined when the resamples are degenerate (e.g. every patient equal): scipy
-        # warns and returns NaN; the percentile interval is then used
-        with np.errstate(divide="ignore", invalid="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", stats.DegenerateDataWarning)
-            res = stats.bootstrap(
-                data,
-                statistic,
-                paired=True,
-                vectorized=True,
-                n_resamples=n_resamples,
-                confidence_level=confidence,
-                method=method,
-                random_state=np.random.default_rng(seed),
-            )
-        lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
-        if np.isfinite(lo) and np.isfinite(hi):
-            return CohortInterval(
-                estimate, lo, hi, n_patients, n_cores, confidence, n_resamples, method
-            )
-    return CohortInterval(estimate, None, None, n_patients, n_cores, confidence, n_resamples)
+    """The BCa interval of ``statistic`` over patients resampled with replacement.
+
+    ``statistic(*weighted)`` takes each of ``values`` (one entry per patient) multiplied by
+    patient weights, shape ``(k, n)``, and sums over the last axis. A resample is a vector of
+    integer weights (how often each patient is drawn), so every resample is summed in patient
+    order, exactly like the cohort itself (weights all 1): a resample that draws each patient
+    once (a permutation of the cohort, about 9 in 9999 with 9 patients) equals the estimate
+    bit for bit and counts as a tie. Summing the drawn patients in draw order instead, as
+    ``scipy.stats.bootstrap`` does, makes those resamples fall either side of the estimate by
+    rounding, which moves the bias correction and the interval by about 1e-3 mm between
+    machines. The draws are scipy's (``Generator.integers(0, n, (n_resamples, n))``) and so is
+    the BCa arithmetic (Efron & Tibshirani 1993, 14.3): away from ties the two agree to rounding.
+    """
+    n = values[0].size
+    ones = np.ones((1, n))
+    estimate = float(statistic(*(v * ones for v in values))[0])
+    if n < 2:
+        return CohortInterval(estimate, None, None, n, n_cores, confidence, n_resamples)
+    draws = np.random.default_rng(seed).integers(0, n, (n_resamples, n))
+    weights = np.zeros((n_resamples, n))
+    np.add.at(weights, (np.arange(n_resamples)[:, None], draws), 1.0)
+    theta = statistic(*(v * weights for v in values))
+    alpha = (1.0 - confidence) / 2.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # bias: the share of resamples below the estimate, ties counted half
+        below = (np.count_nonzero(theta < estimate) + np.count_nonzero(theta <= estimate)) / 2
+        z0 = special.ndtri(below / n_resamples)
+        # acceleration, from the jackknife (each patient left out once)
+        jack = statistic(*(v * (1.0 - np.eye(n)) for v in values))
+        u = (n - 1) * (jack.mean() - jack)
+        accel = np.sum(u**3) / n**3 / (6.0 * (np.sum(u**2) / n**2) ** 1.5)
+        z = special.ndtri(np.array([alpha, 1.0 - alpha]))
+        levels = special.ndtr(z0 + (z0 + z) / (1.0 - accel * (z0 + z)))
+    method = "BCa"
+    if not np.isfinite(levels).all():  # degenerate (e.g. every patient equal): percentiles
+        levels, method = np.array([alpha, 1.0 - alpha]), "percentile"
+    lo, hi = np.quantile(theta, levels)
+    return CohortInterval(
+        estimate, float(lo), float(hi), n, n_cores, confidence, n_resamples, method
+    )
 
 
 def cohort_mean_ci(
@@ -168,11 +192,7 @@ def cohort_mean_ci(
     sums, counts = sums[used], counts[used]
     if not used.any():
         raise InvalidInputError("cohort statistics: no value in any patient")
-    estimate = float(sums.sum() / counts.sum())
-    return _interval(
-        (sums, counts), _pooled, estimate, int(used.sum()), int(counts.sum()),
-        seed, n_resamples, confidence,
-    )  # fmt: skip
+    return _interval((sums, counts), _pooled, int(counts.sum()), seed, n_resamples, confidence)
 
 
 def cohort_difference_ci(
@@ -216,13 +236,6 @@ def cohort_difference_ci(
         raise InvalidInputError("cohort difference: no patient has values in both groups")
     s1, c1, s2, c2 = s1[used], c1[used], s2[used], c2[used]
 
-    def diff(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray, axis: int = -1) -> object:
-        return np.sum(a, axis=axis) / np.sum(b, axis=axis) - np.sum(c, axis=axis) / np.sum(
-            d, axis=axis
-        )
-
-    estimate = float(s1.sum() / c1.sum() - s2.sum() / c2.sum())
     return _interval(
-        (s1, c1, s2, c2), diff, estimate, int(used.sum()), int(c1.sum() + c2.sum()),
-        seed, n_resamples, confidence,
-    )  # fmt: skip
+        (s1, c1, s2, c2), _difference, int(c1.sum() + c2.sum()), seed, n_resamples, confidence
+    )

@@ -199,7 +199,7 @@ def interval_summary(table: pd.DataFrame, primary: str = "all") -> dict[str, Any
         "bootstrap": {
             "resampled": "patients (every core of a resampled patient comes along)",
             "statistic": "pooled mean |eps| over the cores",
-            "method": "scipy.stats.bootstrap, BCa",
+            "method": "BCa (scipy.stats.bootstrap's draws and arithmetic, exact ties)",
             "n_resamples": N_RESAMPLES,
             "confidence": CONFIDENCE,
             "seed": BOOTSTRAP_SEED,
