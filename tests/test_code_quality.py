@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-TREES = ["fulcrum_analysis", "tests", "benchmarks"]
+TREES = ["fulcrum_analysis", "tests", "benchmarks", "examples", "notebooks", "docs"]
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
