@@ -46,6 +46,7 @@ import pandas as pd
 
 from fulcrum_analysis._text import summary_html, summary_repr
 from fulcrum_analysis.core.accuracy import TipErrors, predicted_tip_cov_mm2, tip_errors
+from fulcrum_analysis.core.checks import NON_NEGATIVE, check_option
 from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S, leave_one_out_fulcrum
 from fulcrum_analysis.core.fulcrum import (
     FulcrumFit,
@@ -719,17 +720,9 @@ def analyze_session(
 
     Errors name the session's file when it has one.
     """
-    if estimator not in ESTIMATORS:
-        raise InvalidInputError(
-            f"unknown estimator {estimator!r}: expected one of {', '.join(ESTIMATORS)}"
-        )
-    if fulcrum_from not in FULCRUM_DEFINITIONS:
-        raise InvalidInputError(
-            f"unknown fulcrum definition {fulcrum_from!r}: expected one of "
-            f"{', '.join(FULCRUM_DEFINITIONS)}"
-        )
-    if not cross_exclude_s >= 0:
-        raise InvalidInputError(f"cross_exclude_s must be >= 0 s, got {cross_exclude_s!r}")
+    check_option("estimator", estimator, ESTIMATORS)
+    check_option("fulcrum_from", fulcrum_from, FULCRUM_DEFINITIONS)
+    check_option("cross_exclude_s", cross_exclude_s, NON_NEGATIVE)
     try:
         robust = None
         if estimator == "robust":

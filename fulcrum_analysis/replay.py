@@ -40,6 +40,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis.core.accuracy import lever_tip_mm
+from fulcrum_analysis.core.checks import POSITIVE, check_option
 from fulcrum_analysis.core.fulcrum import fit_fulcrum
 from fulcrum_analysis.core.jacobian import (
     ESTIMATORS,
@@ -314,13 +315,9 @@ def replay_session(
         raise InvalidInputError(
             f"estimators: expected some of {', '.join(REPLAY_ESTIMATORS)}, got {names}"
         )
-    for pname, value in (
-        ("horizon_s", horizon_s),
-        ("max_rate_hz", max_rate_hz),
-        ("min_motion_mm", min_motion_mm),
-    ):
-        if not (np.isfinite(value) and value > 0):
-            raise InvalidInputError(f"{pname} must be > 0, found {value!r}")
+    check_option("horizon_s", horizon_s, POSITIVE)
+    check_option("max_rate_hz", max_rate_hz, POSITIVE)
+    check_option("min_motion_mm", min_motion_mm, POSITIVE)
     stamps = session.stamp_ns
     if session.n_samples > 1:
         dt = float(np.median(np.diff(stamps))) * 1e-9

@@ -223,7 +223,7 @@ def test_bad_sessions_give_one_line_errors_naming_the_file() -> None:
         "(max(2 x median sample period, 0.05 s)); the pose at the core is unknown"
     )
     with pytest.raises(
-        InvalidInputError, match=r"unknown estimator 'median': expected one of lsq, "
+        InvalidInputError, match=r"^estimator: expected one of 'lsq', 'robust', got 'median'$"
     ):
         analyze_session(session, estimator="median")  # type: ignore[arg-type]
     with pytest.raises(InvalidInputError, match=r"window_s=100 s is longer than the data"):

@@ -196,7 +196,9 @@ def test_windows_of_a_probe_held_still_are_marked_invalid() -> None:
     start = strict.end_index - 399
     pivoting = np.clip(2000 - start, 0, 400) + np.clip(strict.end_index - 2999, 0, 400)
     assert strict.valid[pivoting >= 40].all()
-    with pytest.raises(InvalidInputError, match=r"^min_spread_deg must be between 0 and 90"):
+    with pytest.raises(
+        InvalidInputError, match=r"^min_spread_deg: expected a number >= 0 and <= 90, got -1.0$"
+    ):
         track_fulcrum(t, wrist, axis, window_n=400, min_spread_deg=-1.0)
 
 
@@ -214,9 +216,9 @@ def test_bad_arguments() -> None:
         track_fulcrum(t, wrist, axis)
     with pytest.raises(InvalidInputError, match="give exactly one of window_s and window_n"):
         track_fulcrum(t, wrist, axis, window_s=1.0, window_n=10)
-    with pytest.raises(InvalidInputError, match=r"^window_n must be an integer >= 3, got 2$"):
+    with pytest.raises(InvalidInputError, match=r"^window_n: expected an integer >= 3, got 2$"):
         track_fulcrum(t, wrist, axis, window_n=2)
-    with pytest.raises(InvalidInputError, match=r"^window_s must be a positive number"):
+    with pytest.raises(InvalidInputError, match=r"^window_s: expected a number > 0, got -1.0$"):
         track_fulcrum(t, wrist, axis, window_s=-1.0)
     with pytest.raises(InvalidInputError) as info:
         track_fulcrum(t, wrist, axis, window_s=1.0)

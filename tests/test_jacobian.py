@@ -362,18 +362,18 @@ def test_replay_reports_progress_and_shapes() -> None:
 def test_bad_input_messages() -> None:
     with pytest.raises(
         InvalidInputError,
-        match=r"structure must be 'diagonal' or 'full', "
-        r"found 'dense'",
+        match=r"^structure: expected one of 'diagonal', 'full', got 'dense'$",
     ):
         SmoothedLeastSquares(LEVER, structure="dense")  # type: ignore[arg-type]
-    with pytest.raises(InvalidInputError, match=r"gain must be in \(0, 1\], found 0"):
+    with pytest.raises(InvalidInputError, match=r"^gain: expected a number > 0 and <= 1, got 0$"):
         SmoothedLeastSquares(LEVER, gain=0)
-    with pytest.raises(InvalidInputError, match=r"forgetting must be in \(0, 1\], found 1.5"):
+    with pytest.raises(
+        InvalidInputError, match=r"^forgetting: expected a number > 0 and <= 1, got 1.5$"
+    ):
         ForgettingRLS(LEVER, forgetting=1.5)
     with pytest.raises(
         InvalidInputError,
-        match=r"lag must be an integer >= 1 "
-        r"\(samples\), found 0",
+        match=r"^lag: expected an integer >= 1, got 0$",
     ):
         BroydenJacobian(LEVER, lag=0)
     with pytest.raises(InvalidInputError, match=r"initial has shape \(2, 2\), expected \(3, 3\)"):
@@ -398,8 +398,7 @@ def test_bad_input_messages() -> None:
         lever_jacobian([1.0, 2.0, 3.0], [1.0, 2.0, 3.0], 250.0)
     with pytest.raises(
         InvalidInputError,
-        match=r"probe_length_mm must be "
-        r"finite and > 0, found -1",
+        match=r"^probe_length_mm: expected a number > 0, got -1.0$",
     ):
         lever_jacobian([0.0, 150.0, 0.0], [0.0, 0.0, 0.0], -1.0)
 

@@ -187,7 +187,7 @@ def test_subset_and_progress(lab_session: Session) -> None:
 def test_bad_input_messages(lab_session: Session) -> None:
     with pytest.raises(InvalidInputError, match=r"estimators: expected some of lever, paper"):
         replay_session(lab_session, estimators=("lever", "newton"))
-    with pytest.raises(InvalidInputError, match=r"horizon_s must be > 0, found 0"):
+    with pytest.raises(InvalidInputError, match=r"^horizon_s: expected a number > 0, got 0.0$"):
         replay_session(lab_session, horizon_s=0.0)
     short = Session(
         stamp_ns=np.arange(10) * 10_000_000,

@@ -302,9 +302,26 @@ def test_caller_executor_and_progress(tmp_path: Path, results: list) -> None:
 
 
 def test_workers_must_be_positive(tmp_path: Path, results: list) -> None:
-    with pytest.raises(InvalidInputError, match="workers: expected a positive number of "
-                       "processes, got 0"):  # fmt: skip
+    with pytest.raises(InvalidInputError, match=r"^workers: expected an integer >= 1, got 0$"):
         write_report(results, tmp_path / "r", workers=0)
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"estimator": "median"}, "estimator: expected one of 'lsq', 'robust', got 'median'"),
+        ({"window_s": float("nan")}, "window_s: expected a number > 0, got nan"),
+        ({"window_s": 0}, "window_s: expected a number > 0, got 0"),
+        ({"max_lines": 0}, "max_lines: expected an integer >= 1, got 0"),
+        ({"max_trajectory_points": 1}, "max_trajectory_points: expected an integer >= 2, got 1"),
+    ],
+)
+def test_patient_options_are_checked_in_the_one_wording(
+    options: dict[str, object], message: str
+) -> None:
+    with pytest.raises(InvalidInputError) as err:
+        PatientOptions(**options)  # type: ignore[arg-type]
+    assert str(err.value) == message
 
 
 def test_control_study_section_and_summary(tmp_path: Path, results: list) -> None:

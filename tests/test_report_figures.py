@@ -41,7 +41,7 @@ def test_subsample_indices_spread_and_bounded() -> None:
     assert idx.size == 10 and idx[0] == 0 and idx[-1] == 999
     assert np.all(np.diff(idx) > 0)
     assert figs.subsample_indices(5, 10).tolist() == [0, 1, 2, 3, 4]
-    with pytest.raises(InvalidInputError, match="k must be at least 1, got 0"):
+    with pytest.raises(InvalidInputError, match=r"^k: expected an integer >= 1, got 0$"):
         figs.subsample_indices(5, 0)
 
 

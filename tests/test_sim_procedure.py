@@ -137,7 +137,9 @@ def test_with_rectal_support_and_drift_the_lever_is_wrong() -> None:
 
 
 def test_procedure_parameters_are_checked() -> None:
-    with pytest.raises(SimulationError, match=re.escape("rate_hz: expected > 0 Hz, got 0")):
+    with pytest.raises(
+        SimulationError, match=re.escape("ProcedureParams.rate_hz: expected a number > 0, got 0")
+    ):
         ProcedureParams(rate_hz=0)
     with pytest.raises(
         SimulationError, match=re.escape("hold_s: expected 0 < low <= high s, got (5.0, 2.0)")
@@ -145,5 +147,10 @@ def test_procedure_parameters_are_checked() -> None:
         ProcedureParams(hold_s=(5.0, 2.0))
     with pytest.raises(SimulationError, match=re.escape("truth_every: expected an integer >= 1")):
         ProcedureParams(truth_every=0)
+    with pytest.raises(
+        SimulationError,
+        match=re.escape("ProcedureParams.tremor_mm: expected a number >= 0, got -1.0"),
+    ):
+        ProcedureParams(tremor_mm=-1.0)
     with pytest.raises(SimulationError, match="fire_fraction"):
         ProcedureParams(fire_fraction=(0.5, 1.5))

@@ -29,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis.core import _checks
+from fulcrum_analysis.core.checks import NON_NEGATIVE, check_option
 from fulcrum_analysis.core.fulcrum import MAX_CONDITION, MIN_LINES
 from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
 
@@ -111,8 +112,7 @@ def leave_one_out_fulcrum(
     _checks.finite("event_t_s", ev)
     if n > 1 and (np.diff(t) < 0).any():
         raise InvalidInputError("t_s must be non-decreasing (samples in time order)")
-    if not exclude_s >= 0:
-        raise InvalidInputError(f"exclude_s must be >= 0 s, got {exclude_s!r}")
+    check_option("exclude_s", exclude_s, NON_NEGATIVE)
     ref = (np.ones(n) @ wrist) / max(n, 1)
     d = wrist - ref
     along = np.einsum("ij,ij->i", u, d)

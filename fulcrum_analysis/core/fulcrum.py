@@ -55,7 +55,8 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis.core import _checks
-from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
+from fulcrum_analysis.core.checks import AT_LEAST_ONE, POSITIVE, Range, check_option
+from fulcrum_analysis.errors import IllConditionedError
 
 __all__ = [
     "MAX_CONDITION",
@@ -415,8 +416,7 @@ def fit_fulcrum(
     """
     wrist, u = _check_lines(wrist_mm, axis)
     w = _checks.weights(weights, wrist.shape[0])
-    if not max_condition > 1:
-        raise InvalidInputError(f"max_condition must be > 1, got {max_condition!r}")
+    check_option("max_condition", max_condition, Range(1.0, low_open=True))
     return _solve(wrist, u, w, max_condition)
 
 
@@ -503,11 +503,10 @@ def fit_fulcrum_robust(
     """
     wrist, u = _check_lines(wrist_mm, axis)
     n = wrist.shape[0]
-    if n_trials < 1 or score_lines < 1 or max_iter < 1 or not tuning > 0:
-        raise InvalidInputError(
-            f"fit_fulcrum_robust: n_trials, score_lines, max_iter must be >= 1 and tuning > 0, "
-            f"got {n_trials}, {score_lines}, {max_iter}, {tuning}"
-        )
+    check_option("n_trials", n_trials, AT_LEAST_ONE)
+    check_option("score_lines", score_lines, AT_LEAST_ONE)
+    check_option("max_iter", max_iter, AT_LEAST_ONE)
+    check_option("tuning", tuning, POSITIVE)
     if n < MIN_LINES:
         raise IllConditionedError(
             f"fulcrum fit needs at least {MIN_LINES} probe axes (lines), got {n}: record more poses"

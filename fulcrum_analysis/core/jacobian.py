@@ -17,12 +17,18 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Literal, Protocol, runtime_checkable
+from typing import Literal, Protocol, cast, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
 
-from fulcrum_analysis.core.checks import check_option
+from fulcrum_analysis.core.checks import (
+    AT_LEAST_ONE,
+    NON_NEGATIVE,
+    POSITIVE,
+    Range,
+    check_option,
+)
 from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
 
 __all__ = [
@@ -58,9 +64,7 @@ _XZ = np.array([0, 2])
 
 
 def _check_structure(structure: str) -> Structure:
-    if structure not in STRUCTURES:
-        raise InvalidInputError(f"structure must be 'diagonal' or 'full', found {structure!r}")
-    return structure
+    return cast(Structure, check_option("structure", structure, STRUCTURES))
 
 
 def n_params(structure: Structure) -> int:
@@ -142,20 +146,11 @@ def _vector3(name: str, value: npt.ArrayLike) -> _FloatArray:
 
 
 def _positive(name: str, value: float, *, allow_zero: bool = False) -> float:
-    v = float(value)
-    if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        want = ">= 0" if allow_zero else "> 0"
-        raise InvalidInputError(f"{name} must be finite and {want}, found {value!r}")
-    return v
+    return float(check_option(name, value, NON_NEGATIVE if allow_zero else POSITIVE))
 
 
-def _fraction(name: str, value: float, *, closed_right: bool = False) -> float:
-    v = float(value)
-    ok = 0.0 < v <= 1.0 if closed_right else 0.0 < v < 1.0
-    if not ok:
-        right = "1]" if closed_right else "1)"
-        raise InvalidInputError(f"{name} must be in (0, {right}, found {value!r}")
-    return v
+#: A gain, a forgetting factor, a damping: in (0, 1].
+_FRACTION = Range(0.0, 1.0, low_open=True)
 
 
 # -- the lever model ---------------------------------------------------------------------------
@@ -312,9 +307,7 @@ class _DisplacementEstimator:
     ) -> None:
         self.structure: Structure = _check_structure(structure)
         self._theta0 = params_from_jacobian(_matrix3("initial", initial), self.structure)
-        if int(lag) != lag or lag < 1:
-            raise InvalidInputError(f"lag must be an integer >= 1 (samples), found {lag!r}")
-        self.lag = int(lag)
+        self.lag = int(check_option("lag", lag, AT_LEAST_ONE))
         self.dead_zone_mm = _positive("dead_zone_mm", dead_zone_mm, allow_zero=True)
         self._p = n_params(self.structure)
         self._history: deque[tuple[_FloatArray, _FloatArray]] = deque(maxlen=self.lag + 1)
@@ -538,10 +531,8 @@ class SmoothedLeastSquares(_DisplacementEstimator):
         dead_zone_mm: float = 0.4,
     ) -> None:
         super().__init__(initial, structure=structure, lag=lag, dead_zone_mm=dead_zone_mm)
-        self.gain = _fraction("gain", gain, closed_right=True)
-        if int(window) != window or window < 1:
-            raise InvalidInputError(f"window must be an integer >= 1 (rows), found {window!r}")
-        self.window = int(window)
+        self.gain = float(check_option("gain", gain, _FRACTION))
+        self.window = int(check_option("window", window, AT_LEAST_ONE))
         self._rows_window: deque[tuple[_FloatArray, _FloatArray, npt.NDArray[np.bool_]]] = deque(
             maxlen=self.window
         )
@@ -625,7 +616,7 @@ class ForgettingRLS(_DisplacementEstimator):
         dead_zone_mm: float = 0.4,
     ) -> None:
         super().__init__(initial, structure=structure, lag=lag, dead_zone_mm=dead_zone_mm)
-        self.forgetting = _fraction("forgetting", forgetting, closed_right=True)
+        self.forgetting = float(check_option("forgetting", forgetting, _FRACTION))
         self.noise_mm = _positive("noise_mm", noise_mm)
         self.prior_std = _positive("prior_std", prior_std)
         self._info = np.eye(self._p) / self.prior_std**2
@@ -783,7 +774,7 @@ class BroydenJacobian(_DisplacementEstimator):
         dead_zone_mm: float = 0.4,
     ) -> None:
         super().__init__(initial, structure=structure, lag=lag, dead_zone_mm=dead_zone_mm)
-        self.damping = _fraction("damping", damping, closed_right=True)
+        self.damping = float(check_option("damping", damping, _FRACTION))
 
     def _learn(self, phi: _FloatArray, y: _FloatArray, free: npt.NDArray[np.bool_]) -> None:
         resid = y - phi @ self.theta

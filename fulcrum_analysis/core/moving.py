@@ -45,6 +45,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis.core import _checks
+from fulcrum_analysis.core.checks import AT_LEAST_ONE, POSITIVE, Range, check_option
 from fulcrum_analysis.core.fulcrum import MAX_CONDITION, MIN_LINES, effective_lines, fit_fulcrum
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 
@@ -67,10 +68,7 @@ DEFAULT_MIN_SPREAD_DEG = 1.0
 
 def _spread2(min_spread_deg: float) -> float:
     """``sin^2`` of the least spread; ``lambda_min / n`` is the mean ``sin^2`` about the axis."""
-    if not (np.isfinite(min_spread_deg) and 0.0 <= min_spread_deg <= 90.0):
-        raise InvalidInputError(
-            f"min_spread_deg must be between 0 and 90 degrees, got {min_spread_deg!r}"
-        )
+    check_option("min_spread_deg", min_spread_deg, Range(0.0, 90.0))
     return float(np.sin(np.radians(min_spread_deg)) ** 2)
 
 
@@ -454,12 +452,11 @@ def track_fulcrum(
         raise InvalidInputError(f"t_s is not strictly increasing at sample {i}")
     if (window_s is None) == (window_n is None):
         raise InvalidInputError("track_fulcrum: give exactly one of window_s and window_n")
-    if window_n is not None and (int(window_n) != window_n or window_n < MIN_LINES):
-        raise InvalidInputError(f"window_n must be an integer >= {MIN_LINES}, got {window_n!r}")
-    if window_s is not None and not (np.isfinite(window_s) and window_s > 0):
-        raise InvalidInputError(f"window_s must be a positive number of seconds, got {window_s!r}")
-    if int(step) != step or step < 1:
-        raise InvalidInputError(f"step must be an integer >= 1, got {step!r}")
+    if window_n is not None:
+        check_option("window_n", window_n, Range(MIN_LINES, integer=True))
+    if window_s is not None:
+        check_option("window_s", window_s, POSITIVE)
+    check_option("step", step, AT_LEAST_ONE)
     min_spread2 = _spread2(min_spread_deg)
     wn = None if window_n is None else int(window_n)
     ws = None if window_s is None else float(window_s)
@@ -638,8 +635,7 @@ def track_fulcrum_forgetting(
             f"time_constant_s must be at least twice the median sample period "
             f"({2.0 * period:.3g} s), got {time_constant_s!r}"
         )
-    if int(step) != step or step < 1:
-        raise InvalidInputError(f"step must be an integer >= 1, got {step!r}")
+    check_option("step", step, AT_LEAST_ONE)
     first = int(np.searchsorted(t, t[0] + tau, side="left"))
     if first >= n:
         raise InvalidInputError(

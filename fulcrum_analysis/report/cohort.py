@@ -59,6 +59,7 @@ from fulcrum_analysis import __version__
 from fulcrum_analysis._atomic import MANIFEST_NAME, staged_directory
 from fulcrum_analysis._pool import local_process_pool, map_ordered, shut_down_after
 from fulcrum_analysis._text import printable, summary_html, summary_repr
+from fulcrum_analysis.core.checks import AT_LEAST_ONE, check_option
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import is_recording
 from fulcrum_analysis.report import figures as figs
@@ -484,8 +485,8 @@ def executor_pool(
     ``workers=None`` means one process per CPU, at most ``n_tasks``; one worker runs the tasks
     in this process (no pool to start).
     """
-    if workers is not None and workers < 1:
-        raise InvalidInputError(f"workers: expected a positive number of processes, got {workers}")
+    if workers is not None:
+        check_option("workers", workers, AT_LEAST_ONE)
     if executor is not None:
         yield executor
         return

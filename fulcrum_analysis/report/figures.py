@@ -36,6 +36,7 @@ from mpl_toolkits.mplot3d import Axes3D
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
 from fulcrum_analysis._text import printable
+from fulcrum_analysis.core.checks import AT_LEAST_ONE, check_option
 from fulcrum_analysis.core.moving import mean_axis
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report._sessions import session_labels
@@ -81,8 +82,7 @@ def subsample_indices(n: int, k: int) -> npt.NDArray[np.intp]:
     (min(n, k),) intp
         Strictly increasing indices.
     """
-    if k < 1:
-        raise InvalidInputError(f"subsample: k must be at least 1, got {k}")
+    check_option("k", k, AT_LEAST_ONE)
     if n <= k:
         return np.arange(n, dtype=np.intp)
     return np.unique(np.linspace(0, n - 1, k).round().astype(np.intp))

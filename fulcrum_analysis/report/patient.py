@@ -25,9 +25,10 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
-from fulcrum_analysis.analysis import Estimator, analyze_session
+from fulcrum_analysis.analysis import ESTIMATORS, Estimator, analyze_session
+from fulcrum_analysis.core.checks import AT_LEAST_ONE, POSITIVE, Range, check_option
 from fulcrum_analysis.core.moving import FulcrumTrajectory, diameter_mm, mean_axis
-from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
+from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io import LoadOptions, SessionTopics, read_session
 from fulcrum_analysis.report.figures import subsample_indices
 from fulcrum_analysis.session import Session, patient_id_problem
@@ -110,19 +111,11 @@ class PatientOptions:
     load: LoadOptions | None = None
 
     def __post_init__(self) -> None:
-        if self.estimator not in ("lsq", "robust"):
-            raise InvalidInputError(
-                f"estimator: expected 'lsq' or 'robust', got {self.estimator!r}"
-            )
-        if self.window_s is not None and not (np.isfinite(self.window_s) and self.window_s > 0):
-            raise InvalidInputError(
-                f"window_s: expected a positive number of seconds, got {self.window_s}"
-            )
-        if self.max_lines < 1 or self.max_trajectory_points < 2:
-            raise InvalidInputError(
-                f"max_lines must be >= 1 and max_trajectory_points >= 2, got "
-                f"{self.max_lines} and {self.max_trajectory_points}"
-            )
+        check_option("estimator", self.estimator, ESTIMATORS)
+        if self.window_s is not None:
+            check_option("window_s", self.window_s, POSITIVE)
+        check_option("max_lines", self.max_lines, AT_LEAST_ONE)
+        check_option("max_trajectory_points", self.max_trajectory_points, Range(2, integer=True))
 
 
 @dataclass(frozen=True, eq=False)

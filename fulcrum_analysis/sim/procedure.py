@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis.core.checks import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, check_option
 from fulcrum_analysis.errors import SimulationError
 from fulcrum_analysis.session import BiopsyEvent, Session, TruthSeries
 from fulcrum_analysis.sim.anatomy import NeedleGuide, ProbeConfiguration, Prostate, aim_probe
@@ -117,16 +118,17 @@ class ProcedureParams:
     start_ns: int = 1_700_000_000_000_000_000
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.truth_every, int) and self.truth_every >= 1):
-            raise SimulationError(
-                f"ProcedureParams.truth_every: expected an integer >= 1, got {self.truth_every!r}"
+        for name, allowed in (
+            ("truth_every", AT_LEAST_ONE),
+            ("rate_hz", POSITIVE),
+            ("wrist_noise_mm", NON_NEGATIVE),
+            ("tip_noise_mm", NON_NEGATIVE),
+            ("tremor_mm", NON_NEGATIVE),
+            ("pace", POSITIVE),
+        ):
+            check_option(
+                f"ProcedureParams.{name}", getattr(self, name), allowed, error=SimulationError
             )
-        if not self.rate_hz > 0:
-            raise SimulationError(f"ProcedureParams.rate_hz: expected > 0 Hz, got {self.rate_hz}")
-        if min(self.wrist_noise_mm, self.tip_noise_mm, self.tremor_mm) < 0:
-            raise SimulationError("ProcedureParams: noise and tremor must be >= 0 mm")
-        if not self.pace > 0:
-            raise SimulationError(f"ProcedureParams.pace: expected > 0, got {self.pace}")
         for name in ("survey_s", "move_s", "pause_s", "hold_s"):
             lo, hi = getattr(self, name)
             if not 0 < lo <= hi:
