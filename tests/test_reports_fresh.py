@@ -35,7 +35,22 @@ def fresh(
     tmp_path_factory: pytest.TempPathFactory,
 ) -> Reproduction:
     out = tmp_path_factory.mktemp("reproduction") / "reports"
-    return reproduce(out, cohort_dir=default_cohort_dir, workers=2)
+    return reproduce(
+        out, cohort_dir=default_cohort_dir, workers=2, progress=lambda *dt: PROGRESS.append(dt)
+    )
+
+
+#: The fresh reproduction's progress(done, total) calls.
+PROGRESS: list[tuple[int, int]] = []
+
+
+@pytest.mark.slow
+def test_the_progress_counts_the_patients_then_the_figures_and_the_writing(
+    fresh: Reproduction,
+) -> None:
+    n = len(fresh.results)  # the sessions are given: their simulation counts as done at once
+    total = 2 * n + 2
+    assert PROGRESS == [(n + k, total) for k in range(n + 1)] + [(total - 1, total), (total, total)]
 
 
 @pytest.mark.slow

@@ -13,7 +13,7 @@ from typing import Annotated, Any
 import typer
 
 from fulcrum_analysis._atomic import work_directory
-from fulcrum_analysis._pool import in_background, local_process_pool, shut_down_after
+from fulcrum_analysis._pool import local_process_pool, shut_down_after
 from fulcrum_analysis.cli._app import (
     app,
     fail,
@@ -257,14 +257,10 @@ def demo(
     (sessions/) are written to OUTPUT, with the control study of Table 1 unless --no-control.
     """
     from fulcrum_analysis.report.control_section import control_section, control_summary
-    from fulcrum_analysis.sim.cohort import simulate_cohort
-    from fulcrum_analysis.sim.control import run_control_study
+    from fulcrum_analysis.report.reproduce import demo_inputs
 
     check_output_dir(output, force=force)  # before minutes of simulation, not after
     start = time.perf_counter()
-    # the control study runs in a thread of this process while worker processes simulate and
-    # analyse the patients (its result holds Sessions, which do not pickle)
-    study = in_background(run_control_study, seed) if control else None
     with work_directory(output.resolve(), "sessions") as sessions:
         with (
             progress_bar("simulating") as update,
@@ -272,16 +268,16 @@ def demo(
                 local_process_pool(workers or min(patients, os.cpu_count() or 1))
             ) as pool,
         ):
-            simulate_cohort(
-                sessions, n_patients=patients, seed=seed, executor=pool, progress=update
+            inputs = demo_inputs(
+                sessions, patients, seed, executor=pool, control=control, progress=update
             )
         typer.echo(
             f"simulated {patients} patient(s) (seed {seed}); the simulation took "
             f"{time.perf_counter() - start:.1f} s"
         )
         sections, extra = [], {}
-        if study is not None:
-            result = study.result()
+        result, _ = inputs.control_results()
+        if result is not None:
             sections.append(control_section(result))
             extra["control"] = control_summary(result)
             means = result.mean_error_mm()

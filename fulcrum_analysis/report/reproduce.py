@@ -29,12 +29,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fulcrum_analysis import __version__
 from fulcrum_analysis._atomic import replace_directory
+from fulcrum_analysis._pool import in_background
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 from fulcrum_analysis.report._outdir import check_replaceable_dir, has_summary_by
 from fulcrum_analysis.report.cohort import (
@@ -69,8 +70,10 @@ __all__ = [
     "DEFAULT_SEED",
     "GENERATOR",
     "PAPER",
+    "DemoInputs",
     "Reproduction",
     "compare_summaries",
+    "demo_inputs",
     "main",
     "reproduce",
 ]
@@ -89,6 +92,9 @@ PAPER: dict[str, float] = {
     "control_constant_mm": PAPER_TABLE1_MEAN_ERROR_MM["constant"],
     "control_updated_mm": PAPER_TABLE1_MEAN_ERROR_MM["paper"],
 }
+
+if TYPE_CHECKING:
+    from fulcrum_analysis.sim.control import ControlSeeds, ControlStudy
 
 ProgressCallback = Callable[[int, int], None]
 
@@ -113,6 +119,59 @@ class Reproduction:
     results: tuple[PatientResult, ...]
     summary: dict[str, Any]
     files: tuple[str, ...]
+
+
+@dataclass(frozen=True, eq=False)
+class DemoInputs:
+    """What the demo and the reproduction analyse (:func:`demo_inputs`).
+
+    Attributes
+    ----------
+    sessions
+        The cohort's session files, in patient order.
+    control
+        The control study and, if asked for, Table 1 over seeds, computed in a thread of this
+        process (their results hold Sessions, which do not pickle); None without the study.
+    """
+
+    sessions: tuple[Path, ...]
+    control: cf.Future[tuple[ControlStudy, ControlSeeds | None]] | None
+
+    def control_results(self) -> tuple[ControlStudy | None, ControlSeeds | None]:
+        """The control study and Table 1 over seeds (waits for them), or Nones."""
+        return (None, None) if self.control is None else self.control.result()
+
+
+def _control(seed: int, seeds: tuple[int, ...]) -> tuple[ControlStudy, ControlSeeds | None]:
+    from fulcrum_analysis.sim.control import run_control_seeds, run_control_study
+
+    return run_control_study(seed), run_control_seeds(seeds) if seeds else None
+
+
+def demo_inputs(
+    sessions_dir: Path,
+    n_patients: int = DEFAULT_PATIENTS,
+    seed: int = DEFAULT_SEED,
+    *,
+    executor: cf.Executor,
+    control: bool = True,
+    control_seeds: Sequence[int] = (),
+    simulate: bool = True,
+    progress: ProgressCallback | None = None,
+) -> DemoInputs:
+    """The one demo pipeline's inputs, for ``fulcrum-analysis demo`` and :func:`reproduce`.
+
+    Starts the control study (``seed``; then Table 1 over ``control_seeds`` if any) in a thread,
+    and meanwhile simulates the synthetic cohort (``n_patients``, ``seed``) into ``sessions_dir``
+    through ``executor``, ``progress(done, total)`` in patients; ``simulate=False`` takes the
+    sessions already in ``sessions_dir`` (they must be the cohort ``seed`` describes).
+    """
+    study = in_background(_control, seed, tuple(control_seeds)) if control else None
+    if simulate:
+        from fulcrum_analysis.sim.cohort import simulate_cohort
+
+        simulate_cohort(sessions_dir, n_patients, seed, executor=executor, progress=progress)
+    return DemoInputs(tuple(find_sessions(sessions_dir)), study)
 
 
 def _check_replaceable(out: Path) -> None:
@@ -401,7 +460,9 @@ def reproduce(
     executor, workers
         Where the per-patient work (and the control study) runs (see :func:`report_cohort`).
     progress
-        ``progress(done, total)`` over the whole run.
+        ``progress(done, total)`` over the whole run: ``total`` is ``2 * n_patients + 2``,
+        the patients simulated (done at once with ``cohort_dir``), then analysed, then the
+        figures and the writing.
 
     Returns
     -------
@@ -416,41 +477,24 @@ def reproduce(
     _check_replaceable(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.work-", dir=out.parent))
-    total = 2 * n_patients + 3
-    done = [0]
+    total = 2 * n_patients + 2  # patients simulated, patients analysed, figures, writing
 
-    def tick(n: int = 1) -> None:
-        done[0] += n
+    def step(done: int) -> None:
         if progress is not None:
-            progress(min(done[0], total), total)
+            progress(min(done, total), total)
 
     try:
         with executor_pool(executor, workers, n_patients) as pool:
-            if cohort_dir is None:
-                from fulcrum_analysis.sim.cohort import simulate_cohort
-
-                sessions = work / "sessions"
-                simulate_cohort(
-                    sessions, n_patients, seed, executor=pool, progress=lambda d, t: tick()
-                )
-            else:
-                sessions = Path(cohort_dir)
-                tick(n_patients)
-            study_future = seeds_future = None
-            if control:
-                from fulcrum_analysis.sim.control import run_control_seeds, run_control_study
-
-                # in a thread of this process (its result holds Sessions, which do not pickle),
-                # so that it runs while the pool's processes analyse the patients
-                side = cf.ThreadPoolExecutor(max_workers=1)
-                study_future = side.submit(run_control_study, seed)
-                # Table 1 over CONTROL_SEEDS, each seed with its own lab plant
-                seeds_future = side.submit(run_control_seeds, CONTROL_SEEDS)
-                side.shutdown(wait=False)
+            sessions = work / "sessions" if cohort_dir is None else Path(cohort_dir)
+            inputs = demo_inputs(
+                sessions, n_patients, seed, executor=pool, control=control,
+                control_seeds=CONTROL_SEEDS, simulate=cohort_dir is None,
+                progress=lambda d, t: step(d),
+            )  # fmt: skip
             options = PatientOptions()
             outcomes = analyze_cohort(
-                find_sessions(sessions), options=options, executor=pool,
-                progress=lambda d, t: tick(),
+                inputs.sessions, options=options, executor=pool,
+                progress=lambda d, t: step(n_patients + d),
             )  # fmt: skip
             results = [o for o in outcomes if isinstance(o, PatientResult)]
             failed = [o for o in outcomes if isinstance(o, FailedSession)]
@@ -474,9 +518,8 @@ def reproduce(
             drawn = render_patient_figures(typical)
             boxplot = box.result()
             sensitivity_png = sensitivity.result()["png"]
-            study = study_future.result() if study_future is not None else None
-            over_seeds = seeds_future.result() if seeds_future is not None else None
-            tick()
+            study, over_seeds = inputs.control_results()
+            step(total - 1)
 
         provenance = Provenance(
             package_version=__version__,
@@ -553,7 +596,7 @@ def reproduce(
         if (out / "screenshots").is_dir():  # the browser test's, committed by hand: kept
             shutil.copytree(out / "screenshots", stage / "screenshots")
         replace_directory(stage, out)
-        tick()
+        step(total)
         return Reproduction(out_dir=out, results=tuple(results), summary=doc, files=files)
     finally:
         shutil.rmtree(work, ignore_errors=True)
