@@ -30,11 +30,19 @@ FAST = ProcedureParams(
 )
 
 
+def _pids(delay_s: float) -> tuple[int, int]:
+    time.sleep(delay_s)  # keeps the worker busy, so that a second worker would be started
+    return os.getpid(), os.getppid()
+
+
 def test_local_process_pool_starts_workers_from_a_forkserver() -> None:
-    with local_process_pool(2) as pool:
-        assert pool._mp_context.get_start_method() == "forkserver"
-        assert pool._max_workers == 2
+    with local_process_pool(1) as pool:
         assert pool.submit(abs, -3).result() == 3
+        seen = list(pool.map(_pids, [0.05] * 6))
+    # forked from the forkserver, not from this process (fork and spawn children are ours),
+    # and one worker for workers=1 however many tasks wait
+    assert os.getpid() not in {parent for _, parent in seen}
+    assert len({pid for pid, _ in seen}) == 1
 
 
 def test_pool_module_imports_nothing_of_the_package() -> None:
