@@ -57,6 +57,9 @@ class SiteBudget:
         Covariance of eps due to the kinematic parameters, mm^2.
     sensitivity : (3, p) float64
         ``d eps / d parameter`` (mm per rad or per mm).
+    sd : (p,) float64
+        The parameters' sd (rad or mm), so that ``cov_mm2 = (sensitivity * sd**2) @
+        sensitivity.T``.
     """
 
     sample_index: int
@@ -64,6 +67,7 @@ class SiteBudget:
     error_norm_mm: float
     cov_mm2: FloatArray
     sensitivity: FloatArray
+    sd: FloatArray
 
     @property
     def kinematic_sd_mm(self) -> float:
@@ -72,11 +76,17 @@ class SiteBudget:
 
     @property
     def kinematic_norm_sd_mm(self) -> float:
-        """First-order sd of ``|eps|`` itself (the part of the change along eps), mm."""
+        """First-order sd of ``|eps|`` itself (the part of the change along eps), mm.
+
+        From the sensitivities, ``|(e . d eps/d p) sd_p|`` with ``e = eps/|eps|``, not as
+        ``sqrt(e^T cov e)``: where the change is nearly perpendicular to eps (a rigid turn of
+        the whole robot) the quadratic form is a difference of terms of the size of ``cov`` and
+        its square root carried rounding of up to ``sqrt(1e-16 |cov|)``, about 1e-7 mm.
+        """
         if self.error_norm_mm == 0.0:
             return self.kinematic_sd_mm
         e = self.error_mm / self.error_norm_mm
-        return float(np.sqrt(max(float(e @ self.cov_mm2 @ e), 0.0)))
+        return float(np.linalg.norm((e @ self.sensitivity) * self.sd))
 
 
 @dataclass(frozen=True, eq=False)
@@ -315,6 +325,7 @@ def kinematic_budget(
                 error_norm_mm=float(np.linalg.norm(eps)),
                 cov_mm2=(g * var) @ g.T,
                 sensitivity=g,
+                sd=sd_arr,
             )
         )
     return KinematicBudget(
