@@ -322,3 +322,53 @@ def test_forgetting_follows_a_drift_and_rejects_bad_arguments() -> None:
         track_fulcrum_forgetting(t, wrist, axis, time_constant_s=0.001)
     with pytest.raises(InvalidInputError, match=r"^time_constant_s=1000 s is longer than the data"):
         track_fulcrum_forgetting(t, wrist, axis, time_constant_s=1000.0)
+
+
+@pytest.mark.parametrize(("kw", "step"), [({"window_s": 2.0}, 1), ({"window_n": 300}, 7)])
+def test_block_sizes_do_not_change_a_digit(monkeypatch, kw: dict, step: int) -> None:
+    """The running sums are added block by block in the order of one cumsum per chunk."""
+    from fulcrum_analysis.core import moving
+
+    t, wrist, axis, _ = drifting(4, 30_000, 0.5)
+    ref = track_fulcrum(t, wrist, axis, step=step, **kw)
+    for samples, windows in ((64, 17), (1000, 1), (999_999, 999_999)):
+        monkeypatch.setattr(moving, "BLOCK_SAMPLES", samples)
+        monkeypatch.setattr(moving, "BLOCK_WINDOWS", windows)
+        got = track_fulcrum(t, wrist, axis, step=step, **kw)
+        for name in ("fulcrum_mm", "cov_mm2", "cov_serial_mm2", "sigma_mm", "n_effective",
+                     "lag1_autocorrelation", "condition_number", "t_mid_s", "n_lines"):  # fmt: skip
+            np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
+
+
+def test_covariances_are_the_line_variances_times_one_shared_factor() -> None:
+    t, wrist, axis, _ = drifting(5, 5_000, 0.5)
+    for traj in (
+        track_fulcrum(t, wrist, axis, window_s=3.0),
+        track_fulcrum_forgetting(t, wrist, axis, time_constant_s=1.0),
+    ):
+        cov, cov_s = traj.cov_mm2, traj.cov_serial_mm2
+        assert cov.shape == cov_s.shape == (traj.m, 3, 3)
+        scale = float(np.nanmax(np.abs(cov)))  # the sandwich is symmetric up to rounding
+        np.testing.assert_allclose(cov, np.swapaxes(cov, 1, 2), rtol=0, atol=1e-12 * scale)
+        ratio = traj.sigma2_serial_mm2 / traj.sigma2_mm2
+        np.testing.assert_allclose(cov_s, ratio[:, None, None] * cov, rtol=1e-12)
+        np.testing.assert_allclose(traj.sigma_mm, np.sqrt(traj.sigma2_mm2), rtol=0)
+        diag = np.sqrt(np.clip(np.diagonal(cov_s, axis1=1, axis2=2), 0.0, None))
+        np.testing.assert_array_equal(traj.sd_serial_mm, diag)
+        assert traj.cov_mm2 is cov  # built once
+
+
+def test_peak_memory_stays_under_three_times_the_input_arrays() -> None:
+    """stamps, W, u (and the tip the tracker does not read): 80 bytes a sample (bench_scaling)."""
+    import tracemalloc
+
+    n = 400_000
+    t, wrist, axis, _ = drifting(6, n, 0.5)
+    tracemalloc.start()
+    try:
+        traj = track_fulcrum(t, wrist, axis, window_s=10.0)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert traj.m == n - int(10.0 * RATE_HZ)  # the first window ends 10 s after the start
+    assert peak < 3 * 80 * n, f"{peak / (80 * n):.2f}x"

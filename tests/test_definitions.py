@@ -201,6 +201,25 @@ def test_leave_one_out_running_sums_equal_brute_force_refits() -> None:
         assert loo.n_samples[k] == keep.sum()
 
 
+def test_leave_one_out_block_size_does_not_change_a_digit(monkeypatch) -> None:
+    """The running sums are added block by block in the order of one cumsum of all samples."""
+    from fulcrum_analysis.core import crossval
+
+    rng = np.random.default_rng(4)
+    n = 10_001
+    t = np.sort(rng.uniform(0.0, 100.0, n))
+    u = rng.normal([0.0, 1.0, 0.0], 0.12, (n, 3))
+    wrist = np.array([3e3, -2e3, 5e3]) - u * rng.uniform(150, 300, n)[:, None]
+    ev = np.array([0.0, 10.0, 50.0, 99.99, t[-1]])  # a fold at each end of the session
+    ref = leave_one_out_fulcrum(t, wrist, u, ev, exclude_s=2.0)
+    for block in (1, 7, 4096, n - 1, n, 10 * n):
+        monkeypatch.setattr(crossval, "BLOCK_SAMPLES", block)
+        got = leave_one_out_fulcrum(t, wrist, u, ev, exclude_s=2.0)
+        np.testing.assert_array_equal(got.fulcrum_mm, ref.fulcrum_mm)
+        np.testing.assert_array_equal(got.condition_number, ref.condition_number)
+        np.testing.assert_array_equal(got.n_samples, ref.n_samples)
+
+
 def test_leave_one_out_refuses_a_fold_with_too_few_lines() -> None:
     t = np.arange(10.0)
     u = np.tile([0.0, 1.0, 0.0], (10, 1)) + np.random.default_rng(0).normal(0, 0.1, (10, 3))

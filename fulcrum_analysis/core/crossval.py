@@ -114,26 +114,18 @@ def leave_one_out_fulcrum(
         raise InvalidInputError("t_s must be non-decreasing (samples in time order)")
     check_option("exclude_s", exclude_s, NON_NEGATIVE)
     ref = (np.ones(n) @ wrist) / max(n, 1)
-    d = wrist - ref
-    along = np.einsum("ij,ij->i", u, d)
-    # running sums in one (n + 1, 12) array, a leading zero row: sum over [lo, hi) is
-    # c[hi] - c[lo]; columns: the 6 distinct entries of u u^T, W - ref, u (u . (W - ref))
-    iu, ju = np.triu_indices(3)
-    csum = np.zeros((n + 1, 12))
-    csum[1:, :6] = u[:, iu] * u[:, ju]
-    csum[1:, 6:9] = d
-    csum[1:, 9:12] = u * along[:, None]
-    np.cumsum(csum, axis=0, out=csum)
     lo = np.searchsorted(t, ev - exclude_s, side="left")
     hi = np.searchsorted(t, ev + exclude_s, side="right")
-    kept = csum[-1][None, :] - (csum[hi] - csum[lo])  # (k, 12): sums over the kept samples
+    at = _running_sums_at(wrist, u, ref, np.concatenate([lo, hi, [n]]))
+    k = ev.size
+    kept = at[-1][None, :] - (at[k : 2 * k] - at[:k])  # (k, 12): sums over the kept samples
     n_kept = n - (hi - lo)
+    iu, ju = np.triu_indices(3)
     uu = np.zeros((ev.size, 3, 3))
     uu[:, iu, ju] = kept[:, :6]
     uu[:, ju, iu] = kept[:, :6]
     s_mat = n_kept[:, None, None] * np.eye(3)[None] - uu
     b = kept[:, 6:9] - kept[:, 9:12]
-    k = ev.size
     cond = np.full(k, np.inf)
     fulcrum = np.zeros((k, 3))
     if k:
@@ -161,3 +153,41 @@ def leave_one_out_fulcrum(
         condition_number=cond.astype(np.float64),
         exclude_s=float(exclude_s),
     )
+
+
+#: Samples whose running sums :func:`leave_one_out_fulcrum` adds at once.
+BLOCK_SAMPLES = 1 << 12
+
+
+def _running_sums_at(
+    wrist: npt.NDArray[np.float64],
+    u: npt.NDArray[np.float64],
+    ref: npt.NDArray[np.float64],
+    rows: npt.NDArray[np.intp],
+) -> npt.NDArray[np.float64]:
+    """(len(rows), 12) running sums over the samples ``0 .. r - 1`` for each ``r`` of ``rows``.
+
+    Columns: the 6 distinct entries of ``u u^T``, ``W - ref``, ``u (u . (W - ref))``. Added block
+    by block (a carry row, then ``cumsum``): the same additions in the same order as one
+    ``cumsum`` of all the samples, without its (n + 1, 12) array.
+    """
+    n = wrist.shape[0]
+    iu, ju = np.triu_indices(3)
+    out = np.zeros((rows.size, 12))  # row 0: nothing summed yet
+    block = np.empty((min(BLOCK_SAMPLES, n) + 1, 12))
+    carry = np.zeros(12)
+    for a in range(0, n, BLOCK_SAMPLES):
+        b = min(a + BLOCK_SAMPLES, n)
+        ub = u[a:b]
+        d = wrist[a:b] - ref
+        along = np.einsum("ij,ij->i", ub, d)
+        cs = block[: b - a + 1]
+        cs[0] = carry
+        cs[1:, :6] = ub[:, iu] * ub[:, ju]
+        cs[1:, 6:9] = d
+        cs[1:, 9:12] = ub * along[:, None]
+        np.cumsum(cs, axis=0, out=cs)
+        here = (rows > a) & (rows <= b)  # cs[j] is the sum over samples 0 .. a + j - 1
+        out[here] = cs[rows[here] - a]
+        carry = cs[-1].copy()
+    return out

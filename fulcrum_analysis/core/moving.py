@@ -38,6 +38,7 @@ test suite checks it); chunking also bounds the memory and drives the progress c
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -92,6 +93,16 @@ def _sym3_inverse(s6: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     out[:, 1, 2] = out[:, 2, 1] = b * c - a * e
     out[:, 2, 2] = a * d - b * b
     out /= det[:, None, None]
+    return out
+
+
+def _full3(f: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """(k, 3, 3) matrices from (k, 6) symmetric upper triangles; (k, 3, 3) as they are."""
+    if f.ndim == 3:
+        return f
+    out = np.empty((f.shape[0], 3, 3))
+    out[:, _IU[0], _IU[1]] = f
+    out[:, _IU[1], _IU[0]] = f
     return out
 
 
@@ -151,10 +162,20 @@ class FulcrumTrajectory:
     cov_mm2 : (m, 3, 3) float64
         Its covariance for independent line noise, ``sigma^2 S^-1``, mm^2 (NaN where not
         ``valid``). Far too small when the residuals are serially correlated (any recording at
-        a high sample rate): see ``cov_serial_mm2``.
+        a high sample rate): see ``cov_serial_mm2``. Built from ``cov_factor`` on first use.
     cov_serial_mm2 : (m, 3, 3) float64
         Its covariance allowing for serially correlated residuals (AR(1) effective sample
         size, see the module docstring), mm^2 (NaN where not ``valid``). The honest one.
+        Built from ``cov_factor`` on first use.
+    cov_factor : (m, 6) or (m, 3, 3) float64
+        What the two covariances share, ``S^-1`` (the sandwich for
+        :func:`track_fulcrum_forgetting`), per unit line variance; (m, 6) holds a symmetric
+        matrix as its upper triangle (xx xy xz yy yz zz). Stored once instead of two (m, 3, 3)
+        covariances: ``cov_mm2 = sigma2_mm2 * cov_factor``, ``cov_serial_mm2 =
+        sigma2_serial_mm2 * cov_factor``.
+    sigma2_mm2, sigma2_serial_mm2 : (m,) float64
+        Line variance of each window, iid and allowing for serial correlation, mm^2 (NaN where
+        not ``valid``).
     lag1_autocorrelation : (m,) float64
         Lag-1 autocorrelation of each window's residual vectors, clipped to [0, 1] (NaN where
         not ``valid``).
@@ -162,7 +183,7 @@ class FulcrumTrajectory:
         Effective number of independent lines of each window, ``n (1 - rho) / (1 + rho)``
         clipped to [2, n] (NaN where not ``valid``).
     sigma_mm : (m,) float64
-        Per-component line noise estimated in each window, mm.
+        Per-component line noise estimated in each window, mm (``sqrt(sigma2_mm2)``).
     condition_number : (m,) float64
         ``lambda_max / lambda_min`` of each window's ``sum P_i``.
     valid : (m,) bool
@@ -189,14 +210,14 @@ class FulcrumTrajectory:
     end_index: npt.NDArray[np.intp]
     n_lines: npt.NDArray[np.intp]
     fulcrum_mm: npt.NDArray[np.float64]
-    cov_mm2: npt.NDArray[np.float64]
-    sigma_mm: npt.NDArray[np.float64]
+    cov_factor: npt.NDArray[np.float64]
+    sigma2_mm2: npt.NDArray[np.float64]
+    sigma2_serial_mm2: npt.NDArray[np.float64]
     condition_number: npt.NDArray[np.float64]
     valid: npt.NDArray[np.bool_]
     window_s: float | None
     window_n: int | None
     step: int
-    cov_serial_mm2: npt.NDArray[np.float64]
     lag1_autocorrelation: npt.NDArray[np.float64]
     n_effective: npt.NDArray[np.float64]
     mean_axis: npt.NDArray[np.float64]
@@ -209,9 +230,26 @@ class FulcrumTrajectory:
         return int(self.t_s.shape[0])
 
     @property
+    def sigma_mm(self) -> npt.NDArray[np.float64]:
+        """(m,) per-component line noise of each window, mm (NaN where not ``valid``)."""
+        return np.sqrt(self.sigma2_mm2)
+
+    @functools.cached_property
+    def cov_mm2(self) -> npt.NDArray[np.float64]:
+        """(m, 3, 3) covariance for independent line noise, mm^2 (see the class docstring)."""
+        return self.sigma2_mm2[:, None, None] * _full3(self.cov_factor)
+
+    @functools.cached_property
+    def cov_serial_mm2(self) -> npt.NDArray[np.float64]:
+        """(m, 3, 3) covariance allowing for serial correlation, mm^2 (class docstring)."""
+        return self.sigma2_serial_mm2[:, None, None] * _full3(self.cov_factor)
+
+    @property
     def sd_serial_mm(self) -> npt.NDArray[np.float64]:
         """(m, 3) standard deviation of each coordinate from ``cov_serial_mm2``, mm."""
-        return np.sqrt(np.clip(np.diagonal(self.cov_serial_mm2, axis1=1, axis2=2), 0.0, None))
+        f = self.cov_factor
+        diag = f[:, [0, 3, 5]] if f.ndim == 2 else np.diagonal(f, axis1=1, axis2=2)
+        return np.sqrt(np.clip(self.sigma2_serial_mm2[:, None] * diag, 0.0, None))
 
     @property
     def determined(self) -> bool:
@@ -332,22 +370,20 @@ def mean_axis(axis: npt.ArrayLike) -> npt.NDArray[np.float64]:
     return m / norm if norm > 0 else np.array([0.0, 0.0, 1.0])
 
 
-def _pair_terms(u: npt.NDArray[np.float64], p: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """(k - 1, 10) terms of successive pairs: sym(P_i P_(i+1)) (6), P_i p_(i+1) + P_(i+1) p_i, p.p.
+def _pair_terms(
+    u: npt.NDArray[np.float64], p: npt.NDArray[np.float64], out: npt.NDArray[np.float64]
+) -> None:
+    """Write into ``out`` (k - 1, 10) the terms of successive pairs of the k samples:
+    sym(P_i P_(i+1)) (6), P_i p_(i+1) + P_(i+1) p_i (3), p_i . p_(i+1).
 
-    ``P_i P_(i+1) = I - u_i u_i^T - u_(i+1) u_(i+1)^T + (u_i . u_(i+1)) u_i u_(i+1)^T``.
+    ``P_i P_(i+1) = I - u_i u_i^T - u_(i+1) u_(i+1)^T + (u_i . u_(i+1)) u_i u_(i+1)^T``, entry by
+    entry of the upper triangle (no (k, 3, 3) temporaries).
     """
     a, b = u[:-1], u[1:]
     pa, pb = p[:-1], p[1:]
-    c = np.einsum("ij,ij->i", a, b)
-    m = (
-        np.eye(3)
-        - a[:, :, None] * a[:, None, :]
-        - b[:, :, None] * b[:, None, :]
-        + 0.5 * c[:, None, None] * (a[:, :, None] * b[:, None, :] + b[:, :, None] * a[:, None, :])
-    )
-    out = np.empty((a.shape[0], 10))
-    out[:, 0:6] = m[:, _IU[0], _IU[1]]
+    half_c = 0.5 * np.einsum("ij,ij->i", a, b)
+    ai, aj, bi, bj = a[:, _IU[0]], a[:, _IU[1]], b[:, _IU[0]], b[:, _IU[1]]
+    out[:, 0:6] = ((_IDENTITY6 - ai * aj) - bi * bj) + half_c[:, None] * (ai * bj + bi * aj)
     out[:, 6:9] = (
         pb
         - a * np.einsum("ij,ij->i", a, pb)[:, None]
@@ -355,7 +391,6 @@ def _pair_terms(u: npt.NDArray[np.float64], p: npt.NDArray[np.float64]) -> npt.N
         - b * np.einsum("ij,ij->i", b, pa)[:, None]
     )
     out[:, 9] = np.einsum("ij,ij->i", pa, pb)
-    return out
 
 
 def _lag1_sum(pair: npt.NDArray[np.float64], x: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -375,18 +410,84 @@ def _lag1_sum(pair: npt.NDArray[np.float64], x: npt.NDArray[np.float64]) -> npt.
     return xmx - np.einsum("ki,ki->k", x, pair[:, 6:9]) + pair[:, 9]
 
 
-def _window_starts(
-    t_s: npt.NDArray[np.float64], n: int, window_s: float | None, window_n: int | None
-) -> tuple[npt.NDArray[np.intp], int]:
-    """Start index of the window ending at each sample, and the first complete window's end."""
-    ends = np.arange(n)
+def _first_end(t_s: npt.NDArray[np.float64], window_s: float | None, window_n: int | None) -> int:
+    """Index of the last sample of the first complete window."""
     if window_n is not None:
-        return np.maximum(ends - window_n + 1, 0), window_n - 1
+        return window_n - 1
+    assert window_s is not None
+    return int(np.searchsorted(t_s, t_s[0] + window_s, side="left"))
+
+
+def _window_starts(
+    t_s: npt.NDArray[np.float64],
+    ends: npt.NDArray[np.intp],
+    window_s: float | None,
+    window_n: int | None,
+) -> npt.NDArray[np.intp]:
+    """Start index of the window ending at each of ``ends``."""
+    if window_n is not None:
+        return np.maximum(ends - window_n + 1, 0)
     assert window_s is not None
     # samples with t_end - window_s < t <= t_end
-    starts = np.searchsorted(t_s, t_s - window_s, side="right")
-    first = int(np.searchsorted(t_s, t_s[0] + window_s, side="left"))
-    return starts.astype(np.intp), first
+    return np.searchsorted(t_s, t_s[ends] - window_s, side="right").astype(np.intp)
+
+
+#: Samples whose running sums the sliding tracker adds at once, and windows it solves at once.
+BLOCK_SAMPLES = 1 << 13
+BLOCK_WINDOWS = 1 << 12
+
+
+class _RunningSums:
+    """Running sums of one chunk's per-sample and per-pair terms, computed block by block.
+
+    Row ``r`` (a sample index, ``lo <= r``) holds the sums over the samples ``lo .. r - 1``
+    of the 11 sample terms (``u u^T`` (6), ``p`` (3), ``|p|^2``, ``t - t0``) and over the
+    pairs ``(i, i + 1)``, ``lo <= i < r``, of the 10 pair terms (:func:`_pair_terms`). Only the
+    rows the next windows need are kept: a window's length plus a block, not the whole chunk.
+    The rows are the running (prefix) sums of the whole chunk, added in the same order (one
+    carry row, then ``cumsum``), so the window sums do not depend on the block size.
+    """
+
+    def __init__(
+        self,
+        t: npt.NDArray[np.float64],
+        wrist: npt.NDArray[np.float64],
+        u: npt.NDArray[np.float64],
+        ref: npt.NDArray[np.float64],
+        t0: float,
+        lo: int,
+        end: int,
+    ) -> None:
+        self.t, self.wrist, self.u, self.ref, self.t0 = t, wrist, u, ref, t0
+        self.first = self.last = lo  # rows held: first .. last
+        self.end = end  # the last row the chunk needs
+        self.rows = np.zeros((1, 21))
+
+    def upto(self, first: int, last: int) -> npt.NDArray[np.float64]:
+        """Rows ``first .. last`` (``first`` >= the previous call's, ``last`` too) as a view."""
+        a, n = self.last, self.t.shape[0]
+        if last > a:
+            last_new = min(max(last, a + BLOCK_SAMPLES), self.end)
+            hi = min(last_new + 1, n)  # one sample more for the pair (last - 1, last)
+            uu = self.u[a:hi]
+            d = self.wrist[a:hi] - self.ref
+            p = d - uu * np.einsum("ij,ij->i", uu, d)[:, None]
+            k = last_new - a
+            new = np.empty((k + 1, 21))
+            new[0] = self.rows[-1]
+            new[1:, 0:6] = uu[:k, _IU[0]] * uu[:k, _IU[1]]
+            new[1:, 6:9] = p[:k]
+            new[1:, 9] = np.einsum("ij,ij->i", p[:k], p[:k])
+            new[1:, 10] = self.t[a:last_new] - self.t0
+            new[hi - a :, 11:] = 0.0  # no pair past the last sample (never used)
+            _pair_terms(uu, p, new[1 : hi - a, 11:])
+            np.cumsum(new, axis=0, out=new)
+            if first <= a:  # keep the held rows from ``first`` on
+                self.rows = np.concatenate([self.rows[first - self.first :], new[1:]])
+            else:
+                self.rows = new[first - a :]
+            self.first, self.last = first, last_new
+        return self.rows[first - self.first : last - self.first + 1]
 
 
 def track_fulcrum(
@@ -460,7 +561,7 @@ def track_fulcrum(
     min_spread2 = _spread2(min_spread_deg)
     wn = None if window_n is None else int(window_n)
     ws = None if window_s is None else float(window_s)
-    starts, first = _window_starts(t, n, ws, wn)
+    first = _first_end(t, ws, wn) if n else 0
     if n == 0 or first >= n:
         dur = float(t[-1] - t[0]) if n else 0.0
         what = f"window_s={ws:g} s" if ws is not None else f"window_n={wn}"
@@ -477,87 +578,80 @@ def track_fulcrum(
         ref = wrist.mean(axis=0)
     t0 = float(t[0])
 
+    # every output is written once, block by block, into its final storage
     fulcrum = np.full((m, 3), np.nan)
-    cov = np.full((m, 3, 3), np.nan)
-    cov_serial = np.full((m, 3, 3), np.nan)
+    factor = np.empty((m, 6))
+    sigma2 = np.full(m, np.nan)
+    sigma2_serial = np.full(m, np.nan)
     rho = np.full(m, np.nan)
     n_eff = np.full(m, np.nan)
-    sigma = np.full(m, np.nan)
     cond = np.full(m, np.inf)
     valid = np.zeros(m, dtype=bool)
-    n_lines = (ends - starts[ends] + 1).astype(np.intp)
+    n_lines = ends - _window_starts(t, ends, ws, wn) + 1
     t_mid = np.empty(m)
 
     longest = int(n_lines.max())
-    chunk = max(8 * longest, 1 << 16)  # window ends per chunk
-    for c0 in range(0, m, max(chunk // int(step), 1)):
-        c1 = min(c0 + max(chunk // int(step), 1), m)
-        e = ends[c0:c1]
-        s = starts[e]
-        lo, hi = int(s[0]), int(e[-1]) + 1
-        uu = u[lo:hi]
-        d = wrist[lo:hi] - ref
-        p = d - uu * np.einsum("ij,ij->i", uu, d)[:, None]
-        cols = np.empty((hi - lo + 1, 11))
-        cols[0] = 0.0
-        cols[1:, 0:6] = (uu[:, :, None] * uu[:, None, :])[:, _IU[0], _IU[1]]
-        cols[1:, 6:9] = p
-        cols[1:, 9] = np.einsum("ij,ij->i", p, p)
-        cols[1:, 10] = t[lo:hi] - t0
-        np.cumsum(cols, axis=0, out=cols)
-        win = cols[e - lo + 1] - cols[s - lo]  # (k, 11): sums over each window
-        # pairs (j, j + 1), j = lo .. hi - 2; a window [s, e] holds the pairs s .. e - 1
-        pcols = np.zeros((hi - lo, 10))
-        pcols[1:] = _pair_terms(uu, p)
-        np.cumsum(pcols, axis=0, out=pcols)
-        pwin = pcols[e - lo] - pcols[s - lo]
-        cnt = (e - s + 1).astype(np.float64)
-        # S = cnt I - sum u u^T, as its 6 upper-triangle entries (xx xy xz yy yz zz)
-        s6 = -win[:, 0:6]
-        s6[:, 0] += cnt
-        s6[:, 3] += cnt
-        s6[:, 5] += cnt
-        b = win[:, 6:9]
-        lo_ev, hi_ev = _sym3_extreme_eigenvalues(s6)
-        ok = (
-            (cnt >= MIN_LINES)
-            & (lo_ev * max_condition >= hi_ev)
-            & (hi_ev > 0)
-            & (lo_ev >= min_spread2 * cnt)
-        )
-        inv = _sym3_inverse(np.where(ok[:, None], s6, _IDENTITY6))
-        x = np.einsum("kij,kj->ki", inv, b)
-        rss = np.clip(win[:, 9] - np.einsum("ki,ki->k", x, b), 0.0, None)
-        s2 = rss / np.maximum(2.0 * cnt - 3.0, 1.0)
-        r1, ne = effective_lines(_lag1_sum(pwin, x), rss, cnt)
-        s2_serial = rss / np.maximum(2.0 * ne - 3.0, 1.0)
-        sl = slice(c0, c1)
-        fulcrum[sl] = np.where(ok[:, None], ref + x, np.nan)
-        cov[sl] = np.where(ok[:, None, None], s2[:, None, None] * inv, np.nan)
-        cov_serial[sl] = np.where(ok[:, None, None], s2_serial[:, None, None] * inv, np.nan)
-        rho[sl] = np.where(ok, r1, np.nan)
-        n_eff[sl] = np.where(ok, ne, np.nan)
-        sigma[sl] = np.where(ok, np.sqrt(s2), np.nan)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cond[sl] = np.where(lo_ev > 0, hi_ev / lo_ev, np.inf)
-        valid[sl] = ok
-        t_mid[sl] = t0 + win[:, 10] / cnt
+    per_chunk = max(max(8 * longest, 1 << 16) // int(step), 1)  # the running sums restart
+    per_block = max(BLOCK_WINDOWS // int(step), 1)
+    for c0 in range(0, m, per_chunk):
+        c1 = min(c0 + per_chunk, m)
+        start, end = int(ends[c0] - n_lines[c0] + 1), int(ends[c1 - 1]) + 1
+        sums = _RunningSums(t, wrist, u, ref, t0, start, end)
+        for k0 in range(c0, c1, per_block):
+            k1 = min(k0 + per_block, c1)
+            e = ends[k0:k1]
+            s = e - n_lines[k0:k1] + 1
+            lo = int(s[0])
+            rows = sums.upto(lo, int(e[-1]) + 1)
+            win = rows[e - lo + 1, :11] - rows[s - lo, :11]  # (k, 11): sums over each window
+            pwin = rows[e - lo, 11:] - rows[s - lo, 11:]  # a window [s, e] holds pairs s .. e-1
+            cnt = n_lines[k0:k1].astype(np.float64)
+            # S = cnt I - sum u u^T, as its 6 upper-triangle entries (xx xy xz yy yz zz)
+            s6 = -win[:, 0:6]
+            s6[:, 0] += cnt
+            s6[:, 3] += cnt
+            s6[:, 5] += cnt
+            b = win[:, 6:9]
+            lo_ev, hi_ev = _sym3_extreme_eigenvalues(s6)
+            ok = (
+                (cnt >= MIN_LINES)
+                & (lo_ev * max_condition >= hi_ev)
+                & (hi_ev > 0)
+                & (lo_ev >= min_spread2 * cnt)
+            )
+            inv = _sym3_inverse(np.where(ok[:, None], s6, _IDENTITY6))
+            x = np.einsum("kij,kj->ki", inv, b)
+            rss = np.clip(win[:, 9] - np.einsum("ki,ki->k", x, b), 0.0, None)
+            s2 = rss / np.maximum(2.0 * cnt - 3.0, 1.0)
+            r1, ne = effective_lines(_lag1_sum(pwin, x), rss, cnt)
+            s2_serial = rss / np.maximum(2.0 * ne - 3.0, 1.0)
+            sl = slice(k0, k1)
+            fulcrum[sl] = np.where(ok[:, None], ref + x, np.nan)
+            factor[sl] = inv[:, _IU[0], _IU[1]]
+            sigma2[sl] = np.where(ok, s2, np.nan)
+            sigma2_serial[sl] = np.where(ok, s2_serial, np.nan)
+            rho[sl] = np.where(ok, r1, np.nan)
+            n_eff[sl] = np.where(ok, ne, np.nan)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                cond[sl] = np.where(lo_ev > 0, hi_ev / lo_ev, np.inf)
+            valid[sl] = ok
+            t_mid[sl] = t0 + win[:, 10] / cnt
         if progress is not None:
-            progress(int(e[-1]) + 1, n)
+            progress(int(ends[c1 - 1]) + 1, n)
     return FulcrumTrajectory(
         t_s=t[ends],
         t_mid_s=t_mid,
         end_index=ends,
         n_lines=n_lines,
         fulcrum_mm=fulcrum,
-        cov_mm2=cov,
-        sigma_mm=sigma,
+        cov_factor=factor,
+        sigma2_mm2=sigma2,
+        sigma2_serial_mm2=sigma2_serial,
         condition_number=cond,
         valid=valid,
         window_s=ws,
         window_n=wn,
         step=int(step),
-        cov_serial_mm2=cov_serial,
         lag1_autocorrelation=rho,
         n_effective=n_eff,
         mean_axis=mean_axis(u),
@@ -658,7 +752,8 @@ def track_fulcrum_forgetting(
     terms[:, 9] = np.einsum("ij,ij->i", p, p)
     terms[:, 10] = 1.0
     terms[:, 11] = t - t0
-    terms[1:, 12:22] = _pair_terms(u, p) * np.exp(-0.5 * dt / tau)[:, None]
+    _pair_terms(u, p, terms[1:, 12:22])
+    terms[1:, 12:22] *= np.exp(-0.5 * dt / tau)[:, None]
     sums1 = np.empty((n, 22))  # sums weighted by w
     sums2 = np.empty((n, 7))  # u u^T and count weighted by w^2
     carry1 = np.zeros(22)
@@ -720,14 +815,14 @@ def track_fulcrum_forgetting(
         end_index=ends,
         n_lines=(ends + 1).astype(np.intp),
         fulcrum_mm=np.where(ok[:, None], ref + x, np.nan),
-        cov_mm2=np.where(ok[:, None, None], s2[:, None, None] * sandwich, np.nan),
-        sigma_mm=np.where(ok, np.sqrt(s2), np.nan),
+        cov_factor=sandwich,
+        sigma2_mm2=np.where(ok, s2, np.nan),
+        sigma2_serial_mm2=np.where(ok, s2_serial, np.nan),
         condition_number=cond,
         valid=ok,
         window_s=None,
         window_n=None,
         step=int(step),
-        cov_serial_mm2=np.where(ok[:, None, None], s2_serial[:, None, None] * sandwich, np.nan),
         lag1_autocorrelation=np.where(ok, rho, np.nan),
         n_effective=np.where(ok, n_eff, np.nan),
         mean_axis=mean_axis(u),
