@@ -72,6 +72,7 @@ __all__ = [
     "SessionAnalysis",
     "SiteResult",
     "analyze_session",
+    "moving_fulcrum_json",
 ]
 
 Estimator = Literal["lsq", "robust"]
@@ -463,22 +464,26 @@ class SessionAnalysis:
                 "converged": self.robust.converged,
             }
         if self.moving is not None:
-            mv = self.moving
-            doc["moving_fulcrum"] = {
-                "window_s": mv.window_s,
-                "min_spread_deg": mv.min_spread_deg,
-                "n_windows": mv.m,
-                "n_valid": int(np.count_nonzero(mv.valid)),
-                "mean_axis": _floats(mv.mean_axis),
-                "determined": mv.determined,
-                # not determined (fewer than two valid windows one window apart): null, never 0
-                "lateral_travel_mm": _finite_or_none(mv.lateral_travel_mm),
-                "lateral_span_mm": _finite_or_none(mv.lateral_span_mm),
-                "axial_span_mm": _finite_or_none(mv.axial_span_mm),
-                "travel_mm": _finite_or_none(mv.travel_mm),
-                "span_mm": _finite_or_none(mv.span_mm),
-            }
+            doc["moving_fulcrum"] = moving_fulcrum_json(self.moving)
         return doc
+
+
+def moving_fulcrum_json(mv: FulcrumTrajectory) -> dict[str, Any]:
+    """The ``moving_fulcrum`` entry of ``analyze --json``: the tracker's summary, no arrays."""
+    return {
+        "window_s": mv.window_s,
+        "min_spread_deg": mv.min_spread_deg,
+        "n_windows": mv.m,
+        "n_valid": int(np.count_nonzero(mv.valid)),
+        "mean_axis": _floats(mv.mean_axis),
+        "determined": mv.determined,
+        # not determined (fewer than two valid windows one window apart): null, never 0
+        "lateral_travel_mm": _finite_or_none(mv.lateral_travel_mm),
+        "lateral_span_mm": _finite_or_none(mv.lateral_span_mm),
+        "axial_span_mm": _finite_or_none(mv.axial_span_mm),
+        "travel_mm": _finite_or_none(mv.travel_mm),
+        "span_mm": _finite_or_none(mv.span_mm),
+    }
 
 
 def _floats(a: npt.ArrayLike) -> Any:

@@ -135,6 +135,21 @@ def test_cohort_summary_pools_every_core(sessions: list, results: list) -> None:
     assert summary["n_patients_tracked_lateral_span_over_20mm"] == sum(v > 20.0 for v in lateral)
 
 
+def test_analysis_json_is_that_of_analyze_with_the_window(sessions: list, results: list) -> None:
+    """The report runs the tracker and the analysis one after the other (memory), same JSON."""
+    for s, r in zip(sessions, results, strict=True):
+        doc = analyze_session(s, window_s=OPTS.window_s).to_json_dict()
+        assert json.dumps(r.analysis_json) == json.dumps(doc)
+    too_long = PatientOptions(window_s=1e6)
+    r = result_from_session(sessions[0], too_long)
+    assert r.tracked is None and r.analysis_json == analyze_session(sessions[0]).to_json_dict()
+    assert r.notes == (
+        "moving-fulcrum tracker (1e+06 s window) failed: window_s=1e+06 s is longer than the "
+        "data (1500 samples over 149.9 s): choose a shorter window",
+        *results[0].notes,  # then the analysis's own notes, as with a window that fits
+    )
+
+
 def test_tracked_trajectory_draws_the_serial_band(sessions: list, results: list) -> None:
     for s, r in zip(sessions, results, strict=True):
         mv = analyze_session(s, window_s=OPTS.window_s).moving

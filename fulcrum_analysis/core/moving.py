@@ -248,8 +248,12 @@ class FulcrumTrajectory:
     def sd_serial_mm(self) -> npt.NDArray[np.float64]:
         """(m, 3) standard deviation of each coordinate from ``cov_serial_mm2``, mm."""
         f = self.cov_factor
-        diag = f[:, [0, 3, 5]] if f.ndim == 2 else np.diagonal(f, axis1=1, axis2=2)
-        return np.sqrt(np.clip(self.sigma2_serial_mm2[:, None] * diag, 0.0, None))
+        out = np.empty((f.shape[0], 3))
+        for j, c in enumerate((0, 3, 5)):  # the diagonal, without copying it first
+            diag = f[:, c] if f.ndim == 2 else f[:, j, j]
+            np.multiply(self.sigma2_serial_mm2, diag, out=out[:, j])
+        np.clip(out, 0.0, None, out=out)
+        return np.sqrt(out, out=out)
 
     @property
     def determined(self) -> bool:

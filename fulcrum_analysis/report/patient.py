@@ -25,9 +25,14 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
-from fulcrum_analysis.analysis import ESTIMATORS, Estimator, analyze_session
+from fulcrum_analysis.analysis import ESTIMATORS, Estimator, analyze_session, moving_fulcrum_json
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, POSITIVE, Range, check_option
-from fulcrum_analysis.core.moving import FulcrumTrajectory, diameter_mm, mean_axis
+from fulcrum_analysis.core.moving import (
+    FulcrumTrajectory,
+    diameter_mm,
+    mean_axis,
+    track_fulcrum,
+)
 from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io import LoadOptions, SessionTopics, read_session
 from fulcrum_analysis.report.figures import subsample_indices
@@ -313,14 +318,27 @@ def result_from_session(
     notes: list[str] = []
     if session.salvage is not None and session.salvage.lost_anything:
         notes.append(f"salvaged: {session.salvage.summary()}")
-    try:
-        analysis = analyze_session(session, estimator=opts.estimator, window_s=opts.window_s)
-    except FulcrumAnalysisError as err:
-        if opts.window_s is None:
-            raise
-        # the whole-session fit may still stand when the sliding windows do not: say so
-        analysis = analyze_session(session, estimator=opts.estimator)
-        notes.append(f"moving-fulcrum tracker ({opts.window_s:g} s window) failed: {err.message}")
+    # the tracker, then the analysis, each keeping only what the report draws and tabulates:
+    # the per-window and the per-sample arrays are never held at the same time
+    tracked, moving_json = None, None
+    if opts.window_s is not None:
+        try:
+            moving = track_fulcrum(
+                session.t_s, session.wrist_mm, session.axis, window_s=opts.window_s
+            )
+        except FulcrumAnalysisError as err:
+            # the whole-session fit may still stand when the sliding windows do not: say so
+            notes.append(
+                f"moving-fulcrum tracker ({opts.window_s:g} s window) failed: {err.message}"
+            )
+        else:
+            tracked = _moving_trajectory(moving, opts.max_trajectory_points)
+            moving_json = moving_fulcrum_json(moving)
+            del moving
+    analysis = analyze_session(session, estimator=opts.estimator)
+    analysis_json = analysis.to_json_dict()
+    if moving_json is not None:  # as analyze_session(window_s=...) would have said
+        analysis_json.update(window_s=moving_json["window_s"], moving_fulcrum=moving_json)
 
     pid = session.metadata.get("patient_id")
     pid_problem = patient_id_problem(pid) if isinstance(pid, str) else None
@@ -337,12 +355,6 @@ def result_from_session(
 
     idx = subsample_indices(session.n_samples, opts.max_lines)
     length = session.probe_length_mm
-
-    tracked = None
-    if opts.window_s is not None:
-        moving = analysis.moving
-        if moving is not None:
-            tracked = _moving_trajectory(moving, opts.max_trajectory_points)
 
     truth = None
     series = session.truth.get(TRUE_FULCRUM_TOPIC)
@@ -371,7 +383,7 @@ def result_from_session(
         tracked=tracked,
         truth=truth,
         notes=tuple(notes),
-        analysis_json=analysis.to_json_dict(),
+        analysis_json=analysis_json,
         fulcrum_cov_serial_mm2=np.array(fit.cov_serial_mm2, dtype=np.float64),
     )
 
@@ -390,11 +402,12 @@ def _moving_trajectory(moving: FulcrumTrajectory, max_points: int) -> Trajectory
     sd = np.asarray(moving.sd_serial_mm, dtype=np.float64)
     keep = np.asarray(moving.valid, dtype=bool) & np.isfinite(a).all(axis=1)
     keep &= np.isfinite(sd).all(axis=1)
-    sub = subsample_indices(int(keep.sum()), max_points) if keep.any() else np.zeros(0, np.intp)
+    idx = np.flatnonzero(keep)
+    idx = idx[subsample_indices(idx.size, max_points)] if idx.size else idx
     return Trajectory(
-        t_s=t[keep][sub],
-        fulcrum_mm=a[keep][sub],
-        sd_mm=sd[keep][sub],
+        t_s=t[idx],
+        fulcrum_mm=a[idx],
+        sd_mm=sd[idx],
         span_mm=float(moving.span_mm),
         lateral_span_mm=float(moving.lateral_span_mm),
         axial_span_mm=float(moving.axial_span_mm),
