@@ -324,7 +324,10 @@ def test_forgetting_follows_a_drift_and_rejects_bad_arguments() -> None:
         track_fulcrum_forgetting(t, wrist, axis, time_constant_s=1000.0)
 
 
-@pytest.mark.parametrize(("kw", "step"), [({"window_s": 2.0}, 1), ({"window_n": 300}, 7)])
+@pytest.mark.parametrize(
+    ("kw", "step"),
+    [({"window_s": 2.0}, 1), ({"window_n": 300}, 7), ({"window_n": 50}, 3000)],  # gaps too
+)
 def test_block_sizes_do_not_change_a_digit(monkeypatch, kw: dict, step: int) -> None:
     """The running sums are added block by block in the order of one cumsum per chunk."""
     from fulcrum_analysis.core import moving

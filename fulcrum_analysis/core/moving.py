@@ -437,7 +437,7 @@ def _window_starts(
 
 
 #: Samples whose running sums the sliding tracker adds at once, and windows it solves at once.
-BLOCK_SAMPLES = 1 << 13
+BLOCK_SAMPLES = 1 << 11
 BLOCK_WINDOWS = 1 << 12
 
 
@@ -450,48 +450,57 @@ class _RunningSums:
     rows the next windows need are kept: a window's length plus a block, not the whole chunk.
     The rows are the running (prefix) sums of the whole chunk, added in the same order (one
     carry row, then ``cumsum``), so the window sums do not depend on the block size.
+
+    ``axis`` is the caller's (not normalised) axes: a block of them is normalised as
+    :func:`~._checks.unit_axes` does (the same operations, row by row), so that the tracker
+    holds no normalised copy of every axis.
     """
 
     def __init__(
         self,
         t: npt.NDArray[np.float64],
         wrist: npt.NDArray[np.float64],
-        u: npt.NDArray[np.float64],
+        axis: npt.NDArray[np.float64],
         ref: npt.NDArray[np.float64],
         t0: float,
         lo: int,
         end: int,
     ) -> None:
-        self.t, self.wrist, self.u, self.ref, self.t0 = t, wrist, u, ref, t0
+        self.t, self.wrist, self.axis, self.ref, self.t0 = t, wrist, axis, ref, t0
         self.first = self.last = lo  # rows held: first .. last
         self.end = end  # the last row the chunk needs
         self.rows = np.zeros((1, 21))
 
     def upto(self, first: int, last: int) -> npt.NDArray[np.float64]:
         """Rows ``first .. last`` (``first`` >= the previous call's, ``last`` too) as a view."""
-        a, n = self.last, self.t.shape[0]
-        if last > a:
-            last_new = min(max(last, a + BLOCK_SAMPLES), self.end)
-            hi = min(last_new + 1, n)  # one sample more for the pair (last - 1, last)
-            uu = self.u[a:hi]
-            d = self.wrist[a:hi] - self.ref
-            p = d - uu * np.einsum("ij,ij->i", uu, d)[:, None]
-            k = last_new - a
-            new = np.empty((k + 1, 21))
-            new[0] = self.rows[-1]
-            new[1:, 0:6] = uu[:k, _IU[0]] * uu[:k, _IU[1]]
-            new[1:, 6:9] = p[:k]
-            new[1:, 9] = np.einsum("ij,ij->i", p[:k], p[:k])
-            new[1:, 10] = self.t[a:last_new] - self.t0
-            new[hi - a :, 11:] = 0.0  # no pair past the last sample (never used)
-            _pair_terms(uu, p, new[1 : hi - a, 11:])
-            np.cumsum(new, axis=0, out=new)
-            if first <= a:  # keep the held rows from ``first`` on
-                self.rows = np.concatenate([self.rows[first - self.first :], new[1:]])
-            else:
-                self.rows = new[first - a :]
-            self.first, self.last = first, last_new
+        while self.last < last:
+            self._extend(first, min(self.last + BLOCK_SAMPLES, self.end))
         return self.rows[first - self.first : last - self.first + 1]
+
+    def _extend(self, first: int, last: int) -> None:
+        """Add the rows ``self.last + 1 .. last``; drop those before ``first``."""
+        a, n = self.last, self.t.shape[0]
+        hi = min(last + 1, n)  # one sample more for the pair (last - 1, last)
+        raw = self.axis[a:hi]
+        uu = raw / np.sqrt(np.einsum("ij,ij->i", raw, raw))[:, None]
+        d = self.wrist[a:hi] - self.ref
+        p = d - uu * np.einsum("ij,ij->i", uu, d)[:, None]
+        k = last - a
+        first = min(first, last)  # rows before ``first`` are not needed; ``last`` is the carry
+        keep = self.rows[first - self.first :] if first <= a else self.rows[-1:]
+        j = keep.shape[0]  # the held rows still needed (at least row a: the carry)
+        buf = np.empty((j + k, 21))
+        buf[:j] = keep
+        new = buf[j - 1 :]  # row a, then the rows a + 1 .. last
+        new[1:, 0:6] = uu[:k, _IU[0]] * uu[:k, _IU[1]]
+        new[1:, 6:9] = p[:k]
+        new[1:, 9] = np.einsum("ij,ij->i", p[:k], p[:k])
+        new[1:, 10] = self.t[a:last] - self.t0
+        new[hi - a :, 11:] = 0.0  # no pair past the last sample (never used)
+        _pair_terms(uu, p, new[1 : hi - a, 11:])
+        np.cumsum(new, axis=0, out=new)
+        self.rows = buf if first <= a else buf[first - a :]
+        self.first, self.last = first, last
 
 
 def track_fulcrum(
@@ -581,6 +590,8 @@ def track_fulcrum(
     except FulcrumAnalysisError:
         ref = wrist.mean(axis=0)
     t0 = float(t[0])
+    session_axis = mean_axis(u)
+    del u  # the blocks normalise their own axes (_RunningSums)
 
     # every output is written once, block by block, into its final storage
     fulcrum = np.full((m, 3), np.nan)
@@ -594,52 +605,56 @@ def track_fulcrum(
     n_lines = ends - _window_starts(t, ends, ws, wn) + 1
     t_mid = np.empty(m)
 
+    def solve(k0: int, k1: int, sums: _RunningSums) -> None:
+        """The windows ``k0 .. k1 - 1``, written into the outputs."""
+        e = ends[k0:k1]
+        s = e - n_lines[k0:k1] + 1
+        lo = int(s[0])
+        rows = sums.upto(lo, int(e[-1]) + 1)
+        win = rows[e - lo + 1, :11] - rows[s - lo, :11]  # (k, 11): sums over each window
+        pwin = rows[e - lo, 11:] - rows[s - lo, 11:]  # a window [s, e] holds pairs s .. e - 1
+        cnt = n_lines[k0:k1].astype(np.float64)
+        # S = cnt I - sum u u^T, as its 6 upper-triangle entries (xx xy xz yy yz zz)
+        s6 = -win[:, 0:6]
+        s6[:, 0] += cnt
+        s6[:, 3] += cnt
+        s6[:, 5] += cnt
+        b = win[:, 6:9]
+        lo_ev, hi_ev = _sym3_extreme_eigenvalues(s6)
+        ok = (
+            (cnt >= MIN_LINES)
+            & (lo_ev * max_condition >= hi_ev)
+            & (hi_ev > 0)
+            & (lo_ev >= min_spread2 * cnt)
+        )
+        inv = _sym3_inverse(np.where(ok[:, None], s6, _IDENTITY6))
+        x = np.einsum("kij,kj->ki", inv, b)
+        rss = np.clip(win[:, 9] - np.einsum("ki,ki->k", x, b), 0.0, None)
+        s2 = rss / np.maximum(2.0 * cnt - 3.0, 1.0)
+        r1, ne = effective_lines(_lag1_sum(pwin, x), rss, cnt)
+        s2_serial = rss / np.maximum(2.0 * ne - 3.0, 1.0)
+        sl = slice(k0, k1)
+        fulcrum[sl] = np.where(ok[:, None], ref + x, np.nan)
+        factor[sl] = inv[:, _IU[0], _IU[1]]
+        sigma2[sl] = np.where(ok, s2, np.nan)
+        sigma2_serial[sl] = np.where(ok, s2_serial, np.nan)
+        rho[sl] = np.where(ok, r1, np.nan)
+        n_eff[sl] = np.where(ok, ne, np.nan)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cond[sl] = np.where(lo_ev > 0, hi_ev / lo_ev, np.inf)
+        valid[sl] = ok
+        t_mid[sl] = t0 + win[:, 10] / cnt
+
     longest = int(n_lines.max())
     per_chunk = max(max(8 * longest, 1 << 16) // int(step), 1)  # the running sums restart
     per_block = max(BLOCK_WINDOWS // int(step), 1)
     for c0 in range(0, m, per_chunk):
         c1 = min(c0 + per_chunk, m)
         start, end = int(ends[c0] - n_lines[c0] + 1), int(ends[c1 - 1]) + 1
-        sums = _RunningSums(t, wrist, u, ref, t0, start, end)
+        sums = _RunningSums(t, wrist, u_in, ref, t0, start, end)
         for k0 in range(c0, c1, per_block):
-            k1 = min(k0 + per_block, c1)
-            e = ends[k0:k1]
-            s = e - n_lines[k0:k1] + 1
-            lo = int(s[0])
-            rows = sums.upto(lo, int(e[-1]) + 1)
-            win = rows[e - lo + 1, :11] - rows[s - lo, :11]  # (k, 11): sums over each window
-            pwin = rows[e - lo, 11:] - rows[s - lo, 11:]  # a window [s, e] holds pairs s .. e-1
-            cnt = n_lines[k0:k1].astype(np.float64)
-            # S = cnt I - sum u u^T, as its 6 upper-triangle entries (xx xy xz yy yz zz)
-            s6 = -win[:, 0:6]
-            s6[:, 0] += cnt
-            s6[:, 3] += cnt
-            s6[:, 5] += cnt
-            b = win[:, 6:9]
-            lo_ev, hi_ev = _sym3_extreme_eigenvalues(s6)
-            ok = (
-                (cnt >= MIN_LINES)
-                & (lo_ev * max_condition >= hi_ev)
-                & (hi_ev > 0)
-                & (lo_ev >= min_spread2 * cnt)
-            )
-            inv = _sym3_inverse(np.where(ok[:, None], s6, _IDENTITY6))
-            x = np.einsum("kij,kj->ki", inv, b)
-            rss = np.clip(win[:, 9] - np.einsum("ki,ki->k", x, b), 0.0, None)
-            s2 = rss / np.maximum(2.0 * cnt - 3.0, 1.0)
-            r1, ne = effective_lines(_lag1_sum(pwin, x), rss, cnt)
-            s2_serial = rss / np.maximum(2.0 * ne - 3.0, 1.0)
-            sl = slice(k0, k1)
-            fulcrum[sl] = np.where(ok[:, None], ref + x, np.nan)
-            factor[sl] = inv[:, _IU[0], _IU[1]]
-            sigma2[sl] = np.where(ok, s2, np.nan)
-            sigma2_serial[sl] = np.where(ok, s2_serial, np.nan)
-            rho[sl] = np.where(ok, r1, np.nan)
-            n_eff[sl] = np.where(ok, ne, np.nan)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                cond[sl] = np.where(lo_ev > 0, hi_ev / lo_ev, np.inf)
-            valid[sl] = ok
-            t_mid[sl] = t0 + win[:, 10] / cnt
+            solve(k0, min(k0 + per_block, c1), sums)
+        del sums
         if progress is not None:
             progress(int(ends[c1 - 1]) + 1, n)
     return FulcrumTrajectory(
@@ -658,7 +673,7 @@ def track_fulcrum(
         step=int(step),
         lag1_autocorrelation=rho,
         n_effective=n_eff,
-        mean_axis=mean_axis(u),
+        mean_axis=session_axis,
         min_spread_deg=float(min_spread_deg),
     )
 
