@@ -14,10 +14,11 @@ about a point, 12 biopsy events) is written with our writer (zstd), then timed, 
 
 Each stage prints its CPU time per sample (ns; constant down a column when the cost is linear;
 CPU time of this process, as every stage runs in one thread: the machines are shared) and
-its peak memory (tracemalloc) against the session's arrays (stamps, W, u, tip: 80 bytes a
-sample; target < 3x). The last column is the growth exponent of the report's time between the
-size and the one before it (1.0 = linear). The machine's load average is printed: on a shared
-machine compare the columns of one run.
+its peak memory (tracemalloc, in a second run of the stage: tracing slows every allocation)
+against the session's arrays (stamps, W, u, tip: 80 bytes a sample; target < 3x). The last
+column is the growth exponent of the report's time between the size and the one before it
+(1.0 = linear). The machine's load average is printed: on a shared machine compare the columns
+of one run.
 """
 
 from __future__ import annotations
@@ -51,13 +52,20 @@ OPTIONS = PatientOptions(window_s=WINDOW_S)
 
 
 def measure(fn: Callable[[], Any]) -> tuple[float, int]:
-    """CPU time of this process (s) and peak traced memory (bytes) of ``fn()``."""
-    tracemalloc.start()
+    """CPU time of this process (s) of ``fn()``, then the peak traced memory (bytes) of another.
+
+    Two runs: tracemalloc charges every allocation, so timing the traced run would bill
+    code that works in blocks for its many small arrays rather than for its work.
+    """
     t0 = time.process_time()
     fn()
     elapsed = time.process_time() - t0
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
+    tracemalloc.start()
+    try:
+        fn()
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
     return elapsed, peak
 
 
