@@ -18,7 +18,7 @@ def _run(*args: str) -> subprocess.CompletedProcess[str]:
 def test_ruff_lint_and_format() -> None:
     lint = _run(sys.executable, "-m", "ruff", "check", *TREES)
     assert lint.returncode == 0, lint.stdout + lint.stderr
-    fmt = _run(sys.executable, "-m", "ruff", "format", "--check", *TREES)
+    fmt = _run(sys.executable, "-m", "ruff", "format", "--check", *TREES, "README.md")
     assert fmt.returncode == 0, fmt.stdout + fmt.stderr
 
 
