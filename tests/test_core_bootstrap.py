@@ -57,7 +57,7 @@ def test_difference_resamples_patients_with_both_groups() -> None:
 
 
 def test_identical_patients_give_a_point_interval_without_a_warning() -> None:
-    # BCa is degenerate here (scipy warns, and warnings are errors in the test suite)
+    # BCa is degenerate here (every resample equal): the percentile interval, a point
     ci = cohort_mean_ci([np.array([2.0, 4.0]), np.array([2.0, 4.0]), np.array([3.0])])
     assert (ci.estimate, ci.low, ci.high, ci.method) == (3.0, 3.0, 3.0, "percentile")
 

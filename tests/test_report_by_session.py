@@ -205,7 +205,13 @@ def test_a_session_that_kills_its_worker_loses_only_itself(
         return alone[-1]
 
     monkeypatch.setattr(cohort_mod, "local_process_pool", solo)
-    rep = report_cohort(tmp_path / "c", tmp_path / "r", executor=pool, options=OPTS)
+    calls: list[tuple[int, int, int]] = []  # (done, total, retries started by then)
+    rep = report_cohort(
+        tmp_path / "c", tmp_path / "r", executor=pool, options=OPTS,
+        progress=lambda done, total: calls.append((done, total, len(alone))),
+    )  # fmt: skip
+    # the pool gives up sessions 2 and 3; each counts once, when its own retry has ended
+    assert calls == [(0, 3, 0), (1, 3, 0), (2, 3, 1), (3, 3, 2)]
     assert pool.ran == ["patient-01.mcap"] and [a.ran for a in alone] == [[], ["patient-03.mcap"]]
     assert [r.patient_id for r in rep.results] == ["P1", "P3"]
     assert [(f.file_name, f.error) for f in rep.failed] == [

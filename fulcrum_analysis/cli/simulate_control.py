@@ -190,7 +190,7 @@ def control(
                 seed_list, names, structure=cast(Structure, structure),
                 law=cast(ControlLaw, law), progress=update,
             )  # fmt: skip
-        write_csv(over.table(), out_dir / "table1-seeds.csv")
+        write_csv(over.table(), out_dir / "table1-seeds.csv", verbatim=("direction",))
         console().print(_table1_seeds(over))
     typer.echo(
         f"wrote {outputs.table_csv}, {len(outputs.figures)} figure files and "

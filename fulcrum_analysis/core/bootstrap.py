@@ -50,8 +50,8 @@ class CohortInterval:
     estimate : float
         The statistic on the cohort itself (mm).
     low, high : float or None
-        The interval's ends (mm); None when it cannot be computed (fewer than 2 patients, or
-        every resample equal).
+        The interval's ends (mm); None with fewer than 2 patients. When every resample is equal
+        (BCa undefined) they are the percentile interval, here a point.
     n_patients : int
         Patients that contributed at least one core.
     n_cores : int

@@ -433,17 +433,31 @@ def _analyze_all(
     A worker process that dies (killed for its memory, a crash in a compiled library) breaks a
     process pool: the session it ran and every session still queued fail with it. Each of those
     is analysed again in a process of its own, so that only the session that kills its process
-    is lost, and listed with :data:`DIED`; the others are reported.
+    is lost, and listed with :data:`DIED`; the others are reported. ``on_done(done, n)`` counts
+    sessions finished: a lost one when its own analysis ends, not when the pool gives it up.
     """
+    done, lost_now = 0, False
 
     def on_error(path: Path, err: Exception) -> PatientResult | FailedSession | None:
-        return None if isinstance(err, cf.BrokenExecutor) else _failed(path, err)
+        nonlocal lost_now
+        lost_now = isinstance(err, cf.BrokenExecutor)  # map_ordered calls on_done next
+        return None if lost_now else _failed(path, err)
 
-    outcomes = map_ordered(pool, analyze_patient, paths, options, on_done=on_done,
+    def finished(*_of_map: int) -> None:
+        nonlocal done, lost_now
+        if lost_now:
+            lost_now = False
+            return
+        done += 1
+        if on_done is not None:
+            on_done(done, len(paths))
+
+    outcomes = map_ordered(pool, analyze_patient, paths, options, on_done=finished,
                             on_error=on_error)  # fmt: skip
     lost = [k for k, o in enumerate(outcomes) if o is None]
     for k in lost:
         outcomes[k] = _analyze_alone(paths[k], options)
+        finished()
     return [o for o in outcomes if o is not None], bool(lost)
 
 

@@ -458,7 +458,8 @@ def reproduce(
     cohort_dir
         Use these sessions instead of simulating (they must be the cohort ``seed`` describes).
     executor, workers
-        Where the per-patient work (and the control study) runs (see :func:`report_cohort`).
+        Where the per-patient work runs (see :func:`report_cohort`); the control study runs in
+        a thread of this process meanwhile.
     progress
         ``progress(done, total)`` over the whole run: ``total`` is ``2 * n_patients + 2``,
         the patients simulated (done at once with ``cohort_dir``), then analysed, then the

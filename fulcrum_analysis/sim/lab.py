@@ -56,6 +56,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis.core.checks import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, check_option
 from fulcrum_analysis.errors import SimulationError
 from fulcrum_analysis.sim.tissue import Support, TissueModel
 
@@ -187,18 +188,14 @@ class LabApparatus:
             )
         w0.setflags(write=False)
         object.__setattr__(self, "wrist0_mm", w0)
-        for name in ("rate_hz", "servo_bandwidth_hz", "servo_damping", "rate_limit_mm_s"):
-            v = float(getattr(self, name))
-            if not (np.isfinite(v) and v > 0):
-                raise SimulationError(f"LabApparatus.{name}: expected a number > 0, got {v}")
-        for name in ("wrist_noise_mm", "tip_noise_mm", "fulcrum_pointer_error_mm"):
-            v = float(getattr(self, name))
-            if not (np.isfinite(v) and v >= 0):
-                raise SimulationError(f"LabApparatus.{name}: expected a number >= 0, got {v}")
-        if int(self.substeps) != self.substeps or self.substeps < 1:
-            raise SimulationError(
-                f"LabApparatus.substeps: expected an integer >= 1, got {self.substeps}"
-            )
+        for names, allowed in (
+            (("rate_hz", "servo_bandwidth_hz", "servo_damping", "rate_limit_mm_s"), POSITIVE),
+            (("wrist_noise_mm", "tip_noise_mm", "fulcrum_pointer_error_mm"), NON_NEGATIVE),
+            (("substeps",), AT_LEAST_ONE),
+        ):
+            for name in names:
+                value = getattr(self, name)
+                check_option(f"LabApparatus.{name}", value, allowed, error=SimulationError)
         if self.servo_bandwidth_hz * 2 * np.pi / (self.rate_hz * self.substeps) > 0.2:
             raise SimulationError(
                 "LabApparatus.substeps: the servo integration step is too coarse for "
@@ -356,8 +353,7 @@ class LabPlant:
                 f"LabPlant.tip_noise_mm: expected shape {self._noise_w.shape}, "
                 f"got {self._noise_t.shape}"
             )
-        if int(copies) != copies or copies < 1:
-            raise SimulationError(f"LabPlant.copies: expected an integer >= 1, got {copies}")
+        check_option("LabPlant.copies", copies, AT_LEAST_ONE, error=SimulationError)
         self.copies = int(copies)
         self.wrist_mm = np.repeat(apparatus.wrist0_mm[None, :], self.copies, axis=0)
         self.velocity_mm_s = np.zeros((self.copies, 3))

@@ -172,7 +172,7 @@ def minimum_jerk(t_s: npt.ArrayLike, knot_t_s: npt.ArrayLike, knot_mm: npt.Array
     Parameters
     ----------
     t_s : (n,) float
-        Sample times, s, within ``[knot_t_s[0], knot_t_s[-1]]``.
+        Sample times, s; outside ``[knot_t_s[0], knot_t_s[-1]]`` the first or last knot is held.
     knot_t_s : (k,) float
         Strictly increasing knot times, s.
     knot_mm : (k, d) float
