@@ -140,15 +140,19 @@ def make_estimator(
     structure
         ``"diagonal"`` (the lab set-up) or ``"full"`` (Eq. 1).
     """
-    if name not in ESTIMATORS:
-        raise SimulationError(
-            f"estimators: unknown estimator {name!r}; expected some of {', '.join(ESTIMATORS)}"
-        )
+    _check_estimator(name)
     est = make_jacobian_estimator(
         "constant" if name == "constant_fit" else name, initial, structure=structure
     )
     est.name = name
     return est
+
+
+def _check_estimator(name: str) -> None:
+    if name not in ESTIMATORS:
+        raise SimulationError(
+            f"estimators: unknown estimator {name!r}; expected some of {', '.join(ESTIMATORS)}"
+        )
 
 
 class JacobianController:
@@ -662,10 +666,7 @@ def run_control_study(
     if not names:
         raise SimulationError("estimators: expected at least one estimator, got none")
     for name in names:
-        if name not in ESTIMATORS:
-            raise SimulationError(
-                f"estimators: unknown estimator {name!r}; expected some of {', '.join(ESTIMATORS)}"
-            )
+        _check_estimator(name)
     if len(set(names)) != len(names):
         raise SimulationError(f"estimators: each estimator once, got {names}")
     app = apparatus if apparatus is not None else LabApparatus()
