@@ -314,12 +314,18 @@ def _check_encapsulation(rows: npt.NDArray[np.uint8]) -> None:
 
 
 def _u32(rows: npt.NDArray[np.uint8], at: int) -> npt.NDArray[np.uint32]:
-    return np.ascontiguousarray(rows[:, at : at + 4]).view("<u4")[:, 0]
+    cols = rows[:, at : at + 4]
+    return (cols if cols.strides[1] == 1 else np.ascontiguousarray(cols)).view("<u4")[:, 0]
 
 
 def _f8(rows: npt.NDArray[np.uint8], at: int, count: int) -> npt.NDArray[np.float64]:
-    out = np.ascontiguousarray(rows[:, at : at + 8 * count]).view("<f8")
-    return out.astype(np.float64, copy=False)
+    """The ``count`` doubles at byte ``at`` of every row: a view of ``rows`` when its rows are
+    contiguous bytes (no copy: the caller copies once, into the series it fills)."""
+    cols = rows[:, at : at + 8 * count]
+    if cols.strides[1] != 1:
+        cols = np.ascontiguousarray(cols)
+    out = cols.view("<f8")
+    return out if out.dtype == np.float64 else out.astype(np.float64)
 
 
 def _stamped_groups(
@@ -344,7 +350,7 @@ def _stamped_groups(
                 f"payload of {size} bytes is too short: a frame_id of {slen - 1} characters "
                 f"and {n_doubles} doubles need {need} bytes"
             )
-        text = rows[idx, 16 : 16 + slen - 1]
+        text = rows[:, 16 : 16 + slen - 1] if uniform else rows[idx, 16 : 16 + slen - 1]
         # one frame id per topic is the rule: compare with the first before sorting them all
         frames = text[:1] if (text == text[0]).all() else np.unique(text, axis=0)
         names = tuple(bytes(f).decode("utf-8", errors="replace") for f in frames)
@@ -360,7 +366,12 @@ def _decode_stamped(rows: npt.NDArray[np.uint8], n_doubles: int) -> CdrBlock:
     frames: set[str] = set()
     if k == 0:
         return CdrBlock(stamp, values, ())
-    for idx, at, names in _stamped_groups(rows, n_doubles):
+    groups = _stamped_groups(rows, n_doubles)
+    if len(groups) == 1 and groups[0][0].size == k:  # one frame id (the rule): no scatter
+        _, at, names = groups[0]
+        stamp = _join_stamp(rows[:, 4:8].copy().view("<i4")[:, 0], _u32(rows, 8))
+        return CdrBlock(stamp, _f8(rows, at, n_doubles), tuple(sorted(set(names))))
+    for idx, at, names in groups:
         sub = rows[idx] if idx.size != k else rows
         stamp[idx] = _join_stamp(np.ascontiguousarray(sub[:, 4:8]).view("<i4")[:, 0], _u32(sub, 8))
         values[idx] = _f8(sub, at, n_doubles)
@@ -564,9 +575,12 @@ class _Cursor:
 
     def _text_index(self, start: np.ndarray, n: np.ndarray) -> npt.NDArray[np.int64]:
         width = int(n.max()) if n.size else 0
-        cols = np.arange(width)
-        idx = np.minimum(start[:, None] + cols, self.rows.shape[1] - 1)
-        text = np.where(cols < n[:, None], self.rows[self._k, idx], 0).astype(np.uint8)
+        if n.size and (start == start[0]).all() and (n == width).all():
+            text = self.rows[:, int(start[0]) : int(start[0]) + width]  # one layout: a slice
+        else:
+            cols = np.arange(width)
+            idx = np.minimum(start[:, None] + cols, self.rows.shape[1] - 1)
+            text = np.where(cols < n[:, None], self.rows[self._k, idx], 0).astype(np.uint8)
         # one frame per topic is the rule: compare with the first before sorting them all
         if (text == text[:1]).all():
             self.texts: tuple[str, ...] = (_utf8(text[0]),) if text.shape[0] else ()
@@ -577,8 +591,7 @@ class _Cursor:
 
     def doubles(self, count: int, what: str) -> npt.NDArray[np.float64]:
         self._align(8)
-        raw = np.ascontiguousarray(self._bytes(8 * count, what))
-        return raw.view("<f8").astype(np.float64).reshape(-1, count)
+        return _f8(self._bytes(8 * count, what), 0, count)  # a view where the rows are
 
 
 def _utf8(raw: npt.NDArray[np.uint8]) -> str:

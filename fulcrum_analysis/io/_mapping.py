@@ -606,9 +606,10 @@ class _Series:
             self.values = np.empty((expected, width), dtype=np.float64)
 
     def put(self, index: np.ndarray, stamp: np.ndarray, values: np.ndarray) -> None:
+        """Place decoded rows (``values`` may be a view of a chunk: it is copied, once)."""
         self.filled += index.size
         if self.parts is not None:
-            self.parts.append((index, stamp, values))
+            self.parts.append((index, np.array(stamp), np.array(values, dtype=np.float64)))
             return
         if index.size and int(index.max()) >= self.stamp.shape[0]:
             size = max(int(index.max()) + 1, 2 * self.stamp.shape[0])
@@ -618,6 +619,12 @@ class _Series:
             more = np.empty((size, self.width), dtype=np.float64)
             more[: self.values.shape[0]] = self.values
             self.values = more
+        k = index.size
+        if k and int(index[-1]) - int(index[0]) == k - 1 and (np.diff(index) == 1).all():
+            at = slice(int(index[0]), int(index[0]) + k)  # consecutive messages: no scatter
+            self.stamp[at] = stamp
+            self.values[at] = values
+            return
         self.stamp[index] = stamp
         self.values[index] = values
 

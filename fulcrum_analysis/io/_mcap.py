@@ -412,6 +412,23 @@ def _u16_at(buf: npt.NDArray[np.uint8], at: npt.NDArray[np.int64]) -> npt.NDArra
     return buf[at].astype(np.int64) | (buf[at + 1].astype(np.int64) << 8)
 
 
+def _rows_at(buf: npt.NDArray[np.uint8], starts: npt.NDArray[np.intp], length: int) -> np.ndarray:
+    """``buf[s : s + length]`` for each of ``starts`` (in bounds), as a (k, length) array.
+
+    Records at a constant stride (a recording's chunk: pose, tip, pose, tip, ...) give a
+    strided view of ``buf``, no copy; any other layout is gathered (a copy).
+    """
+    k = starts.size
+    if length == 0 or k == 0:
+        return np.zeros((k, length), dtype=np.uint8)
+    step = int(starts[1] - starts[0]) if k > 1 else length
+    if step >= length and (k == 1 or (np.diff(starts) == step).all()):
+        return np.lib.stride_tricks.as_strided(
+            buf[int(starts[0]) :], shape=(k, length), strides=(step, 1), writeable=False
+        )
+    return np.lib.stride_tricks.sliding_window_view(buf, length)[starts]
+
+
 def _record_starts(data: bytes | memoryview, path: str, where: str) -> npt.NDArray[np.int64]:
     """Offsets of the records framed in ``data`` (a chunk's records), in order.
 
@@ -1469,11 +1486,7 @@ class _Walk:
             for length in lengths:
                 sel = slice(None) if uniform else np.flatnonzero(plen == length)
                 starts = off[sel].astype(np.intp) + _MSG_HEAD_SIZE
-                if length == 0:
-                    data = np.zeros((starts.size, 0), dtype=np.uint8)
-                else:
-                    win = np.lib.stride_tricks.sliding_window_view(buf, length)
-                    data = win[starts]
+                data = _rows_at(buf, starts, length)
                 h = hdr[sel]
                 out.append(
                     MessageBatch(

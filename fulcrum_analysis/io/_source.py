@@ -32,6 +32,7 @@ from fulcrum_analysis.io._mcap import (
     McapSalvage,
     McapSchema,
     MessageBatch,
+    _rows_at,
 )
 
 __all__ = [
@@ -576,19 +577,11 @@ def _gather(
     log_time: npt.NDArray[np.int64],
     sink: SinkFn,
 ) -> None:
-    """Hand the payloads ``buf[start:start + size]`` on as batches of equal length."""
+    """Hand the payloads ``buf[start:start + size]`` on as batches of equal length (a strided
+    view of the chunk when the records are at a constant stride, the usual chunk)."""
     for length in np.unique(size).tolist():
         sel = np.flatnonzero(size == length)
-        at = start[sel]
-        steps = np.diff(at)
-        if at.size > 1 and (steps == steps[0]).all() and steps[0] >= length:
-            # records of one connection at a constant stride (the usual chunk): a strided view
-            view = np.lib.stride_tricks.as_strided(
-                buf[int(at[0]) :], shape=(at.size, length), strides=(int(steps[0]), 1)
-            )
-            rows = np.array(view)
-        else:
-            rows = buf[at[:, None] + np.arange(length)]
+        rows = _rows_at(buf, start[sel].astype(np.intp), int(length))
         sink(RawBatch(cid, number[sel], log_time[sel], rows))
 
 
