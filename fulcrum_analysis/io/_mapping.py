@@ -645,6 +645,9 @@ class _Series:
 
 
 def _check_finite(values: np.ndarray, path: str, topic: str, what: str) -> None:
+    with np.errstate(all="ignore"):  # a NaN or an Inf makes the sum one: one pass, no (n, k)
+        if np.isfinite(values.sum()):  # mask (finite values summing past 1.8e308 look below)
+            return
     bad = ~np.isfinite(values).all(axis=1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])

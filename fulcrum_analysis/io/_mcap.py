@@ -1245,7 +1245,8 @@ class _Walk:
                     t = pairs[:, 0]
                     self.pending_counts.append((cid, pairs.shape[0], int(t.min()), int(t.max())))
                 if self.wanted(cid) and pairs.shape[0]:
-                    offsets[cid] = np.sort(pairs[:, 1])
+                    offs = pairs[:, 1]  # sorted already, as writers write them
+                    offsets[cid] = offs if (offs[1:] >= offs[:-1]).all() else np.sort(offs)
             if not offsets and not self.check_chunks:
                 self.commit_chunk(compression, [])
                 return
@@ -1459,19 +1460,14 @@ class _Walk:
         if len(offsets) > 1:  # file order across channels
             rank[np.argsort(all_off, kind="stable")] = rank.copy()
         k0 = 0
-        heads = (
-            np.lib.stride_tricks.sliding_window_view(buf, _MSG_HEAD_SIZE)
-            if size >= _MSG_HEAD_SIZE
-            else None
-        )
         out: list[MessageBatch] = []
         for cid, off in offsets.items():
             k = off.size
             ranks = rank[k0 : k0 + k]
             k0 += k
-            if heads is None or int(off[-1]) + _MSG_HEAD_SIZE > size:
+            if int(off[-1]) + _MSG_HEAD_SIZE > size:
                 raise self.fail(f"{where}: a message index points past the end of the chunk")
-            hdr = np.ascontiguousarray(heads[off.astype(np.intp)]).view(_MSG_HEAD)[:, 0]
+            hdr = _rows_at(buf, off.astype(np.intp), _MSG_HEAD_SIZE).view(_MSG_HEAD)[:, 0]
             if (hdr["op"] != Op.MESSAGE).any() or (hdr["ch"] != cid).any():
                 raise self.fail(
                     f"{where}: the message index of channel {cid} points at a "
