@@ -13,13 +13,14 @@ readers of ``rosbags`` (bytes per message; the only per-message Python work is c
 
 from __future__ import annotations
 
-import contextlib
+import itertools
 import os
-import sqlite3
+import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -333,51 +334,31 @@ class Rosbag2Source(_RosbagsSource):
     what = "rosbag2 folder"
 
     def _open(self, path: Path) -> Any:
-        from rosbags.rosbag2 import Reader
-
         storage = _storage_of(path / "metadata.yaml")
         self.kind = f"rosbag2 ({storage})" if storage else "rosbag2"
-        return Reader(path)
+        return _rosbag2_reader(path)
 
     def _encoding(self, conn: Any) -> str:
         return str(getattr(conn.ext, "serialization_format", "cdr"))
 
     def _bulk(self, conns: list[Any], sink: SinkFn) -> bool:
-        # sqlite3 storage, uncompressed: one query per topic and file, rows fetched in blocks
-        # (rosbags' own reader is a SELECT too, yielding one tuple per message to Python)
+        # uncompressed storage: sqlite3 read with SQL aggregates, mcap with our own reader
         from rosbags.rosbag2.storage_mcap import McapReader as RosbagsMcap
-        from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
 
-        storages = getattr(self.reader.storage, "storages", None)
+        storages = getattr(self.reader.storage, "storages", None) or []
         compressed = getattr(self.reader, "compression_mode", "") not in ("", "none", None)
-        if not storages or compressed:
-            return False
-        if all(isinstance(s, RosbagsMcap) for s in storages):
-            return self._bulk_mcap([Path(s.path) for s in storages], conns, sink)
-        if not all(isinstance(s, Sqlite3Reader) for s in storages):
-            return False
-        done = {c.id: 0 for c in conns}
-        for storage in storages:
-            uri = Path(storage.path).absolute().as_uri() + "?mode=ro&immutable=1"
-            with contextlib.closing(sqlite3.connect(uri, uri=True)) as db:
-                for conn in conns:
-                    found = db.execute("SELECT id FROM topics WHERE name = ?", (conn.topic,))
-                    ids = [row[0] for row in found]
-                    if not ids:
-                        continue
-                    # one column a query, rows as bare values: no tuple per message
-                    where = "FROM messages WHERE topic_id = ? ORDER BY timestamp, id"
-                    db.row_factory = _first_column
-                    times = db.execute(f"SELECT timestamp {where}", (ids[0],)).fetchall()
-                    log = np.array(times, dtype=np.int64)
-                    cursor = db.execute(f"SELECT data {where}", (ids[0],))
-                    got = 0
-                    while block := cursor.fetchmany(_BATCH):
-                        part = log[got : got + len(block)]
-                        done[conn.id] = _flush(conn.id, block, part, done[conn.id], sink)
-                        got += len(block)
-                    db.row_factory = None
-        return True
+        if storages and not compressed:
+            if all(isinstance(s, RosbagsMcap) for s in storages):
+                return self._bulk_mcap([Path(s.path) for s in storages], conns, sink)
+            if all(hasattr(s, "open_fully") for s in storages):
+                done = {c.id: 0 for c in conns}
+                for storage in storages:
+                    _read_sqlite(storage.dbconn, conns, done, sink)
+                return True
+        for storage in storages:  # rosbags' own reading needs its storage opened in full
+            if hasattr(storage, "open_fully"):
+                storage.open_fully()
+        return False
 
     def _bulk_mcap(self, files: list[Path], conns: list[Any], sink: SinkFn) -> bool:
         # mcap storage: our own MCAP reader on each file (CRCs checked, chunks in bulk), its
@@ -414,8 +395,152 @@ def _read_mcap_file(
     return counts
 
 
-def _first_column(cursor: sqlite3.Cursor, row: tuple[Any, ...]) -> Any:
-    return row[0]
+#: Rows of a rosbag2 ``messages`` table read per query (a range of ``id``), and the most
+#: payload bytes one query concatenates (more: read row by row).
+_SQL_ROWS = 1 << 16
+_SQL_BYTES = 64 << 20
+
+
+def _read_sqlite(db: Any, conns: list[Any], done: dict[int, int], sink: SinkFn) -> None:
+    """Hand on the payloads of the connections ``conns`` of one rosbag2 sqlite3 file (an apsw
+    connection), numbered on from ``done[connection]``, in rosbags' order (log time, then
+    ``id``).
+
+    SQLite builds one Python object per value it returns, so the common case returns a few per
+    query: in ranges of ``id``, a first pass concatenates each topic's log times as text, a
+    second its payloads as one blob with their shortest and longest length (both scans in
+    ``id`` order: rosbags' order whenever the log times grow with ``id``, which the first pass
+    checks). A topic whose log times do not grow with ``id`` (or are not integers) is read
+    row by row in rosbags' order, and so is a range of rows of several lengths.
+    """
+    tids: dict[int, int] = {}  # connection -> topic_id in this file
+    for conn in conns:
+        found = [r[0] for r in db.execute("SELECT id FROM topics WHERE name = ?", (conn.topic,))]
+        if found:
+            tids[conn.id] = int(found[0])
+    # two queries: SQLite finds a lone min() or max() in the index, both at once by a scan
+    ((lo,),) = list(db.execute("SELECT min(id) FROM messages"))
+    ((hi,),) = list(db.execute("SELECT max(id) FROM messages"))
+    if not tids or lo is None:
+        return
+    where = "FROM messages NOT INDEXED WHERE id >= ? AND id < ?"
+    mine = "FILTER (WHERE topic_id = {})"
+    times = ", ".join(f"group_concat(timestamp, ',') {mine.format(t)}" for t in tids.values())
+    # per connection: the ranges (first id, log times) that hold its messages
+    ranges: dict[int, list[tuple[int, npt.NDArray[np.int64]]]] = {cid: [] for cid in tids}
+    by_rows: set[int] = set()  # connections read row by row
+    for a in range(int(lo), int(hi) + 1, _SQL_ROWS):
+        ((*texts,),) = list(db.execute(f"SELECT {times} {where}", (a, a + _SQL_ROWS)))
+        for cid, text in zip(tids, texts, strict=True):
+            if text is not None and cid not in by_rows:
+                log = _int_list(text)
+                if log is None:  # a log time is not an integer
+                    by_rows.add(cid)
+                else:
+                    ranges[cid].append((a, log))
+    for cid, parts in ranges.items():
+        log = np.concatenate([r[1] for r in parts]) if parts else np.zeros(0, np.int64)
+        if log.size > 1 and not (log[1:] >= log[:-1]).all():
+            by_rows.add(cid)  # not in id order: rosbags' order is another
+    for cid in by_rows:
+        done[cid] += _read_sqlite_rows(db, tids[cid], cid, done[cid], sink)
+        del ranges[cid]
+    here: dict[int, dict[int, npt.NDArray[np.int64]]] = {}  # range -> connection -> log times
+    for cid, parts in ranges.items():
+        for a, log in parts:
+            here.setdefault(a, {})[cid] = log
+    for a in sorted(here):
+        cids = list(here[a])
+        cols = ", ".join(
+            f"CAST(group_concat(data, '') {mine.format(tids[c])} AS BLOB), "
+            f"min(length(data)) {mine.format(tids[c])}, max(length(data)) {mine.format(tids[c])}"
+            for c in cids
+        )
+        ((*got,),) = list(db.execute(f"SELECT {cols} {where}", (a, a + _SQL_ROWS)))
+        for k, cid in enumerate(cids):
+            blob, short, long = got[3 * k : 3 * k + 3]
+            log = here[a][cid]
+            n = log.size
+            index = np.arange(done[cid], done[cid] + n, dtype=np.int64)
+            if blob is not None and short == long and len(blob) == n * short:
+                rows = np.frombuffer(blob, dtype=np.uint8).reshape(n, short)
+                sink(RawBatch(cid, index, log, rows))
+            else:  # payloads of several lengths: one by one, split by length
+                query = f"SELECT data {where} AND topic_id = ? ORDER BY id"
+                cur = db.execute(query, (a, a + _SQL_ROWS, tids[cid]))
+                data = [row[0] for row in cur]
+                if len(data) != n:
+                    raise ValueError("the messages table changed while it was read")
+                _flush(cid, data, log, done[cid], sink)
+            done[cid] += n
+
+
+def _int_list(text: str) -> npt.NDArray[np.int64] | None:
+    """The integers of SQLite's ``group_concat(integer, ',')``; None if they do not parse."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy warns, and stops, at what it cannot parse
+        try:
+            out = np.fromstring(text, dtype=np.int64, sep=",")
+        except (ValueError, DeprecationWarning):
+            return None
+    return out if out.size == text.count(",") + 1 else None
+
+
+def _read_sqlite_rows(db: Any, tid: int, cid: int, first: int, sink: SinkFn) -> int:
+    """The rows of one topic in rosbags' order, fetched one by one (and handed on in batches)."""
+    cur = db.execute(
+        "SELECT timestamp, data FROM messages WHERE topic_id = ? ORDER BY timestamp, id", (tid,)
+    )
+    done = first
+    while block := list(itertools.islice(cur, _BATCH)):
+        times, data = zip(*block, strict=True)
+        done = _flush(cid, data, times, done, sink)
+    return done - first
+
+
+def _rosbag2_reader(path: Path) -> Any:
+    """rosbags' rosbag2 reader, whose sqlite3 storage opens without counting the messages.
+
+    rosbags' sqlite3 storage counts every topic's messages when it opens (a join over the
+    whole table and a second scan: as long as our whole read of the topic), for counts the
+    reader takes from ``metadata.yaml`` anyway. Here it checks the tables as rosbags does (with
+    its errors), and :meth:`open_fully` runs rosbags' own open before rosbags' per-message
+    reading (compressed bags).
+    """
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.errors import ReaderError
+    from rosbags.rosbag2.reader import DirectoryReader
+    from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
+
+    class QuickSqlite3(Sqlite3Reader):
+        complete = False
+
+        def _open(self) -> None:
+            if self.complete:
+                super()._open()
+                return
+            assert self.dbconn is not None  # open() connects, then calls _open()
+            found = self.dbconn.execute(
+                "SELECT count(*) FROM sqlite_master "
+                "WHERE type='table' AND name IN ('messages', 'topics')"
+            ).fetchone()
+            if found is None or found[0] != 2:
+                raise ReaderError(f"Cannot open database {self.path} or database missing tables.")
+
+        def open_fully(self) -> None:
+            if not self.complete:
+                self.complete = True
+                self._open()
+
+    class QuickDirectory(DirectoryReader):
+        STORAGE_PLUGINS = MappingProxyType(
+            {**DirectoryReader.STORAGE_PLUGINS, "sqlite3": QuickSqlite3}
+        )
+
+    class QuickReader(Reader):
+        STORAGE_PLUGINS = MappingProxyType({**Reader.STORAGE_PLUGINS, "dir": QuickDirectory})
+
+    return QuickReader(path)
 
 
 def _storage_of(metadata: Path) -> str:

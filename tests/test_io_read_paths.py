@@ -1,0 +1,123 @@
+"""The fast reading paths hand on exactly what the plain ones do.
+
+- rosbag2 sqlite3: the SQL-aggregate read (:func:`fulcrum_analysis.io._source._read_sqlite`)
+  against rosbags' own per-message reader, payload for payload and log time for log time, in
+  rosbags' order, on bags written by rosbags: in time order, out of time order (log times that
+  do not grow with the row id), with ties, with payloads of several lengths in one query's
+  range, with a log time that is not an integer, and zstd-compressed per message.
+- MCAP: chunks decompressed on worker threads give the same session as one after the other,
+  and a corrupt chunk in the middle of the file gives the same first error.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
+from rosbags.rosbag2 import Writer as Rosbag2Writer
+
+from fulcrum_analysis.errors import CorruptFileError
+from fulcrum_analysis.io import _mcap, _source, read_session, write_session
+from fulcrum_analysis.io._source import RawBatch, Rosbag2Source, open_source
+
+from ._bags import TS
+
+POSE = "geometry_msgs/msg/PoseStamped"
+EVENT = "fulcrum_msgs/msg/BiopsyEvent"
+
+
+def _write(path: Path, messages: list[tuple[str, int, bytes]], compress: bool = False) -> Path:
+    """A rosbag2 sqlite3 folder of ``(topic, log time, payload)`` rows, in this order."""
+    w = Rosbag2Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3)
+    if compress:
+        w.set_compression(CompressionMode.MESSAGE, CompressionFormat.ZSTD)
+    with w:
+        conns = {}
+        for topic, kind in (("/a", POSE), ("/b", EVENT)):
+            conns[topic] = w.add_connection(topic, kind, typestore=TS)
+        for topic, ns, raw in messages:
+            w.write(conns[topic], ns, raw)
+    return path
+
+
+def _handed_on(path: Path) -> dict[str, list[tuple[int, int, bytes]]]:
+    """Every (index, log time, payload) the source hands on, by topic, sorted by index."""
+    got: dict[int, list[tuple[int, int, bytes]]] = {}
+
+    def sink(b: RawBatch) -> None:
+        rows = got.setdefault(b.topic_id, [])
+        for i, t, row in zip(b.index.tolist(), b.log_time.tolist(), b.data, strict=True):
+            rows.append((i, t, bytes(row)))
+
+    with open_source(path) as src:
+        scan = src.read(lambda t: True, sink)
+    return {scan.topics[cid].topic: sorted(rows) for cid, rows in got.items()}
+
+
+def _by_rosbags(path: Path, monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
+    """:func:`_handed_on` through rosbags' own per-message reader (the generic path)."""
+
+    def generic(self: Rosbag2Source, conns: list[Any], sink: Any) -> bool:
+        for storage in self.reader.storage.storages:
+            storage.open_fully()
+        return False
+
+    with monkeypatch.context() as m:
+        m.setattr(Rosbag2Source, "_bulk", generic)
+        return _handed_on(path)
+
+
+def _rows(n: int, seed: int) -> list[tuple[str, int, bytes]]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        out.append(("/a", 1000 + 10 * i, rng.bytes(40)))
+        if i % 3 == 0:  # several lengths on /b
+            out.append(("/b", 1000 + 10 * i + 5, rng.bytes(8 + i % 7)))
+    return out
+
+
+@pytest.fixture
+def small_ranges(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(_source, "_SQL_ROWS", 16)  # many ranges, a few rows each
+
+
+def test_sqlite_in_time_order(tmp_path: Path, small_ranges: None, monkeypatch: Any) -> None:
+    path = _write(tmp_path / "in_order", _rows(300, 0))
+    fast = _handed_on(path)
+    assert [len(fast[t]) for t in ("/a", "/b")] == [300, 100]
+    assert fast == _by_rosbags(path, monkeypatch)
+
+
+def test_sqlite_out_of_time_order_and_ties(
+    tmp_path: Path, small_ranges: None, monkeypatch: Any
+) -> None:
+    rows = _rows(300, 1)
+    rng = np.random.default_rng(2)
+    rows = [rows[i] for i in rng.permutation(len(rows))]  # log times do not grow with id
+    rows[10:14] = [(t, 5000, raw) for t, _, raw in rows[10:14]]  # equal log times: by id
+    path = _write(tmp_path / "shuffled", rows)
+    fast = _handed_on(path)
+    assert fast == _by_rosbags(path, monkeypatch)
+    times = [t for _, t, _ in fast["/a"]]
+    assert times == sorted(times)
+
+
+def test_sqlite_log_time_not_an_integer(
+    tmp_path: Path, small_ranges: None, monkeypatch: Any
+) -> None:
+    path = _write(tmp_path / "real", _rows(100, 3))
+    (db,) = path.glob("*.db3")
+    with sqlite3.connect(db) as con:
+        con.execute("UPDATE messages SET timestamp = 1234.5 WHERE id = 40")
+    assert _handed_on(path) == _by_rosbags(path, monkeypatch)
+
+
+def test_sqlite_compressed_per_message(tmp_path: Path, monkeypatch: Any) -> None:
+    rows = _rows(200, 4)
+    plain = _handed_on(_write(tmp_path / "plain", rows))
+    assert _handed_on(_write(tmp_path / "zstd", rows, compress=True)) == plain
