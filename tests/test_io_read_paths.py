@@ -22,7 +22,9 @@ from rosbags.rosbag2 import Writer as Rosbag2Writer
 
 from fulcrum_analysis.errors import CorruptFileError
 from fulcrum_analysis.io import _mcap, _source, read_session, write_session
+from fulcrum_analysis.io._mcap import McapReader
 from fulcrum_analysis.io._source import RawBatch, Rosbag2Source, open_source
+from fulcrum_analysis.session import BiopsyEvent, Session
 
 from ._bags import TS
 
@@ -121,3 +123,77 @@ def test_sqlite_compressed_per_message(tmp_path: Path, monkeypatch: Any) -> None
     rows = _rows(200, 4)
     plain = _handed_on(_write(tmp_path / "plain", rows))
     assert _handed_on(_write(tmp_path / "zstd", rows, compress=True)) == plain
+
+
+# -- MCAP: chunks decompressed on worker threads ------------------------------------------------
+
+
+def _session(n: int = 20_000) -> Session:
+    rng = np.random.default_rng(5)
+    t = np.arange(n) / 500.0
+    axis = np.stack([0.2 * np.sin(t), np.ones(n), 0.2 * np.cos(0.7 * t)], axis=1)
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    wrist = np.array([0.0, 400.0, 0.0]) - 150.0 * axis + rng.normal(scale=0.5, size=(n, 3))
+    stamp = 1_700_000_000 * 10**9 + np.arange(n, dtype=np.int64) * 2_000_000
+    events = tuple(BiopsyEvent(int(stamp[i]), s) for i, s in ((n // 4, "RBL"), (n // 2, "LAM")))
+    tip = wrist + 300.0 * axis + rng.normal(scale=0.5, size=(n, 3))
+    meta = {"patient_id": "T", "probe_length_m": "0.3"}
+    return Session(stamp, wrist, axis, tip, events, meta)
+
+
+def _serial(m: pytest.MonkeyPatch) -> None:
+    m.setattr(_mcap, "DECOMPRESSION_THREADS", 0)
+    m.setattr(_mcap, "_AHEAD", 0)
+
+
+def _threaded(m: pytest.MonkeyPatch) -> None:
+    m.setattr(_mcap, "DECOMPRESSION_THREADS", 2)  # whatever the machine has
+    m.setattr(_mcap, "_AHEAD", 3)
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_threaded_decompression_gives_the_serial_session(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, compression: str
+) -> None:
+    path = tmp_path / "s.mcap"
+    write_session(_session(), path, compression=compression, chunk_size=64 << 10)
+    with McapReader(path) as r:
+        assert len(r.chunk_indexes) > 20
+    got = {}
+    for mode in (_serial, _threaded):
+        with monkeypatch.context() as m:
+            mode(m)
+            got[mode] = read_session(path)
+    a, b = got[_serial], got[_threaded]
+    for name in ("stamp_ns", "wrist_mm", "axis", "tip_mm"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert a.events == b.events and dict(a.metadata) == dict(b.metadata)
+
+
+def _error(path: Path, mode: Any, monkeypatch: pytest.MonkeyPatch) -> str:
+    with monkeypatch.context() as m, pytest.raises(CorruptFileError) as err:
+        mode(m)
+        read_session(path)
+    return str(err.value)
+
+
+@pytest.mark.parametrize("where", ["middle", "last"])
+@pytest.mark.parametrize("compression", ["zstd", "none"])
+def test_a_corrupt_chunk_is_the_same_first_error_when_threaded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, compression: str, where: str
+) -> None:
+    good = tmp_path / "good.mcap"
+    write_session(_session(), good, compression=compression, chunk_size=64 << 10)
+    with McapReader(good) as r:
+        chunks = r.chunk_indexes
+    data = bytearray(good.read_bytes())
+    # two in the middle: the first speaks; the last: before the data section's CRC
+    k = len(chunks) // 2
+    bad = [chunks[k], chunks[k + 2]] if where == "middle" else [chunks[-1]]
+    for c in bad:
+        data[c.chunk_start_offset + c.chunk_length - 7] ^= 0xFF  # inside its records
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(bytes(data))
+    serial = _error(path, _serial, monkeypatch)
+    assert serial.startswith(f"{path}: chunk at offset {bad[0].chunk_start_offset}: ")
+    assert _error(path, _threaded, monkeypatch) == serial

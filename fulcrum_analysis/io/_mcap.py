@@ -21,12 +21,14 @@ offsets) and the CRCs. The output depends only on its input (no clock, no random
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import mmap
 import os
 import struct
 import zlib
 from array import array
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import BinaryIO, Literal
@@ -397,6 +399,13 @@ _MAX_PARSED_RECORDS = 1 << 17
 MAX_COMPRESSION_RATIO = 16
 #: Uncompressed bytes allowed on top of the ratio (small files of very compressible chunks).
 DECOMPRESSION_ALLOWANCE = 16 << 20
+#: Worker threads that decompress (and CRC-check) chunks ahead of the one being decoded
+#: (zstandard, lz4 and zlib.crc32 release the GIL); 0: decompress in the reading thread.
+DECOMPRESSION_THREADS = min(4, os.cpu_count() or 1)
+#: At most this many chunks, and this many uncompressed bytes (beyond the one chunk always
+#: allowed), are read ahead of the chunk being decoded (peak memory).
+_AHEAD = DECOMPRESSION_THREADS + 1
+_AHEAD_BYTES = 64 << 20
 
 
 def _u64_at(buf: npt.NDArray[np.uint8], at: npt.NDArray[np.int64]) -> npt.NDArray[np.uint64]:
@@ -863,6 +872,26 @@ class McapReader:
             raise _with_salvage_hint(err, self.path) from err.__cause__
 
 
+@dataclass(eq=False)
+class _ChunkJob:
+    """One chunk of a walk between :meth:`_Walk.prepare` and :meth:`_Walk.finish`."""
+
+    pos: int
+    where: str
+    compression: str
+    usize: int
+    ucrc: int
+    packed: memoryview | None  # the compressed records; None: nothing to decompress
+    fast: bool
+    offsets: dict[int, npt.NDArray[np.uint64]]
+    counts: list[tuple[int, int, int, int]]
+    future: concurrent.futures.Future[bytes | memoryview] | None = None
+
+    @property
+    def needs_data(self) -> bool:
+        return self.packed is not None
+
+
 class _Walk:
     """One pass over a file's data section (see :meth:`McapReader.scan`)."""
 
@@ -896,6 +925,9 @@ class _Walk:
         self.channel_index: dict[int, int] = {}
         self.total = 0
         self.pending: list[tuple[int, int, int, int, bytes]] = []  # top-level messages
+        self.jobs: deque[_ChunkJob] = deque()  # chunks read, not yet finished (file order)
+        self.ahead = 0  # their uncompressed bytes
+        self.pool: concurrent.futures.ThreadPoolExecutor | None = None
 
     def wanted(self, cid: int) -> bool:
         got = self._wanted.get(cid)
@@ -927,6 +959,17 @@ class _Walk:
         o.message_end_time = end if o.message_end_time is None else max(o.message_end_time, end)
 
     def run(self) -> McapScan:
+        try:
+            return self._run()
+        except Exception:
+            # a failure found reading ahead: the chunks queued before it speak first (as
+            # read one after the other); a queued chunk that failed has emptied the queue
+            self.drain()
+            raise
+        finally:
+            self.stop_workers()
+
+    def _run(self) -> McapScan:
         # channels known up front are classified before any data is read (fail fast), and
         # every channel is classified at the end, even one without messages
         for cid in list(self.out.channels):
@@ -953,8 +996,9 @@ class _Walk:
                 )
             if op == Op.DATA_END:
                 if chunk is not None:  # the chunk's own CRC speaks first
-                    self.chunk(chunk[0], chunk[1], indexes)
+                    self.submit(chunk[0], chunk[1], indexes)
                     chunk, indexes = None, {}
+                self.drain()
                 body = f.read(n)
                 stored = struct.unpack_from("<I", body, 0)[0] if n >= 4 else 0
                 if self.r.validate_crcs and stored:
@@ -983,18 +1027,20 @@ class _Walk:
                     indexes[cid] = body
             else:
                 if chunk is not None:
-                    self.chunk(chunk[0], chunk[1], indexes)
+                    self.submit(chunk[0], chunk[1], indexes)
                     chunk, indexes = None, {}
                 if op == Op.CHUNK:
                     chunk = (pos, body)
                 elif op in _TOP_LEVEL_OPS:
+                    self.drain()  # records between chunks take effect in file order
                     self.record(op, body, pos)
             pos += 9 + n
             if self.progress is not None and pos - reported >= 1 << 20:
                 reported = pos  # at most one call per MiB read
                 self.progress(pos, limit)
         if chunk is not None:
-            self.chunk(chunk[0], chunk[1], indexes)
+            self.submit(chunk[0], chunk[1], indexes)
+        self.drain()
         self.emit_staged()
         if self.progress is not None:
             self.progress(limit, limit)
@@ -1211,6 +1257,65 @@ class _Walk:
     # -- chunks ----------------------------------------------------------------------------
 
     def chunk(self, pos: int, body: bytes, indexes: dict[int, bytes]) -> None:
+        """Read one chunk whole, here and now (the salvaging walk)."""
+        job = self.prepare(pos, body, indexes)
+        self.finish(job, self.inflate(job) if job.needs_data else None)
+
+    def submit(self, pos: int, body: bytes, indexes: dict[int, bytes]) -> None:
+        """Queue one chunk: decompressed on a worker thread (zstd, lz4 and the CRC release the
+        GIL), finished (scanned, gathered, handed on) here in file order, at most
+        :data:`_AHEAD` chunks or :data:`_AHEAD_BYTES` uncompressed bytes ahead."""
+        try:
+            job = self.prepare(pos, body, indexes)
+        except Exception:
+            if not self.jobs:
+                raise
+            self.drain()  # the chunks before it speak first, and may define what it names
+            job = self.prepare(pos, body, indexes)
+        if job.needs_data and DECOMPRESSION_THREADS > 0:
+            if self.pool is None:
+                self.pool = concurrent.futures.ThreadPoolExecutor(
+                    DECOMPRESSION_THREADS, thread_name_prefix="mcap-inflate"
+                )
+            job.future = self.pool.submit(self.inflate, job)
+        self.jobs.append(job)
+        self.ahead += job.usize
+        while self.jobs and (len(self.jobs) > _AHEAD or self.ahead > _AHEAD_BYTES):
+            self.finish_next()
+
+    def finish_next(self) -> None:
+        job = self.jobs.popleft()
+        self.ahead -= job.usize
+        try:
+            data: bytes | memoryview | None = None
+            if job.future is not None:
+                data = job.future.result()
+            elif job.needs_data:
+                data = self.inflate(job)
+            self.finish(job, data)
+        except BaseException:
+            self.stop_workers()  # the chunks after a failed one are not read
+            raise
+
+    def drain(self) -> None:
+        """Finish every queued chunk, in file order (the first to fail raises)."""
+        while self.jobs:
+            self.finish_next()
+
+    def stop_workers(self) -> None:
+        """Forget the queued chunks (after an error) and stop the worker threads."""
+        for job in self.jobs:
+            if job.future is not None:
+                job.future.cancel()
+        self.jobs.clear()
+        self.ahead = 0
+        if self.pool is not None:
+            self.pool.shutdown(wait=True)
+            self.pool = None
+
+    def prepare(self, pos: int, body: bytes, indexes: dict[int, bytes]) -> _ChunkJob:
+        """What reading a chunk needs, checked in file order: its header, its message indexes
+        (the fast path: what is wanted, where), and the decompression budget."""
         where = f"chunk at offset {pos}"
         c = _Cursor(body, self.path, where)
         _start, _end, usize, ucrc = c.u64(), c.u64(), c.u64(), c.u32()
@@ -1219,8 +1324,7 @@ class _Walk:
         c._take(clen)
         # what the chunk holds is counted once it has been read whole (salvage drops a chunk
         # that fails half-way, and nothing of it may reach the counts or the sink)
-        self.pending_counts = []
-        self.chunk_pos = pos
+        counts: list[tuple[int, int, int, int]] = []
         fast = bool(indexes) and self.known_upfront
         offsets: dict[int, npt.NDArray[np.uint64]] = {}
         if fast:
@@ -1243,13 +1347,12 @@ class _Walk:
                     )
                 if pairs.shape[0]:
                     t = pairs[:, 0]
-                    self.pending_counts.append((cid, pairs.shape[0], int(t.min()), int(t.max())))
+                    counts.append((cid, pairs.shape[0], int(t.min()), int(t.max())))
                 if self.wanted(cid) and pairs.shape[0]:
                     offs = pairs[:, 1]  # sorted already, as writers write them
                     offsets[cid] = offs if (offs[1:] >= offs[:-1]).all() else np.sort(offs)
             if not offsets and not self.check_chunks:
-                self.commit_chunk(compression, [])
-                return
+                return _ChunkJob(pos, where, compression, 0, 0, None, fast, offsets, counts)
         if compression:
             if usize > self.budget - self.declared:
                 data_bytes = self.r.data_end - 8
@@ -1263,27 +1366,42 @@ class _Walk:
             self.declared += usize
         # a memoryview: the compressed bytes are not copied out of the record
         packed = memoryview(body)[c.pos - clen : c.pos]
-        data = _decompress(compression, packed, usize, self.path, where)
-        if self.r.validate_crcs and ucrc:
+        return _ChunkJob(pos, where, compression, usize, ucrc, packed, fast, offsets, counts)
+
+    def inflate(self, job: _ChunkJob) -> bytes | memoryview:
+        """Decompress a chunk and check its CRC (on a worker thread: touches only ``job``)."""
+        assert job.packed is not None
+        data = _decompress(job.compression, job.packed, job.usize, self.path, job.where)
+        if self.r.validate_crcs and job.ucrc:
             got = zlib.crc32(data)
-            if got != ucrc:
+            if got != job.ucrc:
                 raise self.fail(
-                    f"{where}: CRC mismatch (stored {ucrc:#010x}, computed "
+                    f"{job.where}: CRC mismatch (stored {job.ucrc:#010x}, computed "
                     f"{got:#010x}); the chunk is corrupt"
                 )
-        if not fast and len(data) < _SMALL_CHUNK:
+        return data
+
+    def finish(self, job: _ChunkJob, data: bytes | memoryview | None) -> None:
+        """Scan or gather a chunk read whole, and count it and hand its batches on."""
+        pos, offsets = job.pos, job.offsets
+        self.pending_counts = job.counts
+        self.chunk_pos = pos
+        if data is None:
+            self.commit_chunk(job.compression, [])
+            return
+        if not job.fast and len(data) < _SMALL_CHUNK:
             small = self.scan_small_chunk(data, pos)
-            self.commit_chunk(compression, [])
+            self.commit_chunk(job.compression, [])
             self.pending.extend(small)
             if len(self.pending) >= _STAGED:
                 self.flush()
             return
-        if not fast:
+        if not job.fast:
             offsets = self.scan_chunk(data, pos)
         batches: list[MessageBatch] = []
         if offsets and self.sink is not None:
-            batches = self.gather(np.frombuffer(data, dtype=np.uint8), offsets, where)
-        self.commit_chunk(compression, batches)
+            batches = self.gather(np.frombuffer(data, dtype=np.uint8), offsets, job.where)
+        self.commit_chunk(job.compression, batches)
 
     def commit_chunk(self, compression: str, batches: list[MessageBatch]) -> None:
         """Count a chunk read whole and hand its batches on (numbered in file order)."""
