@@ -149,6 +149,7 @@ def _serial(m: pytest.MonkeyPatch) -> None:
 def _threaded(m: pytest.MonkeyPatch) -> None:
     m.setattr(_mcap, "DECOMPRESSION_THREADS", 2)  # whatever the machine has
     m.setattr(_mcap, "_AHEAD", 3)
+    m.setattr(_mcap, "_THREAD_MIN_BYTES", 0)
 
 
 @pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])

@@ -406,6 +406,8 @@ DECOMPRESSION_THREADS = min(4, os.cpu_count() or 1)
 #: allowed), are read ahead of the chunk being decoded (peak memory).
 _AHEAD = DECOMPRESSION_THREADS + 1
 _AHEAD_BYTES = 64 << 20
+#: Smaller chunks are decompressed in the reading thread (a hand-over costs ~20 us).
+_THREAD_MIN_BYTES = 64 << 10
 
 
 def _u64_at(buf: npt.NDArray[np.uint8], at: npt.NDArray[np.int64]) -> npt.NDArray[np.uint64]:
@@ -872,7 +874,7 @@ class McapReader:
             raise _with_salvage_hint(err, self.path) from err.__cause__
 
 
-@dataclass(eq=False)
+@dataclass(eq=False, slots=True)
 class _ChunkJob:
     """One chunk of a walk between :meth:`_Walk.prepare` and :meth:`_Walk.finish`."""
 
@@ -1272,7 +1274,11 @@ class _Walk:
                 raise
             self.drain()  # the chunks before it speak first, and may define what it names
             job = self.prepare(pos, body, indexes)
-        if job.needs_data and DECOMPRESSION_THREADS > 0:
+        threaded = job.needs_data and DECOMPRESSION_THREADS > 0 and job.usize >= _THREAD_MIN_BYTES
+        if not threaded and not self.jobs:  # nothing ahead of it (a flood of tiny chunks)
+            self.finish(job, self.inflate(job) if job.needs_data else None)
+            return
+        if threaded:
             if self.pool is None:
                 self.pool = concurrent.futures.ThreadPoolExecutor(
                     DECOMPRESSION_THREADS, thread_name_prefix="mcap-inflate"
