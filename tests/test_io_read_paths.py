@@ -22,6 +22,7 @@ from rosbags.rosbag2 import Writer as Rosbag2Writer
 
 from fulcrum_analysis.errors import CorruptFileError
 from fulcrum_analysis.io import _mcap, _source, read_session, write_session
+from fulcrum_analysis.io._format import norms
 from fulcrum_analysis.io._mcap import McapReader
 from fulcrum_analysis.io._source import RawBatch, Rosbag2Source, open_source
 from fulcrum_analysis.session import BiopsyEvent, Session
@@ -198,3 +199,11 @@ def test_a_corrupt_chunk_is_the_same_first_error_when_threaded(
     serial = _error(path, _serial, monkeypatch)
     assert serial.startswith(f"{path}: chunk at offset {bad[0].chunk_start_offset}: ")
     assert _error(path, _threaded, monkeypatch) == serial
+
+
+@pytest.mark.parametrize("width", [3, 4, 7])
+def test_norms_are_numpys_bit_for_bit(width: int) -> None:
+    rng = np.random.default_rng(width)
+    x = rng.normal(size=(5000, width)) * 10.0 ** rng.integers(-150, 150, size=(5000, 1))
+    assert np.array_equal(norms(x), np.linalg.norm(x, axis=1))
+    assert np.array_equal(norms(x[:, ::-1]), np.linalg.norm(x[:, ::-1], axis=1))  # a view

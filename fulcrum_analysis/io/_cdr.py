@@ -304,6 +304,9 @@ class CdrError(SessionFormatError):
 def _check_encapsulation(rows: npt.NDArray[np.uint8]) -> None:
     if rows.shape[1] < 4:
         raise CdrError(f"payload of {rows.shape[1]} bytes is shorter than the CDR header")
+    head = rows[:, :2] if rows.strides[1] == 1 else np.ascontiguousarray(rows[:, :2])
+    if (head.view("<u2")[:, 0] == 0x0100).all():  # 00 01: one comparison a row
+        return
     bad = (rows[:, 0] != 0) | (rows[:, 1] != 1)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
@@ -318,6 +321,13 @@ def _u32(rows: npt.NDArray[np.uint8], at: int) -> npt.NDArray[np.uint32]:
     return (cols if cols.strides[1] == 1 else np.ascontiguousarray(cols)).view("<u4")[:, 0]
 
 
+def _header_stamp(rows: npt.NDArray[np.uint8]) -> npt.NDArray[np.int64]:
+    """The ``builtin_interfaces/Time`` at bytes 4..12 of every row (int32 sec, uint32 nsec), ns."""
+    if rows.strides[1] != 1:
+        rows = np.ascontiguousarray(rows[:, :12])
+    return _join_stamp(rows[:, 4:8].view("<i4")[:, 0], rows[:, 8:12].view("<u4")[:, 0])
+
+
 def _f8(rows: npt.NDArray[np.uint8], at: int, count: int) -> npt.NDArray[np.float64]:
     """The ``count`` doubles at byte ``at`` of every row: a view of ``rows`` when its rows are
     contiguous bytes (no copy: the caller copies once, into the series it fills)."""
@@ -326,6 +336,21 @@ def _f8(rows: npt.NDArray[np.uint8], at: int, count: int) -> npt.NDArray[np.floa
         cols = np.ascontiguousarray(cols)
     out = cols.view("<f8")
     return out if out.dtype == np.float64 else out.astype(np.float64)
+
+
+def _all_like_first(a: npt.NDArray[np.uint8]) -> bool:
+    """Whether every row of ``a`` (k, w) equals its first, compared 8, 4, 2, 1 bytes at a time
+    (a byte-by-byte comparison of a strided view costs ten times more)."""
+    if a.strides[1] != 1:
+        a = np.ascontiguousarray(a)
+    at, width = 0, a.shape[1]
+    for size, kind in ((8, "<u8"), (4, "<u4"), (2, "<u2"), (1, "u1")):
+        while width - at >= size:
+            col = a[:, at : at + size].view(kind)[:, 0]
+            if not (col == col[0]).all():
+                return False
+            at += size
+    return True
 
 
 def _stamped_groups(
@@ -352,7 +377,7 @@ def _stamped_groups(
             )
         text = rows[:, 16 : 16 + slen - 1] if uniform else rows[idx, 16 : 16 + slen - 1]
         # one frame id per topic is the rule: compare with the first before sorting them all
-        frames = text[:1] if (text == text[0]).all() else np.unique(text, axis=0)
+        frames = text[:1] if _all_like_first(text) else np.unique(text, axis=0)
         names = tuple(bytes(f).decode("utf-8", errors="replace") for f in frames)
         groups.append((idx, at, names))
     return groups
@@ -369,11 +394,11 @@ def _decode_stamped(rows: npt.NDArray[np.uint8], n_doubles: int) -> CdrBlock:
     groups = _stamped_groups(rows, n_doubles)
     if len(groups) == 1 and groups[0][0].size == k:  # one frame id (the rule): no scatter
         _, at, names = groups[0]
-        stamp = _join_stamp(rows[:, 4:8].copy().view("<i4")[:, 0], _u32(rows, 8))
+        stamp = _header_stamp(rows)
         return CdrBlock(stamp, _f8(rows, at, n_doubles), tuple(sorted(set(names))))
     for idx, at, names in groups:
         sub = rows[idx] if idx.size != k else rows
-        stamp[idx] = _join_stamp(np.ascontiguousarray(sub[:, 4:8]).view("<i4")[:, 0], _u32(sub, 8))
+        stamp[idx] = _header_stamp(sub)
         values[idx] = _f8(sub, at, n_doubles)
         frames.update(names)
     return CdrBlock(stamp, values, tuple(sorted(frames)))
@@ -457,7 +482,7 @@ def decode_joint_state(rows: npt.NDArray[np.uint8]) -> CdrBlock:
         raise CdrError(f"JointState payload of {size} bytes does not decode: {err}") from err
     if (rows[:, 12:at] != rows[0, 12:at]).any():
         raise CdrError("JointState messages of equal length differ in frame_id or joint names")
-    stamp = _join_stamp(np.ascontiguousarray(rows[:, 4:8]).view("<i4")[:, 0], _u32(rows, 8))
+    stamp = _header_stamp(rows)
     return CdrBlock(stamp, _f8(rows, at, n_pos), (frame,), tuple(names))
 
 
@@ -492,7 +517,7 @@ def decode_biopsy_events(rows: npt.NDArray[np.uint8]) -> DecodedEvents:
     if size < 16:
         raise CdrError(f"payload of {size} bytes is too short for a BiopsyEvent")
     _check_encapsulation(rows)
-    stamp = _join_stamp(np.ascontiguousarray(rows[:, 4:8]).view("<i4")[:, 0], _u32(rows, 8))
+    stamp = _header_stamp(rows)
     slen = _u32(rows, 12).astype(np.int64)
     if (slen < 1).any() or (16 + slen > size).any():
         i = int(np.flatnonzero((slen < 1) | (16 + slen > size))[0])

@@ -38,6 +38,7 @@ from fulcrum_analysis.io._format import (
     LoadOptions,
     ProgressCallback,
     SessionTopics,
+    norms,
     parse_probe_length_m,
     quaternion_to_axis,
     rotate,
@@ -751,9 +752,7 @@ def _check_probe_length(
         return  # a malformed probe_length_m is a metadata problem: validate reports it
     dist = np.empty(wrist_mm.shape[0], dtype=np.float64)
     for a in range(0, dist.size, _BLOCK):  # small temporaries (peak memory, DESIGN.md §6)
-        dist[a : a + _BLOCK] = np.linalg.norm(
-            tip_mm[a : a + _BLOCK] - wrist_mm[a : a + _BLOCK], axis=1
-        )
+        dist[a : a + _BLOCK] = norms(tip_mm[a : a + _BLOCK] - wrist_mm[a : a + _BLOCK])
     median_m = float(np.median(dist)) / _MM_PER_M
     off = abs(median_m - length_m) / length_m
     if off > PROBE_LENGTH_TOLERANCE:
