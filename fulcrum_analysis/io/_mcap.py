@@ -874,6 +874,45 @@ class McapReader:
             raise _with_salvage_hint(err, self.path) from err.__cause__
 
 
+class _RunningCrc:
+    """The CRC of the data section, record after record, on a thread of its own when the walk
+    has workers (zlib.crc32 releases the GIL): handed a megabyte or more at a time, in order."""
+
+    def __init__(self, crc: int, threaded: bool) -> None:
+        self.crc = crc
+        self.parts: list[bytes] = []
+        self.size = 0
+        self.pool = concurrent.futures.ThreadPoolExecutor(1) if threaded else None
+
+    def add(self, head: bytes, body: bytes) -> None:
+        if self.pool is None:
+            self.crc = zlib.crc32(body, zlib.crc32(head, self.crc))
+            return
+        self.parts += (head, body)
+        self.size += len(head) + len(body)
+        if self.size >= 1 << 20:
+            self.pool.submit(self._update, self.parts)  # one thread: in the order submitted
+            self.parts, self.size = [], 0
+
+    def _update(self, parts: list[bytes]) -> None:
+        crc = self.crc
+        for part in parts:
+            crc = zlib.crc32(part, crc)
+        self.crc = crc
+
+    def value(self) -> int:
+        """The CRC of every record added (waits for the thread)."""
+        self.close()
+        self._update(self.parts)
+        self.parts, self.size = [], 0
+        return self.crc
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True)
+            self.pool = None
+
+
 @dataclass(eq=False, slots=True)
 class _ChunkJob:
     """One chunk of a walk between :meth:`_Walk.prepare` and :meth:`_Walk.finish`."""
@@ -930,6 +969,7 @@ class _Walk:
         self.jobs: deque[_ChunkJob] = deque()  # chunks read, not yet finished (file order)
         self.ahead = 0  # their uncompressed bytes
         self.pool: concurrent.futures.ThreadPoolExecutor | None = None
+        self.crc: _RunningCrc | None = None  # of the data section (the walk of run())
 
     def wanted(self, cid: int) -> bool:
         got = self._wanted.get(cid)
@@ -978,7 +1018,8 @@ class _Walk:
             self.wanted(cid)
         f = self.r._f
         limit = self.r.data_end
-        crc = zlib.crc32(MAGIC)
+        crc = _RunningCrc(zlib.crc32(MAGIC), DECOMPRESSION_THREADS > 0 and self.r.validate_crcs)
+        self.crc = crc
         f.seek(8)
         pos = 8
         reported = 0
@@ -1004,10 +1045,11 @@ class _Walk:
                 body = f.read(n)
                 stored = struct.unpack_from("<I", body, 0)[0] if n >= 4 else 0
                 if self.r.validate_crcs and stored:
-                    if stored != crc:
+                    computed = crc.value()
+                    if stored != computed:
                         raise self.fail(
                             f"data section CRC mismatch (stored {stored:#010x}, computed "
-                            f"{crc:#010x}); the file is corrupt"
+                            f"{computed:#010x}); the file is corrupt"
                         )
                     self.out.data_crc_checked = True
                 saw_data_end = True
@@ -1022,7 +1064,7 @@ class _Walk:
             body = f.read(n)
             if len(body) < n:
                 raise self.fail(f"file is truncated inside the record at offset {pos}")
-            crc = zlib.crc32(body, zlib.crc32(head, crc))
+            crc.add(head, body)
             if op == Op.MESSAGE_INDEX and chunk is not None:
                 if n >= 2:
                     (cid,) = struct.unpack_from("<H", body, 0)
@@ -1310,6 +1352,8 @@ class _Walk:
 
     def stop_workers(self) -> None:
         """Forget the queued chunks (after an error) and stop the worker threads."""
+        if self.crc is not None:
+            self.crc.close()
         for job in self.jobs:
             if job.future is not None:
                 job.future.cancel()
@@ -1613,9 +1657,9 @@ class _Walk:
                         channel_id=cid,
                         index=index[sel],
                         order=ranks[sel],
-                        sequence=h["seq"].astype(np.uint32),
-                        log_time=h["log"].astype(np.uint64),
-                        publish_time=h["pub"].astype(np.uint64),
+                        sequence=h["seq"],  # views of the chunk, like the payloads
+                        log_time=h["log"],
+                        publish_time=h["pub"],
                         data=data,
                     )
                 )
