@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import sqlite3
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -207,3 +208,27 @@ def test_norms_are_numpys_bit_for_bit(width: int) -> None:
     x = rng.normal(size=(5000, width)) * 10.0 ** rng.integers(-150, 150, size=(5000, 1))
     assert np.array_equal(norms(x), np.linalg.norm(x, axis=1))
     assert np.array_equal(norms(x[:, ::-1]), np.linalg.norm(x[:, ::-1], axis=1))  # a view
+
+
+def test_the_data_section_crc_is_the_same_when_threaded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    good = tmp_path / "good.mcap"
+    write_session(_session(), good, chunk_size=64 << 10)
+    data = bytearray(good.read_bytes())
+    pos, data_end, index_at = 8, 0, 0
+    while not data_end:  # find the first message index and the DataEnd record
+        op, n = data[pos], int.from_bytes(data[pos + 1 : pos + 9], "little")
+        if op == 0x07 and not index_at:
+            index_at = pos + 9
+        if op == 0x0F:
+            data_end = pos
+        pos += 9 + n
+    data[index_at + 2 + 4 + 7] ^= 0x01  # a log time in an index: only the data CRC sees it
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(bytes(data))
+    computed = zlib.crc32(bytes(data[:data_end]))
+    serial = _error(path, _serial, monkeypatch)
+    assert serial.startswith(f"{path}: data section CRC mismatch (stored 0x")
+    assert f"computed {computed:#010x}); the file is corrupt" in serial
+    assert _error(path, _threaded, monkeypatch) == serial
