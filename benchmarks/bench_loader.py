@@ -15,7 +15,9 @@ and prints both times, their ratio (target >= 20x), and the peak memory of ``rea
 
 It also prints the loader against its floor: reading the file and decompressing its chunks, one
 after the other in one thread (:func:`floor`), which any reader of the file pays at least once
-(target: ``read_session`` within 2x of it). The machine's load average is printed with it: on a
+(target: ``read_session`` within 2x of it; ``read_session`` decompresses on worker threads,
+so its CPU time, every thread's, is printed too, and the part of it that constructing the
+:class:`Session` costs). The machine's load average is printed with it: on a
 shared machine, compare the ratios of one run, not times across runs.
 """
 
@@ -34,6 +36,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from fulcrum_analysis.io import quaternion_to_axis, read_session, write_session
+from fulcrum_analysis.io._mcap import DECOMPRESSION_THREADS as threads
 from fulcrum_analysis.session import BiopsyEvent, Session
 from fulcrum_analysis.sites import SYSTEMATIC_SITES
 
@@ -118,12 +121,19 @@ def main() -> None:
         )
 
         read_session(path)  # warm the page cache and the imports
-        times = []
+        times, cpus = [], []
         for _ in range(3):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             s = read_session(path)
             times.append(time.perf_counter() - t0)
-        t_ours = sorted(times)[1]  # the median of 3 runs
+            cpus.append(time.process_time() - c0)  # every thread's
+        t_ours, c_ours = sorted(times)[1], sorted(cpus)[1]  # the medians of 3 runs
+        checks = []
+        for _ in range(3):  # what Session() itself costs (its copies and checks)
+            t0 = time.perf_counter()
+            Session(s.stamp_ns, s.wrist_mm, s.axis, s.tip_mm, s.events, dict(s.metadata))
+            checks.append(time.perf_counter() - t0)
+        t_session = sorted(checks)[1]
         floors = []
         for _ in range(3):
             t0 = time.perf_counter()
@@ -147,8 +157,10 @@ def main() -> None:
 
     print(
         f"read_session (median of 3):           {t_ours:6.3f} s  ({n / t_ours / 1e6:.2f} M pose "
-        "msg/s, tip and events read too)"
+        f"msg/s, tip and events read too; {c_ours:.3f} s CPU on {threads} decompression "
+        "threads)"
     )
+    print(f"  of which Session() (copies, checks): {t_session:6.3f} s")
     print(
         f"mcap_ros2 DecoderFactory (pose only): {t_base:6.3f} s  ({n / t_base / 1e3:.1f} k msg/s)"
     )

@@ -927,6 +927,7 @@ class _ChunkJob:
     offsets: dict[int, npt.NDArray[np.uint64]]
     counts: list[tuple[int, int, int, int]]
     future: concurrent.futures.Future[bytes | memoryview] | None = None
+    batches: list[MessageBatch] = field(default_factory=list)  # gathered with the inflating
 
     @property
     def needs_data(self) -> bool:
@@ -1419,7 +1420,8 @@ class _Walk:
         return _ChunkJob(pos, where, compression, usize, ucrc, packed, fast, offsets, counts)
 
     def inflate(self, job: _ChunkJob) -> bytes | memoryview:
-        """Decompress a chunk and check its CRC (on a worker thread: touches only ``job``)."""
+        """Decompress a chunk and check its CRC, and gather what its message indexes point at
+        (on a worker thread: touches only ``job``)."""
         assert job.packed is not None
         data = _decompress(job.compression, job.packed, job.usize, self.path, job.where)
         if self.r.validate_crcs and job.ucrc:
@@ -1429,6 +1431,8 @@ class _Walk:
                     f"{job.where}: CRC mismatch (stored {job.ucrc:#010x}, computed "
                     f"{got:#010x}); the chunk is corrupt"
                 )
+        if job.fast and job.offsets and self.sink is not None:
+            job.batches = self.gather(np.frombuffer(data, dtype=np.uint8), job.offsets, job.where)
         return data
 
     def finish(self, job: _ChunkJob, data: bytes | memoryview | None) -> None:
@@ -1446,11 +1450,11 @@ class _Walk:
             if len(self.pending) >= _STAGED:
                 self.flush()
             return
+        batches = job.batches
         if not job.fast:
             offsets = self.scan_chunk(data, pos)
-        batches: list[MessageBatch] = []
-        if offsets and self.sink is not None:
-            batches = self.gather(np.frombuffer(data, dtype=np.uint8), offsets, job.where)
+            if offsets and self.sink is not None:
+                batches = self.gather(np.frombuffer(data, dtype=np.uint8), offsets, job.where)
         self.commit_chunk(job.compression, batches)
 
     def commit_chunk(self, compression: str, batches: list[MessageBatch]) -> None:
