@@ -16,8 +16,8 @@ and prints both times, their ratio (target >= 20x), and the peak memory of ``rea
 It also prints the loader against its floor: reading the file and decompressing its chunks, one
 after the other in one thread (:func:`floor`), which any reader of the file pays at least once
 (target: ``read_session`` within 2x of it; ``read_session`` decompresses on worker threads,
-so its CPU time, every thread's, is printed too, and the part of it that constructing the
-:class:`Session` costs). The machine's load average is printed with it: on a
+so its CPU time, every thread's and the calling thread's, is printed too, and the part of it
+that constructing the :class:`Session` costs). The machine's load average is printed with it: on a
 shared machine, compare the ratios of one run, not times across runs.
 """
 
@@ -121,13 +121,15 @@ def main() -> None:
         )
 
         read_session(path)  # warm the page cache and the imports
-        times, cpus = [], []
+        times, cpus, mains = [], [], []
         for _ in range(3):
-            t0, c0 = time.perf_counter(), time.process_time()
+            t0, c0, m0 = time.perf_counter(), time.process_time(), time.thread_time()
             s = read_session(path)
             times.append(time.perf_counter() - t0)
             cpus.append(time.process_time() - c0)  # every thread's
+            mains.append(time.thread_time() - m0)  # this thread's: the rest is the workers'
         t_ours, c_ours = sorted(times)[1], sorted(cpus)[1]  # the medians of 3 runs
+        m_ours = sorted(mains)[1]
         checks = []
         for _ in range(3):  # what Session() itself costs (its copies and checks)
             t0 = time.perf_counter()
@@ -161,6 +163,10 @@ def main() -> None:
         "threads)"
     )
     print(f"  of which Session() (copies, checks): {t_session:6.3f} s")
+    print(
+        f"  CPU of the calling thread:           {m_ours:6.3f} s  (the wall time when the "
+        f"workers have cores of their own: {m_ours / t_floor:.2f}x the floor)"
+    )
     print(
         f"mcap_ros2 DecoderFactory (pose only): {t_base:6.3f} s  ({n / t_base / 1e3:.1f} k msg/s)"
     )
