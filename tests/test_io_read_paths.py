@@ -232,3 +232,14 @@ def test_the_data_section_crc_is_the_same_when_threaded(
     assert serial.startswith(f"{path}: data section CRC mismatch (stored 0x")
     assert f"computed {computed:#010x}); the file is corrupt" in serial
     assert _error(path, _threaded, monkeypatch) == serial
+
+
+def test_sqlite_ids_with_gaps(tmp_path: Path, small_ranges: None, monkeypatch: Any) -> None:
+    path = _write(tmp_path / "gaps", _rows(100, 6))
+    (db,) = path.glob("*.db3")
+    with sqlite3.connect(db) as con:  # ids far apart: ranges start where the ids are
+        con.execute("UPDATE messages SET id = id * 1000000000000 WHERE id > 50")
+        con.execute("UPDATE messages SET id = 9223372036854775807 WHERE id = 60000000000000")
+    fast = _handed_on(path)
+    assert [len(fast[t]) for t in ("/a", "/b")] == [100, 34]
+    assert fast == _by_rosbags(path, monkeypatch)

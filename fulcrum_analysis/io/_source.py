@@ -395,10 +395,8 @@ def _read_mcap_file(
     return counts
 
 
-#: Rows of a rosbag2 ``messages`` table read per query (a range of ``id``), and the most
-#: payload bytes one query concatenates (more: read row by row).
+#: Rows of a rosbag2 ``messages`` table read per query (a range of ``id``).
 _SQL_ROWS = 1 << 16
-_SQL_BYTES = 64 << 20
 
 
 def _read_sqlite(db: Any, conns: list[Any], done: dict[int, int], sink: SinkFn) -> None:
@@ -418,26 +416,30 @@ def _read_sqlite(db: Any, conns: list[Any], done: dict[int, int], sink: SinkFn) 
         found = [r[0] for r in db.execute("SELECT id FROM topics WHERE name = ?", (conn.topic,))]
         if found:
             tids[conn.id] = int(found[0])
-    # two queries: SQLite finds a lone min() or max() in the index, both at once by a scan
-    ((lo,),) = list(db.execute("SELECT min(id) FROM messages"))
-    ((hi,),) = list(db.execute("SELECT max(id) FROM messages"))
-    if not tids or lo is None:
+    if not tids:
         return
-    where = "FROM messages NOT INDEXED WHERE id >= ? AND id < ?"
+    ((encoding,),) = list(db.execute("PRAGMA encoding"))
+    if encoding != "UTF-8":  # blobs concatenated as text would be re-encoded: row by row
+        for cid, tid in tids.items():
+            done[cid] += _read_sqlite_rows(db, tid, cid, done[cid], sink)
+        return
+    where = "FROM messages NOT INDEXED WHERE id BETWEEN ? AND ?"
     mine = "FILTER (WHERE topic_id = {})"
     times = ", ".join(f"group_concat(timestamp, ',') {mine.format(t)}" for t in tids.values())
-    # per connection: the ranges (first id, log times) that hold its messages
-    ranges: dict[int, list[tuple[int, npt.NDArray[np.int64]]]] = {cid: [] for cid in tids}
+    # per connection: the ranges ((first id, last id), log times) that hold its messages
+    ranges: dict[int, list[tuple[tuple[int, int], npt.NDArray[np.int64]]]] = {
+        cid: [] for cid in tids
+    }
     by_rows: set[int] = set()  # connections read row by row
-    for a in range(int(lo), int(hi) + 1, _SQL_ROWS):
-        ((*texts,),) = list(db.execute(f"SELECT {times} {where}", (a, a + _SQL_ROWS)))
+    for a, b in _id_ranges(db):
+        ((*texts,),) = list(db.execute(f"SELECT {times} {where}", (a, b)))
         for cid, text in zip(tids, texts, strict=True):
             if text is not None and cid not in by_rows:
                 log = _int_list(text)
                 if log is None:  # a log time is not an integer
                     by_rows.add(cid)
                 else:
-                    ranges[cid].append((a, log))
+                    ranges[cid].append(((a, b), log))
     for cid, parts in ranges.items():
         log = np.concatenate([r[1] for r in parts]) if parts else np.zeros(0, np.int64)
         if log.size > 1 and not (log[1:] >= log[:-1]).all():
@@ -445,21 +447,21 @@ def _read_sqlite(db: Any, conns: list[Any], done: dict[int, int], sink: SinkFn) 
     for cid in by_rows:
         done[cid] += _read_sqlite_rows(db, tids[cid], cid, done[cid], sink)
         del ranges[cid]
-    here: dict[int, dict[int, npt.NDArray[np.int64]]] = {}  # range -> connection -> log times
+    here: dict[tuple[int, int], dict[int, npt.NDArray[np.int64]]] = {}  # range -> cid -> log
     for cid, parts in ranges.items():
-        for a, log in parts:
-            here.setdefault(a, {})[cid] = log
-    for a in sorted(here):
-        cids = list(here[a])
+        for span, log in parts:
+            here.setdefault(span, {})[cid] = log
+    for a, b in sorted(here):
+        cids = list(here[a, b])
         cols = ", ".join(
             f"CAST(group_concat(data, '') {mine.format(tids[c])} AS BLOB), "
             f"min(length(data)) {mine.format(tids[c])}, max(length(data)) {mine.format(tids[c])}"
             for c in cids
         )
-        ((*got,),) = list(db.execute(f"SELECT {cols} {where}", (a, a + _SQL_ROWS)))
+        ((*got,),) = list(db.execute(f"SELECT {cols} {where}", (a, b)))
         for k, cid in enumerate(cids):
             blob, short, long = got[3 * k : 3 * k + 3]
-            log = here[a][cid]
+            log = here[a, b][cid]
             n = log.size
             index = np.arange(done[cid], done[cid] + n, dtype=np.int64)
             if blob is not None and short == long and len(blob) == n * short:
@@ -467,12 +469,23 @@ def _read_sqlite(db: Any, conns: list[Any], done: dict[int, int], sink: SinkFn) 
                 sink(RawBatch(cid, index, log, rows))
             else:  # payloads of several lengths: one by one, split by length
                 query = f"SELECT data {where} AND topic_id = ? ORDER BY id"
-                cur = db.execute(query, (a, a + _SQL_ROWS, tids[cid]))
+                cur = db.execute(query, (a, b, tids[cid]))
                 data = [row[0] for row in cur]
                 if len(data) != n:
-                    raise ValueError("the messages table changed while it was read")
+                    raise ValueError("message rows without a log time (NULL) or changing")
                 _flush(cid, data, log, done[cid], sink)
             done[cid] += n
+
+
+def _id_ranges(db: Any) -> Iterator[tuple[int, int]]:
+    """The ranges (first, last) of :data:`_SQL_ROWS` ids that hold messages (each start found
+    in the table's b-tree: gaps between ids cost nothing)."""
+    query = "SELECT min(id) FROM messages WHERE id > ?"
+    ((a,),) = list(db.execute("SELECT min(id) FROM messages"))
+    while a is not None:
+        b = min(int(a) + _SQL_ROWS - 1, 2**63 - 1)
+        yield int(a), b
+        ((a,),) = list(db.execute(query, (b,))) if b < 2**63 - 1 else [(None,)]
 
 
 def _int_list(text: str) -> npt.NDArray[np.int64] | None:
