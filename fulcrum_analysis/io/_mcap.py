@@ -880,18 +880,21 @@ class _RunningCrc:
 
     def __init__(self, crc: int, threaded: bool) -> None:
         self.crc = crc
-        self.parts: list[bytes] = []
+        self.parts: list[bytes] = []  # records waiting behind the thread's work, in order
         self.size = 0
         self.pool = concurrent.futures.ThreadPoolExecutor(1) if threaded else None
+        self.last: concurrent.futures.Future[None] | None = None
 
     def add(self, head: bytes, body: bytes) -> None:
-        if self.pool is None:
-            self.crc = zlib.crc32(body, zlib.crc32(head, self.crc))
+        big = self.pool is not None and len(body) >= _THREAD_MIN_BYTES
+        if not big and not self.parts and (self.last is None or self.last.done()):
+            self.crc = zlib.crc32(body, zlib.crc32(head, self.crc))  # here: nothing before it
             return
         self.parts += (head, body)
         self.size += len(head) + len(body)
-        if self.size >= 1 << 20:
-            self.pool.submit(self._update, self.parts)  # one thread: in the order submitted
+        if self.pool is not None and (big or self.size >= 1 << 20):
+            # one thread: the parts are summed in the order they were handed on
+            self.last = self.pool.submit(self._update, self.parts)
             self.parts, self.size = [], 0
 
     def _update(self, parts: list[bytes]) -> None:
