@@ -162,7 +162,7 @@ def main() -> None:
         f"msg/s, tip and events read too; {c_ours:.3f} s CPU on {threads} decompression "
         "threads)"
     )
-    print(f"  of which Session() (copies, checks): {t_session:6.3f} s")
+    print(f"  of which Session() (checks, no copy): {t_session:6.3f} s")
     print(
         f"  CPU of the calling thread:           {m_ours:6.3f} s  (the wall time when the "
         f"workers have cores of their own: {m_ours / t_floor:.2f}x the floor)"

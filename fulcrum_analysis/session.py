@@ -27,6 +27,7 @@ __all__ = [
     "Session",
     "TruthSeries",
     "patient_id_problem",
+    "seal",
 ]
 
 
@@ -191,9 +192,35 @@ class SalvageReport:
 
 
 def _frozen(a: npt.ArrayLike, dtype: type) -> np.ndarray:
+    """``a`` as a read-only array of ``dtype``: a copy, unless nothing can write ``a`` (see
+    :func:`seal`), as the loaders hand their arrays over."""
+    if isinstance(a, np.ndarray) and a.dtype == dtype and _sealed(a):
+        return a
     arr: np.ndarray = np.array(a, dtype=dtype, copy=True)
     arr.setflags(write=False)
     return arr
+
+
+def seal(a: np.ndarray) -> np.ndarray:
+    """Make ``a`` and every array it is a view of read-only; return ``a``.
+
+    A :class:`Session` takes a sealed array as it is instead of copying it: whoever seals an
+    array hands it over and keeps no writable reference to its memory.
+    """
+    arr: object = a
+    while isinstance(arr, np.ndarray):
+        arr.setflags(write=False)
+        arr = arr.base
+    return a
+
+
+def _sealed(a: np.ndarray) -> bool:
+    arr: object = a
+    while isinstance(arr, np.ndarray):
+        if arr.flags.writeable:
+            return False
+        arr = arr.base
+    return arr is None or isinstance(arr, bytes)
 
 
 @dataclass(frozen=True, eq=False)
@@ -259,6 +286,9 @@ class Session:
             arr = getattr(self, name)
             if arr.shape != (n, 3):
                 raise self._fail(f"{name} has shape {arr.shape}, expected ({n}, 3)")
+            with np.errstate(all="ignore"):  # one pass; the (n, 3) mask only if it fails
+                if np.isfinite(arr.sum()):
+                    continue
             bad = ~np.isfinite(arr).all(axis=1)
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
@@ -271,7 +301,7 @@ class Session:
             if (steps <= 0).any():
                 i = int(np.flatnonzero(steps <= 0)[0]) + 1
                 raise self._fail(f"stamps are not strictly increasing at sample {i}")
-        norm_err = np.abs(np.linalg.norm(self.axis, axis=1) - 1.0)
+        norm_err = np.abs(np.sqrt(np.einsum("ij,ij->i", self.axis, self.axis)) - 1.0)
         if (norm_err > AXIS_NORM_TOLERANCE).any():
             i = int(np.argmax(norm_err))
             raise self._fail(

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fulcrum_analysis.errors import SessionFormatError, UnknownSiteError
-from fulcrum_analysis.session import BiopsyEvent, Session
+from fulcrum_analysis.session import BiopsyEvent, Session, seal
 from fulcrum_analysis.sites import (
     SYSTEMATIC_SITES,
     check_site,
@@ -54,6 +54,29 @@ def test_session_is_read_only_and_derives_times() -> None:
     with pytest.raises(ValueError, match="read-only"):
         s.wrist_mm[0, 0] = 1.0
     assert s.patient_id == "P01"
+
+
+def test_a_session_copies_every_array_but_a_sealed_one() -> None:
+    wrist = np.zeros((5, 3))
+    assert not np.shares_memory(_session(wrist_mm=wrist).wrist_mm, wrist)  # writable: copied
+    view = wrist[:]
+    view.setflags(write=False)  # read-only, but its base can still be written: copied
+    assert not np.shares_memory(_session(wrist_mm=view).wrist_mm, wrist)
+    sealed = seal(np.zeros((5, 3))[:])  # the view and its base read-only: taken as it is
+    assert _session(wrist_mm=sealed).wrist_mm is sealed
+    assert not sealed.flags.writeable and not sealed.base.flags.writeable
+    assert _session(wrist_mm=seal(np.zeros((5, 3), np.float32))).wrist_mm.dtype == np.float64
+
+
+def test_a_loaded_session_holds_the_loaders_arrays(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from fulcrum_analysis.io import read_session, write_session
+
+    write_session(_session(), tmp_path / "s.mcap")
+    s = read_session(tmp_path / "s.mcap")
+    for a in (s.stamp_ns, s.wrist_mm, s.axis, s.tip_mm):
+        with pytest.raises(ValueError, match="read-only"):
+            a[0] = 0
+    np.testing.assert_array_equal(s.wrist_mm, _session().wrist_mm)
 
 
 def test_session_rejects_non_unit_axis() -> None:

@@ -46,7 +46,7 @@ from fulcrum_analysis.io._format import (
 )
 from fulcrum_analysis.io._source import RawBatch, Source, Topic
 from fulcrum_analysis.io.robot import RobotSpec, load_robot, rotation_to_quaternion
-from fulcrum_analysis.session import BiopsyEvent, Session, TruthSeries
+from fulcrum_analysis.session import BiopsyEvent, Session, TruthSeries, seal
 from fulcrum_analysis.sites import check_site
 
 __all__ = ["PointStream", "PoseStream", "Streams", "build_session", "read_streams"]
@@ -502,11 +502,11 @@ def build_session(
         if values.size:
             _check_finite(values, path, topic, "value")
         truth_series[topic[len(TRUTH_PREFIX) :]] = TruthSeries(t_stamp, values)
-    session = Session(
-        stamp_ns=stamp,
-        wrist_mm=wrist_mm,
-        axis=axis,
-        tip_mm=tip_mm,
+    session = Session(  # the arrays are this read's own: handed over, not copied
+        stamp_ns=seal(stamp),
+        wrist_mm=seal(wrist_mm),
+        axis=seal(axis),
+        tip_mm=seal(tip_mm),
         events=tuple(biopsies),
         metadata=meta,
         truth=truth_series,
