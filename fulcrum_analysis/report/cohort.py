@@ -228,7 +228,7 @@ def _encode(fig: Figure, formats: Sequence[str] = DEFAULT_FORMATS) -> dict[str, 
     for fmt in dict.fromkeys(("png", *formats)):
         buf = io.BytesIO()
         if fmt == "png":
-            fig.savefig(buf, format="png", dpi=figs.PNG_DPI, metadata={"Software": None})
+            figs.save_png(fig, buf)
         else:
             with matplotlib.rc_context(
                 {"svg.hashsalt": "fulcrum-analysis", "svg.fonttype": "path"}

@@ -32,7 +32,7 @@ from matplotlib.figure import Figure
 from fulcrum_analysis._atomic import atomic_path
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report._outdir import check_replaceable_dir
-from fulcrum_analysis.report.figures import PNG_DPI
+from fulcrum_analysis.report.figures import PNG_DPI, save_png
 from fulcrum_analysis.report.tables import write_csv
 
 if TYPE_CHECKING:
@@ -318,7 +318,10 @@ def _replace_into(path: Path, write: Callable[[Path], None]) -> Path:
 def _saver(fig: Figure, ext: str, meta: dict[str, None]) -> Callable[[Path], None]:
     def save(path: Path) -> None:
         # no date or software version in the files: same seed, same bytes
-        fig.savefig(path, format=ext, dpi=PNG_DPI, metadata=meta)
+        if ext == "png":
+            save_png(fig, path)
+        else:
+            fig.savefig(path, format=ext, dpi=PNG_DPI, metadata=meta)
 
     return save
 

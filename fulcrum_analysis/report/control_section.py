@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from fulcrum_analysis.report.figures import PNG_DPI
+from fulcrum_analysis.report.figures import save_png
 from fulcrum_analysis.report.html import HtmlSection, table_html
 from fulcrum_analysis.report.tables import csv_text
 
@@ -89,7 +89,7 @@ def control_figures(study: ControlStudy) -> list[tuple[Figure, str, str]]:
 
 def _png(fig: Figure) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=PNG_DPI, metadata={"Software": None})
+    save_png(fig, buf)
     return buf.getvalue()
 
 

@@ -53,7 +53,7 @@ from fulcrum_analysis.report.control_section import (
     control_summary,
     table1_frame,
 )
-from fulcrum_analysis.report.figures import PNG_DPI
+from fulcrum_analysis.report.figures import save_png
 from fulcrum_analysis.report.html import Provenance
 from fulcrum_analysis.report.patient import FailedSession, PatientOptions, PatientResult
 from fulcrum_analysis.report.statistics import interval_summary, interval_table
@@ -588,7 +588,7 @@ def reproduce(
             write_csv(table1_frame(study), stage / "tables" / "table1.csv", verbatim=("direction",))
             for fig, caption, stem in control_figures(study):
                 rel = f"figures/{stem}.png"
-                fig.savefig(stage / rel, dpi=PNG_DPI, metadata={"Software": None})
+                save_png(fig, stage / rel)
                 figures[caption] = rel
         text = json.dumps(doc, indent=2, allow_nan=False) + "\n"
         (stage / "summary.json").write_text(text, encoding="utf-8")
