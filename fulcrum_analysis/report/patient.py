@@ -25,7 +25,13 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
-from fulcrum_analysis.analysis import ESTIMATORS, Estimator, analyze_session, moving_fulcrum_json
+from fulcrum_analysis.analysis import (
+    ESTIMATORS,
+    SITE_FRAME_COLUMNS,
+    Estimator,
+    analyze_session,
+    moving_fulcrum_json,
+)
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, POSITIVE, Range, check_option
 from fulcrum_analysis.core.moving import (
     FulcrumTrajectory,
@@ -52,16 +58,7 @@ __all__ = [
 ]
 
 #: The columns of a site table (``SessionAnalysis.sites_frame()``), in this order.
-SITE_COLUMNS: tuple[str, ...] = (
-    "patient",
-    "site",
-    "kind",
-    "t_s",
-    "ex_mm",
-    "ey_mm",
-    "ez_mm",
-    "error_norm_mm",
-)
+SITE_COLUMNS: tuple[str, ...] = SITE_FRAME_COLUMNS
 
 #: The ground-truth topic of the simulator's true instantaneous fulcrum.
 TRUE_FULCRUM_TOPIC = "fulcrum"
