@@ -127,19 +127,9 @@ _STAMP0_NS = 1_700_000_000_000_000_000  # an arbitrary epoch for the lab session
 def make_estimator(
     name: str, initial: npt.ArrayLike, *, structure: Structure = "diagonal"
 ) -> JacobianEstimator:
-    """One of :data:`ESTIMATORS`, starting from ``initial``.
-
-    Parameters
-    ----------
-    name
-        One of :data:`fulcrum_analysis.core.jacobian.ESTIMATORS` (with its settings), or
-        ``"constant_fit"``: a constant J too (the caller passes the lever about the fitted
-        fulcrum).
-    initial : (3, 3) float
-        Starting J (the lever model about the measured fulcrum).
-    structure
-        ``"diagonal"`` (the lab set-up) or ``"full"`` (Eq. 1).
-    """
+    """:func:`fulcrum_analysis.core.jacobian.make_estimator`, named for the study, which also
+    has ``"constant_fit"``: a constant J too, started from the lever about the fitted fulcrum
+    (the caller passes it as ``initial``)."""
     _check_estimator(name)
     est = make_jacobian_estimator(
         "constant" if name == "constant_fit" else name, initial, structure=structure
