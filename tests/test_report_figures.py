@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import re
+from unittest import mock
 
 import numpy as np
 import pandas as pd
 import pytest
 from matplotlib.figure import Figure
+from matplotlib.text import Text
 
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report import figures as figs
@@ -17,6 +19,14 @@ from tests._report_sessions import make_session
 
 def _gid(fig: Figure, gid: str) -> list:
     return [a for a in fig.findobj() if getattr(a, "get_gid", lambda: None)() == gid]
+
+
+def _bar_heights(ax, gid: str) -> list[float]:
+    """Heights of the bars of the collection ``gid`` in ``ax``, checking each starts at 0."""
+    (bars,) = [c for c in ax.collections if c.get_gid() == gid]
+    corners = np.array([p.vertices[:4] for p in bars.get_paths()])
+    np.testing.assert_array_equal(corners[:, [0, 3], 1], 0.0)
+    return list(corners[:, 1, 1])
 
 
 def _site_frame(labels: list[str], seed: int = 0, patient: str = "p") -> pd.DataFrame:
@@ -102,13 +112,9 @@ def test_site_errors_figure_scheme_order_bars_and_divider() -> None:
     assert [t.get_text() for t in ax_n.get_xticklabels()] == expected
     by_site = frame.set_index("site")
     for comp in ("ex_mm", "ey_mm", "ez_mm"):
-        bars = [p for p in ax_c.patches if p.get_gid() == comp]
-        assert len(bars) == 15
-        np.testing.assert_allclose([b.get_height() for b in bars], by_site.loc[expected, comp])
-    norms = [p for p in ax_n.patches if p.get_gid() == "error_norm_mm"]
-    np.testing.assert_allclose(
-        [b.get_height() for b in norms], by_site.loc[expected, "error_norm_mm"]
-    )
+        np.testing.assert_array_equal(_bar_heights(ax_c, comp), by_site.loc[expected, comp])
+    norms = _bar_heights(ax_n, "error_norm_mm")
+    np.testing.assert_array_equal(norms, by_site.loc[expected, "error_norm_mm"])
     (mean,) = _gid(fig, "mean-norm")
     assert mean.get_ydata()[0] == pytest.approx(frame["error_norm_mm"].mean())
     dividers = _gid(fig, "targeted-divider")
@@ -122,7 +128,7 @@ def test_site_errors_figure_patient_without_targeted_cores() -> None:
     fig = figs.site_errors_figure(_site_frame(list(SYSTEMATIC_SITES)))
     ax_n = fig.axes[1]
     assert [t.get_text() for t in ax_n.get_xticklabels()] == list(SYSTEMATIC_SITES)
-    assert len([p for p in ax_n.patches if p.get_gid() == "error_norm_mm"]) == 12
+    assert len(_bar_heights(ax_n, "error_norm_mm")) == 12
     assert _gid(fig, "targeted-divider") == []
 
 
@@ -232,3 +238,76 @@ def test_every_png_of_a_session_is_at_least_150_dpi() -> None:
     for key, by_format in drawn.items():
         dpi = Image.open(io.BytesIO(by_format["png"])).info["dpi"]
         assert min(dpi) >= 149.9, (key, dpi)
+
+
+def _layout_problems(fig: Figure) -> list[str]:
+    """What a reader would miss once ``fig`` is drawn: a text cut by the figure's edge, or a
+    title, axis label or figure legend on another of them or on a tick label."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    drawn: list[Text] = []
+    draw = Text.draw
+
+    def recording(self: Text, renderer: object) -> None:
+        draw(self, renderer)
+        if self.get_visible() and self.get_text().strip():
+            drawn.append(self)
+
+    canvas = FigureCanvasAgg(fig)
+    with mock.patch.object(Text, "draw", recording):
+        canvas.draw()
+    renderer = canvas.get_renderer()
+    box = fig.bbox
+    problems = []
+    for t in drawn:
+        b = t.get_window_extent(renderer)
+        if b.x0 < box.x0 - 0.5 or b.y0 < box.y0 - 0.5 or b.x1 > box.x1 + 0.5 or b.y1 > box.y1 + 0.5:
+            problems.append(f"{t.get_text()!r} leaves the figure")
+    placed = [fig._suptitle] if fig._suptitle is not None else []
+    ticks = []
+    for ax in fig.axes:
+        placed.append(ax.title)
+        if ax.name != "3d":
+            placed += [ax.xaxis.label, ax.yaxis.label]
+            ticks += [t for t in drawn if t in {*ax.get_xticklabels(), *ax.get_yticklabels()}]
+    placed = [t for t in placed if t in drawn]
+    boxes = [(repr(t.get_text()), t.get_window_extent(renderer)) for t in placed]
+    boxes += [(f"legend {k}", lg.get_window_extent(renderer)) for k, lg in enumerate(fig.legends)]
+    tick_boxes = [(repr(t.get_text()), t.get_window_extent(renderer)) for t in ticks]
+    for i, (name, b) in enumerate(boxes):
+        for other, c in [*boxes[i + 1 :], *tick_boxes]:
+            if b.overlaps(c):
+                problems.append(f"{name} overlaps {other}")
+    return problems
+
+
+@pytest.mark.parametrize(
+    "labels",
+    [
+        [*SYSTEMATIC_SITES, "T1", "T2", "T3"],
+        ["RBL", "T1", "T1234567890123"],  # a targeted core's label has no bound on its length
+        [f"T{k}" for k in range(1, 41)],
+    ],
+)
+def test_site_errors_figure_keeps_every_label_in_view(labels: list[str]) -> None:
+    frame = _site_frame(labels, patient="a patient with a long identifier")
+    frame.loc[0, "ex_mm"] = -1234.5  # wide tick labels
+    frame["sd_serial_mm"] = 1.0
+    assert _layout_problems(figs.site_errors_figure(frame)) == []
+
+
+def test_session_figures_keep_every_label_in_view() -> None:
+    s = make_session(n=1000)
+    fig6 = figs.probe_axes_figure(
+        s.wrist_mm, s.axis, s.probe_length_mm, s.truth["fulcrum"].values.mean(axis=0),
+        true_fulcrum_mm=s.truth["fulcrum"].values, title="Probe axes and fulcrum A: a patient",
+    )  # fmt: skip
+    assert _layout_problems(fig6) == []
+    t = np.linspace(0.0, 1200.0, 600)
+    a = np.c_[np.sin(t) * 1000.0, -2000.0 + t, 3 * t]  # tick labels of five characters
+    fig = figs.fulcrum_trajectory_figure(
+        t, a, np.full_like(a, 5.0), fixed_fulcrum_mm=a.mean(axis=0), true_t_s=t,
+        true_fulcrum_mm=a, event_t_s=[100.0, 200.0], band_label="±2 sd (serially correlated)",
+        title="Moving fulcrum: a patient",
+    )  # fmt: skip
+    assert _layout_problems(fig) == []

@@ -26,12 +26,15 @@ import os
 from collections.abc import Sequence
 from typing import IO, cast
 
+import matplotlib
 import numpy as np
 import numpy.typing as npt
 import pandas as pd
 from matplotlib.axes import Axes
-from matplotlib.collections import LineCollection
+from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
+from matplotlib.font_manager import FontProperties
+from matplotlib.textpath import text_to_path
 from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d import Axes3D
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
@@ -78,6 +81,62 @@ COMPONENT_COLOURS: dict[str, str] = {
 }
 
 _SITE_COLUMNS = ("site", "kind", "ex_mm", "ey_mm", "ez_mm", "error_norm_mm")
+
+
+# The three figures of every session have a fixed layout, with margins in inches: constrained
+# layout measures every text of a figure before each render, which was a quarter of the
+# report's drawing time. Their margins hold what the figures put there (tick labels of a few
+# digits, axis labels, titles); the one thing of unbounded size, the site names under Fig. 7,
+# is measured (:func:`_text_size_in`), as is Fig. 7's title, which sets its width. Tests check
+# that every text lies inside its figure and that none lies on another.
+
+
+def _inches_to_figure(
+    fig: Figure, left: float, bottom: float, width: float, height: float
+) -> list[float]:
+    """A rectangle given in inches from the figure's lower-left corner, in figure fractions."""
+    w, h = fig.get_size_inches()
+    return [left / w, bottom / h, width / w, height / h]
+
+
+def _set_margins(
+    fig: Figure, *, left: float, right: float, bottom: float, top: float, gap: float = 0.0
+) -> None:
+    """Place the figure's grid of subplots with margins and a gap between them, in inches."""
+    w, h = fig.get_size_inches()
+    rows, cols = fig.axes[0].get_subplotspec().get_gridspec().get_geometry()
+    width = (w - left - right - (cols - 1) * gap) / cols
+    height = (h - bottom - top - (rows - 1) * gap) / rows
+    fig.subplots_adjust(
+        left=left / w, right=1.0 - right / w, bottom=bottom / h, top=1.0 - top / h,
+        wspace=gap / width, hspace=gap / height,
+    )  # fmt: skip
+
+
+def _bars(
+    ax: Axes,
+    x: npt.NDArray[np.float64],
+    height: npt.NDArray[np.float64],
+    width: float,
+    **kwargs: object,
+) -> PolyCollection:
+    """Bars from 0 to ``height`` centred on ``x``, as one collection (``ax.bar`` makes a patch
+    per bar and updates the limits for each: most of the time of building Fig. 7)."""
+    x0, x1, zero = x - width / 2, x + width / 2, np.zeros_like(height)
+    corners = np.stack([np.c_[x0, zero], np.c_[x0, height], np.c_[x1, height], np.c_[x1, zero]], 1)
+    bars = PolyCollection(list(corners), linewidths=0, **kwargs)  # type: ignore[arg-type]
+    bars.sticky_edges.y.append(0.0)  # as ax.bar: the value axis starts at 0 when all are >= 0
+    ax.add_collection(bars)
+    return bars
+
+
+def _text_size_in(text: str, size: str, rotation_deg: float = 0.0) -> tuple[float, float]:
+    """Width and height, inches, of ``text`` at the font size ``size`` (an rcParams key, e.g.
+    ``"xtick.labelsize"``), turned by ``rotation_deg``."""
+    prop = FontProperties(size=matplotlib.rcParams[size])
+    w, h, _ = text_to_path.get_text_width_height_descent(text, prop, ismath=False)
+    c, s = abs(np.cos(np.radians(rotation_deg))), abs(np.sin(np.radians(rotation_deg)))
+    return (w * c + h * s) / 72.0, (w * s + h * c) / 72.0
 
 
 def subsample_indices(n: int, k: int) -> npt.NDArray[np.intp]:
@@ -169,8 +228,8 @@ def probe_axes_figure(
     n_total = w.shape[0] if n_samples is None else int(n_samples)
     tips = w[idx] + length[idx, None] * u[idx]
 
-    fig = Figure(figsize=(12.0, 5.8), layout="constrained")
-    ax = cast(Axes3D, fig.add_subplot(1, 2, 1, projection="3d"))
+    fig = Figure(figsize=(12.0, 5.8))
+    ax = cast(Axes3D, fig.add_axes(_inches_to_figure(fig, 0.1, 0.4, 5.9, 5.0), projection="3d"))
     # one collection for every axis: drawing 150 Line3D artists costs ten times more
     segments = np.stack([w[idx], tips], axis=1)
     ax.add_collection3d(
@@ -220,7 +279,9 @@ def probe_axes_figure(
     ax.set_zlabel("z (mm)")
     ax.set_title(title or "Probe axes and least-squares fulcrum A", fontsize="medium")
     ax.legend(loc="upper left", fontsize="small")
-    _crossings_panel(fig.add_subplot(1, 2, 2), w[idx], u[idx], a, path)
+    _crossings_panel(
+        fig.add_axes(_inches_to_figure(fig, 6.85, 0.6, 4.8, 4.8)), w[idx], u[idx], a, path
+    )
     return fig
 
 
@@ -291,9 +352,11 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
     Returns
     -------
     Figure
-        Two axes sharing the site axis: the top one has one bar per site and component
-        (gids ``"ex_mm"``, ``"ey_mm"``, ``"ez_mm"``), the bottom one one bar per site for the
-        norm (gid ``"error_norm_mm"``), with ``sd_serial_mm`` error bars (gid ``"sd-from-A"``)
+        Two axes sharing the site axis: the top one has a
+        :class:`~matplotlib.collections.PolyCollection` of bars per component (gids
+        ``"ex_mm"``, ``"ey_mm"``, ``"ez_mm"``, a bar per site, from 0 to the value), the bottom
+        one a collection of a bar per site for the norm (gid ``"error_norm_mm"``), with
+        ``sd_serial_mm`` error bars (gid ``"sd-from-A"``)
         if given, and a horizontal line at the mean norm (gid ``"mean-norm"``). A dotted
         vertical line (gid ``"targeted-divider"``) separates the targeted cores, if any.
     """
@@ -304,15 +367,23 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
     labels = [str(s) for s in rows["site"]]
     x = np.arange(len(rows), dtype=np.float64)
 
-    fig = Figure(figsize=(max(6.0, 0.5 * len(rows) + 2.0), 6.0), layout="constrained")
+    patient = str(rows["patient"].iloc[0]) if "patient" in rows.columns else ""
+    title = title or f"Fixed-fulcrum tip error at the biopsy sites {patient}".strip()
+    width = max(6.0, 0.5 * len(rows) + 2.0, _text_size_in(title, "figure.titlesize")[0] + 0.5)
+    fig = Figure(figsize=(width, 6.0))
     ax_c, ax_n = cast(tuple[Axes, Axes], fig.subplots(2, 1, sharex=True))
+    # under the lower panel: ticks, the turned site names, the axis label
+    labels_in = max(_text_size_in(s, "xtick.labelsize", 45.0)[1] for s in labels)
+    bottom = 0.2 + labels_in + 0.3
+    _set_margins(fig, left=0.85, right=0.15, bottom=bottom, top=0.45, gap=0.25)
     width = 0.26
     for k, comp in enumerate(("ex_mm", "ey_mm", "ez_mm")):
-        ax_c.bar(
+        _bars(
+            ax_c,
             x + (k - 1) * width,
             rows[comp].to_numpy(dtype=np.float64),
-            width=width,
-            color=COMPONENT_COLOURS[comp],
+            width,
+            facecolors=COMPONENT_COLOURS[comp],
             label=f"$\\varepsilon_{comp[1]}$",
             gid=comp,
         )
@@ -322,7 +393,7 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
 
     norm = rows["error_norm_mm"].to_numpy(dtype=np.float64)
     colours = ["#444444" if k == "systematic" else "#9467bd" for k in rows["kind"]]
-    ax_n.bar(x, norm, width=0.6, color=colours, gid="error_norm_mm")
+    _bars(ax_n, x, norm, 0.6, facecolors=colours, gid="error_norm_mm")
     if "sd_serial_mm" in rows.columns:
         sd = rows["sd_serial_mm"].to_numpy(dtype=np.float64)
         bars = ax_n.errorbar(  # a norm is never below 0: the lower bar stops there
@@ -350,8 +421,7 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
             )
     ax_n.set_xticks(x, labels, rotation=45)
     ax_n.set_xlabel("biopsy site")
-    patient = str(rows["patient"].iloc[0]) if "patient" in rows.columns else ""
-    fig.suptitle(title or f"Fixed-fulcrum tip error at the biopsy sites {patient}".strip())
+    fig.suptitle(title)
     return fig
 
 
@@ -485,8 +555,9 @@ def fulcrum_trajectory_figure(
             _as_points("true_fulcrum_mm", true_fulcrum_mm),
         )
 
-    fig = Figure(figsize=(8.0, 6.5), layout="constrained")
+    fig = Figure(figsize=(8.0, 6.5))
     axes = cast(Sequence[Axes], fig.subplots(3, 1, sharex=True))
+    _set_margins(fig, left=0.85, right=0.15, bottom=0.85, top=0.45, gap=0.2)
     fixed = None if fixed_fulcrum_mm is None else np.asarray(fixed_fulcrum_mm, float).reshape(3)
     for k, (ax, name) in enumerate(zip(axes, "xyz", strict=True)):
         ax.fill_between(
@@ -537,7 +608,8 @@ def fulcrum_trajectory_figure(
             )  # fmt: skip
             axes[-1].add_collection(ticks, autolim=False)
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", fontsize="small", ncols=len(labels))
+    fig.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, 0.0), fontsize="small",
+               ncols=len(labels))  # fmt: skip
     axes[-1].set_xlabel("time (s)")
     fig.suptitle(title or "Fulcrum over the session")
     return fig
