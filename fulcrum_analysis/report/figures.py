@@ -93,24 +93,20 @@ _SITE_COLUMNS = ("site", "kind", "ex_mm", "ey_mm", "ez_mm", "error_norm_mm")
 
 def _inches_to_figure(
     fig: Figure, left: float, bottom: float, width: float, height: float
-) -> list[float]:
+) -> tuple[float, float, float, float]:
     """A rectangle given in inches from the figure's lower-left corner, in figure fractions."""
     w, h = fig.get_size_inches()
-    return [left / w, bottom / h, width / w, height / h]
+    return (left / w, bottom / h, width / w, height / h)
 
 
 def _set_margins(
-    fig: Figure, *, left: float, right: float, bottom: float, top: float, gap: float = 0.0
+    fig: Figure, rows: int, *, left: float, right: float, bottom: float, top: float, gap: float
 ) -> None:
-    """Place the figure's grid of subplots with margins and a gap between them, in inches."""
+    """Place the figure's column of ``rows`` subplots with margins and gaps in inches."""
     w, h = fig.get_size_inches()
-    rows, cols = fig.axes[0].get_subplotspec().get_gridspec().get_geometry()
-    width = (w - left - right - (cols - 1) * gap) / cols
     height = (h - bottom - top - (rows - 1) * gap) / rows
-    fig.subplots_adjust(
-        left=left / w, right=1.0 - right / w, bottom=bottom / h, top=1.0 - top / h,
-        wspace=gap / width, hspace=gap / height,
-    )  # fmt: skip
+    fig.subplots_adjust(left=left / w, right=1.0 - right / w, bottom=bottom / h,
+                        top=1.0 - top / h, hspace=gap / height)  # fmt: skip
 
 
 def _bars(
@@ -130,10 +126,10 @@ def _bars(
     return bars
 
 
-def _text_size_in(text: str, size: str, rotation_deg: float = 0.0) -> tuple[float, float]:
-    """Width and height, inches, of ``text`` at the font size ``size`` (an rcParams key, e.g.
-    ``"xtick.labelsize"``), turned by ``rotation_deg``."""
-    prop = FontProperties(size=matplotlib.rcParams[size])
+def _text_size_in(text: str, size: float | str, rotation_deg: float = 0.0) -> tuple[float, float]:
+    """Width and height, inches, of ``text`` at the font size ``size`` (points or a name such
+    as ``"large"``), turned by ``rotation_deg``."""
+    prop = FontProperties(size=size)
     w, h, _ = text_to_path.get_text_width_height_descent(text, prop, ismath=False)
     c, s = abs(np.cos(np.radians(rotation_deg))), abs(np.sin(np.radians(rotation_deg)))
     return (w * c + h * s) / 72.0, (w * s + h * c) / 72.0
@@ -369,13 +365,19 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
 
     patient = str(rows["patient"].iloc[0]) if "patient" in rows.columns else ""
     title = title or f"Fixed-fulcrum tip error at the biopsy sites {patient}".strip()
-    width = max(6.0, 0.5 * len(rows) + 2.0, _text_size_in(title, "figure.titlesize")[0] + 0.5)
+    width = max(
+        6.0,
+        0.5 * len(rows) + 2.0,
+        _text_size_in(title, matplotlib.rcParams["figure.titlesize"])[0] + 0.5,
+    )
     fig = Figure(figsize=(width, 6.0))
     ax_c, ax_n = cast(tuple[Axes, Axes], fig.subplots(2, 1, sharex=True))
     # under the lower panel: ticks, the turned site names, the axis label
-    labels_in = max(_text_size_in(s, "xtick.labelsize", 45.0)[1] for s in labels)
+    labels_in = max(
+        _text_size_in(s, matplotlib.rcParams["xtick.labelsize"], 45.0)[1] for s in labels
+    )
     bottom = 0.2 + labels_in + 0.3
-    _set_margins(fig, left=0.85, right=0.15, bottom=bottom, top=0.45, gap=0.25)
+    _set_margins(fig, 2, left=0.85, right=0.15, bottom=bottom, top=0.45, gap=0.25)
     width = 0.26
     for k, comp in enumerate(("ex_mm", "ey_mm", "ez_mm")):
         _bars(
@@ -557,7 +559,7 @@ def fulcrum_trajectory_figure(
 
     fig = Figure(figsize=(8.0, 6.5))
     axes = cast(Sequence[Axes], fig.subplots(3, 1, sharex=True))
-    _set_margins(fig, left=0.85, right=0.15, bottom=0.85, top=0.45, gap=0.2)
+    _set_margins(fig, 3, left=0.85, right=0.15, bottom=0.85, top=0.45, gap=0.2)
     fixed = None if fixed_fulcrum_mm is None else np.asarray(fixed_fulcrum_mm, float).reshape(3)
     for k, (ax, name) in enumerate(zip(axes, "xyz", strict=True)):
         ax.fill_between(
