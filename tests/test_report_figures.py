@@ -311,3 +311,37 @@ def test_session_figures_keep_every_label_in_view() -> None:
         title="Moving fulcrum: a patient",
     )  # fmt: skip
     assert _layout_problems(fig) == []
+
+
+def test_drawing_a_session_leaves_the_garbage_collector_as_it_was(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import gc
+
+    from fulcrum_analysis.report.cohort import render_patient_figures
+    from fulcrum_analysis.report.patient import PatientOptions, result_from_session
+
+    opts = PatientOptions(window_s=20.0, max_lines=30, max_trajectory_points=100)
+    r = result_from_session(make_session("p", n=900, seed=2), opts, file_name="p.mcap")
+    seen = []
+    real = figs.probe_axes_figure
+    monkeypatch.setattr(
+        figs, "probe_axes_figure", lambda *a, **k: seen.append(gc.isenabled()) or real(*a, **k)
+    )
+    assert gc.isenabled()
+    render_patient_figures(r)
+    assert seen == [False] and gc.isenabled()  # off while drawing, then on again
+    gc.disable()
+    try:
+        render_patient_figures(r)
+        assert not gc.isenabled()  # a caller's choice is kept
+    finally:
+        gc.enable()
+
+    def broken(*args: object, **kwargs: object) -> None:
+        raise RuntimeError("drawing failed")
+
+    monkeypatch.setattr(figs, "probe_axes_figure", broken)
+    with pytest.raises(RuntimeError, match="drawing failed"):
+        render_patient_figures(r)
+    assert gc.isenabled()

@@ -37,6 +37,7 @@ function (its ``summary.json`` says so); anything else is refused rather than de
 from __future__ import annotations
 
 import concurrent.futures as cf
+import gc
 import io
 import json
 import math
@@ -238,6 +239,21 @@ def _encode(fig: Figure, formats: Sequence[str] = DEFAULT_FORMATS) -> dict[str, 
     return out
 
 
+@contextmanager
+def _collector_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off while a session's figures are drawn (then as it
+    was): matplotlib allocates tens of thousands of small objects per figure, and the
+    collections they trigger took about a tenth of the drawing time. The figures' garbage is
+    collected at the next collection after."""
+    was_on = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_on:
+            gc.enable()
+
+
 def render_patient_figures(
     result: PatientResult, label: str | None = None, formats: Sequence[str] = DEFAULT_FORMATS
 ) -> dict[str, dict[str, bytes]]:
@@ -248,6 +264,13 @@ def render_patient_figures(
     patient id); it is shown escaped (:func:`fulcrum_analysis._text.printable`). Each figure is
     rendered once per format: PNG always, and each other of ``formats``.
     """
+    with _collector_paused():
+        return _render_patient_figures(result, label, formats)
+
+
+def _render_patient_figures(
+    result: PatientResult, label: str | None, formats: Sequence[str]
+) -> dict[str, dict[str, bytes]]:
     out: dict[str, dict[str, bytes]] = {}
     pid = printable(result.patient_id if label is None else label)
     if len(result.sites):
