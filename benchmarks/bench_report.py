@@ -1,6 +1,6 @@
 """Where the time of a cohort report goes: loading, analysis, figures, writing.
 
-Run: ``python benchmarks/bench_report.py [COHORT_DIR] [--formats png,svg] [--repeat 1]``
+Run: ``python benchmarks/bench_report.py [COHORT_DIR] [--formats png,svg] [--repeat 3]``
 
 ``COHORT_DIR`` defaults to the default synthetic cohort, simulated into a temporary directory
 (``fulcrum-analysis simulate cohort``: 9 patients, seed 0). Everything runs in this process, one
@@ -14,8 +14,9 @@ session after the other (the report with ``workers=1``), so that the split is of
 
 It prints the split and the ratio report / (load + analysis) (target <= 2x), in CPU time of this
 process (everything runs in it, so CPU time is the work, whatever else the machine runs) and in
-wall time. The machine's load average is printed too: on a shared machine wall times vary by 2x
-from one run to the next; compare the CPU ratios.
+wall time. Each stage is the best of ``--repeat`` runs, the report's too (on a shared machine a
+stage's time varies by a third from one run to the next, and the least is the least disturbed);
+the runs alternate the two clocks. The machine's load average is printed too.
 """
 
 from __future__ import annotations
@@ -75,7 +76,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("cohort", nargs="?", type=Path, help="directory of .mcap sessions")
     parser.add_argument("--formats", default="png", help="figure formats (default png)")
-    parser.add_argument("--repeat", type=int, default=1, help="runs (the best is printed)")
+    parser.add_argument("--repeat", type=int, default=3, help="runs (the best of each is printed)")
     args = parser.parse_args()
     formats = check_formats(args.formats.split(","))
     with tempfile.TemporaryDirectory() as tmp:
@@ -88,12 +89,15 @@ def main() -> None:
         paths = find_sessions(cohort)
         # warm up (imports, matplotlib's font cache) on one session: not timed
         split(paths[:1], Path(tmp) / "report", formats, time.perf_counter)
-        for clock, name in ((time.process_time, "CPU"), (time.perf_counter, "wall")):
-            runs = [
-                split(paths, Path(tmp) / "report", formats, clock)
-                for _ in range(max(1, args.repeat))
-            ]
-            best = min(runs, key=lambda r: r["report"])
+        clocks = ((time.process_time, "CPU"), (time.perf_counter, "wall"))
+        runs: dict[str, list[dict[str, float]]] = {name: [] for _, name in clocks}
+        for _ in range(max(1, args.repeat)):
+            for clock, name in clocks:
+                runs[name].append(split(paths, Path(tmp) / "report", formats, clock))
+        for _, name in clocks:
+            best = {stage: min(r[stage] for r in runs[name]) for stage in runs[name][0]}
+            parts = best["load"] + best["analysis"] + best["figures"]
+            best["writing"] = max(0.0, best["report"] - parts)  # the rest, of the best runs
             load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
             print(f"load average (1, 5, 15 min): {load} on {os.cpu_count()} CPUs")
             print(f"report of {len(paths)} sessions, one worker, figures as {','.join(formats)}, "
