@@ -93,8 +93,13 @@ def option_problem(value: object, allowed: Range | Collection[object]) -> str | 
             and allowed.admits(float(value))
         )
         return None if ok else f"expected {allowed}, got {value!r}"
-    if value in allowed:
-        return None
+    try:  # the allowed values are names and numbers: a list or an array is none of them
+        hash(value)
+    except TypeError:
+        pass
+    else:
+        if value in allowed:
+            return None
     return f"expected one of {', '.join(repr(a) for a in allowed)}, got {value!r}"
 
 
