@@ -54,6 +54,21 @@ def test_the_progress_counts_the_patients_then_the_figures_and_the_writing(
 
 
 @pytest.mark.slow
+def test_the_progress_counts_the_sessions_of_a_cohort_dir_of_another_size(
+    default_cohort_dir: Path,  # noqa: F811
+    tmp_path: Path,
+) -> None:
+    cohort = tmp_path / "three"
+    cohort.mkdir()
+    for path in sorted(default_cohort_dir.glob("*.mcap"))[:3]:
+        (cohort / path.name).symlink_to(path)
+    calls: list[tuple[int, int]] = []
+    reproduce(tmp_path / "out", cohort_dir=cohort, control=False, workers=2,
+              progress=lambda *dt: calls.append(dt))  # fmt: skip
+    assert calls == [(3 + k, 8) for k in range(4)] + [(7, 8), (8, 8)]
+
+
+@pytest.mark.slow
 def test_committed_summary_matches_a_fresh_reproduction(
     fresh: Reproduction, committed: dict[str, Any]
 ) -> None:

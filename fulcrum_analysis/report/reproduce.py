@@ -461,9 +461,9 @@ def reproduce(
         Where the per-patient work runs (see :func:`report_cohort`); the control study runs in
         a thread of this process meanwhile.
     progress
-        ``progress(done, total)`` over the whole run: ``total`` is ``2 * n_patients + 2``,
-        the patients simulated (done at once with ``cohort_dir``), then analysed, then the
-        figures and the writing.
+        ``progress(done, total)`` over the whole run: ``total`` is ``2 * n + 2`` for ``n``
+        patients (``n_patients``, or the sessions in ``cohort_dir``), the patients simulated
+        (done at once with ``cohort_dir``), then analysed, then the figures and the writing.
 
     Returns
     -------
@@ -478,7 +478,9 @@ def reproduce(
     _check_replaceable(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f".{out.name}.work-", dir=out.parent))
-    total = 2 * n_patients + 2  # patients simulated, patients analysed, figures, writing
+    # the patients simulated (or found in cohort_dir), then analysed, the figures, the writing
+    n = n_patients if cohort_dir is None else len(find_sessions(cohort_dir))
+    total = 2 * n + 2
 
     def step(done: int) -> None:
         if progress is not None:
@@ -495,7 +497,7 @@ def reproduce(
             options = PatientOptions()
             outcomes = analyze_cohort(
                 inputs.sessions, options=options, executor=pool,
-                progress=lambda d, t: step(n_patients + d),
+                progress=lambda d, t: step(n + d),
             )  # fmt: skip
             results = [o for o in outcomes if isinstance(o, PatientResult)]
             failed = [o for o in outcomes if isinstance(o, FailedSession)]
