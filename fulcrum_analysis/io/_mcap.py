@@ -388,6 +388,9 @@ _SMALL_CHUNK = 2048
 _STAGED = 1 << 16
 #: Batches of fewer messages are merged with others before the sink sees them.
 _STAGED_BELOW = 4096
+#: A channel's messages in a chunk are handed on as views of it in runs at a constant stride
+#: (poses and tips between biopsy events) if the runs hold this many messages on average.
+_RUN_LEAST = 512
 #: At most this many of them in one chunk (schema and channel ids are u16: twice 65,536 is
 #: already every id defined twice); more is a corrupt or hostile chunk, not a recording.
 _MAX_PARSED_RECORDS = 1 << 17
@@ -402,8 +405,10 @@ DECOMPRESSION_ALLOWANCE = 16 << 20
 #: Worker threads that decompress (and CRC-check) chunks ahead of the one being decoded
 #: (zstandard, lz4 and zlib.crc32 release the GIL); 0: decompress in the reading thread.
 DECOMPRESSION_THREADS = min(4, os.cpu_count() or 1)
-#: At most this many chunks, and this many uncompressed bytes (beyond the one chunk always
-#: allowed), are read ahead of the chunk being decoded (peak memory).
+#: At most this many chunks, and this many uncompressed bytes, are read ahead of the chunk
+#: being decoded (peak memory); and at most half the file's data section in bytes, so that a
+#: short session's read-ahead stays in proportion to it (a 100 k-sample file is five 4 MiB
+#: chunks: one ahead, not all of them).
 _AHEAD = DECOMPRESSION_THREADS + 1
 _AHEAD_BYTES = 64 << 20
 #: Smaller chunks are decompressed in the reading thread (a hand-over costs ~20 us).
@@ -438,6 +443,29 @@ def _rows_at(buf: npt.NDArray[np.uint8], starts: npt.NDArray[np.intp], length: i
             buf[int(starts[0]) :], shape=(k, length), strides=(step, 1), writeable=False
         )
     return np.lib.stride_tricks.sliding_window_view(buf, length)[starts]
+
+
+def _stride_runs(off: npt.NDArray[np.int64], least: int, most: int = 16) -> list[slice] | None:
+    """``off`` (increasing) cut where its stride changes, if that makes at most ``most`` runs
+    of ``least`` offsets or more on average (a chunk's poses, between a few biopsy events);
+    else None (a constant stride, or an irregular layout)."""
+    k = off.size
+    if k < 2 * least:
+        return None
+    d = np.diff(off)
+    change = np.flatnonzero(d[1:] != d[:-1]) + 1  # d[i] != d[i - 1]
+    if change.size == 0 or change.size > 2 * most:
+        return None
+    runs: list[slice] = []
+    s = 0
+    while s < k:
+        if len(runs) == most:
+            return None
+        i = int(np.searchsorted(change, s, side="right"))  # the run's stride is d[s]
+        e = int(change[i]) + 1 if i < change.size else k
+        runs.append(slice(s, e))
+        s = e
+    return runs if k >= least * len(runs) else None
 
 
 def _record_starts(data: bytes | memoryview, path: str, where: str) -> npt.NDArray[np.int64]:
@@ -925,7 +953,7 @@ class _ChunkJob:
     compression: str
     usize: int
     ucrc: int
-    packed: memoryview | None  # the compressed records; None: nothing to decompress
+    packed: memoryview | None  # the compressed records; None: nothing (more) to decompress
     fast: bool
     offsets: dict[int, npt.NDArray[np.uint64]]
     counts: list[tuple[int, int, int, int]]
@@ -972,6 +1000,7 @@ class _Walk:
         self.pending: list[tuple[int, int, int, int, bytes]] = []  # top-level messages
         self.jobs: deque[_ChunkJob] = deque()  # chunks read, not yet finished (file order)
         self.ahead = 0  # their uncompressed bytes
+        self.ahead_bytes = min(_AHEAD_BYTES, max(0, reader.data_end - 8) // 2)
         self.pool: concurrent.futures.ThreadPoolExecutor | None = None
         self.crc: _RunningCrc | None = None  # of the data section (the walk of run())
 
@@ -1027,7 +1056,7 @@ class _Walk:
         f.seek(8)
         pos = 8
         reported = 0
-        chunk: tuple[int, bytes] | None = None
+        chunk: list[tuple[int, bytes]] = []  # the chunk read, until its message indexes are
         indexes: dict[int, bytes] = {}
         saw_data_end = False
         while pos < limit:
@@ -1042,9 +1071,9 @@ class _Walk:
                     f"{n} bytes but only {limit - pos - 9} remain before the summary/footer"
                 )
             if op == Op.DATA_END:
-                if chunk is not None:  # the chunk's own CRC speaks first
-                    self.submit(chunk[0], chunk[1], indexes)
-                    chunk, indexes = None, {}
+                if chunk:  # the chunk's own CRC speaks first
+                    self.submit(chunk, indexes)
+                    indexes = {}
                 self.drain()
                 body = f.read(n)
                 stored = struct.unpack_from("<I", body, 0)[0] if n >= 4 else 0
@@ -1069,16 +1098,17 @@ class _Walk:
             if len(body) < n:
                 raise self.fail(f"file is truncated inside the record at offset {pos}")
             crc.add(head, body)
-            if op == Op.MESSAGE_INDEX and chunk is not None:
+            if op == Op.MESSAGE_INDEX and chunk:
                 if n >= 2:
                     (cid,) = struct.unpack_from("<H", body, 0)
                     indexes[cid] = body
             else:
-                if chunk is not None:
-                    self.submit(chunk[0], chunk[1], indexes)
-                    chunk, indexes = None, {}
+                if chunk:
+                    self.submit(chunk, indexes)
+                    indexes = {}
                 if op == Op.CHUNK:
-                    chunk = (pos, body)
+                    chunk.append((pos, body))
+                    body = b""  # the walk's only reference to a chunk is the queued job's
                 elif op in _TOP_LEVEL_OPS:
                     self.drain()  # records between chunks take effect in file order
                     self.record(op, body, pos)
@@ -1086,8 +1116,8 @@ class _Walk:
             if self.progress is not None and pos - reported >= 1 << 20:
                 reported = pos  # at most one call per MiB read
                 self.progress(pos, limit)
-        if chunk is not None:
-            self.submit(chunk[0], chunk[1], indexes)
+        if chunk:
+            self.submit(chunk, indexes)
         self.drain()
         self.emit_staged()
         if self.progress is not None:
@@ -1309,10 +1339,13 @@ class _Walk:
         job = self.prepare(pos, body, indexes)
         self.finish(job, self.inflate(job) if job.needs_data else None)
 
-    def submit(self, pos: int, body: bytes, indexes: dict[int, bytes]) -> None:
+    def submit(self, held: list[tuple[int, bytes]], indexes: dict[int, bytes]) -> None:
         """Queue one chunk: decompressed on a worker thread (zstd, lz4 and the CRC release the
         GIL), finished (scanned, gathered, handed on) here in file order, at most
-        :data:`_AHEAD` chunks or :data:`_AHEAD_BYTES` uncompressed bytes ahead."""
+        :data:`_AHEAD` chunks or :data:`_AHEAD_BYTES` uncompressed bytes ahead, and no more
+        uncompressed bytes than half the data section. The chunk is taken out of ``held``:
+        once inflated, its compressed bytes are let go of."""
+        pos, body = held.pop()
         try:
             job = self.prepare(pos, body, indexes)
         except Exception:
@@ -1320,6 +1353,7 @@ class _Walk:
                 raise
             self.drain()  # the chunks before it speak first, and may define what it names
             job = self.prepare(pos, body, indexes)
+        del body
         threaded = job.needs_data and DECOMPRESSION_THREADS > 0 and job.usize >= _THREAD_MIN_BYTES
         if not threaded and not self.jobs:  # nothing ahead of it (a flood of tiny chunks)
             self.finish(job, self.inflate(job) if job.needs_data else None)
@@ -1332,7 +1366,7 @@ class _Walk:
             job.future = self.pool.submit(self.inflate, job)
         self.jobs.append(job)
         self.ahead += job.usize
-        while self.jobs and (len(self.jobs) > _AHEAD or self.ahead > _AHEAD_BYTES):
+        while self.jobs and (len(self.jobs) > _AHEAD or self.ahead > self.ahead_bytes):
             self.finish_next()
 
     def finish_next(self) -> None:
@@ -1425,8 +1459,10 @@ class _Walk:
     def inflate(self, job: _ChunkJob) -> bytes | memoryview:
         """Decompress a chunk and check its CRC, and gather what its message indexes point at
         (on a worker thread: touches only ``job``)."""
-        assert job.packed is not None
-        data = _decompress(job.compression, job.packed, job.usize, self.path, job.where)
+        packed, job.packed = job.packed, None  # the compressed bytes go once inflated
+        assert packed is not None
+        data = _decompress(job.compression, packed, job.usize, self.path, job.where)
+        del packed
         if self.r.validate_crcs and job.ucrc:
             got = zlib.crc32(data)
             if got != job.ucrc:
@@ -1458,10 +1494,16 @@ class _Walk:
             offsets = self.scan_chunk(data, pos)
             if offsets and self.sink is not None:
                 batches = self.gather(np.frombuffer(data, dtype=np.uint8), offsets, job.where)
-        self.commit_chunk(job.compression, batches)
+        self.commit_chunk(job.compression, batches, detach=job.usize >= _THREAD_MIN_BYTES)
 
-    def commit_chunk(self, compression: str, batches: list[MessageBatch]) -> None:
-        """Count a chunk read whole and hand its batches on (numbered in file order)."""
+    def commit_chunk(
+        self, compression: str, batches: list[MessageBatch], detach: bool = False
+    ) -> None:
+        """Count a chunk read whole and hand its batches on (numbered in file order).
+
+        ``detach``: the batches that wait to be merged with others are copied out of the chunk
+        (a few biopsy events would otherwise keep a whole decompressed chunk alive).
+        """
         self.chunk_starts.add(self.chunk_pos)
         self.out.chunk_count += 1
         name = compression or "none"
@@ -1473,6 +1515,14 @@ class _Walk:
             return
         self.flush()  # messages before these in the file are numbered first
         base_order = self.total
+        per_channel: dict[int, int] = {}
+        widths: dict[int, set[int]] = {}
+        for b in batches:
+            per_channel[b.channel_id] = per_channel.get(b.channel_id, 0) + b.index.size
+            widths.setdefault(b.channel_id, set()).add(b.data.shape[1])
+        # a channel of one payload length, with enough messages in the chunk, goes to the sink
+        # in the runs gather cut it into (views of the chunk), without merging
+        direct = {c for c, k in per_channel.items() if k >= _STAGED_BELOW and len(widths[c]) == 1}
         for b in batches:
             base = self.channel_index.get(b.channel_id, 0)
             placed = MessageBatch(
@@ -1484,13 +1534,22 @@ class _Walk:
                 publish_time=b.publish_time,
                 data=b.data,
             )
-            if b.index.size >= _STAGED_BELOW and self.sink is not None:
+            if self.sink is not None and (b.index.size >= _STAGED_BELOW or b.channel_id in direct):
                 self.sink(placed)  # big enough for the decoders: no merging copy
+            elif detach:
+                self.staged.append(
+                    MessageBatch(
+                        channel_id=b.channel_id,
+                        index=placed.index,
+                        order=placed.order,
+                        sequence=b.sequence.copy(),
+                        log_time=b.log_time.copy(),
+                        publish_time=b.publish_time.copy(),
+                        data=b.data.copy(),
+                    )
+                )
             else:
                 self.staged.append(placed)
-        per_channel: dict[int, int] = {}
-        for b in batches:
-            per_channel[b.channel_id] = per_channel.get(b.channel_id, 0) + b.index.size
         for cid, k in per_channel.items():
             self.channel_index[cid] = self.channel_index.get(cid, 0) + k
         self.total += sum(per_channel.values())
@@ -1636,40 +1695,50 @@ class _Walk:
             rank[np.argsort(all_off, kind="stable")] = rank.copy()
         k0 = 0
         out: list[MessageBatch] = []
-        for cid, off in offsets.items():
-            k = off.size
-            ranks = rank[k0 : k0 + k]
+        for cid, off_all in offsets.items():
+            k = off_all.size
+            ranks_all = rank[k0 : k0 + k]
             k0 += k
-            if int(off[-1]) + _MSG_HEAD_SIZE > size:
+            if int(off_all[-1]) + _MSG_HEAD_SIZE > size:
                 raise self.fail(f"{where}: a message index points past the end of the chunk")
-            hdr = _rows_at(buf, off.astype(np.intp), _MSG_HEAD_SIZE).view(_MSG_HEAD)[:, 0]
-            if (hdr["op"] != Op.MESSAGE).any() or (hdr["ch"] != cid).any():
+            # runs at a constant stride are views of the chunk; one gathered copy otherwise
+            runs = _stride_runs(off_all.astype(np.int64), _RUN_LEAST) or [slice(None)]
+            hdrs = [
+                _rows_at(buf, off_all[r].astype(np.intp), _MSG_HEAD_SIZE).view(_MSG_HEAD)[:, 0]
+                for r in runs
+            ]
+            if any((h["op"] != Op.MESSAGE).any() or (h["ch"] != cid).any() for h in hdrs):
                 raise self.fail(
                     f"{where}: the message index of channel {cid} points at a "
                     "record that is not one of its messages; the file is corrupt"
                 )
-            plen = hdr["len"].astype(np.int64) - _MSG_FIXED
-            if (plen < 0).any() or (off.astype(np.int64) + 9 + plen + _MSG_FIXED > size).any():
-                raise self.fail(f"{where}: a message record runs past the end of the chunk")
-            index = np.arange(k, dtype=np.int64)
-            uniform = bool((plen == plen[0]).all())
-            lengths = [int(plen[0])] if uniform else np.unique(plen).tolist()
-            for length in lengths:
-                sel = slice(None) if uniform else np.flatnonzero(plen == length)
-                starts = off[sel].astype(np.intp) + _MSG_HEAD_SIZE
-                data = _rows_at(buf, starts, length)
-                h = hdr[sel]
-                out.append(
-                    MessageBatch(
-                        channel_id=cid,
-                        index=index[sel],
-                        order=ranks[sel],
-                        sequence=h["seq"],  # views of the chunk, like the payloads
-                        log_time=h["log"],
-                        publish_time=h["pub"],
-                        data=data,
+            plens = [h["len"].astype(np.int64) - _MSG_FIXED for h in hdrs]
+            for r, plen in zip(runs, plens, strict=True):
+                if (plen < 0).any() or (
+                    off_all[r].astype(np.int64) + 9 + plen + _MSG_FIXED > size
+                ).any():
+                    raise self.fail(f"{where}: a message record runs past the end of the chunk")
+            index_all = np.arange(k, dtype=np.int64)
+            for r, hdr, plen in zip(runs, hdrs, plens, strict=True):
+                off, index, ranks = off_all[r], index_all[r], ranks_all[r]
+                uniform = bool((plen == plen[0]).all())
+                lengths = [int(plen[0])] if uniform else np.unique(plen).tolist()
+                for length in lengths:
+                    sel = slice(None) if uniform else np.flatnonzero(plen == length)
+                    starts = off[sel].astype(np.intp) + _MSG_HEAD_SIZE
+                    data = _rows_at(buf, starts, length)
+                    h = hdr[sel]
+                    out.append(
+                        MessageBatch(
+                            channel_id=cid,
+                            index=index[sel],
+                            order=ranks[sel],
+                            sequence=h["seq"],  # views of the chunk, like the payloads
+                            log_time=h["log"],
+                            publish_time=h["pub"],
+                            data=data,
+                        )
                     )
-                )
         return out
 
 
