@@ -243,3 +243,113 @@ def test_sqlite_ids_with_gaps(tmp_path: Path, small_ranges: None, monkeypatch: A
     fast = _handed_on(path)
     assert [len(fast[t]) for t in ("/a", "/b")] == [100, 34]
     assert fast == _by_rosbags(path, monkeypatch)
+
+
+def _gathered(m: pytest.MonkeyPatch) -> None:
+    """Threaded, every channel's messages gathered into one copy (no runs of views)."""
+    _threaded(m)
+    m.setattr(_mcap, "_stride_runs", lambda off, least, most=16: None)
+
+
+def _events_session(n: int, k: int) -> Session:
+    s = _session(n)
+    at = np.linspace(n // 10, n - 1 - n // 10, k).astype(int)
+    sites = ("RBL", "LAM", "RAM", "LBL", "RML", "LML", "RAL", "LAL")
+    events = tuple(BiopsyEvent(int(s.stamp_ns[i]), sites[j % 8]) for j, i in enumerate(at))
+    return Session(s.stamp_ns, s.wrist_mm, s.axis, s.tip_mm, events, dict(s.metadata))
+
+
+@pytest.mark.parametrize("chunk_size", [8 << 20, 512 << 10])  # one chunk; several
+@pytest.mark.parametrize("compression", ["zstd", "none"])
+def test_runs_of_views_and_a_bounded_read_ahead_give_the_serial_session(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, compression: str, chunk_size: int
+) -> None:
+    path = tmp_path / "s.mcap"
+    write_session(_events_session(20_000, 7), path, compression=compression, chunk_size=chunk_size)
+    with McapReader(path) as r:
+        assert (len(r.chunk_indexes) == 1) == (chunk_size == 8 << 20)
+    got = {}
+    for mode in (_serial, _threaded, _gathered):
+        with monkeypatch.context() as m:
+            mode(m)
+            got[mode] = read_session(path)
+    a = got[_serial]
+    for b in (got[_threaded], got[_gathered]):
+        for name in ("stamp_ns", "wrist_mm", "axis", "tip_mm"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name
+        assert a.events == b.events and dict(a.metadata) == dict(b.metadata)
+    assert len(a.events) == 7
+
+
+def test_a_chunk_s_poses_between_events_are_views_and_its_events_copies(tmp_path: Path) -> None:
+    path = tmp_path / "s.mcap"
+    n = 10_000
+    write_session(_events_session(n, 6), path, chunk_size=8 << 20)
+    batches: dict[str, list[_mcap.MessageBatch]] = {}
+    with McapReader(path) as r:
+        topics = {cid: ch.topic for cid, ch in r.channels.items()}
+        r.scan(lambda ch, s: True, lambda b: batches.setdefault(topics[b.channel_id], []).append(b))
+        assert len(r.chunk_indexes) == 1
+    for topic in ("/probe/pose", "/probe/tip"):
+        got = batches[topic]
+        assert 1 < len(got) <= 7  # cut at the events: runs at a constant stride
+        assert all(not b.data.flags.owndata and b.data.base is not None for b in got)
+        index = np.sort(np.concatenate([b.index for b in got]))
+        assert np.array_equal(index, np.arange(n))
+    (events,) = batches["/biopsy/events"]  # merged, copied out of the chunk
+    assert events.index.tolist() == list(range(6)) and events.data.flags.owndata
+
+
+def test_the_read_ahead_is_at_most_half_the_data_section(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    few, many = tmp_path / "few.mcap", tmp_path / "many.mcap"
+    write_session(_session(), few, compression="none", chunk_size=1 << 20)
+    write_session(_session(), many, compression="none", chunk_size=64 << 10)
+    seen: list[tuple[int, int, int]] = []
+    submit = _mcap._Walk.submit
+
+    def spy(self: Any, held: Any, indexes: Any) -> None:
+        submit(self, held, indexes)
+        seen.append((len(self.jobs), self.ahead, self.ahead_bytes))
+
+    monkeypatch.setattr(_mcap._Walk, "submit", spy)
+    _threaded(monkeypatch)
+    for path in (few, many):
+        seen.clear()
+        read_session(path)
+        with McapReader(path) as r:
+            half = (r.data_end - 8) // 2
+            usize = [c.uncompressed_size for c in r.chunk_indexes]
+        assert all(bound == half for _, _, bound in seen)
+        assert all(ahead <= half for _, ahead, _ in seen)
+        # queued after each chunk: the longest run of chunks ending at it within both bounds
+        fits = [
+            max(m for m in range(1, 4) if m <= j + 1 and sum(usize[j + 1 - m : j + 1]) <= half)
+            for j in range(len(usize))
+        ]
+        assert [k for k, _, _ in seen] == fits
+        if path is few:  # four 1 MiB chunks: half the file binds, not the three chunks
+            assert len(usize) == 4 and max(fits) == 2
+        else:  # a long file still reads _AHEAD chunks ahead
+            assert len(usize) > 20 and max(fits) == 3
+
+
+@pytest.mark.parametrize("compression", ["zstd", "none"])
+def test_a_corrupt_chunk_of_a_short_file_is_the_serial_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, compression: str
+) -> None:
+    good = tmp_path / "good.mcap"
+    write_session(_events_session(20_000, 5), good, compression=compression, chunk_size=1 << 20)
+    with McapReader(good) as r:
+        chunks = r.chunk_indexes
+    assert 3 <= len(chunks) <= 6
+    data = bytearray(good.read_bytes())
+    for c in (chunks[1], chunks[-1]):
+        data[c.chunk_start_offset + c.chunk_length - 7] ^= 0xFF
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(bytes(data))
+    serial = _error(path, _serial, monkeypatch)
+    assert serial.startswith(f"{path}: chunk at offset {chunks[1].chunk_start_offset}: ")
+    assert _error(path, _threaded, monkeypatch) == serial
+    assert _error(path, _gathered, monkeypatch) == serial
