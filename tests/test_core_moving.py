@@ -375,3 +375,23 @@ def test_peak_memory_stays_under_three_times_the_input_arrays() -> None:
         tracemalloc.stop()
     assert traj.m == n - int(10.0 * RATE_HZ)  # the first window ends 10 s after the start
     assert peak < 3 * 80 * n, f"{peak / (80 * n):.2f}x"
+
+
+@pytest.mark.parametrize("capacity", [1, 700, 30_001])  # grows; moves rows back; holds all
+@pytest.mark.parametrize("block", [64, 1000])
+def test_running_sums_rows_are_those_of_one_cumsum_whatever_the_buffer(
+    capacity: int, block: int
+) -> None:
+    from fulcrum_analysis.core.moving import _RunningSums
+
+    t, wrist, axis, _ = drifting(6, 30_000, 0.5)
+    ref = wrist.mean(axis=0)
+    whole = _RunningSums(t, wrist, axis, ref, float(t[0]), 0, 30_000, 30_000, 30_001)
+    rows = whole.upto(0, 30_000).copy()
+    sums = _RunningSums(t, wrist, axis, ref, float(t[0]), 0, 30_000, block, capacity)
+    rng = np.random.default_rng(block)
+    first, last = 0, 0
+    while last < 30_000:  # windows of 50 .. 600 rows, advancing by 1 .. 400 rows
+        last = min(last + int(rng.integers(1, 400)), 30_000)
+        first = max(first, last - int(rng.integers(50, 600)))
+        np.testing.assert_array_equal(sums.upto(first, last), rows[first : last + 1])

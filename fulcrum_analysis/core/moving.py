@@ -436,9 +436,12 @@ def _window_starts(
     return np.searchsorted(t_s, t_s[ends] - window_s, side="right").astype(np.intp)
 
 
-#: Samples whose running sums the sliding tracker adds at once, and windows it solves at once.
+#: Samples whose running sums the sliding tracker adds at once, and windows it solves at once
+#: (at most; a session shorter than 16 blocks gets blocks of a sixteenth of it, at least
+#: :data:`LEAST_BLOCK`, so that what a block holds follows the session's length).
 BLOCK_SAMPLES = 1 << 11
 BLOCK_WINDOWS = 1 << 12
+LEAST_BLOCK = 1 << 8
 
 
 class _RunningSums:
@@ -447,9 +450,11 @@ class _RunningSums:
     Row ``r`` (a sample index, ``lo <= r``) holds the sums over the samples ``lo .. r - 1``
     of the 11 sample terms (``u u^T`` (6), ``p`` (3), ``|p|^2``, ``t - t0``) and over the
     pairs ``(i, i + 1)``, ``lo <= i < r``, of the 10 pair terms (:func:`_pair_terms`). Only the
-    rows the next windows need are kept: a window's length plus a block, not the whole chunk.
-    The rows are the running (prefix) sums of the whole chunk, added in the same order (one
-    carry row, then ``cumsum``), so the window sums do not depend on the block size.
+    rows the next windows need are kept: a window's length plus a block, not the whole chunk,
+    in one buffer of ``capacity`` rows (the rows still needed are moved to its start; it grows
+    only if a call needs more). The rows are the running (prefix) sums of the whole chunk,
+    added in the same order (one carry row, then ``cumsum``), so the window sums do not depend
+    on the block size.
 
     ``axis`` is the caller's (not normalised) axes: a block of them is normalised as
     :func:`~._checks.unit_axes` does (the same operations, row by row), so that the tracker
@@ -465,16 +470,22 @@ class _RunningSums:
         t0: float,
         lo: int,
         end: int,
+        block: int,
+        capacity: int,
     ) -> None:
         self.t, self.wrist, self.axis, self.ref, self.t0 = t, wrist, axis, ref, t0
         self.first = self.last = lo  # rows held: first .. last
         self.end = end  # the last row the chunk needs
-        self.rows = np.zeros((1, 21))
+        self.block = block
+        self.buf = np.zeros((max(capacity, 1), 21))  # row lo: nothing summed yet
+        self.off = 0  # where row ``first`` is in ``buf``
+        self.rows = self.buf[:1]
 
     def upto(self, first: int, last: int) -> npt.NDArray[np.float64]:
-        """Rows ``first .. last`` (``first`` >= the previous call's, ``last`` too) as a view."""
+        """Rows ``first .. last`` (``first`` >= the previous call's, ``last`` too) as a view
+        (valid until the next call)."""
         while self.last < last:
-            self._extend(first, min(self.last + BLOCK_SAMPLES, self.end))
+            self._extend(first, min(self.last + self.block, self.end))
         return self.rows[first - self.first : last - self.first + 1]
 
     def _extend(self, first: int, last: int) -> None:
@@ -487,11 +498,17 @@ class _RunningSums:
         p = d - uu * np.einsum("ij,ij->i", uu, d)[:, None]
         k = last - a
         first = min(first, last)  # rows before ``first`` are not needed; ``last`` is the carry
-        keep = self.rows[first - self.first :] if first <= a else self.rows[-1:]
-        j = keep.shape[0]  # the held rows still needed (at least row a: the carry)
-        buf = np.empty((j + k, 21))
-        buf[:j] = keep
-        new = buf[j - 1 :]  # row a, then the rows a + 1 .. last
+        keep = first if first <= a else a  # the held rows still needed: keep .. a (>= the carry)
+        src, j = self.off + keep - self.first, a - keep + 1
+        buf = self.buf
+        if j + k > buf.shape[0] or 0 < 64 * src < j:  # too small, or a long move of a few rows
+            buf = np.empty((max(j + k, buf.shape[0]), 21))
+            buf[:j] = self.buf[src : src + j]
+        else:
+            for i in range(0, j if src else 0, max(src, 1)):  # to the start, never overlapping
+                w = min(src, j - i)
+                buf[i : i + w] = buf[src + i : src + i + w]
+        new = buf[j - 1 : j + k]  # row a, then the rows a + 1 .. last
         new[1:, 0:6] = uu[:k, _IU[0]] * uu[:k, _IU[1]]
         new[1:, 6:9] = p[:k]
         new[1:, 9] = np.einsum("ij,ij->i", p[:k], p[:k])
@@ -499,7 +516,9 @@ class _RunningSums:
         new[hi - a :, 11:] = 0.0  # no pair past the last sample (never used)
         _pair_terms(uu, p, new[1 : hi - a, 11:])
         np.cumsum(new, axis=0, out=new)
-        self.rows = buf if first <= a else buf[first - a :]
+        self.buf = buf
+        self.off = first - keep  # 0, or row ``first`` past the carry row a
+        self.rows = buf[self.off : j + k]
         self.first, self.last = first, last
 
 
@@ -647,11 +666,17 @@ def track_fulcrum(
 
     longest = int(n_lines.max())
     per_chunk = max(max(8 * longest, 1 << 16) // int(step), 1)  # the running sums restart
-    per_block = max(BLOCK_WINDOWS // int(step), 1)
+    short = max(n // 16, LEAST_BLOCK)  # blocks in proportion to a short session
+    samples, windows = min(BLOCK_SAMPLES, short), min(BLOCK_WINDOWS, short)
+    per_block = max(windows // int(step), 1)
+    # rows one block of windows needs: its first window, the ends of the others, one block
+    held = longest + per_block * int(step) + samples + 2
     for c0 in range(0, m, per_chunk):
         c1 = min(c0 + per_chunk, m)
         start, end = int(ends[c0] - n_lines[c0] + 1), int(ends[c1 - 1]) + 1
-        sums = _RunningSums(t, wrist, u_in, ref, t0, start, end)
+        sums = _RunningSums(
+            t, wrist, u_in, ref, t0, start, end, samples, min(held, end - start + 1)
+        )
         for k0 in range(c0, c1, per_block):
             solve(k0, min(k0 + per_block, c1), sums)
         del sums
