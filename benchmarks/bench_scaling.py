@@ -19,6 +19,12 @@ against the session's arrays (stamps, W, u, tip: 80 bytes a sample; target < 3x)
 column is the growth exponent of the report's time between the size and the one before it
 (1.0 = linear). The machine's load average is printed: on a shared machine compare the columns
 of one run.
+
+Some of a stage's peak does not grow with the session (the report's figures: matplotlib's pixel
+buffers, ~8 MB whatever the length; a block of the tracker's windows): a second table splits
+the peak into a fixed cost, the peak of a minimal session measured in the same run
+(:data:`MINIMAL` samples, just over the tracker's window), and the growing part,
+``(peak - fixed) / arrays``, which is what must stay under 3x as sessions grow.
 """
 
 from __future__ import annotations
@@ -49,6 +55,8 @@ STAGES = ("load", "fit", "moving", "cross-val", "report")
 #: The trailing window of the tracker, s (the 10 k session lasts 20 s at 500 Hz).
 WINDOW_S = 10.0
 OPTIONS = PatientOptions(window_s=WINDOW_S)
+#: Samples of the minimal session whose peaks are the fixed costs (12 s at 500 Hz).
+MINIMAL = 6_000
 
 
 def measure(fn: Callable[[], Any]) -> tuple[float, int]:
@@ -102,9 +110,11 @@ def main() -> None:
     print(f"{'samples':>10s}{head}   growth of report")
     print(f"{'':>10s}" + "".join(f"{'ns/sample  peak/arrays':>24s}" for _ in STAGES))
     before: tuple[int, float] | None = None
+    rows: dict[int, dict[str, tuple[float, int]]] = {}
     with tempfile.TemporaryDirectory() as tmp:
+        minimal = one_size(MINIMAL, Path(tmp))
         for n in sizes:
-            row = one_size(n, Path(tmp))
+            row = rows[n] = one_size(n, Path(tmp))
             arrays = 80 * n  # stamp_ns int64, wrist, axis, tip float64 (n, 3)
             cells = "".join(
                 f"{1e9 * row[s][0] / n:13.0f}  {row[s][1] / arrays:8.2f}x" for s in STAGES
@@ -114,6 +124,18 @@ def main() -> None:
                 growth = f"{math.log(row['report'][0] / before[1]) / math.log(n / before[0]):.2f}"
             print(f"{n:>10,d}{cells}   {growth}", flush=True)
             before = (n, row["report"][0])
+    print(
+        f"\npeak memory = fixed + growing: fixed = the peak of a minimal session ({MINIMAL:,} "
+        f"samples, {MINIMAL / 500:g} s) in this run, MB; growing = (peak - fixed) / arrays"
+    )
+    print(f"{'samples':>10s}" + "".join(f"{s:>24s}" for s in STAGES))
+    print(f"{'':>10s}" + "".join(f"{'fixed MB    growing':>24s}" for _ in STAGES))
+    for n, row in rows.items():
+        cells = "".join(
+            f"{minimal[s][1] / 1e6:13.2f}  {(row[s][1] - minimal[s][1]) / (80 * n):8.2f}x"
+            for s in STAGES
+        )
+        print(f"{n:>10,d}{cells}")
 
 
 if __name__ == "__main__":

@@ -390,7 +390,7 @@ _STAGED = 1 << 16
 _STAGED_BELOW = 4096
 #: A channel's messages in a chunk are handed on as views of it in runs at a constant stride
 #: (poses and tips between biopsy events) if the runs hold this many messages on average.
-_RUN_LEAST = 512
+_RUN_LEAST = 256
 #: At most this many of them in one chunk (schema and channel ids are u16: twice 65,536 is
 #: already every id defined twice); more is a corrupt or hostile chunk, not a recording.
 _MAX_PARSED_RECORDS = 1 << 17
