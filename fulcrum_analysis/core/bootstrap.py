@@ -18,6 +18,7 @@ seeds of the simulator (``python benchmarks/calibrate_cohort.py --seeds 1-30``),
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -107,6 +108,23 @@ def _difference(
     return _pooled(s1, c1) - _pooled(s2, c2)
 
 
+def _resample_weights(seed: int, n: int, n_resamples: int) -> npt.NDArray[np.float64]:
+    """How often each of ``n`` patients is drawn in each resample, ``(n_resamples, n)``: the
+    draws of ``scipy.stats.bootstrap`` (``Generator.integers(0, n, (n_resamples, n))``),
+    counted."""
+    draws = np.random.default_rng(seed).integers(0, n, (n_resamples, n))
+    cells = (draws + n * np.arange(n_resamples)[:, None]).ravel()
+    counts = np.bincount(cells, minlength=n_resamples * n).reshape(n_resamples, n)
+    weights = counts.astype(np.float64)
+    weights.flags.writeable = False
+    return weights
+
+
+#: The largest ``n * n_resamples`` whose weights are kept for the next interval (8 MB).
+_CACHED_WEIGHTS = 1_000_000
+_cached_weights = functools.lru_cache(maxsize=1)(_resample_weights)
+
+
 def _interval(
     values: tuple[npt.NDArray[np.float64], ...],
     statistic: Callable[..., npt.NDArray[np.float64]],
@@ -133,9 +151,10 @@ def _interval(
     estimate = float(statistic(*(v * ones for v in values))[0])
     if n < 2:
         return CohortInterval(estimate, None, None, n, n_cores, confidence, n_resamples)
-    draws = np.random.default_rng(seed).integers(0, n, (n_resamples, n))
-    weights = np.zeros((n_resamples, n))
-    np.add.at(weights, (np.arange(n_resamples)[:, None], draws), 1.0)
+    if n * n_resamples <= _CACHED_WEIGHTS:  # a report asks for ~100 intervals of one cohort
+        weights = _cached_weights(seed, n, n_resamples)
+    else:
+        weights = _resample_weights(seed, n, n_resamples)
     theta = statistic(*(v * weights for v in values))
     alpha = (1.0 - confidence) / 2.0
     with np.errstate(divide="ignore", invalid="ignore"):
