@@ -345,3 +345,30 @@ def test_drawing_a_session_leaves_the_garbage_collector_as_it_was(
     with pytest.raises(RuntimeError, match="drawing failed"):
         render_patient_figures(r)
     assert gc.isenabled()
+
+
+@pytest.mark.parametrize(
+    "patients",
+    [
+        [f"patient-{k:02d}" for k in range(1, 10)],
+        ["P1", "P2"],
+        [f"a centre's long patient identifier {k}" for k in range(25)],
+    ],
+)
+def test_cohort_figures_keep_every_label_in_view(patients: list[str]) -> None:
+    sites = pd.concat(
+        [_site_frame(list(SYSTEMATIC_SITES), k, p) for k, p in enumerate(patients)],
+        ignore_index=True,
+    )
+    assert _layout_problems(figs.cohort_boxplot_figure(sites, mean_ci_mm=(4.0, 9.0))) == []
+    rows = ["all", "sites", "holds", "leave-one-out", "moving"]
+    intervals = pd.DataFrame(
+        {
+            "definition": rows,
+            "group": "all",
+            "mean_error_mm": [6.7, 6.5, np.nan, 7.5, 3.1],
+            "ci95_low_mm": [4.9, 4.8, np.nan, 5.0, 2.0],
+            "ci95_high_mm": [9.3, 9.0, np.nan, 10.1, 4.4],
+        }
+    )
+    assert _layout_problems(figs.sensitivity_figure(intervals)) == []

@@ -83,12 +83,12 @@ COMPONENT_COLOURS: dict[str, str] = {
 _SITE_COLUMNS = ("site", "kind", "ex_mm", "ey_mm", "ez_mm", "error_norm_mm")
 
 
-# The three figures of every session have a fixed layout, with margins in inches: constrained
-# layout measures every text of a figure before each render, which was a quarter of the
-# report's drawing time. Their margins hold what the figures put there (tick labels of a few
-# digits, axis labels, titles); the one thing of unbounded size, the site names under Fig. 7,
-# is measured (:func:`_text_size_in`), as is Fig. 7's title, which sets its width. Tests check
-# that every text lies inside its figure and that none lies on another.
+# The report's figures have a fixed layout, with margins in inches: constrained layout measures
+# every text of a figure before each render, which was a quarter of the report's drawing time.
+# Their margins hold what the figures put there (tick labels of a few digits, axis labels,
+# titles); what has no bound, the site names under Fig. 7 and the patients' under Fig. 8, is
+# measured (:func:`_text_size_in`), as are the titles, which set the figures' widths. Tests
+# check that every text lies inside its figure and that none lies on another.
 
 
 def _inches_to_figure(
@@ -469,8 +469,16 @@ def cohort_boxplot_figure(
         labels = [printable(x) for x in session_labels([str(first[k]) for k in keys])]
     else:
         labels = [printable(x) for x in keys]
-    fig = Figure(figsize=(max(6.0, 0.7 * len(keys) + 2.0), 4.5), layout="constrained")
+    title = title or "Fixed-fulcrum tip error per patient"
+    rotation = 45.0 if len(keys) > 6 else 0.0
+    extents = [_text_size_in(x, matplotlib.rcParams["xtick.labelsize"], rotation) for x in labels]
+    # a label centred on the first (last) box, 0.25 in or more from the edge, may reach past it
+    left, right = (max(margin, extents[k][0] / 2 - 0.15) for k, margin in ((0, 0.85), (-1, 0.15)))
+    bottom = 0.2 + max(h for _, h in extents) + 0.3  # the labels and the axis label under them
+    width = max(6.0, 0.7 * len(keys) + 2.0, _text_size_in(title, "large")[0] + 1.2)
+    fig = Figure(figsize=(width, 3.5 + bottom + 0.4))  # the box plots 3.5 in high
     ax = fig.add_subplot()
+    _set_margins(fig, 1, left=left, right=right, bottom=bottom, top=0.4, gap=0.0)
     positions = np.arange(1, len(keys) + 1, dtype=np.float64)
     ax.boxplot(
         groups, positions=positions, widths=0.55, showfliers=False, medianprops={"color": "#1f77b4"}
@@ -487,12 +495,12 @@ def cohort_boxplot_figure(
         lo, hi = mean_ci_mm
         ax.axhspan(lo, hi, color="#d62728", alpha=0.15, linewidth=0, gid="cohort-mean-ci",
                    label=f"95 % interval {lo:.2f} to {hi:.2f} mm")  # fmt: skip
-    ax.set_xticks(positions, labels, rotation=45 if len(keys) > 6 else 0)
+    ax.set_xticks(positions, labels, rotation=rotation)
     ax.set_xlabel("patient")
     ax.set_ylabel("|eps| at the biopsy sites (mm)")
     ax.set_ylim(bottom=0.0)
     ax.legend(loc="upper right", fontsize="small")
-    ax.set_title(title or "Fixed-fulcrum tip error per patient")
+    ax.set_title(title)
     return fig
 
 
@@ -647,8 +655,10 @@ def sensitivity_figure(
     lo = rows["ci95_low_mm"].to_numpy(dtype=np.float64)
     hi = rows["ci95_high_mm"].to_numpy(dtype=np.float64)
     x = np.arange(len(names), dtype=np.float64)
-    fig = Figure(figsize=(6.5, 4.0), layout="constrained")
+    title = title or "Cohort mean tip error under each fulcrum definition"
+    fig = Figure(figsize=(max(6.5, _text_size_in(title, "large")[0] + 1.2), 4.0))
     ax = fig.add_subplot()
+    _set_margins(fig, 1, left=0.85, right=0.15, bottom=0.65, top=0.4, gap=0.0)
     ok = np.isfinite(mean)
     has_ci = ok & np.isfinite(lo) & np.isfinite(hi)
     ax.errorbar(
@@ -666,5 +676,5 @@ def sensitivity_figure(
     ax.set_ylabel("mean |eps| at the biopsy sites (mm)")
     ax.set_ylim(bottom=0.0)
     ax.legend(loc="upper left", fontsize="small")
-    ax.set_title(title or "Cohort mean tip error under each fulcrum definition")
+    ax.set_title(title)
     return fig
