@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from pathlib import Path
 from typing import IO, cast
 
 import matplotlib
@@ -31,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.font_manager import FontProperties
@@ -43,6 +45,7 @@ from fulcrum_analysis._text import printable
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, check_option
 from fulcrum_analysis.core.moving import mean_axis
 from fulcrum_analysis.errors import InvalidInputError
+from fulcrum_analysis.report._png import encode_png
 from fulcrum_analysis.report._sessions import session_labels
 from fulcrum_analysis.sites import site_sort_key
 
@@ -51,13 +54,22 @@ PNG_DPI = 150
 
 
 def save_png(fig: Figure, file: str | os.PathLike[str] | IO[bytes]) -> None:
-    """Write ``fig`` as every PNG of the package: :data:`PNG_DPI`, no software stamp (the same
-    figure gives the same bytes) and zlib level 1, which took a third off the report's figure
-    time against the default level 6, for files about 11 % larger."""
-    fig.savefig(
-        file, format="png", dpi=PNG_DPI, metadata={"Software": None},
-        pil_kwargs={"compress_level": 1},
-    )  # fmt: skip
+    """Write ``fig`` as every PNG of the package: :data:`PNG_DPI`, drawn by matplotlib's Agg
+    exactly as ``fig.savefig(format="png", dpi=PNG_DPI)`` draws it, encoded by
+    :func:`fulcrum_analysis.report._png.encode_png` (no software stamp: the same figure gives
+    the same bytes; less than half of Pillow's encoding time)."""
+    canvas = FigureCanvasAgg(fig)
+    dpi = fig.dpi
+    fig.dpi = PNG_DPI
+    try:
+        canvas.draw()
+        data = encode_png(np.asarray(canvas.buffer_rgba()), PNG_DPI)
+    finally:
+        fig.dpi = dpi
+    if isinstance(file, (str, os.PathLike)):
+        Path(file).write_bytes(data)
+    else:
+        file.write(data)
 
 
 __all__ = [
