@@ -372,3 +372,29 @@ def test_cohort_figures_keep_every_label_in_view(patients: list[str]) -> None:
         }
     )
     assert _layout_problems(figs.sensitivity_figure(intervals)) == []
+
+
+@pytest.mark.parametrize("tallest", [0, 14, None])
+def test_site_errors_figure_legends_hide_no_bar(tallest: int | None) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.collections import LineCollection, PolyCollection
+
+    frame = _site_frame([*SYSTEMATIC_SITES, "T1", "T2", "T3"], seed=3)
+    if tallest is None:  # every site about as bad: no corner of the panels is free
+        frame[["ex_mm", "ey_mm", "ez_mm"]] = [20.0, -15.0, 18.0]
+        frame["error_norm_mm"] = 30.0 + np.arange(len(frame)) % 3
+    else:
+        frame.loc[tallest, ["ex_mm", "ey_mm", "ez_mm", "error_norm_mm"]] = [30.0, -25.0, 28.0, 48.0]
+    frame["sd_serial_mm"] = np.linspace(1.0, 9.0, len(frame))
+    fig = figs.site_errors_figure(frame)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    for ax in fig.axes:
+        legend = ax.get_legend().get_window_extent(renderer)
+        drawn = [c for c in ax.collections if isinstance(c, (PolyCollection, LineCollection))]
+        assert drawn, "the panel has bars"
+        for artist in drawn:
+            for path in artist.get_paths():
+                box = path.get_extents(ax.transData)
+                assert not legend.overlaps(box), (artist.get_gid(), box)

@@ -138,6 +138,17 @@ def _bars(
     return bars
 
 
+def _legend_above_data(ax: Axes, low: float, high: float, height_in: float) -> None:
+    """Y limits that hold ``low`` to ``high`` with a margin and leave the top 0.4 in of the
+    panel (``height_in`` tall) to a one-row legend at its upper left: a legend placed by
+    ``loc="best"`` looks for room among lines and markers, not among bars drawn as a
+    collection, and trying every place cost a tenth of drawing Fig. 7."""
+    pad = 0.05 * ((high - low) or 1.0)
+    lo, hi = (low - pad if low < 0 else low), high + pad
+    free = min(0.4 / height_in, 0.5)
+    ax.set_ylim(lo, hi + (hi - lo) * free / (1.0 - free))
+
+
 def _text_size_in(text: str, size: float | str, rotation_deg: float = 0.0) -> tuple[float, float]:
     """Width and height, inches, of ``text`` at the font size ``size`` (points or a name such
     as ``"large"``), turned by ``rotation_deg``."""
@@ -390,6 +401,7 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
     )
     bottom = 0.2 + labels_in + 0.3
     _set_margins(fig, 2, left=0.85, right=0.15, bottom=bottom, top=0.45, gap=0.25)
+    panel_in = (6.0 - bottom - 0.45 - 0.25) / 2
     width = 0.26
     for k, comp in enumerate(("ex_mm", "ey_mm", "ez_mm")):
         _bars(
@@ -403,7 +415,9 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
         )
     ax_c.axhline(0.0, color="black", linewidth=0.6)
     ax_c.set_ylabel("component of eps (mm)")
-    ax_c.legend(loc="best", fontsize="small", ncols=3)
+    components = rows[["ex_mm", "ey_mm", "ez_mm"]].to_numpy(dtype=np.float64)
+    _legend_above_data(ax_c, min(0.0, components.min()), max(0.0, components.max()), panel_in)
+    ax_c.legend(loc="upper left", fontsize="small", ncols=3)
 
     norm = rows["error_norm_mm"].to_numpy(dtype=np.float64)
     colours = ["#444444" if k == "systematic" else "#9467bd" for k in rows["kind"]]
@@ -416,12 +430,16 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
         )  # fmt: skip
         for artist in bars.lines[2]:
             artist.set_gid("sd-from-A")
+        norm_top = float(np.max(norm + sd))
+    else:
+        norm_top = float(norm.max())
     mean = float(norm.mean())
     ax_n.axhline(
         mean, color="#ff7f0e", linestyle="--", gid="mean-norm", label=f"mean {mean:.2f} mm"
     )
     ax_n.set_ylabel("|eps| (mm)")
-    ax_n.legend(loc="best", fontsize="small")
+    _legend_above_data(ax_n, 0.0, norm_top, panel_in)
+    ax_n.legend(loc="upper left", fontsize="small", ncols=2)
 
     n_targeted = int((rows["kind"] == "targeted").sum())
     if 0 < n_targeted < len(rows):
