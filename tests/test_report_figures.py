@@ -124,6 +124,15 @@ def test_site_errors_figure_scheme_order_bars_and_divider() -> None:
     assert legend == ["$\\varepsilon_x$", "$\\varepsilon_y$", "$\\varepsilon_z$"]
 
 
+def test_site_errors_figure_draws_a_site_without_a_value() -> None:
+    frame = _site_frame(list(SYSTEMATIC_SITES))
+    frame.loc[3, ["ex_mm", "error_norm_mm"]] = np.nan  # a core the session has no tip for
+    frame["sd_serial_mm"] = np.where(np.arange(12) == 5, np.nan, 1.0)
+    fig = figs.site_errors_figure(frame)
+    assert _layout_problems(fig) == []  # drawn, its limits from the values it has
+    assert fig.axes[1].get_ylim()[1] > np.nanmax(frame["error_norm_mm"] + 1.0)
+
+
 def test_site_errors_figure_patient_without_targeted_cores() -> None:
     fig = figs.site_errors_figure(_site_frame(list(SYSTEMATIC_SITES)))
     ax_n = fig.axes[1]

@@ -138,11 +138,14 @@ def _bars(
     return bars
 
 
-def _legend_above_data(ax: Axes, low: float, high: float, height_in: float) -> None:
-    """Y limits that hold ``low`` to ``high`` with a margin and leave the top 0.4 in of the
-    panel (``height_in`` tall) to a one-row legend at its upper left: a legend placed by
+def _legend_above_data(ax: Axes, values: npt.NDArray[np.float64], height_in: float) -> None:
+    """Y limits that hold 0 and the finite ``values`` with a margin and leave the top 0.4 in of
+    the panel (``height_in`` tall) to a one-row legend at its upper left: a legend placed by
     ``loc="best"`` looks for room among lines and markers, not among bars drawn as a
     collection, and trying every place cost a tenth of drawing Fig. 7."""
+    finite = values[np.isfinite(values)]
+    low = min(0.0, float(finite.min())) if finite.size else 0.0
+    high = max(0.0, float(finite.max())) if finite.size else 1.0
     pad = 0.05 * ((high - low) or 1.0)
     lo, hi = (low - pad if low < 0 else low), high + pad
     free = min(0.4 / height_in, 0.5)
@@ -415,8 +418,7 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
         )
     ax_c.axhline(0.0, color="black", linewidth=0.6)
     ax_c.set_ylabel("component of eps (mm)")
-    components = rows[["ex_mm", "ey_mm", "ez_mm"]].to_numpy(dtype=np.float64)
-    _legend_above_data(ax_c, min(0.0, components.min()), max(0.0, components.max()), panel_in)
+    _legend_above_data(ax_c, rows[["ex_mm", "ey_mm", "ez_mm"]].to_numpy(np.float64), panel_in)
     ax_c.legend(loc="upper left", fontsize="small", ncols=3)
 
     norm = rows["error_norm_mm"].to_numpy(dtype=np.float64)
@@ -430,15 +432,15 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
         )  # fmt: skip
         for artist in bars.lines[2]:
             artist.set_gid("sd-from-A")
-        norm_top = float(np.max(norm + sd))
+        tops = np.concatenate([norm, norm + sd])
     else:
-        norm_top = float(norm.max())
+        tops = norm
     mean = float(norm.mean())
     ax_n.axhline(
         mean, color="#ff7f0e", linestyle="--", gid="mean-norm", label=f"mean {mean:.2f} mm"
     )
     ax_n.set_ylabel("|eps| (mm)")
-    _legend_above_data(ax_n, 0.0, norm_top, panel_in)
+    _legend_above_data(ax_n, tops, panel_in)
     ax_n.legend(loc="upper left", fontsize="small", ncols=2)
 
     n_targeted = int((rows["kind"] == "targeted").sum())
