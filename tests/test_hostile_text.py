@@ -316,3 +316,24 @@ def test_convert_shows_the_id_escaped(evil_id_file: Path, tmp_path: Path) -> Non
     _no_escape(res.output)
     assert res.stdout.endswith(f"15 biopsy events, patient {ESCAPES_SHOWN}\n")
     assert read_session(out).patient_id == ESCAPES  # the data itself is kept as it is
+
+
+@pytest.mark.parametrize("patient", ["a$\\foo$b", "$x$", "P$1", "cost $5 or $6"])
+def test_a_dollar_in_an_id_is_shown_as_it_is_in_every_figure(patient: str) -> None:
+    import io
+
+    from matplotlib.cbook import is_math_text
+    from matplotlib.text import Text
+
+    from fulcrum_analysis.report import figures as figs
+    from fulcrum_analysis.report.cohort import render_boxplot, render_patient_figures
+
+    opts = PatientOptions(window_s=20.0, max_lines=30, max_trajectory_points=100)
+    r = result_from_session(make_session(patient, n=900, seed=2), opts, file_name="p.mcap")
+    assert set(render_patient_figures(r)) == {"sites", "axes", "trajectory"}  # none failed
+    sites = r.sites.assign(session="s1")
+    assert render_boxplot(sites)["png"].startswith(b"\x89PNG")
+    fig = figs.cohort_boxplot_figure(sites)
+    figs.save_png(fig, io.BytesIO())
+    shown = [t for t in fig.findobj(Text) if patient in t.get_text().replace("\\$", "$")]
+    assert shown and not any(is_math_text(t.get_text()) for t in shown)  # no mathtext

@@ -59,7 +59,7 @@ from matplotlib.figure import Figure
 from fulcrum_analysis import __version__
 from fulcrum_analysis._atomic import MANIFEST_NAME, staged_directory
 from fulcrum_analysis._pool import local_process_pool, map_ordered, shut_down_after
-from fulcrum_analysis._text import printable, summary_html, summary_repr
+from fulcrum_analysis._text import summary_html, summary_repr
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, check_option
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import is_recording
@@ -261,8 +261,8 @@ def render_patient_figures(
 
     Keys: ``"sites"`` (only if the session has biopsy events), ``"axes"``, ``"trajectory"``
     (only if the tracker ran). ``label`` names the session in the titles (default: its
-    patient id); it is shown escaped (:func:`fulcrum_analysis._text.printable`). Each figure is
-    rendered once per format: PNG always, and each other of ``formats``.
+    patient id), shown escaped (:func:`fulcrum_analysis.report.figures.figure_text`). Each
+    figure is rendered once per format: PNG always, and each other of ``formats``.
     """
     with _collector_paused():
         return _render_patient_figures(result, label, formats)
@@ -272,7 +272,7 @@ def _render_patient_figures(
     result: PatientResult, label: str | None, formats: Sequence[str]
 ) -> dict[str, dict[str, bytes]]:
     out: dict[str, dict[str, bytes]] = {}
-    pid = printable(result.patient_id if label is None else label)
+    pid = figs.figure_text(result.patient_id if label is None else label)
     if len(result.sites):
         sites = result.sites
         entries = result.analysis_json.get("sites") or []

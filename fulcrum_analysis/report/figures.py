@@ -76,6 +76,7 @@ __all__ = [
     "COMPONENT_COLOURS",
     "PNG_DPI",
     "cohort_boxplot_figure",
+    "figure_text",
     "fulcrum_trajectory_figure",
     "probe_axes_figure",
     "save_png",
@@ -101,6 +102,13 @@ _SITE_COLUMNS = ("site", "kind", "ex_mm", "ey_mm", "ez_mm", "error_norm_mm")
 # titles); what has no bound, the site names under Fig. 7 and the patients' under Fig. 8, is
 # measured (:func:`_text_size_in`), as are the titles, which set the figures' widths. Tests
 # check that every text lies inside its figure and that none lies on another.
+
+
+def figure_text(text: object) -> str:
+    """``text`` from a file (a patient id, a label) as a figure shows it: escaped as the terminal
+    shows it (:func:`fulcrum_analysis._text.printable`), and every ``$`` literal, so that matplotlib
+    never reads it as mathtext (``a$\\foo$`` failed the whole figure)."""
+    return printable(text).replace("$", r"\$")
 
 
 def _inches_to_figure(
@@ -389,7 +397,7 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
     labels = [str(s) for s in rows["site"]]
     x = np.arange(len(rows), dtype=np.float64)
 
-    patient = str(rows["patient"].iloc[0]) if "patient" in rows.columns else ""
+    patient = figure_text(rows["patient"].iloc[0]) if "patient" in rows.columns else ""
     title = title or f"Fixed-fulcrum tip error at the biopsy sites {patient}".strip()
     width = max(
         6.0,
@@ -498,9 +506,9 @@ def cohort_boxplot_figure(
     ]
     if by == "session":
         first = sites.groupby(sites[by].astype(str), sort=False)["patient"].first()
-        labels = [printable(x) for x in session_labels([str(first[k]) for k in keys])]
+        labels = [figure_text(x) for x in session_labels([str(first[k]) for k in keys])]
     else:
-        labels = [printable(x) for x in keys]
+        labels = [figure_text(x) for x in keys]
     title = title or "Fixed-fulcrum tip error per patient"
     rotation = 45.0 if len(keys) > 6 else 0.0
     extents = [_text_size_in(x, matplotlib.rcParams["xtick.labelsize"], rotation) for x in labels]
