@@ -1,12 +1,13 @@
-"""PNG encoding of an opaque RGBA image, for the report's figures.
+"""PNG encoding of an RGBA image, for the report's figures.
 
-Pillow, through which matplotlib writes PNGs, chooses a filter for each row by trying all five;
-on a figure (large flat areas, thin lines) that was more than half of its encoding time and won
-little: the "up" filter on every row (each byte minus the one above it) compresses a figure to
-within a few per cent of Pillow's file, in less than half its time (measured on the report's
-figures at 150 dpi, zlib level 1: 16-23 ms against 42-52 ms). The format is PNG 1.2 (ISO/IEC
-15948): signature, IHDR, pHYs (the resolution), one IDAT, IEND; no text chunk, so the same
-pixels give the same bytes. Tests decode the files with Pillow and compare every pixel.
+Pillow, through which matplotlib writes PNGs, chooses a filter for each row by trying them
+(adaptive filtering); on a figure (large flat areas, thin lines) that was more than half of
+its encoding time and won little: the "up" filter on every row (each byte minus the one above
+it) compresses a figure to within a few per cent of Pillow's file, in less than half its time
+(measured on the report's figures at 150 dpi, zlib level 1: 16-23 ms against 42-52 ms). The
+format is PNG 1.2 (ISO/IEC 15948): signature, IHDR, pHYs (the resolution), one IDAT, IEND; no
+text chunk, so the same pixels give the same bytes. Tests decode the files with Pillow and
+compare every pixel.
 """
 
 from __future__ import annotations
