@@ -30,7 +30,7 @@ import zlib
 from array import array
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import BinaryIO, Literal
 
 import numpy as np
@@ -388,6 +388,8 @@ _SMALL_CHUNK = 2048
 _STAGED = 1 << 16
 #: Batches of fewer messages are merged with others before the sink sees them.
 _STAGED_BELOW = 4096
+#: The fields of a MessageBatch that are views of its chunk.
+_BATCH_VIEWS = ("sequence", "log_time", "publish_time", "data")
 #: A channel's messages in a chunk are handed on as views of it in runs at a constant stride
 #: (poses and tips between biopsy events) if the runs hold this many messages on average.
 _RUN_LEAST = 256
@@ -1537,17 +1539,8 @@ class _Walk:
             if self.sink is not None and (b.index.size >= _STAGED_BELOW or b.channel_id in direct):
                 self.sink(placed)  # big enough for the decoders: no merging copy
             elif detach:
-                self.staged.append(
-                    MessageBatch(
-                        channel_id=b.channel_id,
-                        index=placed.index,
-                        order=placed.order,
-                        sequence=b.sequence.copy(),
-                        log_time=b.log_time.copy(),
-                        publish_time=b.publish_time.copy(),
-                        data=b.data.copy(),
-                    )
-                )
+                copies = {f: getattr(b, f).copy() for f in _BATCH_VIEWS}
+                self.staged.append(replace(placed, **copies))
             else:
                 self.staged.append(placed)
         for cid, k in per_channel.items():
