@@ -92,15 +92,91 @@ def handle_errors(func: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
-def refuse_overwriting_input(out: str | Path | None, *inputs: Path) -> None:
-    """Exit 1 if the output ``out`` is one of the input files: inputs are never modified."""
-    if out is None or str(out) == "-" or not Path(out).exists():
+#: How many members of an input folder are compared with an output (a rosbag2 folder holds a
+#: few; a folder of thousands is not a recording, and its members are not all read).
+_MAX_MEMBERS = 10_000
+
+
+def _identity(path: Path) -> tuple[int, int] | None:
+    """``(st_dev, st_ino)`` of the file ``path`` names (symlinks followed), None if none."""
+    try:
+        st = path.stat()
+    except (OSError, ValueError):
+        return None
+    return st.st_dev, st.st_ino
+
+
+def _members(folder: Path) -> list[Path]:
+    """The files and folders under ``folder`` (at most :data:`_MAX_MEMBERS`)."""
+    found: list[Path] = []
+    for root, dirs, files in os.walk(folder):
+        found += [Path(root, name) for name in (*dirs, *files)]
+        if len(found) >= _MAX_MEMBERS:
+            break
+    return found[:_MAX_MEMBERS]
+
+
+def refuse_overwriting_input(
+    out: str | Path | None, *inputs: Path | str | None, cohort: Path | None = None
+) -> None:
+    """Exit 1 if writing the output ``out`` would replace or enter one of the ``inputs``.
+
+    An input is every file a command reads: a recording file or folder (each member of a
+    rosbag2 folder is an input), a URDF, an events CSV, a budget file. ``out`` is refused if
+    it is an input or a member of an input folder under any name (its resolved path, or the same
+    ``(st_dev, st_ino)``: a symlink or a hard link), if it lies inside an input folder (a new
+    file in a recording's folder is read as part of it, or changes it), or if an input lies
+    inside it (an output directory is replaced). A ``cohort`` directory is a folder of inputs
+    that ``out`` may be written into (a report beside the sessions) but may not be or hold.
+    Inputs are never modified.
+    """
+    if out is None or str(out) == "-":
         return
-    for path in inputs:
-        if path.exists() and os.path.samefile(out, path):
+    target = Path(out)
+    try:
+        real = target.resolve()
+    except (OSError, RuntimeError, ValueError):  # a symlink loop: the write fails on its own
+        return
+    out_id = _identity(target)
+    # the folders out would be written into, by their identity (a bind mount, a second name)
+    above = {i for i in map(_identity, [real, *real.parents]) if i is not None}
+    for given in (*inputs, cohort):
+        if given is None:
+            continue
+        path = Path(given)
+        ident = _identity(path)
+        if ident is None:
+            continue
+        root = path.resolve()
+        is_folder = path.is_dir()
+        if real == root or (out_id is not None and out_id == ident):
+            what = "input folder" if is_folder else "input file"
+            shown = "" if str(path) == str(out) else f" {path}"
             raise fail(
-                f"{out}: is the input file; choose another output (inputs are never modified)"
+                f"{out}: is the {what}{shown}; choose another output (inputs are never modified)"
             )
+        if is_folder and given is not cohort and (root in real.parents or ident in above):
+            raise fail(
+                f"{out}: is inside the input folder {path}; choose an output outside it "
+                "(inputs are never modified)"
+            )
+        if real in root.parents:
+            raise fail(
+                f"{out}: holds the input {path}; choose an output that does not contain it "
+                "(inputs are never modified)"
+            )
+        if is_folder and given is not cohort and out_id is not None:
+            for member in _members(path):
+                if _identity(member) == out_id:
+                    raise fail(
+                        f"{out}: is the input file {member} (the same file under another "
+                        "name); choose another output (inputs are never modified)"
+                    )
+
+
+def robot_inputs(load: LoadOptions) -> list[Path]:
+    """The files the loading options name beside the recording (the robot model)."""
+    return [] if load.robot is None else [Path(load.robot.urdf)]
 
 
 def _version_callback(value: bool) -> None:

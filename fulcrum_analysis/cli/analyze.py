@@ -28,6 +28,7 @@ from fulcrum_analysis.cli._app import (
     loading_options,
     progress_bar,
     refuse_overwriting_input,
+    robot_inputs,
     say,
 )
 from fulcrum_analysis.cli._options import NON_NEGATIVE, SEED, WindowS, checked
@@ -258,7 +259,7 @@ def analyze(
             "needs --robot (the budget is of the robot's kinematics)", param_hint="--kinematic-sd"
         )
 
-    refuse_overwriting_input(json_out, file)
+    refuse_overwriting_input(json_out, file, *robot_inputs(load), kinematic_sd)
     if json_out not in (None, "-") and not Path(json_out).parent.is_dir():
         raise fail(
             f"{json_out}: cannot write the JSON output: no directory {Path(json_out).parent}"

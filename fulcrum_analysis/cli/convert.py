@@ -14,6 +14,7 @@ from fulcrum_analysis.cli._app import (
     handle_errors,
     loading_options,
     refuse_overwriting_input,
+    robot_inputs,
     say,
 )
 from fulcrum_analysis.io import LoadOptions
@@ -71,7 +72,7 @@ def convert(
     """
     from fulcrum_analysis.io import convert_recording
 
-    refuse_overwriting_input(output, source, *([events] if events else []))
+    refuse_overwriting_input(output, source, events, *robot_inputs(load))
     if not output.parent.is_dir():
         raise fail(f"{output}: cannot write the session: no directory {output.parent}")
     if events is not None and source.suffix.lower() != ".csv":

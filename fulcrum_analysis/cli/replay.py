@@ -21,6 +21,7 @@ from fulcrum_analysis.cli._app import (
     handle_errors,
     loading_options,
     refuse_overwriting_input,
+    robot_inputs,
 )
 from fulcrum_analysis.cli._options import NON_NEGATIVE, POSITIVE, checked
 from fulcrum_analysis.io import LoadOptions, read_session
@@ -71,7 +72,7 @@ def replay(
     W(k+h) - W(k); the fixed-fulcrum lever model about the session's least-squares fulcrum is the
     baseline. 'relative' is the RMS error over the RMS of the tip's motion itself.
     """
-    refuse_overwriting_input(csv, file)
+    refuse_overwriting_input(csv, file, *robot_inputs(load))
     session = read_session(file, options=load)
     result = replay_session(
         session, structure=structure.value, horizon_s=horizon_s, min_motion_mm=min_motion_mm

@@ -20,6 +20,8 @@ from fulcrum_analysis.cli._app import (
     handle_errors,
     loading_options,
     progress_bar,
+    refuse_overwriting_input,
+    robot_inputs,
     say,
 )
 from fulcrum_analysis.cli._cluster import Scheduler, on_cluster
@@ -169,6 +171,7 @@ def report(
     (1 with --strict if any failed), 1 when none was. With --scheduler the sessions are
     analysed (and their figures drawn) on a Dask cluster; the report is written here.
     """
+    refuse_overwriting_input(output, *robot_inputs(load), kinematic_sd, cohort=cohort_dir)
     with on_cluster(scheduler, workers) as cluster:
         _report(ctx, cohort_dir, output, workers, cluster, estimator, window_s, strict, force,
                 formats, kinematic_sd, load)  # fmt: skip
