@@ -277,6 +277,9 @@ class SessionAnalysis:
         The locked holds detected from the wrist's motion.
     cross_exclude_s : float
         Half-width of the window ``cross`` leaves out around each core, s.
+    source : str
+        The session's metadata ``source`` (``clinical``, ``synthetic``, ``lab``; ``""`` if
+        absent). A ``lab`` session has no per-site tip errors: :attr:`is_lab`.
     """
 
     patient_id: str
@@ -295,6 +298,12 @@ class SessionAnalysis:
     definitions: Mapping[str, FulcrumDefinition] = field(default_factory=dict)
     holds: Holds | None = None
     cross_exclude_s: float = DEFAULT_EXCLUDE_S
+    source: str = ""
+
+    @property
+    def is_lab(self) -> bool:
+        """A lab recording: the fulcrum and its uncertainty, no per-site tip errors."""
+        return self.source == "lab"
 
     def _summary_rows(self) -> list[tuple[str, object]]:
         a, sd = self.fit.fulcrum_mm, self.fit.sd_serial_mm
@@ -465,6 +474,11 @@ class SessionAnalysis:
             }
         if self.moving is not None:
             doc["moving_fulcrum"] = moving_fulcrum_json(self.moving)
+        doc["source"] = self.source or None
+        if self.is_lab:  # no biopsy sites: no per-site number, never one over the samples
+            doc["error_basis"] = None
+            for key in ("mean_error_norm_mm", "median_error_norm_mm", "max_error_norm_mm"):
+                doc[key] = None
         return doc
 
 
@@ -778,4 +792,5 @@ def analyze_session(
         definitions=definitions,
         holds=holds,
         cross_exclude_s=float(cross_exclude_s),
+        source=session.metadata.get("source", ""),
     )

@@ -248,6 +248,10 @@ class Session:
         The file the session was read from, if any (used to name it in messages).
     salvage : SalvageReport or None
         What a salvaging read recovered and lost (None: the file was read whole, unsalvaged).
+    notes : tuple of str
+        What the reader decided about the recording and the user should know, one line each
+        (e.g. analysed as a lab recording for want of biopsy events); the command line prints
+        each as ``note: ...``.
     """
 
     stamp_ns: npt.NDArray[np.int64]
@@ -259,6 +263,7 @@ class Session:
     truth: Mapping[str, TruthSeries] = field(default_factory=dict)
     source_path: str | None = None
     salvage: SalvageReport | None = None
+    notes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         for name, dtype in (
@@ -269,6 +274,7 @@ class Session:
         ):
             object.__setattr__(self, name, _frozen(getattr(self, name), dtype))
         object.__setattr__(self, "events", tuple(self.events))
+        object.__setattr__(self, "notes", tuple(self.notes))
         object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
         object.__setattr__(self, "truth", MappingProxyType(dict(self.truth)))
         self._check()

@@ -92,6 +92,7 @@ def test_tf_round_trip_with_the_probe_along_minus_x(
         "tip_offset_mm": None,
         "time": "header",
         "robot": None,
+        "source": None,
     }
 
 

@@ -350,7 +350,8 @@ def test_clinical_session_without_events_topic(tmp_path: Path) -> None:
     )
     assert error_of(path) == (
         "no /biopsy/events topic in a clinical session (source=clinical): the biopsy events are "
-        "required; topics found: /probe/pose"
+        "required; topics found: /probe/pose; --source lab analyses it without them (no "
+        "per-site errors)"
     )
 
 

@@ -37,7 +37,7 @@ from fulcrum_analysis.cli._options import POSITIVE, checked
 from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io import LoadOptions, SessionTopics
 from fulcrum_analysis.io.robot import JOINTS_TOPIC, RobotSpec
-from fulcrum_analysis.session import patient_id_problem
+from fulcrum_analysis.session import Session, patient_id_problem
 
 plain_help()
 app = typer.Typer(
@@ -209,6 +209,13 @@ class ProbeAxis(str, Enum):
     mx = "-x"
     py = "+y"
     my = "-y"
+
+
+class SourceChoice(str, Enum):
+    """``--source`` choices."""
+
+    clinical = "clinical"
+    lab = "lab"
 
 
 class TimeSource(str, Enum):
@@ -419,6 +426,21 @@ _LOADING: list[tuple[str, Any, Any]] = [
         ],
         False,
     ),
+    (
+        "session_source",
+        Annotated[
+            SourceChoice | None,
+            typer.Option(
+                "--source",
+                help="What the recording is, over its metadata and the inference: clinical "
+                "(biopsy events required, tip errors at the sites) or lab (no events needed: "
+                "fulcrum, its uncertainty, moving fulcrum).  [default: the metadata's; without "
+                "it, lab if there is no events topic]",
+                show_default=False,
+            ),
+        ],
+        None,
+    ),
 ]
 
 
@@ -464,6 +486,7 @@ def load_options_from(
     wrist_link: str | None = None,
     joints_topic: str = JOINTS_TOPIC,
     salvage: bool = False,
+    session_source: SourceChoice | None = None,
 ) -> LoadOptions:
     """The :class:`LoadOptions` the loading options describe (usage errors exit 2)."""
     spec = None
@@ -508,7 +531,14 @@ def load_options_from(
         probe_length_mm=probe_length_mm,
         robot=spec,
         salvage=salvage,
+        source=None if session_source is None else SourceChoice(session_source).value,
     )
+
+
+def say_notes(session: Session) -> None:
+    """Print the reader's notes on the one session a command read (``note: ...``, stderr)."""
+    for note in session.notes:
+        say(f"note: {note}", err=True)
 
 
 def stderr_is_tty() -> bool:

@@ -30,6 +30,7 @@ from fulcrum_analysis.cli._app import (
     refuse_overwriting_input,
     robot_inputs,
     say,
+    say_notes,
 )
 from fulcrum_analysis.cli._options import NON_NEGATIVE, SEED, WindowS, checked
 from fulcrum_analysis.core.budget import KinematicBudget
@@ -72,10 +73,10 @@ def _vec(a: np.ndarray, digits: int = 2) -> str:
 def _print_summary(res: SessionAnalysis, console: Console) -> None:
     fit = res.fit
     console.print(f"[bold]{escape(res.source_path or res.patient_id)}[/bold]")
+    events = "lab recording (no biopsy sites)" if res.is_lab else f"{len(res.sites)} biopsy events"
     console.print(
         f"patient {escape(res.patient_id)}: {res.n_samples} samples over {res.duration_s:.1f} s, "
-        f"{len(res.sites)} biopsy events, estimator {res.estimator}, fulcrum from "
-        f"{res.fulcrum_from}"
+        f"{events}, estimator {res.estimator}, fulcrum from {res.fulcrum_from}"
     )
     which = " (from all samples: cross has one A per core)" if res.fulcrum_from == "cross" else ""
     console.print(f"fulcrum A      {_vec(fit.fulcrum_mm)} mm  (sd {_vec(fit.sd_mm)} mm){which}")
@@ -105,6 +106,9 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
             f"[yellow]warning: A lies behind the wrist on {fit.n_behind_wrist} of {fit.n} "
             "lines: not a physical fulcrum (axis sign?)[/yellow]"
         )
+    if res.is_lab:
+        _print_moving(res, console)
+        return
     e = res.errors
     console.print(
         f"tip error |eps| over all samples: mean {e.mean_norm_mm:.2f}, "
@@ -151,22 +155,29 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
                 else ("one per core" if d.computed else escape(f"not computed: {d.reason}")),
             )
         console.print(table)
-    if res.moving is not None:
-        mv = res.moving
-        head = (
-            f"moving fulcrum ({mv.window_s:g} s window): {int(mv.valid.sum())} of {mv.m} "
-            "windows determined; "
+    _print_moving(res, console)
+
+
+def _print_moving(res: SessionAnalysis, console: Console) -> None:
+    if res.moving is None:
+        if res.is_lab:
+            console.print("moving fulcrum not tracked: --window-s S tracks it (report: 60 s)")
+        return
+    mv = res.moving
+    head = (
+        f"moving fulcrum ({mv.window_s:g} s window): {int(mv.valid.sum())} of {mv.m} "
+        "windows determined; "
+    )
+    if not mv.determined:
+        console.print(
+            head + "motion not determined (fewer than two valid windows one window apart)"
         )
-        if not mv.determined:
-            console.print(
-                head + "motion not determined (fewer than two valid windows one window apart)"
-            )
-        else:
-            console.print(
-                head + f"sideways (perpendicular to the mean probe axis) travel "
-                f"{mv.lateral_travel_mm:.1f} mm, span {mv.lateral_span_mm:.1f} mm; along the "
-                f"axis (poorly determined) span {mv.axial_span_mm:.1f} mm"
-            )
+    else:
+        console.print(
+            head + f"sideways (perpendicular to the mean probe axis) travel "
+            f"{mv.lateral_travel_mm:.1f} mm, span {mv.lateral_span_mm:.1f} mm; along the "
+            f"axis (poorly determined) span {mv.axial_span_mm:.1f} mm"
+        )
 
 
 def _print_budget(budget: KinematicBudget, labels: list[str], console: Console) -> None:
@@ -287,7 +298,8 @@ def analyze(
         if budget is not None:
             doc["kinematic_budget"] = budget.to_json_dict([e.site for e in session.events])
         write_json_atomic(doc, json_out)
-    if not res.sites:  # a mistyped --events-topic must not pass unnoticed
+    say_notes(session)
+    if not res.sites and not res.is_lab:  # a mistyped --events-topic must not pass unnoticed
         say(
             f"warning: {file}: no biopsy event on {load.topics.events}: mean_error_norm_mm is the "
             "mean over all samples",

@@ -16,6 +16,7 @@ from fulcrum_analysis.cli._app import (
     refuse_overwriting_input,
     robot_inputs,
     say,
+    say_notes,
 )
 from fulcrum_analysis.io import LoadOptions
 
@@ -80,6 +81,7 @@ def convert(
     session = convert_recording(
         source, output, events=events, units=units.value, time_unit=time_unit.value, options=load
     )
+    say_notes(session)
     say(  # the patient id is the recording's text: shown escaped
         f"wrote {output}: {session.n_samples} samples over {session.duration_s:.1f} s, "
         f"{len(session.events)} biopsy events, patient {session.patient_id}"

@@ -22,6 +22,7 @@ from fulcrum_analysis.cli._app import (
     loading_options,
     refuse_overwriting_input,
     robot_inputs,
+    say_notes,
 )
 from fulcrum_analysis.cli._options import NON_NEGATIVE, POSITIVE, checked
 from fulcrum_analysis.io import LoadOptions, read_session
@@ -74,6 +75,7 @@ def replay(
     """
     refuse_overwriting_input(csv, file, *robot_inputs(load))
     session = read_session(file, options=load)
+    say_notes(session)
     result = replay_session(
         session, structure=structure.value, horizon_s=horizon_s, min_motion_mm=min_motion_mm
     )

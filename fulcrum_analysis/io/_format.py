@@ -105,6 +105,10 @@ TF_TOPIC = "/tf"
 TF_STATIC_TOPIC = "/tf_static"
 
 
+#: The ``source`` values :class:`LoadOptions` (``--source``) can impose on a recording.
+LOAD_SOURCES = ("clinical", "lab")
+
+
 @dataclass(frozen=True)
 class LoadOptions:
     """How to read a recording that is not laid out as the session format says.
@@ -132,6 +136,11 @@ class LoadOptions:
     robot : RobotSpec or None
         Compute W, u and T from a joint log by the forward kinematics of a robot model
         (:mod:`fulcrum_analysis.io.robot`) instead of reading a pose topic.
+    source : {"clinical", "lab"} or None
+        What the session is, overriding the metadata's ``source`` and the inference (``None``:
+        the metadata's; without our metadata record, ``lab`` if there is no events topic, else
+        ``clinical``). A clinical session needs its biopsy events; a lab one is analysed
+        without (fulcrum, uncertainty, moving fulcrum: no per-site errors).
     """
 
     topics: SessionTopics = field(default_factory=SessionTopics)
@@ -143,8 +152,13 @@ class LoadOptions:
     probe_length_mm: float | None = None
     robot: RobotSpec | None = None
     salvage: bool = False
+    source: str | None = None
 
     def __post_init__(self) -> None:
+        if self.source is not None and self.source not in LOAD_SOURCES:
+            raise InvalidInputError(
+                f"source {self.source!r}: expected one of {', '.join(LOAD_SOURCES)}"
+            )
         if self.probe_axis not in PROBE_AXES:
             raise InvalidInputError(
                 f"probe axis {self.probe_axis!r}: expected one of {', '.join(PROBE_AXES)}"
@@ -168,6 +182,7 @@ class LoadOptions:
             "tip_offset_mm": list(self.tip_offset_mm) if self.tip_offset_mm else None,
             "time": self.time,
             "robot": self.robot.to_json_dict() if self.robot else None,
+            "source": self.source,
         }
 
 

@@ -49,7 +49,7 @@ from fulcrum_analysis.io.robot import RobotSpec, load_robot, rotation_to_quatern
 from fulcrum_analysis.session import BiopsyEvent, Session, TruthSeries, seal
 from fulcrum_analysis.sites import check_site
 
-__all__ = ["PointStream", "PoseStream", "Streams", "build_session", "read_streams"]
+__all__ = ["PointStream", "PoseStream", "Streams", "build_session", "lab_note", "read_streams"]
 
 #: The codec kinds each role takes (see :data:`fulcrum_analysis.io._cdr.CODECS`), and the type
 #: named in the error when a topic has another one.
@@ -130,6 +130,14 @@ class Streams:
         """The topic names found, for error messages."""
         names = sorted({t.topic for t in self.topics.values()})
         return ", ".join(names) if names else "none"
+
+
+def lab_note(events_topic: str) -> str:
+    """The note of a recording read as a lab session for want of biopsy events."""
+    return (
+        f"no {events_topic} topic: analysed as a lab recording (fulcrum, its uncertainty, the "
+        "moving fulcrum, no per-site errors)"
+    )
 
 
 def _found(topics: Mapping[int, Topic]) -> str:
@@ -349,9 +357,13 @@ def _metadata(streams: Streams, options: LoadOptions) -> tuple[dict[str, str], t
         if "patient_id" not in meta:
             meta["patient_id"] = _name_of(streams.path)
             inferred.append("patient_id")
-        meta.setdefault("source", "clinical")
-        inferred.append("source")
+        if "source" not in meta and options.source is None:
+            # no clinical claim without our record: a recording without events is a lab one
+            meta["source"] = "clinical" if streams.events is not None else "lab"
+            inferred.append("source")
         meta["inferred"] = ",".join(inferred)
+    if options.source is not None:
+        meta["source"] = options.source  # --source: over the metadata and the inference
     return meta, tuple(inferred)
 
 
@@ -451,6 +463,7 @@ def build_session(
     options = options or LoadOptions()
     path, topics = streams.path, options.topics
     meta, inferred = _metadata(streams, options)
+    notes: list[str] = []
     for role, stream, topic in (
         ("tip", streams.tip, topics.tip),
         ("events", streams.events, topics.events),
@@ -497,6 +510,8 @@ def build_session(
         tip_mm = wrist_mm + _probe_length_mm(meta, path, topics) * axis
 
     biopsies = _events_of(streams, meta, topics)
+    if streams.events is None and meta.get("source") == "lab":
+        notes.append(lab_note(topics.events))
     truth_series = {}
     for topic, (t_stamp, values) in streams.truth.items():
         if values.size:
@@ -511,6 +526,7 @@ def build_session(
         metadata=meta,
         truth=truth_series,
         source_path=path,
+        notes=tuple(notes),
     )
     return session, frame, inferred
 
@@ -577,7 +593,8 @@ def _events_of(
     elif meta.get("source") == "clinical":
         raise SessionFormatError(
             f"no {topics.events} topic in a clinical session (source=clinical): the biopsy "
-            f"events are required; topics found: {streams.found()}",
+            f"events are required; topics found: {streams.found()}; --source lab analyses it "
+            "without them (no per-site errors)",
             path=path,
         )
     return biopsies

@@ -308,6 +308,9 @@ class ValidationResult:
     salvage : SalvageReport or None
         With ``options.salvage``: what was recovered and lost (the session checked is what
         was recovered; the damage is a note, not a problem).
+    reader_notes : tuple of str
+        The reader's notes on the session (:attr:`~fulcrum_analysis.session.Session.notes`:
+        e.g. read as a lab recording for want of biopsy events).
     """
 
     path: str
@@ -315,6 +318,7 @@ class ValidationResult:
     frame_id: str | None = None
     inferred: tuple[str, ...] = ()
     salvage: SalvageReport | None = None
+    reader_notes: tuple[str, ...] = ()
 
     @property
     def notes(self) -> tuple[str, ...]:
@@ -327,6 +331,7 @@ class ValidationResult:
             notes.append(f"inferred: {', '.join(self.inferred)}")
         if self.salvage is not None and self.salvage.lost_anything:
             notes.append(f"salvaged: {self.salvage.summary()}")
+        notes.extend(self.reader_notes)
         return tuple(notes)
 
     @property
@@ -384,15 +389,18 @@ def validate_file(
         problems.append(f"{len(records)} {METADATA_NAME} metadata records, expected one")
     frame: str | None = None
     report: SalvageReport | None = None
+    reader_notes: tuple[str, ...] = ()
     try:
         session, frame, _ = load_session(spath, topics=topics, options=options)
-        report = session.salvage
+        report, reader_notes = session.salvage, session.notes
     except CorruptFileError as err:
         problems.append(err.message)
     except FulcrumAnalysisError as err:
         problems.append(err.message)
     problems.extend(check_metadata(merged))
-    return ValidationResult(spath, tuple(problems), frame, salvage=report)
+    return ValidationResult(
+        spath, tuple(problems), frame, salvage=report, reader_notes=reader_notes
+    )
 
 
 def _validate_bag(
@@ -403,4 +411,5 @@ def _validate_bag(
         session, frame, inferred = load_session(path, topics=topics, options=options)
     except FulcrumAnalysisError as err:
         return ValidationResult(path, (err.message,))
-    return ValidationResult(path, tuple(check_metadata(session.metadata)), frame, inferred)
+    problems = tuple(check_metadata(session.metadata))
+    return ValidationResult(path, problems, frame, inferred, reader_notes=session.notes)
