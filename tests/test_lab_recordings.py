@@ -1,0 +1,187 @@
+"""Recordings without biopsy events (pivot calibrations, phantom trials): lab sessions (issue 20).
+
+A bag, rosbag2 folder or CSV that carries no metadata record of ours makes no clinical claim: it
+is read as a lab session (``source=lab``), one note says so, and ``analyze`` gives the fulcrum,
+its uncertainty, the line fit and the moving fulcrum, with no per-site number. The recordings
+are written by rosbags' own writers (tests/_bags.py) or as plain text.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from typer.testing import CliRunner
+
+from fulcrum_analysis.cli import app
+from fulcrum_analysis.io import axis_to_quaternion, read_session, write_session
+from fulcrum_analysis.session import Session
+
+from ._bags import _T as T
+from ._bags import TF, pose_streams, quat_multiply, quat_rotate, write_bag
+from ._bags import _ser as ser
+from ._bags import _transform as transform
+
+runner = CliRunner()
+
+NOTE = (
+    "note: no /biopsy/events topic: analysed as a lab recording (fulcrum, its uncertainty, the "
+    "moving fulcrum, no per-site errors)"
+)
+TRUE_A_MM = np.array([12.0, 380.0, -25.0])
+
+
+def pivoting(n: int = 600, seed: int = 3) -> Session:
+    """A probe pivoting about TRUE_A_MM (wrist noise 0.2 mm), no events, no metadata."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / 50.0
+    axis = np.stack([0.3 * np.sin(0.9 * t), np.ones(n), 0.25 * np.cos(0.6 * t)], axis=1)
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    depth = 150.0 + 10.0 * np.sin(0.3 * t)
+    wrist = TRUE_A_MM - depth[:, None] * axis + rng.normal(scale=0.2, size=(n, 3))
+    stamp = 1_700_000_000 * 10**9 + np.arange(n, dtype=np.int64) * 20_000_000
+    return Session(stamp, wrist, axis, wrist + 300.0 * axis)
+
+
+def analyze(path: Path, *options: str) -> tuple[dict, str]:
+    res = runner.invoke(app, ["analyze", str(path), "--json", "-", *options])
+    assert res.exit_code == 0, res.output
+    # with --json -, the summary follows the notes on stderr: the notes alone are returned
+    notes = [line for line in res.stderr.splitlines() if line.startswith(("note:", "warning:"))]
+    return json.loads(res.stdout), "\n".join(notes)
+
+
+def assert_lab_document(doc: dict) -> None:
+    assert doc["source"] == "lab"
+    assert doc["sites"] == [] and doc["n_sites"] == 0
+    assert doc["error_basis"] is None
+    assert doc["mean_error_norm_mm"] is None and doc["median_error_norm_mm"] is None
+    assert doc["max_error_norm_mm"] is None
+
+
+def test_a_rosbag2_folder_without_events_is_analysed_as_a_lab_recording(tmp_path: Path) -> None:
+    s = pivoting()
+    streams = [st for st in pose_streams(s) if st[0] != "/biopsy/events"]
+    path = write_bag(tmp_path / "pivot", "sqlite3", streams)
+    doc, err = analyze(path, "--window-s", "4")
+    assert err.splitlines() == [NOTE]
+    assert_lab_document(doc)
+    # the planted pivot, within 4 sd of the fit's own uncertainty
+    sd = np.asarray(doc["fulcrum_sd_mm"])
+    assert (np.abs(np.asarray(doc["fulcrum_mm"]) - TRUE_A_MM) < 4 * sd + 1e-9).all()
+    assert doc["moving_fulcrum"]["determined"]
+    res = runner.invoke(app, ["analyze", str(path), "--window-s", "4"])
+    assert res.exit_code == 0, res.output
+    out = res.stdout
+    assert "lab recording (no biopsy sites)" in out and "fulcrum A " in out
+    assert "line fit       rms distance" in out and "moving fulcrum (4 s window)" in out
+    assert "tip error" not in out  # no per-site (nor per-sample) tip error for a lab recording
+
+
+def test_a_csv_without_events_is_analysed_as_a_lab_recording(tmp_path: Path) -> None:
+    s = pivoting(n=300)
+    q = axis_to_quaternion(s.axis)
+    rows = ["t,wx,wy,wz,qx,qy,qz,qw"] + [
+        ",".join(repr(float(v)) for v in (k * 0.02, *(s.wrist_mm[k] / 1000), *q[k]))
+        for k in range(s.n_samples)
+    ]
+    path = tmp_path / "pivot.csv"
+    path.write_text("\n".join(rows) + "\n")
+    out = tmp_path / "pivot.mcap"  # a CSV is read by convert (units, time unit), then analysed
+    res = runner.invoke(app, ["convert", str(path), "--probe-length-mm", "300", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert res.stderr.splitlines() == [NOTE]
+    assert read_session(out).metadata["source"] == "lab"
+    doc, err = analyze(out)
+    assert err == ""  # our file has an (empty) events topic and says source=lab: nothing to note
+    assert_lab_document(doc)
+    bag = write_bag(
+        tmp_path / "same", "mcap", [st for st in pose_streams(s) if st[0] != "/biopsy/events"]
+    )
+    ref, _ = analyze(bag)
+    np.testing.assert_allclose(doc["fulcrum_mm"], ref["fulcrum_mm"], rtol=0, atol=1e-6)
+
+
+def _rotation(q: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotation matrices of unit quaternions x y z w (written out, not the package's)."""
+    x, y, z, w = q.T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
+    )
+
+
+def test_a_ros1_bag_with_tf_and_no_events_equals_an_independent_composition(
+    tmp_path: Path,
+) -> None:
+    s = pivoting(n=400, seed=8)
+    n = s.n_samples
+    pose_q = axis_to_quaternion(s.axis)
+    twist = np.stack([np.zeros(n), np.zeros(n), np.sin(np.arange(n) / 40), np.ones(n)], 1)
+    pose_q = quat_multiply(pose_q, twist / np.linalg.norm(twist, axis=1)[:, None])
+    static_p = np.array([0.05, -0.1, 0.2])
+    static_q = np.array([0.2, -0.1, 0.3, 0.9]) / np.linalg.norm([0.2, -0.1, 0.3, 0.9])
+    inv = np.tile(static_q * np.array([-1.0, -1.0, -1.0, 1.0]), (n, 1))
+    dyn_p = quat_rotate(inv, s.wrist_mm / 1000.0 - static_p)
+    dyn_q = quat_multiply(inv, pose_q)
+    stamps = s.stamp_ns.tolist()
+    static = T[TF](transforms=[transform(stamps[0], "robot_base", "flange", static_p, static_q)])
+    dynamic = [
+        (ns, ser(T[TF](transforms=[transform(ns, "flange", "probe", p, r)]), "cdr"))
+        for ns, p, r in zip(stamps, dyn_p.tolist(), dyn_q.tolist(), strict=True)
+    ]
+    streams = [("/tf_static", TF, [(stamps[0], ser(static, "cdr"))]), ("/tf", TF, dynamic)]
+    path = write_bag(tmp_path / "tf.bag", "ros1", streams)
+    doc, err = analyze(path, "--pose-frames", "robot_base", "probe", "--probe-length-mm", "300")
+    assert err.splitlines() == [NOTE]
+    assert_lab_document(doc)
+    # independently: compose base->flange with flange->probe, take +z, fit the point nearest
+    # every line by least squares (numpy only)
+    rs = _rotation(static_q[None, :])[0]
+    wrist_mm = 1000.0 * (static_p + dyn_p @ rs.T)
+    axis = (rs @ _rotation(dyn_q))[:, :, 2]
+    proj = np.eye(3) - axis[:, :, None] * axis[:, None, :]
+    a_mm = np.linalg.solve(proj.sum(0), np.einsum("nij,nj->i", proj, wrist_mm))
+    np.testing.assert_allclose(doc["fulcrum_mm"], a_mm, rtol=0, atol=1e-6)
+    assert np.linalg.norm(a_mm - TRUE_A_MM) < 1.0  # and it is the planted pivot
+
+
+def test_metadata_saying_clinical_still_requires_events_and_source_overrides(
+    tmp_path: Path,
+) -> None:
+    s = pivoting(n=200)
+    clinical = Session(
+        s.stamp_ns, s.wrist_mm, s.axis, s.tip_mm,
+        metadata={"patient_id": "P1", "source": "clinical"},
+    )  # fmt: skip
+    path = tmp_path / "clin.mcap"
+    write_session(clinical, path)  # our writer writes an (empty) events topic: no note
+    assert read_session(path).notes == ()
+    bag = write_bag(
+        tmp_path / "lab", "mcap", [st for st in pose_streams(s) if st[0] != "/biopsy/events"]
+    )
+    res = runner.invoke(app, ["validate", str(bag), "--source", "clinical"])
+    assert res.exit_code == 1
+    assert res.stdout.strip() == (
+        f"invalid: {bag}: no /biopsy/events topic in a clinical session (source=clinical): the "
+        "biopsy events are required; topics found: /probe/pose, /probe/tip; --source lab "
+        "analyses it without them (no per-site errors)"
+    )
+    res = runner.invoke(app, ["validate", str(bag)])
+    assert res.exit_code == 0, res.output
+    assert res.stdout.strip() == (
+        f"ok: {bag} (inferred: patient_id, source; no /biopsy/events topic: analysed as a lab "
+        "recording (fulcrum, its uncertainty, the moving fulcrum, no per-site errors))"
+    )
+    out = tmp_path / "conv.mcap"
+    res = runner.invoke(app, ["convert", str(bag), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert res.stderr.splitlines() == [NOTE]
+    assert read_session(out).metadata["source"] == "lab"
+    doc, _ = analyze(bag, "--source", "lab")
+    assert doc["loading"]["source"] == "lab" and doc["source"] == "lab"
