@@ -37,6 +37,8 @@ WATCH_PERIOD_S = 0.25
 STOP_WAIT_S = 2.0
 
 _PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
+#: How the pool's server learns the caller's main module (:func:`_callers_main_told`).
+_MAIN_ENV = "FULCRUM_ANALYSIS_POOL_MAIN"
 
 
 def map_ordered(
@@ -108,14 +110,69 @@ def _start_server_deaf_to_ctrl_c() -> None:
     """
     from multiprocessing import forkserver
 
-    if threading.current_thread() is not threading.main_thread():
-        forkserver.ensure_running()
+    forkserver.set_forkserver_preload([__name__])  # takes effect when the server starts
+    with _callers_main_told():
+        if threading.current_thread() is not threading.main_thread():
+            forkserver.ensure_running()
+            return
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            forkserver.ensure_running()
+        finally:
+            signal.signal(signal.SIGINT, old)
+
+
+@contextmanager
+def _callers_main_told() -> Iterator[None]:
+    """Tell a server that starts in this block which main module the caller runs.
+
+    multiprocessing prepares every worker by running the caller's main module again (as
+    ``__mp_main__``), so that functions defined there can be unpickled; by default the forkserver
+    runs it too, once, when it starts. A script that calls the toolkit at its top level, with no
+    ``if __name__ == "__main__":`` guard, would then start the whole work again in the server and
+    in every worker (a cohort simulated into the folder the caller holds locked: a
+    ``BrokenProcessPool`` after a minute). The pools of this module only ever run the package's
+    own functions, so their workers need nothing of the caller's main module: the server is
+    started with this module as its only preload, and this module, imported there, marks the
+    server's ``__main__`` as being the caller's (:func:`_adopt_callers_main`), which multiprocessing
+    takes as "already prepared" for every worker forked from it.
+    """
+    from multiprocessing import spawn
+
+    data = spawn.get_preparation_data("fulcrum-pool")
+    if "init_main_from_name" in data:
+        told = "name:" + data["init_main_from_name"]
+    elif "init_main_from_path" in data:
+        told = "path:" + data["init_main_from_path"]
+    else:  # an interactive session or a notebook: nothing is run again
+        yield
         return
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    before = os.environ.get(_MAIN_ENV)
+    os.environ[_MAIN_ENV] = told
     try:
-        forkserver.ensure_running()
+        yield
     finally:
-        signal.signal(signal.SIGINT, old)
+        if before is None:
+            os.environ.pop(_MAIN_ENV, None)
+        else:
+            os.environ[_MAIN_ENV] = before
+
+
+def _adopt_callers_main() -> None:
+    """In the server started by :func:`_callers_main_told` (imported there as its preload):
+    give its ``__main__`` the caller's main file or module name, so that multiprocessing does not
+    run the caller's main module again in the workers. Anywhere else it does nothing."""
+    told = os.environ.pop(_MAIN_ENV, None)  # popped: nothing started later inherits it
+    if told is None:
+        return
+    main = sys.modules["__main__"]
+    kind, _, value = told.partition(":")
+    if kind == "path":
+        main.__file__ = value
+    elif kind == "name":
+        from importlib.machinery import ModuleSpec
+
+        main.__spec__ = ModuleSpec(value, None)
 
 
 def stop_pool(pool: cf.Executor) -> None:
@@ -229,3 +286,6 @@ def _watch(sentinel: int | None, parent_pid: int) -> None:
             os._exit(1)  # the owner is gone: nobody will read our result
         if os.getppid() != parent_pid:
             os._exit(1)
+
+
+_adopt_callers_main()
