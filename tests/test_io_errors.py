@@ -274,7 +274,8 @@ def test_stamps_going_backwards(tmp_path: Path) -> None:
     path = write_raw(tmp_path / "back.mcap", stamp=stamp)
     assert error_of(path) == (
         f"topic /probe/pose: header stamps go backwards at message 6 ({stamp[6]} ns after "
-        f"{stamp[5]} ns); samples must be in strictly increasing time order"
+        f"{stamp[5]} ns); samples must be in strictly increasing time order; --time log takes "
+        "the log (receive) time as sample time instead"
     )
 
 

@@ -15,11 +15,14 @@ import numpy as np
 from typer.testing import CliRunner
 
 from fulcrum_analysis.cli import app
-from fulcrum_analysis.io import axis_to_quaternion, read_session, write_session
+from fulcrum_analysis.io import LoadOptions, axis_to_quaternion, read_session, write_session
 from fulcrum_analysis.session import Session
 
 from ._bags import _T as T
-from ._bags import TF, pose_streams, quat_multiply, quat_rotate, write_bag
+from ._bags import POSE, TF, pose_streams, quat_multiply, quat_rotate, write_bag
+from ._bags import _header as header
+from ._bags import _point as point
+from ._bags import _quat as quat
 from ._bags import _ser as ser
 from ._bags import _transform as transform
 
@@ -185,3 +188,61 @@ def test_metadata_saying_clinical_still_requires_events_and_source_overrides(
     assert read_session(out).metadata["source"] == "lab"
     doc, _ = analyze(bag, "--source", "lab")
     assert doc["loading"]["source"] == "lab" and doc["source"] == "lab"
+
+
+def _pose_bag(path: Path, s: Session, header_ns: np.ndarray) -> Path:
+    """A rosbag2 folder of the pose alone, logged on s's stamps, headers stamped ``header_ns``."""
+    q = axis_to_quaternion(s.axis)
+    msgs = [
+        (
+            int(log),
+            ser(
+                T[POSE](
+                    header=header(int(ns), "robot_base"),
+                    pose=T["geometry_msgs/msg/Pose"](position=point(p), orientation=quat(r)),
+                ),
+                "cdr",
+            ),
+        )
+        for log, ns, p, r in zip(
+            s.stamp_ns, header_ns, (s.wrist_mm / 1000).tolist(), q.tolist(), strict=True
+        )
+    ]
+    return write_bag(path, "mcap", [("/probe/pose", POSE, msgs)])
+
+
+def test_a_header_stamp_stepping_back_by_less_than_a_microsecond_is_ordered_with_a_note(
+    tmp_path: Path,
+) -> None:
+    s = pivoting(n=300)
+    stamp = s.stamp_ns.copy()
+    stamp[100] = stamp[99] - 280  # taken before the previous one, published after: 280 ns back
+    stamp[200] = stamp[199] - 40
+    path = _pose_bag(tmp_path / "jitter", s, stamp)
+    res = runner.invoke(app, ["analyze", str(path), "--probe-length-mm", "300"])
+    assert res.exit_code == 0, res.output
+    assert res.stderr.splitlines() == [
+        "note: topic /probe/pose: header stamps step back 2 time(s), by at most 280 ns (under "
+        "1000 ns: recorder jitter): the samples are taken in stamp order",
+        NOTE,
+    ]
+    got = read_session(path, options=LoadOptions(probe_length_mm=300.0))
+    order = np.argsort(stamp, kind="stable")
+    np.testing.assert_array_equal(got.stamp_ns, stamp[order])
+    np.testing.assert_allclose(got.wrist_mm, s.wrist_mm[order], rtol=0, atol=1e-9)
+
+
+def test_a_larger_step_back_is_refused_naming_the_option_that_reads_it(tmp_path: Path) -> None:
+    s = pivoting(n=300)
+    stamp = s.stamp_ns.copy()
+    stamp[100] = stamp[99] - 1000  # 1 microsecond back: not jitter
+    path = _pose_bag(tmp_path / "back", s, stamp)
+    res = runner.invoke(app, ["analyze", str(path), "--probe-length-mm", "300"])
+    assert res.exit_code == 1
+    assert res.stderr.strip() == (
+        f"error: {path}: topic /probe/pose: header stamps go backwards at message 100 "
+        f"({stamp[100]} ns after {stamp[99]} ns); samples must be in strictly increasing time "
+        "order; --time log takes the log (receive) time as sample time instead"
+    )
+    doc, _ = analyze(path, "--probe-length-mm", "300", "--time", "log")
+    assert doc["n_samples"] == 300 and doc["loading"]["time"] == "log"

@@ -480,7 +480,11 @@ def build_session(
     _check_header_stamps(streams, pose, options)
     _check_finite(pose.position_m, path, pose.topic, "position")
     _check_finite(pose.orientation_xyzw, path, pose.topic, "orientation")
-    _check_increasing(stamp, path, pose.topic)
+    jitter = _order_jitter(pose, streams.tip)
+    if jitter is not None:
+        notes.append(jitter)
+        stamp = pose.stamp_ns
+    _check_increasing(stamp, path, pose.topic, options.time)
     frame = _frame_of(pose.topic, pose.frames, path)
     _check_metres(pose.position_m, path, pose.topic, "wrist")
     wrist_mm = pose.position_m * _MM_PER_M
@@ -676,16 +680,56 @@ def _check_finite(values: np.ndarray, path: str, topic: str, what: str) -> None:
         )
 
 
-def _check_increasing(stamp: np.ndarray, path: str, topic: str) -> None:
+#: A pose stamp that steps back by less than this (ns) is recorder jitter: the samples are put in
+#: stamp order (stably) with a note; a larger step back, or a repeated stamp, is refused.
+JITTER_NS = 1000
+
+
+def _order_jitter(pose: PoseStream, tip: PointStream | None) -> str | None:
+    """Order the pose (and its tip, stamped alike) by stamp if every step back is jitter.
+
+    Real recorders' header stamps step back by some hundred nanoseconds now and then (a stamp
+    taken before a lock, published after): less than :data:`JITTER_NS` is taken for that and
+    ordered stably, with a note saying how many steps and the largest; the sample times move by
+    less than a microsecond. Returns the note, or ``None`` if nothing was reordered.
+    """
+    stamp = pose.stamp_ns
+    if stamp.size < 2:
+        return None
+    steps = np.diff(stamp)
+    back = steps < 0
+    if not back.any() or (steps == 0).any() or int(-steps[back].min()) >= JITTER_NS:
+        return None
+    order = np.argsort(stamp, kind="stable")
+    if tip is not None and np.array_equal(tip.stamp_ns, stamp):
+        tip.stamp_ns, tip.point_m = tip.stamp_ns[order], tip.point_m[order]
+    pose.stamp_ns = stamp[order]
+    pose.position_m = pose.position_m[order]
+    pose.orientation_xyzw = pose.orientation_xyzw[order]
+    largest = int(-steps[back].min())
+    count = int(back.sum())
+    return (
+        f"topic {pose.topic}: header stamps step back {count} time(s), by at most {largest} ns "
+        f"(under {JITTER_NS} ns: recorder jitter): the samples are taken in stamp order"
+    )
+
+
+def _check_increasing(stamp: np.ndarray, path: str, topic: str, time: str = "header") -> None:
     if stamp.size > 1:
         steps = np.diff(stamp)
         bad = steps <= 0
         if bad.any():
             i = int(np.flatnonzero(bad)[0]) + 1
             how = "repeat" if steps[i - 1] == 0 else "go backwards"
+            hint = (
+                "; --time log takes the log (receive) time as sample time instead"
+                if time == "header"
+                else ""
+            )
             raise SessionFormatError(
                 f"topic {topic}: header stamps {how} at message {i} ({int(stamp[i])} ns after "
-                f"{int(stamp[i - 1])} ns); samples must be in strictly increasing time order",
+                f"{int(stamp[i - 1])} ns); samples must be in strictly increasing time order"
+                f"{hint}",
                 path=path,
             )
 
