@@ -246,3 +246,66 @@ def test_a_larger_step_back_is_refused_naming_the_option_that_reads_it(tmp_path:
     )
     doc, _ = analyze(path, "--probe-length-mm", "300", "--time", "log")
     assert doc["n_samples"] == 300 and doc["loading"]["time"] == "log"
+
+
+def test_ros1_topics_have_a_rate_and_match_names_without_the_leading_slash(tmp_path: Path) -> None:
+    s = pivoting(n=200)  # 50 Hz
+    renamed = {"/probe/pose": "groundtruth", "/probe/tip": "probe/tip"}
+    streams = [(renamed[t], ty, msgs) for t, ty, msgs in pose_streams(s) if t != "/biopsy/events"]
+    path = write_bag(tmp_path / "gt.bag", "ros1", streams)
+    res = runner.invoke(app, ["info", str(path)])
+    assert res.exit_code == 0, res.output
+    lines = [
+        line.split("  geometry")[0].split() for line in res.stdout.splitlines() if "msgs" in line
+    ]
+    assert lines == [
+        ["(0)", "groundtruth", "200", "msgs", "(50.0", "Hz)"],
+        ["(1)", "probe/tip", "200", "msgs", "(50.0", "Hz)"],
+    ]
+    doc, err = analyze(path, "--pose-topic", "/groundtruth")  # and probe/tip is /probe/tip
+    assert err.splitlines() == [NOTE]
+    ref, _ = analyze(
+        write_bag(
+            tmp_path / "same", "mcap", [st for st in pose_streams(s) if st[0] != "/biopsy/events"]
+        )
+    )
+    np.testing.assert_allclose(doc["fulcrum_mm"], ref["fulcrum_mm"], rtol=0, atol=1e-9)
+
+
+def test_convert_records_the_options_it_applied(tmp_path: Path) -> None:
+    s = pivoting(n=200)
+    q = axis_to_quaternion(s.axis)
+    rows = ["t,wx,wy,wz,qx,qy,qz,qw"] + [
+        ",".join(repr(float(v)) for v in (k * 20, *s.wrist_mm[k], *q[k])) for k in range(200)
+    ]
+    path = tmp_path / "p.csv"
+    path.write_text("\n".join(rows) + "\n")
+    out = tmp_path / "p.mcap"
+    args = ["convert", str(path), "-o", str(out), "--units", "mm", "--time-unit", "ms",
+            "--tip-offset-mm", "0,0,250", "--probe-axis", "+z"]  # fmt: skip
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    meta = read_session(out).metadata
+    assert {k: v for k, v in meta.items() if k.startswith("convert_")} == {
+        "convert_pose": "csv columns",
+        "convert_probe_axis": "+z",
+        "convert_tip_offset_mm": "0.0,0.0,250.0",
+        "convert_time": "header",
+        "convert_units": "mm",
+        "convert_time_unit": "ms",
+    }
+    bag = write_bag(
+        tmp_path / "tf", "mcap", [st for st in pose_streams(s, tf=True) if st[0] != "/probe/tip"]
+    )
+    out2 = tmp_path / "tf.mcap"
+    args = ["convert", str(bag), "-o", str(out2), "--pose-frames", "robot_base", "probe",
+            "--time", "log", "--probe-length-mm", "300"]  # fmt: skip
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    meta = read_session(out2).metadata
+    assert {k: v for k, v in meta.items() if k.startswith("convert_")} == {
+        "convert_pose": "tf robot_base -> probe",
+        "convert_probe_axis": "+z",
+        "convert_tip_offset_mm": "none",
+        "convert_time": "log",
+    }

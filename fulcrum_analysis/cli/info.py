@@ -85,8 +85,8 @@ def format_description(d: FileDescription, *, full: bool = False) -> list[str]:
     if d.inferred:
         lines.append(
             "  none in the container: loading infers patient_id (the file or folder name, or "
-            "--patient-id) and source (clinical); the probe length comes from the tip topic or "
-            "--probe-length-mm"
+            "--patient-id) and source (clinical with an events topic, lab without, or --source); "
+            "the probe length comes from the tip topic or --probe-length-mm"
         )
     for name, values in d.metadata:
         lines.append(f"  {name}:")

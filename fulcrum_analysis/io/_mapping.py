@@ -13,6 +13,7 @@ logs and forward kinematics): build one and hand it to :func:`build_session`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -140,6 +141,14 @@ def lab_note(events_topic: str) -> str:
     )
 
 
+def _ros_name(topic: Topic) -> Topic:
+    """The topic under its ROS 2 name: ROS 1 names may lack the leading slash (``groundtruth``
+    is ``/groundtruth``, as ``rostopic`` resolves it in the root namespace)."""
+    if topic.encoding == "ros1" and not topic.topic.startswith("/"):
+        return dataclasses.replace(topic, topic="/" + topic.topic)
+    return topic
+
+
 def _found(topics: Mapping[int, Topic]) -> str:
     names = sorted({t.topic for t in topics.values()})
     return ", ".join(names) if names else "none"
@@ -180,6 +189,7 @@ class _Collector:
         self.zero_header: dict[int, bool] = {}
 
     def wanted(self, topic: Topic) -> bool:
+        topic = _ros_name(topic)
         role = self.by_topic.get(topic.topic)
         codec = _cdr.codec_for(topic.type_name) if topic.type_name else None
         if role is None and self.truth and topic.topic.startswith(TRUTH_PREFIX):
@@ -303,7 +313,7 @@ def read_streams(
         known
         and options.pose_frames is None
         and options.robot is None
-        and not any(t.topic == topics.pose for t in known.values())
+        and not any(_ros_name(t).topic == topics.pose for t in known.values())
     ):
         raise _missing_pose(path, topics, _found(known))
     col = _Collector(path, options, truth)

@@ -625,6 +625,11 @@ class Ros1Source(_RosbagsSource):
         table = np.concatenate(parts) if parts else np.zeros((0, 3), np.int64)
         return table[np.argsort(table[:, 0], kind="stable")]  # rosbags' order: by time
 
+    def span_ns(self, cid: int) -> tuple[int, int] | None:
+        """Log time of a connection's first and last message, from the index (None if empty)."""
+        times = self._index(cid)[:, 0]
+        return (int(times[0]), int(times[-1])) if times.size else None
+
     def known_topics(self) -> dict[int, Topic]:
         return {
             c.id: Topic(c.id, c.topic, c.msgtype, "ros1", int(self._index(c.id).shape[0]))

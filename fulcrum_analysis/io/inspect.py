@@ -213,6 +213,8 @@ def _describe_bag(source: Source) -> FileDescription:
     start = int(reader.start_time) if reader is not None and count else None
     # rosbags' end time is one past the last message's
     end = int(reader.end_time) - 1 if reader is not None and count else None
+    # a ROS 1 bag's index has every message's log time: each topic's span, hence its rate
+    span = getattr(source, "span_ns", lambda cid: None)
     channels = tuple(
         ChannelSummary(
             id=t.id,
@@ -221,6 +223,8 @@ def _describe_bag(source: Source) -> FileDescription:
             schema_encoding="ros1msg" if t.encoding == "ros1" else "ros2msg",
             message_encoding=t.encoding,
             message_count=t.count or 0,
+            start_ns=None if (s := span(t.id)) is None else s[0],
+            end_ns=None if s is None else s[1],
         )
         for t in sorted(topics.values(), key=lambda t: t.id)
     )

@@ -445,11 +445,41 @@ def convert_recording(
         What was written.
     """
     suffix = os.fspath(source).lower()
-    if suffix.endswith(".csv"):
+    csv = suffix.endswith(".csv")
+    if csv:
         session = load_csv_session(
             source, events=events, units=units, time_unit=time_unit, options=options
         )[0]
     else:
         session = load_session(source, options=options)[0]
+    applied = _conversion_record(options or LoadOptions(), units if csv else None,
+                                 time_unit if csv else None)  # fmt: skip
+    session = replace(session, metadata={**session.metadata, **applied})
     write_session(session, out)
     return session
+
+
+def _conversion_record(
+    options: LoadOptions, units: str | None, time_unit: str | None
+) -> dict[str, str]:
+    """The options ``convert`` applied, as metadata keys ``convert_...`` (provenance: the file
+    written holds the result, W, u and T in metres in the base frame, not the options)."""
+    offset = options.tip_offset_mm
+    record = {
+        "convert_pose": (
+            f"tf {options.pose_frames[0]} -> {options.pose_frames[1]}"
+            if options.pose_frames
+            else options.topics.pose
+        ),
+        "convert_probe_axis": str(options.probe_axis),
+        "convert_tip_offset_mm": "none" if offset is None else ",".join(repr(v) for v in offset),
+        "convert_time": options.time,
+    }
+    if options.robot is not None:
+        record["convert_pose"] = f"joints {options.robot.joints_topic} ({options.robot.urdf})"
+    if units is not None:  # a CSV: the pose is its columns
+        record["convert_pose"] = "csv columns"
+        record["convert_units"] = units
+    if time_unit is not None:
+        record["convert_time_unit"] = time_unit
+    return record
