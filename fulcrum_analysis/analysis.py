@@ -62,6 +62,7 @@ from fulcrum_analysis.sites import site_kind
 
 __all__ = [
     "ANALYSIS_SCHEMA_VERSION",
+    "CROSS_VARIANTS",
     "ESTIMATORS",
     "FULCRUM_DEFINITIONS",
     "SITE_FRAME_COLUMNS",
@@ -81,6 +82,15 @@ ESTIMATORS: tuple[str, ...] = ("lsq", "robust")
 FulcrumFrom = Literal["all", "survey", "holds", "sites", "cross"]
 #: The fulcrum definitions, the paper's first (see the module docstring).
 FULCRUM_DEFINITIONS: tuple[str, ...] = ("all", "survey", "holds", "sites", "cross")
+#: The other choices of what ``cross`` leaves out, for the sensitivity table: name -> (half-width
+#: of the window, s; whether the core's whole hold is left out too). ``cross`` itself leaves out
+#: the core's hold and ``cross_exclude_s`` around it; these leave out a window only, so part of a
+#: long hold stays in the fit (``cross_window_15s`` is ``cross`` up to 0.2.x).
+CROSS_VARIANTS: Mapping[str, tuple[float, bool]] = {
+    "cross_window_15s": (15.0, False),
+    "cross_window_30s": (30.0, False),
+    "cross_window_60s": (60.0, False),
+}
 #: Version of the ``analyze --json`` document (``schema_version`` field).
 ANALYSIS_SCHEMA_VERSION = "1"
 #: Columns of :meth:`SessionAnalysis.sites_frame`.
@@ -276,10 +286,12 @@ class SessionAnalysis:
     holds : Holds or None
         The locked holds detected from the wrist's motion.
     cross_exclude_s : float
-        Half-width of the window ``cross`` leaves out around each core, s.
+        Half-width of the window ``cross`` leaves out around each core (with the core's hold), s.
     source : str
         The session's metadata ``source`` (``clinical``, ``synthetic``, ``lab``; ``""`` if
         absent). A ``lab`` session has no per-site tip errors: :attr:`is_lab`.
+    cross_variants : mapping of str to FulcrumDefinition
+        ``cross`` under each choice of :data:`CROSS_VARIANTS` (window only, no hold).
     """
 
     patient_id: str
@@ -298,6 +310,7 @@ class SessionAnalysis:
     definitions: Mapping[str, FulcrumDefinition] = field(default_factory=dict)
     holds: Holds | None = None
     cross_exclude_s: float = DEFAULT_EXCLUDE_S
+    cross_variants: Mapping[str, FulcrumDefinition] = field(default_factory=dict)
     source: str = ""
 
     @property
@@ -463,6 +476,7 @@ class SessionAnalysis:
             "holds": None if self.holds is None else _holds_json(self.holds),
             "cross_exclude_s": self.cross_exclude_s,
             "definitions": {name: d.to_json_dict() for name, d in self.definitions.items()},
+            "cross_variants": {name: d.to_json_dict() for name, d in self.cross_variants.items()},
         }
         if self.robust is not None:
             doc["robust"] = {
@@ -511,14 +525,24 @@ def _finite_or_none(x: float) -> float | None:
 def _holds_json(h: Holds) -> dict[str, Any]:
     return {
         "rule": (
-            f"still where the wrist's RMS motion about its {h.window_s:g} s moving mean is below "
-            f"{h.factor:g} x that of its encoder noise alone, for at least {h.min_hold_s:g} s"
+            f"still where the wrist's mean over {h.window_s:.3g} s before and after a sample "
+            f"differ by less than its {h.noise_mm:.2g} mm encoder noise allows (chi-square "
+            f"below {h.motion_threshold:.3g}), for at least {h.min_hold_s:g} s; a hold where, "
+            f"besides, the wrist's 6-12 Hz power is below {h.tremor_threshold:.3g} x its noise's "
+            f"(free mode: {h.tremor_free:.3g} x), a run of at least {h.min_resolvable_s:.3g} s"
+            if h.determined
+            else f"undetermined: {h.reason}"
         ),
+        "determined": h.determined,
+        "reason": h.reason,
         "window_s": h.window_s,
-        "factor": h.factor,
         "min_hold_s": h.min_hold_s,
         "noise_mm": h.noise_mm,
-        "threshold_mm": h.threshold_mm,
+        "motion_threshold": h.motion_threshold,
+        "tremor_free": _finite_or_none(h.tremor_free),
+        "tremor_threshold": _finite_or_none(h.tremor_threshold),
+        "min_resolvable_s": _finite_or_none(h.min_resolvable_s),
+        "unresolved_s": h.unresolved_s,
         "n_holds": h.n,
         "total_s": float(h.durations_s.sum()),
         "intervals_s": _floats(h.intervals_s.reshape(-1, 2)),
@@ -634,6 +658,40 @@ def _definition_sites(
     )
 
 
+def _cross(
+    session: Session, holds: Holds, exclude_s: float, whole_hold: bool, name: str = "cross"
+) -> FulcrumDefinition:
+    """Leave one core out: its window of ``exclude_s`` (and, ``whole_hold``, its hold)."""
+    if not session.events:
+        return FulcrumDefinition(name, None, 0, (), reason="the session has no biopsy event")
+    ev_t = session.event_t_s
+    try:
+        loo = leave_one_out_fulcrum(
+            session.t_s,
+            session.wrist_mm,
+            session.axis,
+            ev_t,
+            exclude_s=exclude_s,
+            spans_s=_hold_spans(holds, ev_t) if whole_hold else None,
+        )
+    except IllConditionedError as err:
+        return FulcrumDefinition(name, None, 0, (), reason=str(err))
+    sites = _definition_sites(session, loo.fulcrum_mm, per_core=True)
+    return FulcrumDefinition(name, None, int(loo.n_samples.min()), sites)
+
+
+def _hold_spans(holds: Holds, ev_t: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """(k, 2) the still run containing each core (NaN where none does), for ``cross``.
+
+    Taken whether or not the holds are ``determined``: a core's own still poses are left out
+    whether they were a lock or a pause.
+    """
+    k = holds.containing(ev_t)
+    spans = np.full((ev_t.size, 2), np.nan)
+    spans[k >= 0] = holds.intervals_s[k[k >= 0]]
+    return spans
+
+
 def _definitions(
     session: Session,
     all_fit: FulcrumFit,
@@ -642,20 +700,20 @@ def _definitions(
     estimator: str,
     seed: int,
     cross_exclude_s: float,
+    cross_whole_hold: bool = True,
 ) -> dict[str, FulcrumDefinition]:
     """Every fulcrum definition of the module docstring; one that cannot be computed says why."""
-    t = session.t_s
     n = session.n_samples
-    ev_t = session.event_t_s
     out: dict[str, FulcrumDefinition] = {
         "all": FulcrumDefinition(
             "all", all_fit, n, _definition_sites(session, all_fit.fulcrum_mm, errors=all_errors)
         )
     }
+    ev_ns = np.array([e.stamp_ns for e in session.events], dtype=np.int64)
     no_core = "the session has no biopsy event"
     masks: dict[str, tuple[npt.NDArray[np.bool_], str]] = {}
     if session.events:
-        masks["survey"] = (t < ev_t[0], "before the first core")
+        masks["survey"] = (session.stamp_ns < ev_ns.min(), "before the first core")
         masks["holds"] = (holds.mask, "inside the detected locked holds")
         sites_mask = np.zeros(n, dtype=bool)
         sites_mask[session.event_indices()] = True
@@ -666,6 +724,9 @@ def _definitions(
             continue
         mask, where = masks[name]
         count = int(np.count_nonzero(mask))
+        if name == "holds" and not holds.determined:
+            out[name] = FulcrumDefinition(name, None, count, (), reason=holds.reason)
+            continue
         try:
             fit = _fit_subset(session, mask, estimator, seed)
             out[name] = FulcrumDefinition(
@@ -675,21 +736,7 @@ def _definitions(
             out[name] = FulcrumDefinition(
                 name, None, count, (), reason=f"{count} samples {where}: {err}"
             )
-    if not session.events:
-        out["cross"] = FulcrumDefinition("cross", None, 0, (), reason=no_core)
-    else:
-        try:
-            loo = leave_one_out_fulcrum(
-                t, session.wrist_mm, session.axis, ev_t, exclude_s=cross_exclude_s
-            )
-            out["cross"] = FulcrumDefinition(
-                "cross",
-                None,
-                int(loo.n_samples.min()),
-                _definition_sites(session, loo.fulcrum_mm, per_core=True),
-            )
-        except IllConditionedError as err:
-            out["cross"] = FulcrumDefinition("cross", None, 0, (), reason=str(err))
+    out["cross"] = _cross(session, holds, cross_exclude_s, cross_whole_hold)
     return {name: out[name] for name in FULCRUM_DEFINITIONS}
 
 
@@ -753,6 +800,10 @@ def analyze_session(
         holds = detect_holds(t_s, session.wrist_mm)
         errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm)
         definitions = _definitions(session, fit, errors, holds, estimator, seed, cross_exclude_s)
+        variants = {
+            name: _cross(session, holds, x, whole, name)
+            for name, (x, whole) in CROSS_VARIANTS.items()
+        }
         primary = definitions[fulcrum_from]
         if not primary.computed:
             raise InvalidInputError(
@@ -793,4 +844,5 @@ def analyze_session(
         holds=holds,
         cross_exclude_s=float(cross_exclude_s),
         source=session.metadata.get("source", ""),
+        cross_variants=variants,
     )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.signal import butter, sosfiltfilt
 
 from fulcrum_analysis.analysis import FULCRUM_DEFINITIONS, analyze_session
 from fulcrum_analysis.core.crossval import leave_one_out_fulcrum
@@ -16,11 +17,17 @@ START_NS = 1_000_000_000_000
 LENGTH_MM = 250.0
 
 
+def planted_holds(first_event_s: float = 40.0) -> list[tuple[float, float]]:
+    """The 6 holds of :func:`planted_session`, 10 s each, s."""
+    return [(first_event_s - 5.0 + 25.0 * k, first_event_s + 5.0 + 25.0 * k) for k in range(6)]
+
+
 def planted_session(seed: int = 0, first_event_s: float = 40.0) -> Session:
     """A probe pivoting about a fulcrum that drifts by ~1 cm, with 6 still holds, one core each.
 
     The tip is measured on the true (drifting-fulcrum) lever, so every definition of A gives
-    other errors; the wrist carries 0.05 mm of noise.
+    other errors; the wrist carries 0.05 mm of noise and, outside the holds, a 0.1 mm hand tremor
+    at 6-12 Hz (what tells the detector a lock from a pause).
     """
     rng = np.random.default_rng(seed)
     n = int(200 * RATE_HZ)
@@ -28,13 +35,18 @@ def planted_session(seed: int = 0, first_event_s: float = 40.0) -> Session:
     fulcrum = np.column_stack([10.0 * np.sin(t / 60.0), 180.0 + 3.0 * np.cos(t / 45.0), 0 * t])
     phase = 2 * np.pi * t / 9.0
     tilt = np.radians(7.0 + 3.0 * np.sin(2 * np.pi * t / 11.0))
-    holds = [(first_event_s - 5.0 + 25.0 * k, first_event_s + 5.0 + 25.0 * k) for k in range(6)]
-    for lo, hi in holds:  # the axis freezes during a hold
+    holds = planted_holds(first_event_s)
+    for lo, hi in holds:  # the axis and the (locked) wrist freeze during a hold
         inside = (t >= lo) & (t <= hi)
         i0 = int(np.flatnonzero(inside)[0])
-        phase[inside], tilt[inside] = phase[i0], tilt[i0]
+        phase[inside], tilt[inside], fulcrum[inside] = phase[i0], tilt[i0], fulcrum[i0]
     u = np.column_stack([np.sin(tilt) * np.cos(phase), np.cos(tilt), np.sin(tilt) * np.sin(phase)])
-    wrist = fulcrum - u * 200.0 + rng.normal(0.0, 0.05, (n, 3))
+    sos = butter(2, [6.0, 12.0], btype="band", fs=RATE_HZ, output="sos")
+    tremor = sosfiltfilt(sos, rng.normal(size=(n, 3)), axis=0)
+    tremor *= 0.1 / np.sqrt((tremor**2).mean())
+    for lo, hi in holds:
+        tremor[(t >= lo) & (t <= hi)] = 0.0
+    wrist = fulcrum - u * 200.0 + tremor + rng.normal(0.0, 0.05, (n, 3))
     tip = wrist + u * LENGTH_MM
     events = tuple(
         # off the sample grid, so that no sample lies exactly 15 s from a core
@@ -116,7 +128,12 @@ def test_holds_is_the_fit_of_the_held_samples(session, result) -> None:
     )
     # the 6 planted holds are found, each core inside its own, and little else is held
     assert result.holds.n == 6
-    assert all(s.in_hold and 9.0 < s.hold_s <= 10.0 for s in result.sites)
+    # each within the planted 10 s; the move here starts at full speed, so the centred motion
+    # test loses up to one window (each side of a sample) at each edge (core/holds.py)
+    w = result.holds.window_s
+    assert all(s.in_hold and 10.0 - 2 * w <= s.hold_s <= 10.0 for s in result.sites)
+    for (lo, hi), (start, end) in zip(planted_holds(), result.holds.intervals_s, strict=True):
+        assert lo <= start <= lo + w and hi - w <= end <= hi
 
 
 def test_cross_is_a_brute_force_refit_per_core(session, result) -> None:
@@ -229,3 +246,42 @@ def test_leave_one_out_refuses_a_fold_with_too_few_lines() -> None:
         "leave-one-core-out fit of core 1 at 4.5 s: only 2 samples are left after leaving out "
         "the samples within 4 s; use a smaller --cross-exclude-s"
     )
+
+
+def test_a_sample_exactly_on_the_window_edge_is_left_out() -> None:
+    """|t - t_event| <= exclude_s in integer nanoseconds: both edge samples out, whatever rounds."""
+    start = 1_700_000_000_123_456_789
+    stamps = start + np.arange(4000, dtype=np.int64) * 10_000_000  # 100 Hz
+    t = (stamps - start) * 1e-9
+    rng = np.random.default_rng(1)
+    u = rng.normal([0.0, 1.0, 0.0], 0.1, (t.size, 3))
+    wrist = np.array([1.0, 2.0, 3.0]) - u * 200.0
+    ev_ns = stamps[[1600, 2333]] + np.array([0, 0])
+    ev = (ev_ns - start) * 1e-9
+    loo = leave_one_out_fulcrum(t, wrist, u, ev, exclude_s=15.0)
+    assert loo.n_excluded.tolist() == [3001, 3001]  # 1500 samples each side and the core's own
+    spans = np.array([[t[1000], t[1700]], [np.nan, np.nan]])
+    with_hold = leave_one_out_fulcrum(t, wrist, u, ev, exclude_s=2.0, spans_s=spans)
+    # core 1: its hold (samples 1000-1700) and +-2 s; core 2: +-2 s only
+    assert with_hold.n_excluded.tolist() == [1801 - 1000, 401]
+    keep = np.ones(t.size, dtype=bool)
+    keep[1000:1801] = False
+    ref = fit_fulcrum(wrist[keep], u[keep])
+    np.testing.assert_allclose(with_hold.fulcrum_mm[0], ref.fulcrum_mm, atol=1e-6)
+
+
+def test_cross_leaves_out_the_cores_whole_hold(session, result) -> None:
+    """With a window shorter than the hold, cross still fits A without any of the core's hold."""
+    res = analyze_session(session, cross_exclude_s=1.0)
+    t_ns = session.stamp_ns - session.stamp_ns[0]
+    h_ns = np.round(res.holds.intervals_s * 1e9).astype(np.int64)
+    for e, s in zip(session.events, res.definitions["cross"].sites, strict=True):
+        lo, hi = h_ns[res.holds.containing([(e.stamp_ns - session.stamp_ns[0]) * 1e-9])[0]]
+        ev = e.stamp_ns - session.stamp_ns[0]
+        out = ((t_ns >= lo) & (t_ns <= hi)) | (np.abs(t_ns - ev) <= 1_000_000_000)
+        ref = fit_fulcrum(session.wrist_mm[~out], session.axis[~out])
+        np.testing.assert_allclose(s.fulcrum_mm, ref.fulcrum_mm, atol=1e-6)
+    window_only = res.cross_variants["cross_window_15s"]
+    assert [s.error_norm_mm for s in window_only.sites] == [
+        s.error_norm_mm for s in result.definitions["cross"].sites
+    ]  # the planted 10 s holds lie inside +-15 s

@@ -136,10 +136,14 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
         console.print(table)
     if res.holds is not None:
         h = res.holds
-        console.print(
-            f"locked holds   {h.n} detected, {float(h.durations_s.sum()):.1f} s in all "
-            f"(wrist motion below {h.threshold_mm:.3f} mm, noise {h.noise_mm:.3f} mm)"
-        )
+        if h.determined:
+            console.print(
+                f"locked holds   {h.n} detected, {float(h.durations_s.sum()):.1f} s in all "
+                f"(still, without tremor; noise {h.noise_mm:.3f} mm, still runs under "
+                f"{h.min_resolvable_s:.1f} s left undecided: {h.unresolved_s:.1f} s)"
+            )
+        else:
+            console.print(escape(f"locked holds   undetermined: {h.reason}"))
     if res.definitions:
         table = Table(title="mean tip error |eps| at the sites under each fulcrum definition")
         for name in ("definition", "samples", "mean |eps| (mm)", "A (mm)"):
@@ -234,9 +238,11 @@ def analyze(
         FulcrumFromChoice,
         typer.Option(
             "--fulcrum-from",
-            help="Which samples the primary A is fitted on: all (the paper's), survey (before "
-            "the first core), holds (locked holds), sites (one pose per core), cross (leave "
-            "one core out). Every definition is computed and written to the JSON.",
+            help="Which samples the primary A is fitted on: all (the paper's, in-sample), "
+            "survey (before the first core), holds (locked holds; in-sample: each core's own "
+            "hold is in the fit), sites (one pose per core; in-sample: each core's own line is "
+            "in the fit), cross (leave one core out: its hold and the window). Every "
+            "definition is computed and written to the JSON.",
         ),
     ] = FulcrumFromChoice.all,
     cross_exclude_s: Annotated[
@@ -244,7 +250,8 @@ def analyze(
         typer.Option(
             "--cross-exclude-s",
             callback=checked(NON_NEGATIVE),
-            help="cross: leave out the samples within this of each core's stamp, s.",
+            help="cross: leave out the core's detected hold and the samples within this of "
+            "its stamp, s.",
         ),
     ] = DEFAULT_EXCLUDE_S,
     kinematic_sd: Annotated[

@@ -72,3 +72,13 @@ def weights(value: npt.ArrayLike | None, n: int) -> npt.NDArray[np.float64] | No
         i = int(np.flatnonzero(arr < 0)[0])
         raise InvalidInputError(f"weights must be >= 0, found {arr[i]:.6g} at row {i}")
     return arr
+
+
+def to_ns(t_s: npt.ArrayLike) -> npt.NDArray[np.int64]:
+    """Times in s as int64 nanoseconds, the integers a recording's stamps are.
+
+    ``round(t * 1e9)``: exact for times computed as ``(stamp_ns - start_ns) * 1e-9`` (float64
+    holds such a time to 1e-16 relative, under half a nanosecond for sessions shorter than 50
+    days), so a window's edge compares stamps as recorded, not their rounded seconds.
+    """
+    return np.round(np.asarray(t_s, dtype=np.float64) * 1e9).astype(np.int64)

@@ -2,8 +2,11 @@
 
 The in-sample tip error at a core uses an A fitted on every sample, including the core's own
 poses. The out-of-sample error at core i uses ``A_(-i)``, fitted on every sample except those
-within ``exclude_s`` of core i's stamp. With the normal equations of
-:mod:`fulcrum_analysis.core.fulcrum`::
+within ``exclude_s`` of core i's stamp and, given ``spans_s``, those of core i's span (its locked
+hold: a core is taken at 50-85 % of a 20-45 s hold, so a window of +-15 s alone leaves about 10 s
+of the core's own still poses in the fit). Times are compared in integer nanoseconds (the stamps
+as recorded), so a sample exactly ``exclude_s`` from the core is always left out. With the normal
+equations of :mod:`fulcrum_analysis.core.fulcrum`::
 
     S = sum_j P_j,    b = sum_j P_j (W_j - ref),    P_j = I - u_j u_j^T
 
@@ -71,9 +74,10 @@ def leave_one_out_fulcrum(
     event_t_s: npt.ArrayLike,
     *,
     exclude_s: float = DEFAULT_EXCLUDE_S,
+    spans_s: npt.ArrayLike | None = None,
     max_condition: float = MAX_CONDITION,
 ) -> LeaveOneOut:
-    """Least-squares fulcrum of all samples except those within ``exclude_s`` of each event.
+    """Least-squares fulcrum of all samples except those near each event (and in its span).
 
     Parameters
     ----------
@@ -86,7 +90,12 @@ def leave_one_out_fulcrum(
     event_t_s : (k,) array_like
         Core times, s.
     exclude_s : float
-        Samples with ``|t - t_event| <= exclude_s`` are left out of that core's fit, s (>= 0).
+        Samples with ``|t - t_event| <= exclude_s`` are left out of that core's fit, s (>= 0);
+        compared in integer nanoseconds.
+    spans_s : (k, 2) array_like, optional
+        A span per core (start, end, s), e.g. the locked hold containing it, NaN for none: the
+        fold then leaves out every sample from ``min(start, t_event - exclude_s)`` to
+        ``max(end, t_event + exclude_s)`` (the union of the two when the span contains the core).
     max_condition : float
         Refuse a fold whose condition number exceeds this.
 
@@ -113,9 +122,20 @@ def leave_one_out_fulcrum(
     if n > 1 and (np.diff(t) < 0).any():
         raise InvalidInputError("t_s must be non-decreasing (samples in time order)")
     check_option("exclude_s", exclude_s, NON_NEGATIVE)
+    t_ns, ev_ns, half_ns = _checks.to_ns(t), _checks.to_ns(ev), int(_checks.to_ns(exclude_s))
+    first, last = ev_ns - half_ns, ev_ns + half_ns
+    has: npt.NDArray[np.bool_] = np.zeros(ev.size, dtype=bool)
+    if spans_s is not None:
+        spans = np.asarray(spans_s, dtype=np.float64)
+        if spans.shape != (ev.size, 2):
+            raise InvalidInputError(f"spans_s has shape {spans.shape}, expected ({ev.size}, 2)")
+        has = np.asarray(np.isfinite(spans).all(axis=1), dtype=bool)
+        span_ns = _checks.to_ns(np.where(has[:, None], spans, 0.0))
+        first = np.where(has, np.minimum(first, span_ns[:, 0]), first)
+        last = np.where(has, np.maximum(last, span_ns[:, 1]), last)
     ref = (np.ones(n) @ wrist) / max(n, 1)
-    lo = np.searchsorted(t, ev - exclude_s, side="left")
-    hi = np.searchsorted(t, ev + exclude_s, side="right")
+    lo = np.searchsorted(t_ns, first, side="left")
+    hi = np.searchsorted(t_ns, last, side="right")
     at = _running_sums_at(wrist, u, ref, np.concatenate([lo, hi, [n]]))
     k = ev.size
     kept = at[-1][None, :] - (at[k : 2 * k] - at[:k])  # (k, 12): sums over the kept samples
@@ -142,7 +162,9 @@ def leave_one_out_fulcrum(
             )
             raise IllConditionedError(
                 f"leave-one-core-out fit of core {i + 1} at {ev[i]:.1f} s: {what} after leaving "
-                f"out the samples within {exclude_s:g} s; use a smaller --cross-exclude-s"
+                f"out the samples within {exclude_s:g} s"
+                + (" and its hold" if has[i] else "")
+                + "; use a smaller --cross-exclude-s"
             )
         inv = np.einsum("kij,kj,klj->kil", evecs, 1.0 / evals, evecs)
         fulcrum = ref + np.einsum("kij,kj->ki", inv, b)
