@@ -85,7 +85,7 @@ FULCRUM_DEFINITIONS: tuple[str, ...] = ("all", "survey", "holds", "sites", "cros
 #: The other choices of what ``cross`` leaves out, for the sensitivity table: name -> (half-width
 #: of the window, s; whether the core's whole hold is left out too). ``cross`` itself leaves out
 #: the core's hold and ``cross_exclude_s`` around it; these leave out a window only, so part of a
-#: long hold stays in the fit (``cross_window_15s`` is ``cross`` up to 0.2.x).
+#: long hold stays in the fit (``cross_window_15s`` is ``cross`` before issue 21).
 CROSS_VARIANTS: Mapping[str, tuple[float, bool]] = {
     "cross_window_15s": (15.0, False),
     "cross_window_30s": (30.0, False),

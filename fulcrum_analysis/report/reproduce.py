@@ -195,9 +195,11 @@ def _interval(ci: Sequence[float] | None) -> str:
 _DEFINITION_TEXT = {
     "all": "every pose sample (the paper's; in-sample)",
     "survey": "the samples before the first core (A known before any core is taken)",
-    "holds": "the samples inside the locked holds (detected from the wrist's motion)",
-    "sites": "the pose nearest each core (one line per core)",
-    "cross": "every sample except those within 15 s of the core (leave one core out)",
+    "holds": "the samples inside the locked holds (detected from the wrist's motion; in-sample: "
+    "each core's own hold is in the fit)",
+    "sites": "the pose nearest each core (one line per core; in-sample: its own line is in the "
+    "fit)",
+    "cross": "every sample except the core's hold and those within 15 s of it (leave one core out)",
 }
 
 #: The README's "tuned to the paper / emerges" table: what the simulator was made to give,
