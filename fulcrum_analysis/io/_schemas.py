@@ -103,3 +103,29 @@ def full_text(name: str) -> str:
     for dep in sorted(_closure(name)):
         parts.append(f"{SEPARATOR}\nMSG: {dep}\n{_TEXT[dep].rstrip(chr(10))}")
     return "\n".join(parts) + "\n"
+
+
+#: The ROS 1 md5sums of the types the loaders decode (keys as in
+#: :data:`fulcrum_analysis.io._cdr.CODECS`): of the ROS 1 definition (``std_msgs/Header`` with
+#: ``seq``), as ``rosbag record`` writes them, and of the ROS 2 definition, as rosbags writes a
+#: ROS 1 bag converted from ROS 2 (the same bytes on the wire: its ROS 1 serialiser puts the
+#: ``seq`` back). A connection with another md5sum has another layout (tests/test_io_hostile_bags.py
+#: computes each from the definitions with ``rosbags.typesys``).
+ROS1_MD5SUMS: dict[str, frozenset[str]] = {
+    POSE_STAMPED: frozenset(
+        {"d3812c3cbc69362b77dc0b19b345f8f5", "64362206a284db490664e6fd9c66f4b4"}
+    ),
+    POINT_STAMPED: frozenset(
+        {"c63aecb41bfdfd6b7e1fac37c7cbe7bf", "df795529d15d4749727efea650b16909"}
+    ),
+    "geometry_msgs/msg/TransformStamped": frozenset(
+        {"b5764a33bfeb3588febc2682852579b0", "01bbd668bc04b9c3caff2017bb055dc3"}
+    ),
+    "tf2_msgs/msg/TFMessage": frozenset(
+        {"94810edda583a504dfda3829e70d7eec", "e41d186dfe5cb02c6b00c4ad42748258"}
+    ),
+    JOINT_STATE: frozenset(
+        {"3066dcd76a6cfaef579bd0f34173e9fd", "689c3cd70d29e635da58a6c3b86755d7"}
+    ),
+    BIOPSY_EVENT: frozenset({"94b674b748803a18db371a4a8c7dd7fe"}),
+}

@@ -35,6 +35,7 @@ from fulcrum_analysis.io._mcap import (
     MessageBatch,
     _rows_at,
 )
+from fulcrum_analysis.io._ros1 import check_md5sums, inflate, walk_chunks
 
 __all__ = [
     "RawBatch",
@@ -604,6 +605,15 @@ class Ros1Source(_RosbagsSource):
     kind = "ros1 bag"
     what = "ROS 1 bag"
 
+    def __init__(self, path: str) -> None:
+        super().__init__(path)
+        try:  # the chunks rosbags' index lists must be every chunk of the file (io._ros1)
+            listed = [int(info.pos) for info in getattr(self.reader, "chunk_infos", [])]
+            self.chunk_heads = {c.pos: c for c in walk_chunks(path, listed)}
+        except BaseException:
+            self.close()
+            raise
+
     def _open(self, path: Path) -> Any:
         return _fast_ros1_reader(path)
 
@@ -640,6 +650,7 @@ class Ros1Source(_RosbagsSource):
         # each chunk is decompressed once (by rosbags' decompressor) and its message records
         # are framed with numpy at the index's offsets, instead of one record parsed per message
         reader = self.reader
+        check_md5sums(conns, self.path)
         entries = []
         for conn in conns:
             index = self._index(conn.id)
@@ -651,9 +662,9 @@ class Ros1Source(_RosbagsSource):
         for part in np.split(table, cuts):
             if not part.size:
                 continue
-            chunk = reader.chunks[int(part[0, 3])]
-            reader.bio.seek(chunk.datapos)
-            raw = chunk.decompressor(reader.bio.read(chunk.datasize))
+            head = self.chunk_heads[int(part[0, 3])]
+            reader.bio.seek(head.data_pos)
+            raw = inflate(head, reader.bio.read(head.data_size), self.path)
             buf = np.frombuffer(raw, dtype=np.uint8)
             start, size = _ros1_records(buf, part[:, 4], part[:, 0], int(part[0, 3]))
             for cid in np.unique(part[:, 0]).tolist():
