@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import jsonschema
@@ -116,3 +117,18 @@ def test_report_with_the_kinematic_budget(cohort: dict[str, Path], tmp_path: Pat
     result = runner.invoke(app, [*args, "--kinematic-sd", str(cohort["sd"])])
     assert result.exit_code == 2
     assert "needs --robot" in result.output
+
+
+def test_without_the_robot_extra_a_robot_model_is_a_one_line_error(
+    cohort: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    urdf = tmp_path / "arm.urdf"  # a copy: no model cached for this file
+    urdf.write_bytes(FREE_WRIST.read_bytes())
+    monkeypatch.setitem(sys.modules, "yourdfpy", None)  # `import yourdfpy` raises ImportError
+    args = ["analyze", str(cohort["joints"]), "--robot", str(urdf)]
+    result = runner.invoke(app, [*args, "--base-link", "robot_base", "--probe-link", "probe_tip"])
+    assert result.exit_code == 1
+    assert result.stderr == (
+        f"error: {urdf}: reading a robot model needs the optional URDF parser yourdfpy: "
+        "python -m pip install 'fulcrum-analysis[robot]'\n"
+    )

@@ -15,6 +15,7 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 from xml.etree import ElementTree
 
 import numpy as np
@@ -51,6 +52,20 @@ def free_wrist_urdf() -> Path:
     if packaged.is_file():
         return packaged
     return Path(__file__).resolve().parents[2] / "data_schema" / "robots" / "free-wrist.urdf"
+
+
+def _yourdfpy(path: str) -> Any:
+    """The URDF parser, an optional dependency (the ``robot`` extra): its dependency on
+    ``trimesh[easy]`` would double the base install for the few who load joint logs."""
+    try:
+        import yourdfpy
+    except ImportError as err:
+        raise RobotModelError(
+            "reading a robot model needs the optional URDF parser yourdfpy: "
+            "python -m pip install 'fulcrum-analysis[robot]'",
+            path=path,
+        ) from err
+    return yourdfpy
 
 
 @contextmanager
@@ -94,7 +109,7 @@ def load_chain(path: str | os.PathLike[str], base_link: str, tip_link: str) -> K
     spath = os.fspath(path)
     if not os.path.isfile(spath):
         raise MissingFileError("no such robot model (URDF) file", path=spath)
-    import yourdfpy
+    yourdfpy = _yourdfpy(spath)
 
     try:
         # yourdfpy falls back on a recovering XML parser: a truncated file would load as a
@@ -352,10 +367,8 @@ def _load_model(spec: RobotSpec, mtime_ns: int) -> RobotModel:
             f"{spec.probe_link!r} (links: {', '.join(chain.links)})",
             path=spec.urdf,
         )
-    import yourdfpy
-
     with _quiet_parser():
-        urdf = yourdfpy.URDF.load(spec.urdf, build_scene_graph=False, load_meshes=False)
+        urdf = _yourdfpy(spec.urdf).URDF.load(spec.urdf, build_scene_graph=False, load_meshes=False)
     return RobotModel(spec, chain, wrist, frozenset(j.name for j in urdf.robot.joints))
 
 
