@@ -221,6 +221,14 @@ def test_demo_without_control(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
     assert "control study" not in res.stdout
     assert "control" not in json.loads((out / "summary.json").read_text())
     assert "Control study" not in (out / "index.html").read_text()
+    assert "note:" not in res.stderr
+    # run again into the same folder: it is simulated again, and the demo says so
+    res = runner.invoke(app, ["demo", "-o", str(out), "--patients", "1", "--no-control", "-j", "1"])
+    assert res.exit_code == 0, res.output
+    assert res.stderr.splitlines()[0] == (
+        f"note: {out} holds an earlier report: the cohort is simulated again and the report "
+        "replaced"
+    )
 
 
 def test_report_refuses_an_output_directory_that_holds_its_inputs(tmp_path: Path) -> None:

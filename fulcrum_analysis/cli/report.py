@@ -263,6 +263,12 @@ def demo(
     from fulcrum_analysis.report.reproduce import demo_inputs
 
     check_output_dir(output, force=force)  # before minutes of simulation, not after
+    if (output / "summary.json").is_file():
+        say(
+            f"note: {output} holds an earlier report: the cohort is simulated again and the "
+            "report replaced",
+            err=True,
+        )
     start = time.perf_counter()
     with work_directory(output.resolve(), "sessions") as sessions:
         with (
