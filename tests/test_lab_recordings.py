@@ -309,3 +309,44 @@ def test_convert_records_the_options_it_applied(tmp_path: Path) -> None:
         "convert_tip_offset_mm": "none",
         "convert_time": "log",
     }
+
+
+def test_a_cohort_mixing_clinical_and_lab_sessions_reports_the_lab_one_apart(
+    tmp_path: Path,
+) -> None:
+    from fulcrum_analysis.session import BiopsyEvent
+
+    cohort = tmp_path / "cohort"
+    cohort.mkdir()
+    for k, seed in enumerate((1, 2)):
+        s = pivoting(n=600, seed=seed)
+        st = s.stamp_ns
+        events = (BiopsyEvent(int(st[150]), "RBL"), BiopsyEvent(int(st[450]), "LAM"))
+        meta = {"patient_id": f"P{k + 1}", "source": "clinical", "probe_length_m": "0.3"}
+        clinical = Session(st, s.wrist_mm, s.axis, s.tip_mm, events, meta)
+        write_session(clinical, cohort / f"p{k + 1}.mcap")
+    lab = pivoting(n=600, seed=5)
+    write_bag(cohort / "pivot", "sqlite3",
+              [st for st in pose_streams(lab) if st[0] != "/biopsy/events"])  # fmt: skip
+    out = tmp_path / "report"
+    res = runner.invoke(app, ["report", str(cohort), "-o", str(out), "-j", "1", "--window-s", "4"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert [p["patient"] for p in summary["patients"]] == ["P1", "P2"]
+    assert summary["cohort"]["n_patients"] == 2 and summary["cohort"]["n_sites"] == 4
+    (entry,) = summary["lab_sessions"]
+    assert entry["patient"] == "pivot" and entry["n_samples"] == 600
+    ref, _ = analyze(cohort / "pivot", "--window-s", "4")
+    np.testing.assert_allclose(
+        [entry["ax_mm"], entry["ay_mm"], entry["az_mm"]], ref["fulcrum_mm"], rtol=0, atol=1e-9
+    )
+    assert entry["line_rms_mm"] == ref["line_rms_mm"]
+    patients_csv = (out / "tables" / "patients.csv").read_text()
+    assert "pivot" not in patients_csv and "P1" in patients_csv
+    assert "pivot" not in (out / "tables" / "sites.csv").read_text()
+    assert "pivot" in (out / "tables" / "lab_sessions.csv").read_text()
+    html = (out / "index.html").read_text()
+    lab_at = html.index("Lab recordings (no biopsy events)")
+    assert html.index("pivot", html.index("<body")) > lab_at  # named in its section only
+    assert "distance of the probe axis from A over time" in html
+    assert any(p.name.endswith("-distance.png") for p in (out / "figures").iterdir())

@@ -295,6 +295,15 @@ def _render_patient_figures(
         ),
         formats,
     )
+    if result.is_lab and result.lines_t_s.size == result.lines_wrist_mm.shape[0] > 0:
+        out["distance"] = _encode(
+            figs.line_distance_figure(
+                result.lines_t_s,
+                _line_distances(result),
+                title=f"Distance of the probe axis from A: {pid}",
+            ),
+            formats,
+        )
     tr = result.tracked
     if tr is not None and tr.sd_mm is not None:
         out["trajectory"] = _encode(
@@ -312,6 +321,71 @@ def _render_patient_figures(
             formats,
         )
     return out
+
+
+def _line_distances(result: PatientResult) -> np.ndarray:
+    """Distance of each kept probe axis from the session's A, mm."""
+    r = result.fulcrum_mm - result.lines_wrist_mm
+    u = result.lines_axis
+    perp = r - u * np.einsum("ij,ij->i", r, u)[:, None]
+    return np.sqrt(np.einsum("ij,ij->i", perp, perp))
+
+
+def lab_table(results: Sequence[PatientResult], names: Sequence[str]) -> pd.DataFrame:
+    """One row per lab session: A, its sd, the line residuals, the moving fulcrum's travel."""
+    rows = []
+    for name, r in zip(names, results, strict=True):
+        d = _line_distances(r)
+        sd = r.fulcrum_sd_serial_mm
+        tr = r.tracked
+        rows.append({
+            "session": name, "file": r.file_name, "patient": r.patient_id,
+            "n_samples": r.n_samples, "duration_s": r.duration_s,
+            "ax_mm": r.fulcrum_mm[0], "ay_mm": r.fulcrum_mm[1], "az_mm": r.fulcrum_mm[2],
+            "sd_serial_x_mm": sd[0], "sd_serial_y_mm": sd[1], "sd_serial_z_mm": sd[2],
+            "line_rms_mm": r.rms_mm,
+            "line_distance_p95_mm": float(np.percentile(d, 95)) if d.size else float("nan"),
+            "moving_lateral_travel_mm": (
+                float("nan") if tr is None or tr.lateral_path_mm is None else tr.lateral_path_mm
+            ),
+            "moving_lateral_span_mm": float("nan") if tr is None else tr.lateral_span_mm,
+        })  # fmt: skip
+    return pd.DataFrame(rows, columns=list(LAB_COLUMNS))
+
+
+#: Columns of ``tables/lab_sessions.csv`` (and of ``summary.json``'s ``lab_sessions``).
+LAB_COLUMNS = (
+    "session", "file", "patient", "n_samples", "duration_s", "ax_mm", "ay_mm", "az_mm",
+    "sd_serial_x_mm", "sd_serial_y_mm", "sd_serial_z_mm", "line_rms_mm",
+    "line_distance_p95_mm", "moving_lateral_travel_mm", "moving_lateral_span_mm",
+)  # fmt: skip
+
+
+def _lab_section(
+    table: pd.DataFrame, headings: Sequence[str], figures_of: Sequence[dict[str, dict[str, bytes]]]
+) -> HtmlSection:
+    from fulcrum_analysis.report.html import table_html
+
+    body = (
+        "<p>Recordings without biopsy events (pivot calibrations, phantom trials, robot tests): "
+        "the fixed fulcrum A with its serial standard deviation, the distance of the probe axes "
+        "from A (rms and 95th percentile), and the moving fulcrum's sideways travel and span. "
+        "They have no per-site tip error and are kept out of the cohort statistics above "
+        "(<code>tables/lab_sessions.csv</code>).</p>"
+        + table_html(table, digits=3, text_columns=("session", "file", "patient"))
+    )
+    captions = {
+        "axes": "probe axes and the fulcrum A",
+        "distance": "distance of the probe axis from A over time and its distribution",
+        "trajectory": "the moving fulcrum",
+    }
+    figures = tuple(
+        (by_key[key]["png"], f"{heading}: {caption}")
+        for heading, by_key in zip(headings, figures_of, strict=True)
+        for key, caption in captions.items()
+        if key in by_key
+    )
+    return HtmlSection("Lab recordings (no biopsy events)", "lab", body, figures)
 
 
 def render_boxplot(
@@ -704,11 +778,13 @@ def _write_report(
     inputs: Sequence[Path],
     formats: tuple[str, ...],
 ) -> CohortReport:
-    results = [o for o in outcomes if isinstance(o, PatientResult)]
+    every = [o for o in outcomes if isinstance(o, PatientResult)]
     failed = [o for o in outcomes if isinstance(o, FailedSession)]
+    # lab recordings (no biopsy events) have their own section, out of the cohort statistics
+    results = [r for r in every if not r.is_lab]
+    labs = [r for r in every if r.is_lab]
     if drawn is not None:  # sessions whose figures are drawn; a failed one has none to draw
         drawn(len(failed), len(outcomes))
-    keys = sessions_of(results)
     sites = site_table(results)
     intervals = interval_table(results) if len(sites) else None
     stats_doc = interval_summary(intervals) if intervals is not None else None
@@ -721,21 +797,32 @@ def _write_report(
     sens_future = (
         pool.submit(render_sensitivity, intervals, formats) if intervals is not None else None
     )
-    labelled = [(r, k.label) for r, k in zip(results, keys, strict=True)]
+    all_keys = sessions_of(every)
+    key_of = {id(r): k for r, k in zip(every, all_keys, strict=True)}
+    keys = [key_of[id(r)] for r in results]
+    lab_keys = [key_of[id(r)] for r in labs]
+    labelled = [(r, key_of[id(r)].label) for r in results + labs]
     on_drawn = None if drawn is None else (lambda k, _: drawn(len(failed) + k, len(outcomes)))
     by_session = map_ordered(pool, _render_session, labelled, formats, on_done=on_drawn,
                              on_error=_figure_failure)  # fmt: skip
     rendered: list[dict[str, dict[str, bytes]]] = []
     for k, figures_of in enumerate(by_session):
         if isinstance(figures_of, str):  # the session stays in the report, without figures
-            results[k] = replace(results[k], notes=(*results[k].notes, figures_of))
+            if k < len(results):
+                results[k] = replace(results[k], notes=(*results[k].notes, figures_of))
             figures_of = {}
         rendered.append(figures_of)
+    lab_rendered = rendered[len(results) :]
+    rendered = rendered[: len(results)]
+    labs_frame = lab_table(labs, [k.name for k in lab_keys]) if labs else None
     boxplot = box_future.result() if box_future is not None else None
     sensitivity = sens_future.result() if sens_future is not None else None
     if intervals is not None:
         png = None if sensitivity is None else sensitivity["png"]
         sections = (*sections, _statistics_section(intervals, png))
+    if labs_frame is not None:
+        sections = (*sections, _lab_section(labs_frame, [k.heading for k in lab_keys],
+                                            lab_rendered))  # fmt: skip
 
     summary = cohort_summary(results, failed)
     patients = patient_table(results)
@@ -773,7 +860,10 @@ def _write_report(
                 put(f"figures/cohort-boxplot.{fmt}", boxplot[fmt])
             if sensitivity is not None:
                 put(f"figures/sensitivity.{fmt}", sensitivity[fmt])
-        for name, r, figures_of in zip(names, results, rendered, strict=True):
+        for name, r, figures_of in zip(
+            names + [k.name for k in lab_keys], results + labs, rendered + lab_rendered,
+            strict=True,
+        ):  # fmt: skip
             for key, by_format in figures_of.items():
                 for fmt in formats:
                     put(f"figures/{name}-{key}.{fmt}", by_format[fmt])
@@ -785,6 +875,7 @@ def _write_report(
             ("tables/patients.csv", patients),
             ("tables/cohort_summary.csv", summary),
             *((("tables/cohort_intervals.csv", intervals),) if intervals is not None else ()),
+            *((("tables/lab_sessions.csv", labs_frame),) if labs_frame is not None else ()),
         ):
             write_csv(frame, tmp / rel)
             written.append(rel)
@@ -794,6 +885,10 @@ def _write_report(
         doc = summary_document(summary, patients, sites, failed, provenance)
         if stats_doc is not None:
             doc["cohort"].update(stats_doc)
+        if labs_frame is not None:
+            doc["lab_sessions"] = [
+                {k: _num(v) for k, v in row.items()} for row in labs_frame.to_dict("records")
+            ]
         if extra_summary:
             doc.update(extra_summary)
         put("summary.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
@@ -824,7 +919,7 @@ def _write_report(
         summary=summary,
         patients=patients,
         sites=sites,
-        results=tuple(results),
+        results=tuple(results + labs),
         failed=tuple(failed),
         files=tuple(sorted(written)),
     )

@@ -78,6 +78,7 @@ __all__ = [
     "cohort_boxplot_figure",
     "figure_text",
     "fulcrum_trajectory_figure",
+    "line_distance_figure",
     "probe_axes_figure",
     "save_png",
     "sensitivity_figure",
@@ -717,4 +718,36 @@ def sensitivity_figure(
     ax.set_ylim(bottom=0.0)
     ax.legend(loc="upper left", fontsize="small")
     ax.set_title(title)
+    return fig
+
+
+def line_distance_figure(
+    t_s: npt.ArrayLike, distance_mm: npt.ArrayLike, *, title: str | None = None
+) -> Figure:
+    """The distance of the probe axis from the fixed fulcrum A over time, and its distribution.
+
+    For a lab recording (no biopsy sites): the line residuals of the fit, sample by sample
+    (top) and as a histogram (bottom), with their rms. A frame that is not the shaft's, or a
+    fulcrum that moves, shows here as distances far above the noise.
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    d = np.asarray(distance_mm, dtype=np.float64)
+    if t.shape != d.shape or t.ndim != 1 or t.size == 0:
+        raise InvalidInputError(
+            f"t_s and distance_mm must be one value per line, got shapes {t.shape} and {d.shape}"
+        )
+    fig = Figure(figsize=(7.0, 5.2))
+    top_ax, hist_ax = fig.subplots(2, 1)
+    _set_margins(fig, 2, left=0.8, right=0.2, bottom=0.55, top=0.45, gap=0.75)
+    rms = float(np.sqrt(np.mean(d * d)))
+    top_ax.plot(t, d, ".", ms=2, color=COMPONENT_COLOURS["error_norm_mm"])
+    top_ax.axhline(rms, color=COMPONENT_COLOURS["ez_mm"], lw=1, label=f"rms {rms:.3f} mm")
+    top_ax.set_xlabel("t (s)")
+    top_ax.set_ylabel("distance from A (mm)")
+    top_ax.legend(loc="upper right", fontsize="small")
+    hist_ax.hist(d, bins=40, color=COMPONENT_COLOURS["ex_mm"])
+    hist_ax.set_xlabel("distance of the probe axis from A (mm)")
+    hist_ax.set_ylabel("lines")
+    if title:
+        fig.suptitle(title, fontsize="medium")
     return fig

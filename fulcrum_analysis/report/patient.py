@@ -199,6 +199,8 @@ class PatientResult:
     fulcrum_cov_serial_mm2 : (3, 3) or None
         Covariance of A allowing for serially correlated residuals, mm^2
         (``FulcrumFit.cov_serial_mm2``).
+    lines_t_s : (k,)
+        Times of the kept probe axes, s.
     """
 
     patient_id: str
@@ -221,6 +223,12 @@ class PatientResult:
     notes: tuple[str, ...] = ()
     analysis_json: dict[str, Any] = field(default_factory=dict)
     fulcrum_cov_serial_mm2: npt.NDArray[np.float64] | None = None
+    lines_t_s: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def is_lab(self) -> bool:
+        """A lab recording: reported in its own section, out of the cohort statistics."""
+        return self.source == "lab"
 
     @property
     def ok(self) -> bool:
@@ -382,6 +390,7 @@ def result_from_session(
         notes=tuple(notes),
         analysis_json=analysis_json,
         fulcrum_cov_serial_mm2=np.array(fit.cov_serial_mm2, dtype=np.float64),
+        lines_t_s=np.array(session.t_s[idx], dtype=np.float64),
     )
 
 
