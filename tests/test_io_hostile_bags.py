@@ -236,3 +236,60 @@ def test_a_chunk_bomb_is_refused_in_bounded_time_and_memory(
         "decompression bomb\n"
     ))  # fmt: skip
     assert seconds < 5 and rss_mb < 500, (seconds, rss_mb)
+
+
+# -- URDF: a tree, and three numbers an axis --------------------------------------------------
+
+
+def edited_model(tmp_path: Path, old: str, new: str, name: str = "robot.urdf") -> Path:
+    from tests._robots import FREE_WRIST
+
+    text = FREE_WRIST.read_text()
+    assert text.count(old) == 1, old
+    out = tmp_path / name
+    out.write_text(text.replace(old, new))
+    return out
+
+
+TWO_PARENTS = """  <joint name="second_lift" type="prismatic">
+    <parent link="column_base"/>
+    <child link="carriage"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="0" upper="0.4" effort="200" velocity="0.05"/>
+  </joint>
+</robot>"""
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "problem"),
+    [
+        ("</robot>", TWO_PARENTS,
+         "link 'carriage' is the child of two joints ('lift' and 'second_lift'): a model is a "
+         "tree, each link has one parent joint"),
+        ("</robot>", '  <link name="a"/><link name="b"/>\n'
+         '  <joint name="ab" type="fixed"><parent link="a"/><child link="b"/></joint>\n'
+         '  <joint name="ba" type="fixed"><parent link="b"/><child link="a"/></joint>\n</robot>',
+         "the joints form a loop, not a tree (links 'a', 'b' are on or below it)"),
+        ('<parent link="column_base"/>', '<parent link="colum_base"/>',
+         "joint 'column_yaw' has parent link 'colum_base', which the model does not define"),
+        ('<joint name="lift"', '<joint name="column_yaw"',
+         "joint 'column_yaw' defined more than once: a model names each joint once"),
+        ('<axis xyz="0 1 0"/>', '<axis xyz="1 0"/>',
+         "joint 'reach': its axis has 2 numbers, expected three (<axis xyz=\"x y z\"/>)"),
+    ],
+    ids=["two-parents", "loop-off-the-chain", "no-parent-link", "joint-twice", "axis-of-two"],
+)  # fmt: skip
+def test_a_model_that_is_not_a_tree_is_refused_naming_what(
+    tmp_path: Path, old: str, new: str, problem: str
+) -> None:
+    from fulcrum_analysis.errors import RobotModelError
+    from fulcrum_analysis.io.robot import load_chain
+
+    model = edited_model(tmp_path, old, new)
+    before = digest(model)
+    with pytest.raises(RobotModelError) as err:
+        load_chain(model, "robot_base", "probe_tip")
+    assert str(err.value) == f"{model}: {problem}"
+    assert digest(model) == before
+    assert load_chain(edited_model(tmp_path, "</robot>", "</robot>", "same.urdf"),
+                      "robot_base", "probe_tip").joints  # fmt: skip

@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import logging
 import os
+from collections import Counter
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -80,6 +81,57 @@ def _quiet_parser() -> Iterator[None]:
         logger.setLevel(level)
 
 
+def _names(names: list[str]) -> str:
+    return ", ".join(repr(n) for n in names[:5]) + (", ..." if len(names) > 5 else "")
+
+
+def _check_tree(robot: Any, path: str) -> None:
+    """Refuse a model that is not a tree of links: a link or joint named twice, a joint
+    between links the model does not define, a link with two parent joints, a loop anywhere
+    (a later joint would silently win over an earlier one, another chain than the drawn one)."""
+    for what, names in (("link", [lk.name for lk in robot.links]),
+                        ("joint", [j.name for j in robot.joints])):  # fmt: skip
+        twice = sorted(n for n, k in Counter(names).items() if k > 1)
+        if twice:
+            raise RobotModelError(
+                f"{what} {_names(twice)} defined more than once: a model names each {what} once",
+                path=path,
+            )
+    links = {lk.name for lk in robot.links}
+    parent_of: dict[str, str] = {}
+    for j in robot.joints:
+        for end in ("parent", "child"):
+            if getattr(j, end) not in links:
+                raise RobotModelError(
+                    f"joint {j.name!r} has {end} link {getattr(j, end)!r}, which the model does "
+                    "not define",
+                    path=path,
+                )
+        if j.child in parent_of:
+            raise RobotModelError(
+                f"link {j.child!r} is the child of two joints ({parent_of[j.child]!r} and "
+                f"{j.name!r}): a model is a tree, each link has one parent joint",
+                path=path,
+            )
+        parent_of[j.child] = j.name
+    children: dict[str, list[str]] = {}
+    for j in robot.joints:
+        children.setdefault(j.parent, []).append(j.child)
+    reached = [lk for lk in links if lk not in parent_of]  # the roots, then all below them
+    seen = set(reached)
+    while reached:
+        for child in children.get(reached.pop(), []):
+            if child not in seen:
+                seen.add(child)
+                reached.append(child)
+    loop = sorted(links - seen)
+    if loop:
+        raise RobotModelError(
+            f"the joints form a loop, not a tree (links {_names(loop)} are on or below it)",
+            path=path,
+        )
+
+
 def load_chain(path: str | os.PathLike[str], base_link: str, tip_link: str) -> KinematicChain:
     """The chain of joints of a URDF from ``base_link`` to ``tip_link``.
 
@@ -125,6 +177,7 @@ def load_chain(path: str | os.PathLike[str], base_link: str, tip_link: str) -> K
         raise RobotModelError(f"not a URDF robot model that parses ({detail})", path=spath) from err
     robot = urdf.robot
     links = {link.name for link in robot.links}
+    _check_tree(robot, spath)
     for role, name in (("base", base_link), ("probe", tip_link)):
         if name not in links:
             raise RobotModelError(
@@ -163,6 +216,12 @@ def load_chain(path: str | os.PathLike[str], base_link: str, tip_link: str) -> K
             )
         origin = np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=float)
         axis = np.array([1.0, 0.0, 0.0]) if joint.axis is None else joint.axis
+        if np.shape(axis) != (3,):
+            raise RobotModelError(
+                f"joint {joint.name!r}: its axis has {np.size(axis)} numbers, expected three "
+                '(<axis xyz="x y z"/>)',
+                path=spath,
+            )
         try:
             chain.append(
                 ChainJoint(
