@@ -395,3 +395,15 @@ def test_running_sums_rows_are_those_of_one_cumsum_whatever_the_buffer(
         last = min(last + int(rng.integers(1, 400)), 30_000)
         first = max(first, last - int(rng.integers(50, 600)))
         np.testing.assert_array_equal(sums.upto(first, last), rows[first : last + 1])
+
+
+def test_a_window_edge_compares_stamps_in_integer_nanoseconds() -> None:
+    """t_end - window_s < t <= t_end on the recorded stamps: at 100 Hz a 0.3 s window holds 30
+    samples, every one (in float seconds a third of them held 31, the edge sample rounding in)."""
+    _, wrist, axis, _ = drifting(2, 3000, 0.1)
+    stamps = 1_700_000_000_123_456_789 + np.arange(3000, dtype=np.int64) * 10_000_000
+    t = (stamps - stamps[0]) * 1e-9 + 0.37  # seconds since an earlier start, as sessions give
+    traj = track_fulcrum(t, wrist, axis, window_s=0.3)
+    assert traj.end_index[0] == 30 and np.all(traj.n_lines == 30)
+    forgetting = track_fulcrum_forgetting(t, wrist, axis, time_constant_s=0.3)
+    assert forgetting.end_index[0] == 30  # the first sample one time constant after the start

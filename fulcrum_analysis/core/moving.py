@@ -419,7 +419,7 @@ def _first_end(t_s: npt.NDArray[np.float64], window_s: float | None, window_n: i
     if window_n is not None:
         return window_n - 1
     assert window_s is not None
-    return int(np.searchsorted(t_s, t_s[0] + window_s, side="left"))
+    return int(np.searchsorted(_ns_from_start(t_s), _checks.to_ns(window_s), side="left"))
 
 
 def _window_starts(
@@ -432,8 +432,16 @@ def _window_starts(
     if window_n is not None:
         return np.maximum(ends - window_n + 1, 0)
     assert window_s is not None
-    # samples with t_end - window_s < t <= t_end
-    return np.searchsorted(t_s, t_s[ends] - window_s, side="right").astype(np.intp)
+    # samples with t_end - window_s < t <= t_end, in integer ns as the stamps were recorded
+    t_ns = _ns_from_start(t_s)
+    return np.searchsorted(t_ns, t_ns[ends] - _checks.to_ns(window_s), side="right").astype(np.intp)
+
+
+def _ns_from_start(t_s: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
+    """The times since the first, in integer ns: a window's edge compares stamps, not the
+    seconds they round to (a sample exactly one window from another is inside it, whatever
+    float arithmetic would make of ``t_end - window_s``)."""
+    return _checks.to_ns(t_s - t_s[0])
 
 
 #: Samples whose running sums the sliding tracker adds at once, and windows it solves at once
@@ -774,7 +782,7 @@ def track_fulcrum_forgetting(
             f"({2.0 * period:.3g} s), got {time_constant_s!r}"
         )
     check_option("step", step, AT_LEAST_ONE)
-    first = int(np.searchsorted(t, t[0] + tau, side="left"))
+    first = int(np.searchsorted(_ns_from_start(t), _checks.to_ns(tau), side="left"))
     if first >= n:
         raise InvalidInputError(
             f"time_constant_s={tau:g} s is longer than the data ({n} samples over "
