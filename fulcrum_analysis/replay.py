@@ -47,6 +47,7 @@ from fulcrum_analysis.core.jacobian import (
     Structure,
     lever_jacobian,
     make_estimator,
+    renamed_estimator,
     structured,
 )
 from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
@@ -65,7 +66,7 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 
 #: The predictors :func:`replay_session` compares: the lever model, then the on-line estimators.
-REPLAY_ESTIMATORS: tuple[str, ...] = ("lever", "paper", "rls", "kalman", "broyden")
+REPLAY_ESTIMATORS: tuple[str, ...] = ("lever", "eq3", "rls", "kalman", "broyden")
 
 _LABELS: Mapping[str, str] = {
     "lever": "fixed-fulcrum lever (A fitted on the session)",
@@ -310,6 +311,8 @@ def replay_session(
     """
     names = list(estimators)
     where = session.source_path
+    for n in names:
+        renamed_estimator("estimators", n)
     unknown = [n for n in names if n not in REPLAY_ESTIMATORS]
     if unknown or not names:
         raise InvalidInputError(

@@ -105,12 +105,12 @@ def test_check_option_wording() -> None:
         check_option("law", "fast", ("rate", "step"))
     assert str(err.value) == "law: expected one of 'rate', 'step', got 'fast'"
     # a value of the wrong kind is refused in the same words, never with a TypeError
-    estimators = {"constant": None, "paper": None}
-    for odd in (["paper"], {"paper": 1}, np.array(["paper", "constant"])):
+    estimators = {"constant": None, "eq3": None}
+    for odd in (["eq3"], {"eq3": 1}, np.array(["eq3", "constant"])):
         assert option_problem(odd, estimators) == (
-            f"expected one of 'constant', 'paper', got {odd!r}"
+            f"expected one of 'constant', 'eq3', got {odd!r}"
         )
-    assert option_problem(np.array(["paper"]), ("paper",)) is not None  # an array is no name
+    assert option_problem(np.array(["eq3"]), ("eq3",)) is not None  # an array is no name
     assert option_problem(np.int64(3), Range(low=1, high=3, integer=True)) is None
     assert option_problem(4, Range(low=1, high=3, integer=True)) == (
         "expected an integer >= 1 and <= 3, got 4"

@@ -32,7 +32,7 @@ def test_csv_to_stdout_equals_the_library(lab_file: Path) -> None:
     assert res.exit_code == 0, res.output
     printed = pd.read_csv(io.StringIO(res.stdout))
     expected = replay_session(read_session(lab_file)).to_frame()
-    assert list(printed["predictor"]) == ["lever", "paper", "rls", "kalman", "broyden"]
+    assert list(printed["predictor"]) == ["lever", "eq3", "rls", "kalman", "broyden"]
     np.testing.assert_allclose(printed["rms_mm"], expected["rms_mm"], rtol=1e-5)
 
 

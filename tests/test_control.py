@@ -23,13 +23,13 @@ from fulcrum_analysis.sim.tissue import Support, TissueModel
 #: controller or an estimator that moves them must update these on purpose.
 PINNED_MEAN_ERROR_MM = {
     "constant": 2.467,
-    "paper": 0.663,
+    "eq3": 0.663,
     "rls": 0.255,
     "kalman": 0.351,
     "broyden": 0.545,
     "constant_fit": 1.125,
 }
-LEARNERS = ("paper", "rls", "kalman", "broyden")
+LEARNERS = ("eq3", "rls", "kalman", "broyden")
 PIN_TOL_MM = 0.02
 
 
@@ -44,8 +44,8 @@ def study() -> ControlStudy:
 def test_table1_bands_of_the_issue(study: ControlStudy) -> None:
     means = study.mean_error_mm()
     assert 1.5 <= means["constant"] <= 3.5
-    assert 0.4 <= means["paper"] <= 1.2
-    assert means["constant"] / means["paper"] >= 2.0
+    assert 0.4 <= means["eq3"] <= 1.2
+    assert means["constant"] / means["eq3"] >= 2.0
     # every on-line estimator beats the lever model, even about the best fixed fulcrum
     for name in LEARNERS:
         assert means[name] < means["constant"] / 2, name
@@ -125,11 +125,11 @@ def test_runs_share_the_noise_and_the_fulcrum(study: ControlStudy) -> None:
 
 
 def test_session_of_a_run(study: ControlStudy) -> None:
-    run = study.run("paper")
+    run = study.run("eq3")
     sess = run.session
     n = run.t_s.shape[0]
     assert sess.n_samples == n
-    assert sess.metadata["source"] == "lab" and sess.metadata["estimator"] == "paper"
+    assert sess.metadata["source"] == "lab" and sess.metadata["estimator"] == "eq3"
     assert float(sess.metadata["probe_length_m"]) == pytest.approx(0.25)
     np.testing.assert_allclose(
         sess.probe_length_mm, np.linalg.norm(run.tip_mm - run.wrist_mm, axis=1)
@@ -141,11 +141,11 @@ def test_session_of_a_run(study: ControlStudy) -> None:
 
 def test_same_seed_same_run_other_seed_other_noise(study: ControlStudy) -> None:
     """A run alone gives exactly what it gave in lockstep with the others (same seed)."""
-    alone = run_control_study(seed=0, estimators=("paper",))
-    np.testing.assert_array_equal(alone.runs[0].tip_mm, study.run("paper").tip_mm)
-    np.testing.assert_array_equal(alone.runs[0].jacobian, study.run("paper").jacobian)
-    assert alone.mean_error_mm()["paper"] == study.mean_error_mm()["paper"]
-    other = run_control_study(seed=1, estimators=("paper",))
+    alone = run_control_study(seed=0, estimators=("eq3",))
+    np.testing.assert_array_equal(alone.runs[0].tip_mm, study.run("eq3").tip_mm)
+    np.testing.assert_array_equal(alone.runs[0].jacobian, study.run("eq3").jacobian)
+    assert alone.mean_error_mm()["eq3"] == study.mean_error_mm()["eq3"]
+    other = run_control_study(seed=1, estimators=("eq3",))
     assert not np.array_equal(other.runs[0].tip_mm, alone.runs[0].tip_mm)
 
 
@@ -251,7 +251,7 @@ def test_study_argument_errors() -> None:
     with pytest.raises(
         SimulationError,
         match=r"unknown estimator 'newton'; expected some of "
-        r"constant, paper, rls, kalman, broyden",
+        r"constant, eq3, rls, kalman, broyden",
     ):
         run_control_study(estimators=("constant", "newton"))
     with pytest.raises(SimulationError, match=r"expected at least one estimator, got none"):

@@ -21,7 +21,7 @@ from fulcrum_analysis.report.control_figures import (
 )
 from fulcrum_analysis.sim.control import ControlStudy, run_control_study
 
-NAMES = ("constant", "paper")
+NAMES = ("constant", "eq3")
 
 
 @pytest.fixture(scope="module")
@@ -74,11 +74,11 @@ def test_cli_writes_the_figures(cli_run: tuple[Path, str]) -> None:
 def test_cli_writes_a_session_per_run(cli_run: tuple[Path, str], study: ControlStudy) -> None:
     out, _ = cli_run
     files = sorted((out / "sessions").glob("*.mcap"))
-    assert [f.name for f in files] == ["lab-cross-constant.mcap", "lab-cross-paper.mcap"]
-    back = read_session(out / "sessions" / "lab-cross-paper.mcap", truth=True)
-    run = study.run("paper")
+    assert [f.name for f in files] == ["lab-cross-constant.mcap", "lab-cross-eq3.mcap"]
+    back = read_session(out / "sessions" / "lab-cross-eq3.mcap", truth=True)
+    run = study.run("eq3")
     assert back.n_samples == run.t_s.size
-    assert back.metadata["source"] == "lab" and back.metadata["estimator"] == "paper"
+    assert back.metadata["source"] == "lab" and back.metadata["estimator"] == "eq3"
     np.testing.assert_allclose(back.tip_mm, run.tip_mm, atol=1e-6)
     np.testing.assert_allclose(back.wrist_mm, run.wrist_mm, atol=1e-6)
     np.testing.assert_allclose(back.truth["fulcrum"].values, run.fulcrum_true_mm, atol=1e-6)
@@ -89,9 +89,17 @@ def test_cli_bad_input_is_one_line_exit_1(tmp_path: Path) -> None:
     res = runner.invoke(app, ["simulate", "control", "-o", str(tmp_path), "--estimators", "x,rls"])
     assert res.exit_code == 1
     assert res.output.strip().splitlines() == [
-        "error: estimators: unknown estimator 'x'; expected some of constant, paper, rls, "
+        "error: estimators: unknown estimator 'x'; expected some of constant, eq3, rls, "
         "kalman, broyden, constant_fit"
     ]
+    # the former name of the Eq. 3 estimator: told its new one ("paper" is the published numbers)
+    res = runner.invoke(app, ["simulate", "control", "-o", str(tmp_path), "--estimators", "paper"])
+    assert res.exit_code == 1
+    assert res.output.strip().splitlines() == [
+        "error: estimators: the estimator 'paper' is now 'eq3' (the toolkit's estimator of "
+        "Eq. 3; 'paper' names the paper's published numbers only)"
+    ]
+    assert not any(tmp_path.iterdir())
     afile = tmp_path / "a-file"
     afile.write_text("")
     res = runner.invoke(app, ["simulate", "control", "-o", str(afile)])
@@ -185,7 +193,7 @@ def test_tip_steps_figure(study: ControlStudy) -> None:
     # the J panel of the constant run is flat at the lever's value
     jx = next(ln for ln in fig.axes[2].lines if ln.get_gid() == "jac-constant")
     np.testing.assert_allclose(jx.get_ydata(), study.initial_jacobian[0, 0])
-    one = tip_steps_figure(study, axes=("z",), estimators=("paper",))
+    one = tip_steps_figure(study, axes=("z",), estimators=("eq3",))
     assert len(one.axes) == 2 and _gids(one).count("tip-paper") == 1
     with pytest.raises(InvalidInputError, match=r"axes: expected 'x' and/or 'z', got \['y'\]"):
         tip_steps_figure(study, axes=("y",))
@@ -216,4 +224,4 @@ def test_table1_figure(study: ControlStudy) -> None:
     for name in NAMES:
         assert gids.count(f"bar-{name}") == 9
     heights = [p.get_height() for p in fig.axes[0].patches if p.get_gid() == "bar-paper"]
-    assert heights[-1] == pytest.approx(study.run("paper").mean_error_mm)
+    assert heights[-1] == pytest.approx(study.run("eq3").mean_error_mm)

@@ -18,7 +18,7 @@ from fulcrum_analysis.sim.control import (
 )
 from fulcrum_analysis.sim.lab import PLANT_RANGES, LabApparatus, default_tissue, draw_tissue
 
-NAMES = ("constant", "paper")
+NAMES = ("constant", "eq3")
 
 
 @pytest.fixture(scope="module")
@@ -59,9 +59,9 @@ def test_table_is_mean_and_sd_over_seeds(over: ControlSeeds) -> None:
     last = table.iloc[-1]
     assert last["constant_error_mm"] == pytest.approx(m.mean())
     assert last["constant_error_sd_mm"] == pytest.approx(m.std(ddof=1))
-    assert over.summary()["paper"]["sd"] == pytest.approx(over.mean_error_mm[:, 1].std(ddof=1))
+    assert over.summary()["eq3"]["sd"] == pytest.approx(over.mean_error_mm[:, 1].std(ddof=1))
     d = over.displacement_mm[:, 1, 4]
-    assert table.iloc[4]["paper_displacement_mm"] == pytest.approx(d.mean())
+    assert table.iloc[4]["eq3_displacement_mm"] == pytest.approx(d.mean())
     assert table.iloc[4]["direction"] == "+z"
 
 

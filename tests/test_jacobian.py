@@ -404,17 +404,23 @@ def test_bad_input_messages() -> None:
 
 
 def test_the_registry_builds_each_estimator_with_its_class_settings() -> None:
-    assert list(ESTIMATORS) == ["constant", "paper", "rls", "kalman", "broyden"]
+    assert list(ESTIMATORS) == ["constant", "eq3", "rls", "kalman", "broyden"]
     for name, cls in ESTIMATORS.items():
         est = make_estimator(name, LEVER, structure="full")
         assert type(est) is cls and est.name == name and est.structure == "full"
         np.testing.assert_array_equal(
             est.estimate, LEVER if name == "constant" else structured(LEVER, "full")
         )
-    paper, rls, broyden = (make_estimator(n, LEVER) for n in ("paper", "rls", "broyden"))
-    assert (paper.gain, paper.window, rls.forgetting, broyden.damping) == (0.05, 20, 0.97, 0.05)
+    eq3, rls, broyden = (make_estimator(n, LEVER) for n in ("eq3", "rls", "broyden"))
+    assert (eq3.gain, eq3.window, rls.forgetting, broyden.damping) == (0.05, 20, 0.97, 0.05)
     with pytest.raises(InvalidInputError) as err:
         make_estimator("newton", LEVER)
     assert str(err.value) == (
-        "estimator: expected one of 'constant', 'paper', 'rls', 'kalman', 'broyden', got 'newton'"
+        "estimator: expected one of 'constant', 'eq3', 'rls', 'kalman', 'broyden', got 'newton'"
+    )
+    with pytest.raises(InvalidInputError) as err:
+        make_estimator("paper", LEVER)
+    assert str(err.value) == (
+        "estimator: the estimator 'paper' is now 'eq3' (the toolkit's estimator of Eq. 3; "
+        "'paper' names the paper's published numbers only)"
     )

@@ -115,7 +115,7 @@ def test_astigmatic_tissue_the_estimators_beat_the_lever(lab_result: ReplayResul
     """x and z pivot at depths 36 mm apart and the supports stiffen: no fixed fulcrum describes
     the tissue, and a J learnt on line predicts the tip's motion much better."""
     lever = lab_result.score("lever")
-    for name in ("paper", "rls", "kalman", "broyden"):
+    for name in ("eq3", "rls", "kalman", "broyden"):
         s = lab_result.score(name)
         assert s.rms_mm < lever.rms_mm / 2, (name, s.rms_mm, lever.rms_mm)
         assert s.rms_mm > noise_floor_mm(np.diag([-0.62, 1.0, -0.32]))
@@ -185,8 +185,10 @@ def test_subset_and_progress(lab_session: Session) -> None:
 
 
 def test_bad_input_messages(lab_session: Session) -> None:
-    with pytest.raises(InvalidInputError, match=r"estimators: expected some of lever, paper"):
+    with pytest.raises(InvalidInputError, match=r"estimators: expected some of lever, eq3"):
         replay_session(lab_session, estimators=("lever", "newton"))
+    with pytest.raises(InvalidInputError, match=r"^estimators: the estimator 'paper' is now 'eq3'"):
+        replay_session(lab_session, estimators=("lever", "paper"))
     with pytest.raises(InvalidInputError, match=r"^horizon_s: expected a number > 0, got 0.0$"):
         replay_session(lab_session, horizon_s=0.0)
     short = Session(

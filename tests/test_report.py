@@ -343,11 +343,11 @@ def test_control_study_section_and_summary(tmp_path: Path, results: list) -> Non
     from fulcrum_analysis.report.control_section import control_section, control_summary
     from fulcrum_analysis.sim.control import run_control_study
 
-    study = run_control_study(0, ("constant", "paper"))
+    study = run_control_study(0, ("constant", "eq3"))
     means = study.mean_error_mm()
     doc = control_summary(study)
     assert doc["mean_error_mm"] == means
-    assert doc["paper_mean_error_mm"] == {"constant": 2.36, "paper": 0.81}
+    assert doc["paper_mean_error_mm"] == {"constant": 2.36, "eq3": 0.81}
     assert [s["direction"] for s in doc["steps"]] == [
         "+x",
         "-x",
@@ -359,7 +359,7 @@ def test_control_study_section_and_summary(tmp_path: Path, results: list) -> Non
         "+z",
     ]
     table = study.table()
-    assert [s["paper_error_mm"] for s in doc["steps"]] == list(table["paper_error_mm"][:8])
+    assert [s["eq3_error_mm"] for s in doc["steps"]] == list(table["eq3_error_mm"][:8])
 
     section = control_section(study)
     assert section.anchor == "control" and len(section.figures) == 3
@@ -371,10 +371,10 @@ def test_control_study_section_and_summary(tmp_path: Path, results: list) -> Non
     start = page.index('<section id="control">')
     control_html = page[start : page.index("<section id=", start + 1)]
     assert control_html.count("data:image/png;base64,") == 3
-    for name in ("constant", "paper"):
+    for name in ("constant", "eq3"):
         assert f"<td>{means[name]:.2f}</td>" in control_html
     assert "<td>2.36</td>" in control_html and "<td>0.81</td>" in control_html
-    assert f"divides the mean step error by {means['constant'] / means['paper']:.1f}" in page
+    assert f"divides the mean step error by {means['constant'] / means['eq3']:.1f}" in page
     saved = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert saved["control"]["mean_error_mm"] == pytest.approx(means)
 

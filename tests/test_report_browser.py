@@ -47,7 +47,7 @@ def index_html(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("cohort")
     for k in (1, 2, 3):
         write_session(make_session(f"patient-0{k}", n=900, seed=k), d / f"patient-0{k}.mcap")
-    study = run_control_study(0, estimators=("constant", "paper"))
+    study = run_control_study(0, estimators=("constant", "eq3"))
     out = tmp_path_factory.mktemp("report") / "rep"
     rep = report_cohort(
         d, out, workers=1, options=PatientOptions(window_s=15.0),

@@ -149,7 +149,7 @@ def test_demo_simulates_reports_and_says_where(
 
     def two_estimators(seed: int = 0, **kw: object) -> object:
         seen["control_seed"] = seed
-        return real_control(seed, ("constant", "paper"))
+        return real_control(seed, ("constant", "eq3"))
 
     monkeypatch.setattr(sim_cohort, "simulate_cohort", short)
     monkeypatch.setattr(sim_control, "run_control_study", two_estimators)
@@ -166,15 +166,15 @@ def test_demo_simulates_reports_and_says_where(
     assert doc["cohort"]["n_patients"] == 2
     assert all(p["true_span_mm"] is not None for p in doc["patients"])
     means = doc["control"]["mean_error_mm"]
-    assert set(means) == {"constant", "paper"}
-    assert f"control study: mean step error constant {means['constant']:.2f} mm, paper " \
-        f"{means['paper']:.2f} mm" in res.stdout  # fmt: skip
+    assert set(means) == {"constant", "eq3"}
+    assert f"control study: mean step error constant {means['constant']:.2f} mm, eq3 " \
+        f"{means['eq3']:.2f} mm" in res.stdout  # fmt: skip
     page = (out / "index.html").read_text()
     assert re.findall(r"<h2>(.*?)</h2>", page)[:2] == ["Cohort summary", "Control study (Table 1)"]
-    assert f"<td>{means['paper']:.2f}</td>" in page and "<td>0.81</td>" in page
+    assert f"<td>{means['eq3']:.2f}</td>" in page and "<td>0.81</td>" in page
     # the control study's table and figures are files beside the cohort's, not only in the page
     table1 = (out / "tables" / "table1.csv").read_text().splitlines()
-    assert table1[0] == "step,direction,constant_error_mm,paper_error_mm" and table1[-1].startswith(
+    assert table1[0] == "step,direction,constant_error_mm,eq3_error_mm" and table1[-1].startswith(
         "mean,"
     )
     for stem in ("control-fig11-12-steps", "control-fig13-cross", "control-table1"):

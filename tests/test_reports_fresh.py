@@ -104,7 +104,7 @@ def test_committed_files_are_those_a_reproduction_writes(
     if "control" in summary:
         m = summary["control"]["mean_error_mm"]
         assert f"| 2.36 | {m['constant']:.2f} |" in readme
-        assert f"| 0.81 | {m['paper']:.2f} |" in readme
+        assert f"| 0.81 | {m['eq3']:.2f} |" in readme
 
 
 def test_compare_summaries_finds_each_kind_of_difference(committed: dict[str, Any]) -> None:

@@ -117,7 +117,7 @@ def control(
         str,
         typer.Option(
             "--estimators",
-            help="Comma-separated estimators: constant, paper, rls, kalman, broyden, "
+            help="Comma-separated estimators: constant, eq3, rls, kalman, broyden, "
             "constant_fit (default: all).",
         ),
     ] = "",

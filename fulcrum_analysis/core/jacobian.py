@@ -6,7 +6,7 @@ reads samples ``(W_k, T_k)`` and regresses tip displacements on wrist displaceme
 samples (Eq. 2), learning a column of J only while the motion along its axis exceeds a directional
 dead-zone. The estimators share :class:`JacobianEstimator`'s interface:
 :class:`ConstantJacobian` (the lever model, :func:`lever_jacobian`), :class:`SmoothedLeastSquares`
-(the paper's, Eq. 3), :class:`ForgettingRLS`, :class:`RandomWalkKalman` and
+(``"eq3"``: the paper's Eq. 3), :class:`ForgettingRLS`, :class:`RandomWalkKalman` and
 :class:`BroydenJacobian`; :func:`replay` runs one over recorded arrays. The regression, the
 dead-zone and each estimator are derived in the documentation, :doc:`/models/jacobian`
 (``docs/models/jacobian.rst``). Pure numpy: no files, no plotting.
@@ -33,6 +33,7 @@ from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
 
 __all__ = [
     "ESTIMATORS",
+    "RENAMED_ESTIMATORS",
     "STRUCTURES",
     "BroydenJacobian",
     "ConstantJacobian",
@@ -47,6 +48,7 @@ __all__ = [
     "make_estimator",
     "n_params",
     "params_from_jacobian",
+    "renamed_estimator",
     "replay",
     "structured",
 ]
@@ -255,7 +257,7 @@ class JacobianEstimator(Protocol):
     Attributes
     ----------
     name : str
-        Short identifier (``"constant"``, ``"paper"``, ``"rls"``, ``"kalman"``, ``"broyden"``).
+        Short identifier (``"constant"``, ``"eq3"``, ``"rls"``, ``"kalman"``, ``"broyden"``).
     structure : {"diagonal", "full"}
         Which entries of J are unknown.
     last_updated : bool
@@ -485,7 +487,11 @@ class ConstantJacobian(_DisplacementEstimator):
 
 
 class SmoothedLeastSquares(_DisplacementEstimator):
-    """The paper's estimator: ``J_k = (1 - lambda) J_(k-1) + lambda J_inst`` (Eq. 3).
+    """``"eq3"``, the paper's Eq. 3: ``J_k = (1 - lambda) J_(k-1) + lambda J_inst``.
+
+    The toolkit's implementation of the estimator the paper describes (its settings, window and
+    ``lambda``, are not the paper's, which it does not give); its results are this code's, not
+    the paper's published ones.
 
     ``J_inst`` is the least-squares solution of the last ``window`` regression rows that passed
     the dead-zone, each row with only its excited columns (a regressor component below the
@@ -516,7 +522,7 @@ class SmoothedLeastSquares(_DisplacementEstimator):
         Smallest displacement (over ``lag`` samples) that counts as motion, mm.
     """
 
-    name = "paper"
+    name = "eq3"
     #: Human-readable name (tables, figure legends).
     label = "J updated (Eq. 3)"
 
@@ -799,6 +805,21 @@ ESTIMATORS: Mapping[str, type[_DisplacementEstimator]] = {
 }
 
 
+#: Former names of estimators, with their name now. ``"paper"`` was Eq. 3's estimator: it is
+#: ``"eq3"`` since "paper" names only the paper's published numbers (2.36 / 0.81 mm).
+RENAMED_ESTIMATORS: Mapping[str, str] = {"paper": "eq3"}
+
+
+def renamed_estimator(option: str, name: object) -> None:
+    """Raise :class:`InvalidInputError` in one line if ``name`` is a former estimator name."""
+    if isinstance(name, str) and name in RENAMED_ESTIMATORS:
+        new = RENAMED_ESTIMATORS[name]
+        raise InvalidInputError(
+            f"{option}: the estimator {name!r} is now {new!r} (the toolkit's estimator of Eq. 3; "
+            f"'paper' names the paper's published numbers only)"
+        )
+
+
 def make_estimator(
     name: str, initial: npt.ArrayLike, *, structure: Structure = "diagonal"
 ) -> JacobianEstimator:
@@ -807,12 +828,14 @@ def make_estimator(
     Parameters
     ----------
     name
-        ``"constant"``, ``"paper"``, ``"rls"``, ``"kalman"`` or ``"broyden"``.
+        ``"constant"``, ``"eq3"``, ``"rls"``, ``"kalman"`` or ``"broyden"`` (a former name,
+        :data:`RENAMED_ESTIMATORS`, is refused with its new one).
     initial : (3, 3) float
         Starting J (for ``"constant"``, the J it keeps).
     structure
         ``"diagonal"`` or ``"full"`` (Eq. 1).
     """
+    renamed_estimator("estimator", name)
     return ESTIMATORS[check_option("estimator", name, ESTIMATORS)](initial, structure=structure)
 
 

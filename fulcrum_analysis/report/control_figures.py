@@ -52,7 +52,7 @@ __all__ = [
 ESTIMATOR_COLOURS: dict[str, str] = {
     "constant": "#d62728",
     "constant_fit": "#ff9896",
-    "paper": "#1f77b4",
+    "eq3": "#1f77b4",
     "rls": "#2ca02c",
     "kalman": "#9467bd",
     "broyden": "#8c564b",
@@ -113,8 +113,8 @@ def tip_steps_figure(
     fig = Figure(figsize=(5.5 * len(cols), 6.5), layout="constrained")
     grid = fig.subplots(2, len(cols), sharex="col", squeeze=False)
     ref = runs[0]
-    # the plant's J depends on where the wrist went: show it along the paper's run if drawn
-    truth = next((r for r in runs if r.estimator == "paper"), ref)
+    # the plant's J depends on where the wrist went: show it along the Eq. 3 run if drawn
+    truth = next((r for r in runs if r.estimator == "eq3"), ref)
     for c, name in enumerate(cols):
         a = _AXIS_INDEX[name]
         first = 0 if a == 0 else 4
@@ -164,7 +164,7 @@ def tip_steps_figure(
     return fig
 
 
-def cross_figure(study: ControlStudy, estimator: str = "paper", *, n_axes: int = 9) -> Figure:
+def cross_figure(study: ControlStudy, estimator: str = "eq3", *, n_axes: int = 9) -> Figure:
     """Fig. 13: the cross of tip positions, and the probe axes, which share no fixed point.
 
     Parameters

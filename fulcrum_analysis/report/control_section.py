@@ -31,7 +31,7 @@ __all__ = [
 ]
 
 #: The paper's Table 1: mean step error with a constant J and with J updated on line (Eq. 3).
-PAPER_TABLE1_MEAN_ERROR_MM: dict[str, float] = {"constant": 2.36, "paper": 0.81}
+PAPER_TABLE1_MEAN_ERROR_MM: dict[str, float] = {"constant": 2.36, "eq3": 0.81}
 
 
 def _label(name: str) -> str:
@@ -125,7 +125,7 @@ def control_section(
             }
         )
     comparison = pd.DataFrame(rows)
-    ratio = means.get("constant", np.nan) / means.get("paper", np.nan)
+    ratio = means.get("constant", np.nan) / means.get("eq3", np.nan)
     body = [
         "<p>The lab apparatus of §3.2 simulated: the probe through two foam blocks, stiff along "
         "z and soft along x; the tip is asked for a cross of ±10 mm steps (+x, −x, −x, +x, "

@@ -90,7 +90,7 @@ PAPER: dict[str, float] = {
     "mean_error_mm": 7.5,  # §2.3 and Fig. 8: average fixed-fulcrum tip error, 9 patients
     "fulcrum_span_mm": 20.0,  # §2.3: "fulcrum point can move more than 2 cm"
     "control_constant_mm": PAPER_TABLE1_MEAN_ERROR_MM["constant"],
-    "control_updated_mm": PAPER_TABLE1_MEAN_ERROR_MM["paper"],
+    "control_updated_mm": PAPER_TABLE1_MEAN_ERROR_MM["eq3"],
 }
 
 if TYPE_CHECKING:
@@ -273,9 +273,9 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
             f"| control study, mean step error, J constant, lever model (mm) | "
             f"{PAPER['control_constant_mm']:.2f} | {_fmt(m.get('constant'))} |",
             f"| control study, mean step error, J updated on line, Eq. 3 (mm) | "
-            f"{PAPER['control_updated_mm']:.2f} | {_fmt(m.get('paper'))} |",
+            f"{PAPER['control_updated_mm']:.2f} | {_fmt(m.get('eq3'))} |",
         ]
-        others = [e for e in ctl["estimators"] if e not in ("constant", "paper")]
+        others = [e for e in ctl["estimators"] if e not in ("constant", "eq3")]
         labels = ctl.get("labels", {})
         for e in others:
             lines.append(
@@ -300,19 +300,19 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
             "| estimator | paper (mm) | single run (mm) | mean ± sd over seeds (mm) |",
             "|---|---|---|---|",
         ]
-        paper_t1 = {"constant": PAPER["control_constant_mm"], "paper": PAPER["control_updated_mm"]}
+        paper_t1 = {"constant": PAPER["control_constant_mm"], "eq3": PAPER["control_updated_mm"]}
         for e, v in over["mean_error_mm"].items():
             single = (ctl or {}).get("mean_error_mm", {}).get(e)
             lines.append(
                 f"| {labels.get(e, e)} | {_fmt(paper_t1.get(e))} | {_fmt(single)} | "
                 f"{v['mean']:.2f} ± {v['sd']:.2f} |"
             )
-        if "paper" in first:
+        if "eq3" in first:
             lines += [
                 "",
                 "Where the per-step pattern differs from the paper's: the paper's first "
                 "updated-J step on each axis overshoots the 10 mm; ours undershoots (first "
-                f"step along x {first['paper']['x']:.2f} mm, along z {first['paper']['z']:.2f} "
+                f"step along x {first['eq3']['x']:.2f} mm, along z {first['eq3']['z']:.2f} "
                 "mm, mean over seeds), because here J is learnt during that step from the "
                 "lever model's, which is too large in magnitude.",
             ]

@@ -45,7 +45,7 @@ cross side"). Every run of one study sees the same apparatus, the same measured 
 same encoder-noise realisation, so the estimators are compared on equal terms.
 
 The estimators (:data:`ESTIMATORS`): ``constant``, the paper's baseline, the lever model about the
-measured fulcrum (the insertion point, pointed at); ``paper``, Eq. 3 (window 20, lambda 0.05);
+measured fulcrum (the insertion point, pointed at); ``eq3``, Eq. 3 (window 20, lambda 0.05);
 ``rls`` (directional forgetting 0.97), ``kalman`` (random walk), ``broyden`` (damping 0.05), all
 starting from the baseline's J; and ``constant_fit``, a second baseline, the lever about the
 least-squares fulcrum of a calibration sweep, the best a fixed fulcrum can do on this plant.
@@ -74,6 +74,7 @@ from fulcrum_analysis.core.jacobian import (
     JacobianEstimator,
     Structure,
     lever_jacobian,
+    renamed_estimator,
     structured,
 )
 from fulcrum_analysis.core.jacobian import make_estimator as make_jacobian_estimator
@@ -106,7 +107,7 @@ Progress = Callable[[int, int], None]
 ControlLaw = Literal["rate", "step"]
 
 #: The estimators of the study, in the order of Table 1's columns.
-ESTIMATORS: tuple[str, ...] = ("constant", "paper", "rls", "kalman", "broyden", "constant_fit")
+ESTIMATORS: tuple[str, ...] = ("constant", "eq3", "rls", "kalman", "broyden", "constant_fit")
 
 #: Column titles.
 ESTIMATOR_LABELS: Mapping[str, str] = {
@@ -139,6 +140,7 @@ def make_estimator(
 
 
 def _check_estimator(name: str) -> None:
+    renamed_estimator("estimators", name)
     if name not in ESTIMATORS:
         raise SimulationError(
             f"estimators: unknown estimator {name!r}; expected some of {', '.join(ESTIMATORS)}"
