@@ -45,7 +45,12 @@ import numpy.typing as npt
 import pandas as pd
 
 from fulcrum_analysis._text import summary_html, summary_repr
-from fulcrum_analysis.core.accuracy import TipErrors, predicted_tip_cov_mm2, tip_errors
+from fulcrum_analysis.core.accuracy import (
+    TipErrors,
+    error_norm_sd_mm,
+    predicted_tip_cov_mm2,
+    tip_errors,
+)
 from fulcrum_analysis.core.checks import NON_NEGATIVE, check_option
 from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S, leave_one_out_fulcrum
 from fulcrum_analysis.core.fulcrum import (
@@ -165,8 +170,21 @@ class SiteResult:
 
     @property
     def predicted_sd_serial_mm(self) -> float:
-        """``sqrt(trace(predicted_cov_serial_mm2))``, mm: the honest one for a recording."""
+        """``sqrt(trace(predicted_cov_serial_mm2))``, mm: the rms length of the tip's 3D error
+        that A's serial uncertainty explains, not the sd of ``|eps|`` (see
+        :attr:`error_norm_sd_serial_mm`)."""
         return float(np.sqrt(max(float(np.trace(self.predicted_cov_serial_mm2)), 0.0)))
+
+    @property
+    def error_norm_sd_serial_mm(self) -> float:
+        """sd of ``|eps|`` that A's serial uncertainty explains, to first order, mm.
+
+        ``sqrt(u^T C u)`` with ``u = eps / |eps|`` and ``C = predicted_cov_serial_mm2``: the
+        covariance projected on eps's direction (only the part of a change of eps along eps
+        changes its norm). Smaller than :attr:`predicted_sd_serial_mm`, which counts the
+        perpendicular parts too. At ``|eps| = 0`` (no direction) it is that sqrt of the trace.
+        """
+        return error_norm_sd_mm(self.error_mm, self.predicted_cov_serial_mm2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -318,6 +336,12 @@ class SessionAnalysis:
         """A lab recording: the fulcrum and its uncertainty, no per-site tip errors."""
         return self.source == "lab"
 
+    @property
+    def fulcrum_definition(self) -> str:
+        """The definition whose A fills ``fit`` (the top-level A of the JSON): ``fulcrum_from``,
+        except for ``cross``, which has one A per core and leaves ``fit`` to ``all``."""
+        return "all" if self.fulcrum_from == "cross" else self.fulcrum_from
+
     def _summary_rows(self) -> list[tuple[str, object]]:
         a, sd = self.fit.fulcrum_mm, self.fit.sd_serial_mm
         rows: list[tuple[str, object]] = [
@@ -422,11 +446,12 @@ class SessionAnalysis:
             "estimator": self.estimator,
             "window_s": self.window_s,
             "fulcrum_from": self.fulcrum_from,
+            "fulcrum_definition": self.fulcrum_definition,
             "fulcrum_mm": _floats(fit.fulcrum_mm),
-            "fulcrum_cov_mm2": _floats(fit.cov_mm2),
-            "fulcrum_sd_mm": _floats(fit.sd_mm),
             "fulcrum_cov_serial_mm2": _floats(fit.cov_serial_mm2),
             "fulcrum_sd_serial_mm": _floats(fit.sd_serial_mm),
+            "fulcrum_cov_iid_lower_bound_mm2": _floats(fit.cov_mm2),
+            "fulcrum_sd_iid_lower_bound_mm": _floats(fit.sd_mm),
             "residual_lag1_autocorrelation": fit.lag1_autocorrelation,
             "n_effective_lines": fit.n_effective,
             "conditioning": {
@@ -456,6 +481,7 @@ class SessionAnalysis:
                     "predicted_sd_mm": s.predicted_sd_mm,
                     "predicted_cov_serial_mm2": _floats(s.predicted_cov_serial_mm2),
                     "predicted_sd_serial_mm": s.predicted_sd_serial_mm,
+                    "error_norm_sd_serial_mm": s.error_norm_sd_serial_mm,
                     "in_hold": s.in_hold,
                     "hold_s": s.hold_s,
                 }

@@ -132,13 +132,13 @@ def test_json_document_has_the_contract_fields_and_is_plain_json() -> None:
         "patient_id",
         "n_samples",
         "fulcrum_mm",
-        "fulcrum_cov_mm2",
+        "fulcrum_cov_serial_mm2",
         "sites",
         "mean_error_norm_mm",
     ):
         assert key in back
     assert back["patient_id"] == "P07" and back["n_samples"] == 3000
-    assert len(back["fulcrum_mm"]) == 3 and np.shape(back["fulcrum_cov_mm2"]) == (3, 3)
+    assert len(back["fulcrum_mm"]) == 3 and np.shape(back["fulcrum_cov_serial_mm2"]) == (3, 3)
     site = back["sites"][0]
     assert set(site) >= {"site", "t_s", "error_mm", "error_norm_mm"}
     assert back["moving_fulcrum"]["window_s"] == 5.0 and back["moving_fulcrum"]["n_valid"] > 0
@@ -151,6 +151,18 @@ def test_json_document_has_the_contract_fields_and_is_plain_json() -> None:
     fit = analyze_session(session).fit
     np.testing.assert_allclose(back["fulcrum_cov_serial_mm2"], fit.cov_serial_mm2)
     np.testing.assert_allclose(back["fulcrum_sd_serial_mm"], fit.sd_serial_mm)
+    np.testing.assert_allclose(back["fulcrum_cov_iid_lower_bound_mm2"], fit.cov_mm2)
+    np.testing.assert_allclose(back["fulcrum_sd_iid_lower_bound_mm"], fit.sd_mm)
+    # the realistic (serial) sd leads, and no unqualified sd of A is left to be mistaken for it
+    keys = [k for k in back if k.startswith(("fulcrum_sd", "fulcrum_cov"))]
+    assert keys == [
+        "fulcrum_cov_serial_mm2",
+        "fulcrum_sd_serial_mm",
+        "fulcrum_cov_iid_lower_bound_mm2",
+        "fulcrum_sd_iid_lower_bound_mm",
+    ]
+    for site, s in zip(back["sites"], analyze_session(session).sites, strict=True):
+        assert site["error_norm_sd_serial_mm"] == s.error_norm_sd_serial_mm
     assert back["residual_lag1_autocorrelation"] == fit.lag1_autocorrelation
     assert back["n_effective_lines"] == fit.n_effective
     assert back["estimator"] == "lsq" and back["robust"] is None

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from fulcrum_analysis.core.accuracy import (
+    error_norm_sd_mm,
     fulcrum_jacobian,
     lever_tip_mm,
     predicted_tip_cov_mm2,
@@ -109,3 +110,27 @@ def test_bad_inputs() -> None:
         lever_tip_mm(np.zeros((2, 3)), [1.0, 2, 3], [-1.0, 2.0])
     with pytest.raises(InvalidInputError, match=r"fulcrum_cov_mm2 has shape \(3,\)"):
         predicted_tip_cov_mm2(np.zeros((2, 3)), [1.0, 2, 3], 1.0, np.ones(3))
+
+
+def test_error_norm_sd_is_the_covariance_along_eps_and_the_monte_carlo_sd() -> None:
+    """Fig. 7's bar: the sd of |eps| under a planted covariance of eps is the covariance
+    projected on eps's direction (first order), well below sqrt(trace), the 3D rms."""
+    rng = np.random.default_rng(21)
+    eps = np.array([3.0, -4.0, 1.5])
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    cov = q @ np.diag([0.05, 0.15, 0.30]) ** 2 @ q.T  # anisotropic, turned
+    u = eps / np.linalg.norm(eps)
+    sd = error_norm_sd_mm(eps, cov)
+    assert sd == pytest.approx(float(np.sqrt(u @ cov @ u)), rel=1e-12)
+    n = 400_000
+    norms = np.linalg.norm(rng.multivariate_normal(eps, cov, size=n), axis=1)
+    mc = float(norms.std(ddof=1))
+    # Monte Carlo error of a sample sd, sd / sqrt(2 (n - 1)), and the second-order part of |eps|
+    # (|d_perp|^2 / 2|eps|), which adds at most 2 sum(lambda^2) / (4 |eps|^2) to the variance
+    lam = np.linalg.eigvalsh(cov)
+    tol = 4 * sd / np.sqrt(2 * (n - 1)) + 2 * float(lam @ lam) / (4 * (eps @ eps)) / (2 * sd)
+    assert abs(mc - sd) < tol
+    trace_sd = float(np.sqrt(np.trace(cov)))
+    assert trace_sd - mc > 20 * tol  # the old bar, sqrt(trace), is not the sd of |eps|
+    # at |eps| = 0 the norm has no direction: the sqrt of the trace
+    assert error_norm_sd_mm(np.zeros(3), cov) == pytest.approx(trace_sd, rel=1e-12)

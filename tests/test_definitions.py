@@ -157,6 +157,9 @@ def test_cross_as_primary_fills_the_sites_with_out_of_sample_errors(session, res
     assert res.mean_error_norm_mm == cross.mean_error_norm_mm
     doc = res.to_json_dict()
     assert doc["fulcrum_from"] == "cross" and doc["definitions"]["cross"]["fulcrum_mm"] is None
+    # the top level says whose A it holds: all's, as cross has one A per core
+    assert doc["fulcrum_definition"] == "all"
+    assert doc["fulcrum_mm"] == doc["definitions"]["all"]["fulcrum_mm"]
     assert all(len(s["fulcrum_mm"]) == 3 for s in doc["definitions"]["cross"]["sites"])
 
 
@@ -165,6 +168,9 @@ def test_a_primary_definition_fills_the_top_level_keys(session) -> None:
     d = res.definitions["survey"]
     assert np.array_equal(res.fit.fulcrum_mm, d.fit.fulcrum_mm)
     assert res.mean_error_norm_mm == pytest.approx(d.mean_error_norm_mm, abs=1e-12)
+    doc = res.to_json_dict()
+    assert doc["fulcrum_definition"] == "survey"
+    assert doc["fulcrum_mm"] == doc["definitions"]["survey"]["fulcrum_mm"]
 
 
 def test_a_definition_that_cannot_be_computed_is_null_with_a_reason() -> None:

@@ -75,6 +75,13 @@ def test_site_table_equals_the_analysis_core(sessions: list, results: list) -> N
 
 def test_patient_table_equals_the_analysis_core(sessions: list, results: list) -> None:
     table = patient_table(results).set_index("patient")
+    # A's sd: the serial (realistic) one first, the independent-noise one named a lower bound
+    sd_columns = [c for c in table.columns if c.startswith("fulcrum_sd")]
+    assert sd_columns == [
+        "fulcrum_sd_serial_x_mm", "fulcrum_sd_serial_y_mm", "fulcrum_sd_serial_z_mm",
+        "fulcrum_sd_iid_lower_bound_x_mm", "fulcrum_sd_iid_lower_bound_y_mm",
+        "fulcrum_sd_iid_lower_bound_z_mm",
+    ]  # fmt: skip
     for s in sessions:
         a = analyze_session(s, window_s=OPTS.window_s)
         row = table.loc[s.patient_id]
@@ -83,7 +90,13 @@ def test_patient_table_equals_the_analysis_core(sessions: list, results: list) -
             a.fit.fulcrum_mm,
         )
         np.testing.assert_allclose(
-            row[["fulcrum_sd_x_mm", "fulcrum_sd_y_mm", "fulcrum_sd_z_mm"]].to_numpy(float),
+            row[
+                [
+                    "fulcrum_sd_iid_lower_bound_x_mm",
+                    "fulcrum_sd_iid_lower_bound_y_mm",
+                    "fulcrum_sd_iid_lower_bound_z_mm",
+                ]
+            ].to_numpy(float),
             a.fit.sd_mm,
             rtol=1e-15,
         )

@@ -127,7 +127,7 @@ def test_site_errors_figure_scheme_order_bars_and_divider() -> None:
 def test_site_errors_figure_draws_a_site_without_a_value() -> None:
     frame = _site_frame(list(SYSTEMATIC_SITES))
     frame.loc[3, ["ex_mm", "error_norm_mm"]] = np.nan  # a core the session has no tip for
-    frame["sd_serial_mm"] = np.where(np.arange(12) == 5, np.nan, 1.0)
+    frame["error_norm_sd_serial_mm"] = np.where(np.arange(12) == 5, np.nan, 1.0)
     fig = figs.site_errors_figure(frame)
     assert _layout_problems(fig) == []  # drawn, its limits from the values it has
     assert fig.axes[1].get_ylim()[1] > np.nanmax(frame["error_norm_mm"] + 1.0)
@@ -301,7 +301,7 @@ def _layout_problems(fig: Figure) -> list[str]:
 def test_site_errors_figure_keeps_every_label_in_view(labels: list[str]) -> None:
     frame = _site_frame(labels, patient="a patient with a long identifier")
     frame.loc[0, "ex_mm"] = -1234.5  # wide tick labels
-    frame["sd_serial_mm"] = 1.0
+    frame["error_norm_sd_serial_mm"] = 1.0
     assert _layout_problems(figs.site_errors_figure(frame)) == []
 
 
@@ -394,7 +394,7 @@ def test_site_errors_figure_legends_hide_no_bar(tallest: int | None) -> None:
         frame["error_norm_mm"] = 30.0 + np.arange(len(frame)) % 3
     else:
         frame.loc[tallest, ["ex_mm", "ey_mm", "ez_mm", "error_norm_mm"]] = [30.0, -25.0, 28.0, 48.0]
-    frame["sd_serial_mm"] = np.linspace(1.0, 9.0, len(frame))
+    frame["error_norm_sd_serial_mm"] = np.linspace(1.0, 9.0, len(frame))
     fig = figs.site_errors_figure(frame)
     canvas = FigureCanvasAgg(fig)
     canvas.draw()

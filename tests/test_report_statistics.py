@@ -22,6 +22,7 @@ from fulcrum_analysis.report.figures import (
 from fulcrum_analysis.report.patient import PatientOptions, result_from_session
 from fulcrum_analysis.report.statistics import interval_summary, interval_table
 from fulcrum_analysis.report.tables import site_table
+from fulcrum_analysis.sites import site_sort_key
 from tests._report_sessions import make_session
 
 OPTS = PatientOptions(window_s=None, max_lines=30)
@@ -105,10 +106,23 @@ def test_fig8_shows_the_interval_and_fig7_the_sd_from_a(sessions) -> None:
     y0, height = band[0].get_y(), band[0].get_height()  # data units along y
     assert (y0, y0 + height) == (4.0, 6.0)
     a = analyze_session(sessions[0])
-    frame = a.sites_frame().assign(sd_serial_mm=[s.predicted_sd_serial_mm for s in a.sites])
+    frame = a.sites_frame().assign(
+        error_norm_sd_serial_mm=[s.error_norm_sd_serial_mm for s in a.sites]
+    )
     fig7 = site_errors_figure(frame)
     bars = [c for c in fig7.axes[1].collections if c.get_gid() == "sd-from-A"]
     assert len(bars) == 1 and len(bars[0].get_segments()) == len(a.sites)
+    # the bar above each norm is the sd of |eps|: A's serial tip covariance projected on eps's
+    # direction, not the sqrt of its trace (the 3D rms, larger)
+    by_site = {s.site: s for s in a.sites}
+    order = sorted(by_site, key=site_sort_key)  # the figure's order
+    for seg, name in zip(bars[0].get_segments(), order, strict=True):
+        s = by_site[name]
+        u = s.error_mm / np.linalg.norm(s.error_mm)
+        expected = float(np.sqrt(u @ s.predicted_cov_serial_mm2 @ u))
+        assert seg[1][1] - s.error_norm_mm == pytest.approx(expected, rel=1e-9)
+        assert expected < s.predicted_sd_serial_mm
+    assert "±1 sd of |eps| from A (serial)" in fig7.axes[1].get_legend_handles_labels()[1]
 
 
 def test_report_warns_about_cores_outside_a_hold(tmp_path: Path) -> None:

@@ -79,11 +79,12 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
         f"{events}, estimator {res.estimator}, fulcrum from {res.fulcrum_from}"
     )
     which = " (from all samples: cross has one A per core)" if res.fulcrum_from == "cross" else ""
-    console.print(f"fulcrum A      {_vec(fit.fulcrum_mm)} mm  (sd {_vec(fit.sd_mm)} mm){which}")
+    console.print(f"fulcrum A      {_vec(fit.fulcrum_mm)} mm{which}")
     console.print(
-        f"serial         residual lag-1 autocorrelation {fit.lag1_autocorrelation:.4f}: "
-        f"{fit.n} samples worth {fit.n_effective:.1f} independent lines, "
-        f"sd {_vec(fit.sd_serial_mm)} mm"
+        f"sd of A        {_vec(fit.sd_serial_mm)} mm, serially correlated residuals (lag-1 "
+        f"autocorrelation {fit.lag1_autocorrelation:.4f}: {fit.n} samples worth "
+        f"{fit.n_effective:.1f} independent lines); {_vec(fit.sd_mm)} mm for independent "
+        "noise, a lower bound"
     )
     ev = fit.eigenvalues
     console.print(
@@ -121,8 +122,8 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
             f"max {res.max_error_norm_mm:.2f} mm"
         )
         table = Table(title="lever-model tip error at each biopsy site (eps = T - T_r, mm)")
-        # "sd from A": the part of the tip error that A's own (serial) uncertainty explains
-        for name in ("site", "kind", "t (s)", "ex", "ey", "ez", "|eps|", "sd from A"):
+        # the sd of |eps| that A's own (serial) uncertainty explains
+        for name in ("site", "kind", "t (s)", "ex", "ey", "ez", "|eps|", "sd of |eps| from A"):
             table.add_column(name, justify="left" if name in ("site", "kind") else "right")
         for s in res.sites:
             table.add_row(
@@ -131,7 +132,7 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
                 f"{s.t_s:.1f}",
                 *(f"{x:.2f}" for x in s.error_mm),
                 f"{s.error_norm_mm:.2f}",
-                f"{s.predicted_sd_serial_mm:.2f}",
+                f"{s.error_norm_sd_serial_mm:.2f}",
             )
         console.print(table)
     if res.holds is not None:

@@ -30,6 +30,7 @@ from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
 __all__ = [
     "MIN_LEVER_ARM_MM",
     "TipErrors",
+    "error_norm_sd_mm",
     "fulcrum_jacobian",
     "lever_tip_mm",
     "predicted_tip_cov_mm2",
@@ -244,3 +245,17 @@ def predicted_tip_cov_mm2(
     _checks.finite("fulcrum_cov_mm2", cov)
     jac = fulcrum_jacobian(wrist_mm, fulcrum_mm, length_mm)
     return np.einsum("nij,jk,nlk->nil", jac, cov, jac)
+
+
+def error_norm_sd_mm(error_mm: npt.ArrayLike, cov_mm2: npt.ArrayLike) -> float:
+    """First-order sd of ``|eps|`` when eps has covariance ``cov_mm2``: ``sqrt(u^T C u)``, mm.
+
+    ``u = eps / |eps|``; at ``|eps| = 0``, where the norm has no direction, ``sqrt(trace C)``.
+    """
+    e = np.asarray(error_mm, dtype=np.float64)
+    c = np.asarray(cov_mm2, dtype=np.float64)
+    norm = float(np.sqrt(e @ e))
+    if norm == 0.0:
+        return float(np.sqrt(max(float(np.trace(c)), 0.0)))
+    u = e / norm
+    return float(np.sqrt(max(float(u @ c @ u), 0.0)))

@@ -277,8 +277,10 @@ def _render_patient_figures(
         sites = result.sites
         entries = result.analysis_json.get("sites") or []
         if [e.get("site") for e in entries] == [str(x) for x in sites["site"]]:
-            # the tip error that A's own (serial) uncertainty explains, as error bars
-            sites = sites.assign(sd_serial_mm=[float(e["predicted_sd_serial_mm"]) for e in entries])
+            # the sd of |eps| that A's own (serial) uncertainty explains, as error bars
+            sites = sites.assign(
+                error_norm_sd_serial_mm=[float(e["error_norm_sd_serial_mm"]) for e in entries]
+            )
         out["sites"] = _encode(
             figs.site_errors_figure(sites, title=f"Tip error at the biopsy sites: {pid}"), formats
         )

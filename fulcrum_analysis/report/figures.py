@@ -374,9 +374,9 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
         ``ez_mm`` and ``error_norm_mm``, e.g. ``SessionAnalysis.sites_frame()``. Rows may come
         in any order; they are drawn in scheme order
         (:func:`fulcrum_analysis.sites.site_sort_key`): the 12 systematic sites, then the
-        targeted cores. An optional column ``sd_serial_mm``: the
-        sd of the tip error that the uncertainty of A explains (serially correlated
-        residuals, ``SiteResult.predicted_sd_serial_mm``), drawn as an error bar on each norm.
+        targeted cores. An optional column ``error_norm_sd_serial_mm``: the sd of ``|eps|``
+        that the uncertainty of A explains (serially correlated residuals,
+        ``SiteResult.error_norm_sd_serial_mm``), drawn as an error bar on each norm.
     title
         Figure title.
 
@@ -387,7 +387,7 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
         :class:`~matplotlib.collections.PolyCollection` of bars per component (gids
         ``"ex_mm"``, ``"ey_mm"``, ``"ez_mm"``, a bar per site, from 0 to the value), the bottom
         one a collection of a bar per site for the norm (gid ``"error_norm_mm"``), with
-        ``sd_serial_mm`` error bars (gid ``"sd-from-A"``)
+        ``error_norm_sd_serial_mm`` error bars (gid ``"sd-from-A"``)
         if given, and a horizontal line at the mean norm (gid ``"mean-norm"``). A dotted
         vertical line (gid ``"targeted-divider"``) separates the targeted cores, if any.
     """
@@ -433,11 +433,11 @@ def site_errors_figure(sites: pd.DataFrame, *, title: str | None = None) -> Figu
     norm = rows["error_norm_mm"].to_numpy(dtype=np.float64)
     colours = ["#444444" if k == "systematic" else "#9467bd" for k in rows["kind"]]
     _bars(ax_n, x, norm, 0.6, facecolors=colours, gid="error_norm_mm")
-    if "sd_serial_mm" in rows.columns:
-        sd = rows["sd_serial_mm"].to_numpy(dtype=np.float64)
+    if "error_norm_sd_serial_mm" in rows.columns:
+        sd = rows["error_norm_sd_serial_mm"].to_numpy(dtype=np.float64)
         bars = ax_n.errorbar(  # a norm is never below 0: the lower bar stops there
             x, norm, yerr=np.vstack([np.minimum(sd, norm), sd]), fmt="none",
-            ecolor="#d62728", capsize=3, linewidth=1.0, label="±1 sd from A (serial)",
+            ecolor="#d62728", capsize=3, linewidth=1.0, label="±1 sd of |eps| from A (serial)",
         )  # fmt: skip
         for artist in bars.lines[2]:
             artist.set_gid("sd-from-A")

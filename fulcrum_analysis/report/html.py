@@ -226,9 +226,9 @@ def _summary_html(summary: pd.DataFrame) -> str:
 
 
 def _site_sd_from_a(r: PatientResult, sites: pd.DataFrame) -> list[float] | None:
-    """Each site's sd of the tip error that A's serial uncertainty explains, mm (or None)."""
+    """Each site's sd of |eps| that A's serial uncertainty explains, mm (or None)."""
     entries = r.analysis_json.get("sites") or []
-    by_site = {str(e.get("site")): e.get("predicted_sd_serial_mm") for e in entries}
+    by_site = {str(e.get("site")): e.get("error_norm_sd_serial_mm") for e in entries}
     if (
         len(by_site) != len(entries)
         or "site" not in sites.columns
@@ -254,7 +254,7 @@ def _patient_html(
         ),
         (
             "sd of A for independent noise: a lower bound (mm)",
-            "({:.2f}, {:.2f}, {:.2f})".format(*r.fulcrum_sd_mm),
+            "({:.2f}, {:.2f}, {:.2f})".format(*r.fulcrum_sd_iid_lower_bound_mm),
         ),
         ("RMS distance of the axes to A (mm)", f"{r.rms_mm:.2f}"),
         (
@@ -295,8 +295,9 @@ def _patient_html(
         (
             "sites",
             "Fig. 7: fixed-fulcrum tip error eps = T − T_r at each biopsy site; the "
-            "error bars are ±1 sd of the tip error that the uncertainty of A alone explains "
-            "(serially correlated residuals), often as large as the error itself",
+            "error bars are ±1 sd of |eps| that the uncertainty of A alone explains "
+            "(serially correlated residuals; the tip's covariance projected on eps's "
+            "direction)",
         ),
         ("axes", "Fig. 6: probe axes over the session and the least-squares fulcrum A"),
         (
@@ -318,7 +319,7 @@ def _patient_html(
         shown = site_frame.drop(columns=drop)
         sd_from_a = _site_sd_from_a(r, shown)
         if sd_from_a is not None:
-            shown = shown.assign(**{"sd from A, serial (mm)": sd_from_a})
+            shown = shown.assign(**{"sd of |eps| from A, serial (mm)": sd_from_a})
         parts.append(table_html(shown, digits=2))
     parts.append("</details></section>")
     return "".join(parts)

@@ -236,8 +236,10 @@ class PatientResult:
         return True
 
     @property
-    def fulcrum_sd_mm(self) -> npt.NDArray[np.float64]:
-        """(3,) standard deviation of each coordinate of A, mm."""
+    def fulcrum_sd_iid_lower_bound_mm(self) -> npt.NDArray[np.float64]:
+        """(3,) sd of each coordinate of A for independent line noise, mm: a lower bound on a
+        recording, whose successive samples are far from independent (see
+        :attr:`fulcrum_sd_serial_mm`)."""
         return np.sqrt(np.clip(np.diag(self.fulcrum_cov_mm2), 0.0, None))
 
     @property

@@ -222,6 +222,31 @@ _CALIBRATION = (
 )  # fmt: skip
 
 
+def _error_bars(results: Sequence[PatientResult]) -> dict[str, int]:
+    """How Fig. 7's bar (the sd of |eps| from A, serial) compares with |eps| over the cohort."""
+    sd, norm = [], []
+    for r in results:
+        for e in r.analysis_json.get("sites") or []:
+            sd.append(float(e["error_norm_sd_serial_mm"]))
+            norm.append(float(e["error_norm_mm"]))
+    s, n = np.array(sd), np.array(norm)
+    return {
+        "n_cores": int(n.size),
+        "n_sd_at_least_half_the_error": int(np.count_nonzero(s >= n / 2)),
+        "n_sd_at_least_the_error": int(np.count_nonzero(s >= n)),
+    }
+
+
+def _bars_sentence(bars: dict[str, int] | None) -> str:
+    if not bars:
+        return ""
+    return (
+        f": over the cohort's {bars['n_cores']} cores the bar is at least half the error at "
+        f"{bars['n_sd_at_least_half_the_error']} and reaches the error itself at "
+        f"{bars['n_sd_at_least_the_error']}"
+    )
+
+
 def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
     c = doc["cohort"]
     ctl = doc.get("control")
@@ -406,8 +431,9 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
         "sensitivity": "The cohort mean under each fulcrum definition with its 95 % interval; "
         "the dashed line is the paper's 7.5 mm",
         "fig7": f"Fig. 7: tip error at the 15 sites of {typical} (the patient nearest the "
-        "cohort mean); the error bars are ±1 sd of the tip error that the uncertainty of A "
-        "alone explains (serially correlated residuals): often as large as the error itself",
+        "cohort mean); the error bars are ±1 sd of |eps| that the uncertainty of A alone "
+        "explains (serially correlated residuals; the tip's covariance projected on eps's "
+        "direction)" + _bars_sentence(doc.get("fig7_error_bars")),
         "fig6": f"Fig. 6: probe axes of {typical} and the least-squares fulcrum A, with the "
         "true fulcrum's path",
         "trajectory": f"The fulcrum of {typical} tracked over sliding windows, against the "
@@ -545,6 +571,7 @@ def reproduce(
             seed=seed,
             typical_patient=typical.patient_id,
             window_s=options.window_s,
+            fig7_error_bars=_error_bars(results),
         )
         if study is not None:
             doc["control"] = control_summary(study)

@@ -6,7 +6,8 @@
 * :func:`site_summary_table`: one row per site label (``RBL`` ... ``T3``) over the cohort: how
   many cores, mean, median and max |eps|, and the mean of each component, in scheme order.
 * :func:`patient_table`: one row per analysed session: the patient, the session, the file, the
-  fit (A, its standard deviations for independent and for serially correlated residuals,
+  fit (A, its standard deviations for serially correlated residuals and, a lower bound, for
+  independent ones,
   conditioning, RMS distance of the axes), the error statistics at the sites, how far the
   fulcrum moved (tracked: sideways, perpendicular to the mean probe axis, and along it; true for
   synthetic sessions).
@@ -117,10 +118,11 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
 
     Columns: ``patient``, ``session`` (the session's output name, unique), ``file``,
     ``n_samples``, ``duration_s``, ``n_sites``, ``n_targeted``, ``fulcrum_x_mm``,
-    ``fulcrum_y_mm``, ``fulcrum_z_mm``, ``fulcrum_sd_x_mm``, ``fulcrum_sd_y_mm``,
-    ``fulcrum_sd_z_mm`` (independent line noise, DESIGN.md §1),
-    ``fulcrum_sd_serial_x_mm``, ``fulcrum_sd_serial_y_mm``, ``fulcrum_sd_serial_z_mm``
-    (serially correlated residuals, ``FulcrumFit.cov_serial_mm2``), ``condition_number``,
+    ``fulcrum_y_mm``, ``fulcrum_z_mm``, ``fulcrum_sd_serial_x_mm``, ``fulcrum_sd_serial_y_mm``,
+    ``fulcrum_sd_serial_z_mm`` (serially correlated residuals, ``FulcrumFit.cov_serial_mm2``:
+    the realistic one), ``fulcrum_sd_iid_lower_bound_x_mm``, ``fulcrum_sd_iid_lower_bound_y_mm``,
+    ``fulcrum_sd_iid_lower_bound_z_mm`` (independent line noise, DESIGN.md §1: a lower bound,
+    on the default cohort about 200 times smaller), ``condition_number``,
     ``axis_rms_mm``, ``mean_error_mm``, ``median_error_mm``, ``max_error_mm``,
     ``mean_error_systematic_mm``, ``mean_error_targeted_mm``, ``tracked_lateral_span_mm``,
     ``tracked_axial_span_mm``, ``true_span_mm``, ``true_lateral_span_mm``.
@@ -137,7 +139,7 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
         norm = r.sites["error_norm_mm"].to_numpy(dtype=np.float64)
         kind = r.sites["kind"].astype(str).to_numpy()
         mean, median, peak = _stats(norm)
-        sd = r.fulcrum_sd_mm
+        sd_iid = r.fulcrum_sd_iid_lower_bound_mm
         sd_serial = r.fulcrum_sd_serial_mm
         ev = r.eigenvalues
         rows.append(
@@ -152,12 +154,12 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
                 "fulcrum_x_mm": float(r.fulcrum_mm[0]),
                 "fulcrum_y_mm": float(r.fulcrum_mm[1]),
                 "fulcrum_z_mm": float(r.fulcrum_mm[2]),
-                "fulcrum_sd_x_mm": float(sd[0]),
-                "fulcrum_sd_y_mm": float(sd[1]),
-                "fulcrum_sd_z_mm": float(sd[2]),
                 "fulcrum_sd_serial_x_mm": float(sd_serial[0]),
                 "fulcrum_sd_serial_y_mm": float(sd_serial[1]),
                 "fulcrum_sd_serial_z_mm": float(sd_serial[2]),
+                "fulcrum_sd_iid_lower_bound_x_mm": float(sd_iid[0]),
+                "fulcrum_sd_iid_lower_bound_y_mm": float(sd_iid[1]),
+                "fulcrum_sd_iid_lower_bound_z_mm": float(sd_iid[2]),
                 "condition_number": float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf"),
                 "axis_rms_mm": r.rms_mm,
                 "mean_error_mm": mean,
@@ -174,8 +176,9 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
     columns = [
         "patient", "session", "file", "n_samples", "duration_s", "n_sites", "n_targeted",
         "fulcrum_x_mm", "fulcrum_y_mm", "fulcrum_z_mm",
-        "fulcrum_sd_x_mm", "fulcrum_sd_y_mm", "fulcrum_sd_z_mm",
         "fulcrum_sd_serial_x_mm", "fulcrum_sd_serial_y_mm", "fulcrum_sd_serial_z_mm",
+        "fulcrum_sd_iid_lower_bound_x_mm", "fulcrum_sd_iid_lower_bound_y_mm",
+        "fulcrum_sd_iid_lower_bound_z_mm",
         "condition_number", "axis_rms_mm",
         "mean_error_mm", "median_error_mm", "max_error_mm",
         "mean_error_systematic_mm", "mean_error_targeted_mm",
