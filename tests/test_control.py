@@ -63,10 +63,10 @@ def test_table1_layout_and_consistency(study: ControlStudy) -> None:
     assert list(table["step"]) == [1, 2, 3, 4, 5, 6, 7, 8, "mean"]
     assert list(table["direction"][:8]) == ["+x", "-x", "-x", "+x", "+z", "-z", "-z", "+z"]
     for run in study.runs:
-        col = table[f"{run.estimator}_error_mm"]
+        col = table[f"{run.estimator}_displacement_norm_error_mm"]
         np.testing.assert_allclose(col[:8], [s.error_mm for s in run.steps])
         assert col.iloc[8] == pytest.approx(np.mean(col[:8]))
-        pct = table[f"{run.estimator}_error_pct"]
+        pct = table[f"{run.estimator}_displacement_norm_error_pct"]
         np.testing.assert_allclose(pct, 10.0 * col)  # of a 10 mm step
         disp = table[f"{run.estimator}_displacement_mm"][:8].to_numpy(dtype=float)
         np.testing.assert_allclose(np.abs(10.0 - disp), col[:8])

@@ -56,9 +56,13 @@ def test_cli_writes_the_csv(cli_run: tuple[Path, str], study: ControlStudy) -> N
     assert list(table["direction"][:8]) == ["+x", "-x", "-x", "+x", "+z", "-z", "-z", "+z"]
     for run in study.runs:
         np.testing.assert_allclose(
-            table[f"{run.estimator}_error_mm"][:8], [s.error_mm for s in run.steps], rtol=1e-9
+            table[f"{run.estimator}_displacement_norm_error_mm"][:8],
+            [s.error_mm for s in run.steps],
+            rtol=1e-9,
         )
-        assert table[f"{run.estimator}_error_mm"].iloc[8] == pytest.approx(run.mean_error_mm)
+        assert table[f"{run.estimator}_displacement_norm_error_mm"].iloc[8] == pytest.approx(
+            run.mean_error_mm
+        )
 
 
 def test_cli_writes_the_figures(cli_run: tuple[Path, str]) -> None:

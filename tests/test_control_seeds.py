@@ -57,12 +57,25 @@ def test_table_is_mean_and_sd_over_seeds(over: ControlSeeds) -> None:
     assert list(table["step"]) == [*range(1, 9), "mean"]
     m = over.mean_error_mm[:, 0]
     last = table.iloc[-1]
-    assert last["constant_error_mm"] == pytest.approx(m.mean())
-    assert last["constant_error_sd_mm"] == pytest.approx(m.std(ddof=1))
+    assert last["constant_displacement_norm_error_mm"] == pytest.approx(m.mean())
+    assert last["constant_displacement_norm_error_sd_mm"] == pytest.approx(m.std(ddof=1))
     assert over.summary()["eq3"]["sd"] == pytest.approx(over.mean_error_mm[:, 1].std(ddof=1))
     d = over.displacement_mm[:, 1, 4]
     assert table.iloc[4]["eq3_displacement_mm"] == pytest.approx(d.mean())
     assert table.iloc[4]["direction"] == "+z"
+
+
+def test_seed_table_has_one_row_per_seed(over: ControlSeeds) -> None:
+    table = over.seed_table()
+    assert list(table.columns) == [
+        "seed",
+        *(f"{e}_mean_displacement_norm_error_mm" for e in NAMES),
+    ]
+    assert list(table["seed"]) == list(over.seeds)
+    for k, e in enumerate(NAMES):
+        np.testing.assert_array_equal(
+            table[f"{e}_mean_displacement_norm_error_mm"], over.mean_error_mm[:, k]
+        )
 
 
 def test_cli_seeds_prints_mean_and_sd_and_writes_the_table(tmp_path: Path) -> None:
@@ -72,9 +85,18 @@ def test_cli_seeds_prints_mean_and_sd_and_writes_the_table(tmp_path: Path) -> No
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())
     assert "Table 1 over seeds 0-1 (2 lab plants drawn, one per seed)" in text
-    table = pd.read_csv(out / "table1-seeds.csv")
+    per_seed = pd.read_csv(out / "table1-seeds.csv")
+    assert list(per_seed.columns) == ["seed", "constant_mean_displacement_norm_error_mm"]
+    assert list(per_seed["seed"]) == [0, 1]
+    table = pd.read_csv(out / "table1-seeds-steps.csv")
     m = table.iloc[-1]
-    assert f"{m['constant_error_mm']:.2f} ± {m['constant_error_sd_mm']:.2f} mm" in text
+    assert m["constant_displacement_norm_error_mm"] == pytest.approx(
+        per_seed["constant_mean_displacement_norm_error_mm"].mean()
+    )
+    assert (
+        f"{m['constant_displacement_norm_error_mm']:.2f} ± "
+        f"{m['constant_displacement_norm_error_sd_mm']:.2f} mm" in text
+    )
     assert (out / "table1.csv").is_file()  # the single run stays
 
 

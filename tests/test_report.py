@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import concurrent.futures as cf
+import html
 import json
 import re
 from pathlib import Path
@@ -372,7 +373,9 @@ def test_control_study_section_and_summary(tmp_path: Path, results: list) -> Non
         "+z",
     ]
     table = study.table()
-    assert [s["eq3_error_mm"] for s in doc["steps"]] == list(table["eq3_error_mm"][:8])
+    assert [s["eq3_displacement_norm_error_mm"] for s in doc["steps"]] == list(
+        table["eq3_displacement_norm_error_mm"][:8]
+    )
 
     section = control_section(study)
     assert section.anchor == "control" and len(section.figures) == 3
@@ -387,9 +390,41 @@ def test_control_study_section_and_summary(tmp_path: Path, results: list) -> Non
     for name in ("constant", "eq3"):
         assert f"<td>{means[name]:.2f}</td>" in control_html
     assert "<td>2.36</td>" in control_html and "<td>0.81</td>" in control_html
+    # what each column is worth, where Table 1 is shown: the page, and a note beside the CSV
+    from fulcrum_analysis.report.control_section import TABLE1_NOTE
+
+    assert "paper&#x27;s published mean error (mm)" in control_html
+    assert "<h3>Table 1: |10 mm − displacement norm| of each step (mm)</h3>" in control_html
+    assert html.escape(TABLE1_NOTE) in control_html
+    assert "tuned to the paper by construction" in TABLE1_NOTE and "not tuned" in TABLE1_NOTE
+    assert (tmp_path / "r" / "tables" / "table1.txt").read_text() == TABLE1_NOTE + "\n"
+    header = (tmp_path / "r" / "tables" / "table1.csv").read_text().splitlines()[0]
+    assert (
+        header
+        == "step,direction,constant_displacement_norm_error_mm,eq3_displacement_norm_error_mm"
+    )
     assert f"divides the mean step error by {means['constant'] / means['eq3']:.1f}" in page
     saved = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert saved["control"]["mean_error_mm"] == pytest.approx(means)
+
+
+def test_report_names_each_uncertainty_for_what_it_is(tmp_path: Path, results: list) -> None:
+    rep = write_report(results[:1], tmp_path / "r", workers=1)
+    page = rep.index_html.read_text()
+    # Fig. 7's bar and the sites table: the sd of |eps|, not of the 3D tip error
+    assert "error bars are ±1 sd of |eps| that the uncertainty of A alone explains" in page
+    assert "often as large as the error itself" not in page
+    assert '<th class="num">sd of |eps| from A, serial (mm)</th>' in page
+    assert "fulcrum A ± sd, serially correlated residuals (mm)" in page
+    assert "sd of A for independent noise: a lower bound (mm)" in page
+    header = (tmp_path / "r" / "tables" / "patients.csv").read_text().splitlines()[0].split(",")
+    assert [c for c in header if c.startswith("fulcrum_sd")] == [
+        "fulcrum_sd_serial_x_mm", "fulcrum_sd_serial_y_mm", "fulcrum_sd_serial_z_mm",
+        "fulcrum_sd_iid_lower_bound_x_mm", "fulcrum_sd_iid_lower_bound_y_mm",
+        "fulcrum_sd_iid_lower_bound_z_mm",
+    ]  # fmt: skip
+    site = json.loads((tmp_path / "r" / "summary.json").read_text())["patients"][0]
+    assert "fulcrum_sd_iid_lower_bound_x_mm" in site and "fulcrum_sd_x_mm" not in site
 
 
 def test_session_without_biopsy_events(tmp_path: Path) -> None:

@@ -174,9 +174,9 @@ def test_demo_simulates_reports_and_says_where(
     assert f"<td>{means['eq3']:.2f}</td>" in page and "<td>0.81</td>" in page
     # the control study's table and figures are files beside the cohort's, not only in the page
     table1 = (out / "tables" / "table1.csv").read_text().splitlines()
-    assert table1[0] == "step,direction,constant_error_mm,eq3_error_mm" and table1[-1].startswith(
-        "mean,"
-    )
+    assert table1[0] == (
+        "step,direction,constant_displacement_norm_error_mm,eq3_displacement_norm_error_mm"
+    ) and table1[-1].startswith("mean,")
     for stem in ("control-fig11-12-steps", "control-fig13-cross", "control-table1"):
         assert (out / "figures" / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert re.search(

@@ -60,7 +60,8 @@ def _table1_seeds(seeds: object) -> Table:
             table.add_section()
             table.add_row(
                 "mean error",
-                *(f"{row[f'{e}_error_mm']:.2f} ± {row[f'{e}_error_sd_mm']:.2f} mm"
+                *(f"{row[f'{e}_displacement_norm_error_mm']:.2f} ± "
+                  f"{row[f'{e}_displacement_norm_error_sd_mm']:.2f} mm"
                   for e in seeds.estimators),
             )  # fmt: skip
         else:
@@ -91,8 +92,12 @@ def _table1(study: object) -> Table:
     table.add_section()
     table.add_row("mean error", *(f"{r.mean_error_mm:.2f} mm" for r in study.runs))
     table.add_row("", *(f"{r.mean_error_pct:.1f} %" for r in study.runs))
-    table.caption = "; ".join(
-        f"{r.estimator}: {ESTIMATOR_LABELS.get(r.estimator, r.estimator)}" for r in study.runs
+    table.caption = (
+        "; ".join(
+            f"{r.estimator}: {ESTIMATOR_LABELS.get(r.estimator, r.estimator)}" for r in study.runs
+        )
+        + ". Error: |10 mm - displacement norm|. The constant J is tuned to the paper by "
+        "construction, the others are not (OUT_DIR/table1.txt)."
     )
     table.caption_justify = "left"
     return table
@@ -148,7 +153,7 @@ def control(
             callback=_check_seeds,
             help="Also run Table 1 once per seed A..B, each seed drawing its own lab plant "
             "(stiffnesses and support depths), and print it as mean ± sd over the seeds "
-            "(OUT_DIR/table1-seeds.csv).",
+            "(OUT_DIR/table1-seeds.csv: one row per seed; table1-seeds-steps.csv: each step).",
         ),
     ] = None,
 ) -> None:
@@ -190,7 +195,8 @@ def control(
                 seed_list, names, structure=cast(Structure, structure),
                 law=cast(ControlLaw, law), progress=update,
             )  # fmt: skip
-        write_csv(over.table(), out_dir / "table1-seeds.csv", verbatim=("direction",))
+        write_csv(over.seed_table(), out_dir / "table1-seeds.csv")
+        write_csv(over.table(), out_dir / "table1-seeds-steps.csv", verbatim=("direction",))
         console().print(_table1_seeds(over))
     typer.echo(
         f"wrote {outputs.table_csv}, {len(outputs.figures)} figure files and "

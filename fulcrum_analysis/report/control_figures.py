@@ -29,9 +29,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from matplotlib.figure import Figure
 
-from fulcrum_analysis._atomic import atomic_path
+from fulcrum_analysis._atomic import atomic_path, write_text_atomic
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report._outdir import check_replaceable_dir
+from fulcrum_analysis.report.control_section import TABLE1_NOTE
 from fulcrum_analysis.report.figures import PNG_DPI, save_png
 from fulcrum_analysis.report.tables import write_csv
 
@@ -279,7 +280,7 @@ def table1_figure(study: ControlStudy, estimators: Sequence[str] | None = None) 
             gid=f"bar-{run.estimator}",
         )
     ax.set_xticks(x, labels)
-    ax.set_ylabel("|10 mm - achieved| (mm)")
+    ax.set_ylabel("|10 mm - displacement norm| (mm)")
     ax.set_title("Table 1: step errors along the cross")
     ax.legend(fontsize=10)
     ax.grid(axis="y", alpha=0.3)
@@ -363,7 +364,7 @@ def write_control_study(
     Every file is written to a temporary name and renamed, so an interrupted run leaves no
     half-written file. Layout of ``out_dir`` (created)::
 
-        table1.csv
+        table1.csv   table1.txt (what its columns are worth: TABLE1_NOTE)
         fig11-12_tip_steps.{png,svg}   fig13_cross.{png,svg}   table1.{png,svg}
         sessions/lab-cross-<estimator>.mcap
 
@@ -410,6 +411,7 @@ def write_control_study(
     table = study.table()
     # the step directions (+x, -z) are the simulator's labels, not a file's text
     csv = write_csv(table, out / "table1.csv", float_format=None, verbatim=("direction",))
+    write_text_atomic(out / "table1.txt", TABLE1_NOTE + "\n")  # the CSV's caption
     tick()
     written: list[Path] = []
     for stem, make in figures:

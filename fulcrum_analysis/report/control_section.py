@@ -8,6 +8,7 @@ writes as files (``tables/table1.csv``, ``figures/control-*.png``).
 
 from __future__ import annotations
 
+import html
 import io
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -25,13 +26,33 @@ if TYPE_CHECKING:
 
 __all__ = [
     "PAPER_TABLE1_MEAN_ERROR_MM",
+    "TABLE1_NOTE",
     "control_figures",
     "control_section",
     "control_summary",
 ]
 
-#: The paper's Table 1: mean step error with a constant J and with J updated on line (Eq. 3).
+#: The paper's Table 1: mean step error with a constant J and with J updated on line (Eq. 3),
+#: keyed by the estimator that stands for each column here.
 PAPER_TABLE1_MEAN_ERROR_MM: dict[str, float] = {"constant": 2.36, "eq3": 0.81}
+
+#: What Table 1's numbers are worth, said wherever it is shown (the HTML, ``table1.txt`` beside
+#: ``table1.csv``, the READMEs): which column is tuned to the paper, and how far the untuned one
+#: moves with the seed and the estimator's settings. Measured on the default apparatus with
+#: ``fulcrum-analysis simulate control --seeds 0-9`` and ``python benchmarks/eq3_settings.py
+#: --calibrated`` (issue 21).
+TABLE1_NOTE = (
+    "What a step's error is: |10 mm − displacement norm|, how far the length of the achieved "
+    "tip displacement is from 10 mm (as in the paper's Table 1), not a tip-position error. "
+    "The constant-J column is tuned to the paper by construction: the lab plant's stiffnesses "
+    "were chosen so that the lever model's steps fall short as in the paper's (2.36 mm). The "
+    "Eq. 3 column (eq3) is not tuned, and no single value of it is a finding: 0.66 mm on the "
+    "calibrated plant (seed 0), 0.63 ± 0.09 mm over seeds 0-9 (each drawing its own plant), "
+    "below the paper's 0.81 mm on every one of them; from 0.69 to 0.46 mm as its gain lambda "
+    "goes from 0.02 to 0.5 (0.05 here), and 0.32 mm with the other set-point law (--law "
+    "step). What holds across these settings is the order: an updated J well below the "
+    "constant one."
+)
 
 
 def _label(name: str) -> str:
@@ -54,7 +75,10 @@ def control_summary(study: ControlStudy) -> dict[str, Any]:
             {
                 "step": int(row["step"]),
                 "direction": str(row["direction"]),
-                **{f"{e}_error_mm": float(row[f"{e}_error_mm"]) for e in study.estimators},
+                **{
+                    f"{e}_displacement_norm_error_mm": float(row[f"{e}_displacement_norm_error_mm"])
+                    for e in study.estimators
+                },
             }
             for row in table.to_dict(orient="records")
             if row["step"] != "mean"
@@ -81,7 +105,11 @@ def control_figures(study: ControlStudy) -> list[tuple[Figure, str, str]]:
             "Fig. 13: tip and wrist along the cross, with the probe axes",
             "control-fig13-cross",
         ),
-        ("table1_figure", "Table 1: error of each step per estimator", "control-table1"),
+        (
+            "table1_figure",
+            "Table 1: |10 mm − displacement norm| of each step per estimator",
+            "control-table1",
+        ),
     ):
         out.append((getattr(cf, name)(study), caption, stem))
     return out
@@ -94,8 +122,9 @@ def _png(fig: Figure) -> bytes:
 
 
 def table1_frame(study: ControlStudy) -> pd.DataFrame:
-    """Table 1 compact: one row per step, each estimator's tip error ``<name>_error_mm``."""
-    cols = ["step", "direction", *(f"{e}_error_mm" for e in study.estimators)]
+    """Table 1 compact: one row per step, each estimator's ``<name>_displacement_norm_error_mm``
+    (``|10 mm - displacement norm|``, not a tip-position error)."""
+    cols = ["step", "direction", *(f"{e}_displacement_norm_error_mm" for e in study.estimators)]
     return study.table()[cols].copy()
 
 
@@ -119,7 +148,7 @@ def control_section(
             {
                 "estimator": name,
                 "model": _label(name),
-                "paper mean error (mm)": paper,
+                "paper's published mean error (mm)": paper,
                 "ours (mm)": means[name],
                 "ours (% of 10 mm)": 10.0 * means[name],
             }
@@ -129,8 +158,8 @@ def control_section(
     body = [
         "<p>The lab apparatus of §3.2 simulated: the probe through two foam blocks, stiff along "
         "z and soft along x; the tip is asked for a cross of ±10 mm steps (+x, −x, −x, +x, "
-        "then the same along z) once per estimator of J, with the same apparatus and noise. "
-        "The error of a step is |10 mm − achieved displacement| at steady state.</p>",
+        "then the same along z) once per estimator of J, with the same apparatus and noise.</p>",
+        f"<p>{html.escape(TABLE1_NOTE)}</p>",
         table_html(comparison, digits=2, text_columns=("estimator", "model")),
     ]
     if np.isfinite(ratio):
@@ -138,10 +167,11 @@ def control_section(
             f"<p>Updating J on line (Eq. 3) divides the mean step error by {ratio:.1f} "
             f"(paper: {2.36 / 0.81:.1f}).</p>"
         )
-    body.append("<h3>Table 1: error of each step (mm)</h3>")
+    body.append("<h3>Table 1: |10 mm − displacement norm| of each step (mm)</h3>")
     body.append(table_html(table1_frame(study), digits=2, text_columns=("step", "direction")))
     files: list[tuple[str, bytes | str]] = [
-        ("tables/table1.csv", csv_text(table1_frame(study), verbatim=("direction",)))
+        ("tables/table1.csv", csv_text(table1_frame(study), verbatim=("direction",))),
+        ("tables/table1.txt", TABLE1_NOTE + "\n"),
     ]
     if figures is not None:
         pngs = tuple(figures)

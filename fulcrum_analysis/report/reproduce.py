@@ -49,6 +49,7 @@ from fulcrum_analysis.report.cohort import (
 )
 from fulcrum_analysis.report.control_section import (
     PAPER_TABLE1_MEAN_ERROR_MM,
+    TABLE1_NOTE,
     control_figures,
     control_summary,
     table1_frame,
@@ -332,6 +333,7 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
                 f"| {labels.get(e, e)} | {_fmt(paper_t1.get(e))} | {_fmt(single)} | "
                 f"{v['mean']:.2f} ± {v['sd']:.2f} |"
             )
+        lines += ["", TABLE1_NOTE]
         if "eq3" in first:
             lines += [
                 "",
@@ -450,7 +452,13 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
         "- `tables/sites.csv` (every core), `tables/site_summary.csv` (per site label), "
         "`tables/patients.csv`, `tables/cohort_summary.csv`, `tables/cohort_intervals.csv` "
         "(the cohort mean's interval per definition, group and site)"
-        + (", `tables/table1.csv`, `tables/table1-seeds.csv` (Table 1 over seeds)" if ctl else "")
+        + (
+            ", `tables/table1.csv` (with its note, `tables/table1.txt`), "
+            "`tables/table1-seeds.csv` (Table 1's mean per seed), `tables/table1-seeds-steps.csv` "
+            "(each step over seeds)"
+            if ctl
+            else ""
+        )
         + ".",
         "- `figures/`: the figures above (PNG).",
         "",
@@ -612,11 +620,15 @@ def reproduce(
         write_csv(summary, stage / "tables" / "cohort_summary.csv")
         write_csv(intervals, stage / "tables" / "cohort_intervals.csv")
         if over_seeds is not None:
+            write_csv(over_seeds.seed_table(), stage / "tables" / "table1-seeds.csv")
             write_csv(
-                over_seeds.table(), stage / "tables" / "table1-seeds.csv", verbatim=("direction",)
+                over_seeds.table(),
+                stage / "tables" / "table1-seeds-steps.csv",
+                verbatim=("direction",),
             )
         if study is not None:
             write_csv(table1_frame(study), stage / "tables" / "table1.csv", verbatim=("direction",))
+            (stage / "tables" / "table1.txt").write_text(TABLE1_NOTE + "\n", encoding="utf-8")
             for fig, caption, stem in control_figures(study):
                 rel = f"figures/{stem}.png"
                 save_png(fig, stage / rel)

@@ -347,8 +347,10 @@ class ControlStudy:
         """Table 1 as a DataFrame.
 
         One row per step (``step`` 1-8, ``direction`` like ``+x``) and a last row ``mean``; for
-        each estimator the columns ``<name>_displacement_mm``, ``<name>_error_mm`` and
-        ``<name>_error_pct``.
+        each estimator the columns ``<name>_displacement_mm`` (the norm of the achieved tip
+        displacement), ``<name>_displacement_norm_error_mm`` (``|10 mm - that norm|``: how far
+        the step's length is from 10 mm, not a tip-position error: a step of the right length
+        in the wrong direction has none) and ``<name>_displacement_norm_error_pct`` (of 10 mm).
         """
         import pandas as pd
 
@@ -358,16 +360,16 @@ class ControlStudy:
             for r in self.runs:
                 s = r.steps[i]
                 row[f"{r.estimator}_displacement_mm"] = s.displacement_mm
-                row[f"{r.estimator}_error_mm"] = s.error_mm
-                row[f"{r.estimator}_error_pct"] = s.error_pct
+                row[f"{r.estimator}_displacement_norm_error_mm"] = s.error_mm
+                row[f"{r.estimator}_displacement_norm_error_pct"] = s.error_pct
             rows.append(row)
         mean: dict[str, Any] = {"step": "mean", "direction": ""}
         for r in self.runs:
             mean[f"{r.estimator}_displacement_mm"] = float(
                 np.mean([s.displacement_mm for s in r.steps])
             )
-            mean[f"{r.estimator}_error_mm"] = r.mean_error_mm
-            mean[f"{r.estimator}_error_pct"] = r.mean_error_pct
+            mean[f"{r.estimator}_displacement_norm_error_mm"] = r.mean_error_mm
+            mean[f"{r.estimator}_displacement_norm_error_pct"] = r.mean_error_pct
         rows.append(mean)
         return pd.DataFrame(rows)
 
@@ -741,12 +743,32 @@ class ControlSeeds:
             for k, e in enumerate(self.estimators)
         }
 
+    def seed_table(self) -> pd.DataFrame:
+        """Table 1's mean step error of each seed: one row per seed (``table1-seeds.csv``).
+
+        Columns ``seed`` and, per estimator, ``<name>_mean_displacement_norm_error_mm`` (the
+        mean over the 8 steps of ``|10 mm - displacement norm|``).
+        """
+        import pandas as pd
+
+        m = self.mean_error_mm
+        return pd.DataFrame(
+            {
+                "seed": list(self.seeds),
+                **{
+                    f"{e}_mean_displacement_norm_error_mm": m[:, k]
+                    for k, e in enumerate(self.estimators)
+                },
+            }
+        )
+
     def table(self) -> pd.DataFrame:
-        """Table 1 as mean and sd over seeds: one row per step and a last row ``mean``.
+        """Table 1 as mean and sd over seeds: one row per step and a last row ``mean``
+        (``table1-seeds-steps.csv``).
 
         Columns ``step``, ``direction`` and, per estimator, ``<name>_displacement_mm`` and
-        ``<name>_displacement_sd_mm`` (over seeds) and ``<name>_error_mm``,
-        ``<name>_error_sd_mm``.
+        ``<name>_displacement_sd_mm`` (over seeds) and ``<name>_displacement_norm_error_mm``,
+        ``<name>_displacement_norm_error_sd_mm`` (``|10 mm - displacement norm|``).
         """
         import pandas as pd
 
@@ -758,8 +780,8 @@ class ControlSeeds:
                 d, err = self.displacement_mm[:, k, i], self.error_mm[:, k, i]
                 row[f"{e}_displacement_mm"] = float(d.mean())
                 row[f"{e}_displacement_sd_mm"] = float(d.std(ddof=ddof))
-                row[f"{e}_error_mm"] = float(err.mean())
-                row[f"{e}_error_sd_mm"] = float(err.std(ddof=ddof))
+                row[f"{e}_displacement_norm_error_mm"] = float(err.mean())
+                row[f"{e}_displacement_norm_error_sd_mm"] = float(err.std(ddof=ddof))
             rows.append(row)
         mean: dict[str, Any] = {"step": "mean", "direction": ""}
         for k, e in enumerate(self.estimators):
@@ -767,8 +789,8 @@ class ControlSeeds:
             m = self.mean_error_mm[:, k]
             mean[f"{e}_displacement_mm"] = float(d.mean())
             mean[f"{e}_displacement_sd_mm"] = float(d.std(ddof=ddof))
-            mean[f"{e}_error_mm"] = float(m.mean())
-            mean[f"{e}_error_sd_mm"] = float(m.std(ddof=ddof))
+            mean[f"{e}_displacement_norm_error_mm"] = float(m.mean())
+            mean[f"{e}_displacement_norm_error_sd_mm"] = float(m.std(ddof=ddof))
         rows.append(mean)
         return pd.DataFrame(rows)
 
