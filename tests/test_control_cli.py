@@ -198,10 +198,10 @@ def test_tip_steps_figure(study: ControlStudy) -> None:
     jx = next(ln for ln in fig.axes[2].lines if ln.get_gid() == "jac-constant")
     np.testing.assert_allclose(jx.get_ydata(), study.initial_jacobian[0, 0])
     one = tip_steps_figure(study, axes=("z",), estimators=("eq3",))
-    assert len(one.axes) == 2 and _gids(one).count("tip-paper") == 1
+    assert len(one.axes) == 2 and _gids(one).count("tip-eq3") == 1
     with pytest.raises(InvalidInputError, match=r"axes: expected 'x' and/or 'z', got \['y'\]"):
         tip_steps_figure(study, axes=("y",))
-    with pytest.raises(InvalidInputError, match=r"the study ran constant, paper; asked for"):
+    with pytest.raises(InvalidInputError, match=r"the study ran constant, eq3; asked for"):
         tip_steps_figure(study, estimators=("rls",))
 
 
@@ -227,5 +227,5 @@ def test_table1_figure(study: ControlStudy) -> None:
     gids = _gids(fig)
     for name in NAMES:
         assert gids.count(f"bar-{name}") == 9
-    heights = [p.get_height() for p in fig.axes[0].patches if p.get_gid() == "bar-paper"]
+    heights = [p.get_height() for p in fig.axes[0].patches if p.get_gid() == "bar-eq3"]
     assert heights[-1] == pytest.approx(study.run("eq3").mean_error_mm)
