@@ -47,11 +47,11 @@ TABLE1_NOTE = (
     "The constant-J column is tuned to the paper by construction: the lab plant's stiffnesses "
     "were chosen so that the lever model's steps fall short as in the paper's (2.36 mm). The "
     "Eq. 3 column (eq3) is not tuned, and no single value of it is a finding: 0.66 mm on the "
-    "calibrated plant (seed 0), 0.63 ± 0.09 mm over seeds 0-9 (each drawing its own plant), "
-    "below the paper's 0.81 mm on every one of them; from 0.69 to 0.46 mm as its gain lambda "
-    "goes from 0.02 to 0.5 (0.05 here), and 0.32 mm with the other set-point law (--law "
-    "step). What holds across these settings is the order: an updated J well below the "
-    "constant one."
+    "calibrated plant (seed 0), 0.63 ± 0.09 mm over seeds 0-9 (each drawing its own plant: "
+    "0.49 to 0.74 mm), below the paper's 0.81 mm on every one of them; from 0.69 to 0.46 mm "
+    "as its gain lambda goes from 0.02 to 0.5 (0.05 here), and 0.32 mm with the other "
+    "set-point law (--law step). What holds across these settings is the order: an updated J "
+    "well below the constant one."
 )
 
 
