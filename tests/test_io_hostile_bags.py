@@ -293,3 +293,49 @@ def test_a_model_that_is_not_a_tree_is_refused_naming_what(
     assert digest(model) == before
     assert load_chain(edited_model(tmp_path, "</robot>", "</robot>", "same.urdf"),
                       "robot_base", "probe_tip").joints  # fmt: skip
+
+
+# -- CSV: the header read first, bounded -------------------------------------------------------
+
+CSV_HEAD = "t,wx,wy,wz,ux,uy,uz"
+CSV_ROWS = "".join(f"{0.01 * i:.2f},0,0,0.1,0,0,1\n" for i in range(50))
+NS_ROWS = "".join(f"{10**9 + i * 10**7},0,0,0.1,0,0,1\n" for i in range(50))
+
+
+@pytest.mark.parametrize(
+    ("content", "problem"),
+    [
+        ((CSV_HEAD + ",x" * 1_000_000 + "\n" + CSV_ROWS).encode(),
+         "line 1: the header line is longer than 65,536 bytes: not a CSV of poses (see "
+         "data_schema/README.md, CSV input)"),
+        ((CSV_HEAD + ",x" * 65 + "\n" + CSV_ROWS).encode(),
+         "line 1: 72 columns, 65 of them unknown (x, x, x, ...): more than 64 unknown columns "
+         "is not a CSV of poses (see data_schema/README.md, CSV input)"),
+        ((CSV_HEAD + ",caf\xe9\n" + CSV_ROWS).encode("latin-1"),
+         "line 1: byte 0xe9 at offset 23 is not UTF-8; save the CSV as UTF-8"),
+        ((CSV_HEAD + "\n" + CSV_ROWS).encode("utf-16"),
+         "line 1: is UTF-16 text; save the CSV as UTF-8"),
+        ((CSV_HEAD + "\n" + NS_ROWS.replace("1490000000,", "99999999999999999999,")).encode(),
+         "line 51, column t: '99999999999999999999' ns is beyond the range of a stamp (a signed "
+         "64-bit number of ns)"),
+    ],
+    ids=["million-columns", "65-unknown", "latin-1-header", "utf-16", "ns-beyond-int64"],
+)  # fmt: skip
+def test_a_hostile_csv_is_one_line_in_bounded_time(
+    tmp_path: Path, content: bytes, problem: str
+) -> None:
+    import time
+    import tracemalloc
+
+    csv = tmp_path / "poses.csv"
+    csv.write_bytes(content)
+    unit = ["--time-unit", "ns"] if "ns" in problem else []
+    tracemalloc.start()
+    start = time.perf_counter()
+    err = cli_error("convert", str(csv), "-o", str(tmp_path / "s.mcap"), *unit, keep=csv)
+    seconds = time.perf_counter() - start
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert err == f"{csv}: {problem}"
+    assert seconds < 5 and peak < 100 << 20, (seconds, peak)
+    assert not (tmp_path / "s.mcap").exists()

@@ -49,7 +49,50 @@ class CsvFormat:
     time_unit: str = "s"
 
 
+#: Columns of a CSV of poses or of events (data_schema/README.md, CSV input).
+_KNOWN = frozenset({"t", *_W, *_Q, *_U, *_T, "site"})
+#: A header line longer than this is not a CSV of poses (it is read first, by itself).
+_MAX_HEADER_BYTES = 1 << 16
+#: Columns besides the known ones a CSV may have (ignored); more is not a CSV of poses.
+MAX_UNKNOWN_COLUMNS = 64
+
+
+def _header(path: str) -> list[str]:
+    """The column names of line 1, read by itself in bounded time and memory (pandas would
+    build a column per name before any check: a million names, a gigabyte)."""
+    with open(path, "rb") as f:
+        raw = f.readline(_MAX_HEADER_BYTES + 1)
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise SessionFormatError("line 1: is UTF-16 text; save the CSV as UTF-8", path=path)
+    if len(raw) > _MAX_HEADER_BYTES:
+        raise SessionFormatError(
+            f"line 1: the header line is longer than {_MAX_HEADER_BYTES:,} bytes: not a CSV of "
+            "poses (see data_schema/README.md, CSV input)",
+            path=path,
+        )
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise SessionFormatError(
+            f"line 1: byte {raw[err.start]:#04x} at offset {err.start} is not UTF-8; save the "
+            "CSV as UTF-8",
+            path=path,
+        ) from None
+    names = [c.strip().strip('"').strip() for c in text.rstrip("\r\n").split(",")]
+    unknown = [c for c in names if c not in _KNOWN]
+    if len(unknown) > MAX_UNKNOWN_COLUMNS:
+        raise SessionFormatError(
+            f"line 1: {len(names):,} columns, {len(unknown):,} of them unknown "
+            f"({', '.join(unknown[:3])}, ...): more than {MAX_UNKNOWN_COLUMNS} unknown columns "
+            "is not a CSV of poses (see data_schema/README.md, CSV input)",
+            path=path,
+        )
+    return names
+
+
 def _table(path: str, required: tuple[str, ...], what: str) -> pd.DataFrame:
+    if os.path.getsize(path):
+        _header(path)
     try:
         frame = pd.read_csv(
             path, dtype=str, keep_default_na=False, skip_blank_lines=False, skipinitialspace=True
@@ -109,6 +152,15 @@ def _stamps(frame: pd.DataFrame, path: str, unit: str) -> np.ndarray:
                 f"line {i + 2}, column t: {cells.iloc[i]!r} is not an integer number of ns",
                 path=path,
             )
+        digits = cells.str.lstrip("+-").str.lstrip("0").str.len().to_numpy()
+        big = np.flatnonzero(digits >= 19)  # 9.2e18 fits in 19 digits, not all of them do
+        for i in big.tolist():
+            if not -(2**63) <= int(cells.iloc[i]) < 2**63:
+                raise SessionFormatError(
+                    f"line {i + 2}, column t: {cells.iloc[i]!r} ns is beyond the range of a "
+                    "stamp (a signed 64-bit number of ns)",
+                    path=path,
+                )
         return cells.astype(np.int64).to_numpy()
     t = _numbers(frame, ("t",), path)[:, 0]
     return np.round(t * CSV_TIME_UNITS[unit]).astype(np.int64)
@@ -157,8 +209,7 @@ def read_csv_streams(
         strictly increasing, an unknown site: each naming the line.
     """
     spath = os.fspath(path)
-    head = pd.read_csv(spath, nrows=0).columns if os.path.getsize(spath) else []
-    names = {str(c).strip() for c in head}
+    names = set(_header(spath)) if os.path.getsize(spath) else set()
     orient = _U if set(_U) <= names and not set(_Q) <= names else _Q
     frame = _table(spath, ("t", *_W, *orient), "pose")
     stamp = _stamps(frame, spath, fmt.time_unit)
