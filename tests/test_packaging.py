@@ -2,13 +2,14 @@
 
 One slow test builds both from this tree, checks them with ``twine check`` and
 ``check-wheel-contents``, lists what they hold, installs the wheel into a fresh virtual environment
-(with the system's site packages for numpy and the rest, but the package itself from the wheel) and
-runs ``fulcrum-analysis demo`` on a one-patient cohort from there (issue 15).
+(numpy and the rest seen from the running environment's site packages, the package itself from the
+wheel) and runs ``fulcrum-analysis demo`` on a one-patient cohort from there (issue 15).
 """
 
 from __future__ import annotations
 
 import shutil
+import site
 import subprocess
 import sys
 import tarfile
@@ -81,9 +82,17 @@ def test_wheel_and_sdist_build_check_and_run_demo_from_a_fresh_venv(tmp_path: Pa
     assert not any(n.startswith("reports/") for n in top)
 
     # installed in a fresh venv, the package is the wheel's and its demo runs
+    # the dependencies are those of the environment running the suite, a virtual environment or
+    # not: its site directories listed in a .pth of the new venv (``--system-site-packages`` would
+    # give the base interpreter's instead, without typer when the suite runs in a venv). Plain
+    # paths: their own .pth files (an editable install of this package) are not run
     venv = tmp_path / "venv"
-    _run(sys.executable, "-m", "venv", "--system-site-packages", venv)
+    _run(sys.executable, "-m", "venv", venv)
     py = venv / "bin" / "python"
+    (venv_site,) = _run(py, "-c", "import site; print(*site.getsitepackages())").split()
+    user = [site.getusersitepackages()] if site.ENABLE_USER_SITE else []
+    running = [p for p in [*site.getsitepackages(), *user] if Path(p).is_dir()]
+    (Path(venv_site) / "running-environment.pth").write_text("".join(f"{p}\n" for p in running))
     _run(py, "-m", "pip", "install", "--no-deps", "--no-index", "--quiet", wheel)
     where = _run(py, "-I", "-c", "import fulcrum_analysis; print(fulcrum_analysis.__file__)")
     assert Path(where.strip()).resolve().is_relative_to(venv.resolve()), where
