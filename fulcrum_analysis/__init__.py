@@ -14,14 +14,9 @@ stays light): :func:`read_session`, :func:`write_session`, :func:`analyze_sessio
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("fulcrum-analysis")
-except PackageNotFoundError:  # running from a source tree that was never installed
-    __version__ = "0+unknown"
-
 from typing import TYPE_CHECKING, Any
+
+from fulcrum_analysis._version import __version__
 
 if TYPE_CHECKING:
     from fulcrum_analysis.analysis import SessionAnalysis, analyze_session

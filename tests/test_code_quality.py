@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 TREES = ["fulcrum_analysis", "tests", "benchmarks", "examples", "notebooks", "docs"]
 
@@ -36,20 +38,36 @@ def _lint_imports(cwd: Path) -> subprocess.CompletedProcess[str]:
     )  # fmt: skip
 
 
-def test_the_layers_of_design_2_hold() -> None:
+def test_the_layers_of_docs_design_hold() -> None:
     result = _lint_imports(REPO)
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "Contracts: 1 kept, 0 broken." in result.stdout
+    assert "Contracts: 2 kept, 0 broken." in result.stdout
 
 
-def test_the_layers_contract_catches_an_import_upwards(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("module", "line", "broken"),
+    [
+        # upwards: core below the records (report.tables would also bring pandas into core)
+        ("core/__init__.py", "import fulcrum_analysis.session",
+         "fulcrum_analysis.core -> fulcrum_analysis.session"),
+        # sideways between independent siblings: io and analysis
+        ("io/__init__.py", "import fulcrum_analysis.analysis",
+         "fulcrum_analysis.io -> fulcrum_analysis.analysis"),
+        # the maths import neither pandas nor matplotlib
+        ("core/fulcrum.py", "import pandas", "fulcrum_analysis.core.fulcrum -> pandas"),
+    ],
+)  # fmt: skip
+def test_the_contracts_catch_an_import_they_forbid(
+    tmp_path: Path, module: str, line: str, broken: str
+) -> None:
     shutil.copytree(REPO / "fulcrum_analysis", tmp_path / "fulcrum_analysis")
     shutil.copyfile(REPO / "pyproject.toml", tmp_path / "pyproject.toml")
-    core = tmp_path / "fulcrum_analysis" / "core" / "__init__.py"
-    core.write_text(core.read_text() + "\nimport fulcrum_analysis.report.tables  # noqa\n")
+    target = tmp_path / "fulcrum_analysis" / module
+    target.write_text(target.read_text() + f"\n{line}  # noqa\n")
     result = _lint_imports(tmp_path)
     assert result.returncode == 1, result.stdout + result.stderr
-    assert "fulcrum_analysis.core -> fulcrum_analysis.report.tables" in result.stdout
+    assert "Contracts: 1 kept, 1 broken." in result.stdout
+    assert broken in result.stdout
 
 
 def _private_imports_across_packages(root: Path = REPO) -> list[str]:

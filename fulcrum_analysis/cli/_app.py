@@ -30,8 +30,8 @@ from rich.progress import (
 )
 from rich.text import Text
 
-from fulcrum_analysis import __version__
 from fulcrum_analysis._text import printable
+from fulcrum_analysis._version import __version__
 from fulcrum_analysis.cli._help import plain_help
 from fulcrum_analysis.cli._options import POSITIVE, checked
 from fulcrum_analysis.errors import FulcrumAnalysisError

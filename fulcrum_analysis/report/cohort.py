@@ -56,10 +56,10 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from fulcrum_analysis import __version__
 from fulcrum_analysis._atomic import MANIFEST_NAME, staged_directory
 from fulcrum_analysis._pool import local_process_pool, map_ordered, shut_down_after
 from fulcrum_analysis._text import summary_html, summary_repr
+from fulcrum_analysis._version import __version__
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, check_option
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import is_recording

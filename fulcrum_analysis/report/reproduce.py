@@ -33,9 +33,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fulcrum_analysis import __version__
 from fulcrum_analysis._atomic import replace_directory
 from fulcrum_analysis._pool import in_background
+from fulcrum_analysis._version import __version__
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 from fulcrum_analysis.report._outdir import check_replaceable_dir, has_summary_by
 from fulcrum_analysis.report.cohort import (
