@@ -8,7 +8,7 @@ a temporary directory, then times
 1. ``fulcrum_analysis.io.read_session`` (vectorised), and
 2. ``mcap.reader.make_reader(f, decoder_factories=[mcap_ros2.decoder.DecoderFactory()])``
    ``.iter_decoded_messages(topics=["/probe/pose"])``, collecting every pose into numpy arrays
-   (the baseline DESIGN.md §6 quotes at ~48 k msg/s),
+   (measured at ~48 k msg/s on 100,000 poses when the project started),
 
 and prints both times, their ratio (target >= 20x), and the peak memory of ``read_session``
 (tracemalloc) against the size of the arrays it returns (target < 3x).

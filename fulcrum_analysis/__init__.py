@@ -1,6 +1,6 @@
 """fulcrum-analysis: fixed-fulcrum tip errors and on-line lever models for free-wrist robots.
 
-Layers, lowest first (see DESIGN.md §2): :mod:`fulcrum_analysis.errors` and
+Layers, lowest first (docs/design/layers.md): :mod:`fulcrum_analysis.errors` and
 :mod:`fulcrum_analysis.core` (maths), :mod:`fulcrum_analysis.session` and
 :mod:`fulcrum_analysis.sites` (records), :mod:`fulcrum_analysis.io` (MCAP files),
 :mod:`fulcrum_analysis.sim` (simulator), :mod:`fulcrum_analysis.report` (figures, tables, HTML)

@@ -1,6 +1,6 @@
 """Atomic outputs: everything the toolkit writes goes to a temporary name beside its target and is
 renamed into place only when complete, so an interrupted run never leaves a half-written file
-(DESIGN.md §7).
+(docs/design/conventions.md, Reliability).
 
 Like :mod:`fulcrum_analysis.errors` this module is below every layer and imports nothing of the
 package. Temporary files made by :mod:`tempfile` are private (mode 0600); the finished file gets

@@ -1,7 +1,7 @@
 """A Dask distributed cluster as a :class:`concurrent.futures.Executor` (``--scheduler ADDRESS``).
 
-The cohort code maps one function over sessions through an executor (DESIGN.md §2); this is the
-executor for a cluster: one ``dask scheduler`` and ``dask worker`` processes on any number of
+The cohort code maps one function over sessions through an executor (docs/design/layers.md); this is
+the executor for a cluster: one ``dask scheduler`` and ``dask worker`` processes on any number of
 machines. ``distributed`` is an optional dependency (``pip install 'fulcrum-analysis[dask]'``),
 imported only here and only when a scheduler is asked for.
 

@@ -24,7 +24,8 @@
    few lines, ill-conditioned) has no numbers and a ``reason``. Every definition uses the chosen
    estimator, except ``cross``, which is least squares (running sums have no robust form).
 
-Uncertainty: ``fit.cov_mm2`` is the covariance of DESIGN.md §1 for independent line noise; samples
+Uncertainty: ``fit.cov_mm2`` is the covariance of docs/models/fulcrum.md for independent line
+noise; samples
 of a recording are serially correlated, so ``fit.cov_serial_mm2`` (and each window's
 ``cov_serial_mm2``) also gives the covariance with an AR(1) effective sample size (see
 :mod:`fulcrum_analysis.core.fulcrum`).

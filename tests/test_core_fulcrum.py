@@ -58,7 +58,7 @@ def test_noise_tiers_errors_within_returned_covariance(sigma_mm: float) -> None:
 def test_serial_covariance_covers_the_truth_under_ar1_noise_and_is_iid_otherwise() -> None:
     """Whole-session fit of a pivoting probe with AR(1) wrist noise (rho 0.95) about the origin.
 
-    ``cov_mm2`` (independent noise, DESIGN.md §1) misses the truth nearly always;
+    ``cov_mm2`` (independent noise, docs/models/fulcrum.md) misses the truth nearly always;
     ``cov_serial_mm2`` covers it at the nominal rate. With independent noise both agree with
     each other and with the nominal rate.
     """

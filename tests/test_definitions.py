@@ -64,7 +64,7 @@ def planted_session(seed: int = 0, first_event_s: float = 40.0) -> Session:
 
 
 def lever_errors(session: Session, fulcrum_mm: np.ndarray) -> np.ndarray:
-    """(k,) |T - T_r| at each core's nearest sample, written out from DESIGN.md §1."""
+    """(k,) |T - T_r| at each core's nearest sample, written out from docs/models/fulcrum.md."""
     t_ev = np.array([e.stamp_ns for e in session.events])
     idx = np.array([int(np.argmin(np.abs(session.stamp_ns - s))) for s in t_ev])
     w, tip = session.wrist_mm[idx], session.tip_mm[idx]

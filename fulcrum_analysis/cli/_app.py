@@ -2,7 +2,8 @@
 
 Each command lives in its own module of this package and registers itself on :data:`app`;
 ``fulcrum_analysis.cli`` imports them all. Commands parse, call one public function, print, and
-turn errors into exit codes (DESIGN.md §4): 0 success, 1 bad data (one line on stderr), 2 usage.
+turn errors into exit codes (docs/design/cli.md): 0 success, 1 bad data (one line on stderr),
+2 usage.
 """
 
 from __future__ import annotations

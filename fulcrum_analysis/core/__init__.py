@@ -1,1 +1,1 @@
-"""core layer (see DESIGN.md §2)."""
+"""core layer (docs/design/layers.md)."""

@@ -1,4 +1,4 @@
-"""The fixed-fulcrum lever model and its tip errors (paper §2.2, DESIGN.md §1).
+"""The fixed-fulcrum lever model and its tip errors (paper §2.2, docs/models/fulcrum.md).
 
 If the orifice were a fixed fulcrum A, the tip would lie on the line from the wrist W through A, at
 the probe's wrist-to-tip length L::
@@ -163,7 +163,7 @@ def tip_errors(
     fulcrum_mm : (3,) array_like
         Fulcrum A, mm.
     length_mm : float or (n,) array_like, optional
-        Wrist-to-tip length L, mm; default ``|T_i - W_i|`` (DESIGN.md §1).
+        Wrist-to-tip length L, mm; default ``|T_i - W_i|`` (docs/models/fulcrum.md).
 
     Returns
     -------

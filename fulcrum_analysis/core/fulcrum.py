@@ -2,7 +2,8 @@
 
 Each sample i gives a line through the wrist centre ``W_i`` with unit direction ``u_i``. The squared
 distance of a point ``A`` to that line is ``(A - W_i)^T P_i (A - W_i)`` with the projector
-``P_i = I - u_i u_i^T``, so the least-squares fulcrum solves the 3x3 system (DESIGN.md §1)::
+``P_i = I - u_i u_i^T``, so the least-squares fulcrum solves the 3x3 system
+(docs/models/fulcrum.md)::
 
     (sum_i w_i P_i) A = sum_i w_i P_i W_i
 
@@ -25,7 +26,7 @@ Covariance
 With ``d_i`` the distance of A to line i, each line contributes a 2-d residual and A has 3 unknowns,
 so ``sigma^2 = sum w_i d_i^2 / (2 n - 3)`` and ``cov(A) = sigma^2 S^-1`` (weights are relative
 inverse variances; n counts the lines of non-zero weight). That is the covariance of independent
-line noise (DESIGN.md §1), and :attr:`FulcrumFit.cov_mm2` keeps it.
+line noise (docs/models/fulcrum.md), and :attr:`FulcrumFit.cov_mm2` keeps it.
 
 Serially correlated residuals
 -----------------------------
@@ -90,8 +91,8 @@ class FulcrumFit:
         The fulcrum A, mm.
     cov_mm2 : (3, 3) float64
         Covariance of A, mm^2: ``sigma^2 (sum w_i P_i)^-1``, for independent line noise
-        (DESIGN.md §1). Far too small for a recording whose residuals are serially correlated;
-        see ``cov_serial_mm2``.
+        (docs/models/fulcrum.md). Far too small for a recording whose residuals are serially
+        correlated; see ``cov_serial_mm2``.
     eigenvalues : (3,) float64
         Eigenvalues of ``sum w_i P_i``, ascending (dimensionless for unit weights).
     eigenvectors : (3, 3) float64
@@ -390,7 +391,7 @@ def fit_fulcrum(
     weights: npt.ArrayLike | None = None,
     max_condition: float = MAX_CONDITION,
 ) -> FulcrumFit:
-    """Least-squares fulcrum of the lines ``(W_i, u_i)`` (closed form, DESIGN.md §1).
+    """Least-squares fulcrum of the lines ``(W_i, u_i)`` (closed form, docs/models/fulcrum.md).
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """The moving fulcrum: the least-squares fulcrum of a sliding window of samples, in O(n).
 
-Every window's normal equations (DESIGN.md §1) are sums over its samples::
+Every window's normal equations (docs/models/fulcrum.md) are sums over its samples::
 
     S = sum P_i = n_w I - sum u_i u_i^T      b = sum P_i (W_i - c)      q = sum |P_i (W_i - c)|^2
 

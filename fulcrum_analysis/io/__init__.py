@@ -1,4 +1,4 @@
-"""io layer (see DESIGN.md §2): sessions as ROS 2 MCAP files, and recordings described/checked.
+"""io layer (docs/design/layers.md): sessions as ROS 2 MCAP files, and recordings described/checked.
 
 Reading is three steps: the source (:mod:`._source`: MCAP, rosbag2 folder, ROS 1 bag -> raw
 payloads per topic), the codec (:data:`._cdr.CODECS`: bulk decoding by message type) and the

@@ -500,7 +500,7 @@ def build_session(
     wrist_mm = pose.position_m * _MM_PER_M
     along = np.array(PROBE_AXES[options.probe_axis])
     offset = np.array(options.tip_offset_mm or (0.0, 0.0, 0.0), dtype=np.float64)
-    # block by block: the temporaries of the rotation stay small (peak memory, DESIGN.md §6)
+    # block by block: the temporaries of the rotation stay small (peak memory)
     axis = np.empty((stamp.size, 3), dtype=np.float64)
     tip_from_offset = np.empty((stamp.size, 3)) if options.tip_offset_mm is not None else None
     for a in range(0, stamp.size, _BLOCK):
@@ -510,7 +510,7 @@ def build_session(
         )
         if tip_from_offset is not None:
             tip_from_offset[a : a + _BLOCK] = wrist_mm[a : a + _BLOCK] + rotate(q, offset)
-    # the (n, 7) array of the decoded poses is no longer needed (peak memory, DESIGN.md §6)
+    # the (n, 7) array of the decoded poses is no longer needed (peak memory)
     pose.position_m = pose.orientation_xyzw = np.zeros((0, 3))
     del q
 
@@ -822,7 +822,7 @@ def _check_probe_length(
     if length_m is None:
         return  # a malformed probe_length_m is a metadata problem: validate reports it
     dist = np.empty(wrist_mm.shape[0], dtype=np.float64)
-    for a in range(0, dist.size, _BLOCK):  # small temporaries (peak memory, DESIGN.md §6)
+    for a in range(0, dist.size, _BLOCK):  # small temporaries (peak memory)
         dist[a : a + _BLOCK] = norms(tip_mm[a : a + _BLOCK] - wrist_mm[a : a + _BLOCK])
     median_m = float(np.median(dist)) / _MM_PER_M
     off = abs(median_m - length_m) / length_m

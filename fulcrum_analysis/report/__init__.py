@@ -1,4 +1,4 @@
-"""report layer (DESIGN.md §2): the paper's figures, tables and the HTML report of a cohort.
+"""report layer (docs/design/layers.md): the paper's figures, tables and the cohort's HTML report.
 
 ======================================================  ==========================================
 :func:`~fulcrum_analysis.report.cohort.report_cohort`   analyse a directory of sessions and write

@@ -1,11 +1,11 @@
 """The cohort report: analyse every session of a directory and write figures, tables and HTML.
 
-:func:`report_cohort` maps :func:`fulcrum_analysis.report.patient.analyze_patient` over the
-sessions (``*.mcap``) of a directory through a :class:`concurrent.futures.Executor` (DESIGN.md
-§2): a local :class:`~concurrent.futures.ProcessPoolExecutor` by default, or any executor the
-caller hands in (a ``dask.distributed`` client's executor, a thread pool in tests). Figures are
-rendered through the same executor, so the work spreads over the workers; the workers return
-bytes, and only the calling process writes files.
+:func:`report_cohort` maps :func:`fulcrum_analysis.report.patient.analyze_patient` over the sessions
+(``*.mcap``) of a directory through a :class:`concurrent.futures.Executor` (docs/design/layers.md):
+a local :class:`~concurrent.futures.ProcessPoolExecutor` by default, or any executor the caller
+hands in (a ``dask.distributed`` client's executor, a thread pool in tests). Figures are rendered
+through the same executor, so the work spreads over the workers; the workers return bytes, and only
+the calling process writes files.
 
 Output directory layout::
 

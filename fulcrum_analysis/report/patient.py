@@ -179,7 +179,7 @@ class PatientResult:
     fulcrum_mm : (3,)
         Whole-session least-squares (or robust) fulcrum A, mm.
     fulcrum_cov_mm2 : (3, 3)
-        Its covariance for independent line noise, mm^2 (DESIGN.md §1).
+        Its covariance for independent line noise, mm^2 (docs/models/fulcrum.md).
     eigenvalues : (3,)
         Eigenvalues of ``sum P_i``, ascending (conditioning of A).
     rms_mm
@@ -458,7 +458,8 @@ def analyze_patient(
         return FailedSession(p.name, sha, str(err))
     except Exception as err:
         # whatever a library below us let through (MemoryError included): one bad session
-        # never stops a report; it is listed with its one-line error (DESIGN.md §7)
+        # never stops a report; it is listed with its one-line error
+        # (docs/design/conventions.md, Reliability)
         return FailedSession(p.name, sha, failure_message(p, err))
 
 

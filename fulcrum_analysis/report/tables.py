@@ -121,8 +121,8 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
     ``fulcrum_y_mm``, ``fulcrum_z_mm``, ``fulcrum_sd_serial_x_mm``, ``fulcrum_sd_serial_y_mm``,
     ``fulcrum_sd_serial_z_mm`` (serially correlated residuals, ``FulcrumFit.cov_serial_mm2``:
     the realistic one), ``fulcrum_sd_iid_lower_bound_x_mm``, ``fulcrum_sd_iid_lower_bound_y_mm``,
-    ``fulcrum_sd_iid_lower_bound_z_mm`` (independent line noise, DESIGN.md §1: a lower bound,
-    on the default cohort about 200 times smaller), ``condition_number``,
+    ``fulcrum_sd_iid_lower_bound_z_mm`` (independent line noise, docs/models/fulcrum.md: a lower
+    bound, on the default cohort about 200 times smaller), ``condition_number``,
     ``axis_rms_mm``, ``mean_error_mm``, ``median_error_mm``, ``max_error_mm``,
     ``mean_error_systematic_mm``, ``mean_error_targeted_mm``, ``tracked_lateral_span_mm``,
     ``tracked_axial_span_mm``, ``true_span_mm``, ``true_lateral_span_mm``.

@@ -1,4 +1,4 @@
-"""sim layer (see DESIGN.md §2): the plant, synthetic patients and cohorts, the control study.
+"""sim layer (docs/design/layers.md): the plant, synthetic patients and cohorts, the control study.
 
 * :mod:`~fulcrum_analysis.sim.tissue`: a rigid probe held by compliant supports (the plant);
 * :mod:`~fulcrum_analysis.sim.anatomy`: the prostate, its biopsy sites, the needle guide;
