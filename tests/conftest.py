@@ -1,4 +1,5 @@
-"""Shared test fixtures: repository paths, the vendored fixtures in tests/data, Agg backend."""
+"""Shared test fixtures: repository paths, the vendored fixtures in tests/data, Agg backend, the
+default control study (tests/_control_study.py)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ from pathlib import Path
 
 import matplotlib
 import pytest
+
+from tests._control_study import control_study_seed0  # noqa: F401  (the fixture, for every module)
 
 matplotlib.use("Agg")  # figures are built, never shown
 

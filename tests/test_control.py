@@ -34,8 +34,8 @@ PIN_TOL_MM = 0.02
 
 
 @pytest.fixture(scope="module")
-def study() -> ControlStudy:
-    return run_control_study(seed=0)
+def study(control_study_seed0: ControlStudy) -> ControlStudy:
+    return control_study_seed0  # run_control_study(seed=0), once per test run (tests/conftest.py)
 
 
 # -- Table 1 -------------------------------------------------------------------------------------

@@ -19,14 +19,16 @@ from fulcrum_analysis.report.control_figures import (
     tip_steps_figure,
     write_control_study,
 )
-from fulcrum_analysis.sim.control import ControlStudy, run_control_study
+from fulcrum_analysis.sim.control import ControlStudy
+from tests._control_study import control_study_of
 
 NAMES = ("constant", "eq3")
 
 
 @pytest.fixture(scope="module")
-def study() -> ControlStudy:
-    return run_control_study(seed=0, estimators=NAMES)
+def study(control_study_seed0: ControlStudy) -> ControlStudy:
+    # run_control_study(seed=0, estimators=NAMES), from the run's one default study
+    return control_study_of(control_study_seed0, NAMES)
 
 
 @pytest.fixture(scope="module")

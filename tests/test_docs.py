@@ -1,5 +1,6 @@
 """The documentation site builds with warnings as errors, its gallery pages hold their figures, and
-CITATION.cff is valid Citation File Format.
+CITATION.cff is valid Citation File Format (checked against that format's JSON Schema, vendored in
+tests/data/citation-file-format with its licence).
 
 The site is built into a temporary folder from a copy of the tracked docs sources, so a test run
 never writes into the work tree (``docs/_build``, ``auto_examples`` ... stay a user's).
@@ -7,14 +8,16 @@ never writes into the work tree (``docs/_build``, ``auto_examples`` ... stay a u
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
 import sys
-import venv
 from pathlib import Path
 
+import jsonschema
 import pytest
+import yaml
 
 pytest.importorskip("sphinx", reason="the docs extra is part of the test extra")
 
@@ -65,21 +68,39 @@ def test_the_docs_build_with_warnings_as_errors_and_the_gallery_has_its_figures(
     assert (out / "api" / "index.html").is_file()
 
 
-@pytest.mark.slow
-def test_citation_cff_is_valid(repo_dir: Path, tmp_path: Path) -> None:
-    # cffconvert pins jsonschema<4, which the test extra's jsonschema>=4.20 cannot share: it gets
-    # a virtual environment of its own
-    env_dir = tmp_path / "cff"
-    venv.create(env_dir, with_pip=True)
-    py = env_dir / "bin" / "python"
-    install = subprocess.run(
-        [str(py), "-m", "pip", "install", "-q", "cffconvert>=2.0"], capture_output=True, text=True
+class _CffLoader(yaml.SafeLoader):
+    """YAML as the Citation File Format reads it: a date stays the string the schema checks."""
+
+
+_CffLoader.yaml_implicit_resolvers = {
+    key: [(tag, rx) for tag, rx in resolvers if tag != "tag:yaml.org,2002:timestamp"]
+    for key, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+
+
+def _cff_errors(doc: object, fixtures_dir: Path) -> list[str]:
+    """What the Citation File Format 1.2.0's own JSON Schema (vendored) finds wrong in ``doc``."""
+    schema = json.loads((fixtures_dir / "citation-file-format" / "schema-1.2.0.json").read_text())
+    validator = jsonschema.Draft7Validator(
+        schema, format_checker=jsonschema.Draft7Validator.FORMAT_CHECKER
     )
-    assert install.returncode == 0, install.stderr[-2000:]
-    res = subprocess.run(
-        [str(env_dir / "bin" / "cffconvert"), "--validate", "-i", str(repo_dir / "CITATION.cff")],
-        capture_output=True,
-        text=True,
-    )
-    assert res.returncode == 0, res.stdout + res.stderr
-    assert "valid" in (res.stdout + res.stderr).lower()
+    return sorted(e.message for e in validator.iter_errors(doc))
+
+
+def _citation(repo_dir: Path) -> dict:
+    return yaml.load((repo_dir / "CITATION.cff").read_text(encoding="utf-8"), Loader=_CffLoader)
+
+
+def test_citation_cff_is_valid(repo_dir: Path, fixtures_dir: Path) -> None:
+    doc = _citation(repo_dir)
+    assert doc["cff-version"] == "1.2.0"  # the version of the vendored schema
+    assert _cff_errors(doc, fixtures_dir) == []
+
+
+def test_the_citation_check_finds_a_broken_file(repo_dir: Path, fixtures_dir: Path) -> None:
+    doc = _citation(repo_dir)
+    del doc["authors"]
+    doc["date-released"] = "22 March 2018"
+    errors = _cff_errors(doc, fixtures_dir)
+    assert "'authors' is a required property" in errors
+    assert any(e.startswith("'22 March 2018' does not match") for e in errors), errors

@@ -61,6 +61,7 @@ def test_wheel_and_sdist_build_check_and_run_demo_from_a_fresh_venv(tmp_path: Pa
     licences = {n.split(".dist-info/licenses/", 1)[1] for n in info if "/licenses/" in n}
     assert licences == {
         "LICENSE",
+        "tests/data/citation-file-format/LICENSE-CC-BY-4.0",
         "tests/data/mcap-conformance/LICENSE-mcap",
         "tests/data/pivot/LICENSE-LSQRRecipes",
         "tests/data/pivot/LICENSE-scikit-surgerycore",
@@ -73,6 +74,7 @@ def test_wheel_and_sdist_build_check_and_run_demo_from_a_fresh_venv(tmp_path: Pa
         "LICENSE",
         "CITATION.cff",
         "CHANGELOG.md",
+        "tests/data/citation-file-format/LICENSE-CC-BY-4.0",
         "tests/data/mcap-conformance/LICENSE-mcap",
         "tests/data/pivot/LICENSE-LSQRRecipes",
         "tests/data/pivot/LICENSE-scikit-surgerycore",

@@ -28,7 +28,9 @@ from fulcrum_analysis.report.tables import (
     site_summary_table,
     site_table,
 )
+from fulcrum_analysis.sim.control import ControlStudy
 from fulcrum_analysis.sites import SYSTEMATIC_SITES, site_sort_key
+from tests._control_study import control_study_of
 from tests._report_sessions import make_session
 
 OPTS = PatientOptions(window_s=20.0, max_lines=30, max_trajectory_points=100)
@@ -353,11 +355,13 @@ def test_patient_options_are_checked_in_the_one_wording(
     assert str(err.value) == message
 
 
-def test_control_study_section_and_summary(tmp_path: Path, results: list) -> None:
+def test_control_study_section_and_summary(
+    tmp_path: Path, results: list, control_study_seed0: ControlStudy
+) -> None:
     from fulcrum_analysis.report.control_section import control_section, control_summary
-    from fulcrum_analysis.sim.control import run_control_study
 
-    study = run_control_study(0, ("constant", "eq3"))
+    # run_control_study(0, ("constant", "eq3")), from the run's one default study
+    study = control_study_of(control_study_seed0, ("constant", "eq3"))
     means = study.mean_error_mm()
     doc = control_summary(study)
     assert doc["mean_error_mm"] == means
