@@ -145,8 +145,13 @@ def test_same_seed_same_run_other_seed_other_noise(study: ControlStudy) -> None:
     np.testing.assert_array_equal(alone.runs[0].tip_mm, study.run("eq3").tip_mm)
     np.testing.assert_array_equal(alone.runs[0].jacobian, study.run("eq3").jacobian)
     assert alone.mean_error_mm()["eq3"] == study.mean_error_mm()["eq3"]
-    other = run_control_study(seed=1, estimators=("eq3",))
-    assert not np.array_equal(other.runs[0].tip_mm, alone.runs[0].tip_mm)
+    # another seed on a short cross (a quarter of the samples), against seed 0 on the same cross
+    short = {"step_s": 1.0, "hold_s": 0.5, "ramp_s": 0.5}
+    zero = run_control_study(seed=0, estimators=("eq3",), **short)
+    other = run_control_study(seed=1, estimators=("eq3",), **short)
+    assert other.runs[0].tip_mm.shape == zero.runs[0].tip_mm.shape
+    assert not np.array_equal(other.runs[0].tip_mm, zero.runs[0].tip_mm)
+    assert not np.array_equal(other.measured_fulcrum_mm, zero.measured_fulcrum_mm)
 
 
 # -- the physics of the plant ---------------------------------------------------------------------

@@ -148,8 +148,9 @@ def test_demo_simulates_reports_and_says_where(
                            procedure=ProcedureParams(rate_hz=10.0, pace=0.2), **kw)  # type: ignore[arg-type]  # fmt: skip
 
     def two_estimators(seed: int = 0, **kw: object) -> object:
+        # two estimators on a short cross (a quarter of the samples), so that the test stays fast
         seen["control_seed"] = seed
-        return real_control(seed, ("constant", "eq3"))
+        return real_control(seed, ("constant", "eq3"), step_s=1.0, hold_s=0.5, ramp_s=0.5)
 
     monkeypatch.setattr(sim_cohort, "simulate_cohort", short)
     monkeypatch.setattr(sim_control, "run_control_study", two_estimators)

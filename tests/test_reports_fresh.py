@@ -17,6 +17,7 @@ from typing import Any
 import pytest
 
 from fulcrum_analysis.report.reproduce import GENERATOR, Reproduction, compare_summaries, reproduce
+from fulcrum_analysis.sim.control import ControlStudy
 from tests.regression.cohort_fixture import default_cohort_dir  # noqa: F401  (the fixture)
 
 REGENERATE = "python -m fulcrum_analysis.report.reproduce reports/"
@@ -32,12 +33,25 @@ def committed(repo_dir: Path) -> dict[str, Any]:
 @pytest.fixture(scope="module")
 def fresh(
     default_cohort_dir: Path,  # noqa: F811
+    control_study_seed0: ControlStudy,
     tmp_path_factory: pytest.TempPathFactory,
 ) -> Reproduction:
+    from fulcrum_analysis.sim import control as sim_control
+
+    real = sim_control.run_control_study
+
+    def once_per_run(seed: int = 0, *args: Any, **kwargs: Any) -> ControlStudy:
+        # the reproduction's control study, run_control_study(0), is the run's shared one
+        if (seed, args, kwargs) == (0, (), {}):
+            return control_study_seed0
+        return real(seed, *args, **kwargs)
+
     out = tmp_path_factory.mktemp("reproduction") / "reports"
-    return reproduce(
-        out, cohort_dir=default_cohort_dir, workers=2, progress=lambda *dt: PROGRESS.append(dt)
-    )
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sim_control, "run_control_study", once_per_run)
+        return reproduce(
+            out, cohort_dir=default_cohort_dir, workers=2, progress=lambda *dt: PROGRESS.append(dt)
+        )
 
 
 #: The fresh reproduction's progress(done, total) calls.
