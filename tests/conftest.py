@@ -8,6 +8,7 @@ from pathlib import Path
 import matplotlib
 import pytest
 
+from tests import _background
 from tests._control_study import control_study_seed0  # noqa: F401  (the fixture, for every module)
 
 matplotlib.use("Agg")  # figures are built, never shown
@@ -28,3 +29,21 @@ def fixtures_dir() -> Path:
 @pytest.fixture(scope="session")
 def repo_dir() -> Path:
     return REPO
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Start the long commands of the selected tests now (tests/_background.py)."""
+    if session.config.option.collectonly:
+        return
+    for item in session.items:
+        make = getattr(getattr(item, "function", None), "background_command", None)
+        if make is not None:
+            try:
+                base = session.config._tmp_path_factory.getbasetemp()  # type: ignore[attr-defined]
+                _background.start(item.nodeid, make, base)
+            except (Exception, pytest.skip.Exception):
+                pass  # the test runs its command itself, and reports what goes wrong
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    _background.stop_all()

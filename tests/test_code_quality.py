@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from tests import _background
+
 REPO = Path(__file__).resolve().parents[1]
 TREES = ["fulcrum_analysis", "tests", "benchmarks", "examples", "notebooks", "docs"]
 
@@ -24,8 +26,14 @@ def test_ruff_lint_and_format() -> None:
     assert fmt.returncode == 0, fmt.stdout + fmt.stderr
 
 
-def test_mypy_on_the_package() -> None:
-    result = _run(sys.executable, "-m", "mypy", "fulcrum_analysis")
+def _mypy(folder: Path) -> _background.Command:
+    return _background.Command([sys.executable, "-m", "mypy", "fulcrum_analysis"], cwd=REPO)
+
+
+@pytest.mark.slow
+@_background.command(_mypy)
+def test_mypy_on_the_package(request: pytest.FixtureRequest, tmp_path: Path) -> None:
+    result, _ = _background.result(request.node.nodeid, _mypy, tmp_path)
     assert result.returncode == 0, result.stdout + result.stderr
 
 

@@ -19,6 +19,8 @@ import jsonschema
 import pytest
 import yaml
 
+from tests import _background
+
 pytest.importorskip("sphinx", reason="the docs extra is part of the test extra")
 
 
@@ -35,37 +37,36 @@ def _tracked(repo: Path, dest: Path) -> Path:
     return dest
 
 
-@pytest.mark.slow
-def test_the_docs_build_with_warnings_as_errors_and_the_gallery_has_its_figures(
-    repo_dir: Path, tmp_path: Path
-) -> None:
-    if not (repo_dir / ".git").exists():
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _docs_build(folder: Path) -> _background.Command:
+    """Sphinx with warnings as errors, on a copy of the tracked tree in ``folder`` (its output in
+    ``folder / "html"``)."""
+    if not (REPO / ".git").exists():
         pytest.skip("not a git checkout: the tracked files cannot be listed")
-    tree = _tracked(repo_dir, tmp_path / "repo")
-    out = tmp_path / "html"
-    res = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "sphinx",
-            "-W",
-            "--keep-going",
-            "-q",
-            "-b",
-            "html",
-            "docs",
-            str(out),
-        ],
+    tree = _tracked(REPO, folder / "repo")
+    args = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html", "docs"]
+    return _background.Command(
+        [*args, str(folder / "html")],
         cwd=tree,
-        capture_output=True,
-        text=True,
         env={**os.environ, "PYTHONPATH": str(tree), "MPLBACKEND": "Agg"},
     )
+
+
+@pytest.mark.slow
+@_background.command(_docs_build)
+def test_the_docs_build_with_warnings_as_errors_and_the_gallery_has_its_figures(
+    request: pytest.FixtureRequest, tmp_path: Path
+) -> None:
+    res, folder = _background.result(request.node.nodeid, _docs_build, tmp_path)
     assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-4000:]
+    out = folder / "html"
     pages = sorted((out / "auto_examples").glob("plot_*.html"))
     assert len(pages) >= 6, [p.name for p in pages]
     assert [p.name for p in pages if "<img" not in p.read_text()] == []
     assert (out / "api" / "index.html").is_file()
+    assert (out / "design" / "layers.html").is_file()
 
 
 class _CffLoader(yaml.SafeLoader):
