@@ -27,6 +27,8 @@ from fulcrum_analysis.report.patient import PatientOptions
 from tests._report_sessions import make_session
 
 distributed = pytest.importorskip("distributed")
+#: a real cluster of worker processes: minutes on 2 cores, left out by ``-m "not slow"``
+pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[1]
 runner = CliRunner()
