@@ -142,8 +142,8 @@ def test_a_report_may_sit_beside_the_sessions_but_not_replace_them(tmp_path: Pat
     # the cohort inside the report directory: --force would delete it with the old report
     err = refused(["report", str(cohort), "-o", str(tmp_path), "--force"], cohort)
     assert err == (
-        f"error: {tmp_path}: holds the input {cohort}; choose an output that does not contain "
-        f"it {KEEP}\n"
+        f"error: {tmp_path}: holds the input session {cohort / 'p1.mcap'}; replacing the report "
+        "would delete it: choose an output directory outside the sessions' folder\n"
     )
     err = refused(["report", str(cohort), "-o", str(cohort), "--force"], cohort)
     assert err == f"error: {cohort}: is the input folder; choose another output {KEEP}\n"

@@ -33,6 +33,7 @@ from fulcrum_analysis.report.cohort import (
     CohortReport,
     check_formats,
     check_output_dir,
+    check_sessions_outside,
     report_cohort,
 )
 from fulcrum_analysis.report.patient import PatientOptions
@@ -171,6 +172,7 @@ def report(
     (1 with --strict if any failed), 1 when none was. With --scheduler the sessions are
     analysed (and their figures drawn) on a Dask cluster; the report is written here.
     """
+    check_sessions_outside(cohort_dir, output)  # names the session the report would delete
     refuse_overwriting_input(output, *robot_inputs(load), kinematic_sd, cohort=cohort_dir)
     with on_cluster(scheduler, workers) as cluster:
         _report(ctx, cohort_dir, output, workers, cluster, estimator, window_s, strict, force,

@@ -93,6 +93,7 @@ __all__ = [
     "CohortReport",
     "analyze_cohort",
     "check_output_dir",
+    "check_sessions_outside",
     "executor_pool",
     "find_sessions",
     "render_boxplot",
@@ -498,6 +499,19 @@ def _check_inputs_outside(paths: Sequence[Path], out_dir: Path) -> None:
                 "choose an output directory outside the sessions' folder",
                 path=out_dir,
             )
+
+
+def check_sessions_outside(cohort_dir: str | os.PathLike[str], out_dir: Path) -> None:
+    """Raise :class:`InvalidInputError` if ``out_dir`` holds a session of ``cohort_dir``,
+    naming it (replacing the report would delete it). Nothing is said here of a cohort without
+    sessions, nor of ``out_dir`` being the cohort folder itself (the command's generic check of
+    its inputs says that)."""
+    try:
+        paths = find_sessions(cohort_dir)
+    except InvalidInputError:
+        return
+    if Path(cohort_dir).resolve() != Path(out_dir).resolve():
+        _check_inputs_outside(paths, Path(out_dir))
 
 
 def check_output_dir(out_dir: str | os.PathLike[str], *, force: bool = False) -> None:
