@@ -97,17 +97,26 @@ MINUS_X = np.array([0.0, np.sin(np.pi / 4), 0.0, np.cos(np.pi / 4)])
 
 
 def pose_streams(
-    session: Session, *, probe_axis: str = "+z", tf: bool = False, frame: str = "robot_base"
+    session: Session,
+    *,
+    probe_axis: str = "+z",
+    tf: bool = False,
+    frame: str = "robot_base",
+    tool: np.ndarray | None = None,
 ) -> list[Stream]:
     """The session's streams as ROS 2 messages: pose (or TF), tip, events.
 
-    ``probe_axis="-x"`` rotates every orientation so that its -x axis is the probe axis.
+    ``probe_axis="-x"`` rotates every orientation so that its -x axis is the probe axis;
+    ``tool`` (a unit quaternion ``x y z w``) right-multiplies every orientation by it, so that
+    the probe axis in the pose frame is ``tool``'s inverse applied to +z (any direction).
     ``tf=True`` writes ``/tf_static`` (robot_base -> flange, constant) and ``/tf`` (flange ->
     probe, every sample) instead of the pose topic.
     """
     q = axis_to_quaternion(session.axis)
     if probe_axis == "-x":
         q = quat_multiply(q, MINUS_X)
+    if tool is not None:
+        q = quat_multiply(q, np.tile(tool, (q.shape[0], 1)))
     w = session.wrist_mm / 1000.0
     stamps = session.stamp_ns.tolist()
     out: list[Stream] = []

@@ -89,6 +89,8 @@ def test_tf_round_trip_with_the_probe_along_minus_x(
     assert doc["loading"] == {
         "pose_frames": ["robot_base", "probe"],
         "probe_axis": "-x",
+        "probe_axis_unit": [-1.0, 0.0, 0.0],
+        "probe_axis_from": "probe axis",
         "tip_offset_mm": None,
         "time": "header",
         "robot": None,

@@ -38,6 +38,7 @@ from fulcrum_analysis.cli._options import POSITIVE, checked
 from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io import LoadOptions, SessionTopics
 from fulcrum_analysis.io.robot import JOINTS_TOPIC, RobotSpec
+from fulcrum_analysis.io.session_io import AXIS_OFFSET_NOTE_DEG, probe_axis_vector
 from fulcrum_analysis.session import Session, patient_id_problem
 
 plain_help()
@@ -201,17 +202,6 @@ def _root(
     """How wrong is the fixed-fulcrum lever model for a probe through an orifice?"""
 
 
-class ProbeAxis(str, Enum):
-    """``--probe-axis`` choices."""
-
-    pz = "+z"
-    mz = "-z"
-    px = "+x"
-    mx = "-x"
-    py = "+y"
-    my = "-y"
-
-
 class SourceChoice(str, Enum):
     """``--source`` choices."""
 
@@ -224,6 +214,16 @@ class TimeSource(str, Enum):
 
     header = "header"
     log = "log"
+
+
+def _probe_axis(text: str | None) -> str | None:
+    if text is None:
+        return None
+    try:
+        probe_axis_vector(text.strip())
+    except FulcrumAnalysisError as err:
+        raise typer.BadParameter(str(err), param_hint="--probe-axis") from None
+    return text.strip()
 
 
 def _tip_offset(text: str | None) -> tuple[float, float, float] | None:
@@ -296,13 +296,17 @@ _LOADING: list[tuple[str, Any, Any]] = [
     (
         "probe_axis",
         Annotated[
-            ProbeAxis,
+            str | None,
             typer.Option(
                 "--probe-axis",
-                help="Axis of the pose orientation that points from W toward the tip.",
+                metavar="AXIS",
+                help="The probe axis, from W toward the tip, in the pose's frame: +z, -z, +x, "
+                "-x, +y, -y or any direction X,Y,Z (normalised).  [default: the direction of "
+                "--tip-offset-mm if given (not with --robot), else +z]",
+                show_default=False,
             ),
         ],
-        ProbeAxis.pz,
+        None,
     ),
     (
         "tip_offset_mm",
@@ -312,7 +316,8 @@ _LOADING: list[tuple[str, Any, Any]] = [
                 "--tip-offset-mm",
                 metavar="X,Y,Z",
                 help="The tip in the probe (pose) frame, mm (e.g. from pivot calibration); "
-                "used when there is no tip topic.",
+                "used when there is no tip topic. Without --probe-axis, its direction is the "
+                "probe axis.",
                 show_default=False,
             ),
         ],
@@ -476,7 +481,7 @@ def load_options_from(
     tip_topic: str | None = None,
     events_topic: str | None = None,
     pose_frames: tuple[str, str] | None = None,
-    probe_axis: ProbeAxis = ProbeAxis.pz,
+    probe_axis: str | None = None,
     tip_offset_mm: str | None = None,
     time_source: TimeSource = TimeSource.header,
     patient_id: str | None = None,
@@ -522,18 +527,31 @@ def load_options_from(
         events=events_topic or SessionTopics.events,
         named=named,
     )
-    return LoadOptions(
-        topics=topics,
-        pose_frames=pose_frames,
-        probe_axis=ProbeAxis(probe_axis).value,
-        tip_offset_mm=_tip_offset(tip_offset_mm),
-        time=TimeSource(time_source).value,
-        patient_id=patient_id,
-        probe_length_mm=probe_length_mm,
-        robot=spec,
-        salvage=salvage,
-        source=None if session_source is None else SourceChoice(session_source).value,
-    )
+    offset = _tip_offset(tip_offset_mm)
+    try:
+        load = LoadOptions(
+            topics=topics,
+            pose_frames=pose_frames,
+            probe_axis=_probe_axis(probe_axis),
+            tip_offset_mm=offset,
+            time=TimeSource(time_source).value,
+            patient_id=patient_id,
+            probe_length_mm=probe_length_mm,
+            robot=spec,
+            salvage=salvage,
+            source=None if session_source is None else SourceChoice(session_source).value,
+        )
+    except FulcrumAnalysisError as err:  # a zero --tip-offset-mm without --probe-axis
+        raise typer.BadParameter(str(err), param_hint="--tip-offset-mm") from None
+    angle = load.axis_offset_angle_deg()
+    if angle is not None and angle > AXIS_OFFSET_NOTE_DEG:
+        say(
+            f"note: --tip-offset-mm {tip_offset_mm} lies {angle:.2f} degrees off --probe-axis "
+            f"{probe_axis}: the fulcrum is fitted on the axis you named, the tip (and its "
+            "error) is W + R offset; omit --probe-axis to fit on the offset's direction",
+            err=True,
+        )
+    return load
 
 
 def say_notes(session: Session) -> None:

@@ -100,6 +100,51 @@ PROBE_AXES: dict[str, tuple[float, float, float]] = {
     "+y": (0.0, 1.0, 0.0),
     "-y": (0.0, -1.0, 0.0),
 }
+#: Beyond this angle between ``--tip-offset-mm`` and ``--probe-axis``, degrees, the command
+#: line says that they disagree (the fulcrum is fitted on the axis, the tip uses the offset).
+AXIS_OFFSET_NOTE_DEG = 0.5
+
+
+def _unit(values: tuple[float, float, float]) -> tuple[float, float, float] | None:
+    """``values`` normalised, or None if zero (scaled first: no overflow at 1e308)."""
+    big = max(abs(v) for v in values)
+    if big == 0.0:
+        return None
+    x, y, z = (v / big for v in values)
+    norm = math.sqrt(x * x + y * y + z * z)
+    return x / norm, y / norm, z / norm
+
+
+def probe_axis_vector(text: str) -> tuple[float, float, float]:
+    """The unit probe axis a ``--probe-axis`` value names, in the pose's own frame.
+
+    Parameters
+    ----------
+    text : str
+        A key of :data:`PROBE_AXES` (``+z`` ...) or any direction ``X,Y,Z`` (normalised).
+
+    Raises
+    ------
+    InvalidInputError
+        Not three finite numbers, or the zero vector.
+    """
+    if text in PROBE_AXES:
+        return PROBE_AXES[text]
+    try:
+        values = tuple(float(p) for p in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise InvalidInputError(
+            f"probe axis {text!r}: expected one of {', '.join(PROBE_AXES)} or a direction X,Y,Z "
+            "(three finite numbers)"
+        )
+    unit = _unit((values[0], values[1], values[2]))
+    if unit is None:
+        raise InvalidInputError(f"probe axis {text!r} is the zero vector: it has no direction")
+    return unit
+
+
 #: ``--pose-frames`` reads these topics (``tf2_msgs/msg/TFMessage``).
 TF_TOPIC = "/tf"
 TF_STATIC_TOPIC = "/tf_static"
@@ -120,10 +165,13 @@ class LoadOptions:
     pose_frames : (str, str) or None
         ``(BASE, PROBE)``: take the probe pose from ``/tf`` + ``/tf_static`` (the chain of
         transforms from BASE to PROBE) instead of the pose topic.
-    probe_axis : str
-        Which axis of the pose orientation is the probe axis u (a key of :data:`PROBE_AXES`).
+    probe_axis : str or None
+        The probe axis u in the pose's own frame: a key of :data:`PROBE_AXES` or a direction
+        ``"X,Y,Z"`` (normalised). None: the direction of ``tip_offset_mm`` when it is given
+        and the pose is read (not ``robot``), else +z (:meth:`probe_axis_unit`).
     tip_offset_mm : (float, float, float) or None
-        The tip in the probe (pose) frame, mm: ``T = W + R offset``, used without a tip topic.
+        The tip in the probe (pose) frame, mm: ``T = W + R offset``, used without a tip topic
+        (with ``robot``: the tip is the probe link's origin plus this offset in its frame).
     time : {"header", "log"}
         Which stamp is the sample time: the message header's or the log (receive) time.
     patient_id : str or None
@@ -145,7 +193,7 @@ class LoadOptions:
 
     topics: SessionTopics = field(default_factory=SessionTopics)
     pose_frames: tuple[str, str] | None = None
-    probe_axis: str = "+z"
+    probe_axis: str | None = None
     tip_offset_mm: tuple[float, float, float] | None = None
     time: str = "header"
     patient_id: str | None = None
@@ -159,10 +207,8 @@ class LoadOptions:
             raise InvalidInputError(
                 f"source {self.source!r}: expected one of {', '.join(LOAD_SOURCES)}"
             )
-        if self.probe_axis not in PROBE_AXES:
-            raise InvalidInputError(
-                f"probe axis {self.probe_axis!r}: expected one of {', '.join(PROBE_AXES)}"
-            )
+        if self.probe_axis is not None:
+            probe_axis_vector(self.probe_axis)
         if self.time not in ("header", "log"):
             raise InvalidInputError(f"time {self.time!r}: expected header or log")
         if self.probe_length_mm is not None and not (
@@ -173,12 +219,58 @@ class LoadOptions:
             )
         if self.tip_offset_mm is not None and not all(math.isfinite(x) for x in self.tip_offset_mm):
             raise InvalidInputError(f"tip offset {self.tip_offset_mm!r} mm: expected 3 numbers")
+        if self.probe_axis_from == "tip offset" and self.tip_offset_mm is not None:
+            if _unit(self.tip_offset_mm) is None:
+                raise InvalidInputError(
+                    "tip offset (0, 0, 0) mm: a tip on the wrist centre gives no probe axis; "
+                    "name the axis with --probe-axis"
+                )
+
+    @property
+    def probe_axis_from(self) -> str:
+        """Where :meth:`probe_axis_unit` comes from: ``probe axis`` (named), ``tip offset``
+        (the direction of ``tip_offset_mm``) or ``default`` (+z)."""
+        if self.probe_axis is not None:
+            return "probe axis"
+        if self.tip_offset_mm is not None and self.robot is None:
+            return "tip offset"
+        return "default"
+
+    def probe_axis_unit(self) -> tuple[float, float, float]:
+        """The unit probe axis u in the pose's (or the probe link's) own frame."""
+        if self.probe_axis is not None:
+            return probe_axis_vector(self.probe_axis)
+        if self.probe_axis_from == "tip offset" and self.tip_offset_mm is not None:
+            unit = _unit(self.tip_offset_mm)
+            assert unit is not None  # refused in __post_init__
+            return unit
+        return PROBE_AXES["+z"]
+
+    def axis_offset_angle_deg(self) -> float | None:
+        """The angle between the named probe axis and the tip offset, degrees; None unless
+        both are given for a pose (with ``robot`` the offset is from the probe link's origin,
+        not from W, and says nothing about the axis) and the offset is not zero."""
+        if self.probe_axis is None or self.tip_offset_mm is None or self.robot is not None:
+            return None
+        offset = _unit(self.tip_offset_mm)
+        if offset is None:
+            return None
+        axis = self.probe_axis_unit()
+        cross = math.hypot(
+            axis[1] * offset[2] - axis[2] * offset[1],
+            axis[2] * offset[0] - axis[0] * offset[2],
+            axis[0] * offset[1] - axis[1] * offset[0],
+        )
+        dot = sum(a * o for a, o in zip(axis, offset, strict=True))
+        return math.degrees(math.atan2(cross, dot))
 
     def to_json_dict(self) -> dict[str, object]:
         """How the session was loaded, for the ``analyze --json`` document."""
         return {
             "pose_frames": list(self.pose_frames) if self.pose_frames else None,
             "probe_axis": self.probe_axis,
+            "probe_axis_unit": list(self.probe_axis_unit()),
+            "probe_axis_from": self.probe_axis_from,
             "tip_offset_mm": list(self.tip_offset_mm) if self.tip_offset_mm else None,
             "time": self.time,
             "robot": self.robot.to_json_dict() if self.robot else None,

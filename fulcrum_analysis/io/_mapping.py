@@ -29,7 +29,6 @@ from fulcrum_analysis.io._format import (
     FORMAT_VERSION,
     MAX_POSITION_M,
     METADATA_NAME,
-    PROBE_AXES,
     PROBE_LENGTH_TOLERANCE,
     QUATERNION_NORM_TOLERANCE,
     TF_STATIC_TOPIC,
@@ -498,16 +497,15 @@ def build_session(
     frame = _frame_of(pose.topic, pose.frames, path)
     _check_metres(pose.position_m, path, pose.topic, "wrist")
     wrist_mm = pose.position_m * _MM_PER_M
-    along = np.array(PROBE_AXES[options.probe_axis])
+    along = np.array(options.probe_axis_unit())
+    plus_z = bool((along == (0.0, 0.0, 1.0)).all())
     offset = np.array(options.tip_offset_mm or (0.0, 0.0, 0.0), dtype=np.float64)
     # block by block: the temporaries of the rotation stay small (peak memory)
     axis = np.empty((stamp.size, 3), dtype=np.float64)
     tip_from_offset = np.empty((stamp.size, 3)) if options.tip_offset_mm is not None else None
     for a in range(0, stamp.size, _BLOCK):
         q = _normalised(pose.orientation_xyzw[a : a + _BLOCK], path, pose.topic, first=a)
-        axis[a : a + _BLOCK] = (
-            quaternion_to_axis(q) if options.probe_axis == "+z" else rotate(q, along)
-        )
+        axis[a : a + _BLOCK] = quaternion_to_axis(q) if plus_z else rotate(q, along)
         if tip_from_offset is not None:
             tip_from_offset[a : a + _BLOCK] = wrist_mm[a : a + _BLOCK] + rotate(q, offset)
     # the (n, 7) array of the decoded poses is no longer needed (peak memory)

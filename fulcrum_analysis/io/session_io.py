@@ -18,6 +18,7 @@ from fulcrum_analysis.io import _cdr, _schemas
 from fulcrum_analysis.io._format import (
     _CHANNEL_META,
     _MM_PER_M,
+    AXIS_OFFSET_NOTE_DEG,
     FORMAT_VERSION,
     FRAME_ID,
     MAX_POSITION_M,
@@ -32,6 +33,7 @@ from fulcrum_analysis.io._format import (
     SessionTopics,
     axis_to_quaternion,
     parse_probe_length_m,
+    probe_axis_vector,
     quaternion_to_axis,
 )
 from fulcrum_analysis.io._mapping import build_session, read_streams
@@ -43,6 +45,7 @@ from fulcrum_analysis.io.robot import JOINTS_TOPIC, JointLog, load_robot, read_k
 from fulcrum_analysis.session import Session, TruthSeries
 
 __all__ = [
+    "AXIS_OFFSET_NOTE_DEG",
     "FORMAT_VERSION",
     "FRAME_ID",
     "MAX_POSITION_M",
@@ -60,6 +63,7 @@ __all__ = [
     "load_csv_session",
     "load_session",
     "parse_probe_length_m",
+    "probe_axis_vector",
     "quaternion_to_axis",
     "read_session",
     "session_kinematic_budget",
@@ -378,7 +382,7 @@ def session_kinematic_budget(
         sd,
         session.event_indices(),
         wrist_link=model.wrist_link,
-        probe_axis=PROBE_AXES[options.probe_axis],
+        probe_axis=options.probe_axis_unit(),
         tip_offset_mm=options.tip_offset_mm or (0.0, 0.0, 0.0),
     )
 
@@ -439,11 +443,16 @@ def convert_recording(
     else :func:`load_session`), then written by :func:`write_session` (atomically). Metadata
     the container could not hold is inferred and listed under ``inferred``.
 
+    The written file's +z is the probe axis the options chose, in the source's pose frame:
+    ``convert_probe_axis`` records it (as named, or the unit direction of the tip offset it was
+    taken from), with the other options applied (``convert_*`` keys).
+
     Returns
     -------
     Session
         What was written.
     """
+    options = options or LoadOptions()
     suffix = os.fspath(source).lower()
     csv = suffix.endswith(".csv")
     if csv:
@@ -452,11 +461,19 @@ def convert_recording(
         )[0]
     else:
         session = load_session(source, options=options)[0]
-    applied = _conversion_record(options or LoadOptions(), units if csv else None,
-                                 time_unit if csv else None)  # fmt: skip
+    applied = _conversion_record(options, units if csv else None, time_unit if csv else None)
     session = replace(session, metadata={**session.metadata, **applied})
     write_session(session, out)
     return session
+
+
+def _probe_axis_record(options: LoadOptions) -> str:
+    """``convert_probe_axis``: as named (``+z``, ``X,Y,Z``), ``+z`` by default, or the unit
+    direction of the tip offset it was taken from."""
+    if options.probe_axis_from == "tip offset":
+        unit = ",".join(repr(v) for v in options.probe_axis_unit())
+        return f"{unit} (the tip offset's direction)"
+    return options.probe_axis or "+z"
 
 
 def _conversion_record(
@@ -471,7 +488,7 @@ def _conversion_record(
             if options.pose_frames
             else options.topics.pose
         ),
-        "convert_probe_axis": str(options.probe_axis),
+        "convert_probe_axis": _probe_axis_record(options),
         "convert_tip_offset_mm": "none" if offset is None else ",".join(repr(v) for v in offset),
         "convert_time": options.time,
     }
