@@ -64,3 +64,30 @@ def random_q(limits: dict[str, tuple[float, float]], n: int, seed: int) -> np.nd
     """(n, m) joint coordinates drawn uniformly within ``limits`` (columns in its order)."""
     lo, hi = np.array(list(limits.values())).T
     return np.random.default_rng(seed).uniform(lo, hi, (n, lo.size))
+
+
+#: A remote-centre-of-motion arm (as a surgical robot's instrument arm, e.g. the dVRK PSM, is
+#: kinematically): yaw and pitch about axes that cross at the remote centre, the origin of
+#: ``outer_yaw`` (100, -50, 300) mm in ``base``, then an insertion along the shaft through that
+#: centre and a roll about the shaft. ``shaft``'s origin is W, ``tip``'s +z is the probe axis.
+RCM_ARM = """<?xml version="1.0"?>
+<robot name="rcm-arm">
+  <link name="base"/><link name="yaw_link"/><link name="pitch_link"/><link name="shaft"/>
+  <link name="roll_link"/><link name="tip"/>
+  <joint name="outer_yaw" type="revolute"><parent link="base"/><child link="yaw_link"/>
+    <origin xyz="0.1 -0.05 0.3" rpy="0.2 0 0.1"/><axis xyz="0 0 1"/>
+    <limit lower="-1.5" upper="1.5" effort="1" velocity="1"/></joint>
+  <joint name="outer_pitch" type="revolute"><parent link="yaw_link"/><child link="pitch_link"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/><axis xyz="1 0 0"/>
+    <limit lower="-1.5" upper="1.5" effort="1" velocity="1"/></joint>
+  <joint name="insertion" type="prismatic"><parent link="pitch_link"/><child link="shaft"/>
+    <origin xyz="0 0 -0.2" rpy="0 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="0" upper="0.15" effort="1" velocity="1"/></joint>
+  <joint name="outer_roll" type="continuous"><parent link="shaft"/><child link="roll_link"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/><axis xyz="0 0 1"/></joint>
+  <joint name="tool_tip" type="fixed"><parent link="roll_link"/><child link="tip"/>
+    <origin xyz="0 0 0.3" rpy="0 0 0"/></joint>
+</robot>
+"""
+#: Where RCM_ARM's yaw and pitch axes cross (its mechanical remote centre), mm in ``base``.
+RCM_CENTRE_MM = (100.0, -50.0, 300.0)

@@ -211,7 +211,7 @@ def test_messages_naming_other_joints_are_refused(tmp_path: Path, small_session:
     message = str(err.value)
     assert message.startswith(f"{path}: topic /joint_states: messages name different joints (")
     assert message.endswith(
-        "every message of the joint log must carry the same joints in the same order"
+        "every message of the joint log must carry the same joints (in any order)"
     )
 
 
@@ -234,3 +234,124 @@ def test_joint_log_with_empty_header_stamps(tmp_path: Path, small_session: Sessi
     )
     session = read_session(path, options=LoadOptions(robot=SPEC, time="log"))
     np.testing.assert_allclose(session.wrist_mm, small_session.wrist_mm, atol=1e-9)
+
+
+# -- joint logs in ROS 1 bags and rosbag2 folders, written by rosbags -----------------------------
+
+RCM_JOINTS = ("outer_yaw", "outer_pitch", "insertion", "outer_roll")
+
+
+def _rcm_log(n: int = 300) -> tuple[np.ndarray, np.ndarray]:
+    """Stamps and joint coordinates (rad, m) of the RCM arm sweeping its instrument about the
+    remote centre while inserting and rolling it."""
+    t = np.arange(n) / 100.0
+    stamp = 1_700_000_000 * 10**9 + np.arange(n, dtype=np.int64) * 10_000_000
+    q = np.column_stack(
+        [0.4 * np.sin(1.3 * t), 0.3 * np.cos(0.9 * t), 0.05 + 0.04 * np.sin(0.5 * t), 2.0 * t]
+    )
+    return stamp, q
+
+
+def _rcm_bag(path: Path, kind: str, names: list[tuple[str, ...]], q: np.ndarray,
+             stamp: np.ndarray) -> Path:  # fmt: skip
+    """A joint log (one name tuple per message, positions in that order) and two biopsy events,
+    as sensor_msgs/msg/JointState messages serialised and written by rosbags."""
+    from ._bags import EVENT, TS, _header, _ser, _time, write_bag
+
+    js = TS.types["sensor_msgs/msg/JointState"]
+    empty = np.zeros(0)
+
+    def message(ns: int, joints: tuple[str, ...], row: np.ndarray) -> bytes:
+        header = _header(ns, "base")
+        msg = js(header=header, name=list(joints), position=row, velocity=empty, effort=empty)
+        return _ser(msg, "cdr")
+
+    msgs = [
+        (int(ns), message(int(ns), nm, np.asarray(row, dtype=np.float64)))
+        for ns, nm, row in zip(stamp.tolist(), names, q, strict=True)
+    ]
+    events = [
+        (int(ns), _ser(TS.types[EVENT](stamp=_time(int(ns)), site=site), "cdr"))
+        for ns, site in ((stamp[stamp.size // 6], "RBL"), (stamp[2 * stamp.size // 3], "LAM"))
+    ]
+    if kind == "ros1":
+        path = path.with_suffix(".bag")
+    return write_bag(
+        path, kind, [("/joint_states", "sensor_msgs/msg/JointState", msgs),
+                     ("/biopsy/events", EVENT, events)]
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def rcm_urdf(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from tests._robots import RCM_ARM
+
+    path = tmp_path_factory.mktemp("rcm") / "rcm-arm.urdf"
+    path.write_text(RCM_ARM)
+    return path
+
+
+def _rcm_options(urdf: Path) -> list[str]:
+    return ["--robot", str(urdf), "--base-link", "base", "--probe-link", "tip",
+            "--wrist-link", "shaft"]  # fmt: skip
+
+
+@pytest.mark.parametrize("kind", ["ros1", "sqlite3"])
+def test_rcm_arm_joint_log_fulcrum_is_its_remote_centre(
+    tmp_path: Path, rcm_urdf: Path, kind: str
+) -> None:
+    """A ROS 1 bag / rosbag2 folder of JointState messages (names reordered between messages)
+    analysed with the arm's URDF: A is the remote centre of motion of the model to 0.01 mm."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from fulcrum_analysis.cli import app
+    from tests._robots import RCM_CENTRE_MM
+
+    stamp, q = _rcm_log()
+    order = [RCM_JOINTS, (*RCM_JOINTS[2:], *RCM_JOINTS[:2]), RCM_JOINTS[::-1]]
+    names = [order[i % 3] for i in range(stamp.size)]
+    shuffled = np.array(
+        [[row[RCM_JOINTS.index(j)] for j in nm] for nm, row in zip(names, q, strict=True)]
+    )
+    path = _rcm_bag(tmp_path / f"rcm-{kind}", kind, names, shuffled, stamp)
+    res = CliRunner().invoke(app, ["analyze", str(path), "--json", "-", *_rcm_options(rcm_urdf)])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    np.testing.assert_allclose(doc["fulcrum_mm"], RCM_CENTRE_MM, rtol=0, atol=0.01)
+    # the same log with one order throughout: the same session, bit for bit
+    same = _rcm_bag(tmp_path / f"rcm1-{kind}", kind, [RCM_JOINTS] * stamp.size, q, stamp)
+    spec = RobotSpec(str(rcm_urdf), "base", "tip", "shaft")
+    a = read_session(path, options=LoadOptions(robot=spec))
+    b = read_session(same, options=LoadOptions(robot=spec))
+    np.testing.assert_array_equal(a.wrist_mm, b.wrist_mm)
+    np.testing.assert_array_equal(a.tip_mm, b.tip_mm)
+    # W is 150 to 70 mm behind the remote centre, T 300 mm beyond W
+    np.testing.assert_allclose(np.linalg.norm(a.tip_mm - a.wrist_mm, axis=1), 300.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("kind", ["ros1", "mcap"])
+def test_rcm_arm_joint_log_errors(tmp_path: Path, rcm_urdf: Path, kind: str) -> None:
+    stamp, q = _rcm_log(120)
+    spec = RobotSpec(str(rcm_urdf), "base", "tip", "shaft")
+    names = (*RCM_JOINTS, "gripper")
+    extra = np.column_stack([q, np.zeros(stamp.size)])
+    path = _rcm_bag(tmp_path / f"grip-{kind}", kind, [names] * stamp.size, extra, stamp)
+    with pytest.raises(RobotModelError) as err:
+        read_session(path, options=LoadOptions(robot=spec))
+    assert str(err.value) == (
+        f"{path}: topic /joint_states: joint 'gripper' is not in the robot model rcm-arm.urdf "
+        "(its joints: insertion, outer_pitch, outer_roll, outer_yaw, tool_tip)"
+    )
+    # every other message without the roll: not the same joints
+    part = [RCM_JOINTS if i % 2 else RCM_JOINTS[:3] for i in range(stamp.size)]
+    rows = [row if i % 2 else row[:3] for i, row in enumerate(q)]
+    path = _rcm_bag(tmp_path / f"part-{kind}", kind, part, rows, stamp)  # type: ignore[arg-type]
+    with pytest.raises(SessionFormatError) as err2:
+        read_session(path, options=LoadOptions(robot=spec))
+    assert str(err2.value) == (
+        f"{path}: topic /joint_states: messages name different joints (outer_yaw, outer_pitch, "
+        "insertion and outer_yaw, outer_pitch, insertion, outer_roll); every message of the "
+        "joint log must carry the same joints (in any order)"
+    )

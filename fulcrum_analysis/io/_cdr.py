@@ -751,7 +751,11 @@ def decode_transform_stamped(rows: npt.NDArray[np.uint8], dialect: str = "cdr") 
 def _joint_state_any(rows: npt.NDArray[np.uint8], dialect: str) -> CdrBlock:
     rows = np.asarray(rows, dtype=np.uint8)
     if dialect == "cdr":
-        return decode_joint_state(rows)
+        try:  # the rule: one layout, one set of names in one order, read in one slice
+            return decode_joint_state(rows)
+        except CdrError as err:
+            if "differ in frame_id or joint names" not in err.message:
+                raise
     if rows.shape[0] == 0:
         return CdrBlock(np.zeros(0, np.int64), np.zeros((0, 0)), ())
     cur = _Cursor(rows, dialect)
@@ -759,12 +763,56 @@ def _joint_state_any(rows: npt.NDArray[np.uint8], dialect: str) -> CdrBlock:
     n_names = cur.u32("name[]")
     if (n_names != n_names[0]).any():
         raise CdrError("JointState messages of equal length differ in their number of names")
-    for _ in range(int(n_names[0])):
-        cur.string("a joint name")
+    # each message's names as ids into one list (every name slot has its own distinct texts)
+    names: list[str] = []
+    ids = np.empty((rows.shape[0], int(n_names[0])), dtype=np.int64)
+    for j in range(ids.shape[1]):
+        slot = cur.string("a joint name")
+        local = np.array([_name_id(names, text) for text in cur.texts], dtype=np.int64)
+        ids[:, j] = local[slot]
     n_pos = cur.u32("position[]")
     if (n_pos != n_pos[0]).any():
         raise CdrError("JointState messages of equal length differ in their number of positions")
-    return CdrBlock(stamp, cur.doubles(int(n_pos[0]), "position[]"), tuple(sorted(frames)))
+    values = cur.doubles(int(n_pos[0]), "position[]")
+    if ids.shape[1] and ids.shape[1] != int(n_pos[0]):
+        raise CdrError(
+            f"JointState messages carry {ids.shape[1]} joint names and {int(n_pos[0])} positions"
+        )
+    first = ids[0]
+    if len(set(first.tolist())) != first.size:
+        raise CdrError(f"a JointState message names joint {names[_twice(first)]!r} twice")
+    other = np.flatnonzero((ids != first).any(axis=1))
+    if other.size:  # the same joints in another order: positions put in the first's order
+        values = np.array(values)
+        patterns, which = np.unique(ids[other], axis=0, return_inverse=True)
+        for p, pattern in enumerate(patterns):
+            if sorted(pattern.tolist()) != sorted(first.tolist()):
+                a = ", ".join(names[i] for i in first)
+                b = ", ".join(names[i] for i in pattern)
+                raise CdrError(
+                    f"messages name different joints ({a} and {b}); every message of the "
+                    "joint log must carry the same joints (in any order)"
+                )
+            perm = np.argsort(pattern)[np.argsort(np.argsort(first))]
+            at = other[which.reshape(-1) == p]
+            values[at] = values[at][:, perm]
+    joint_names = tuple(names[i] for i in first)
+    return CdrBlock(stamp, values, tuple(sorted(frames)), joint_names)
+
+
+def _name_id(names: list[str], text: str) -> int:
+    if text not in names:
+        names.append(text)
+    return names.index(text)
+
+
+def _twice(ids: npt.NDArray[np.int64]) -> int:
+    seen: set[int] = set()
+    for i in ids.tolist():
+        if i in seen:
+            return int(i)
+        seen.add(i)
+    raise AssertionError("no name twice")
 
 
 def _biopsy_events_any(rows: npt.NDArray[np.uint8], dialect: str) -> DecodedEvents:

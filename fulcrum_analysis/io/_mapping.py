@@ -260,11 +260,16 @@ class _Collector:
         s = self.series[batch.topic_id]
         if role == "joints":
             first = self.joint_names.setdefault(batch.topic_id, block.names)
+            if block.names != first and sorted(block.names) == sorted(first):
+                # the same joints in another order: the positions in the first messages' order
+                where = {joint: j for j, joint in enumerate(block.names)}
+                values = block.values[:, [where[joint] for joint in first]]
+                block = _cdr.CdrBlock(block.stamp_ns, values, block.frame_ids, first)
             if block.names != first:
                 raise SessionFormatError(
                     f"topic {name}: messages name different joints ({', '.join(first)} and "
                     f"{', '.join(block.names)}); every message of the joint log must carry "
-                    "the same joints in the same order",
+                    "the same joints (in any order)",
                     path=self.path,
                 )
         if role in ("truth", "joints") and s.width == 0:
