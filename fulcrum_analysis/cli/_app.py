@@ -421,6 +421,20 @@ _LOADING: list[tuple[str, Any, Any]] = [
         JOINTS_TOPIC,
     ),
     (
+        "pose_transform",
+        Annotated[
+            str | None,
+            typer.Option(
+                "--pose-transform",
+                metavar="NAME",
+                help="PLUS sequence metafiles (.mha, .mhd): the transform that is the probe "
+                "pose, e.g. ProbeToTracker (default: the only one in the file).",
+                show_default=False,
+            ),
+        ],
+        None,
+    ),
+    (
         "salvage",
         Annotated[
             bool,
@@ -491,6 +505,7 @@ def load_options_from(
     probe_link: str | None = None,
     wrist_link: str | None = None,
     joints_topic: str = JOINTS_TOPIC,
+    pose_transform: str | None = None,
     salvage: bool = False,
     session_source: SourceChoice | None = None,
 ) -> LoadOptions:
@@ -540,6 +555,7 @@ def load_options_from(
             robot=spec,
             salvage=salvage,
             source=None if session_source is None else SourceChoice(session_source).value,
+            pose_transform=pose_transform,
         )
     except FulcrumAnalysisError as err:  # a zero --tip-offset-mm without --probe-axis
         raise typer.BadParameter(str(err), param_hint="--tip-offset-mm") from None

@@ -181,6 +181,9 @@ class LoadOptions:
     salvage : bool
         Read every complete, CRC-valid chunk of a truncated or damaged MCAP file instead of
         refusing it (``Session.salvage`` says what was recovered and lost).
+    pose_transform : str or None
+        PLUS sequence metafiles: the transform that is the probe pose (``ProbeToTracker``);
+        default: the only one in the file.
     robot : RobotSpec or None
         Compute W, u and T from a joint log by the forward kinematics of a robot model
         (:mod:`fulcrum_analysis.io.robot`) instead of reading a pose topic.
@@ -201,6 +204,7 @@ class LoadOptions:
     robot: RobotSpec | None = None
     salvage: bool = False
     source: str | None = None
+    pose_transform: str | None = None
 
     def __post_init__(self) -> None:
         if self.source is not None and self.source not in LOAD_SOURCES:

@@ -125,6 +125,8 @@ class Streams:
     truth: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     zero_header: dict[str, bool] = field(default_factory=dict)
     joints: JointStream | None = None
+    #: what the reader (not the mapping) decided and the user should know, one line each
+    notes: list[str] = field(default_factory=list)
 
     def found(self) -> str:
         """The topic names found, for error messages."""
@@ -477,7 +479,7 @@ def build_session(
     options = options or LoadOptions()
     path, topics = streams.path, options.topics
     meta, inferred = _metadata(streams, options)
-    notes: list[str] = []
+    notes: list[str] = list(streams.notes)
     for role, stream, topic in (
         ("tip", streams.tip, topics.tip),
         ("events", streams.events, topics.events),

@@ -740,10 +740,11 @@ def _gather(
 
 
 def is_recording(path: Path) -> bool:
-    """Whether ``path`` is a recording: ``*.mcap``, ``*.bag`` or a rosbag2 folder."""
+    """Whether ``path`` is a recording: ``*.mcap``, ``*.bag``, a rosbag2 folder or a PLUS
+    sequence metafile (``*.mha``, ``*.mhd``: a tracked tool's poses)."""
     if path.is_dir():
         return (path / "metadata.yaml").is_file()
-    return path.is_file() and path.suffix.lower() in (".mcap", ".bag")
+    return path.is_file() and path.suffix.lower() in (".mcap", ".bag", ".mha", ".mhd")
 
 
 def open_source(path: str | os.PathLike[str], *, salvage: bool = False) -> Source:

@@ -39,6 +39,7 @@ from fulcrum_analysis.io._format import (
 from fulcrum_analysis.io._mapping import build_session, read_streams
 from fulcrum_analysis.io._mcap import ChannelData
 from fulcrum_analysis.io._mcap import write_mcap as _write_mcap
+from fulcrum_analysis.io._plus import is_plus_file, read_plus_streams
 from fulcrum_analysis.io._salvage import keep_what_pairs, with_salvage_report
 from fulcrum_analysis.io._source import open_source
 from fulcrum_analysis.io.robot import JOINTS_TOPIC, JointLog, load_robot, read_kinematic_sd
@@ -319,6 +320,8 @@ def load_session(
     if topics is not None:
         options = replace(options, topics=topics)
     spath = os.fspath(path)
+    if is_plus_file(spath):  # a tracked tool's PLUS sequence metafile: its header's poses
+        return build_session(read_plus_streams(spath, options.pose_transform), options)
     with open_source(spath, salvage=options.salvage) as source:
         streams = read_streams(source, options, truth=truth, progress=progress)
     if options.salvage:
