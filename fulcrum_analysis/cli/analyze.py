@@ -212,7 +212,8 @@ def analyze(
     file: Annotated[
         Path,
         typer.Argument(
-            help="A session: MCAP file, rosbag2 folder (sqlite3 or mcap) or ROS 1 bag.",
+            help="A session: MCAP file, rosbag2 folder (sqlite3 or mcap), ROS 1 bag or PLUS "
+            "sequence metafile (.mha, .mhd).",
             show_default=False,
         ),
     ],

@@ -46,7 +46,7 @@ def convert(
         Path,
         typer.Argument(
             help="A CSV of poses (columns in data_schema/README.md), an MCAP file, a rosbag2 "
-            "folder or a ROS 1 bag.",
+            "folder, a ROS 1 bag or a PLUS sequence metafile (.mha, .mhd).",
             show_default=False,
         ),
     ],

@@ -193,9 +193,9 @@ def read_plus_streams(path: str | os.PathLike[str], pose_transform: str | None =
     _check_image_data(spath, header, end)
     frames: dict[int, dict[str, tuple[int, str, str]]] = {}
     for line, key, value in fields:
-        m = _FRAME.fullmatch(key)
-        if m:
-            frames.setdefault(int(m.group(1)), {})[m.group(2)] = (line, value, key)
+        match = _FRAME.fullmatch(key)
+        if match:
+            frames.setdefault(int(match.group(1)), {})[match.group(2)] = (line, value, key)
     found = sorted(
         {
             f[: -len("Transform")]
