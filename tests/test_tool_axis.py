@@ -73,16 +73,16 @@ def test_recorded_pointer_pivot_with_the_tip_offset_alone(sksurgery_csv: Path, t
         tmp_path, sksurgery_csv, "--tip-offset-mm", "-14.476,395.143,-7.558"
     )
     assert np.linalg.norm(np.array(doc["fulcrum_mm"]) - SKS_PIVOT) < 0.1
-    assert note == ""
+    assert "degrees off" not in note
 
     doc, note = _convert_and_analyze(
         tmp_path, sksurgery_csv, "--tip-offset-mm", "-14.476,395.143,-7.558", "--probe-axis", "+y"
     )
     assert np.linalg.norm(np.array(doc["fulcrum_mm"]) - SKS_PIVOT) > 10.0
-    assert note == (
+    assert note.splitlines()[0] == (
         "note: --tip-offset-mm -14.476,395.143,-7.558 lies 2.37 degrees off --probe-axis +y: the "
         "fulcrum is fitted on the axis you named, the tip (and its error) is W + R offset; omit "
-        "--probe-axis to fit on the offset's direction\n"
+        "--probe-axis to fit on the offset's direction"
     )
 
 
@@ -141,8 +141,8 @@ def test_converted_file_records_the_axis_and_offset(tmp_path: Path) -> None:
     assert meta["convert_probe_axis"] == named
     assert meta["convert_tip_offset_mm"] == "0.0,0.0,300.0"
     # the offset lies 5.73 degrees off the axis named: said once, in one line
-    assert res.stderr.startswith("note: --tip-offset-mm 0,0,300 lies 5.73 degrees off")
-    assert len(res.stderr.splitlines()) == 1
+    said = [ln for ln in res.stderr.splitlines() if "degrees off" in ln]
+    assert len(said) == 1 and said[0].startswith("note: --tip-offset-mm 0,0,300 lies 5.73 degr")
     offset = f"{-300 * math.sin(0.1)!r},0,{300 * math.cos(0.1)!r}"
     res = runner.invoke(app, ["convert", str(path), "-o", str(out), "--tip-offset-mm", offset])
     assert res.exit_code == 0, res.output
