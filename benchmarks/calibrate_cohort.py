@@ -5,10 +5,10 @@ Run: ``python benchmarks/calibrate_cohort.py --seeds 1-30 [--patients 9] [--work
 Simulates the cohort of each seed (in memory, nothing written), analyses every patient as
 ``fulcrum-analysis report`` does (:func:`fulcrum_analysis.analysis.analyze_session`, every fulcrum
 definition) and prints, per seed, the cohort mean |eps| at the biopsy sites under each
-definition with its 95 % bootstrap interval over patients; then the distribution of the cohort
-mean over the seeds (median, quartiles, range), and how often a seed's interval covers the mean
-over all seeds' cores (the bootstrap's coverage on the simulator itself; with 9 patients it is
-below 95 %).
+definition with its 95 % interval over patients (:func:`fulcrum_analysis.cohort_interval`);
+then the distribution of the cohort mean over the seeds (median, quartiles, range), and how
+often a seed's interval covers the mean over all seeds' cores (the interval's coverage on the
+simulator itself).
 
 The drift amplitudes of ``fulcrum_analysis.sim.cohort`` were scaled so that over seeds 1-30
 the ``all`` cohort mean is centred on the paper's 7.5 mm; seed 0 (the default cohort) was not
@@ -19,7 +19,8 @@ Measured here (``--seeds 1-30``, 9 patients each): cohort mean under ``all`` med
 (quartiles 6.35-8.37, range 4.29-10.89; mean over every seed's cores 7.46 mm); ``survey`` median
 13.95 mm (range 7.62-21.03); ``holds`` 7.40; ``sites`` 7.49; ``cross`` 7.81 mm. A seed's 95 %
 interval covered the all-seed mean in 26 of 30 seeds for ``all`` and ``cross``, 24 of 30 for
-the others.
+the others (measured with the BCa interval, the default until issue 21; not re-measured with the
+studentized one).
 """
 
 from __future__ import annotations
@@ -34,8 +35,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from fulcrum_analysis import cohort_interval
 from fulcrum_analysis.analysis import FULCRUM_DEFINITIONS, analyze_session
-from fulcrum_analysis.core.bootstrap import cohort_mean_ci
 from fulcrum_analysis.sim.cohort import simulate_patient
 
 PAPER_MM = 7.5
@@ -75,7 +76,7 @@ def main() -> int:
         s: out[k * args.patients : (k + 1) * args.patients] for k, s in enumerate(args.seeds)
     }
     print(f"cohort mean |eps| at the biopsy sites (mm), {args.patients} patients per seed, "
-          "95 % interval: bootstrap over patients (BCa, 9999 resamples, seed 0)")  # fmt: skip
+          "95 % interval over patients (fulcrum_analysis.cohort_interval's default)")  # fmt: skip
     print("seed  " + "  ".join(f"{n:>22}" for n in FULCRUM_DEFINITIONS))
     means: dict[str, list[float]] = {n: [] for n in FULCRUM_DEFINITIONS}
     cis: dict[str, list[tuple[float, float]]] = {n: [] for n in FULCRUM_DEFINITIONS}
@@ -86,11 +87,11 @@ def main() -> int:
             if not any(d.size for d in data):
                 cells.append(f"{'not computed':>22}")
                 continue
-            ci = cohort_mean_ci(data)
+            ci = cohort_interval(data)
             means[name].append(ci.estimate)
             cis[name].append((np.nan if ci.low is None else ci.low,
                               np.nan if ci.high is None else ci.high))  # fmt: skip
-            cells.append(f"{ci.estimate:6.2f} ({ci.low:5.2f}-{ci.high:5.2f})".rjust(22))
+            cells.append(f"{ci.estimate:6.2f} ({ci.format_interval()})".rjust(22))
         print(f"{s:>4}  " + "  ".join(cells))
     print()
     print(f"over {len(args.seeds)} seeds ({args.seeds[0]}-{args.seeds[-1]}); paper: {PAPER_MM} mm")

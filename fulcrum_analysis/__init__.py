@@ -8,7 +8,8 @@ and :mod:`fulcrum_analysis.cli` (the command line).
 
 The main entry points are here too (imported when first used, so ``import fulcrum_analysis``
 stays light): :func:`read_session`, :func:`write_session`, :func:`analyze_session`,
-:func:`simulate_cohort`, :func:`report_cohort`, :func:`run_control_study`, and the records
+:func:`simulate_cohort`, :func:`report_cohort`, :func:`run_control_study`,
+:func:`cohort_interval` (the cohort mean's interval, patients as clusters), and the records
 :class:`Session` and :class:`SessionAnalysis`.
 """
 
@@ -20,6 +21,7 @@ from fulcrum_analysis._version import __version__
 
 if TYPE_CHECKING:
     from fulcrum_analysis.analysis import SessionAnalysis, analyze_session
+    from fulcrum_analysis.core.interval import cohort_interval
     from fulcrum_analysis.io import read_session, write_session
     from fulcrum_analysis.report.cohort import report_cohort
     from fulcrum_analysis.session import Session
@@ -31,6 +33,7 @@ _EXPORTS = {
     "Session": "fulcrum_analysis.session",
     "SessionAnalysis": "fulcrum_analysis.analysis",
     "analyze_session": "fulcrum_analysis.analysis",
+    "cohort_interval": "fulcrum_analysis.core.interval",
     "read_session": "fulcrum_analysis.io",
     "write_session": "fulcrum_analysis.io",
     "report_cohort": "fulcrum_analysis.report.cohort",
@@ -43,6 +46,7 @@ __all__ = [
     "SessionAnalysis",
     "__version__",
     "analyze_session",
+    "cohort_interval",
     "read_session",
     "report_cohort",
     "run_control_study",

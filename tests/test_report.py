@@ -236,18 +236,20 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
     assert len(doc["patients"][0]["sites"]) == 15
     assert doc["failed"] == [{"file": "broken.mcap", "error": "broken.mcap: chunk CRC mismatch"}]
     assert doc["provenance"]["command_line"] == "pytest"
-    # the cohort mean's bootstrap interval, for the paper's definition and every other
+    # the cohort mean's interval over patients, for the paper's definition and every other
     lo, hi = doc["cohort"]["mean_error_mm_ci95"]
     assert lo < doc["cohort"]["mean_error_mm"] < hi
     defs = doc["cohort"]["definitions"]
     assert list(defs) == ["all", "survey", "holds", "sites", "cross"]
     assert defs["all"]["mean_error_mm"] == pytest.approx(doc["cohort"]["mean_error_mm"])
     assert defs["all"]["mean_error_mm_ci95"] == [lo, hi]
-    assert doc["cohort"]["bootstrap"]["n_resamples"] == 9999
+    how = doc["cohort"]["interval"]
+    assert (how["method"], how["n_resamples"], how["confidence"]) == ("studentized", 9999, 0.95)
     intervals = pd.read_csv(out / "tables/cohort_intervals.csv")
     first = intervals.iloc[0]
     assert (first["definition"], first["group"]) == ("all", "all")
     assert first["ci95_low_mm"] == pytest.approx(lo) and first["n_patients"] == 3
+    assert (first["method"], first["n_resamples"]) == ("studentized", 9999)
     assert [i["file"] for i in doc["provenance"]["inputs"]] == [
         "patient-01.mcap", "broken.mcap", "patient-02.mcap", "patient-03.mcap"
     ]  # fmt: skip
@@ -267,6 +269,9 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
     assert "broken.mcap: chunk CRC mismatch" in page
     assert "cd" * 32 in page and "ab" * 32 in page  # SHA-256 of the inputs
     assert "fulcrum-analysis " in page and "<code>pytest</code>" in page
+    # the interval is resampled: its ends to 0.1 mm, the method named beside them
+    assert f'<td class="text">{lo:.1f} to {hi:.1f}</td><td class="text">studentized</td>' in page
+    assert f"{lo:.2f}" not in page.split('id="statistics"')[1].split("</section>")[0]
 
 
 def test_patient_id_with_script_is_escaped(tmp_path: Path) -> None:

@@ -12,8 +12,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from fulcrum_analysis import cohort_interval
 from fulcrum_analysis.analysis import FULCRUM_DEFINITIONS, analyze_session
-from fulcrum_analysis.core.bootstrap import cohort_difference_ci, cohort_mean_ci
 from fulcrum_analysis.report.figures import (
     cohort_boxplot_figure,
     sensitivity_figure,
@@ -61,27 +61,36 @@ def test_every_definition_has_its_cohort_interval_resampling_patients(sessions, 
             assert name == "holds" and row["note"] == "not computed for any session"
             assert np.isnan(row["mean_error_mm"])
             continue
-        ref = cohort_mean_ci(norms, seed=0)
+        ref = cohort_interval(norms)
         assert row["n_patients"] == 3 and row["n_cores"] == ref.n_cores
         assert row["mean_error_mm"] == pytest.approx(ref.estimate, rel=1e-12)
         assert (row["ci95_low_mm"], row["ci95_high_mm"]) == pytest.approx((ref.low, ref.high))
+        assert (row["method"], row["n_resamples"]) == ("studentized", 9999)
 
 
 def test_systematic_targeted_and_per_site_rows(sessions, table) -> None:
     sys_ = _norms(sessions, "all", lambda s: not s.startswith("T"))
     tgt = _norms(sessions, "all", lambda s: s.startswith("T"))
-    diff = cohort_difference_ci(sys_, tgt, seed=0)
+    diff = cohort_interval(sys_, minus=tgt)
     row = table[(table["definition"] == "all") & (table["group"] == "systematic - targeted")]
     assert row.iloc[0]["mean_error_mm"] == pytest.approx(diff.estimate, rel=1e-12)
     assert row.iloc[0]["n_patients"] == 2  # p2 has no targeted core
     rbl = table[(table["definition"] == "survey") & (table["group"] == "RBL")].iloc[0]
-    ref = cohort_mean_ci(_norms(sessions, "survey", lambda s: s == "RBL"), seed=0)
+    ref = cohort_interval(_norms(sessions, "survey", lambda s: s == "RBL"))
     assert rbl["mean_error_mm"] == pytest.approx(ref.estimate, rel=1e-12)
     summary = interval_summary(table)
     assert summary["mean_error_mm_ci95"] == [
-        pytest.approx(cohort_mean_ci(_norms(sessions, "all"), seed=0).low),
-        pytest.approx(cohort_mean_ci(_norms(sessions, "all"), seed=0).high),
+        pytest.approx(cohort_interval(_norms(sessions, "all")).low),
+        pytest.approx(cohort_interval(_norms(sessions, "all")).high),
     ]
+    how = summary["interval"]
+    assert (how["method"], how["n_resamples"], how["seed"], how["decimals"]) == (
+        "studentized",
+        9999,
+        0,
+        1,
+    )
+    assert how["description"].startswith("studentized (bootstrap-t) bootstrap over patients")
     assert summary["systematic_minus_targeted_mm"] == pytest.approx(diff.estimate)
     assert list(summary["definitions"]) == list(FULCRUM_DEFINITIONS)
 

@@ -48,6 +48,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
+from html import escape as _e
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -61,6 +62,7 @@ from fulcrum_analysis._pool import local_process_pool, map_ordered, shut_down_af
 from fulcrum_analysis._text import summary_html, summary_repr
 from fulcrum_analysis._version import __version__
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, check_option
+from fulcrum_analysis.core.interval import format_interval
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import is_recording
 from fulcrum_analysis.report import figures as figs
@@ -413,17 +415,31 @@ def _statistics_section(intervals: pd.DataFrame, png: bytes | None) -> HtmlSecti
 
     shown = intervals[
         intervals["group"].isin(["all", "systematic", "targeted", "systematic - targeted"])
-    ][["definition", "group", "n_patients", "n_cores", "mean_error_mm", "ci95_low_mm",
-       "ci95_high_mm", "note"]]  # fmt: skip
+    ].copy()
+    shown["95 % interval (mm)"] = [
+        format_interval(lo, hi, m, " to ")
+        for lo, hi, m in zip(shown["ci95_low_mm"], shown["ci95_high_mm"], shown["method"],
+                             strict=True)
+    ]  # fmt: skip
+    shown = shown[["definition", "group", "n_patients", "n_cores", "mean_error_mm",
+                   "95 % interval (mm)", "method", "note"]]  # fmt: skip
+    how = interval_summary(intervals)["interval"]
+    resampled = (
+        f", {how['n_resamples']} resamples, seed {how['seed']}; its ends carry Monte Carlo "
+        "error, so they are shown to 0.1 mm"
+        if how["n_resamples"] is not None
+        else ""
+    )
     body = (
-        "<p>The cohort mean |eps| with a 95 % interval from a bootstrap over patients (the "
-        "cores of a patient are resampled together; BCa, 9999 resamples, seed 0), under each "
-        "definition of the samples A is fitted on: <b>all</b> (every sample, the paper's, "
-        "in-sample), <b>survey</b> (before the first core: A known before any core), "
+        "<p>The cohort mean |eps| with a 95 % interval that treats patients as the independent "
+        f"units (the cores of a patient go together: {_e(how['description'])}{resampled}), "
+        "under each definition of the samples A is fitted on: <b>all</b> (every sample, the "
+        "paper's, in-sample), <b>survey</b> (before the first core: A known before any core), "
         "<b>holds</b> (the locked holds), <b>sites</b> (one pose per core), <b>cross</b> "
-        "(leave one core out, 15 s either side). With few patients a bootstrap interval is "
-        "too narrow; per site, see <code>tables/cohort_intervals.csv</code>.</p>"
-        + table_html(shown, digits=2, text_columns=("definition", "group", "note"))
+        "(leave one core out, 15 s either side). "
+        f"{_e(how['coverage'])} Per site, see "
+        "<code>tables/cohort_intervals.csv</code>.</p>"
+        + table_html(shown, digits=2, text_columns=("definition", "group", "method", "note"))
     )
     figures = () if png is None else (
         (png, f"The cohort mean under each definition with its 95 % interval; the dashed "

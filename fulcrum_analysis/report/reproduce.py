@@ -188,8 +188,9 @@ def _fmt(v: float | None, digits: int = 2) -> str:
     return "–" if v is None or not np.isfinite(v) else f"{v:.{digits}f}"
 
 
-def _interval(ci: Sequence[float] | None) -> str:
-    return "–" if not ci else f"{ci[0]:.2f} to {ci[1]:.2f}"
+def _interval(ci: Sequence[float] | None, decimals: int = 2) -> str:
+    """An interval's ends, to the ``decimals`` its method supports (``cohort.interval``)."""
+    return "–" if not ci else f"{ci[0]:.{decimals}f} to {ci[1]:.{decimals}f}"
 
 
 #: What each fulcrum definition fits A on (the README's sensitivity table).
@@ -250,6 +251,8 @@ def _bars_sentence(bars: dict[str, int] | None) -> str:
 
 def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
     c = doc["cohort"]
+    how = c.get("interval") or {}
+    digits = int(how.get("decimals", 2))
     ctl = doc.get("control")
     typical = doc["typical_patient"]
     lines = [
@@ -290,8 +293,8 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
         f"{c['n_patients_tracked_lateral_span_over_20mm']:.0f} |",
         f"| biopsy cores per patient | 12 systematic + 3 targeted | "
         f"{c['n_sites'] / max(c['n_patients'], 1):.0f} |",
-        f"| 95 % interval of the cohort mean, bootstrap over patients (mm) | – | "
-        f"{_interval(c.get('mean_error_mm_ci95'))} |",
+        f"| 95 % interval of the cohort mean, patients as clusters (mm) | – | "
+        f"{_interval(c.get('mean_error_mm_ci95'), digits)} ({how.get('method', '–')}) |",
     ]
     if ctl:
         m = ctl["mean_error_mm"]
@@ -384,20 +387,21 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
             )
     defs = c.get("definitions") or {}
     if defs:
-        boot = c.get("bootstrap", {})
+        resampled = (
+            f", {how['n_resamples']} resamples, seed {how['seed']}"
+            if how.get("n_resamples") is not None
+            else ""
+        )
         lines += [
             "",
             "## How much the cohort mean depends on where A comes from",
             "",
             "The paper fits A on every sample of the session, then measures the error at poses "
             "that were part of the fit (in-sample). The same cohort under each definition of "
-            "the samples A is fitted on, with the cohort mean's 95 % interval from a bootstrap "
-            f"over patients (the cores of a patient resampled together; BCa, "
-            f"{boot.get('n_resamples', '–')} resamples, seed {boot.get('seed', '–')}). With 9 "
-            "patients a bootstrap interval is too narrow: over seeds 1-30 of the simulator a "
-            "seed's interval covers the all-seed mean in 24-26 of 30 (`python "
-            "benchmarks/calibrate_cohort.py --seeds 1-30`), not 95 %. `analyze --fulcrum-from "
-            "NAME` picks the definition for one session.",
+            "the samples A is fitted on, with the cohort mean's 95 % interval treating patients "
+            f"as the independent units (the cores of a patient go together: "
+            f"{how.get('description', '–')}{resampled}). {how.get('coverage', '')} "
+            "`analyze --fulcrum-from NAME` picks the definition for one session.",
             "",
             "| definition | A fitted on | mean (mm) | 95 % interval (mm) | systematic (mm) "
             "| targeted (mm) | systematic − targeted (mm) |",
@@ -407,9 +411,9 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
             diff = d.get("systematic_minus_targeted_mm")
             lines.append(
                 f"| {name} | {_DEFINITION_TEXT.get(name, name)} | {_fmt(d['mean_error_mm'])} | "
-                f"{_interval(d['mean_error_mm_ci95'])} | {_fmt(d.get('systematic_mm'))} | "
-                f"{_fmt(d.get('targeted_mm'))} | {_fmt(diff)} "
-                f"({_interval(d.get('systematic_minus_targeted_mm_ci95'))}) |"
+                f"{_interval(d['mean_error_mm_ci95'], digits)} | "
+                f"{_fmt(d.get('systematic_mm'))} | {_fmt(d.get('targeted_mm'))} | {_fmt(diff)} "
+                f"({_interval(d.get('systematic_minus_targeted_mm_ci95'), digits)}) |"
             )
         lines += [
             "",
@@ -429,7 +433,7 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
     lines += ["", "## Figures", ""]
     captions = {
         "fig8": "Fig. 8: tip error at the biopsy sites, per patient, with the cohort mean and "
-        "its 95 % interval (bootstrap over patients)",
+        "its 95 % interval (patients as clusters)",
         "sensitivity": "The cohort mean under each fulcrum definition with its 95 % interval; "
         "the dashed line is the paper's 7.5 mm",
         "fig7": f"Fig. 7: tip error at the 15 sites of {typical} (the patient nearest the "

@@ -1,8 +1,9 @@
 """Cohort statistics of the report: the mean tip error with a 95 % interval, under every definition.
 
 The cores of a patient are not independent (one anatomy, one fulcrum fit), so every interval
-resamples *patients* (:func:`fulcrum_analysis.core.bootstrap.cohort_mean_ci`: BCa,
-:data:`~fulcrum_analysis.core.bootstrap.N_RESAMPLES` resamples, seed :data:`BOOTSTRAP_SEED`).
+treats *patients* as the independent units (:func:`fulcrum_analysis.cohort_interval`, method
+:data:`~fulcrum_analysis.core.interval.DEFAULT_METHOD`: the cluster-robust t interval of the
+pooled mean, chosen by its coverage; a resampled method uses seed :data:`BOOTSTRAP_SEED`).
 Sessions that carry one patient id are one patient here.
 
 :func:`interval_table` has one row per fulcrum definition
@@ -21,12 +22,12 @@ import numpy as np
 import pandas as pd
 
 from fulcrum_analysis.analysis import FULCRUM_DEFINITIONS
-from fulcrum_analysis.core.bootstrap import (
+from fulcrum_analysis.core.interval import (
     CONFIDENCE,
-    N_RESAMPLES,
+    DEFAULT_METHOD,
+    INTERVAL_METHODS,
     CohortInterval,
-    cohort_difference_ci,
-    cohort_mean_ci,
+    cohort_interval,
 )
 from fulcrum_analysis.report.patient import PatientResult
 from fulcrum_analysis.sites import site_kind, site_sort_key
@@ -40,7 +41,7 @@ __all__ = [
     "interval_table",
 ]
 
-#: Seed of every cohort bootstrap of the report.
+#: Seed of every resampled cohort interval of the report.
 BOOTSTRAP_SEED = 0
 #: The paper's cohort mean tip error (§2.3, Fig. 8), mm.
 PAPER_MEAN_ERROR_MM = 7.5
@@ -90,7 +91,7 @@ def _row(definition: str, group: str, ci: CohortInterval | None, note: str = "")
         return {
             "definition": definition, "group": group, "n_patients": 0, "n_cores": 0,
             "mean_error_mm": np.nan, "ci95_low_mm": np.nan, "ci95_high_mm": np.nan,
-            "method": "", "n_resamples": N_RESAMPLES, "note": note,
+            "method": "", "n_resamples": None, "note": note,
         }  # fmt: skip
     return {
         "definition": definition,
@@ -106,23 +107,35 @@ def _row(definition: str, group: str, ci: CohortInterval | None, note: str = "")
     }
 
 
-def interval_table(results: Sequence[PatientResult], *, seed: int = BOOTSTRAP_SEED) -> pd.DataFrame:
-    """Cohort mean |eps| with its bootstrap interval, per definition and group.
+def interval_table(
+    results: Sequence[PatientResult],
+    *,
+    seed: int = BOOTSTRAP_SEED,
+    method: str = DEFAULT_METHOD,
+) -> pd.DataFrame:
+    """Cohort mean |eps| with its interval over patients, per definition and group.
 
     Parameters
     ----------
     results
         The analysed sessions.
     seed
-        Seed of the bootstraps (each row uses it, so rows are reproducible one by one).
+        Seed of a resampled method (each row uses it, so rows are reproducible one by one).
+    method
+        A key of :data:`~fulcrum_analysis.core.interval.INTERVAL_METHODS`.
 
     Returns
     -------
     DataFrame
         Columns :data:`INTERVAL_COLUMNS`; lengths in mm. For ``systematic - targeted`` the
         mean is the difference of the pooled means. A definition no session could compute has
-        one ``all`` row with NaN numbers and a ``note``.
+        one ``all`` row with NaN numbers and a ``note``. ``n_resamples`` is empty for a method
+        that does not resample.
     """
+
+    def ci(data: list[np.ndarray], minus: list[np.ndarray] | None = None) -> CohortInterval:
+        return cohort_interval(data, CONFIDENCE, method, minus=minus, seed=seed)
+
     errors = definition_errors(results)
     patients = list(dict.fromkeys(r.patient_id for r in results))
     rows = []
@@ -133,24 +146,44 @@ def interval_table(results: Sequence[PatientResult], *, seed: int = BOOTSTRAP_SE
             continue
         n_missing = len(set(patients) - set(e["patient"].astype(str)))
         note = f"{n_missing} patient(s) could not compute it" if n_missing else ""
-        rows.append(_row(name, "all", cohort_mean_ci(_per_patient(e, patients), seed=seed), note))
+        rows.append(_row(name, "all", ci(_per_patient(e, patients)), note))
         by_kind = {k: _per_patient(e[e["kind"] == k], patients) for k in ("systematic", "targeted")}
         for kind, data in by_kind.items():
             if any(a.size for a in data):
-                rows.append(_row(name, kind, cohort_mean_ci(data, seed=seed)))
+                rows.append(_row(name, kind, ci(data)))
         if all(any(a.size for a in v) for v in by_kind.values()):
             sys_, tgt = by_kind["systematic"], by_kind["targeted"]
             if any(a.size and b.size for a, b in zip(sys_, tgt, strict=True)):
-                rows.append(_row(name, _DIFFERENCE, cohort_difference_ci(sys_, tgt, seed=seed)))
+                rows.append(_row(name, _DIFFERENCE, ci(sys_, tgt)))
         for label in sorted(set(e["site"].astype(str)), key=site_sort_key):
             data = _per_patient(e[e["site"] == label], patients)
-            rows.append(_row(name, label, cohort_mean_ci(data, seed=seed)))
-    return pd.DataFrame(rows, columns=list(INTERVAL_COLUMNS))
+            rows.append(_row(name, label, ci(data)))
+    table = pd.DataFrame(rows, columns=list(INTERVAL_COLUMNS))
+    table["n_resamples"] = table["n_resamples"].astype("Int64")
+    return table
 
 
 def _ci(row: pd.Series) -> list[float] | None:
     lo, hi = float(row["ci95_low_mm"]), float(row["ci95_high_mm"])
     return [lo, hi] if np.isfinite(lo) and np.isfinite(hi) else None
+
+
+def _method_entry(table: pd.DataFrame) -> dict[str, Any]:
+    """How the intervals of ``table`` were made (its ``method`` column names it)."""
+    name = next((m for m in table["method"] if m in INTERVAL_METHODS), DEFAULT_METHOD)
+    method = INTERVAL_METHODS[name]
+    resamples = [int(n) for n in table["n_resamples"].dropna()]
+    return {
+        "method": name,
+        "description": method.description,
+        "clusters": "patients (every core of a patient counts with it)",
+        "statistic": "pooled mean |eps| over the cores",
+        "confidence": CONFIDENCE,
+        "n_resamples": max(resamples) if method.resampled and resamples else None,
+        "seed": BOOTSTRAP_SEED if method.resampled else None,
+        "decimals": method.decimals,
+        "coverage": method.coverage,
+    }
 
 
 def interval_summary(table: pd.DataFrame, primary: str = "all") -> dict[str, Any]:
@@ -160,8 +193,9 @@ def interval_summary(table: pd.DataFrame, primary: str = "all") -> dict[str, Any
     -------
     dict
         ``mean_error_mm_ci95`` (the primary definition's ``[lo, hi]``),
-        ``systematic_minus_targeted_mm`` and its ``_ci95``, ``bootstrap`` (how the intervals
-        were made) and ``definitions``: per definition its ``mean_error_mm``,
+        ``systematic_minus_targeted_mm`` and its ``_ci95``, ``interval`` (how the intervals
+        were made: the method's name and description, confidence, and the resamples and seed
+        of a resampled method, else null) and ``definitions``: per definition its ``mean_error_mm``,
         ``mean_error_mm_ci95``, ``n_patients``, ``n_cores``, systematic / targeted means
         with intervals, and ``note``.
     """
@@ -196,13 +230,6 @@ def interval_summary(table: pd.DataFrame, primary: str = "all") -> dict[str, Any
         "mean_error_mm_ci95": None if primary_row is None else _ci(primary_row),
         "systematic_minus_targeted_mm": None if diff is None else float(diff["mean_error_mm"]),
         "systematic_minus_targeted_mm_ci95": None if diff is None else _ci(diff),
-        "bootstrap": {
-            "resampled": "patients (every core of a resampled patient comes along)",
-            "statistic": "pooled mean |eps| over the cores",
-            "method": "BCa (scipy.stats.bootstrap's draws and arithmetic, exact ties)",
-            "n_resamples": N_RESAMPLES,
-            "confidence": CONFIDENCE,
-            "seed": BOOTSTRAP_SEED,
-        },
+        "interval": _method_entry(table),
         "definitions": definitions,
     }
