@@ -88,6 +88,60 @@ def test_first_order_budget_matches_monte_carlo(session: Session) -> None:
     )
 
 
+def _noise_sd(chain: KinematicChain) -> np.ndarray:
+    """Per-sample encoder noise: 0.1 deg per rotary joint, 0.05 mm per prismatic one."""
+    return np.array(
+        [0.0 if p.kind == "length" else np.radians(0.1) if p.unit == "rad" else 0.05
+         for p in chain.parameters]
+    )  # fmt: skip
+
+
+@pytest.mark.slow
+def test_encoder_noise_matches_monte_carlo_and_averages_down_in_a(session: Session) -> None:
+    """Independent noise planted on every joint reading of every sample, 150 draws: the spread
+    of eps at each site is the predicted one (a site's variance from 150 draws of about 3
+    components has a relative sampling sd of about sqrt(2 / 450) = 7 %: 30 % allowed; pooled
+    over the 15 sites about 2 %: 8 % allowed), and so is A's (dominated by one direction:
+    sampling sd of its sd about 6 %, 25 % allowed). A's spread is a fraction of a site's: the
+    fit averages the noise over every sample, a site's own reading does not. The noise also
+    biases A (noisy axes, second order in the sd: about 0.5 mm here), which the first-order
+    budget does not contain and says so; the spreads are compared about the draws' means."""
+    robot = free_wrist()
+    chain = robot.chain
+    q = robot.solve(session.wrist_mm, session.axis, session.tip_mm)
+    sites = session.event_indices()
+    noise = _noise_sd(chain)
+    budget = kinematic_budget(chain, q, np.zeros(noise.size), sites, wrist_link=WRIST,
+                              noise_sd=noise)  # fmt: skip
+    a0, e0 = _eps(chain, q, sites)
+    offsets = [i for i, p in enumerate(chain.parameters) if p.kind == "offset"]
+    columns = [chain.joint_names.index(chain.parameters[i].joint) for i in offsets]
+    rng = np.random.default_rng(31)
+    draws = 150
+    d_eps = np.empty((draws, sites.size, 3))
+    d_a = np.empty((draws, 3))
+    for d in range(draws):
+        q_noisy = q.copy()
+        for i, j in zip(offsets, columns, strict=True):
+            q_noisy[:, j] += rng.normal(0.0, noise[i], q.shape[0])
+        a, e = _eps(chain, q_noisy, sites)
+        d_a[d], d_eps[d] = a - a0, e - e0
+    mc = d_eps.var(axis=0, ddof=1).sum(axis=1)
+    pred = np.array([s.encoder_noise_sd_mm**2 for s in budget.sites])
+    np.testing.assert_allclose(mc, pred, rtol=0.3)
+    assert mc.sum() == pytest.approx(pred.sum(), rel=0.08)
+    a_sd = np.sqrt(np.trace(budget.fulcrum_noise_cov_mm2))
+    assert np.sqrt(np.trace(np.cov(d_a.T))) == pytest.approx(a_sd, rel=0.25)
+    np.testing.assert_allclose(budget.fulcrum_cov_mm2, budget.fulcrum_noise_cov_mm2)
+    assert a_sd < 0.2 * budget.rms_encoder_noise_sd_mm
+    # no constant part here: the total is the noise's part, and |eps|'s sd its projection
+    for s in budget.sites:
+        assert s.parameter_sd_mm == 0.0
+        assert s.kinematic_sd_mm == pytest.approx(s.encoder_noise_sd_mm)
+        e = s.error_mm / s.error_norm_mm
+        assert s.kinematic_norm_sd_mm == pytest.approx(np.sqrt(e @ s.noise_cov_mm2 @ e))
+
+
 def test_a_rigid_motion_of_the_base_leaves_eps_alone(session: Session) -> None:
     """An offset of the column's yaw turns every pose about the same axis: A turns with the
     lines and |eps| does not change to first order; the budget says so."""
@@ -111,13 +165,16 @@ def test_budget_refuses_bad_sd(session: Session) -> None:
         "sd has shape (3,): expected 12 finite values >= 0, one per kinematic parameter of the "
         "chain"
     )
+    with pytest.raises(InvalidInputError) as err:
+        kinematic_budget(robot.chain, q, np.zeros(12), [0], wrist_link=WRIST, noise_sd=np.ones(12))
+    assert str(err.value) == "noise_sd: encoder noise applies to joint offsets, not lengths"
 
 
 # -- the --kinematic-sd file and a session's budget ----------------------------------------------
 
 
 def test_kinematic_sd_file(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from fulcrum_analysis.io.robot import read_kinematic_sd
+    from fulcrum_analysis.io.robot import read_encoder_noise_sd, read_kinematic_sd
 
     chain = free_wrist().chain
     yaml_file = tmp_path / "sd.yaml"
@@ -143,7 +200,24 @@ def test_kinematic_sd_file(tmp_path) -> None:  # type: ignore[no-untyped-def]
         [i for i, p in enumerate(chain.parameters) if p.joint == "lift" and p.kind == "offset"]
     ] == [0.05]
     assert np.count_nonzero(sd) == 1
-    keys = "encoder_offset_sd_deg, prismatic_offset_sd_mm, link_length_sd_mm"
+    # the per-sample noise keys are read apart from the constants, on the offsets only
+    noisy = tmp_path / "noise.yaml"
+    noisy.write_text("encoder_offset_sd_deg: 0.1\n"
+                     "encoder_noise_sd_deg: {'*': 0.05, wrist_roll: 0.2}\n"
+                     "prismatic_noise_sd_mm: 0.01\n")  # fmt: skip
+    constant = dict(zip(((p.joint, p.kind) for p in chain.parameters),
+                        read_kinematic_sd(noisy, chain), strict=True))  # fmt: skip
+    noise = dict(zip(((p.joint, p.kind) for p in chain.parameters),
+                     read_encoder_noise_sd(noisy, chain), strict=True))  # fmt: skip
+    assert constant[("wrist_roll", "offset")] == pytest.approx(np.radians(0.1))
+    assert noise[("wrist_roll", "offset")] == pytest.approx(np.radians(0.2))
+    assert noise[("column_yaw", "offset")] == pytest.approx(np.radians(0.05))
+    assert noise[("lift", "offset")] == 0.01 and constant[("lift", "offset")] == 0.0
+    assert all(v == 0.0 for (j, kind), v in noise.items() if kind == "length")
+    keys = (
+        "encoder_offset_sd_deg, prismatic_offset_sd_mm, link_length_sd_mm, "
+        "encoder_noise_sd_deg, prismatic_noise_sd_mm"
+    )
     rotary = "column_yaw, wrist_pitch, wrist_roll, wrist_yaw"
     for text, message in (
         ("link_lengths: 0.2", f"unknown key 'link_lengths'; expected {keys}"),

@@ -34,7 +34,7 @@ def cohort(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         assert result.exit_code == 0, result.output
         out[log] = base / log / "patient-01.mcap"
     sd = base / "sd.yaml"
-    sd.write_text("encoder_offset_sd_deg: 0.1\nlink_length_sd_mm: 0.2\n")
+    sd.write_text("encoder_offset_sd_deg: 0.1\nlink_length_sd_mm: 0.2\nencoder_noise_sd_deg: 0.1\n")
     out["sd"] = sd
     return out
 
@@ -49,6 +49,11 @@ def test_analyze_joint_log_equals_pose_file(
     result = runner.invoke(app, [*args, "--kinematic-sd", str(cohort["sd"])])
     assert result.exit_code == 0, result.output
     assert "kinematic budget: mean |eps|" in result.output
+    assert (
+        "the budget covers constant joint offsets (encoder zeros), link lengths, per-sample "
+        "encoder noise (independent from sample to sample), as the sd file states them; not "
+        "joint compliance and backlash" in " ".join(result.output.split())
+    )
     pose, joint = json.loads(pose_json.read_text()), json.loads(joint_json.read_text())
     schema = json.loads((repo_dir / "data_schema" / "analyze-output.schema.json").read_text())
     jsonschema.validate(joint, schema, cls=jsonschema.Draft202012Validator)
@@ -60,6 +65,12 @@ def test_analyze_joint_log_equals_pose_file(
     budget = joint["kinematic_budget"]
     assert [s["site"] for s in budget["sites"]] == [s["site"] for s in pose["sites"]]
     assert 0 < budget["rms_kinematic_sd_mm"] < budget["mean_error_norm_mm"]
+    # 0.1 deg of per-sample noise on the wrist encoders: most of the kinematic part
+    assert 0.1 < budget["rms_encoder_noise_sd_mm"] <= budget["rms_kinematic_sd_mm"]
+    for s in budget["sites"]:
+        assert s["kinematic_sd_mm"] ** 2 == pytest.approx(
+            s["parameter_sd_mm"] ** 2 + s["encoder_noise_sd_mm"] ** 2
+        )
     assert joint["loading"]["robot"]["probe_link"] == "probe_tip"
 
 

@@ -33,7 +33,7 @@ from fulcrum_analysis.cli._app import (
     say_notes,
 )
 from fulcrum_analysis.cli._options import NON_NEGATIVE, SEED, WindowS, checked
-from fulcrum_analysis.core.budget import KinematicBudget
+from fulcrum_analysis.core.budget import COVERS, NOT_COVERED, KinematicBudget
 from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S
 from fulcrum_analysis.io import LoadOptions
 
@@ -190,16 +190,24 @@ def _print_budget(budget: KinematicBudget, labels: list[str], console: Console) 
         f"kinematic budget: mean |eps| {budget.mean_error_norm_mm:.2f} mm (fixed-fulcrum model "
         f"error) against a kinematic part of {budget.rms_kinematic_sd_mm:.3f} mm rms "
         f"({100 * budget.kinematic_share:.2g} % of the mean squared error); A moves by "
-        f"{float(np.sqrt(np.trace(budget.fulcrum_cov_mm2))):.3f} mm rms"
+        f"{float(np.sqrt(np.trace(budget.fulcrum_cov_mm2))):.3f} mm rms (encoder noise "
+        f"{budget.rms_encoder_noise_sd_mm:.3f} mm rms of it at the sites)"
+    )
+    console.print(
+        f"the budget covers {', '.join(COVERS)}, as the sd file states them; not "
+        f"{', '.join(NOT_COVERED)}"
     )
     table = Table(title="tip error and the part the kinematic uncertainty explains (mm)")
-    for name in ("site", "|eps|", "kinematic sd", "sd of |eps|"):
+    for name in ("site", "|eps|", "kinematic sd", "of it: constants", "of it: noise",
+                 "sd of |eps|"):  # fmt: skip
         table.add_column(name, justify="left" if name == "site" else "right")
     for label, s in zip(labels, budget.sites, strict=True):
         table.add_row(
             escape(label),
             f"{s.error_norm_mm:.2f}",
             f"{s.kinematic_sd_mm:.3f}",
+            f"{s.parameter_sd_mm:.3f}",
+            f"{s.encoder_noise_sd_mm:.3f}",
             f"{s.kinematic_norm_sd_mm:.3f}",
         )
     console.print(table)
@@ -262,8 +270,9 @@ def analyze(
             "--kinematic-sd",
             metavar="FILE",
             help="With --robot: the kinematic error budget. A YAML or JSON file of standard "
-            "deviations (encoder_offset_sd_deg, prismatic_offset_sd_mm, link_length_sd_mm: a "
-            "number, or {joint: sd}); propagated to A and to eps at each site, beside |eps|.",
+            "deviations (encoder_offset_sd_deg, prismatic_offset_sd_mm, link_length_sd_mm, and "
+            "per-sample encoder_noise_sd_deg, prismatic_noise_sd_mm: a number, or {joint: sd}); "
+            "propagated to A and to eps at each site, beside |eps|.",
             show_default=False,
         ),
     ] = None,

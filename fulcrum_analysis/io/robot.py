@@ -38,6 +38,7 @@ __all__ = [
     "free_wrist_urdf",
     "load_chain",
     "load_robot",
+    "read_encoder_noise_sd",
     "read_kinematic_sd",
     "rotation_to_quaternion",
 ]
@@ -490,11 +491,16 @@ KINEMATIC_SD_KEYS = {
     "encoder_offset_sd_deg": "the zero of every rotary joint's encoder, deg",
     "prismatic_offset_sd_mm": "the zero of every prismatic joint's encoder, mm",
     "link_length_sd_mm": "the length of every link (joint origin with a translation), mm",
+    "encoder_noise_sd_deg": "per-sample noise of every rotary joint's reading, deg",
+    "prismatic_noise_sd_mm": "per-sample noise of every prismatic joint's reading, mm",
 }
+#: The keys of per-sample noise (independent from sample to sample), apart from the constants.
+_NOISE_KEYS = ("encoder_noise_sd_deg", "prismatic_noise_sd_mm")
 
 
 def read_kinematic_sd(path: str | os.PathLike[str], chain: KinematicChain) -> np.ndarray:
-    """The standard deviations of a chain's kinematic parameters, from a YAML or JSON file.
+    """The standard deviations of a chain's constant kinematic parameters, from a YAML or JSON
+    file (its noise keys are :func:`read_encoder_noise_sd`'s).
 
     The file is a mapping with any of the keys of :data:`KINEMATIC_SD_KEYS`; each value is a
     number (every joint of that kind) or a mapping of joint name to number (those joints;
@@ -502,6 +508,7 @@ def read_kinematic_sd(path: str | os.PathLike[str], chain: KinematicChain) -> np
 
         encoder_offset_sd_deg: 0.1
         link_length_sd_mm: {"*": 0.2, probe_shaft: 0.5}
+        encoder_noise_sd_deg: 0.1
 
     Parameters
     ----------
@@ -523,6 +530,18 @@ def read_kinematic_sd(path: str | os.PathLike[str], chain: KinematicChain) -> np
         Not YAML/JSON, an unknown key, a joint not on the chain (or of the wrong kind), a
         negative or non-numeric sd.
     """
+    return _read_sd(path, chain, noise=False)
+
+
+def read_encoder_noise_sd(path: str | os.PathLike[str], chain: KinematicChain) -> np.ndarray:
+    """The per-sample encoder noise of a ``--kinematic-sd`` file (``encoder_noise_sd_deg``,
+    ``prismatic_noise_sd_mm``): (p,) over ``chain.parameters``, the sd of each reading of the
+    joint of each offset parameter (rad, mm), 0 for lengths and where the file says nothing.
+    Raises as :func:`read_kinematic_sd`."""
+    return _read_sd(path, chain, noise=True)
+
+
+def _read_sd(path: str | os.PathLike[str], chain: KinematicChain, *, noise: bool) -> np.ndarray:
     import yaml
 
     spath = os.fspath(path)
@@ -547,7 +566,7 @@ def read_kinematic_sd(path: str | os.PathLike[str], chain: KinematicChain) -> np
     def applies(key: str, par: KinematicParameter, rotary: bool) -> bool:
         if key == "link_length_sd_mm":
             return par.kind == "length"
-        return par.kind == "offset" and rotary == (key == "encoder_offset_sd_deg")
+        return par.kind == "offset" and rotary == key.startswith("encoder_")
 
     rotary = {j.name: j.rotary for j in chain.joints}
     sd = np.zeros(len(chain.parameters))
@@ -569,7 +588,9 @@ def read_kinematic_sd(path: str | os.PathLike[str], chain: KinematicChain) -> np
             if not (np.isfinite(number) and number >= 0):
                 raise InvalidInputError(f"{key}: sd {number!r} must be >= 0", path=spath)
             table[str(joint)] = float(number)
+        if (key in _NOISE_KEYS) != noise:  # checked above, kept by the other reader
+            continue
         for i, par in targets:
             value_i = table.get(par.joint, table.get("*", 0.0))
-            sd[i] = np.radians(value_i) if key == "encoder_offset_sd_deg" else value_i
+            sd[i] = np.radians(value_i) if key.endswith("_deg") else value_i
     return sd

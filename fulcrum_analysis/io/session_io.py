@@ -42,7 +42,13 @@ from fulcrum_analysis.io._mcap import write_mcap as _write_mcap
 from fulcrum_analysis.io._plus import is_plus_file, read_plus_streams
 from fulcrum_analysis.io._salvage import keep_what_pairs, with_salvage_report
 from fulcrum_analysis.io._source import open_source
-from fulcrum_analysis.io.robot import JOINTS_TOPIC, JointLog, load_robot, read_kinematic_sd
+from fulcrum_analysis.io.robot import (
+    JOINTS_TOPIC,
+    JointLog,
+    load_robot,
+    read_encoder_noise_sd,
+    read_kinematic_sd,
+)
 from fulcrum_analysis.session import Session, TruthSeries
 
 __all__ = [
@@ -369,6 +375,7 @@ def session_kinematic_budget(
     spec = options.robot
     model = load_robot(spec)
     sd = read_kinematic_sd(kinematic_sd, model.chain)
+    noise_sd = read_encoder_noise_sd(kinematic_sd, model.chain)
     col_options = replace(options, topics=replace(options.topics, named=frozenset()))
     with open_source(session.source_path) as source:
         streams = read_streams(source, col_options)
@@ -387,6 +394,7 @@ def session_kinematic_budget(
         wrist_link=model.wrist_link,
         probe_axis=options.probe_axis_unit(),
         tip_offset_mm=options.tip_offset_mm or (0.0, 0.0, 0.0),
+        noise_sd=noise_sd,
     )
 
 

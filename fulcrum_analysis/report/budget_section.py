@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from fulcrum_analysis._pool import map_ordered
+from fulcrum_analysis.core.budget import COVERS, NOT_COVERED
 from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io import LoadOptions
 from fulcrum_analysis.report.html import HtmlSection, table_html
@@ -35,8 +36,9 @@ def session_budget_row(
     -------
     dict
         ``file``, ``patient_id``, ``n_sites``, ``mean_error_norm_mm``,
-        ``rms_kinematic_sd_mm``, ``max_kinematic_sd_mm``, ``kinematic_share``,
-        ``fulcrum_kinematic_sd_mm``, the largest parameter part (``top_parameter``,
+        ``rms_kinematic_sd_mm``, ``rms_encoder_noise_sd_mm`` (its per-sample noise part),
+        ``max_kinematic_sd_mm``, ``kinematic_share``,
+        ``fulcrum_kinematic_sd_mm``, the largest constant parameter's part (``top_parameter``,
         ``top_parameter_mm``); or ``file`` and ``error`` if the session fails.
     """
     from fulcrum_analysis.io import read_session
@@ -57,6 +59,7 @@ def session_budget_row(
         "n_sites": len(budget.sites),
         "mean_error_norm_mm": budget.mean_error_norm_mm,
         "rms_kinematic_sd_mm": budget.rms_kinematic_sd_mm,
+        "rms_encoder_noise_sd_mm": budget.rms_encoder_noise_sd_mm,
         "max_kinematic_sd_mm": max((s.kinematic_sd_mm for s in budget.sites), default=0.0),
         "kinematic_share": budget.kinematic_share,
         "fulcrum_kinematic_sd_mm": float(np.sqrt(np.trace(budget.fulcrum_cov_mm2))),
@@ -88,25 +91,30 @@ def budget_section(rows: Sequence[dict[str, Any]], kinematic_sd: str) -> HtmlSec
             "mean |eps| (mm)": [r["mean_error_norm_mm"] for r in ok],
             "kinematic sd, rms (mm)": [r["rms_kinematic_sd_mm"] for r in ok],
             "kinematic sd, max (mm)": [r["max_kinematic_sd_mm"] for r in ok],
+            "of it: encoder noise, rms (mm)": [r["rms_encoder_noise_sd_mm"] for r in ok],
             "share of mean eps^2 (%)": [100 * r["kinematic_share"] for r in ok],
             "A: kinematic sd (mm)": [r["fulcrum_kinematic_sd_mm"] for r in ok],
-            "largest part": [r["top_parameter"] for r in ok],
+            "largest constant part": [r["top_parameter"] for r in ok],
         }
     )
     from html import escape
 
     intro = (
         "<p>The robot's kinematic parameters perturbed by the standard deviations of "
-        f"<code>{escape(os.path.basename(kinematic_sd))}</code> (an offset of every joint's "
-        "encoder, the length of every link) and propagated to the fulcrum A and to the tip "
-        "error eps at each site, to first order through the Jacobian of the forward "
-        "kinematics. <em>kinematic sd</em> is the rms size of the change of eps that this "
-        "uncertainty makes; set beside mean |eps|, the fixed-fulcrum model error, it says how "
-        "much of the error the robot could explain.</p>"
+        f"<code>{escape(os.path.basename(kinematic_sd))}</code> and propagated to the fulcrum "
+        "A and to the tip error eps at each site, to first order through the Jacobian of the "
+        "forward kinematics. The budget covers "
+        f"{escape(', '.join(COVERS))}, as the file states them; it does not cover "
+        f"{escape(', '.join(NOT_COVERED))}. <em>kinematic sd</em> is the rms size of the "
+        "change of eps that this uncertainty makes (the encoder noise's part apart); set "
+        "beside mean |eps|, the fixed-fulcrum model error, it says how much of the error the "
+        "robot could explain.</p>"
     )
     failed = [r for r in rows if "error" in r]
     tail = "".join(f"<p>not computed: {escape(r['error'])}</p>" for r in failed)
-    body = intro + table_html(frame, digits=3, text_columns=("patient", "file", "largest part"))
+    body = intro + table_html(
+        frame, digits=3, text_columns=("patient", "file", "largest constant part")
+    )
     return HtmlSection(
         title="Kinematic error budget", anchor="kinematic-budget", body_html=body + tail
     )
