@@ -132,14 +132,16 @@ def test_the_registry_names_the_default_and_the_precision_of_each_method() -> No
     assert all(name == m.name for name, m in INTERVAL_METHODS.items())
     # exact arithmetic keeps 0.01 mm; a resampled end's Monte Carlo sd is 0.03-0.06 mm
     assert [interval_decimals(m) for m in INTERVAL_METHODS] == [2, 1, 1]
-    assert format_interval(5.004, 9.336, "t") == "5.00-9.34"
-    assert format_interval(5.004, 9.336, "BCa", " to ") == "5.0 to 9.3"
+    assert format_interval(5.004, 9.336, "t") == "5.00 to 9.34"
+    assert format_interval(-5.004, -0.336, "BCa", ", ") == "-5.0, -0.3"
     assert format_interval(np.nan, 9.3, "t") == "none"
 
 
 def test_the_repr_is_one_line_with_the_estimate_the_interval_and_the_method() -> None:
     ci = cohort_interval([[6.0, 8.0], [5.0], [9.0, 9.5, 10.0]], method="t")
-    assert repr(ci) == "CohortInterval(7.92 mm, 95 % t interval 2.76-13.07 mm, 3 patients, 6 cores)"
+    assert repr(ci) == (
+        "CohortInterval(7.92 mm, 95 % t interval 2.76 to 13.07 mm, 3 patients, 6 cores)"
+    )
     ci = cohort_interval([[6.0, 8.0], [5.0], [9.0, 9.5, 10.0], [7.0]], method="BCa", n_resamples=99)
-    text = f"CohortInterval(7.79 mm, 95 % BCa interval {ci.low:.1f}-{ci.high:.1f} mm, 4 patients"
+    text = f"CohortInterval(7.79 mm, 95 % BCa interval {ci.low:.1f} to {ci.high:.1f} mm, 4 patients"
     assert repr(ci) == text + ", 7 cores)"

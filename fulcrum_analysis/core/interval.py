@@ -104,7 +104,7 @@ class CohortInterval:
             return None
         return [self.low, self.high]
 
-    def format_interval(self, sep: str = "-") -> str:
+    def format_interval(self, sep: str = " to ") -> str:
         """The ends to the decimals their method supports (:func:`format_interval`)."""
         return format_interval(self.low, self.high, self.method, sep)
 
@@ -123,8 +123,8 @@ def interval_decimals(method: str) -> int:
     return 1 if m is None else m.decimals
 
 
-def format_interval(low: float | None, high: float | None, method: str, sep: str = "-") -> str:
-    """``"low-high"`` in mm to :func:`interval_decimals` of ``method``, or ``"none"`` when
+def format_interval(low: float | None, high: float | None, method: str, sep: str = " to ") -> str:
+    """``"low to high"`` in mm to :func:`interval_decimals` of ``method``, or ``"none"`` when
     either end is missing (None or NaN)."""
     if low is None or high is None or not (np.isfinite(low) and np.isfinite(high)):
         return "none"

@@ -417,7 +417,7 @@ def _statistics_section(intervals: pd.DataFrame, png: bytes | None) -> HtmlSecti
         intervals["group"].isin(["all", "systematic", "targeted", "systematic - targeted"])
     ].copy()
     shown["95 % interval (mm)"] = [
-        format_interval(lo, hi, m, " to ")
+        format_interval(lo, hi, m)
         for lo, hi, m in zip(shown["ci95_low_mm"], shown["ci95_high_mm"], shown["method"],
                              strict=True)
     ]  # fmt: skip

@@ -486,7 +486,7 @@ def cohort_boxplot_figure(
     title
         Figure title.
     mean_ci_mm : (float, float), optional
-        The cohort mean's 95 % interval (bootstrap over patients), mm, drawn as a band about
+        The cohort mean's 95 % interval (patients as clusters), mm, drawn as a band about
         the mean line (gid ``"cohort-mean-ci"``).
 
     Returns
@@ -704,7 +704,7 @@ def sensitivity_figure(
     has_ci = ok & np.isfinite(lo) & np.isfinite(hi)
     ax.errorbar(
         x[has_ci], mean[has_ci], yerr=np.vstack([mean - lo, hi - mean])[:, has_ci], fmt="none",
-        ecolor="#1f77b4", capsize=5, gid="ci95", label="95 % interval (bootstrap over patients)",
+        ecolor="#1f77b4", capsize=5, gid="ci95", label="95 % interval (patients as clusters)",
     )  # fmt: skip
     ax.scatter(x[ok], mean[ok], color="#1f77b4", zorder=3, gid="means", label="cohort mean")
     for k in np.flatnonzero(~ok):

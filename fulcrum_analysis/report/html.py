@@ -403,7 +403,7 @@ def render_html(
             _img(
                 cohort_figures["boxplot"],
                 "Fig. 8: |eps| at the biopsy sites, per patient, with the cohort mean and its "
-                "95 % interval (bootstrap over patients)",
+                "95 % interval (patients as clusters)",
             )
         )
     out.append("<h3>Patients</h3>")
