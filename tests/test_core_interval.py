@@ -109,6 +109,15 @@ def test_one_patient_has_no_interval_and_identical_patients_a_point() -> None:
         assert (ci.estimate, ci.low, ci.high, ci.method) == (3.0, 3.0, 3.0, method)
 
 
+def test_with_fewer_than_five_patients_the_studentized_interval_is_the_t_one() -> None:
+    cohort = [np.array([5.0, 6.0]), np.array([9.0]), np.array([7.0, 8.0, 6.5]), np.array([4.0])]
+    ci = cohort_interval(cohort)
+    t = cohort_interval(cohort, method="t")
+    assert (ci.method, ci.n_resamples) == ("t", None) and ci == t
+    ci = cohort_interval([*cohort, np.array([10.0])])
+    assert (ci.method, ci.n_resamples) == ("studentized", 9999) and ci.low < ci.estimate < ci.high
+
+
 def test_bad_input_is_one_line_naming_the_problem() -> None:
     cases = [
         (([[1.0]],), {"method": "wald"},

@@ -244,12 +244,14 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
     assert defs["all"]["mean_error_mm"] == pytest.approx(doc["cohort"]["mean_error_mm"])
     assert defs["all"]["mean_error_mm_ci95"] == [lo, hi]
     how = doc["cohort"]["interval"]
-    assert (how["method"], how["n_resamples"], how["confidence"]) == ("studentized", 9999, 0.95)
+    assert (how["method"], how["confidence"]) == ("studentized", 0.95)
+    # 3 patients: too few distinct resamples for the studentized interval, so every row is t
+    assert (how["methods_used"], how["n_resamples"], how["seed"]) == (["t"], None, None)
     intervals = pd.read_csv(out / "tables/cohort_intervals.csv")
     first = intervals.iloc[0]
     assert (first["definition"], first["group"]) == ("all", "all")
     assert first["ci95_low_mm"] == pytest.approx(lo) and first["n_patients"] == 3
-    assert (first["method"], first["n_resamples"]) == ("studentized", 9999)
+    assert first["method"] == "t" and np.isnan(first["n_resamples"])
     assert [i["file"] for i in doc["provenance"]["inputs"]] == [
         "patient-01.mcap", "broken.mcap", "patient-02.mcap", "patient-03.mcap"
     ]  # fmt: skip
@@ -269,9 +271,9 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
     assert "broken.mcap: chunk CRC mismatch" in page
     assert "cd" * 32 in page and "ab" * 32 in page  # SHA-256 of the inputs
     assert "fulcrum-analysis " in page and "<code>pytest</code>" in page
-    # the interval is resampled: its ends to 0.1 mm, the method named beside them
-    assert f'<td class="text">{lo:.1f} to {hi:.1f}</td><td class="text">studentized</td>' in page
-    assert f"{lo:.2f}" not in page.split('id="statistics"')[1].split("</section>")[0]
+    # a t interval is exact arithmetic: its ends to 0.01 mm, the method named beside them
+    assert f'<td class="text">{lo:.2f} to {hi:.2f}</td><td class="text">t</td>' in page
+    assert "fewer than 5 patients its interval is the t interval instead" in page
 
 
 def test_patient_id_with_script_is_escaped(tmp_path: Path) -> None:

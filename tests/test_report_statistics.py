@@ -65,7 +65,7 @@ def test_every_definition_has_its_cohort_interval_resampling_patients(sessions, 
         assert row["n_patients"] == 3 and row["n_cores"] == ref.n_cores
         assert row["mean_error_mm"] == pytest.approx(ref.estimate, rel=1e-12)
         assert (row["ci95_low_mm"], row["ci95_high_mm"]) == pytest.approx((ref.low, ref.high))
-        assert (row["method"], row["n_resamples"]) == ("studentized", 9999)
+        assert row["method"] == "t" and pd.isna(row["n_resamples"])  # 3 patients: too few
 
 
 def test_systematic_targeted_and_per_site_rows(sessions, table) -> None:
@@ -84,15 +84,32 @@ def test_systematic_targeted_and_per_site_rows(sessions, table) -> None:
         pytest.approx(cohort_interval(_norms(sessions, "all")).high),
     ]
     how = summary["interval"]
+    assert (how["method"], how["methods_used"], how["n_resamples"], how["seed"]) == (
+        "studentized", ["t"], None, None)  # fmt: skip
+    assert how["description"].startswith("studentized (bootstrap-t) bootstrap over patients")
+    assert summary["systematic_minus_targeted_mm"] == pytest.approx(diff.estimate)
+    assert list(summary["definitions"]) == list(FULCRUM_DEFINITIONS)
+
+
+def test_five_patients_get_the_studentized_interval_of_9999_resamples() -> None:
+    sessions = [make_session(f"q{k}", n=700, seed=10 + k) for k in range(5)]
+    results = [result_from_session(s, OPTS, file_name=f"q{k}.mcap") for k, s in enumerate(sessions)]
+    table = interval_table(results)
+    row = table[(table["definition"] == "all") & (table["group"] == "all")].iloc[0]
+    norms = [np.array([x.error_norm_mm for x in analyze_session(s).definitions["all"].sites])
+             for s in sessions]  # fmt: skip
+    ref = cohort_interval(norms)
+    assert (ref.method, ref.n_resamples) == ("studentized", 9999)
+    assert (row["method"], row["n_resamples"]) == ("studentized", 9999)
+    assert (row["ci95_low_mm"], row["ci95_high_mm"]) == pytest.approx((ref.low, ref.high))
+    how = interval_summary(table)["interval"]
     assert (how["method"], how["n_resamples"], how["seed"], how["decimals"]) == (
         "studentized",
         9999,
         0,
         1,
     )
-    assert how["description"].startswith("studentized (bootstrap-t) bootstrap over patients")
-    assert summary["systematic_minus_targeted_mm"] == pytest.approx(diff.estimate)
-    assert list(summary["definitions"]) == list(FULCRUM_DEFINITIONS)
+    assert "studentized" in how["methods_used"]
 
 
 def test_sensitivity_figure_marks_the_paper_and_each_interval(table) -> None:

@@ -14,7 +14,9 @@ coverage is closest to nominal, ``python benchmarks/interval_coverage.py``):
     resamples, seeded; :mod:`fulcrum_analysis.core.bootstrap`), the interval ``[r - q_hi se,
     r - q_lo se]`` from the quantiles ``q`` of ``(r* - r) / se*`` with ``se*`` the
     cluster-robust se below computed on each resample. It corrects for the skew of the
-    patient means, which the t interval cannot.
+    patient means, which the t interval cannot. With fewer than
+    :data:`MIN_STUDENTIZED_PATIENTS` patients there are too few distinct resamples, and the
+    interval is the t interval, named ``"t"``.
 ``t``
     The cluster-robust Student t interval: ``r +- t_{n-1} se`` with the linearised (delta
     method) variance of the ratio, ``se^2 = n / (n - 1) sum_p e_p^2 / (sum_p c_p)^2``,
@@ -49,6 +51,7 @@ __all__ = [
     "CONFIDENCE",
     "DEFAULT_METHOD",
     "INTERVAL_METHODS",
+    "MIN_STUDENTIZED_PATIENTS",
     "N_RESAMPLES",
     "CohortInterval",
     "IntervalMethod",
@@ -82,8 +85,9 @@ class CohortInterval:
     confidence : float
         Confidence level.
     method : str
-        The name of the interval's method, a key of :data:`INTERVAL_METHODS` (``"percentile"``
-        where BCa is degenerate).
+        The name of the method that made the interval, a key of :data:`INTERVAL_METHODS`
+        (``"t"`` where the studentized one has too few patients, ``"percentile"`` where BCa is
+        degenerate).
     n_resamples : int or None
         Bootstrap resamples; None for a method that does not resample.
     """
@@ -221,6 +225,12 @@ def _t(
     return r - half, r + half, "t", None
 
 
+#: Fewer patients than this and the studentized interval is the t interval (and says so): a
+#: cohort of n patients has only ``C(2n - 1, n) - n`` distinct resamples with a se (31 for 4,
+#: 1 for 2), too few for the quantiles of ``(r* - r) / se*``.
+MIN_STUDENTIZED_PATIENTS = 5
+
+
 def _studentized(
     values: tuple[FloatArray, ...],
     statistic: _Statistic,
@@ -230,6 +240,9 @@ def _studentized(
     n_resamples: int,
 ) -> tuple[float, float, str, int | None]:
     from fulcrum_analysis.core.bootstrap import studentized_interval
+
+    if values[0].size < MIN_STUDENTIZED_PATIENTS:
+        return _t(values, statistic, confidence)
 
     lo, hi = studentized_interval(values, statistic.linearised, confidence, seed, n_resamples)
     return lo, hi, "studentized", n_resamples

@@ -62,7 +62,7 @@ from fulcrum_analysis._pool import local_process_pool, map_ordered, shut_down_af
 from fulcrum_analysis._text import summary_html, summary_repr
 from fulcrum_analysis._version import __version__
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, check_option
-from fulcrum_analysis.core.interval import format_interval
+from fulcrum_analysis.core.interval import MIN_STUDENTIZED_PATIENTS, format_interval
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import is_recording
 from fulcrum_analysis.report import figures as figs
@@ -410,6 +410,19 @@ def render_sensitivity(
     return _encode(figs.sensitivity_figure(intervals, paper_mm=PAPER_MEAN_ERROR_MM), formats)
 
 
+def _fallback_note(how: dict[str, Any]) -> str:
+    """A sentence where some rows' method is not the one asked for (few patients), else ''."""
+    others = [m for m in how["methods_used"] if m != how["method"]]
+    if not others:
+        return ""
+    return (
+        f" Where a group has fewer than {MIN_STUDENTIZED_PATIENTS} patients its interval is "
+        f"the {' or '.join(others)} interval instead (the method column says which)."
+        if how["method"] == "studentized"
+        else f" Some rows' method is {' or '.join(others)} (the method column says which)."
+    )
+
+
 def _statistics_section(intervals: pd.DataFrame, png: bytes | None) -> HtmlSection:
     from fulcrum_analysis.report.html import table_html
 
@@ -437,7 +450,7 @@ def _statistics_section(intervals: pd.DataFrame, png: bytes | None) -> HtmlSecti
         "paper's, in-sample), <b>survey</b> (before the first core: A known before any core), "
         "<b>holds</b> (the locked holds), <b>sites</b> (one pose per core), <b>cross</b> "
         "(leave one core out, 15 s either side). "
-        f"{_e(how['coverage'])} Per site, see "
+        f"{_e(how['coverage'])}{_e(_fallback_note(how))} Per site, see "
         "<code>tables/cohort_intervals.csv</code>.</p>"
         + table_html(shown, digits=2, text_columns=("definition", "group", "method", "note"))
     )

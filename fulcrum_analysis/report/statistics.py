@@ -168,25 +168,29 @@ def _ci(row: pd.Series) -> list[float] | None:
     return [lo, hi] if np.isfinite(lo) and np.isfinite(hi) else None
 
 
-def _method_entry(table: pd.DataFrame) -> dict[str, Any]:
-    """How the intervals of ``table`` were made (its ``method`` column names it)."""
-    name = next((m for m in table["method"] if m in INTERVAL_METHODS), DEFAULT_METHOD)
+def _method_entry(table: pd.DataFrame, name: str) -> dict[str, Any]:
+    """How the intervals of ``table`` were made: asked of ``name``; ``methods_used`` lists what
+    the rows' ``method`` column says (a studentized interval of fewer than
+    :data:`~fulcrum_analysis.core.interval.MIN_STUDENTIZED_PATIENTS` patients is a t interval)."""
     method = INTERVAL_METHODS[name]
     resamples = [int(n) for n in table["n_resamples"].dropna()]
     return {
         "method": name,
+        "methods_used": sorted({str(m) for m in table["method"] if m}),
         "description": method.description,
         "clusters": "patients (every core of a patient counts with it)",
         "statistic": "pooled mean |eps| over the cores",
         "confidence": CONFIDENCE,
-        "n_resamples": max(resamples) if method.resampled and resamples else None,
-        "seed": BOOTSTRAP_SEED if method.resampled else None,
+        "n_resamples": max(resamples) if resamples else None,
+        "seed": BOOTSTRAP_SEED if resamples else None,
         "decimals": method.decimals,
         "coverage": method.coverage,
     }
 
 
-def interval_summary(table: pd.DataFrame, primary: str = "all") -> dict[str, Any]:
+def interval_summary(
+    table: pd.DataFrame, primary: str = "all", method: str = DEFAULT_METHOD
+) -> dict[str, Any]:
     """The ``summary.json`` entries of :func:`interval_table` (merged into ``cohort``).
 
     Returns
@@ -194,8 +198,10 @@ def interval_summary(table: pd.DataFrame, primary: str = "all") -> dict[str, Any
     dict
         ``mean_error_mm_ci95`` (the primary definition's ``[lo, hi]``),
         ``systematic_minus_targeted_mm`` and its ``_ci95``, ``interval`` (how the intervals
-        were made: the method's name and description, confidence, and the resamples and seed
-        of a resampled method, else null) and ``definitions``: per definition its ``mean_error_mm``,
+        were made, with ``method`` the one :func:`interval_table` was asked for: its name,
+        description and measured coverage, the methods the rows name, confidence, and the
+        resamples and seed where a row was resampled, else null) and ``definitions``: per
+        definition its ``mean_error_mm``,
         ``mean_error_mm_ci95``, ``n_patients``, ``n_cores``, systematic / targeted means
         with intervals, and ``note``.
     """
@@ -230,6 +236,6 @@ def interval_summary(table: pd.DataFrame, primary: str = "all") -> dict[str, Any
         "mean_error_mm_ci95": None if primary_row is None else _ci(primary_row),
         "systematic_minus_targeted_mm": None if diff is None else float(diff["mean_error_mm"]),
         "systematic_minus_targeted_mm_ci95": None if diff is None else _ci(diff),
-        "interval": _method_entry(table),
+        "interval": _method_entry(table, method),
         "definitions": definitions,
     }
