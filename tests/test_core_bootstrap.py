@@ -87,3 +87,21 @@ def test_the_studentized_interval_is_the_bootstrap_t_of_the_patient_means() -> N
     se = means.std(ddof=1) / np.sqrt(n)
     q_lo, q_hi = np.quantile(t_star, [0.025, 0.975])
     assert (ci.low, ci.high) == pytest.approx((means.mean() - q_hi * se, means.mean() - q_lo * se))
+
+
+def test_the_studentized_difference_is_the_bootstrap_t_of_per_patient_differences() -> None:
+    # 12 systematic and 3 targeted cores per patient: the difference of the pooled means is the
+    # mean of the per-patient differences, and its linearised se that of those differences
+    rng = np.random.default_rng(13)
+    first = [rng.normal(8.0, 1.0, 12) + b for b in rng.normal(0, 2, 10)]
+    second = [rng.normal(5.0, 1.0, 3) for _ in range(10)]
+    ci = cohort_interval(first, minus=second, n_resamples=4999)
+    d = np.array([a.mean() - b.mean() for a, b in zip(first, second, strict=True)])
+    n = d.size
+    star = d[np.random.default_rng(0).integers(0, n, (4999, n))]
+    t_star = (star.mean(axis=1) - d.mean()) / (star.std(axis=1, ddof=1) / np.sqrt(n))
+    t_star = t_star[np.isfinite(t_star)]
+    se = d.std(ddof=1) / np.sqrt(n)
+    q_lo, q_hi = np.quantile(t_star, [0.025, 0.975])
+    assert ci.method == "studentized" and ci.n_cores == 150
+    assert (ci.low, ci.high) == pytest.approx((d.mean() - q_hi * se, d.mean() - q_lo * se))
