@@ -49,6 +49,8 @@ def test_analyze_joint_log_equals_pose_file(
     result = runner.invoke(app, [*args, "--kinematic-sd", str(cohort["sd"])])
     assert result.exit_code == 0, result.output
     assert "kinematic budget: mean |eps|" in result.output
+    noise = json.loads(joint_json.read_text())["kinematic_budget"]["rms_encoder_noise_sd_mm"]
+    assert f"per-sample encoder noise {noise:.3f} mm rms of it (" in " ".join(result.output.split())
     assert (
         "the budget covers constant joint offsets (encoder zeros), link lengths, per-sample "
         "encoder noise (independent from sample to sample), as the sd file states them; not "

@@ -188,10 +188,10 @@ def _print_moving(res: SessionAnalysis, console: Console) -> None:
 def _print_budget(budget: KinematicBudget, labels: list[str], console: Console) -> None:
     console.print(
         f"kinematic budget: mean |eps| {budget.mean_error_norm_mm:.2f} mm (fixed-fulcrum model "
-        f"error) against a kinematic part of {budget.rms_kinematic_sd_mm:.3f} mm rms "
+        f"error) against a kinematic part of {budget.rms_kinematic_sd_mm:.3f} mm rms, per-sample "
+        f"encoder noise {budget.rms_encoder_noise_sd_mm:.3f} mm rms of it "
         f"({100 * budget.kinematic_share:.2g} % of the mean squared error); A moves by "
-        f"{float(np.sqrt(np.trace(budget.fulcrum_cov_mm2))):.3f} mm rms (encoder noise "
-        f"{budget.rms_encoder_noise_sd_mm:.3f} mm rms of it at the sites)"
+        f"{float(np.sqrt(np.trace(budget.fulcrum_cov_mm2))):.3f} mm rms"
     )
     console.print(
         f"the budget covers {', '.join(COVERS)}, as the sd file states them; not "
