@@ -27,12 +27,15 @@ sensitivities are the offset columns of the same Jacobians, but it propagates di
 * the site's own reading does not average: ``d eps_k = h_k delta_k - C_k dA`` with ``C_k = L (I
   - n n^T) / r`` and ``h_k`` the site formula above with ``dA = 0``, so ``cov = h_k diag(sigma^2)
   h_k^T + C_k cov(dA) C_k^T`` minus the two cross terms of ``delta_k``'s share of ``dA``
-  (``h_k diag(sigma^2) m_k^T S^-1 C_k^T`` and its transpose). At 0.1 deg per joint this is
-  about 0.6 mm at a site, against a few micrometres for A.
+  (``h_k diag(sigma^2) m_k^T S^-1 C_k^T`` and its transpose). At 0.1 deg per rotary joint
+  this is about 1.6 mm rms at the sites of a simulated session, against 0.14 mm for A at 10 Hz
+  (0.03-0.04 mm at the default cohort's rate: A's part shrinks like 1/sqrt(n)).
 
 What the budget covers: constant joint offsets (encoder zeros), link lengths and per-sample
 encoder noise, as stated in the sd file; nothing else (joint compliance and backlash, the tip
-offset's calibration, timing between the joint log and the events, the tracker) is in it
+offset's calibration, timing between the joint log and the events, the tracker, and the bias
+of A that noisy axes cause, second order in the noise: about 0.5 mm on a 10 Hz session at 0.1
+deg, where the first-order spread of A is 0.14 mm) is in it
 (:data:`COVERS`, :data:`NOT_COVERED`, recorded in the JSON and printed by ``analyze``). The
 model error is the tip error itself, ``|eps_k|``: the *kinematic part* is ``sqrt(trace
 cov(eps_k))``, the rms size of the change of eps that the robot's uncertainty could make, set
@@ -73,6 +76,7 @@ NOT_COVERED = (
     "joint compliance and backlash",
     "the tip offset's calibration",
     "timing between the joint log and the events",
+    "the bias of A that encoder noise causes (second order in its sd)",
 )
 #: Samples per block of the Jacobians (their (b, 3, p) arrays stay small).
 _BLOCK = 1 << 15
