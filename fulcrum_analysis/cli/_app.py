@@ -176,9 +176,21 @@ def refuse_overwriting_input(
                     )
 
 
-def robot_inputs(load: LoadOptions) -> list[Path]:
-    """The files the loading options name beside the recording (the robot model)."""
-    return [] if load.robot is None else [Path(load.robot.urdf)]
+def option_inputs(load: LoadOptions) -> list[Path]:
+    """The files the loading options name beside the recording (the robot model, the events
+    CSV)."""
+    named = [None if load.robot is None else load.robot.urdf, load.events_csv]
+    return [Path(p) for p in named if p is not None]
+
+
+def refuse_events_csv(load: LoadOptions, *recordings: Path) -> None:
+    """A usage error (exit 2) if ``--events`` is given with a recording that is not a CSV."""
+    if load.events_csv is not None:
+        for path in recordings:
+            if path.suffix.lower() != ".csv" or path.is_dir():
+                raise typer.BadParameter(
+                    f"applies to CSV input only, not {path}", param_hint="--events"
+                )
 
 
 def _version_callback(value: bool) -> None:
@@ -207,6 +219,21 @@ class SourceChoice(str, Enum):
 
     clinical = "clinical"
     lab = "lab"
+
+
+class Units(str, Enum):
+    """``--units`` choices."""
+
+    m = "m"
+    mm = "mm"
+
+
+class TimeUnit(str, Enum):
+    """``--time-unit`` choices."""
+
+    s = "s"
+    ms = "ms"
+    ns = "ns"
 
 
 class TimeSource(str, Enum):
@@ -461,6 +488,28 @@ _LOADING: list[tuple[str, Any, Any]] = [
         ],
         None,
     ),
+    (
+        "events_csv",
+        Annotated[
+            Path | None,
+            typer.Option(
+                "--events",
+                help="CSV input: a CSV of the biopsy cores (t, site).",
+                show_default=False,
+            ),
+        ],
+        None,
+    ),
+    (
+        "csv_units",
+        Annotated[Units, typer.Option("--units", help="CSV input: unit of the position columns.")],
+        Units.m,
+    ),
+    (
+        "csv_time_unit",
+        Annotated[TimeUnit, typer.Option("--time-unit", help="CSV input: unit of the t columns.")],
+        TimeUnit.s,
+    ),
 ]
 
 
@@ -508,6 +557,9 @@ def load_options_from(
     pose_transform: str | None = None,
     salvage: bool = False,
     session_source: SourceChoice | None = None,
+    events_csv: Path | None = None,
+    csv_units: Units = Units.m,
+    csv_time_unit: TimeUnit = TimeUnit.s,
 ) -> LoadOptions:
     """The :class:`LoadOptions` the loading options describe (usage errors exit 2)."""
     spec = None
@@ -556,6 +608,9 @@ def load_options_from(
             salvage=salvage,
             source=None if session_source is None else SourceChoice(session_source).value,
             pose_transform=pose_transform,
+            csv_units=Units(csv_units).value,
+            csv_time_unit=TimeUnit(csv_time_unit).value,
+            events_csv=None if events_csv is None else os.fspath(events_csv),
         )
     except FulcrumAnalysisError as err:  # a zero --tip-offset-mm without --probe-axis
         raise typer.BadParameter(str(err), param_hint="--tip-offset-mm") from None

@@ -26,9 +26,10 @@ from fulcrum_analysis.cli._app import (
     fail,
     handle_errors,
     loading_options,
+    option_inputs,
     progress_bar,
+    refuse_events_csv,
     refuse_overwriting_input,
-    robot_inputs,
     say,
     say_notes,
 )
@@ -220,8 +221,8 @@ def analyze(
     file: Annotated[
         Path,
         typer.Argument(
-            help="A session: MCAP file, rosbag2 folder (sqlite3 or mcap), ROS 1 bag or PLUS "
-            "sequence metafile (.mha, .mhd).",
+            help="A session: MCAP file, rosbag2 folder (sqlite3 or mcap), ROS 1 bag, PLUS "
+            "sequence metafile (.mha, .mhd) or CSV of poses (columns in data_schema/README.md).",
             show_default=False,
         ),
     ],
@@ -288,7 +289,8 @@ def analyze(
             "needs --robot (the budget is of the robot's kinematics)", param_hint="--kinematic-sd"
         )
 
-    refuse_overwriting_input(json_out, file, *robot_inputs(load), kinematic_sd)
+    refuse_overwriting_input(json_out, file, *option_inputs(load), kinematic_sd)
+    refuse_events_csv(load, file)
     if json_out not in (None, "-") and not Path(json_out).parent.is_dir():
         raise fail(
             f"{json_out}: cannot write the JSON output: no directory {Path(json_out).parent}"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
@@ -13,29 +12,15 @@ from fulcrum_analysis.cli._app import (
     fail,
     handle_errors,
     loading_options,
+    option_inputs,
+    refuse_events_csv,
     refuse_overwriting_input,
-    robot_inputs,
     say,
     say_notes,
 )
 from fulcrum_analysis.io import LoadOptions
 
 __all__ = ["convert"]
-
-
-class Units(str, Enum):
-    """``--units`` choices."""
-
-    m = "m"
-    mm = "mm"
-
-
-class TimeUnit(str, Enum):
-    """``--time-unit`` choices."""
-
-    s = "s"
-    ms = "ms"
-    ns = "ns"
 
 
 @app.command()
@@ -51,18 +36,6 @@ def convert(
         ),
     ],
     output: Annotated[Path, typer.Option("--output", "-o", help="The session MCAP file to write.")],
-    events: Annotated[
-        Path | None,
-        typer.Option(
-            "--events", help="CSV input: a CSV of the biopsy cores (t, site).", show_default=False
-        ),
-    ] = None,
-    units: Annotated[
-        Units, typer.Option("--units", help="CSV input: unit of the position columns.")
-    ] = Units.m,
-    time_unit: Annotated[
-        TimeUnit, typer.Option("--time-unit", help="CSV input: unit of the t columns.")
-    ] = TimeUnit.s,
     *,
     load: LoadOptions,
 ) -> None:
@@ -73,14 +46,11 @@ def convert(
     """
     from fulcrum_analysis.io import convert_recording
 
-    refuse_overwriting_input(output, source, events, *robot_inputs(load))
+    refuse_overwriting_input(output, source, *option_inputs(load))
     if not output.parent.is_dir():
         raise fail(f"{output}: cannot write the session: no directory {output.parent}")
-    if events is not None and source.suffix.lower() != ".csv":
-        raise typer.BadParameter("applies to CSV input only", param_hint="--events")
-    session = convert_recording(
-        source, output, events=events, units=units.value, time_unit=time_unit.value, options=load
-    )
+    refuse_events_csv(load, source)
+    session = convert_recording(source, output, options=load)
     say_notes(session)
     say(  # the patient id is the recording's text: shown escaped
         f"wrote {output}: {session.n_samples} samples over {session.duration_s:.1f} s, "

@@ -9,7 +9,13 @@ from typing import Annotated
 import typer
 
 from fulcrum_analysis._text import printable
-from fulcrum_analysis.cli._app import app, handle_errors, loading_options, say
+from fulcrum_analysis.cli._app import (
+    app,
+    handle_errors,
+    loading_options,
+    refuse_events_csv,
+    say,
+)
 from fulcrum_analysis.io import LoadOptions, describe_file, validate_file
 from fulcrum_analysis.io.inspect import FileDescription
 
@@ -129,7 +135,9 @@ def info(
 def validate(
     files: Annotated[
         list[Path],
-        typer.Argument(help="Sessions to check (MCAP files, rosbag2 folders, ROS 1 bags)."),
+        typer.Argument(
+            help="Sessions to check (MCAP files, rosbag2 folders, ROS 1 bags, CSVs of poses)."
+        ),
     ],
     *,
     load: LoadOptions,
@@ -139,6 +147,7 @@ def validate(
     Prints one line per file: ``ok: FILE`` (with notes such as ``(frame 'base_link', not
     robot_base)``) or ``invalid: FILE: problem; problem ...``.
     """
+    refuse_events_csv(load, *files)
     bad = 0
     for f in files:
         result = validate_file(f, options=load)

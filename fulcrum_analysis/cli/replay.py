@@ -20,8 +20,9 @@ from fulcrum_analysis.cli._app import (
     console,
     handle_errors,
     loading_options,
+    option_inputs,
+    refuse_events_csv,
     refuse_overwriting_input,
-    robot_inputs,
     say_notes,
 )
 from fulcrum_analysis.cli._options import NON_NEGATIVE, POSITIVE, checked
@@ -43,7 +44,12 @@ class StructureChoice(str, Enum):
 @handle_errors
 @loading_options
 def replay(
-    file: Annotated[Path, typer.Argument(help="An MCAP session (clinical, synthetic or lab).")],
+    file: Annotated[
+        Path,
+        typer.Argument(
+            help="A session (MCAP, rosbag2, ROS 1 bag, CSV of poses; clinical, synthetic or lab)."
+        ),
+    ],
     horizon_s: Annotated[
         float,
         typer.Option("--horizon-s", callback=checked(POSITIVE), help="Prediction horizon, s."),
@@ -73,7 +79,8 @@ def replay(
     W(k+h) - W(k); the fixed-fulcrum lever model about the session's least-squares fulcrum is the
     baseline. 'relative' is the RMS error over the RMS of the tip's motion itself.
     """
-    refuse_overwriting_input(csv, file, *robot_inputs(load))
+    refuse_overwriting_input(csv, file, *option_inputs(load))
+    refuse_events_csv(load, file)
     session = read_session(file, options=load)
     say_notes(session)
     result = replay_session(

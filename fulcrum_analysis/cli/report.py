@@ -19,9 +19,10 @@ from fulcrum_analysis.cli._app import (
     fail,
     handle_errors,
     loading_options,
+    option_inputs,
     progress_bar,
+    refuse_events_csv,
     refuse_overwriting_input,
-    robot_inputs,
     say,
 )
 from fulcrum_analysis.cli._cluster import Scheduler, on_cluster
@@ -137,7 +138,8 @@ def report(
     cohort_dir: Annotated[
         Path,
         typer.Argument(
-            help="Directory of sessions, one per patient (MCAP, rosbag2 folders, ROS 1 bags)."
+            help="Directory of sessions, one per patient (MCAP, rosbag2 folders, ROS 1 bags, "
+            "CSVs of poses)."
         ),
     ],
     output: Annotated[
@@ -173,7 +175,8 @@ def report(
     analysed (and their figures drawn) on a Dask cluster; the report is written here.
     """
     check_sessions_outside(cohort_dir, output)  # names the session the report would delete
-    refuse_overwriting_input(output, *robot_inputs(load), kinematic_sd, cohort=cohort_dir)
+    refuse_overwriting_input(output, *option_inputs(load), kinematic_sd, cohort=cohort_dir)
+    refuse_events_csv(load, cohort_dir)
     with on_cluster(scheduler, workers) as cluster:
         _report(ctx, cohort_dir, output, workers, cluster, estimator, window_s, strict, force,
                 formats, kinematic_sd, load)  # fmt: skip

@@ -1,4 +1,5 @@
-"""A CSV of poses (and one of events) as streams for the mapping: what ``convert`` reads.
+"""A CSV of poses (and one of events) as streams for the mapping: what every loader reads
+from a ``.csv`` file.
 
 The columns are specified in ``data_schema/README.md`` ("CSV input"): ``t``; ``wx wy wz`` (the
 wrist centre W); ``qx qy qz qw`` (the probe frame's orientation, its ``--probe-axis`` along the
@@ -17,16 +18,17 @@ import pandas as pd
 
 from fulcrum_analysis.errors import SessionFormatError, UnknownSiteError
 from fulcrum_analysis.io import _cdr
-from fulcrum_analysis.io._format import METADATA_NAME, axis_to_quaternion
+from fulcrum_analysis.io._format import (
+    CSV_TIME_UNITS,
+    CSV_UNITS,
+    METADATA_NAME,
+    axis_to_quaternion,
+)
 from fulcrum_analysis.io._mapping import PointStream, PoseStream, Streams
 from fulcrum_analysis.sites import check_site
 
 __all__ = ["CSV_TIME_UNITS", "CSV_UNITS", "CsvFormat", "read_csv_streams"]
 
-#: ``--units``: metres per unit of the position columns.
-CSV_UNITS = {"m": 1.0, "mm": 1e-3}
-#: ``--time-unit``: nanoseconds per unit of the ``t`` column.
-CSV_TIME_UNITS = {"s": 1_000_000_000, "ms": 1_000_000, "ns": 1}
 _W = ("wx", "wy", "wz")
 _Q = ("qx", "qy", "qz", "qw")
 _U = ("ux", "uy", "uz")

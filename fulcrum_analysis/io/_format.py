@@ -7,6 +7,7 @@ Session` holds millimetres and unit probe axes: the conversions are here and in 
 from __future__ import annotations
 
 import math
+import os
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -152,6 +153,15 @@ TF_STATIC_TOPIC = "/tf_static"
 
 #: The ``source`` values :class:`LoadOptions` (``--source``) can impose on a recording.
 LOAD_SOURCES = ("clinical", "lab")
+#: ``--units`` of a CSV of poses: metres per unit of the position columns.
+CSV_UNITS = {"m": 1.0, "mm": 1e-3}
+#: ``--time-unit`` of a CSV of poses: nanoseconds per unit of the ``t`` column.
+CSV_TIME_UNITS = {"s": 1_000_000_000, "ms": 1_000_000, "ns": 1}
+
+
+def is_csv(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` names a CSV of poses (a ``.csv`` name that is not a folder)."""
+    return os.fspath(path).lower().endswith(".csv") and not os.path.isdir(path)
 
 
 @dataclass(frozen=True)
@@ -192,6 +202,13 @@ class LoadOptions:
         the metadata's; without our metadata record, ``lab`` if there is no events topic, else
         ``clinical``). A clinical session needs its biopsy events; a lab one is analysed
         without (fulcrum, uncertainty, moving fulcrum: no per-site errors).
+    csv_units : {"m", "mm"}
+        A CSV of poses: unit of its position columns (a key of :data:`CSV_UNITS`).
+    csv_time_unit : {"s", "ms", "ns"}
+        A CSV of poses: unit of its ``t`` columns (a key of :data:`CSV_TIME_UNITS`).
+    events_csv : str or None
+        A CSV of poses: the CSV of its biopsy cores (``t``, ``site``); refused with any other
+        recording (which carries its events on a topic).
     """
 
     topics: SessionTopics = field(default_factory=SessionTopics)
@@ -205,8 +222,19 @@ class LoadOptions:
     salvage: bool = False
     source: str | None = None
     pose_transform: str | None = None
+    csv_units: str = "m"
+    csv_time_unit: str = "s"
+    events_csv: str | None = None
 
     def __post_init__(self) -> None:
+        if self.csv_units not in CSV_UNITS:
+            raise InvalidInputError(
+                f"CSV units {self.csv_units!r}: expected one of {', '.join(CSV_UNITS)}"
+            )
+        if self.csv_time_unit not in CSV_TIME_UNITS:
+            raise InvalidInputError(
+                f"CSV time unit {self.csv_time_unit!r}: expected one of {', '.join(CSV_TIME_UNITS)}"
+            )
         if self.source is not None and self.source not in LOAD_SOURCES:
             raise InvalidInputError(
                 f"source {self.source!r}: expected one of {', '.join(LOAD_SOURCES)}"

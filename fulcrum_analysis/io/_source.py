@@ -740,11 +740,12 @@ def _gather(
 
 
 def is_recording(path: Path) -> bool:
-    """Whether ``path`` is a recording: ``*.mcap``, ``*.bag``, a rosbag2 folder or a PLUS
-    sequence metafile (``*.mha``, ``*.mhd``: a tracked tool's poses)."""
+    """Whether ``path`` is a recording: ``*.mcap``, ``*.bag``, a rosbag2 folder, a PLUS
+    sequence metafile (``*.mha``, ``*.mhd``: a tracked tool's poses) or ``*.csv`` (a CSV of
+    poses, read by :mod:`fulcrum_analysis.io._csv`)."""
     if path.is_dir():
         return (path / "metadata.yaml").is_file()
-    return path.is_file() and path.suffix.lower() in (".mcap", ".bag", ".mha", ".mhd")
+    return path.is_file() and path.suffix.lower() in (".mcap", ".bag", ".mha", ".mhd", ".csv")
 
 
 def open_source(path: str | os.PathLike[str], *, salvage: bool = False) -> Source:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError
-from fulcrum_analysis.io._format import LoadOptions
+from fulcrum_analysis.io._format import LoadOptions, is_csv
 from fulcrum_analysis.io._mcap import McapAttachmentInfo, McapSalvage
 from fulcrum_analysis.io._source import McapSource, Source, open_source
 from fulcrum_analysis.io.session_io import (
@@ -374,6 +374,8 @@ def validate_file(
     """
     spath = os.fspath(path)
     problems: list[str] = []
+    if is_csv(spath):
+        return _validate_bag(spath, topics, options)
     try:
         with open_source(spath, salvage=options is not None and options.salvage) as source:
             if not isinstance(source, McapSource):
@@ -410,7 +412,7 @@ def validate_file(
 def _validate_bag(
     path: str, topics: SessionTopics | None, options: LoadOptions | None
 ) -> ValidationResult:
-    """A bag: the session as the loader sees it, with the metadata it infers noted."""
+    """A bag or a CSV: the session as the loader sees it, with the metadata it infers noted."""
     try:
         session, frame, inferred = load_session(path, topics=topics, options=options)
     except FulcrumAnalysisError as err:

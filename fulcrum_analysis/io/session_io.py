@@ -32,6 +32,7 @@ from fulcrum_analysis.io._format import (
     ProgressCallback,
     SessionTopics,
     axis_to_quaternion,
+    is_csv,
     parse_probe_length_m,
     probe_axis_vector,
     quaternion_to_axis,
@@ -320,7 +321,9 @@ def load_session(
 
     The three steps of reading: the source (:func:`~fulcrum_analysis.io._source.open_source`),
     the codecs (driven by :func:`~fulcrum_analysis.io._mapping.read_streams`), the mapping
-    (:func:`~fulcrum_analysis.io._mapping.build_session`).
+    (:func:`~fulcrum_analysis.io._mapping.build_session`). A ``.csv`` file is a CSV of poses
+    (:func:`~fulcrum_analysis.io._csv.read_csv_streams`, with ``options.csv_units``,
+    ``options.csv_time_unit`` and ``options.events_csv``): its columns are the streams.
     """
     options = options or LoadOptions()
     if topics is not None:
@@ -328,6 +331,17 @@ def load_session(
     spath = os.fspath(path)
     if is_plus_file(spath):  # a tracked tool's PLUS sequence metafile: its header's poses
         return build_session(read_plus_streams(spath, options.pose_transform), options)
+    if is_csv(spath):  # its columns are the streams (the topics and the time choice do not apply)
+        from fulcrum_analysis.io._csv import CsvFormat, read_csv_streams  # pandas: on demand
+
+        fmt = CsvFormat(options.csv_units, options.csv_time_unit)
+        return build_session(read_csv_streams(spath, fmt, events=options.events_csv), options)
+    if options.events_csv is not None:
+        raise InvalidInputError(
+            f"an events CSV ({options.events_csv}) applies to a CSV of poses only: a recording "
+            "carries its biopsy events on a topic (--events-topic)",
+            path=spath,
+        )
     with open_source(spath, salvage=options.salvage) as source:
         streams = read_streams(source, options, truth=truth, progress=progress)
     if options.salvage:
@@ -408,7 +422,8 @@ def load_csv_session(
 ) -> LoadedSession:
     """A session from a CSV of poses (and one of events), checked as every recording is.
 
-    The columns are those of ``data_schema/README.md`` ("CSV input").
+    :func:`load_session` of a ``.csv`` file, with its units and events given here instead of
+    in ``options``. The columns are those of ``data_schema/README.md`` ("CSV input").
 
     Parameters
     ----------
@@ -433,10 +448,15 @@ def load_csv_session(
     SessionFormatError
         A bad CSV (one line, naming the file and the line), or any check of the format.
     """
-    from fulcrum_analysis.io._csv import CsvFormat, read_csv_streams
-
-    streams = read_csv_streams(path, CsvFormat(units, time_unit), events=events)
-    return build_session(streams, options or LoadOptions())
+    if not is_csv(path):
+        raise InvalidInputError("is not a .csv file: expected a CSV of poses", path=path)
+    options = replace(
+        options or LoadOptions(),
+        csv_units=units,
+        csv_time_unit=time_unit,
+        events_csv=None if events is None else os.fspath(events),
+    )
+    return load_session(path, options=options)
 
 
 def convert_recording(
@@ -444,15 +464,16 @@ def convert_recording(
     out: str | os.PathLike[str],
     *,
     events: str | os.PathLike[str] | None = None,
-    units: str = "m",
-    time_unit: str = "s",
+    units: str | None = None,
+    time_unit: str | None = None,
     options: LoadOptions | None = None,
 ) -> Session:
     """Write a recording (CSV, MCAP, rosbag2 folder, ROS 1 bag) as a session MCAP file.
 
-    The session is read and checked as ``analyze`` reads it (CSV: :func:`load_csv_session`,
-    else :func:`load_session`), then written by :func:`write_session` (atomically). Metadata
-    the container could not hold is inferred and listed under ``inferred``.
+    The session is read and checked as ``analyze`` reads it (:func:`load_session`), then
+    written by :func:`write_session` (atomically). ``events``, ``units`` and ``time_unit``,
+    where given, override ``options.events_csv``, ``csv_units`` and ``csv_time_unit``.
+    Metadata the container could not hold is inferred and listed under ``inferred``.
 
     The written file's +z is the probe axis the options chose, in the source's pose frame:
     ``convert_probe_axis`` records it (as named, or the unit direction of the tip offset it was
@@ -464,15 +485,13 @@ def convert_recording(
         What was written.
     """
     options = options or LoadOptions()
-    suffix = os.fspath(source).lower()
-    csv = suffix.endswith(".csv")
-    if csv:
-        session = load_csv_session(
-            source, events=events, units=units, time_unit=time_unit, options=options
-        )[0]
-    else:
-        session = load_session(source, options=options)[0]
-    applied = _conversion_record(options, units if csv else None, time_unit if csv else None)
+    given = {"events_csv": None if events is None else os.fspath(events),
+             "csv_units": units, "csv_time_unit": time_unit}  # fmt: skip
+    options = replace(options, **{k: v for k, v in given.items() if v is not None})
+    session = load_session(source, options=options)[0]
+    csv = is_csv(source)
+    applied = _conversion_record(options, options.csv_units if csv else None,
+                                 options.csv_time_unit if csv else None)  # fmt: skip
     session = replace(session, metadata={**session.metadata, **applied})
     write_session(session, out)
     return session
