@@ -275,7 +275,9 @@ _LOADING: list[tuple[str, Any, Any]] = [
         Annotated[
             str,
             typer.Option(
-                "--pose-topic", help="Topic of the probe pose (geometry_msgs/msg/PoseStamped)."
+                "--pose-topic",
+                help="Topic of the probe pose (geometry_msgs/msg/PoseStamped): the frame of "
+                "the instrument's shaft, not a tip frame after a bending wrist.",
             ),
         ],
         SessionTopics.pose,
@@ -314,7 +316,8 @@ _LOADING: list[tuple[str, Any, Any]] = [
                 "--pose-frames",
                 metavar="BASE PROBE",
                 help="Take the probe pose from /tf + /tf_static: the chain of transforms from "
-                "frame BASE to frame PROBE (instead of --pose-topic).",
+                "frame BASE to frame PROBE (instead of --pose-topic); PROBE is a frame of the "
+                "instrument's shaft, not a tip frame after a bending wrist.",
                 show_default=False,
             ),
         ],
