@@ -58,7 +58,7 @@ def test_analyze_reads_a_csv_without_events_as_a_lab_recording(tmp_path: Path) -
     assert code == 0, err
     doc = json.loads(out)
     assert_lab_document(doc)
-    sd = np.asarray(doc["fulcrum_sd_mm"])  # the planted pivot, within 4 sd of the fit's own sd
+    sd = np.asarray(doc["fulcrum_sd_serial_mm"])  # the planted pivot within 4 sd of the fit
     assert (np.abs(np.asarray(doc["fulcrum_mm"]) - TRUE_A_MM) < 4 * sd + 1e-9).all()
     # read in metres, the positions are 1000x too far and refused, not silently wrong
     code, _, err = run("analyze", csv, "--probe-length-mm", "300")
