@@ -182,3 +182,28 @@ def test_a_scaled_transform_is_not_a_tool_pose(poses, tmp_path: Path) -> None:
         f"{path}: line 37: Seq_Frame0004_ProbeToTrackerTransform: its rotation is not "
         "orthonormal (a scale?): not a rigid tool pose"
     )
+
+
+def test_info_lists_the_transforms_of_a_plus_file(poses, tmp_path: Path) -> None:
+    stamp_s, m = poses
+    path = write_plus(tmp_path / "i.mha", stamp_s[:40], m[:40], status={3: "INVALID"},
+                      reference=True)  # fmt: skip
+    res = runner.invoke(app, ["info", str(path)])
+    assert res.exit_code == 0, res.output
+    lines = res.stdout.splitlines()
+    assert "profile:     PLUS sequence metafile (header only)" in lines
+    assert f"duration:    {stamp_s[39] - stamp_s[0]:.3f} s" in lines
+    listed = [ln.split() for ln in lines if ln.startswith("  (")]
+    assert [(row[1], row[2]) for row in listed] == [
+        ("ProbeToTrackerTransform", "40"),
+        ("ReferenceToTrackerTransform", "40"),
+    ]
+    assert lines[lines.index("channels:    2") + 1].endswith("(39 of 40 frames OK)")
+    path.write_bytes(path.read_bytes().replace(b"ElementDataFile", b"ElementDataFil"))
+    res = runner.invoke(app, ["info", str(path)])
+    assert res.exit_code == 1
+    # without its ElementDataFile line the image bytes would be header lines: the first is not
+    assert res.stderr == (
+        f"error: {path}: line {15 + 7 * 40 + 2}: expected 'Key = Value', got "
+        "'\\x00\\x01\\x02\\x03\\x04\\x05\\x06\\x07\\x08'\n"
+    )

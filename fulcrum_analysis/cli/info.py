@@ -106,7 +106,10 @@ def format_description(d: FileDescription, *, full: bool = False) -> list[str]:
 def info(
     file: Annotated[
         Path,
-        typer.Argument(help="A recording: MCAP file, rosbag2 folder or ROS 1 bag (any topics)."),
+        typer.Argument(
+            help="A recording: MCAP file, rosbag2 folder, ROS 1 bag (any topics) or PLUS "
+            "sequence metafile (its transforms)."
+        ),
     ],
     full: Annotated[
         bool,

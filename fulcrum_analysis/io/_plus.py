@@ -24,7 +24,7 @@ from fulcrum_analysis.io._format import METADATA_NAME
 from fulcrum_analysis.io._mapping import PoseStream, Streams
 from fulcrum_analysis.io.robot import rotation_to_quaternion
 
-__all__ = ["PLUS_SUFFIXES", "is_plus_file", "read_plus_streams"]
+__all__ = ["PLUS_SUFFIXES", "is_plus_file", "plus_transforms", "read_plus_streams"]
 
 #: File name endings of PLUS sequence metafiles (``.igs.mha`` ends in ``.mha``).
 PLUS_SUFFIXES = (".mha", ".mhd")
@@ -160,6 +160,55 @@ def _transform_name(wanted: str | None, found: list[str], path: str) -> str:
     )
 
 
+_Frames = dict[int, dict[str, tuple[int, str, str]]]
+
+
+def _frames(path: str) -> tuple[_Frames, list[str]]:
+    """Each frame's fields (``{field: (line, value, key)}`` by frame number) and the names of
+    the transforms found (``ProbeToTracker`` ...), the header checked."""
+    fields, end = _header(path)
+    header = {key: (line, value) for line, key, value in fields}
+    _check_image_data(path, header, end)
+    frames: _Frames = {}
+    for line, key, value in fields:
+        match = _FRAME.fullmatch(key)
+        if match:
+            frames.setdefault(int(match.group(1)), {})[match.group(2)] = (line, value, key)
+    found = sorted(
+        {
+            f[: -len("Transform")]
+            for per in frames.values()
+            for f in per
+            if f.endswith("Transform") and len(f) > len("Transform")
+        }
+    )
+    return frames, found
+
+
+def plus_transforms(
+    path: str | os.PathLike[str],
+) -> list[tuple[str, int, int, int | None, int | None]]:
+    """What ``info`` lists of a PLUS file: each transform's name, its frames, how many of them
+    are ``OK``, and the first and last of their timestamps (ns, None if none reads as a
+    number); the header read and checked as :func:`read_plus_streams` reads it."""
+    frames, found = _frames(os.fspath(path))
+    out = []
+    for name in found:
+        have = [per for per in frames.values() if f"{name}Transform" in per]
+        ok = sum(per.get(f"{name}TransformStatus", (0, "OK", ""))[1] == "OK" for per in have)
+        stamps = []
+        for per in have:
+            try:
+                seconds = float(per.get("Timestamp", (0, "nan", ""))[1])
+            except ValueError:
+                continue
+            if math.isfinite(seconds) and abs(seconds) <= 9e9:
+                stamps.append(round(seconds * 1e9))
+        first, last = (min(stamps), max(stamps)) if stamps else (None, None)
+        out.append((name, len(have), ok, first, last))
+    return out
+
+
 def read_plus_streams(path: str | os.PathLike[str], pose_transform: str | None = None) -> Streams:
     """The tool poses of a PLUS sequence metafile, ready for the mapping.
 
@@ -188,22 +237,7 @@ def read_plus_streams(path: str | os.PathLike[str], pose_transform: str | None =
         file (and the line).
     """
     spath = os.fspath(path)
-    fields, end = _header(spath)
-    header = {key: (line, value) for line, key, value in fields}
-    _check_image_data(spath, header, end)
-    frames: dict[int, dict[str, tuple[int, str, str]]] = {}
-    for line, key, value in fields:
-        match = _FRAME.fullmatch(key)
-        if match:
-            frames.setdefault(int(match.group(1)), {})[match.group(2)] = (line, value, key)
-    found = sorted(
-        {
-            f[: -len("Transform")]
-            for per in frames.values()
-            for f in per
-            if f.endswith("Transform") and len(f) > len("Transform")
-        }
-    )
+    frames, found = _frames(spath)
     name = _transform_name(pose_transform, found, spath)
     field, status_field = f"{name}Transform", f"{name}TransformStatus"
     stamps: list[int] = []

@@ -15,6 +15,7 @@ from pathlib import Path
 from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError
 from fulcrum_analysis.io._format import LoadOptions, is_csv
 from fulcrum_analysis.io._mcap import McapAttachmentInfo, McapSalvage
+from fulcrum_analysis.io._plus import is_plus_file, plus_transforms
 from fulcrum_analysis.io._source import McapSource, Source, open_source
 from fulcrum_analysis.io.session_io import (
     FORMAT_VERSION,
@@ -160,6 +161,8 @@ def describe_file(path: str | os.PathLike[str], *, salvage: bool = False) -> Fil
         No such file; not MCAP, truncated or corrupt.
     """
     spath = os.fspath(path)
+    if is_plus_file(spath):
+        return _describe_plus(spath)
     source = open_source(spath, salvage=salvage)
     if not isinstance(source, McapSource):
         with source:
@@ -200,6 +203,43 @@ def describe_file(path: str | os.PathLike[str], *, salvage: bool = False) -> Fil
         attachments=tuple(scan.attachments),
         has_summary=scan.has_summary,
         salvage=scan.salvage,
+    )
+
+
+def _describe_plus(path: str) -> FileDescription:
+    """A PLUS sequence metafile: each transform of its header as a channel (no image read)."""
+    transforms = plus_transforms(path)
+    channels = tuple(
+        ChannelSummary(
+            id=i + 1,
+            topic=f"{name}Transform",
+            schema_name=f"4x4 transform, mm ({ok:,} of {n:,} frames OK)",
+            schema_encoding="",
+            message_encoding="",
+            message_count=n,
+            start_ns=first,
+            end_ns=last,
+        )
+        for i, (name, n, ok, first, last) in enumerate(transforms)
+    )
+    starts = [c.start_ns for c in channels if c.start_ns is not None]
+    ends = [c.end_ns for c in channels if c.end_ns is not None]
+    return FileDescription(
+        path=path,
+        size_bytes=os.path.getsize(path),
+        profile="PLUS sequence metafile (header only)",
+        library="",
+        channels=channels,
+        schema_count=0,
+        message_count=sum(c.message_count for c in channels),
+        start_ns=min(starts) if starts else None,
+        end_ns=max(ends) if ends else None,
+        chunk_count=0,
+        compressions={},
+        metadata=(),
+        attachments=(),
+        has_summary=True,
+        inferred=("patient_id", "source"),
     )
 
 
