@@ -78,6 +78,7 @@ from fulcrum_analysis.report.patient import (
 )
 from fulcrum_analysis.report.statistics import (
     PAPER_MEAN_ERROR_MM,
+    cross_variant_summary,
     interval_summary,
     interval_table,
 )
@@ -832,7 +833,11 @@ def _write_report(
         drawn(len(failed), len(outcomes))
     sites = site_table(results)
     intervals = interval_table(results) if len(sites) else None
-    stats_doc = interval_summary(intervals) if intervals is not None else None
+    stats_doc = (
+        None
+        if intervals is None
+        else {**interval_summary(intervals), "cross_variants": cross_variant_summary(results)}
+    )
     ci = None if stats_doc is None else stats_doc["mean_error_mm_ci95"]
     box_future = (
         pool.submit(render_boxplot, sites, None if ci is None else (ci[0], ci[1]), formats)

@@ -57,7 +57,11 @@ from fulcrum_analysis.report.control_section import (
 from fulcrum_analysis.report.figures import save_png
 from fulcrum_analysis.report.html import Provenance
 from fulcrum_analysis.report.patient import FailedSession, PatientOptions, PatientResult
-from fulcrum_analysis.report.statistics import interval_summary, interval_table
+from fulcrum_analysis.report.statistics import (
+    cross_variant_summary,
+    interval_summary,
+    interval_table,
+)
 from fulcrum_analysis.report.tables import (
     cohort_summary,
     patient_table,
@@ -249,6 +253,30 @@ def _bars_sentence(bars: dict[str, int] | None) -> str:
     )
 
 
+def sensitivity_rows(cohort: dict[str, Any], digits: int = 2) -> list[str]:
+    """The sensitivity table's rows (Markdown) from ``summary.json``'s ``cohort``: one per
+    fulcrum definition, and below ``cross`` one per other choice of what it leaves out
+    (``cohort["cross_variants"]``, labelled ``cross, window only ±15 s`` ...)."""
+    lines: list[str] = []
+    for name, d in (cohort.get("definitions") or {}).items():
+        diff = d.get("systematic_minus_targeted_mm")
+        lines.append(
+            f"| {name} | {_DEFINITION_TEXT.get(name, name)} | {_fmt(d['mean_error_mm'])} | "
+            f"{_interval(d['mean_error_mm_ci95'], digits)} | {_fmt(d.get('systematic_mm'))} | "
+            f"{_fmt(d.get('targeted_mm'))} | {_fmt(diff)} "
+            f"({_interval(d.get('systematic_minus_targeted_mm_ci95'), digits)}) |"
+        )
+        if name == "cross":  # the other choices of what cross leaves out, below it
+            for v in (cohort.get("cross_variants") or {}).values():
+                lines.append(
+                    f"| {v['label']} | every sample except those within the window of the "
+                    "core (part of its hold stays in the fit) | "
+                    f"{_fmt(v['mean_error_mm'])} | {_interval(v['mean_error_mm_ci95'], digits)} "
+                    "| – | – | – |"
+                )
+    return lines
+
+
 def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
     c = doc["cohort"]
     how = c.get("interval") or {}
@@ -401,20 +429,17 @@ def _readme(doc: dict[str, Any], figures: dict[str, str], command: str) -> str:
             "the samples A is fitted on, with the cohort mean's 95 % interval treating patients "
             f"as the independent units (the cores of a patient go together: "
             f"{how.get('description', '–')}{resampled}). {how.get('coverage', '')} "
-            "`analyze --fulcrum-from NAME` picks the definition for one session.",
+            "`analyze --fulcrum-from NAME` picks the definition for one session. The rows "
+            "`cross, window only ±15 s`, `±30 s` and `±60 s` leave out a window around each "
+            "core and not its hold (the `cross` of before issue 21 is the first): a long hold "
+            "stays partly in the fit, so the wider the window, the more out of sample and the "
+            "larger the mean (`cross_variants` in `analyze --json` and in `summary.json`).",
             "",
             "| definition | A fitted on | mean (mm) | 95 % interval (mm) | systematic (mm) "
             "| targeted (mm) | systematic − targeted (mm) |",
             "|---|---|---|---|---|---|---|",
         ]
-        for name, d in defs.items():
-            diff = d.get("systematic_minus_targeted_mm")
-            lines.append(
-                f"| {name} | {_DEFINITION_TEXT.get(name, name)} | {_fmt(d['mean_error_mm'])} | "
-                f"{_interval(d['mean_error_mm_ci95'], digits)} | "
-                f"{_fmt(d.get('systematic_mm'))} | {_fmt(d.get('targeted_mm'))} | {_fmt(diff)} "
-                f"({_interval(d.get('systematic_minus_targeted_mm_ci95'), digits)}) |"
-            )
+        lines += sensitivity_rows(c, digits)
         lines += [
             "",
             "Per site, every definition's interval is in `tables/cohort_intervals.csv`.",
@@ -554,7 +579,10 @@ def reproduce(
             k = int(np.argmin(np.abs(means - float(np.mean(sites["error_norm_mm"])))))
             typical = results[k]
             intervals = interval_table(results)
-            stats = interval_summary(intervals)
+            stats = {
+                **interval_summary(intervals),
+                "cross_variants": cross_variant_summary(results),
+            }
             ci = stats["mean_error_mm_ci95"]
             box = pool.submit(render_boxplot, sites, None if ci is None else (ci[0], ci[1]))
             sensitivity = pool.submit(render_sensitivity, intervals)

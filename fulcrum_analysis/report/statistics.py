@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fulcrum_analysis.analysis import FULCRUM_DEFINITIONS
+from fulcrum_analysis.analysis import CROSS_VARIANTS, FULCRUM_DEFINITIONS
 from fulcrum_analysis.core.interval import (
     CONFIDENCE,
     DEFAULT_METHOD,
@@ -36,6 +36,8 @@ __all__ = [
     "BOOTSTRAP_SEED",
     "INTERVAL_COLUMNS",
     "PAPER_MEAN_ERROR_MM",
+    "cross_variant_label",
+    "cross_variant_summary",
     "definition_errors",
     "interval_summary",
     "interval_table",
@@ -53,16 +55,20 @@ INTERVAL_COLUMNS: tuple[str, ...] = (
 _DIFFERENCE = "systematic - targeted"
 
 
-def definition_errors(results: Sequence[PatientResult]) -> pd.DataFrame:
+def definition_errors(results: Sequence[PatientResult], *, variants: bool = False) -> pd.DataFrame:
     """|eps| of every core under every definition, one row each.
 
     Columns: ``patient``, ``definition``, ``site``, ``kind``, ``error_norm_mm``. A definition a
-    session could not compute contributes no row for that session.
+    session could not compute contributes no row for that session. ``variants``: the other
+    choices of what ``cross`` leaves out (:data:`~fulcrum_analysis.analysis.CROSS_VARIANTS`,
+    the analysis JSON's ``cross_variants``) instead of the definitions.
     """
     rows: list[dict[str, Any]] = []
+    key = "cross_variants" if variants else "definitions"
+    names = tuple(CROSS_VARIANTS) if variants else FULCRUM_DEFINITIONS
     for r in results:
-        defs = r.analysis_json.get("definitions") or {}
-        for name in FULCRUM_DEFINITIONS:
+        defs = r.analysis_json.get(key) or {}
+        for name in names:
             d = defs.get(name)
             if not d or d.get("reason") is not None:
                 continue
@@ -239,3 +245,41 @@ def interval_summary(
         "interval": _method_entry(table, method),
         "definitions": definitions,
     }
+
+
+def cross_variant_label(name: str) -> str:
+    """How a :data:`~fulcrum_analysis.analysis.CROSS_VARIANTS` name is shown: ``cross, window
+    only ±30 s`` (the window's half-width; the core's hold is not left out)."""
+    half_s, whole_hold = CROSS_VARIANTS[name]
+    return f"cross, {'hold and ' if whole_hold else 'window only '}±{half_s:g} s"
+
+
+def cross_variant_summary(
+    results: Sequence[PatientResult], *, seed: int = BOOTSTRAP_SEED, method: str = DEFAULT_METHOD
+) -> dict[str, dict[str, Any]]:
+    """The cohort mean |eps| under each other choice of what ``cross`` leaves out.
+
+    The sensitivity table's rows below ``cross``: per name of
+    :data:`~fulcrum_analysis.analysis.CROSS_VARIANTS`, its ``label``
+    (:func:`cross_variant_label`), ``mean_error_mm`` (the pooled mean over the cores of the
+    sessions' ``cross_variants``, ``None`` if no session computed it), ``mean_error_mm_ci95``
+    (the interval of :func:`interval_table`, ``method`` over patients), ``n_patients`` and
+    ``n_cores``.
+    """
+    errors = definition_errors(results, variants=True)
+    patients = list(dict.fromkeys(r.patient_id for r in results))
+    out: dict[str, dict[str, Any]] = {}
+    for name in CROSS_VARIANTS:
+        e = errors[errors["definition"] == name]
+        data = _per_patient(e, patients)
+        ci = cohort_interval(data, CONFIDENCE, method, seed=seed) if len(e) else None
+        row = _row(name, "all", ci)
+        mean = float(row["mean_error_mm"])
+        out[name] = {
+            "label": cross_variant_label(name),
+            "mean_error_mm": mean if np.isfinite(mean) else None,
+            "mean_error_mm_ci95": _ci(pd.Series(row)),
+            "n_patients": int(row["n_patients"]),
+            "n_cores": int(row["n_cores"]),
+        }
+    return out
