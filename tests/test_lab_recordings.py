@@ -71,7 +71,7 @@ def test_a_rosbag2_folder_without_events_is_analysed_as_a_lab_recording(tmp_path
     assert err.splitlines() == [NOTE]
     assert_lab_document(doc)
     # the planted pivot, within 4 sd of the fit's own uncertainty
-    sd = np.asarray(doc["fulcrum_sd_mm"])
+    sd = np.asarray(doc["fulcrum_sd_iid_lower_bound_mm"])
     assert (np.abs(np.asarray(doc["fulcrum_mm"]) - TRUE_A_MM) < 4 * sd + 1e-9).all()
     assert doc["moving_fulcrum"]["determined"]
     res = runner.invoke(app, ["analyze", str(path), "--window-s", "4"])
