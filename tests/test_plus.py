@@ -207,3 +207,22 @@ def test_info_lists_the_transforms_of_a_plus_file(poses, tmp_path: Path) -> None
         f"error: {path}: line {15 + 7 * 40 + 2}: expected 'Key = Value', got "
         "'\\x00\\x01\\x02\\x03\\x04\\x05\\x06\\x07\\x08'\n"
     )
+
+
+def test_validate_a_plus_file(poses, tmp_path: Path) -> None:
+    stamp_s, m = poses
+    path = write_plus(tmp_path / "v.mha", stamp_s[:40], m[:40], status={3: "INVALID"},
+                      reference=True)  # fmt: skip
+    res = runner.invoke(app, ["validate", str(path), "--tip-offset-mm", "0,0,1"])
+    assert res.exit_code == 1
+    assert res.stdout == (
+        f"invalid: {path}: holds 2 transforms (ProbeToTracker, ReferenceToTracker): choose the "
+        "tool's with --pose-transform\n"
+    )
+    res = runner.invoke(app, ["validate", str(path), "--tip-offset-mm", "0,0,1",
+                              "--pose-transform", "ProbeToTracker"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert res.stdout.startswith(f"ok: {path} (frame 'Tracker', not robot_base; ")
+    assert "1 of 40 frames skipped, their ProbeToTrackerTransformStatus not OK (INVALID 1)" in (
+        res.stdout
+    )

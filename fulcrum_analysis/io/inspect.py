@@ -414,7 +414,7 @@ def validate_file(
     """
     spath = os.fspath(path)
     problems: list[str] = []
-    if is_csv(spath):
+    if is_csv(spath) or is_plus_file(spath):  # no container of ours: the session it loads
         return _validate_bag(spath, topics, options)
     try:
         with open_source(spath, salvage=options is not None and options.salvage) as source:
@@ -452,7 +452,8 @@ def validate_file(
 def _validate_bag(
     path: str, topics: SessionTopics | None, options: LoadOptions | None
 ) -> ValidationResult:
-    """A bag or a CSV: the session as the loader sees it, with the metadata it infers noted."""
+    """A bag, a CSV or a PLUS file: the session as the loader sees it, with the metadata it
+    infers noted."""
     try:
         session, frame, inferred = load_session(path, topics=topics, options=options)
     except FulcrumAnalysisError as err:
