@@ -13,6 +13,8 @@ __all__ = [
     "JOINT_STATE",
     "POINT_STAMPED",
     "POSE_STAMPED",
+    "ROS1_MD5SUMS",
+    "ROS2_TYPE_HASHES",
     "SEPARATOR",
     "full_text",
 ]
@@ -128,4 +130,20 @@ ROS1_MD5SUMS: dict[str, frozenset[str]] = {
         {"3066dcd76a6cfaef579bd0f34173e9fd", "689c3cd70d29e635da58a6c3b86755d7"}
     ),
     BIOPSY_EVENT: frozenset({"94b674b748803a18db371a4a8c7dd7fe"}),
+}
+
+#: The ROS 2 type hashes (RIHS01, ``type_description_hash`` in a rosbag2 ``metadata.yaml``) of
+#: the types the loaders decode: the same in Humble and Jazzy, computed from the definitions
+#: (for ours, :func:`full_text`) by tests/test_io_hostile_bags.py with ``rosbags.typesys``.
+ROS2_TYPE_HASHES: dict[str, str] = {
+    POSE_STAMPED: "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
+    POINT_STAMPED: "RIHS01_4c0296af86e01e562e9e0405d138a01537247580076c58ea38d7923ac1045897",
+    "geometry_msgs/msg/TransformStamped": (
+        "RIHS01_0a241f87d04668d94099cbb5ba11691d5ad32c2f29682e4eb5653424bd275206"
+    ),
+    "tf2_msgs/msg/TFMessage": (
+        "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087"
+    ),
+    JOINT_STATE: "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e",
+    BIOPSY_EVENT: "RIHS01_f3e3962567e938b516da98d3311641329c6fc6808f5bd6b2059392a6b2fd8da1",
 }

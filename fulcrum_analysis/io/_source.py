@@ -36,6 +36,13 @@ from fulcrum_analysis.io._mcap import (
     _rows_at,
 )
 from fulcrum_analysis.io._ros1 import check_md5sums, inflate, walk_chunks
+from fulcrum_analysis.io._rosbag2 import (
+    check_inflated_size,
+    check_type_hashes,
+    checked_count,
+    inflation_budget,
+    stored_definitions,
+)
 
 __all__ = [
     "RawBatch",
@@ -334,15 +341,67 @@ class Rosbag2Source(_RosbagsSource):
 
     what = "rosbag2 folder"
 
+    def __init__(self, path: str) -> None:
+        super().__init__(path)
+        try:
+            with _rosbags_errors(path, self.what):
+                for storage in getattr(self.reader.storage, "storages", None) or []:
+                    if getattr(storage, "dbconn", None) is not None:
+                        _check_rows(storage.dbconn, Path(storage.path))
+                if self.compression == "message":  # each message measured before inflated
+                    self._measure_messages()
+        except BaseException:
+            self.close()
+            raise
+
     def _open(self, path: Path) -> Any:
         storage = _storage_of(path / "metadata.yaml")
         self.kind = f"rosbag2 ({storage})" if storage else "rosbag2"
+        meta = _metadata_of(path / "metadata.yaml")
+        names = meta.get("relative_file_paths") or []
+        self.data_files = [path / Path(str(n)).name for n in names if isinstance(n, str)]
+        mode = str(meta.get("compression_mode") or "").lower()
+        self.compression = mode if mode in ("file", "message") else ""
+        self.budget = inflation_budget(self.data_files, bool(self.compression))
+        if self.compression == "file":  # rosbags inflates each file whole when it opens
+            left = self.budget
+            for file in self.data_files:
+                if file.is_file():
+                    with file.open("rb") as f:
+                        left -= check_inflated_size(f, left, file, "the compressed data file")
         return _rosbag2_reader(path)
+
+    def _measure_messages(self) -> None:
+        left = self.budget
+        for storage in self.reader.storage.storages:
+            file = Path(storage.path)
+            db = getattr(storage, "dbconn", None)
+            if db is not None:
+                rows = db.execute("SELECT id, data FROM messages")
+            else:
+                rows = ((n, raw) for n, (_, _, raw) in enumerate(storage.messages([])))
+            for n, raw in rows:
+                left -= check_inflated_size(raw, left, file, f"message {n}")
 
     def _encoding(self, conn: Any) -> str:
         return str(getattr(conn.ext, "serialization_format", "cdr"))
 
+    def known_topics(self) -> dict[int, Topic]:
+        meta = Path(self.path) / "metadata.yaml"
+        return {
+            c.id: Topic(
+                c.id, c.topic, c.msgtype, self._encoding(c),
+                checked_count(c.msgcount, c.topic, meta, self.budget),
+            )
+            for c in self.reader.connections
+        }  # fmt: skip
+
     def _bulk(self, conns: list[Any], sink: SinkFn) -> bool:
+        stored: dict[str, tuple[str, str]] = {}
+        for storage in getattr(self.reader.storage, "storages", None) or []:
+            if getattr(storage, "dbconn", None) is not None:
+                stored.update(stored_definitions(storage.dbconn))
+        check_type_hashes(conns, self.path, stored)
         # uncompressed storage: sqlite3 read with SQL aggregates, mcap with our own reader
         from rosbags.rosbag2.storage_mcap import McapReader as RosbagsMcap
 
@@ -555,6 +614,38 @@ def _rosbag2_reader(path: Path) -> Any:
         STORAGE_PLUGINS = MappingProxyType({**Reader.STORAGE_PLUGINS, "dir": QuickDirectory})
 
     return QuickReader(path)
+
+
+def _metadata_of(metadata: Path) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` of a ``metadata.yaml`` ({} if it does not parse:
+    rosbags says why when it opens the folder)."""
+    import yaml
+
+    try:
+        doc = yaml.safe_load(metadata.read_text(encoding="utf-8"))
+        info = doc["rosbag2_bagfile_information"]
+    except Exception:
+        return {}
+    return info if isinstance(info, dict) else {}
+
+
+def _check_rows(db: Any, file: Path) -> None:
+    """Refuse a ``messages`` row whose data is not bytes (NULL, text, a number) or whose
+    timestamp is not a number (NULL, text, a blob): rosbag2 writes a blob and an integer in
+    each (a real timestamp is read as rosbags reads it)."""
+    bad = db.execute(
+        "SELECT id, typeof(timestamp), typeof(data) FROM messages WHERE typeof(data) != 'blob' "
+        "OR typeof(timestamp) NOT IN ('integer', 'real') LIMIT 1"
+    ).fetchone()
+    if bad is not None:
+        row, stamp, data = bad
+        which, kind = ("data", data) if data != "blob" else ("timestamp", stamp)
+        want = "the message's bytes (a blob)" if which == "data" else "an integer of ns"
+        raise CorruptFileError(
+            f"table messages, row id {row}: its {which} is {kind.upper()}, not {want}; the "
+            "database is damaged",
+            path=file,
+        )
 
 
 def _storage_of(metadata: Path) -> str:
