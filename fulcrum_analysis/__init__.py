@@ -6,30 +6,42 @@ Layers, lowest first (docs/design/layers.md): :mod:`fulcrum_analysis.errors` and
 :mod:`fulcrum_analysis.sim` (simulator), :mod:`fulcrum_analysis.report` (figures, tables, HTML)
 and :mod:`fulcrum_analysis.cli` (the command line).
 
-The main entry points are here too (imported when first used, so ``import fulcrum_analysis``
-stays light): :func:`read_session`, :func:`write_session`, :func:`analyze_session`,
-:func:`simulate_cohort`, :func:`report_cohort`, :func:`run_control_study`,
-:func:`cohort_interval` (the cohort mean's interval, patients as clusters), and the records
-:class:`Session` and :class:`SessionAnalysis`.
+The entry points a notebook or a script needs are here too, imported when first used (so
+``import fulcrum_analysis`` stays light, and ``dir(fulcrum_analysis)`` lists them):
+
+- reading and writing: :func:`read_session`, :func:`write_session` (:class:`LoadOptions`: the
+  topics, frames and robot model a recording is read with);
+- one session: :func:`analyze_session` -> :class:`SessionAnalysis` of a :class:`Session`;
+- a cohort: :func:`simulate_cohort` (:class:`ProcedureParams`), :func:`report_cohort` ->
+  :class:`CohortReport`, :func:`cohort_interval` -> :class:`CohortInterval` (the cohort mean's
+  interval, patients as clusters);
+- the closed-loop control study: :func:`run_control_study` -> :class:`ControlStudy`.
+
+Each result prints as one short line and shows as a small table in Jupyter.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from fulcrum_analysis._version import __version__
-
 if TYPE_CHECKING:
+    from fulcrum_analysis._version import __version__
     from fulcrum_analysis.analysis import SessionAnalysis, analyze_session
-    from fulcrum_analysis.core.interval import cohort_interval
-    from fulcrum_analysis.io import read_session, write_session
-    from fulcrum_analysis.report.cohort import report_cohort
+    from fulcrum_analysis.core.interval import CohortInterval, cohort_interval
+    from fulcrum_analysis.io import LoadOptions, read_session, write_session
+    from fulcrum_analysis.report.cohort import CohortReport, report_cohort
     from fulcrum_analysis.session import Session
     from fulcrum_analysis.sim.cohort import simulate_cohort
-    from fulcrum_analysis.sim.control import run_control_study
+    from fulcrum_analysis.sim.control import ControlStudy, run_control_study
+    from fulcrum_analysis.sim.procedure import ProcedureParams
 
 #: Each public name of the top level and the module that defines it.
 _EXPORTS = {
+    "CohortInterval": "fulcrum_analysis.core.interval",
+    "CohortReport": "fulcrum_analysis.report.cohort",
+    "ControlStudy": "fulcrum_analysis.sim.control",
+    "LoadOptions": "fulcrum_analysis.io",
+    "ProcedureParams": "fulcrum_analysis.sim.procedure",
     "Session": "fulcrum_analysis.session",
     "SessionAnalysis": "fulcrum_analysis.analysis",
     "analyze_session": "fulcrum_analysis.analysis",
@@ -42,6 +54,11 @@ _EXPORTS = {
 }
 
 __all__ = [
+    "CohortInterval",
+    "CohortReport",
+    "ControlStudy",
+    "LoadOptions",
+    "ProcedureParams",
     "Session",
     "SessionAnalysis",
     "__version__",
@@ -56,9 +73,22 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    """The entry points, imported on first use (the report pulls in matplotlib)."""
+    """The entry points, imported on first use (the report pulls in matplotlib), and
+    ``__version__`` (importlib.metadata's look-up, also only when asked)."""
+    if name == "__version__":
+        from fulcrum_analysis._version import __version__
+
+        return __version__
     if name not in _EXPORTS:
         raise AttributeError(f"module 'fulcrum_analysis' has no attribute {name!r}")
     import importlib
 
-    return getattr(importlib.import_module(_EXPORTS[name]), name)
+    value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    globals()[name] = value  # looked up once
+    return value
+
+
+def __dir__() -> list[str]:
+    """The public names (:data:`__all__`) and the module's dunders, for ``dir()`` and completion
+    (not the typing names this file imports)."""
+    return sorted({*__all__, *(n for n in globals() if n.startswith("__"))})

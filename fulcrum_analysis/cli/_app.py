@@ -17,29 +17,31 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
-from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TaskID,
-    TextColumn,
-    TimeElapsedColumn,
-)
-from rich.text import Text
 
 from fulcrum_analysis._text import printable
-from fulcrum_analysis._version import __version__
 from fulcrum_analysis.cli._help import plain_help
 from fulcrum_analysis.cli._options import POSITIVE, checked
-from fulcrum_analysis.errors import FulcrumAnalysisError
-from fulcrum_analysis.io import LoadOptions, SessionTopics
-from fulcrum_analysis.io.robot import JOINTS_TOPIC, RobotSpec
-from fulcrum_analysis.io.session_io import AXIS_OFFSET_NOTE_DEG, probe_axis_vector
-from fulcrum_analysis.session import Session, patient_id_problem
+from fulcrum_analysis.errors import FulcrumAnalysisError, MissingFileError
+
+# the option types and defaults only: the readers, the analysis and the report are imported by
+# the command that runs (``fulcrum-analysis --help`` or a one-line error takes a fraction of a
+# second, benchmarks/bench_cli_start.py)
+from fulcrum_analysis.io._format import (
+    AXIS_OFFSET_NOTE_DEG,
+    JOINTS_TOPIC,
+    LoadOptions,
+    SessionTopics,
+    probe_axis_vector,
+)
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.progress import Progress, TaskID
+
+    from fulcrum_analysis.session import Session
 
 plain_help()
 app = typer.Typer(
@@ -176,6 +178,14 @@ def refuse_overwriting_input(
                     )
 
 
+def require_input(path: Path) -> None:
+    """Exit 1 with the readers' own line (``error: FILE: does not exist``) if the input ``path``
+    does not exist, checked before the command imports its readers and its analysis: a
+    mistyped name is refused in a fraction of a second, not after the imports."""
+    if not os.path.exists(path):
+        raise fail(str(MissingFileError("does not exist", path=path)))
+
+
 def option_inputs(load: LoadOptions) -> list[Path]:
     """The files the loading options name beside the recording (the robot model, the events
     CSV)."""
@@ -195,6 +205,8 @@ def refuse_events_csv(load: LoadOptions, *recordings: Path) -> None:
 
 def _version_callback(value: bool) -> None:
     if value:
+        from fulcrum_analysis._version import __version__
+
         typer.echo(f"fulcrum-analysis {__version__}")
         raise typer.Exit()
 
@@ -565,6 +577,9 @@ def load_options_from(
     csv_time_unit: TimeUnit = TimeUnit.s,
 ) -> LoadOptions:
     """The :class:`LoadOptions` the loading options describe (usage errors exit 2)."""
+    from fulcrum_analysis.io.robot import RobotSpec
+    from fulcrum_analysis.session import patient_id_problem
+
     spec = None
     if robot is None:
         given = [f for f, v in (("--base-link", base_link), ("--probe-link", probe_link),
@@ -639,12 +654,19 @@ def stderr_is_tty() -> bool:
     return sys.stderr.isatty()
 
 
-class _SafeConsole(Console):
+@functools.cache
+def _safe_console_class() -> type[Console]:
     """A rich console that shows every string it renders through :func:`printable` (rich
-    strips a few control characters, not ESC: an id's ``ESC[2J`` would clear the screen)."""
+    strips a few control characters, not ESC: an id's ``ESC[2J`` would clear the screen).
+    Defined when first used: rich is imported by the commands that print tables."""
+    from rich.console import Console
+    from rich.text import Text
 
-    def render_str(self, text: str, **kwargs: Any) -> Text:
-        return super().render_str(printable(text), **kwargs)
+    class _SafeConsole(Console):
+        def render_str(self, text: str, **kwargs: Any) -> Text:
+            return super().render_str(printable(text), **kwargs)
+
+    return _SafeConsole
 
 
 def console(*, stderr: bool = False) -> Console:
@@ -652,7 +674,7 @@ def console(*, stderr: bool = False) -> Console:
     rich's 80, so that a table of six estimators or eight columns is not cut. Every string it
     prints (table cells and titles included) is made safe (:func:`say`)."""
     stream = sys.stderr if stderr else sys.stdout
-    return _SafeConsole(
+    return _safe_console_class()(
         stderr=stderr, highlight=False, soft_wrap=True, width=None if stream.isatty() else 120
     )
 
@@ -682,6 +704,15 @@ class ProgressHook:
 def progress_bar(description: str, then: str | None = None) -> Iterator[ProgressHook]:
     """A progress bar on stderr, drawn only on a terminal (never into a pipe or a log file);
     ``then`` as for :class:`ProgressHook`."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+    )
+
     with Progress(
         TextColumn("{task.description}"),
         BarColumn(),

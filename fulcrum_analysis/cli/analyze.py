@@ -5,21 +5,12 @@ from __future__ import annotations
 import json
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Any, cast
+from typing import TYPE_CHECKING, Annotated, Any, cast
 
 import numpy as np
 import typer
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
 
 from fulcrum_analysis._atomic import write_text_atomic
-from fulcrum_analysis.analysis import (
-    Estimator,
-    FulcrumFrom,
-    SessionAnalysis,
-    analyze_session,
-)
 from fulcrum_analysis.cli._app import (
     app,
     console,
@@ -30,13 +21,20 @@ from fulcrum_analysis.cli._app import (
     progress_bar,
     refuse_events_csv,
     refuse_overwriting_input,
+    require_input,
     say,
     say_notes,
 )
 from fulcrum_analysis.cli._options import NON_NEGATIVE, SEED, WindowS, checked
-from fulcrum_analysis.core.budget import COVERS, NOT_COVERED, KinematicBudget
+from fulcrum_analysis.core.budget import COVERS, NOT_COVERED
 from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S
 from fulcrum_analysis.io import LoadOptions
+
+if TYPE_CHECKING:  # the analysis (scipy, pandas) is imported when the command runs
+    from rich.console import Console
+
+    from fulcrum_analysis.analysis import Estimator, FulcrumFrom, SessionAnalysis
+    from fulcrum_analysis.core.budget import KinematicBudget
 
 __all__ = ["analyze", "write_json_atomic"]
 
@@ -72,6 +70,9 @@ def _vec(a: np.ndarray, digits: int = 2) -> str:
 
 
 def _print_summary(res: SessionAnalysis, console: Console) -> None:
+    from rich.markup import escape
+    from rich.table import Table
+
     fit = res.fit
     console.print(f"[bold]{escape(res.source_path or res.patient_id)}[/bold]")
     events = "lab recording (no biopsy sites)" if res.is_lab else f"{len(res.sites)} biopsy events"
@@ -187,6 +188,9 @@ def _print_moving(res: SessionAnalysis, console: Console) -> None:
 
 
 def _print_budget(budget: KinematicBudget, labels: list[str], console: Console) -> None:
+    from rich.markup import escape
+    from rich.table import Table
+
     console.print(
         f"kinematic budget: mean |eps| {budget.mean_error_norm_mm:.2f} mm (fixed-fulcrum model "
         f"error) against a kinematic part of {budget.rms_kinematic_sd_mm:.3f} mm rms, per-sample "
@@ -281,9 +285,6 @@ def analyze(
     load: LoadOptions,
 ) -> None:
     """Fit the fixed fulcrum A of one session and compute the tip error at every biopsy site."""
-    from fulcrum_analysis.io import read_session
-    from fulcrum_analysis.io.session_io import session_kinematic_budget
-
     if kinematic_sd is not None and load.robot is None:
         raise typer.BadParameter(
             "needs --robot (the budget is of the robot's kinematics)", param_hint="--kinematic-sd"
@@ -295,6 +296,11 @@ def analyze(
         raise fail(
             f"{json_out}: cannot write the JSON output: no directory {Path(json_out).parent}"
         )
+    require_input(file)
+    from fulcrum_analysis.analysis import analyze_session
+    from fulcrum_analysis.io import read_session
+    from fulcrum_analysis.io.session_io import session_kinematic_budget
+
     # with --json -, stdout carries the JSON only and the summary goes to stderr
     out = console(stderr=json_out == "-")
     with progress_bar("reading") as progress:
@@ -302,10 +308,10 @@ def analyze(
         progress.stage("analysing")
         res = analyze_session(
             session,
-            estimator=cast(Estimator, estimator.value),
+            estimator=cast("Estimator", estimator.value),
             window_s=window_s,
             seed=seed,
-            fulcrum_from=cast(FulcrumFrom, fulcrum_from.value),
+            fulcrum_from=cast("FulcrumFrom", fulcrum_from.value),
             cross_exclude_s=cross_exclude_s,
             progress=progress,
         )

@@ -15,6 +15,7 @@ from fulcrum_analysis.cli._app import (
     option_inputs,
     refuse_events_csv,
     refuse_overwriting_input,
+    require_input,
     say,
     say_notes,
 )
@@ -44,12 +45,13 @@ def convert(
     The recording is read and checked as analyze reads it; the metadata it cannot hold (the
     patient id, the source) is inferred and listed under 'inferred' in the output's record.
     """
-    from fulcrum_analysis.io import convert_recording
-
     refuse_overwriting_input(output, source, *option_inputs(load))
     if not output.parent.is_dir():
         raise fail(f"{output}: cannot write the session: no directory {output.parent}")
     refuse_events_csv(load, source)
+    require_input(source)
+    from fulcrum_analysis.io import convert_recording
+
     session = convert_recording(source, output, options=load)
     say_notes(session)
     say(  # the patient id is the recording's text: shown escaped

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -14,10 +14,13 @@ from fulcrum_analysis.cli._app import (
     handle_errors,
     loading_options,
     refuse_events_csv,
+    require_input,
     say,
 )
-from fulcrum_analysis.io import LoadOptions, describe_file, validate_file
-from fulcrum_analysis.io.inspect import FileDescription
+from fulcrum_analysis.io import LoadOptions
+
+if TYPE_CHECKING:
+    from fulcrum_analysis.io.inspect import FileDescription
 
 
 def _stamp(ns: int | None) -> str:
@@ -128,6 +131,9 @@ def info(
     ] = False,
 ) -> None:
     """Topics, types, counts, duration and metadata of one recording (MCAP, rosbag2, ROS 1 bag)."""
+    require_input(file)
+    from fulcrum_analysis.io.inspect import describe_file
+
     for line in format_description(describe_file(file, salvage=salvage), full=full):
         say(line)  # topic, schema and attachment names are the file's text too
 
@@ -151,6 +157,8 @@ def validate(
     robot_base)``) or ``invalid: FILE: problem; problem ...``.
     """
     refuse_events_csv(load, *files)
+    from fulcrum_analysis.io.inspect import validate_file
+
     bad = 0
     for f in files:
         result = validate_file(f, options=load)

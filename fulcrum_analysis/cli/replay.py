@@ -11,8 +11,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.markup import escape
-from rich.table import Table
 
 from fulcrum_analysis._atomic import write_text_atomic
 from fulcrum_analysis.cli._app import (
@@ -23,12 +21,11 @@ from fulcrum_analysis.cli._app import (
     option_inputs,
     refuse_events_csv,
     refuse_overwriting_input,
+    require_input,
     say_notes,
 )
 from fulcrum_analysis.cli._options import NON_NEGATIVE, POSITIVE, checked
-from fulcrum_analysis.io import LoadOptions, read_session
-from fulcrum_analysis.replay import replay_session
-from fulcrum_analysis.report.tables import csv_text
+from fulcrum_analysis.io import LoadOptions
 
 __all__ = ["replay"]
 
@@ -81,6 +78,14 @@ def replay(
     """
     refuse_overwriting_input(csv, file, *option_inputs(load))
     refuse_events_csv(load, file)
+    require_input(file)
+    from rich.markup import escape
+    from rich.table import Table
+
+    from fulcrum_analysis.io import read_session
+    from fulcrum_analysis.replay import replay_session
+    from fulcrum_analysis.report.tables import csv_text
+
     session = read_session(file, options=load)
     say_notes(session)
     result = replay_session(

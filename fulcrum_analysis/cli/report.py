@@ -8,7 +8,7 @@ import sys
 import time
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -29,15 +29,9 @@ from fulcrum_analysis.cli._cluster import Scheduler, on_cluster
 from fulcrum_analysis.cli._options import AT_LEAST_ONE, SEED, WindowS, checked
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import LoadOptions
-from fulcrum_analysis.report.cohort import (
-    DEFAULT_FORMATS,
-    CohortReport,
-    check_formats,
-    check_output_dir,
-    check_sessions_outside,
-    report_cohort,
-)
-from fulcrum_analysis.report.patient import PatientOptions
+
+if TYPE_CHECKING:  # the report (matplotlib, pandas) is imported by the command that writes one
+    from fulcrum_analysis.report.cohort import CohortReport
 
 __all__ = ["demo", "report"]
 
@@ -98,6 +92,8 @@ Workers = Annotated[
 def _formats(text: str | None) -> str | None:
     if text is None:
         return None
+    from fulcrum_analysis.report.cohort import check_formats
+
     try:
         return ",".join(check_formats(text.split(",")))
     except InvalidInputError as err:
@@ -174,6 +170,8 @@ def report(
     (1 with --strict if any failed), 1 when none was. With --scheduler the sessions are
     analysed (and their figures drawn) on a Dask cluster; the report is written here.
     """
+    from fulcrum_analysis.report.cohort import check_sessions_outside
+
     check_sessions_outside(cohort_dir, output)  # names the session the report would delete
     refuse_overwriting_input(output, *option_inputs(load), kinematic_sd, cohort=cohort_dir)
     refuse_events_csv(load, cohort_dir)
@@ -196,6 +194,9 @@ def _report(
     kinematic_sd: Path | None,
     load: LoadOptions,
 ) -> None:
+    from fulcrum_analysis.report.cohort import DEFAULT_FORMATS, report_cohort
+    from fulcrum_analysis.report.patient import PatientOptions
+
     if cluster is not None:  # the workers' working directories are not ours
         cohort_dir = cohort_dir.absolute()
     options = PatientOptions(
@@ -264,6 +265,7 @@ def demo(
     The report (index.html, figures, tables, summary.json) and the simulated sessions
     (sessions/) are written to OUTPUT, with the control study of Table 1 unless --no-control.
     """
+    from fulcrum_analysis.report.cohort import check_output_dir, report_cohort
     from fulcrum_analysis.report.control_section import control_section, control_summary
     from fulcrum_analysis.report.reproduce import demo_inputs
 

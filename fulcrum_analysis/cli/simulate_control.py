@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated, cast
+from typing import TYPE_CHECKING, Annotated, cast
 
 import typer
-from rich.table import Table
 
 from fulcrum_analysis.cli._app import console, handle_errors, progress_bar
 from fulcrum_analysis.cli._options import SEED, checked
 from fulcrum_analysis.cli.simulate import simulate_app
+
+if TYPE_CHECKING:
+    from rich.table import Table
 
 __all__ = ["control", "parse_seeds"]
 
@@ -42,6 +44,8 @@ def _check_seeds(value: str | None) -> str | None:
 
 
 def _table1_seeds(seeds: object) -> Table:
+    from rich.table import Table
+
     from fulcrum_analysis.sim.control import ControlSeeds
 
     assert isinstance(seeds, ControlSeeds)
@@ -74,6 +78,8 @@ def _table1_seeds(seeds: object) -> Table:
 
 
 def _table1(study: object) -> Table:
+    from rich.table import Table
+
     from fulcrum_analysis.sim.control import ESTIMATOR_LABELS, ControlStudy
 
     assert isinstance(study, ControlStudy)

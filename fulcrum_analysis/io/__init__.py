@@ -9,30 +9,63 @@ Public API: :func:`write_session`, :func:`read_session`, :class:`SessionTopics`,
 ``fulcrum-analysis validate`` checks). The format itself is specified in ``data_schema/``.
 """
 
-from fulcrum_analysis.io._source import is_recording
-from fulcrum_analysis.io.inspect import (
-    ChannelSummary,
-    FileDescription,
-    ValidationResult,
-    check_metadata,
-    describe_file,
-    validate_file,
-)
-from fulcrum_analysis.io.session_io import (
-    FORMAT_VERSION,
-    FRAME_ID,
-    METADATA_NAME,
-    QUATERNION_NORM_TOLERANCE,
-    TRUTH_PREFIX,
-    LoadOptions,
-    SessionTopics,
-    axis_to_quaternion,
-    convert_recording,
-    load_csv_session,
-    quaternion_to_axis,
-    read_session,
-    write_session,
-)
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from fulcrum_analysis.io._format import (
+        FORMAT_VERSION,
+        FRAME_ID,
+        METADATA_NAME,
+        QUATERNION_NORM_TOLERANCE,
+        TRUTH_PREFIX,
+        LoadOptions,
+        SessionTopics,
+        axis_to_quaternion,
+        quaternion_to_axis,
+    )
+    from fulcrum_analysis.io._source import is_recording
+    from fulcrum_analysis.io.inspect import (
+        ChannelSummary,
+        FileDescription,
+        ValidationResult,
+        check_metadata,
+        describe_file,
+        validate_file,
+    )
+    from fulcrum_analysis.io.session_io import (
+        convert_recording,
+        load_csv_session,
+        read_session,
+        write_session,
+    )
+
+#: Each public name of the package and the module that defines it, imported when first used:
+#: the format's constants and the loading options (:mod:`._format`) without the readers, so that
+#: the command line starts in a fraction of a second.
+_EXPORTS = {
+    "is_recording": "fulcrum_analysis.io._source",
+    "ChannelSummary": "fulcrum_analysis.io.inspect",
+    "FileDescription": "fulcrum_analysis.io.inspect",
+    "ValidationResult": "fulcrum_analysis.io.inspect",
+    "check_metadata": "fulcrum_analysis.io.inspect",
+    "describe_file": "fulcrum_analysis.io.inspect",
+    "validate_file": "fulcrum_analysis.io.inspect",
+    "FORMAT_VERSION": "fulcrum_analysis.io._format",
+    "FRAME_ID": "fulcrum_analysis.io._format",
+    "METADATA_NAME": "fulcrum_analysis.io._format",
+    "QUATERNION_NORM_TOLERANCE": "fulcrum_analysis.io._format",
+    "TRUTH_PREFIX": "fulcrum_analysis.io._format",
+    "LoadOptions": "fulcrum_analysis.io._format",
+    "SessionTopics": "fulcrum_analysis.io._format",
+    "axis_to_quaternion": "fulcrum_analysis.io._format",
+    "convert_recording": "fulcrum_analysis.io.session_io",
+    "load_csv_session": "fulcrum_analysis.io.session_io",
+    "quaternion_to_axis": "fulcrum_analysis.io._format",
+    "read_session": "fulcrum_analysis.io.session_io",
+    "write_session": "fulcrum_analysis.io.session_io",
+}
 
 __all__ = [
     "FORMAT_VERSION",
@@ -56,3 +89,18 @@ __all__ = [
     "validate_file",
     "write_session",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """The public names, imported on first use."""
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

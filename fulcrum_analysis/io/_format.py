@@ -11,12 +11,15 @@ import os
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis.errors import InvalidInputError
-from fulcrum_analysis.io.robot import RobotSpec
+
+if TYPE_CHECKING:  # the robot model's reader is imported by those who use it (the CLI does not)
+    from fulcrum_analysis.io.robot import RobotSpec
 
 #: Name of the metadata record of a session.
 METADATA_NAME = "fulcrum_analysis.session"
@@ -27,6 +30,9 @@ FRAME_ID = "robot_base"
 #: Topic prefix of ground-truth series: ``/truth/<name>`` is a PointStamped (metres) for a
 #: 3-column series, a JointState (values unchanged in ``position``) for any other width.
 TRUTH_PREFIX = "/truth/"
+#: Default topic of the joint log (``sensor_msgs/msg/JointState``), as ROS names it (read with a
+#: robot model, :mod:`fulcrum_analysis.io.robot`).
+JOINTS_TOPIC = "/joint_states"
 #: Channel metadata key of a ground-truth topic: its number of columns.
 TRUTH_COLUMNS_KEY = "fulcrum_analysis.columns"
 #: How far from 1 a quaternion's norm may be; within it the quaternion is normalised.

@@ -28,6 +28,7 @@ from fulcrum_analysis.core.kinematics import (
     KinematicParameter,
 )
 from fulcrum_analysis.errors import InvalidInputError, MissingFileError, RobotModelError
+from fulcrum_analysis.io._format import JOINTS_TOPIC
 
 __all__ = [
     "JOINTS_TOPIC",
@@ -241,10 +242,6 @@ def load_chain(path: str | os.PathLike[str], base_link: str, tip_link: str) -> K
 
 
 # -- joint logs ---------------------------------------------------------------------------------
-
-
-#: Default topic of the joint log (``sensor_msgs/msg/JointState``), as ROS names it.
-JOINTS_TOPIC = "/joint_states"
 
 
 @dataclass(frozen=True, eq=False)
