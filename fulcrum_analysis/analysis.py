@@ -338,6 +338,26 @@ class SessionAnalysis:
         return self.source == "lab"
 
     @property
+    def behind_wrist_note(self) -> str | None:
+        """One line when A lies behind the pose's origin on some line, else None.
+
+        The pose's origin must be outside the patient (the shaft's frame: a flange, a marker
+        body, the last link before the wrist). A frame after a bending wrist (the tip or jaw
+        frame) has its origin inside, beyond the fulcrum, so A projects behind it on every line;
+        so does a reversed probe axis. The lines of such a frame are not told from a fulcrum
+        that moves with the axis by how near they meet (docs/guide/recordings.md).
+        """
+        fit = self.fit
+        if not fit.behind_wrist:
+            return None
+        return (
+            f"A lies behind the wrist on {fit.n_behind_wrist} of {fit.n} lines: not a physical "
+            "fulcrum (a reversed --probe-axis, or a pose that is not the instrument's shaft "
+            "frame: a tip frame after a bending wrist misplaces the fulcrum, see "
+            "data_schema/README.md)"
+        )
+
+    @property
     def fulcrum_definition(self) -> str:
         """The definition whose A fills ``fit`` (the top-level A of the JSON): ``fulcrum_from``,
         except for ``cross``, which has one A per core and leaves ``fit`` to ``all``."""

@@ -104,11 +104,8 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
             + ("" if res.robust.converged else ", IRLS did not converge")
             + ")"
         )
-    if fit.behind_wrist:
-        console.print(
-            f"[yellow]warning: A lies behind the wrist on {fit.n_behind_wrist} of {fit.n} "
-            "lines: not a physical fulcrum (axis sign?)[/yellow]"
-        )
+    if res.behind_wrist_note is not None:
+        console.print(f"[yellow]warning: {res.behind_wrist_note}[/yellow]")
     if res.is_lab:
         _print_moving(res, console)
         return

@@ -357,6 +357,8 @@ def result_from_session(
         "core taken while the probe moved)"
         for s in analysis.sites_outside_holds
     ]
+    if analysis.behind_wrist_note is not None:
+        notes.append(analysis.behind_wrist_note)
     fit = analysis.fit
     sites = analysis.sites_frame().reindex(columns=list(SITE_COLUMNS))
 
