@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import fulcrum_analysis as fa
 from fulcrum_analysis.analysis import analyze_session
@@ -63,3 +64,45 @@ def test_a_cohort_report_shows_where_it_is_and_its_mean(tmp_path: Path) -> None:
     assert text.startswith(f"CohortReport(index_html={rep.index_html}, sessions_analysed=1,")
     assert f"mean_error_mm={rep.metric('mean_error_mm'):.2f})" in text
     assert "<caption>CohortReport</caption>" in rep._repr_html_()
+
+
+def test_dir_lists_the_entry_points_and_not_the_typing_names() -> None:
+    names = dir(fa)
+    for name in ("read_session", "write_session", "analyze_session", "simulate_cohort",
+                 "report_cohort", "run_control_study", "cohort_interval", "CohortReport",
+                 "Session", "SessionAnalysis", "ControlStudy", "__version__"):  # fmt: skip
+        assert name in names and name in fa.__all__
+    assert "TYPE_CHECKING" not in names and "Any" not in names
+    from fulcrum_analysis.report.cohort import CohortReport
+    from fulcrum_analysis.sim.control import ControlStudy
+
+    assert fa.CohortReport is CohortReport and fa.ControlStudy is ControlStudy
+
+
+def _one_line_and_a_small_table(obj: object, name: str) -> str:
+    text = repr(obj)
+    assert text.startswith(f"{name}(") and "\n" not in text and len(text) < 200, text
+    page = obj._repr_html_()  # type: ignore[attr-defined]
+    assert page.startswith(f"<table><caption>{name}</caption>") and len(page) < 2000
+    return text
+
+
+def test_the_control_study_prints_table_1_not_its_arrays(control_study_seed0: Any) -> None:
+    study = control_study_seed0  # run_control_study(seed=0), shared (tests/conftest.py)
+    text = _one_line_and_a_small_table(study, "ControlStudy")
+    errors = " / ".join(f"{r.estimator} {r.mean_error_mm:.2f}" for r in study.runs)
+    assert f"seed=0, structure={study.structure}, mean_error_mm={errors})" in text
+    for run in study.runs:
+        assert f"{run.estimator}_mean_error_mm</th>" in study._repr_html_()
+        run_text = _one_line_and_a_small_table(run, "ControlRun")
+        assert f"steps={len(run.steps)}" in run_text and f"periods={len(run.t_s)}" in run_text
+
+
+def test_a_cohort_interval_shows_its_estimate_and_ends() -> None:
+    values = [[1.0, 1.2], [0.8, 1.1, 0.9], [1.3], [1.0, 0.7]]
+    ci = fa.cohort_interval(values, method="t")
+    text = repr(ci)
+    assert "\n" not in text and len(text) < 200 and f"{ci.estimate:.2f} mm" in text
+    page = ci._repr_html_()
+    assert page.startswith("<table><caption>CohortInterval</caption>") and len(page) < 2000
+    assert f"<td style='text-align:left'>{ci.format_interval()}</td>" in page

@@ -119,6 +119,20 @@ class CohortInterval:
             f"{self.n_cores} cores)"
         )
 
+    def _repr_html_(self) -> str:
+        from fulcrum_analysis._text import summary_html
+
+        return summary_html(
+            "CohortInterval",
+            [
+                ("estimate_mm", f"{self.estimate:.2f}"),
+                (f"{100 * self.confidence:g} % interval_mm", self.format_interval()),
+                ("method", self.method),
+                ("patients", self.n_patients),
+                ("cores", self.n_cores),
+            ],
+        )
+
 
 def interval_decimals(method: str) -> int:
     """Decimals of mm an interval of ``method`` is shown to (:attr:`IntervalMethod.decimals`;

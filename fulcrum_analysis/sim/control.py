@@ -69,6 +69,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._text import summary_html, summary_repr
 from fulcrum_analysis.core.jacobian import ESTIMATORS as JACOBIAN_ESTIMATORS
 from fulcrum_analysis.core.jacobian import (
     JacobianEstimator,
@@ -295,6 +296,21 @@ class ControlRun:
         """Mean step error, per cent of 10 mm."""
         return float(np.mean([s.error_pct for s in self.steps]))
 
+    def _summary_rows(self) -> list[tuple[str, object]]:
+        return [
+            ("estimator", self.estimator),
+            ("periods", len(self.t_s)),
+            ("steps", len(self.steps)),
+            ("mean_error_mm", f"{self.mean_error_mm:.2f}"),
+        ]
+
+    def __repr__(self) -> str:
+        """One line (the arrays are thousands of numbers)."""
+        return summary_repr("ControlRun", self._summary_rows())
+
+    def _repr_html_(self) -> str:
+        return summary_html("ControlRun", self._summary_rows())
+
 
 @dataclass(frozen=True, eq=False)
 class ControlStudy:
@@ -338,6 +354,18 @@ class ControlStudy:
     def estimators(self) -> tuple[str, ...]:
         """Names of the runs, in order."""
         return tuple(r.estimator for r in self.runs)
+
+    def __repr__(self) -> str:
+        """One line: Table 1's mean step error per estimator, not the runs' arrays."""
+        errors = " / ".join(f"{r.estimator} {r.mean_error_mm:.2f}" for r in self.runs)
+        rows = [("seed", self.seed), ("structure", self.structure), ("mean_error_mm", errors)]
+        return summary_repr("ControlStudy", rows)
+
+    def _repr_html_(self) -> str:
+        """A small table: the seed, the structure, each estimator's mean step error (mm)."""
+        rows: list[tuple[str, object]] = [("seed", self.seed), ("structure", self.structure)]
+        rows += [(f"{r.estimator}_mean_error_mm", f"{r.mean_error_mm:.2f}") for r in self.runs]
+        return summary_html("ControlStudy", rows)
 
     def mean_error_mm(self) -> dict[str, float]:
         """Mean step error per estimator, mm."""
