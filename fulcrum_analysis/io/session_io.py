@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -485,8 +485,8 @@ def convert_recording(
         What was written.
     """
     options = options or LoadOptions()
-    given = {"events_csv": None if events is None else os.fspath(events),
-             "csv_units": units, "csv_time_unit": time_unit}  # fmt: skip
+    given: dict[str, Any] = {"events_csv": None if events is None else os.fspath(events),
+                             "csv_units": units, "csv_time_unit": time_unit}  # fmt: skip
     options = replace(options, **{k: v for k, v in given.items() if v is not None})
     session = load_session(source, options=options)[0]
     csv = is_csv(source)
