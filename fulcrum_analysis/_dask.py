@@ -48,6 +48,52 @@ class ClusterExecutor(cf.Executor):
         self._inner.shutdown(wait=wait and not cancel_futures)
 
 
+def _ask_identity(address: str, timeout_s: float) -> None:
+    """Raise :class:`InvalidInputError` unless a Dask scheduler at ``address`` answers an
+    ``identity`` request within ``timeout_s``.
+
+    ``Client(timeout=...)`` bounds the connection but not the handshake after it: a port that
+    accepts and never answers held it for ever, and a malformed address left a half-made
+    client whose ``__del__`` printed a traceback at exit. Asked first, on a thread of its own
+    (its own event loop, whatever loop the caller runs), neither reaches ``Client``.
+    """
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def ask() -> Any:
+        comm = await connect(address, timeout=timeout_s)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    def run() -> Any:
+        # a second longer than connect's own: a refused connection says so itself
+        return asyncio.run(asyncio.wait_for(ask(), timeout_s + 1))
+
+    with cf.ThreadPoolExecutor(1) as pool:
+        try:
+            reply = pool.submit(run).result()
+        except TimeoutError:
+            raise InvalidInputError(
+                f"{address}: nothing there answered as a Dask scheduler within "
+                f"{timeout_s:g} s; start one with `dask scheduler` and give its tcp://host:port"
+            ) from None
+        except Exception as err:  # OSError, ValueError, distributed's CommClosedError, ...
+            raise InvalidInputError(
+                f"{address}: no Dask scheduler answers there ({type(err).__name__}: {err}); "
+                "start one with `dask scheduler` and give its tcp://host:port"
+            ) from None
+    kind = reply.get("type") if isinstance(reply, dict) else None
+    if kind != "Scheduler":
+        raise InvalidInputError(
+            f"{address}: answers as a Dask {kind or 'peer'}, not a scheduler; give the "
+            "scheduler's tcp://host:port (`dask scheduler` prints it)"
+        )
+
+
 @contextmanager
 def cluster_executor(address: str) -> Iterator[ClusterExecutor]:
     """Connect to the Dask scheduler at ``address`` (``tcp://host:8786``) for the block.
@@ -67,6 +113,7 @@ def cluster_executor(address: str) -> Iterator[ClusterExecutor]:
         raise InvalidInputError(
             f"{address}: --scheduler needs Dask distributed: pip install 'fulcrum-analysis[dask]'"
         ) from None
+    _ask_identity(address, CONNECT_TIMEOUT_S)
     try:
         client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as err:
