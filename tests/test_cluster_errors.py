@@ -47,11 +47,16 @@ def mute_port() -> Iterator[int]:
     thread.join(5)
 
 
+@pytest.mark.slow  # the CLI's first run imports everything (some 5 s) before the timed wait
 def test_a_port_that_accepts_and_never_answers_is_one_line_within_the_timeout(
     tmp_path: Path, mute_port: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setattr(_dask, "CONNECT_TIMEOUT_S", 1.0)
     address = f"tcp://127.0.0.1:{mute_port}"
+    out = ["report", str(tmp_path), "-o", str(tmp_path / "r")]
+    # a first command (the CLI's lazy imports, distributed's) before the clock starts: only the
+    # wait is timed
+    assert runner.invoke(app, [*out, "--scheduler", "foo bar"]).exit_code == 1
     start = time.monotonic()
     res = runner.invoke(app, ["report", str(tmp_path), "-o", str(tmp_path / "r"),
                               "--scheduler", address])  # fmt: skip
