@@ -47,8 +47,10 @@ import pandas as pd
 
 from fulcrum_analysis._text import summary_html, summary_repr
 from fulcrum_analysis.core.accuracy import (
+    ERROR_STATISTICS,
     TipErrors,
     error_norm_sd_mm,
+    error_norm_statistics,
     predicted_tip_cov_mm2,
     tip_errors,
 )
@@ -406,20 +408,26 @@ class SessionAnalysis:
     def _basis_norms(self) -> npt.NDArray[np.float64]:
         return self.site_error_norms_mm if self.sites else self.errors.error_norm_mm
 
+    def error_statistics(self) -> dict[str, float]:
+        """The six statistics of ``|eps|`` over the sites (over all samples if there are none),
+        mm, by name: mean, median, rmse, sd (n - 1), min, max
+        (:func:`~fulcrum_analysis.core.accuracy.error_norm_statistics`)."""
+        return error_norm_statistics(self._basis_norms())
+
     @property
     def mean_error_norm_mm(self) -> float:
         """Mean ``|eps|`` over the biopsy sites (over all samples if there are none), mm."""
-        return float(self._basis_norms().mean())
+        return self.error_statistics()["mean"]
 
     @property
     def median_error_norm_mm(self) -> float:
         """Median ``|eps|`` over the sites (or samples), mm."""
-        return float(np.median(self._basis_norms()))
+        return self.error_statistics()["median"]
 
     @property
     def max_error_norm_mm(self) -> float:
         """Largest ``|eps|`` over the sites (or samples), mm."""
-        return float(self._basis_norms().max())
+        return self.error_statistics()["max"]
 
     def sites_frame(self) -> pd.DataFrame:
         """Tidy table, one row per biopsy event.
@@ -510,9 +518,10 @@ class SessionAnalysis:
             ],
             "n_sites": len(self.sites),
             "error_basis": self.error_basis,
-            "mean_error_norm_mm": self.mean_error_norm_mm,
-            "median_error_norm_mm": self.median_error_norm_mm,
-            "max_error_norm_mm": self.max_error_norm_mm,
+            **{
+                f"{name}_error_norm_mm": _finite_or_none(value)
+                for name, value in self.error_statistics().items()
+            },
             "samples": {
                 "mean_error_norm_mm": self.errors.mean_norm_mm,
                 "median_error_norm_mm": self.errors.median_norm_mm,
@@ -538,8 +547,8 @@ class SessionAnalysis:
         doc["source"] = self.source or None
         if self.is_lab:  # no biopsy sites: no per-site number, never one over the samples
             doc["error_basis"] = None
-            for key in ("mean_error_norm_mm", "median_error_norm_mm", "max_error_norm_mm"):
-                doc[key] = None
+            for name in ERROR_STATISTICS:
+                doc[f"{name}_error_norm_mm"] = None
         return doc
 
 

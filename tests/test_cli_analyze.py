@@ -61,7 +61,12 @@ def test_summary_names_the_fulcrum_conditioning_and_every_site(session_file: Pat
     a = res.fit.fulcrum_mm
     assert f"fulcrum A      ({a[0]:.2f}, {a[1]:.2f}, {a[2]:.2f}) mm" in out
     assert f"condition number {res.fit.condition_number:.3g}" in out
-    assert f"at the 14 sites: mean {res.mean_error_norm_mm:.2f}" in out
+    e = res.site_error_norms_mm
+    assert (
+        f"at the 14 sites: mean {e.mean():.2f}, median {np.median(e):.2f}, rmse "
+        f"{np.sqrt(np.mean(e**2)):.2f}, sd {np.std(e, ddof=1):.2f}, min {e.min():.2f}, max "
+        f"{e.max():.2f} mm (sd: n - 1)"
+    ) in out.replace("\n", " ")
     for site in ("RBL", "LAM", "T2"):
         assert f"│ {site} " in out
     assert "patient P07: 3000 samples over 30.0 s, 14 biopsy events, estimator lsq" in out
@@ -81,6 +86,10 @@ def test_json_file_validates_against_the_schema_and_matches_the_library(
     np.testing.assert_allclose(doc["fulcrum_mm"], FULCRUM, atol=0.1)
     assert [s["site"] for s in doc["sites"]] == list(res.sites_frame()["site"])
     assert doc["mean_error_norm_mm"] == pytest.approx(res.mean_error_norm_mm, rel=1e-12)
+    e = res.site_error_norms_mm
+    assert doc["rmse_error_norm_mm"] == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-12)
+    assert doc["sd_error_norm_mm"] == pytest.approx(np.std(e, ddof=1), rel=1e-12)
+    assert doc["min_error_norm_mm"] == e.min() and doc["max_error_norm_mm"] == e.max()
 
 
 def test_json_to_stdout_with_robust_estimator_and_window(session_file: Path, schema: dict) -> None:

@@ -134,3 +134,19 @@ def test_error_norm_sd_is_the_covariance_along_eps_and_the_monte_carlo_sd() -> N
     assert trace_sd - mc > 20 * tol  # the old bar, sqrt(trace), is not the sd of |eps|
     # at |eps| = 0 the norm has no direction: the sqrt of the trace
     assert error_norm_sd_mm(np.zeros(3), cov) == pytest.approx(trace_sd, rel=1e-12)
+
+
+def test_error_norm_statistics_are_evos_six_with_the_sample_sd() -> None:
+    from fulcrum_analysis.core.accuracy import error_norm_statistics
+
+    x = np.random.default_rng(4).gamma(2.0, 3.0, size=37)
+    st = error_norm_statistics(x)
+    assert list(st) == ["mean", "median", "rmse", "sd", "min", "max"]
+    # rmse^2 = mean^2 + the population variance, and the sample sd is sqrt(n / (n - 1)) times it
+    n = x.size
+    assert st["rmse"] ** 2 == pytest.approx(st["mean"] ** 2 + st["sd"] ** 2 * (n - 1) / n)
+    assert st["min"] <= st["median"] <= st["max"] and st["min"] == x.min()
+    one = error_norm_statistics([2.5])
+    assert one["mean"] == one["rmse"] == one["min"] == one["max"] == 2.5
+    assert np.isnan(one["sd"])  # undetermined from one value, never 0
+    assert all(np.isnan(v) for v in error_norm_statistics([]).values())

@@ -61,6 +61,8 @@ def assert_lab_document(doc: dict) -> None:
     assert doc["error_basis"] is None
     assert doc["mean_error_norm_mm"] is None and doc["median_error_norm_mm"] is None
     assert doc["max_error_norm_mm"] is None
+    for name in ("rmse", "sd", "min"):
+        assert doc[f"{name}_error_norm_mm"] is None
 
 
 def test_a_rosbag2_folder_without_events_is_analysed_as_a_lab_recording(tmp_path: Path) -> None:

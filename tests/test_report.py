@@ -106,6 +106,10 @@ def test_patient_table_equals_the_analysis_core(sessions: list, results: list) -
         assert row["mean_error_mm"] == pytest.approx(a.mean_error_norm_mm, rel=1e-15)
         assert row["median_error_mm"] == pytest.approx(a.median_error_norm_mm, rel=1e-15)
         assert row["max_error_mm"] == a.max_error_norm_mm
+        norms = a.site_error_norms_mm  # the three statistics evo users expect, from the sites
+        assert row["rmse_error_mm"] == pytest.approx(np.sqrt(np.mean(norms**2)), rel=1e-14)
+        assert row["sd_error_mm"] == pytest.approx(np.std(norms, ddof=1), rel=1e-14)
+        assert row["min_error_mm"] == norms.min()
         assert row["condition_number"] == pytest.approx(a.fit.condition_number, rel=1e-12)
         assert row["axis_rms_mm"] == a.fit.rms_mm
         assert row["n_samples"] == s.n_samples and row["n_sites"] == len(s.events)

@@ -115,10 +115,11 @@ def _print_summary(res: SessionAnalysis, console: Console) -> None:
         f"median {e.median_norm_mm:.2f}, max {e.max_norm_mm:.2f} mm"
     )
     if res.sites:
+        stats = res.error_statistics()
         console.print(
-            f"tip error |eps| at the {len(res.sites)} sites: mean "
-            f"{res.mean_error_norm_mm:.2f}, median {res.median_error_norm_mm:.2f}, "
-            f"max {res.max_error_norm_mm:.2f} mm"
+            f"tip error |eps| at the {len(res.sites)} sites: "
+            + ", ".join(f"{name} {_mm(value)}" for name, value in stats.items())
+            + " mm (sd: n - 1)"
         )
         table = Table(title="lever-model tip error at each biopsy site (eps = T - T_r, mm)")
         # the sd of |eps| that A's own (serial) uncertainty explains
@@ -339,3 +340,8 @@ def analyze(
     _print_summary(res, out)
     if budget is not None:
         _print_budget(budget, [e.site for e in session.events], out)
+
+
+def _mm(value: float) -> str:
+    """A statistic in mm to 0.01, or "undetermined" (an sd of one site)."""
+    return f"{value:.2f}" if np.isfinite(value) else "undetermined"

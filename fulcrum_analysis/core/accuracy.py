@@ -28,9 +28,11 @@ from fulcrum_analysis.core import _checks
 from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
 
 __all__ = [
+    "ERROR_STATISTICS",
     "MIN_LEVER_ARM_MM",
     "TipErrors",
     "error_norm_sd_mm",
+    "error_norm_statistics",
     "fulcrum_jacobian",
     "lever_tip_mm",
     "predicted_tip_cov_mm2",
@@ -259,3 +261,26 @@ def error_norm_sd_mm(error_mm: npt.ArrayLike, cov_mm2: npt.ArrayLike) -> float:
         return float(np.sqrt(max(float(np.trace(c)), 0.0)))
     u = e / norm
     return float(np.sqrt(max(float(u @ c @ u), 0.0)))
+
+
+#: The statistics of ``|eps|`` that :func:`error_norm_statistics` gives, in the order shown.
+ERROR_STATISTICS = ("mean", "median", "rmse", "sd", "min", "max")
+
+
+def error_norm_statistics(norms_mm: npt.ArrayLike) -> dict[str, float]:
+    """The statistics of tip-error norms that trajectory-evaluation users expect (evo prints
+    the same six): ``mean``, ``median``, ``rmse`` (root mean square), ``sd`` (the sample
+    standard deviation, n - 1 in the denominator: NaN for fewer than two values), ``min`` and
+    ``max``, mm; NaN for each when there is no value.
+    """
+    x = np.asarray(norms_mm, dtype=np.float64).ravel()
+    if x.size == 0:
+        return dict.fromkeys(ERROR_STATISTICS, float("nan"))
+    return {
+        "mean": float(x.mean()),
+        "median": float(np.median(x)),
+        "rmse": float(np.sqrt(np.mean(x * x))),
+        "sd": float(x.std(ddof=1)) if x.size > 1 else float("nan"),
+        "min": float(x.min()),
+        "max": float(x.max()),
+    }

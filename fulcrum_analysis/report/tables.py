@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from fulcrum_analysis._atomic import atomic_path
+from fulcrum_analysis.core.accuracy import error_norm_statistics
 from fulcrum_analysis.report._sessions import SessionKey, session_keys
 from fulcrum_analysis.report.patient import SITE_COLUMNS, FailedSession, PatientResult
 from fulcrum_analysis.sites import site_sort_key
@@ -107,10 +108,10 @@ def _dtype(column: str) -> str:
     return "object" if column in ("patient", "session", "file", "site", "kind") else "float64"
 
 
-def _stats(values: np.ndarray) -> tuple[float, float, float]:
-    if values.size == 0:
-        return (float("nan"),) * 3
-    return float(values.mean()), float(np.median(values)), float(values.max())
+def _stats(values: np.ndarray) -> dict[str, float]:
+    """``{"mean_error_mm": ..., "median_error_mm": ..., ...}``: the six statistics of |eps|
+    (:func:`~fulcrum_analysis.core.accuracy.error_norm_statistics`) under the tables' names."""
+    return {f"{k}_error_mm": v for k, v in error_norm_statistics(values).items()}
 
 
 def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
@@ -124,8 +125,9 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
     ``fulcrum_sd_iid_lower_bound_z_mm`` (independent line noise, docs/models/fulcrum.md: a lower
     bound, on the default cohort about 200 times smaller), ``condition_number``,
     ``axis_rms_mm``, ``mean_error_mm``, ``median_error_mm``, ``max_error_mm``,
-    ``mean_error_systematic_mm``, ``mean_error_targeted_mm``, ``tracked_lateral_span_mm``,
-    ``tracked_axial_span_mm``, ``true_span_mm``, ``true_lateral_span_mm``.
+    ``rmse_error_mm``, ``sd_error_mm`` (n - 1), ``min_error_mm``, ``mean_error_systematic_mm``,
+    ``mean_error_targeted_mm``, ``tracked_lateral_span_mm``, ``tracked_axial_span_mm``,
+    ``true_span_mm``, ``true_lateral_span_mm``.
 
     How far the fulcrum moved is the largest distance between two of its positions. For the
     sliding-window tracker it is taken perpendicular to the session's mean probe axis
@@ -138,7 +140,7 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
     for r, key in zip(results, sessions_of(results), strict=True):
         norm = r.sites["error_norm_mm"].to_numpy(dtype=np.float64)
         kind = r.sites["kind"].astype(str).to_numpy()
-        mean, median, peak = _stats(norm)
+        stats = _stats(norm)
         sd_iid = r.fulcrum_sd_iid_lower_bound_mm
         sd_serial = r.fulcrum_sd_serial_mm
         ev = r.eigenvalues
@@ -162,11 +164,9 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
                 "fulcrum_sd_iid_lower_bound_z_mm": float(sd_iid[2]),
                 "condition_number": float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf"),
                 "axis_rms_mm": r.rms_mm,
-                "mean_error_mm": mean,
-                "median_error_mm": median,
-                "max_error_mm": peak,
-                "mean_error_systematic_mm": _stats(norm[kind == "systematic"])[0],
-                "mean_error_targeted_mm": _stats(norm[kind == "targeted"])[0],
+                **stats,
+                "mean_error_systematic_mm": _stats(norm[kind == "systematic"])["mean_error_mm"],
+                "mean_error_targeted_mm": _stats(norm[kind == "targeted"])["mean_error_mm"],
                 "tracked_lateral_span_mm": r.tracked.lateral_span_mm if r.tracked else nan,
                 "tracked_axial_span_mm": r.tracked.axial_span_mm if r.tracked else nan,
                 "true_span_mm": r.truth.span_mm if r.truth else nan,
@@ -181,6 +181,7 @@ def patient_table(results: Sequence[PatientResult]) -> pd.DataFrame:
         "fulcrum_sd_iid_lower_bound_z_mm",
         "condition_number", "axis_rms_mm",
         "mean_error_mm", "median_error_mm", "max_error_mm",
+        "rmse_error_mm", "sd_error_mm", "min_error_mm",
         "mean_error_systematic_mm", "mean_error_targeted_mm",
         "tracked_lateral_span_mm", "tracked_axial_span_mm",
         "true_span_mm", "true_lateral_span_mm",
@@ -197,7 +198,8 @@ def cohort_summary(
     Metrics: ``n_sessions``, ``n_analysed`` (sessions), ``n_patients`` (distinct patient ids
     among the analysed sessions: a patient with two sessions counts once), ``n_failed``,
     ``n_sites``, ``mean_error_mm`` (mean of |eps| over every core of the cohort: the paper's
-    7.5 mm), ``median_error_mm``, ``max_error_mm``, ``mean_of_patient_means_mm``,
+    7.5 mm), ``median_error_mm``, ``max_error_mm``, ``rmse_error_mm``, ``sd_error_mm``
+    (n - 1), ``min_error_mm`` (over every core), ``mean_of_patient_means_mm``,
     ``min_patient_mean_mm``, ``max_patient_mean_mm`` (means per session),
     ``max_tracked_lateral_span_mm``,
     ``n_patients_tracked_lateral_span_over_20mm`` (tracked, sideways: perpendicular to the mean
@@ -211,7 +213,7 @@ def cohort_summary(
     means = means[np.isfinite(means)]
     tracked = per_patient["tracked_lateral_span_mm"].to_numpy(dtype=np.float64)
     true = per_patient["true_span_mm"].to_numpy(dtype=np.float64)
-    mean, median, peak = _stats(norm)
+    stats = _stats(norm)
 
     def _max(a: np.ndarray) -> float:
         a = a[np.isfinite(a)]
@@ -223,9 +225,12 @@ def cohort_summary(
         ("n_patients", float(len({r.patient_id for r in results})), "count"),
         ("n_failed", float(len(failed)), "count"),
         ("n_sites", float(norm.size), "count"),
-        ("mean_error_mm", mean, "mm"),
-        ("median_error_mm", median, "mm"),
-        ("max_error_mm", peak, "mm"),
+        ("mean_error_mm", stats["mean_error_mm"], "mm"),
+        ("median_error_mm", stats["median_error_mm"], "mm"),
+        ("max_error_mm", stats["max_error_mm"], "mm"),
+        ("rmse_error_mm", stats["rmse_error_mm"], "mm"),
+        ("sd_error_mm", stats["sd_error_mm"], "mm"),
+        ("min_error_mm", stats["min_error_mm"], "mm"),
         ("mean_of_patient_means_mm", float(means.mean()) if means.size else float("nan"), "mm"),
         ("min_patient_mean_mm", float(means.min()) if means.size else float("nan"), "mm"),
         ("max_patient_mean_mm", float(means.max()) if means.size else float("nan"), "mm"),
