@@ -65,6 +65,8 @@ def test_wheel_and_sdist_build_check_and_run_demo_from_a_fresh_venv(tmp_path: Pa
         "tests/data/mcap-conformance/LICENSE-mcap",
         "tests/data/pivot/LICENSE-LSQRRecipes",
         "tests/data/pivot/LICENSE-scikit-surgerycore",
+        "tests/data/robots/LICENSE-example-robot-data",
+        "tests/data/robots/LICENSE-franka-description",
     }
 
     # the sdist: the licences of the vendored fixtures next to them, the citation, the changelog
@@ -78,6 +80,8 @@ def test_wheel_and_sdist_build_check_and_run_demo_from_a_fresh_venv(tmp_path: Pa
         "tests/data/mcap-conformance/LICENSE-mcap",
         "tests/data/pivot/LICENSE-LSQRRecipes",
         "tests/data/pivot/LICENSE-scikit-surgerycore",
+        "tests/data/robots/LICENSE-example-robot-data",
+        "tests/data/robots/LICENSE-franka-description",
         "data_schema/robots/free-wrist.urdf",
     ):
         assert name in top, name
