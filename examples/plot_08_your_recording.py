@@ -129,7 +129,10 @@ fig = figures.probe_axes_figure(
 # ``sensor_msgs/JointState`` on ``/joint_states``; its URDF (from example-robot-data, meshes not
 # needed) gives the tool pose by forward kinematics. Here the hand pivots about (463, 0, 463) mm
 # in ``panda_link0``: the angles are solved for by damped least squares.
-root = Path(__file__).resolve().parents[1]
+# the repository's folder: this script's (run as a file) or one above the working directory
+# (sphinx-gallery runs it in examples/ without __file__)
+here = Path(globals().get("__file__", Path.cwd() / "x")).resolve().parent
+root = next(p for p in (here, *here.parents) if (p / "tests" / "data" / "robots").is_dir())
 urdf = root / "tests" / "data" / "robots" / "panda.urdf"
 chain = load_chain(urdf, "panda_link0", "panda_hand_tcp")
 target_pivot = np.array([463.0, 0.0, 463.0])
