@@ -22,7 +22,8 @@ What differs between patients (ranges of the uniform draws; see :func:`draw_pati
   to 3 mm, sway of up to 1 mm, breathing of 0.2-0.6 mm with a period of 3.5-5.5 s);
 * motion: tilt gain 0.25-0.6, pace 0.8-1.3, via-point spread 3-6 mm.
 
-The calibration of these ranges against the paper is described in the README (simulate section).
+The calibration of these ranges against the paper is described in docs/guide/simulation.md
+("How the default cohort was calibrated").
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ Compression = Literal["zstd", "lz4", "none"]
 LogKind = Literal["poses", "joints"]
 
 PROBE_LENGTH_MM = 250.0
-# Calibrated against the paper (README, "simulate"): tissue stiffness ranges, N/mm ...
+# Calibrated against the paper (docs/guide/simulation.md): tissue stiffness ranges, N/mm ...
 ANAL_K = (0.4, 2.0)
 RECT_K = (0.15, 0.6)
 # ... and the amplitudes of the rest points' motion, mm (times the patient's severity)
