@@ -9,6 +9,12 @@ with warnings as errors. Prints the inputs tried, the outcomes by exception type
 input and the peak memory (the process's peak RSS; ``--tracemalloc`` adds the traced peak).
 An input that raises anything else is saved in the working directory as
 ``fuzz-crash-<seed>.mcap`` and the command exits 1.
+
+``--formats N`` fuzzes instead the other loaders (tests/_fuzz_formats.py: a ROS 1 bag, a
+rosbag2 sqlite3 folder's metadata.yaml and db file, the bundled URDF, a CSV of poses; byte
+flips, truncations, deletions, duplicated spans), N mutants each, and prints the counts by
+outcome per format: ``loaded``, the FulcrumAnalysisError subclass of a one-line refusal, or
+``crash`` (anything else, listed; the command then exits 1).
 """
 
 from __future__ import annotations
@@ -45,8 +51,14 @@ def main() -> None:
     parser.add_argument(
         "--tracemalloc", action="store_true", help="also trace allocations (about 10x slower)"
     )
+    parser.add_argument(
+        "--formats", type=int, default=None, metavar="N",
+        help="fuzz the ROS 1, rosbag2, URDF and CSV loaders instead, N mutants each",
+    )  # fmt: skip
     args = parser.parse_args()
     warnings.simplefilter("error")  # a numpy RuntimeWarning is an escape too
+    if args.formats is not None:
+        sys.exit(_fuzz_formats(args.formats, args.seed))
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         try:
@@ -73,6 +85,23 @@ def main() -> None:
     print(f"peak memory: {traced}{_peak_rss_mb():.0f} MB peak RSS of the process")
     if stats.slowest_s > SLOW_LIMIT_S:
         sys.exit(1)
+
+
+def _fuzz_formats(n: int, seed: int) -> int:
+    from tests._fuzz_formats import FORMATS, fuzz_format
+
+    crashed = 0
+    for fmt in FORMATS:
+        with tempfile.TemporaryDirectory() as tmp:
+            start = time.perf_counter()
+            stats = fuzz_format(fmt, Path(tmp), seed=seed, inputs=n)
+            elapsed = time.perf_counter() - start
+        counts = ", ".join(f"{name} {k:,}" for name, k in stats.outcomes.most_common())
+        print(f"{fmt:8s} {stats.inputs:,} mutants in {elapsed:.1f} s: {counts}")
+        for line in stats.crashes:
+            print(f"  CRASH {line}")
+        crashed += len(stats.crashes)
+    return 1 if crashed else 0
 
 
 if __name__ == "__main__":

@@ -117,3 +117,19 @@ def test_seeded_fuzzing_of_several_sessions(tmp_path: Path) -> None:
                                    "UnknownSiteError", "MissingFileError"}  # fmt: skip
     assert stats.outcomes["read"] > 200  # mutants that keep a session (a flipped pose bit)
     assert stats.outcomes["CorruptFileError"] > 10_000
+
+
+@pytest.mark.parametrize("fmt", ["ros1", "rosbag2", "urdf", "csv"])
+def test_seeded_fuzzing_of_the_other_formats(tmp_path: Path, fmt: str) -> None:
+    """Forty mutants (byte flips, truncations, deletions, duplicated spans; in a rosbag2 folder
+    of metadata.yaml or the db file) of a ROS 1 bag, a rosbag2 sqlite3 folder (both by
+    rosbags' writers), the bundled robot model and a CSV of poses: each loads or is a one-line
+    FulcrumAnalysisError, never another exception (issue 22). benchmarks/fuzz_loader.py
+    ``--formats`` prints the counts by outcome."""
+    from tests._fuzz_formats import fuzz_format
+
+    stats = fuzz_format(fmt, tmp_path, seed=22, inputs=40)
+    assert stats.crashes == []
+    assert stats.inputs == 40 and "crash" not in stats.outcomes
+    refused = stats.inputs - stats.outcomes["loaded"]
+    assert refused >= 20, stats.outcomes  # most mutants are damage the loader names
