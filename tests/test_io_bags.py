@@ -262,6 +262,69 @@ def test_tf_chain_with_a_missing_link(tmp_path: Path) -> None:
     )
 
 
+def _tf_pair_bag(tmp_path: Path, dyn_q: tuple[float, ...], static: list[tuple[float, ...]]) -> Path:
+    """robot_base -> flange on /tf_static (one message per rotation of ``static``, 0.1 m up;
+    0.2 m for a rotation other than the first), flange -> probe on /tf at 20 stamps, its
+    rotation ``dyn_q`` from the 6th on (unit before)."""
+    stamps = [10**9 + i * 10**7 for i in range(20)]
+    unit = (0.0, 0.0, 0.0, 1.0)
+    dyn = [
+        (ns, ser(T[TF](transforms=[transform(ns, "flange", "probe", (0.1, 0, i * 1e-3),
+                                             dyn_q if i >= 5 else unit)]), ""))
+        for i, ns in enumerate(stamps)
+    ]  # fmt: skip
+    lift = [(0.0, 0.0, 0.1 if q == static[0] else 0.2) for q in static]
+    sta = [
+        (stamps[k], ser(T[TF](transforms=[transform(stamps[k], "robot_base", "flange",
+                                                    lift[k], q)]), ""))
+        for k, q in enumerate(static)
+    ]  # fmt: skip
+    return write_bag(tmp_path / "tf.bag", "ros1", [("/tf", TF, dyn), ("/tf_static", TF, sta)])
+
+
+@pytest.mark.parametrize(
+    ("dyn_q", "static_q", "problem"),
+    [
+        ((0.0, 0.0, 0.0, 2.0), (0.0, 0.0, 0.0, 1.0),
+         "topic /tf: transform flange -> probe: rotation quaternion at stamp 1050000000 ns has "
+         "norm 2, expected 1 within 0.001 (tf2 drops such a transform)"),
+        ((0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 0.5),
+         "topic /tf_static: transform robot_base -> flange: rotation quaternion at stamp "
+         "1000000000 ns has norm 0.5, expected 1 within 0.001 (tf2 drops such a transform)"),
+    ],
+    ids=["tf-norm-2", "tf-static-norm-0.5"],
+)  # fmt: skip
+def test_a_tf_rotation_off_unit_norm_is_refused_as_a_pose_is(
+    tmp_path: Path, dyn_q: tuple[float, ...], static_q: tuple[float, ...], problem: str
+) -> None:
+    path = _tf_pair_bag(tmp_path, dyn_q, [static_q])
+    res = runner.invoke(app, ["analyze", str(path), "--pose-frames", "robot_base", "probe"])
+    assert res.exit_code == 1
+    assert res.stderr == f"error: {path}: {problem}\n"
+    # within the pose topic's tolerance: normalised and read
+    (tmp_path / "near").mkdir()
+    near = _tf_pair_bag(tmp_path / "near", (0.0, 0.0, 0.0, 1.0005), [(0.0, 0.0, 0.0, 0.9995)])
+    opts = LoadOptions(pose_frames=("robot_base", "probe"), probe_length_mm=250.0)
+    read_session(near, options=opts)
+
+
+def test_two_tf_static_values_for_one_edge_are_a_note(tmp_path: Path) -> None:
+    unit, turned = (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.6, 0.8)
+    opts = LoadOptions(pose_frames=("robot_base", "probe"), probe_length_mm=250.0)
+    (tmp_path / "two").mkdir()
+    session = read_session(_tf_pair_bag(tmp_path / "two", unit, [unit, turned]), options=opts)
+    assert (
+        "topic /tf_static: transform robot_base -> flange published with 2 different values; "
+        "the latest (stamp 1010000000 ns) holds"
+    ) in session.notes
+    # the latest: 0.2 m up, turned 73.7 degrees about z (cos 0.28, sin 0.96), flange -> probe
+    # 0.1 m along its x
+    np.testing.assert_allclose(session.wrist_mm[0], [28.0, 96.0, 200.0], atol=1e-9)
+    (tmp_path / "same").mkdir()
+    same = read_session(_tf_pair_bag(tmp_path / "same", unit, [unit, unit]), options=opts)
+    assert not [n for n in same.notes if "/tf_static" in n]  # a republished same value: no note
+
+
 def test_tf_chain_interpolates_a_second_dynamic_edge(tmp_path: Path) -> None:
     # base -> a moves at 100 Hz, a -> probe at 50 Hz: composed at the busier edge's stamps
     fast = [10**9 + i * 10**7 for i in range(101)]

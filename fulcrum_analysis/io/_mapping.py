@@ -419,7 +419,7 @@ def _pose_from_joints(streams: Streams, options: LoadOptions, spec: RobotSpec) -
     return PoseStream(topic, stamp, wrist_mm / _MM_PER_M, rotation_to_quaternion(rotation), frames)
 
 
-def _pose_of(streams: Streams, options: LoadOptions) -> PoseStream:
+def _pose_of(streams: Streams, options: LoadOptions, notes: list[str]) -> PoseStream:
     path, topics = streams.path, options.topics
     if options.robot is not None:
         return _pose_from_joints(streams, options, options.robot)
@@ -434,7 +434,7 @@ def _pose_of(streams: Streams, options: LoadOptions) -> PoseStream:
                 path=path,
             )
         stamp, position, quat = _tf.chain(
-            _tf.Transforms.join(dynamic), _tf.Transforms.join(static), base, probe, path
+            _tf.Transforms.join(dynamic), _tf.Transforms.join(static), base, probe, path, notes
         )
         return PoseStream(f"{TF_TOPIC} ({base} -> {probe})", stamp, position, quat, {base})
     if streams.pose is None:
@@ -489,7 +489,7 @@ def build_session(
                 f"no {topic} topic (named with --{role}-topic); topics found: {streams.found()}",
                 path=path,
             )
-    pose = _pose_of(streams, options)
+    pose = _pose_of(streams, options, notes)
     stamp = pose.stamp_ns
     if stamp.size == 0:
         raise SessionFormatError(f"topic {pose.topic} has no messages", path=path)

@@ -16,7 +16,14 @@ import numpy as np
 
 from fulcrum_analysis.errors import SessionFormatError
 from fulcrum_analysis.io._cdr import TransformBlock
-from fulcrum_analysis.io._format import quaternion_multiply, rotate, row_norms
+from fulcrum_analysis.io._format import (
+    QUATERNION_NORM_TOLERANCE,
+    TF_STATIC_TOPIC,
+    TF_TOPIC,
+    quaternion_multiply,
+    rotate,
+    row_norms,
+)
 
 __all__ = ["Transforms", "chain"]
 
@@ -60,12 +67,24 @@ class Transforms:
         )
 
 
-def _normalise(q: np.ndarray, path: str, what: str) -> np.ndarray:
+def _normalise(q: np.ndarray, path: str, what: str, topic: str, stamp: np.ndarray) -> np.ndarray:
+    """``q`` normalised; a rotation off unit norm by more than the pose topic's tolerance is
+    refused as the PoseStamped path refuses it (tf2 drops such a transform, it does not fix
+    it), naming the topic, the edge and the sample's stamp."""
     norm = row_norms(q)  # no overflow warning for a component of 1e200
     if not np.isfinite(q).all() or (norm < 1e-9).any():
         raise SessionFormatError(
             f"{what}: a rotation is not finite or has zero norm; every transform needs a unit "
             "quaternion",
+            path=path,
+        )
+    off = np.abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE
+    if off.any():
+        j = int(np.flatnonzero(off)[0])
+        raise SessionFormatError(
+            f"topic {topic}: {what}: rotation quaternion at stamp {int(stamp[j])} ns has norm "
+            f"{norm[j]:.6g}, expected 1 within {QUATERNION_NORM_TOLERANCE:g} (tf2 drops such a "
+            "transform)",
             path=path,
         )
     return q / norm[:, None]
@@ -135,7 +154,12 @@ def _ancestors(frame: str, parent: dict[str, str], path: str) -> list[str]:
 
 
 def chain(
-    dynamic: Transforms, static: Transforms, base: str, probe: str, path: str
+    dynamic: Transforms,
+    static: Transforms,
+    base: str,
+    probe: str,
+    path: str,
+    notes: list[str] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The pose of ``probe`` in ``base`` over time, composed along the TF tree.
 
@@ -147,6 +171,9 @@ def chain(
         The frames (``--pose-frames BASE PROBE``).
     path : str
         The recording (for error messages).
+    notes : list of str, optional
+        Gets a note per ``/tf_static`` edge published with different values (the latest by
+        stamp holds).
 
     Returns
     -------
@@ -175,8 +202,18 @@ def chain(
             parent[c] = p
             sel = (tf.parent == p) & (tf.child == c)
             vals = tf.values[sel].copy()
-            vals[:, 3:] = _normalise(vals[:, 3:], path, f"transform {p} -> {c}")
-            edges[(p, c)] = _Edge(tf.stamp_ns[sel], vals, is_static)
+            topic = TF_STATIC_TOPIC if is_static else TF_TOPIC
+            what = f"transform {p} -> {c}"
+            vals[:, 3:] = _normalise(vals[:, 3:], path, what, topic, tf.stamp_ns[sel])
+            edge = _Edge(tf.stamp_ns[sel], vals, is_static)
+            if is_static and notes is not None:
+                distinct = np.unique(vals, axis=0).shape[0]
+                if distinct > 1:
+                    notes.append(
+                        f"topic {topic}: {what} published with {distinct} different values; "
+                        f"the latest (stamp {int(edge.stamp[0])} ns) holds"
+                    )
+            edges[(p, c)] = edge
     frames = sorted(set(parent) | set(parent.values()))
     up_probe = _ancestors(probe, parent, path)
     up_base = _ancestors(base, parent, path)
