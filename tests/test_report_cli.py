@@ -77,8 +77,8 @@ def test_report_bad_inputs_are_one_line_errors(tmp_path: Path, cohort: Path) -> 
     (tmp_path / "a-file").write_text("x")
     res = runner.invoke(app, ["report", str(tmp_path / "a-file"), "-o", str(tmp_path / "r")])
     assert res.stderr == (
-        f"error: {tmp_path / 'a-file'}: is not a directory: expected a cohort directory of "
-        ".mcap session files\n"
+        f"error: {tmp_path / 'a-file'}: is not a directory nor a recording (.mcap, .bag, .csv, "
+        ".mha, .mhd, a rosbag2 folder): expected a cohort directory or one recording\n"
     )
     notes = tmp_path / "notes"
     notes.mkdir()
@@ -270,3 +270,94 @@ def test_the_bar_counts_sessions_and_then_says_what_follows() -> None:
         (2, 3, "analysing sessions"),
         (3, 3, "drawing the figures, writing the report"),
     ]
+
+
+@pytest.fixture(scope="module")
+def two_reports(cohort: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """The report of the cohort (two sessions and a truncated one) and that of its first file."""
+    root = tmp_path_factory.mktemp("reports")
+    for name, source in (("whole", cohort), ("one", cohort / "patient-01.mcap")):
+        res = runner.invoke(app, ["report", str(source), "-o", str(root / name), "-j", "1",
+                                  "--window-s", "15"])  # fmt: skip
+        assert res.exit_code == 0, res.output
+    return root / "whole", root / "one"
+
+
+def test_report_of_one_recording_is_the_report_of_that_session(
+    cohort: Path, two_reports: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """``report FILE`` (a recording, not a folder) writes the one-session report: the same
+    patient, the same errors as the cohort report's row for it, and no interval over patients."""
+    from fulcrum_analysis.io import read_session
+    from tests._bags import pose_streams, write_bag
+
+    whole, out = two_reports
+    doc = json.loads((out / "summary.json").read_text())
+    assert [p["patient"] for p in doc["patients"]] == ["patient-01"]
+    page = (out / "index.html").read_text()
+    assert "<title>Fixed-fulcrum tip error: session patient-01.mcap</title>" in page
+    intervals = (out / "tables/cohort_intervals.csv").read_text().splitlines()
+    assert intervals[1].startswith("all,all,1,") and intervals[1].endswith(
+        ",,,,,fewer than 2 patients: no interval"
+    )
+    sites = (out / "tables/sites.csv").read_text().splitlines()
+    theirs = (whole / "tables/sites.csv").read_text().splitlines()
+    assert sites[0] == theirs[0]
+    assert sites[1:] == [r for r in theirs[1:] if r.startswith("patient-01,")]
+    # a rosbag2 folder is one recording too, not a cohort of its storage files
+    one = cohort / "patient-01.mcap"
+    bag = write_bag(tmp_path / "run", "mcap", pose_streams(read_session(one)))
+    res = runner.invoke(app, ["report", str(bag), "-o", str(tmp_path / "bag-rep"), "-j", "1",
+                              "--window-s", "15"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads((tmp_path / "bag-rep" / "summary.json").read_text())
+    assert [p["patient"] for p in doc["patients"]] == ["run"]
+    before = {p.name: p.read_bytes() for p in bag.iterdir()}
+    res = runner.invoke(app, ["report", str(bag), "-o", str(bag / "rep"), "-j", "1"])
+    assert res.exit_code == 1
+    assert res.stderr == (
+        f"error: {bag / 'rep'}: is inside the recording {bag}; choose an output outside it "
+        "(inputs are never modified)\n"
+    )
+    assert {p.name: p.read_bytes() for p in bag.iterdir()} == before
+
+
+def test_compare_puts_two_reports_side_by_side(
+    two_reports: tuple[Path, Path], tmp_path: Path
+) -> None:
+    import csv
+
+    whole, one = two_reports
+    before = {p: p.read_bytes() for d in two_reports for p in d.rglob("*") if p.is_file()}
+    out = tmp_path / "cmp.csv"
+    res = runner.invoke(app, ["compare", str(whole), str(one), "--csv", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "mean |eps| per patient (mm)" in res.stdout and f"wrote {out}" in res.stdout
+    rows = {(r["table"], r["name"]): r for r in csv.DictReader(out.read_text().splitlines())}
+    a = json.loads((whole / "summary.json").read_text())["cohort"]
+    b = json.loads((one / "summary.json").read_text())["cohort"]
+    n = rows[("cohort", "n_patients")]
+    assert (n["unit"], n["a"], n["b"], n["b_minus_a"]) == ("count", "2", "1", "-1")
+    m = rows[("cohort", "mean_error_mm")]
+    assert float(m["a"]) == pytest.approx(a["mean_error_mm"], rel=1e-9)
+    assert float(m["b"]) == pytest.approx(b["mean_error_mm"], rel=1e-9)
+    assert float(m["b_minus_a"]) == pytest.approx(b["mean_error_mm"] - a["mean_error_mm"], rel=1e-9)
+    cross = rows[("cohort", "cross.mean_error_mm")]
+    assert float(cross["a"]) == pytest.approx(a["definitions"]["cross"]["mean_error_mm"], rel=1e-9)
+    low = rows[("cohort", "mean_error_mm_ci95_low")]  # one patient: no interval, shown empty
+    assert float(low["a"]) == pytest.approx(a["mean_error_mm_ci95"][0], rel=1e-9)
+    assert (low["b"], low["b_minus_a"]) == ("", "")
+    p1, p2 = rows[("patient", "patient-01")], rows[("patient", "patient-02")]
+    assert p1["a"] == p1["b"] and float(p1["b_minus_a"]) == 0.0  # the same session, one number
+    assert p2["a"] != "" and (p2["b"], p2["b_minus_a"]) == ("", "")
+    assert {p: p.read_bytes() for p in before} == before  # the reports are only read
+    # what is not a report, and an output that would replace a report's file
+    res = runner.invoke(app, ["compare", str(whole), str(tmp_path)])
+    assert res.exit_code == 1
+    assert res.stderr == (
+        f"error: {tmp_path}: holds no summary.json: expected a report written by "
+        "`fulcrum-analysis report`\n"
+    )
+    res = runner.invoke(app, ["compare", str(whole), str(one), "--csv", str(one / "summary.json")])
+    assert res.exit_code == 1 and res.stderr.startswith(f"error: {one / 'summary.json'}: ")
+    assert {p: p.read_bytes() for p in before} == before

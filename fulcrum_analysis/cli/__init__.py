@@ -18,6 +18,7 @@ try:  # loading the commands takes seconds (matplotlib, pandas): Ctrl-C then is 
     from fulcrum_analysis.cli import simulate as _simulate  # noqa: F401
     from fulcrum_analysis.cli import simulate_control as _simulate_control  # noqa: F401
     from fulcrum_analysis.cli import report as _report  # noqa: F401
+    from fulcrum_analysis.cli import compare as _compare  # noqa: F401
     # isort: on
 except KeyboardInterrupt:
     sys.stderr.write("interrupted\n")

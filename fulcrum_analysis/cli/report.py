@@ -135,7 +135,7 @@ def report(
         Path,
         typer.Argument(
             help="Directory of sessions, one per patient (MCAP, rosbag2 folders, ROS 1 bags, "
-            "CSVs of poses)."
+            "CSVs of poses, PLUS .mha), or one recording: the report of that session."
         ),
     ],
     output: Annotated[
@@ -164,6 +164,9 @@ def report(
     load: LoadOptions,
 ) -> None:
     """Analyse every session of COHORT_DIR and write figures, tables, summary.json, index.html.
+
+    COHORT_DIR may be one recording (a file or a rosbag2 folder): its report alone, with no
+    interval over patients.
 
     A session that cannot be read or analysed is listed in the report with its error (and on
     stderr); the others are still reported. Exit 0 when at least one session was analysed

@@ -115,7 +115,8 @@ T = TypeVar("T")
 
 
 def find_sessions(cohort_dir: str | os.PathLike[str]) -> list[Path]:
-    """The session files (``*.mcap``) of a cohort directory, sorted by name.
+    """The session files of a cohort directory, sorted by name; a recording named itself (a
+    file, a rosbag2 folder) is a cohort of that one session.
 
     Raises
     ------
@@ -125,9 +126,13 @@ def find_sessions(cohort_dir: str | os.PathLike[str]) -> list[Path]:
     d = Path(cohort_dir)
     if not d.exists():
         raise InvalidInputError("does not exist: expected a cohort directory", path=d)
+    if is_recording(d):  # one recording (a file, a rosbag2 folder): a report of one session
+        return [d]
     if not d.is_dir():
         raise InvalidInputError(
-            "is not a directory: expected a cohort directory of .mcap session files", path=d
+            "is not a directory nor a recording (.mcap, .bag, .csv, .mha, .mhd, a rosbag2 "
+            "folder): expected a cohort directory or one recording",
+            path=d,
         )
     files = sorted(p for p in d.iterdir() if is_recording(p))
     if not files:
@@ -523,12 +528,23 @@ def _check_inputs_outside(paths: Sequence[Path], out_dir: Path) -> None:
     """Refuse an output directory that holds an input: replacing it would delete the input."""
     out = out_dir.resolve()
     for p in paths:
+        if p.is_dir() and out.is_relative_to(p.resolve()):  # a rosbag2 folder is one input
+            raise InvalidInputError(
+                f"is inside the recording {p}; choose an output outside it (inputs are never "
+                "modified)",
+                path=out_dir,
+            )
         if p.resolve().is_relative_to(out):
             raise InvalidInputError(
                 f"holds the input session {p}; replacing the report would delete it: "
                 "choose an output directory outside the sessions' folder",
                 path=out_dir,
             )
+
+
+def _default_title(cohort_dir: Path) -> str:
+    kind = "session" if is_recording(cohort_dir) else "cohort"
+    return f"Fixed-fulcrum tip error: {kind} {cohort_dir.name}"
 
 
 def check_sessions_outside(cohort_dir: str | os.PathLike[str], out_dir: Path) -> None:
@@ -770,7 +786,7 @@ def report_cohort(
         return _write_report(
             outcomes, Path(out_dir), pool=_InlineExecutor() if broken else pool,
             drawn=None, options=opts,
-            title=title or f"Fixed-fulcrum tip error: cohort {Path(cohort_dir).name}",
+            title=title or _default_title(Path(cohort_dir)),
             command_line=command_line, sections=tuple(sections),
             extra_summary=extra_summary, inputs=paths if copy_inputs else (), formats=formats,
         )  # fmt: skip
