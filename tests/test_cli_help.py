@@ -11,7 +11,7 @@ from fulcrum_analysis.cli import app
 
 runner = CliRunner()
 COMMANDS = [
-    [], ["info"], ["validate"], ["analyze"], ["replay"], ["convert"], ["report"], ["demo"],
+    [], ["info"], ["validate"], ["analyze"], ["replay"], ["convert"], ["report"], ["demo"], ["compare"],
     ["simulate"], ["simulate", "cohort"], ["simulate", "control"],
 ]  # fmt: skip
 
@@ -31,3 +31,16 @@ def test_the_usage_names_the_arguments_in_capitals() -> None:
     assert re.search(r"Usage: .*validate \[OPTIONS\] FILES\.\.\.", res.output)
     assert "--estimator" in runner.invoke(app, ["analyze", "--help"]).output
     assert "lsq|robust" in runner.invoke(app, ["analyze", "--help"], env={"COLUMNS": "200"}).output
+
+
+@pytest.mark.parametrize("command", COMMANDS, ids=lambda c: " ".join(c) or "top")
+def test_help_reads_at_80_columns(command: list[str]) -> None:
+    """At 80 columns no option text is cut ('…'), no reST markup shows (````), and the
+    description's paragraphs are wrapped to the width, not cut where the source lines end."""
+    res = runner.invoke(app, [*command, "--help"], env={"COLUMNS": "80", "TERM": "dumb"})
+    assert res.exit_code == 0, res.output
+    assert "…" not in res.output and "``" not in res.output
+    lines = res.output.split("╭", 1)[0].splitlines()
+    for line, after in zip(lines, lines[1:], strict=False):
+        if line.strip() and after.strip() and not line.lstrip().startswith("Usage:"):
+            assert len(line.rstrip()) >= 55, (line, after)  # a line cut short mid-paragraph

@@ -19,7 +19,11 @@ try:  # loading the commands takes seconds (matplotlib, pandas): Ctrl-C then is 
     from fulcrum_analysis.cli import simulate_control as _simulate_control  # noqa: F401
     from fulcrum_analysis.cli import report as _report  # noqa: F401
     from fulcrum_analysis.cli import compare as _compare  # noqa: F401
+
     # isort: on
+    from fulcrum_analysis.cli._help import reflow_help
+
+    reflow_help(app)
 except KeyboardInterrupt:
     sys.stderr.write("interrupted\n")
     raise SystemExit(130) from None

@@ -288,7 +288,7 @@ _LOADING: list[tuple[str, Any, Any]] = [
             str,
             typer.Option(
                 "--pose-topic",
-                help="Topic of the probe pose (geometry_msgs/msg/PoseStamped): the frame of "
+                help="Topic of the probe pose (geometry_msgs PoseStamped): the frame of "
                 "the instrument's shaft, not a tip frame after a bending wrist.",
             ),
         ],
@@ -300,7 +300,7 @@ _LOADING: list[tuple[str, Any, Any]] = [
             str | None,
             typer.Option(
                 "--tip-topic",
-                help="Topic of the measured tip (geometry_msgs/msg/PointStamped); a topic "
+                help="Topic of the measured tip (geometry_msgs PointStamped); a topic "
                 f"named here must exist.  [default: {SessionTopics.tip}, optional]",
                 show_default=False,
             ),
@@ -313,7 +313,7 @@ _LOADING: list[tuple[str, Any, Any]] = [
             str | None,
             typer.Option(
                 "--events-topic",
-                help="Topic of the biopsy events (fulcrum_msgs/msg/BiopsyEvent); a topic named "
+                help="Topic of the biopsy events (fulcrum_msgs BiopsyEvent); a topic named "
                 f"here must exist.  [default: {SessionTopics.events}]",
                 show_default=False,
             ),
@@ -406,7 +406,7 @@ _LOADING: list[tuple[str, Any, Any]] = [
             typer.Option(
                 "--robot",
                 metavar="URDF",
-                help="Compute W, u and T from a joint log (sensor_msgs/msg/JointState) by the "
+                help="Compute W, u and T from a joint log (sensor_msgs JointState) by the "
                 "forward kinematics of this robot model (URDF), instead of a pose topic; needs "
                 "--base-link and --probe-link.",
                 show_default=False,
@@ -457,7 +457,7 @@ _LOADING: list[tuple[str, Any, Any]] = [
             str,
             typer.Option(
                 "--joints-topic",
-                help="--robot: the joint log's topic (sensor_msgs/msg/JointState).",
+                help="--robot: the joint log's topic (sensor_msgs JointState).",
             ),
         ],
         JOINTS_TOPIC,

@@ -5,15 +5,21 @@ Recent typer writes every parameter's Python type in the help (``<bool>`` beside
 help of this command line names an argument in capitals (its metavar, else its name), the
 value of an option by its metavar (``FILE``, ``S|off``), its choices or its type in capitals,
 and a flag by its name alone. Applied once, when :mod:`fulcrum_analysis.cli._app` is imported.
+
+A command's docstring is wrapped at the source's width; typer (0.29) keeps its single line breaks
+after the first paragraph, so at 80 columns a paragraph came out as lines cut short where the
+source broke them. :func:`reflow_help` makes each paragraph one line before typer wraps it.
 """
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
+import typer
 import typer.core
 
-__all__ = ["plain_help"]
+__all__ = ["plain_help", "reflow_help"]
 
 
 #: Python type names as the help shows them.
@@ -45,3 +51,21 @@ def plain_help() -> None:
         arg.display_type_rich = lambda self, ctx: None  # type: ignore[method-assign]
     if hasattr(opt, "display_type_rich") and hasattr(opt, "display_type"):
         opt.display_type_rich = _option_type  # type: ignore[method-assign]
+
+
+def _reflow(doc: str) -> str:
+    """``doc`` (a docstring) with each paragraph on one line; a paragraph that starts with
+    ``\\b`` (click's "do not rewrap") is kept as written."""
+    paragraphs = inspect.cleandoc(doc).split("\n\n")
+    return "\n\n".join(p if p.startswith("\b") else " ".join(p.split()) for p in paragraphs)
+
+
+def reflow_help(app: typer.Typer) -> None:
+    """Give every command of ``app`` (and of its sub-apps) its docstring reflowed as its help,
+    unless it was given a help of its own."""
+    for command in app.registered_commands:
+        if command.help is None and command.callback is not None and command.callback.__doc__:
+            command.help = _reflow(command.callback.__doc__)
+    for group in app.registered_groups:
+        if group.typer_instance is not None:
+            reflow_help(group.typer_instance)

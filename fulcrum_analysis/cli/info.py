@@ -153,8 +153,8 @@ def validate(
 ) -> None:
     """Check files against the session format (data_schema/); exit 1 if any is invalid.
 
-    Prints one line per file: ``ok: FILE`` (with notes such as ``(frame 'base_link', not
-    robot_base)``) or ``invalid: FILE: problem; problem ...``.
+    Prints one line per file: 'ok: FILE' (with notes such as "(frame 'base_link', not
+    robot_base)") or 'invalid: FILE: problem; problem ...'.
     """
     refuse_events_csv(load, *files)
     from fulcrum_analysis.io.inspect import validate_file
