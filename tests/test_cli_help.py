@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import re
 
 import pytest
@@ -11,7 +12,8 @@ from fulcrum_analysis.cli import app
 
 runner = CliRunner()
 COMMANDS = [
-    [], ["info"], ["validate"], ["analyze"], ["replay"], ["convert"], ["report"], ["demo"], ["compare"],
+    [], ["info"], ["validate"], ["analyze"], ["replay"], ["convert"], ["report"], ["demo"],
+    ["compare"],
     ["simulate"], ["simulate", "cohort"], ["simulate", "control"],
 ]  # fmt: skip
 
@@ -41,6 +43,6 @@ def test_help_reads_at_80_columns(command: list[str]) -> None:
     assert res.exit_code == 0, res.output
     assert "…" not in res.output and "``" not in res.output
     lines = res.output.split("╭", 1)[0].splitlines()
-    for line, after in zip(lines, lines[1:], strict=False):
+    for line, after in itertools.pairwise(lines):
         if line.strip() and after.strip() and not line.lstrip().startswith("Usage:"):
             assert len(line.rstrip()) >= 55, (line, after)  # a line cut short mid-paragraph
