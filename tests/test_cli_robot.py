@@ -76,6 +76,27 @@ def test_analyze_joint_log_equals_pose_file(
     assert joint["loading"]["robot"]["probe_link"] == "probe_tip"
 
 
+def test_robot_free_wrist_is_the_bundled_example_with_its_links(
+    cohort: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--robot free-wrist`` works from any folder (no source tree): the bundled URDF and its
+    links, the same analysis as the URDF named by path."""
+    named, bundled = tmp_path / "named.json", tmp_path / "bundled.json"
+    args = ["analyze", str(cohort["joints"]), "--json"]
+    assert runner.invoke(app, [*args, str(named), *ROBOT_ARGS]).exit_code == 0
+    monkeypatch.chdir(tmp_path)  # no data_schema/ here
+    result = runner.invoke(app, [*args, str(bundled), "--robot", "free-wrist"])
+    assert result.exit_code == 0, result.output
+    a, b = json.loads(named.read_text()), json.loads(bundled.read_text())
+    assert a["fulcrum_mm"] == b["fulcrum_mm"] and a["sites"] == b["sites"]
+    assert b["loading"]["robot"]["base_link"] == "robot_base"
+    assert b["loading"]["robot"]["probe_link"] == "probe_tip"
+    (tmp_path / "free-wrist").write_text("<robot/>")  # a file of that name is the user's model
+    result = runner.invoke(app, [*args, "-", "--robot", "free-wrist", "--base-link", "a",
+                                 "--probe-link", "b"])  # fmt: skip
+    assert result.exit_code == 1 and result.stderr.startswith("error: free-wrist: "), result.output
+
+
 def test_robot_usage_errors(cohort: dict[str, Path]) -> None:
     f = str(cohort["joints"])
     result = runner.invoke(app, ["analyze", f, "--robot", str(FREE_WRIST)])

@@ -59,6 +59,9 @@ app = typer.Typer(
 
 F = TypeVar("F", bound=Callable[..., Any])
 
+#: ``--robot free-wrist``: the example robot bundled with the package (io.robot.free_wrist_urdf).
+BUNDLED_ROBOT = "free-wrist"
+
 
 def say(text: object, *, err: bool = False) -> None:
     """Print one line (stdout, or stderr with ``err``), file-derived text in it made safe.
@@ -408,7 +411,9 @@ _LOADING: list[tuple[str, Any, Any]] = [
                 metavar="URDF",
                 help="Compute W, u and T from a joint log (sensor_msgs JointState) by the "
                 "forward kinematics of this robot model (URDF), instead of a pose topic; needs "
-                "--base-link and --probe-link.",
+                f"--base-link and --probe-link. '{BUNDLED_ROBOT}' is the example robot of "
+                "simulate cohort --log joints, bundled with the package (its links are the "
+                "default).",
                 show_default=False,
             ),
         ],
@@ -587,6 +592,13 @@ def load_options_from(
         if given:
             raise typer.BadParameter(f"{given[0]} needs --robot URDF", param_hint=given[0])
     else:
+        if os.fspath(robot) == BUNDLED_ROBOT and not os.path.exists(robot):
+            from fulcrum_analysis.io.robot import free_wrist_urdf
+            from fulcrum_analysis.sim.robot import FREE_WRIST_BASE, FREE_WRIST_PROBE
+
+            robot = free_wrist_urdf()  # the example robot, wherever the package is installed
+            base_link = base_link or FREE_WRIST_BASE
+            probe_link = probe_link or FREE_WRIST_PROBE
         for flag, value in (("--base-link", base_link), ("--probe-link", probe_link)):
             if value is None:
                 raise typer.BadParameter(f"--robot needs {flag}", param_hint=flag)

@@ -77,9 +77,7 @@ def cohort(
         typer.Option(
             "--log",
             help="What the files log: the probe pose and tip (poses), or the joints of the "
-            "example robot data_schema/robots/free-wrist.urdf (joints; read them back with "
-            "--robot data_schema/robots/free-wrist.urdf --base-link robot_base --probe-link "
-            "probe_tip).",
+            "example robot free-wrist.urdf (joints; read them back with --robot free-wrist).",
         ),
     ] = LogKind.poses,
     force: Annotated[
