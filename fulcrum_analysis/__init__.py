@@ -14,7 +14,8 @@ The entry points a notebook or a script needs are here too, imported when first 
 - one session: :func:`analyze_session` -> :class:`SessionAnalysis` of a :class:`Session`;
 - a cohort: :func:`simulate_cohort` (:class:`ProcedureParams`), :func:`report_cohort` ->
   :class:`CohortReport`, :func:`cohort_interval` -> :class:`CohortInterval` (the cohort mean's
-  interval, patients as clusters);
+  interval, patients as clusters), :func:`compare_reports` (two finished reports side by side);
+- the documents' JSON schemas: :func:`json_schema` (``"analyze-output"``, ``"session-metadata"``);
 - the closed-loop control study: :func:`run_control_study` -> :class:`ControlStudy`.
 
 Each result prints as one short line and shows as a small table in Jupyter.
@@ -25,11 +26,13 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from fulcrum_analysis._resources import json_schema
     from fulcrum_analysis._version import __version__
     from fulcrum_analysis.analysis import SessionAnalysis, analyze_session
     from fulcrum_analysis.core.interval import CohortInterval, cohort_interval
     from fulcrum_analysis.io import LoadOptions, read_session, write_session
     from fulcrum_analysis.report.cohort import CohortReport, report_cohort
+    from fulcrum_analysis.report.compare import compare_reports
     from fulcrum_analysis.session import Session
     from fulcrum_analysis.sim.cohort import simulate_cohort
     from fulcrum_analysis.sim.control import ControlStudy, run_control_study
@@ -46,6 +49,8 @@ _EXPORTS = {
     "SessionAnalysis": "fulcrum_analysis.analysis",
     "analyze_session": "fulcrum_analysis.analysis",
     "cohort_interval": "fulcrum_analysis.core.interval",
+    "compare_reports": "fulcrum_analysis.report.compare",
+    "json_schema": "fulcrum_analysis._resources",
     "read_session": "fulcrum_analysis.io",
     "write_session": "fulcrum_analysis.io",
     "report_cohort": "fulcrum_analysis.report.cohort",
@@ -64,6 +69,8 @@ __all__ = [
     "__version__",
     "analyze_session",
     "cohort_interval",
+    "compare_reports",
+    "json_schema",
     "read_session",
     "report_cohort",
     "run_control_study",

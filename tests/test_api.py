@@ -70,6 +70,7 @@ def test_dir_lists_the_entry_points_and_not_the_typing_names() -> None:
     names = dir(fa)
     for name in ("read_session", "write_session", "analyze_session", "simulate_cohort",
                  "report_cohort", "run_control_study", "cohort_interval", "CohortReport",
+                 "compare_reports", "json_schema",
                  "Session", "SessionAnalysis", "ControlStudy", "__version__"):  # fmt: skip
         assert name in names and name in fa.__all__
     assert "TYPE_CHECKING" not in names and "Any" not in names

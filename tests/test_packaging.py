@@ -8,6 +8,7 @@ wheel) and runs ``fulcrum-analysis demo`` on a one-patient cohort from there (is
 
 from __future__ import annotations
 
+import json
 import shutil
 import site
 import subprocess
@@ -17,6 +18,8 @@ import zipfile
 from pathlib import Path
 
 import pytest
+
+from fulcrum_analysis._resources import DATA_FILES
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,7 +49,8 @@ def test_wheel_and_sdist_build_check_and_run_demo_from_a_fresh_venv(tmp_path: Pa
     assert "PASSED" in _run(sys.executable, "-m", "twine", "check", "--strict", wheel, sdist)
     assert "OK" in _run(sys.executable, "-m", "check_wheel_contents", wheel)
 
-    # the wheel: the package's modules, py.typed, the robot; no tests, no reports, no data schemas
+    # the wheel: the package's modules, py.typed, the robot and the JSON schemas; no tests, no
+    # reports
     with zipfile.ZipFile(wheel) as z:
         names = set(z.namelist())
     info = {n for n in names if ".dist-info/" in n}
@@ -57,6 +61,8 @@ def test_wheel_and_sdist_build_check_and_run_demo_from_a_fresh_venv(tmp_path: Pa
     assert package == expected_py | {
         "fulcrum_analysis/py.typed",
         "fulcrum_analysis/_data/free-wrist.urdf",
+        "fulcrum_analysis/_data/analyze-output.schema.json",
+        "fulcrum_analysis/_data/session-metadata.schema.json",
     }
     licences = {n.split(".dist-info/licenses/", 1)[1] for n in info if "/licenses/" in n}
     assert licences == {
@@ -102,6 +108,16 @@ def test_wheel_and_sdist_build_check_and_run_demo_from_a_fresh_venv(tmp_path: Pa
     _run(py, "-m", "pip", "install", "--no-deps", "--no-index", "--quiet", wheel)
     where = _run(py, "-I", "-c", "import fulcrum_analysis; print(fulcrum_analysis.__file__)")
     assert Path(where.strip()).resolve().is_relative_to(venv.resolve()), where
+    # the packaged files are read from the installed package, equal to the source tree's
+    for name, source in DATA_FILES.items():
+        got = _run(py, "-I", "-c", f"from fulcrum_analysis._resources import data_file; "
+                   f"print(data_file({name!r}))", cwd=tmp_path).strip()  # fmt: skip
+        assert Path(got).resolve().is_relative_to(venv.resolve()), got
+        assert Path(got).read_bytes() == (ROOT / source).read_bytes(), name
+    title = _run(py, "-I", "-c", "from fulcrum_analysis._resources import json_schema; "
+                 "print(json_schema('analyze-output')['title'])", cwd=tmp_path)  # fmt: skip
+    assert title.strip() == json.loads((ROOT / DATA_FILES["analyze-output.schema.json"])
+                                       .read_text())["title"]  # fmt: skip
     out = tmp_path / "demo"
     run = subprocess.run(
         [venv / "bin" / "fulcrum-analysis", "demo", "-o", out, "--patients", "1", "--no-control"],

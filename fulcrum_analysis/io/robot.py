@@ -51,10 +51,9 @@ def free_wrist_urdf() -> Path:
     """The example robot ``free-wrist.urdf`` (data_schema/robots/): in an installed wheel it
     is packaged as ``fulcrum_analysis/_data/free-wrist.urdf``, in a source tree it is read from
     ``data_schema/robots/``."""
-    packaged = Path(__file__).resolve().parents[1] / "_data" / "free-wrist.urdf"
-    if packaged.is_file():
-        return packaged
-    return Path(__file__).resolve().parents[2] / "data_schema" / "robots" / "free-wrist.urdf"
+    from fulcrum_analysis._resources import data_file
+
+    return data_file("free-wrist.urdf")
 
 
 def _yourdfpy(path: str) -> Any:
