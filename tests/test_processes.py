@@ -245,3 +245,26 @@ def test_ctrl_c_while_the_commands_load(tmp_path: Path) -> None:
         assert _interrupt_when(proc, None) == (130, "interrupted\n")
     finally:
         _end_group(proc)
+
+
+_INTERRUPT_WHILE_PARSING = """
+import sys
+import typer.core
+from fulcrum_analysis.cli import main
+
+def interrupted(*args, **kwargs):
+    raise KeyboardInterrupt  # Ctrl-C while typer reads the arguments (it imports pydantic then)
+
+typer.core.TyperArgument.process_value = interrupted
+sys.argv = ["fulcrum-analysis", "info", "x.mcap"]
+main()
+"""
+
+
+def test_ctrl_c_while_typer_parses_the_arguments_is_one_line_too(tmp_path: Path) -> None:
+    """typer turns a Ctrl-C caught while it parses into exit 130 without a word; the command
+    line says 'interrupted', as everywhere else."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    done = subprocess.run([sys.executable, "-c", _INTERRUPT_WHILE_PARSING], cwd=tmp_path,
+                          env=env, capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert (done.returncode, done.stderr) == (130, "interrupted\n")

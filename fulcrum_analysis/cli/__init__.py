@@ -31,6 +31,22 @@ except KeyboardInterrupt:
 __all__ = ["app", "main"]
 
 
+def _interrupted(exit: SystemExit) -> bool:
+    """Whether typer ended with 130 for a Ctrl-C it caught itself (while it parsed the
+    arguments, before a command ran), which it does without a word."""
+    seen = exit.__context__
+    while seen is not None:
+        if isinstance(seen, KeyboardInterrupt):
+            return True
+        seen = seen.__cause__ or (None if seen.__suppress_context__ else seen.__context__)
+    return False
+
+
 def main() -> None:
     """Entry point of the ``fulcrum-analysis`` script."""
-    app()
+    try:
+        app()
+    except SystemExit as exit:
+        if exit.code == 130 and _interrupted(exit):
+            sys.stderr.write("interrupted\n")
+        raise
