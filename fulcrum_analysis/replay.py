@@ -66,7 +66,9 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 
 #: The predictors :func:`replay_session` compares: the lever model, then the on-line estimators.
-REPLAY_ESTIMATORS: tuple[str, ...] = ("lever", "eq3", "rls", "kalman", "broyden")
+#: (The registry's estimators, :data:`~fulcrum_analysis.core.jacobian.ESTIMATORS`, but the constant
+#: J, which the lever about the session's own fulcrum replaces.)
+REPLAY_ESTIMATORS: tuple[str, ...] = ("lever", *(n for n in ESTIMATORS if n != "constant"))
 
 _LABELS: Mapping[str, str] = {
     "lever": "fixed-fulcrum lever (A fitted on the session)",

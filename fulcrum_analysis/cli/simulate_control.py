@@ -11,6 +11,7 @@ import typer
 from fulcrum_analysis.cli._app import console, handle_errors, progress_bar
 from fulcrum_analysis.cli._options import SEED, checked
 from fulcrum_analysis.cli.simulate import simulate_app
+from fulcrum_analysis.core.jacobian import study_estimators
 
 if TYPE_CHECKING:
     from rich.table import Table
@@ -80,7 +81,8 @@ def _table1_seeds(seeds: object) -> Table:
 def _table1(study: object) -> Table:
     from rich.table import Table
 
-    from fulcrum_analysis.sim.control import ESTIMATOR_LABELS, ControlStudy
+    from fulcrum_analysis.core.jacobian import estimator_label
+    from fulcrum_analysis.sim.control import ControlStudy
 
     assert isinstance(study, ControlStudy)
     table = Table(
@@ -99,9 +101,7 @@ def _table1(study: object) -> Table:
     table.add_row("mean error", *(f"{r.mean_error_mm:.2f} mm" for r in study.runs))
     table.add_row("", *(f"{r.mean_error_pct:.1f} %" for r in study.runs))
     table.caption = (
-        "; ".join(
-            f"{r.estimator}: {ESTIMATOR_LABELS.get(r.estimator, r.estimator)}" for r in study.runs
-        )
+        "; ".join(f"{r.estimator}: {estimator_label(r.estimator)}" for r in study.runs)
         + ". Error: |10 mm - displacement norm|. The constant J is tuned to the paper by "
         "construction, the others are not (OUT_DIR/table1.txt)."
     )
@@ -128,8 +128,7 @@ def control(
         str,
         typer.Option(
             "--estimators",
-            help="Comma-separated estimators: constant, eq3, rls, kalman, broyden, "
-            "constant_fit (default: all).",
+            help=f"Comma-separated estimators: {', '.join(study_estimators())} (default: all).",
         ),
     ] = "",
     structure: Annotated[

@@ -35,14 +35,18 @@ __all__ = [
     "ESTIMATORS",
     "RENAMED_ESTIMATORS",
     "STRUCTURES",
+    "STUDY_VARIANTS",
     "BroydenJacobian",
     "ConstantJacobian",
+    "EstimatorVariant",
     "ForgettingRLS",
     "JacobianEstimator",
     "JacobianTrack",
     "RandomWalkKalman",
     "SmoothedLeastSquares",
     "Structure",
+    "estimator_colour",
+    "estimator_label",
     "jacobian_from_params",
     "lever_jacobian",
     "make_estimator",
@@ -51,6 +55,7 @@ __all__ = [
     "renamed_estimator",
     "replay",
     "structured",
+    "study_estimators",
 ]
 
 Structure = Literal["diagonal", "full"]
@@ -298,6 +303,8 @@ class _DisplacementEstimator:
     name = "base"
     #: Human-readable name (tables, figure legends).
     label = "on-line estimate of J"
+    #: Its colour in every figure.
+    colour = "#7f7f7f"
 
     def __init__(
         self,
@@ -442,6 +449,8 @@ class ConstantJacobian(_DisplacementEstimator):
     name = "constant"
     #: Human-readable name (tables, figure legends).
     label = "J constant (lever)"
+    #: Its colour in every figure.
+    colour = "#d62728"
 
     def __init__(self, jacobian: npt.ArrayLike, *, structure: Structure = "diagonal") -> None:
         super().__init__(jacobian, structure=structure, lag=1, dead_zone_mm=0.0)
@@ -525,6 +534,8 @@ class SmoothedLeastSquares(_DisplacementEstimator):
     name = "eq3"
     #: Human-readable name (tables, figure legends).
     label = "J updated (Eq. 3)"
+    #: Its colour in every figure.
+    colour = "#1f77b4"
 
     def __init__(
         self,
@@ -609,6 +620,8 @@ class ForgettingRLS(_DisplacementEstimator):
     name = "rls"
     #: Human-readable name (tables, figure legends).
     label = "RLS, directional forgetting"
+    #: Its colour in every figure.
+    colour = "#2ca02c"
 
     def __init__(
         self,
@@ -695,6 +708,8 @@ class RandomWalkKalman(_DisplacementEstimator):
     name = "kalman"
     #: Human-readable name (tables, figure legends).
     label = "Kalman, random walk"
+    #: Its colour in every figure.
+    colour = "#9467bd"
 
     def __init__(
         self,
@@ -769,6 +784,8 @@ class BroydenJacobian(_DisplacementEstimator):
     name = "broyden"
     #: Human-readable name (tables, figure legends).
     label = "Broyden, damped"
+    #: Its colour in every figure.
+    colour = "#8c564b"
 
     def __init__(
         self,
@@ -791,9 +808,11 @@ class BroydenJacobian(_DisplacementEstimator):
         self.theta = self.theta + self.damping * step
 
 
-#: The estimators by name, the one table of the control study and of the replay: each is built
-#: with its class's settings (the study's), by :func:`make_estimator`.
-ESTIMATORS: Mapping[str, type[_DisplacementEstimator]] = {
+#: The estimators by name, the one registry of the control study, the replay, the command line's
+#: help, the figures' colours and the tables' columns: each is built with its class's settings
+#: (the study's), by :func:`make_estimator`; its ``label`` and ``colour`` are the class's. Adding
+#: an estimator is adding its class here.
+ESTIMATORS: dict[str, type[_DisplacementEstimator]] = {
     c.name: c
     for c in (
         ConstantJacobian,
@@ -803,6 +822,48 @@ ESTIMATORS: Mapping[str, type[_DisplacementEstimator]] = {
         BroydenJacobian,
     )
 }
+
+
+@dataclass(frozen=True)
+class EstimatorVariant:
+    """A column of the control study that runs an estimator of :data:`ESTIMATORS` under
+    another name, from another start (the study says which)."""
+
+    #: The estimator of :data:`ESTIMATORS` it builds.
+    base: str
+    label: str
+    colour: str
+
+
+#: The control study's variants: ``constant_fit``, the second baseline, is the constant J
+#: started from the lever about the fitted fulcrum instead of the measured one.
+STUDY_VARIANTS: Mapping[str, EstimatorVariant] = {
+    "constant_fit": EstimatorVariant("constant", "J constant (fitted fulcrum)", "#ff9896"),
+}
+
+
+def study_estimators() -> tuple[str, ...]:
+    """The control study's columns, in Table 1's order: :data:`ESTIMATORS`, then
+    :data:`STUDY_VARIANTS`. Read by the study, the command line's help, the figures and the
+    tables: an estimator added to :data:`ESTIMATORS` appears in each."""
+    return (*ESTIMATORS, *STUDY_VARIANTS)
+
+
+def estimator_label(name: str) -> str:
+    """The human-readable name of an estimator or a variant (tables, legends); ``name``
+    itself if it is neither."""
+    if name in ESTIMATORS:
+        return str(ESTIMATORS[name].label)
+    variant = STUDY_VARIANTS.get(name)
+    return name if variant is None else variant.label
+
+
+def estimator_colour(name: str) -> str:
+    """The colour of an estimator or a variant in every figure (grey if it is neither)."""
+    if name in ESTIMATORS:
+        return str(ESTIMATORS[name].colour)
+    variant = STUDY_VARIANTS.get(name)
+    return "#7f7f7f" if variant is None else variant.colour
 
 
 #: Former names of estimators, with their name now. ``"paper"`` was Eq. 3's estimator: it is

@@ -30,6 +30,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from fulcrum_analysis._atomic import atomic_path, write_text_atomic
+from fulcrum_analysis.core.jacobian import estimator_colour, estimator_label
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report._outdir import check_replaceable_dir
 from fulcrum_analysis.report.control_section import TABLE1_NOTE
@@ -40,7 +41,6 @@ if TYPE_CHECKING:
     from fulcrum_analysis.sim.control import ControlRun, ControlStudy
 
 __all__ = [
-    "ESTIMATOR_COLOURS",
     "ControlOutputs",
     "check_control_dir",
     "cross_figure",
@@ -49,27 +49,13 @@ __all__ = [
     "write_control_study",
 ]
 
-#: One colour per estimator, the same in every figure.
-ESTIMATOR_COLOURS: dict[str, str] = {
-    "constant": "#d62728",
-    "constant_fit": "#ff9896",
-    "eq3": "#1f77b4",
-    "rls": "#2ca02c",
-    "kalman": "#9467bd",
-    "broyden": "#8c564b",
-}
 
 _AXIS_INDEX = {"x": 0, "z": 2}
 
 
-def _colour(name: str) -> str:
-    return ESTIMATOR_COLOURS.get(name, "#7f7f7f")
-
-
-def _label(name: str) -> str:
-    from fulcrum_analysis.sim.control import ESTIMATOR_LABELS
-
-    return ESTIMATOR_LABELS.get(name, name)
+#: One colour and one label per estimator, the same in every figure: the registry's.
+_colour = estimator_colour
+_label = estimator_label
 
 
 def _pick(study: ControlStudy, estimators: Sequence[str] | None) -> list[ControlRun]:

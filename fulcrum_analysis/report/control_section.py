@@ -56,9 +56,9 @@ TABLE1_NOTE = (
 
 
 def _label(name: str) -> str:
-    from fulcrum_analysis.sim.control import ESTIMATOR_LABELS
+    from fulcrum_analysis.core.jacobian import estimator_label
 
-    return str(ESTIMATOR_LABELS.get(name, name))
+    return estimator_label(name)
 
 
 def control_summary(study: ControlStudy) -> dict[str, Any]:

@@ -70,13 +70,14 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis._text import summary_html, summary_repr
-from fulcrum_analysis.core.jacobian import ESTIMATORS as JACOBIAN_ESTIMATORS
 from fulcrum_analysis.core.jacobian import (
+    STUDY_VARIANTS,
     JacobianEstimator,
     Structure,
     lever_jacobian,
     renamed_estimator,
     structured,
+    study_estimators,
 )
 from fulcrum_analysis.core.jacobian import make_estimator as make_jacobian_estimator
 from fulcrum_analysis.errors import SimulationError
@@ -90,7 +91,6 @@ if TYPE_CHECKING:
 __all__ = [
     "CROSS_STEPS",
     "ESTIMATORS",
-    "ESTIMATOR_LABELS",
     "ControlRun",
     "ControlSeeds",
     "ControlStudy",
@@ -107,14 +107,10 @@ FloatArray = npt.NDArray[np.float64]
 Progress = Callable[[int, int], None]
 ControlLaw = Literal["rate", "step"]
 
-#: The estimators of the study, in the order of Table 1's columns.
-ESTIMATORS: tuple[str, ...] = ("constant", "eq3", "rls", "kalman", "broyden", "constant_fit")
+#: The estimators of the study, in the order of Table 1's columns (the registry's,
+#: :func:`fulcrum_analysis.core.jacobian.study_estimators`).
+ESTIMATORS: tuple[str, ...] = study_estimators()
 
-#: Column titles.
-ESTIMATOR_LABELS: Mapping[str, str] = {
-    **{name: c.label for name, c in JACOBIAN_ESTIMATORS.items()},
-    "constant_fit": "J constant (fitted fulcrum)",
-}
 
 #: The cross: (axis index, sign) of the 8 steps, x then z.
 CROSS_STEPS: tuple[tuple[int, int], ...] = (
@@ -133,8 +129,9 @@ def make_estimator(
     has ``"constant_fit"``: a constant J too, started from the lever about the fitted fulcrum
     (the caller passes it as ``initial``)."""
     _check_estimator(name)
+    variant = STUDY_VARIANTS.get(name)
     est = make_jacobian_estimator(
-        "constant" if name == "constant_fit" else name, initial, structure=structure
+        name if variant is None else variant.base, initial, structure=structure
     )
     est.name = name
     return est
