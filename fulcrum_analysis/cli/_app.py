@@ -29,7 +29,7 @@ from fulcrum_analysis.errors import FulcrumAnalysisError, MissingFileError
 # the option types and defaults only: the readers, the analysis and the report are imported by
 # the command that runs (``fulcrum-analysis --help`` or a one-line error takes a fraction of a
 # second, benchmarks/bench_cli_start.py)
-from fulcrum_analysis.io._format import (
+from fulcrum_analysis.io import (
     AXIS_OFFSET_NOTE_DEG,
     JOINTS_TOPIC,
     LoadOptions,

@@ -15,14 +15,17 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from fulcrum_analysis.io._format import (
+        AXIS_OFFSET_NOTE_DEG,
         FORMAT_VERSION,
         FRAME_ID,
+        JOINTS_TOPIC,
         METADATA_NAME,
         QUATERNION_NORM_TOLERANCE,
         TRUTH_PREFIX,
         LoadOptions,
         SessionTopics,
         axis_to_quaternion,
+        probe_axis_vector,
         quaternion_to_axis,
     )
     from fulcrum_analysis.io._source import is_recording
@@ -52,14 +55,17 @@ _EXPORTS = {
     "check_metadata": "fulcrum_analysis.io.inspect",
     "describe_file": "fulcrum_analysis.io.inspect",
     "validate_file": "fulcrum_analysis.io.inspect",
+    "AXIS_OFFSET_NOTE_DEG": "fulcrum_analysis.io._format",
     "FORMAT_VERSION": "fulcrum_analysis.io._format",
     "FRAME_ID": "fulcrum_analysis.io._format",
+    "JOINTS_TOPIC": "fulcrum_analysis.io._format",
     "METADATA_NAME": "fulcrum_analysis.io._format",
     "QUATERNION_NORM_TOLERANCE": "fulcrum_analysis.io._format",
     "TRUTH_PREFIX": "fulcrum_analysis.io._format",
     "LoadOptions": "fulcrum_analysis.io._format",
     "SessionTopics": "fulcrum_analysis.io._format",
     "axis_to_quaternion": "fulcrum_analysis.io._format",
+    "probe_axis_vector": "fulcrum_analysis.io._format",
     "convert_recording": "fulcrum_analysis.io.session_io",
     "load_csv_session": "fulcrum_analysis.io.session_io",
     "quaternion_to_axis": "fulcrum_analysis.io._format",
@@ -68,8 +74,10 @@ _EXPORTS = {
 }
 
 __all__ = [
+    "AXIS_OFFSET_NOTE_DEG",
     "FORMAT_VERSION",
     "FRAME_ID",
+    "JOINTS_TOPIC",
     "METADATA_NAME",
     "QUATERNION_NORM_TOLERANCE",
     "TRUTH_PREFIX",
@@ -84,6 +92,7 @@ __all__ = [
     "describe_file",
     "is_recording",
     "load_csv_session",
+    "probe_axis_vector",
     "quaternion_to_axis",
     "read_session",
     "validate_file",
