@@ -185,17 +185,23 @@ def bomb(compression: str, n: int) -> bytes:
 
 
 def run_measured(path: Path) -> tuple[int, str, float, float]:
-    """analyze in a child process: exit code, stderr, seconds and peak RSS (MB)."""
+    """analyze in a child process: exit code, stderr, seconds and peak RSS (MB).
+
+    The peak is the child's own (``VmHWM`` of /proc/self/status, its address space's high-water
+    mark): ``getrusage``'s ``ru_maxrss`` keeps the peak of the process before ``exec``, a copy
+    of this test run's own (726 MB late in the suite, whatever the child did)."""
     code = textwrap.dedent(f"""
-        import resource, sys, time
+        import sys, time
         from fulcrum_analysis.cli import app
         t = time.perf_counter()
         try:
             app(["analyze", {str(path)!r}])
         except SystemExit as e:
             code = e.code
-        print(time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
-              code, file=sys.stdout)
+        seconds = time.perf_counter() - t
+        with open("/proc/self/status") as f:
+            hwm_kb = next(int(ln.split()[1]) for ln in f if ln.startswith("VmHWM:"))
+        print(seconds, hwm_kb, code, file=sys.stdout)
     """)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     seconds, rss_kb, exit_code = (res.stdout.split() or [res.stderr])[-3:]
