@@ -86,6 +86,8 @@ def test_tracked_pointer_pivot_from_a_plus_file(poses, tmp_path: Path) -> None:
     doc = json.loads(res.stdout)
     assert np.linalg.norm(np.array(doc["fulcrum_mm"]) - SKS_PIVOT) < 0.1
     assert doc["n_samples"] == 1151 - 3
+    assert doc["patient_id"] == "pivot"  # PLUS's NAME.igs.mha
+    assert doc["loading"]["pose_transform"] == "ProbeToTracker"
     note = (
         f"note: {path}: 3 of 1151 frames skipped, their ProbeToTrackerTransformStatus not OK "
         "(INVALID 2, MISSING 1)"

@@ -313,6 +313,7 @@ class LoadOptions:
             "time": self.time,
             "robot": self.robot.to_json_dict() if self.robot else None,
             "source": self.source,
+            "pose_transform": self.pose_transform,
         }
 
 

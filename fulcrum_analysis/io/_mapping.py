@@ -387,7 +387,11 @@ def _name_of(path: str) -> str:
     from pathlib import Path
 
     p = Path(path)
-    return p.name if p.is_dir() else p.stem
+    if p.is_dir():
+        return p.name
+    if p.suffix.lower() in (".mha", ".mhd") and p.stem.lower().endswith(".igs"):
+        return p.stem[: -len(".igs")]  # PLUS names its sequences NAME.igs.mha
+    return p.stem
 
 
 def _pose_from_joints(streams: Streams, options: LoadOptions, spec: RobotSpec) -> PoseStream:
