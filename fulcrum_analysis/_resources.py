@@ -1,4 +1,5 @@
-"""The files the package carries beside its code: the example robot and the JSON schemas.
+"""The files the package carries beside its code: the example robot, the JSON schemas and the
+Foxglove layout of a session.
 
 In an installed wheel they are package data (``fulcrum_analysis/_data/``, placed there by the
 build: ``pyproject.toml``, ``force-include``), read through :mod:`importlib.resources`; in a
@@ -12,14 +13,18 @@ from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
-__all__ = ["DATA_FILES", "data_file", "json_schema"]
+__all__ = ["DATA_FILES", "FOXGLOVE_LAYOUT", "data_file", "json_schema"]
 
 #: Each packaged file and where it lives in the source tree.
 DATA_FILES = {
     "free-wrist.urdf": "data_schema/robots/free-wrist.urdf",
     "analyze-output.schema.json": "data_schema/analyze-output.schema.json",
     "session-metadata.schema.json": "data_schema/session-metadata.schema.json",
+    "foxglove-layout.json": "data_schema/foxglove-layout.json",
 }
+
+#: The Foxglove layout written beside simulated sessions (and their copies in a demo report).
+FOXGLOVE_LAYOUT = "foxglove-layout.json"
 
 
 def data_file(name: str) -> Path:

@@ -161,7 +161,7 @@ def test_demo_simulates_reports_and_says_where(
     assert "2 session(s) analysed, 0 failed" in res.stdout
     assert f"report: {out / 'index.html'}" in res.stdout
     assert sorted(p.name for p in (out / "sessions").iterdir()) == [
-        "patient-01.mcap", "patient-02.mcap"
+        "foxglove-layout.json", "patient-01.mcap", "patient-02.mcap"
     ]  # fmt: skip
     doc = json.loads((out / "summary.json").read_text())
     assert doc["cohort"]["n_patients"] == 2

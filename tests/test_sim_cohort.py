@@ -50,7 +50,10 @@ def test_same_seed_same_bytes_whatever_the_executor(tmp_path: Path) -> None:
     # and the patients of one cohort differ from each other
     assert a[0].read_bytes() != a[1].read_bytes()
     # no temporary files left behind
-    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == [p.name for p in a]
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == [
+        "foxglove-layout.json",
+        *(p.name for p in a),
+    ]
 
 
 def test_another_seed_gives_other_patients() -> None:
@@ -172,6 +175,7 @@ def test_cohort_in_a_directory_without_sessions_is_written(tmp_path: Path) -> No
     (path,) = simulate_cohort(tmp_path, 1, seed=4, procedure=FAST)
     assert path == tmp_path / "patient-01.mcap"
     assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "foxglove-layout.json",
         "notes.txt",
         "patient-01.mcap",
         "sub.mcap",
@@ -196,7 +200,8 @@ def test_cohort_overwrite_removes_only_the_earlier_run_s_extra_patients(tmp_path
         )  # fmt: skip
     assert removed == [tmp_path / "patient-03.mcap"]
     assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "notes.txt", "patient-01.mcap", "patient-02.mcap", "patient-smith.mcap", "recording.mcap"
+        "foxglove-layout.json", "notes.txt", "patient-01.mcap", "patient-02.mcap",
+        "patient-smith.mcap", "recording.mcap",
     ]  # fmt: skip
     assert [read_session(p).patient_id for p in paths] == ["SYN-S2-P01", "SYN-S2-P02"]
     assert (tmp_path / "recording.mcap").read_bytes() == b"a real recording"
@@ -243,7 +248,11 @@ def test_cli_simulate_cohort_refuses_sessions_unless_force(tmp_path: Path) -> No
         f"note: {out} also holds 1 .mcap file(s) not written by this run (recording.mcap): "
         f"`fulcrum-analysis report {out}` would include them\n"
     )
-    assert sorted(p.name for p in out.iterdir()) == ["patient-01.mcap", "recording.mcap"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "foxglove-layout.json",
+        "patient-01.mcap",
+        "recording.mcap",
+    ]
     assert read_session(out / "patient-01.mcap").patient_id == "SYN-S4-P01"
 
 

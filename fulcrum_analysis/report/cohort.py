@@ -59,6 +59,7 @@ from matplotlib.figure import Figure
 
 from fulcrum_analysis._atomic import MANIFEST_NAME, staged_directory
 from fulcrum_analysis._pool import local_process_pool, map_ordered, shut_down_after
+from fulcrum_analysis._resources import FOXGLOVE_LAYOUT
 from fulcrum_analysis._text import summary_html, summary_repr
 from fulcrum_analysis._version import __version__
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, check_option
@@ -978,6 +979,9 @@ def _write_report(
             target.parent.mkdir(exist_ok=True)
             shutil.copy2(p, target)
             written.append(f"sessions/{p.name}")
+        if inputs and (layout := Path(inputs[0]).parent / FOXGLOVE_LAYOUT).is_file():
+            shutil.copy2(layout, tmp / "sessions" / FOXGLOVE_LAYOUT)  # with the sessions
+            written.append(f"sessions/{FOXGLOVE_LAYOUT}")
     written.append(MANIFEST_NAME)
     return CohortReport(
         out_dir=out,

@@ -41,8 +41,9 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from fulcrum_analysis._atomic import locked_beside, remove_partial_files
+from fulcrum_analysis._atomic import locked_beside, remove_partial_files, write_bytes_atomic
 from fulcrum_analysis._pool import local_process_pool, map_ordered, shut_down_after
+from fulcrum_analysis._resources import FOXGLOVE_LAYOUT, data_file
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, SEED, check_option
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError, SimulationError
 from fulcrum_analysis.session import Session
@@ -557,4 +558,7 @@ def _simulate_into(
         path.unlink(missing_ok=True)
         if on_remove is not None:
             on_remove(path)
+    layout, ours = out / FOXGLOVE_LAYOUT, data_file(FOXGLOVE_LAYOUT).read_bytes()
+    if log == "poses" and not layout.exists():  # a session in Foxglove, 3D and plots: one file
+        write_bytes_atomic(layout, ours)  # (a layout of the user's there is theirs: kept)
     return [Path(p) for p in written]
