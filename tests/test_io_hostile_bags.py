@@ -202,6 +202,7 @@ def run_measured(path: Path) -> tuple[int, str, float, float]:
     return int(exit_code), res.stderr, float(seconds), int(rss_kb) / 1024
 
 
+@pytest.mark.slow  # two child processes: their imports take most of the 6-8 s
 @pytest.mark.parametrize(("compression", "size"), [("bz2", 1 << 30), ("lz4", 700 << 20)])
 def test_a_chunk_bomb_is_refused_in_bounded_time_and_memory(
     tmp_path: Path, compression: str, size: int
