@@ -8,6 +8,7 @@ errors eps as on the toolkit's own file, to 1e-6 mm.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sqlite3
 from pathlib import Path
@@ -323,6 +324,61 @@ def test_two_tf_static_values_for_one_edge_are_a_note(tmp_path: Path) -> None:
     (tmp_path / "same").mkdir()
     same = read_session(_tf_pair_bag(tmp_path / "same", unit, [unit, unit]), options=opts)
     assert not [n for n in same.notes if "/tf_static" in n]  # a republished same value: no note
+
+
+def _digests(path: Path) -> dict[str, str]:
+    files = sorted(path.iterdir()) if path.is_dir() else [path]
+    return {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in files}
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_two_tf_values_at_one_stamp_are_a_note_the_first_by_arrival_holding(
+    tmp_path: Path, kind: str
+) -> None:
+    # flange -> probe on /tf at 20 stamps, pivoting about (0, 0, 300) mm; stamps 5 and 9 get a
+    # second, later sample 50 mm higher, stamp 13 one that arrives first; stamp 2 is
+    # republished with its value (no conflict)
+    n = 20
+    stamps = [10**9 + i * 10**7 for i in range(n)]
+    turn = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    u = np.stack([0.2 * np.cos(turn), 0.2 * np.sin(turn), np.ones(n)], axis=1)
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    q = axis_to_quaternion(u)
+    flange = np.array([0.0, 0.0, 0.1])  # robot_base -> flange on /tf_static, 0.1 m up
+    w = np.array([0.0, 0.0, 0.3]) - 0.1 * u - flange  # the probe in the flange
+    up = np.array([0.0, 0.0, 0.05])
+
+    def tf(ns: int, p: np.ndarray, r: np.ndarray) -> bytes:
+        return ser(T[TF](transforms=[transform(ns, "flange", "probe", tuple(p), tuple(r))]), "")
+
+    dyn = [(ns, tf(ns, w[i], q[i])) for i, ns in enumerate(stamps)]
+    dyn += [(stamps[k] + 1000, tf(stamps[k], w[k] + up, q[k])) for k in (5, 9)]
+    dyn += [(stamps[13] - 1000, tf(stamps[13], w[13] + up, q[13]))]
+    dyn += [(stamps[2] + 1000, tf(stamps[2], w[2], q[2]))]
+    lift = transform(stamps[0], "robot_base", "flange", tuple(flange), (0.0, 0.0, 0.0, 1.0))
+    sta = [(stamps[0], ser(T[TF](transforms=[lift]), ""))]
+    name = "tf.bag" if kind == "ros1" else "tf"
+    path = write_bag(tmp_path / name, kind, [("/tf", TF, dyn), ("/tf_static", TF, sta)])
+    note = (
+        "topic /tf: transform flange -> probe: 3 stamp(s) carry different values (the first at "
+        "1050000000 ns); at each the first by arrival holds and the 3 later sample(s) are "
+        "dropped, as tf2 does (TF_REPEATED_DATA)"
+    )
+    before = _digests(path)
+    res = runner.invoke(
+        app, ["analyze", str(path), "--pose-frames", "robot_base", "probe",
+              "--probe-length-mm", "250"],
+    )  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert res.stderr.splitlines().count(f"note: {note}") == 1
+    assert _digests(path) == before
+    opts = LoadOptions(pose_frames=("robot_base", "probe"), probe_length_mm=250.0)
+    session = read_session(path, options=opts)
+    assert [x for x in session.notes if x.startswith("topic /tf:")] == [note]
+    assert session.stamp_ns.tolist() == stamps  # one sample per stamp
+    want = (w + flange) * 1000
+    want[13] += up * 1000  # the sample that arrived first
+    np.testing.assert_allclose(session.wrist_mm, want, atol=1e-9)
 
 
 def test_tf_chain_interpolates_a_second_dynamic_edge(tmp_path: Path) -> None:

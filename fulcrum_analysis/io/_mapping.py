@@ -247,7 +247,7 @@ class _Collector:
                 self.zero_header[batch.topic_id] = False
             stamp = batch.log_time[block.message] if log else block.stamp_ns
             if role == "tf":
-                self.transforms[batch.topic_id].append(_tf.Transforms.of(block, stamp))
+                self.transforms[batch.topic_id].append(_tf.Transforms.of(block, stamp, batch.index))
                 return
             # a TransformStamped pose topic: the child's pose in the parent frame
             frames = tuple(block.frames[i] for i in np.unique(block.parent).tolist())

@@ -40,30 +40,38 @@ class Transforms:
         Translation (m), rotation quaternion x y z w.
     parent, child : (m,) object
         Frame names.
+    arrival : (m,) int64
+        Position of each transform's message among the topic's messages, as recorded (log
+        time, file order): which of two samples of one edge at one stamp came first.
     """
 
     stamp_ns: np.ndarray
     values: np.ndarray
     parent: np.ndarray
     child: np.ndarray
+    arrival: np.ndarray
 
     @staticmethod
-    def of(block: TransformBlock, stamp_ns: np.ndarray) -> Transforms:
-        """The transforms of a decoded block, with the sample times chosen for them."""
+    def of(block: TransformBlock, stamp_ns: np.ndarray, message_index: np.ndarray) -> Transforms:
+        """The transforms of a decoded block, with the sample times chosen for them and the
+        position of each of the block's messages among the topic's (``RawBatch.index``)."""
         names = np.array(block.frames, dtype=object)
-        return Transforms(stamp_ns, block.values, names[block.parent], names[block.child])
+        arrival = np.asarray(message_index, dtype=np.int64)[block.message]
+        return Transforms(stamp_ns, block.values, names[block.parent], names[block.child], arrival)
 
     @staticmethod
     def join(parts: list[Transforms]) -> Transforms:
         """All the parts as one."""
         if not parts:
             empty = np.zeros(0, dtype=object)
-            return Transforms(np.zeros(0, np.int64), np.zeros((0, 7)), empty, empty)
+            none = np.zeros(0, np.int64)
+            return Transforms(none, np.zeros((0, 7)), empty, empty, none)
         return Transforms(
             np.concatenate([p.stamp_ns for p in parts]),
             np.concatenate([p.values for p in parts]),
             np.concatenate([p.parent for p in parts]),
             np.concatenate([p.child for p in parts]),
+            np.concatenate([p.arrival for p in parts]),
         )
 
 
@@ -112,17 +120,35 @@ def _slerp(q: np.ndarray, stamp: np.ndarray, at: np.ndarray) -> np.ndarray:
 
 
 class _Edge:
-    """One parent -> child edge: constant (static) or sampled (dynamic)."""
+    """One parent -> child edge: constant (static) or sampled (dynamic).
 
-    def __init__(self, stamp: np.ndarray, values: np.ndarray, static: bool) -> None:
-        order = np.argsort(stamp, kind="stable")
+    A dynamic edge sampled twice at one stamp keeps the sample that arrived first, as tf2 does
+    (its cache ignores the later one, warning ``TF_REPEATED_DATA``); :attr:`repeated` counts
+    the stamps whose samples differ (a republished same value is no conflict) and the samples
+    so dropped, and gives the first such stamp.
+    """
+
+    def __init__(
+        self, stamp: np.ndarray, values: np.ndarray, static: bool, arrival: np.ndarray
+    ) -> None:
+        order = np.lexsort((arrival, stamp))  # by stamp, then as recorded
         stamp, values = stamp[order], values[order]
+        self.repeated: tuple[int, int, int] | None = None
         if static:
             stamp, values = stamp[-1:], values[-1:]  # the latest static value holds
         else:
-            # a repeated stamp keeps its last sample (a republished transform)
-            last = np.r_[stamp[1:] != stamp[:-1], True]
-            stamp, values = stamp[last], values[last]
+            first = np.r_[True, stamp[1:] != stamp[:-1]]
+            if not first.all():
+                # each sample against the first of its stamp
+                head = np.maximum.accumulate(np.where(first, np.arange(stamp.size), 0))
+                differs = (values != values[head]).any(axis=1)
+                if differs.any():
+                    self.repeated = (
+                        int(np.unique(stamp[differs]).size),
+                        int(differs.sum()),
+                        int(stamp[differs][0]),
+                    )
+            stamp, values = stamp[first], values[first]
         self.static = static
         self.stamp = stamp
         self.values = values
@@ -173,7 +199,8 @@ def chain(
         The recording (for error messages).
     notes : list of str, optional
         Gets a note per ``/tf_static`` edge published with different values (the latest by
-        stamp holds).
+        stamp holds) and per ``/tf`` edge sampled with different values at one stamp (the
+        first by arrival holds, as in tf2).
 
     Returns
     -------
@@ -205,7 +232,7 @@ def chain(
             topic = TF_STATIC_TOPIC if is_static else TF_TOPIC
             what = f"transform {p} -> {c}"
             vals[:, 3:] = _normalise(vals[:, 3:], path, what, topic, tf.stamp_ns[sel])
-            edge = _Edge(tf.stamp_ns[sel], vals, is_static)
+            edge = _Edge(tf.stamp_ns[sel], vals, is_static, tf.arrival[sel])
             if is_static and notes is not None:
                 distinct = np.unique(vals, axis=0).shape[0]
                 if distinct > 1:
@@ -213,6 +240,13 @@ def chain(
                         f"topic {topic}: {what} published with {distinct} different values; "
                         f"the latest (stamp {int(edge.stamp[0])} ns) holds"
                     )
+            if edge.repeated is not None and notes is not None:
+                stamps, dropped, at = edge.repeated
+                notes.append(
+                    f"topic {topic}: {what}: {stamps} stamp(s) carry different values (the "
+                    f"first at {at} ns); at each the first by arrival holds and the {dropped} "
+                    "later sample(s) are dropped, as tf2 does (TF_REPEATED_DATA)"
+                )
             edges[(p, c)] = edge
     frames = sorted(set(parent) | set(parent.values()))
     up_probe = _ancestors(probe, parent, path)
