@@ -138,3 +138,65 @@ def test_a_cohort_folder_may_hold_csv_sessions(tmp_path: Path) -> None:
     np.testing.assert_allclose(
         [entry["ax_mm"], entry["ay_mm"], entry["az_mm"]], ref["fulcrum_mm"], rtol=0, atol=1e-9
     )
+
+
+def with_times(path: Path, cells: list[str]) -> Path:
+    """The CSV at ``path`` with its ``t`` cells replaced by ``cells`` (one per row)."""
+    head, *rows = path.read_text().splitlines()
+    assert len(rows) == len(cells)
+    path.write_text(
+        "\n".join([head] + [f"{c},{r.split(',', 1)[1]}" for c, r in zip(cells, rows, strict=True)])
+        + "\n"
+    )
+    return path
+
+
+@pytest.mark.parametrize(
+    ("written", "unit", "problem"),
+    [
+        ("ms", "s", "t read in s (--time-unit s) spans 33.3 h at 0.05 Hz (median step), not a "
+         "tracker's or robot's log (2 Hz to 20 kHz, at most 24 h): t is likely in ms "
+         "(--time-unit ms)"),
+        ("s", "ms", "t read in ms (--time-unit ms) spans 120 ms at 50 kHz (median step), not a "
+         "tracker's or robot's log (2 Hz to 20 kHz, at most 24 h): t is likely in s "
+         "(--time-unit s)"),
+        ("ms", "ns", "t read in ns (--time-unit ns) spans 120 us at 50 MHz (median step), not a "
+         "tracker's or robot's log (2 Hz to 20 kHz, at most 24 h): t is likely in ms "
+         "(--time-unit ms)"),
+    ],
+    ids=["ms-read-as-s", "s-read-as-ms", "ms-read-as-ns"],
+)  # fmt: skip
+def test_a_csv_read_in_the_wrong_time_unit_gets_a_plausibility_note(
+    tmp_path: Path, written: str, unit: str, problem: str
+) -> None:
+    # two minutes at 50 Hz, t in ms (integers) or in s
+    n = 6000
+    cells = [str(20 * k) for k in range(n)] if written == "ms" else [repr(k / 50) for k in range(n)]
+    csv = with_times(write_csv(pivoting(n=n), tmp_path / "poses.csv"), cells)
+    before = csv.read_bytes()
+    code, _, err = run("analyze", csv, "--time-unit", unit, "--probe-length-mm", "300")
+    assert code == 0, err
+    assert err.splitlines() == [f"note: {csv}: {problem}", NOTE]
+    assert csv.read_bytes() == before
+    # in its own unit: plausible, no note
+    code, _, err = run("analyze", csv, "--time-unit", written, "--probe-length-mm", "300")
+    assert code == 0, err
+    assert err.splitlines() == [NOTE]
+    assert csv.read_bytes() == before
+
+
+def test_real_tracker_and_robot_logs_never_trip_the_time_unit_note() -> None:
+    from fulcrum_analysis.io._csv import time_unit_note
+
+    def log(hz: float, seconds: float) -> np.ndarray:
+        return np.round(np.arange(int(hz * seconds) + 1) * (1e9 / hz)).astype(np.int64)
+
+    # optical and electromagnetic trackers, robot controllers, motion capture, 10 s to 8 h
+    for hz, seconds in [(20, 10), (40, 3600), (60, 8 * 3600), (1000, 2 * 3600), (8000, 600)]:
+        assert time_unit_note(log(hz, seconds), "s", "x.csv") is None, (hz, seconds)
+    # the issue's 210 h at 0.01 Hz: 12.6 minutes at 10 Hz in ms
+    assert time_unit_note(log(0.01, 210 * 3600), "s", "x.csv") == (
+        "x.csv: t read in s (--time-unit s) spans 210 h at 0.01 Hz (median step), not a "
+        "tracker's or robot's log (2 Hz to 20 kHz, at most 24 h): t is likely in ms "
+        "(--time-unit ms)"
+    )

@@ -168,6 +168,68 @@ def _stamps(frame: pd.DataFrame, path: str, unit: str) -> np.ndarray:
     return np.round(t * CSV_TIME_UNITS[unit]).astype(np.int64)
 
 
+#: What a pose log's sample rate and length can be, to catch a ``t`` column read in the wrong
+#: ``--time-unit`` (s, ms and ns are 1000 and 10**6 times apart, so a wrong unit moves both far
+#: out of it). Real trackers and robots log at 20-60 Hz (optical, electromagnetic) to 1-2 kHz
+#: (robot controllers, motion capture), rarely 8 kHz, for minutes to a few hours: none comes
+#: near these bounds, ten times or more away. ms read as s make 100-1000 Hz 0.1-1 Hz (below 2 Hz)
+#: and two minutes 33 h (beyond 24 h); s read as ms make 100-1000 Hz 100 kHz-1 MHz (above
+#: 20 kHz). The rate is that of the median step (a pause does not lower it).
+PLAUSIBLE_RATE_HZ = (2.0, 20_000.0)
+#: The longest plausible pose log, s (see :data:`PLAUSIBLE_RATE_HZ`).
+PLAUSIBLE_DURATION_S = 24 * 3600.0
+#: The rate a log most likely has, to choose between units that both make it plausible.
+_TYPICAL_RATE_HZ = 100.0
+
+
+def _span(seconds: float) -> str:
+    for unit, size in (("h", 3600.0), ("min", 60.0), ("s", 1.0), ("ms", 1e-3), ("us", 1e-6)):
+        if seconds >= size or unit == "us":
+            return f"{seconds / size:.3g} {unit}"
+    raise AssertionError  # pragma: no cover
+
+
+def _hz(hz: float) -> str:
+    for unit, size in (("MHz", 1e6), ("kHz", 1e3), ("Hz", 1.0)):
+        if hz >= size or unit == "Hz":
+            return f"{hz / size:.3g} {unit}"
+    raise AssertionError  # pragma: no cover
+
+
+def _plausible(rate_hz: float, duration_s: float) -> bool:
+    low, high = PLAUSIBLE_RATE_HZ
+    return low <= rate_hz <= high and duration_s <= PLAUSIBLE_DURATION_S
+
+
+def time_unit_note(stamp: np.ndarray, unit: str, path: str) -> str | None:
+    """A note if the rate (median step) and duration ``t`` read in ``unit`` imply are not a
+    tracker's or robot's (:data:`PLAUSIBLE_RATE_HZ`, :data:`PLAUSIBLE_DURATION_S`), naming the
+    unit that makes them plausible; None for a plausible log or fewer than two rows."""
+    if stamp.size < 2:
+        return None
+    duration_s = float(stamp[-1] - stamp[0]) * 1e-9
+    rate_hz = 1e9 / float(np.median(np.diff(stamp)))
+    if _plausible(rate_hz, duration_s):
+        return None
+    here = CSV_TIME_UNITS[unit]
+    fits = [
+        (abs(np.log(rate_hz * here / size / _TYPICAL_RATE_HZ)), other)
+        for other, size in CSV_TIME_UNITS.items()
+        if other != unit and _plausible(rate_hz * here / size, duration_s * size / here)
+    ]
+    likely = (
+        f"t is likely in {min(fits)[1]} (--time-unit {min(fits)[1]})"
+        if fits
+        else "no --time-unit makes it one"
+    )
+    low, high = PLAUSIBLE_RATE_HZ
+    return (
+        f"{path}: t read in {unit} (--time-unit {unit}) spans {_span(duration_s)} at {_hz(rate_hz)} "
+        f"(median step), not a tracker's or robot's log ({_hz(low)} to {_hz(high)}, at most "
+        f"{_span(PLAUSIBLE_DURATION_S)}): {likely}"
+    )
+
+
 def _check_order(stamp: np.ndarray, cells: pd.Series, path: str) -> None:
     bad = np.flatnonzero(np.diff(stamp) <= 0)
     if bad.size:
@@ -229,6 +291,9 @@ def read_csv_streams(
         rot = axis_to_quaternion(rot / norm[:, None])
     frame_id = "robot_base"
     streams = Streams(spath, {}, [], has_metadata=False)
+    implausible = time_unit_note(stamp, fmt.time_unit, spath)
+    if implausible is not None:
+        streams.notes.append(implausible)
     streams.pose = PoseStream("poses", stamp, wrist, rot, {frame_id})
     if set(_T) <= set(frame.columns):
         tip = _numbers(frame, _T, spath) * scale
