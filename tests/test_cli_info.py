@@ -327,3 +327,110 @@ def test_info_cuts_long_metadata_values_unless_full(tmp_path: Path) -> None:
     # exactly 100 characters: not cut
     write_session(session({**meta, "sim_params": "x" * 100}), path)
     assert f"    sim_params: {'x' * 100}" in run("info", str(path)).output.splitlines()
+
+
+# -- counts: what the file holds, not what its metadata claims (issue 22) -----------------------
+
+
+def _digests(path: Path) -> dict[str, str]:
+    import hashlib
+
+    files = sorted(path.iterdir()) if path.is_dir() else [path]
+    return {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in files}
+
+
+def _counts_line(path: Path) -> list[str]:
+    """info's ``counts:`` lines (none for a file whose metadata agrees), the input unchanged."""
+    before = _digests(path)
+    r = run("info", str(path))
+    assert r.exit_code == 0, r.output
+    assert _digests(path) == before
+    return [line for line in r.output.splitlines() if line.startswith("counts:")]
+
+
+def _chunk_info_data(data: bytes) -> list[int]:
+    """Where the (conn, count) pairs of each ROS 1 chunk info record (op 6) begin."""
+    import struct
+
+    from tests.test_io_hostile_bags import field
+
+    at = struct.unpack_from("<Q", data, field(data, b"index_pos"))[0]
+    out = []
+    while at < len(data):
+        (hlen,) = struct.unpack_from("<I", data, at)
+        header = data[at + 4 : at + 4 + hlen]
+        (dlen,) = struct.unpack_from("<I", data, at + 4 + hlen)
+        if b"op=\x06" in header:
+            out.append(at + 8 + hlen)
+        at += 8 + hlen + dlen
+    return out
+
+
+def test_info_says_where_a_ros1_index_disagrees_with_its_index_data(tmp_path: Path) -> None:
+    import struct
+
+    from tests.test_io_hostile_bags import ros1_bag
+
+    good = ros1_bag(tmp_path / "good.bag")
+    assert _counts_line(good) == []
+    data = bytearray(good.read_bytes())
+    (pairs,) = _chunk_info_data(bytes(data))  # one chunk
+    conn, count = struct.unpack_from("<II", data, pairs)
+    assert (conn, count) == (0, 400)  # /probe/pose
+    struct.pack_into("<I", data, pairs + 4, 405)
+    bad = tmp_path / "forged.bag"
+    bad.write_bytes(bytes(data))
+    assert _counts_line(bad) == [
+        "counts:      from the index data, not the index's chunk infos, whose numbers differ: "
+        "/probe/pose 405 (400 found)"
+    ]
+    lines = run("info", str(bad)).output.splitlines()
+    assert any(line.startswith("  (0) /probe/pose ") and " 400 msgs " in line for line in lines)
+
+
+@pytest.mark.parametrize("kind", ["sqlite3", "mcap"])
+def test_info_counts_a_rosbag2_folders_data_not_its_metadata_yaml(
+    tmp_path: Path, kind: str
+) -> None:
+    from tests._bags import pose_streams, write_bag
+
+    bag = write_bag(tmp_path / kind, kind, pose_streams(session()))
+    assert _counts_line(bag) == []
+    meta = bag / "metadata.yaml"
+    text = meta.read_text()
+    # the topics' counts in metadata.yaml: /probe/pose, /probe/tip, /biopsy/events
+    assert text.count("message_count: 100\n") == 2 and text.count("message_count: 2\n") == 1
+    meta.write_text(text.replace("message_count: 100\n", "message_count: 60\n", 1))
+    assert _counts_line(bag) == [
+        "counts:      from the data files, not metadata.yaml, whose numbers differ: "
+        "/probe/pose 60 (100 found)"
+    ]
+    lines = run("info", str(bag)).output.splitlines()
+    assert "messages:    202" in lines
+    assert any(line.startswith("  (1) /probe/pose ") and " 100 msgs " in line for line in lines)
+
+
+def test_info_says_where_an_mcap_summary_disagrees_with_its_data(tmp_path: Path) -> None:
+    import struct
+
+    from tests._hostile import forged_statistics
+
+    good = tmp_path / "good.mcap"
+    write_session(session(), good)
+    assert _counts_line(good) == []
+    # fewer than held, the summary CRC recomputed (more is refused as a file cut short)
+    fewer = tmp_path / "fewer.mcap"
+    fewer.write_bytes(forged_statistics(good.read_bytes(), 60))
+    assert _counts_line(fewer) == [
+        "counts:      from the data section, not the summary's statistics, whose numbers "
+        "differ: /probe/pose 60 (100 found)"
+    ]
+    # more than held in a summary without a CRC (a hint only, read as such)
+    data = bytearray(forged_statistics(good.read_bytes(), 150))
+    struct.pack_into("<I", data, len(data) - 8 - 4, 0)
+    more = tmp_path / "more.mcap"
+    more.write_bytes(bytes(data))
+    assert _counts_line(more) == [
+        "counts:      from the data section, not the summary's statistics, whose numbers "
+        "differ: /probe/pose 150 (100 found)"
+    ]

@@ -53,6 +53,7 @@ def format_description(d: FileDescription, *, full: bool = False) -> list[str]:
         f"profile:     {d.profile or '-'}",
         f"library:     {d.library or '-'}",
         f"messages:    {d.message_count:,}",
+        *([f"counts:      {printable(d.count_note)}"] if d.count_note else []),
         f"duration:    {d.duration_s:.3f} s",
         f"start:       {_stamp(d.start_ns)}",
         f"end:         {_stamp(d.end_ns)}",

@@ -396,6 +396,32 @@ class Rosbag2Source(_RosbagsSource):
             for c in self.reader.connections
         }  # fmt: skip
 
+    def counted_topics(self) -> dict[str, int] | None:
+        """Messages per topic the data files hold, counted (not ``metadata.yaml``'s counts):
+        the rows of each sqlite3 file's ``messages`` table, an mcap file's message indexes or
+        records; None if a storage is of another kind."""
+        from rosbags.rosbag2.storage_mcap import McapReader as RosbagsMcap
+
+        counts: dict[str, int] = {}
+        for storage in getattr(self.reader.storage, "storages", None) or []:
+            db = getattr(storage, "dbconn", None)
+            if db is not None:
+                rows = list(
+                    db.execute(
+                        "SELECT topics.name, count(*) FROM messages JOIN topics "
+                        "ON messages.topic_id = topics.id GROUP BY topics.name"
+                    )
+                )
+            elif isinstance(storage, RosbagsMcap):
+                with McapReader(os.fspath(storage.path)) as reader:
+                    scan = reader.scan()
+                rows = [(scan.channels[c].topic, n) for c, n in scan.message_counts.items()]
+            else:
+                return None
+            for name, n in rows:
+                counts[str(name)] = counts.get(str(name), 0) + int(n)
+        return counts
+
     def _bulk(self, conns: list[Any], sink: SinkFn) -> bool:
         stored: dict[str, tuple[str, str]] = {}
         for storage in getattr(self.reader.storage, "storages", None) or []:
@@ -736,6 +762,16 @@ class Ros1Source(_RosbagsSource):
             c.id: Topic(c.id, c.topic, c.msgtype, "ros1", int(self._index(c.id).shape[0]))
             for c in self.reader.connections
         }
+
+    def chunk_info_counts(self) -> dict[int, int]:
+        """Messages per connection the index section's chunk info records list (what rosbags'
+        ``topics`` counts); :meth:`known_topics` counts the index data records' entries, one
+        per message, which the reading follows."""
+        counts: dict[int, int] = {}
+        for info in getattr(self.reader, "chunk_infos", []):
+            for cid, n in info.connection_counts.items():
+                counts[int(cid)] = counts.get(int(cid), 0) + int(n)
+        return counts
 
     def _bulk(self, conns: list[Any], sink: SinkFn) -> bool:
         # each chunk is decompressed once (by rosbags' decompressor) and its message records

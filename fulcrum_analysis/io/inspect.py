@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError
 from fulcrum_analysis.io._format import LoadOptions, is_csv
-from fulcrum_analysis.io._mcap import McapAttachmentInfo, McapSalvage
+from fulcrum_analysis.io._mcap import McapAttachmentInfo, McapSalvage, McapScan
 from fulcrum_analysis.io._plus import is_plus_file, plus_transforms
-from fulcrum_analysis.io._source import McapSource, Source, open_source
+from fulcrum_analysis.io._source import McapSource, Ros1Source, Rosbag2Source, Source, open_source
 from fulcrum_analysis.io.session_io import (
     FORMAT_VERSION,
     FRAME_ID,
@@ -117,6 +117,10 @@ class FileDescription:
     inferred : tuple of str
         Metadata keys a loader infers because the container cannot hold our metadata record
         (bags): the patient id from the file or folder name, the source ``clinical``.
+    count_note : str or None
+        Where the message counts come from when what the file's own metadata claims (an MCAP
+        summary's statistics, a rosbag2 ``metadata.yaml``, a ROS 1 index's chunk infos) differs
+        from what was counted, with the claimed numbers; None when they agree.
     """
 
     path: str
@@ -135,6 +139,7 @@ class FileDescription:
     has_summary: bool
     salvage: McapSalvage | None = None
     inferred: tuple[str, ...] = ()
+    count_note: str | None = None
 
     @property
     def duration_s(self) -> float:
@@ -203,7 +208,47 @@ def describe_file(path: str | os.PathLike[str], *, salvage: bool = False) -> Fil
         attachments=tuple(scan.attachments),
         has_summary=scan.has_summary,
         salvage=scan.salvage,
+        count_note=None if scan.salvage is not None else _statistics_note(scan),
     )
+
+
+#: Disagreeing counts named in a count note (the rest are counted).
+_NOTE_ITEMS = 4
+
+
+def _count_note(found_in: str, claimed_in: str, items: list[str]) -> str | None:
+    """One line: the counts shown are ``found_in``'s, ``claimed_in``'s ``items`` differ."""
+    if not items:
+        return None
+    more = len(items) - _NOTE_ITEMS
+    shown = items[:_NOTE_ITEMS] + ([f"and {more} more"] if more > 0 else [])
+    return f"from {found_in}, not {claimed_in}, whose numbers differ: {', '.join(shown)}"
+
+
+def _statistics_note(scan: McapScan) -> str | None:
+    """The summary's Statistics record against what the data section holds (its message
+    indexes, or its chunks' records): a forger's or a buggy writer's counts are not printed as
+    fact (a CRC-checked summary listing more than the data section holds is refused)."""
+    stats = scan.statistics
+    if stats is None:
+        return None
+
+    def topic(cid: int) -> str:
+        ch = scan.channels.get(cid)
+        return ch.topic if ch is not None else f"channel {cid}"
+
+    items = []
+    listed = stats.channel_message_counts
+    if listed:  # an empty map: the statistic is not available (the MCAP specification)
+        for cid in sorted(set(listed) | set(scan.message_counts)):
+            want, got = listed.get(cid, 0), scan.message_counts.get(cid, 0)
+            if want != got:
+                items.append(f"{topic(cid)} {want:,} ({got:,} found)")
+    if not items and stats.message_count != scan.message_count:
+        items.append(f"{stats.message_count:,} messages ({scan.message_count:,} found)")
+    if stats.chunk_count != scan.chunk_count:
+        items.append(f"{stats.chunk_count:,} chunks ({scan.chunk_count:,} found)")
+    return _count_note("the data section", "the summary's statistics", items)
 
 
 def _describe_plus(path: str) -> FileDescription:
@@ -248,6 +293,42 @@ def _describe_bag(source: Source) -> FileDescription:
     p = Path(source.path)
     files = [f for f in p.iterdir() if f.is_file()] if p.is_dir() else [p]
     topics = source.known_topics() or {}
+    note = None
+    if isinstance(source, Rosbag2Source):
+        # the data files counted, not metadata.yaml believed
+        found = source.counted_topics()
+        if found is not None:
+            listed: dict[str, int] = {}
+            for t in topics.values():
+                listed[t.topic] = listed.get(t.topic, 0) + (t.count or 0)
+            names = [t.topic for t in topics.values()]
+            one = {name for name in names if names.count(name) == 1}  # a connection each
+            note = _count_note(
+                "the data files",
+                "metadata.yaml",
+                [
+                    f"{name} {listed.get(name, 0):,} ({found.get(name, 0):,} found)"
+                    for name in sorted(set(listed) | set(found))
+                    if listed.get(name, 0) != found.get(name, 0)
+                ],
+            )
+            topics = {
+                i: replace(t, count=found.get(t.topic, 0)) if t.topic in one else t
+                for i, t in topics.items()
+            }
+    elif isinstance(source, Ros1Source):
+        # the index data (an entry per message, which the reading follows) against the counts
+        # of the chunk infos
+        infos = source.chunk_info_counts()
+        note = _count_note(
+            "the index data",
+            "the index's chunk infos",
+            [
+                f"{t.topic} {infos.get(i, 0):,} ({t.count or 0:,} found)"
+                for i, t in sorted(topics.items())
+                if infos.get(i, 0) != (t.count or 0)
+            ],
+        )
     reader = getattr(source, "reader", None)
     count = sum(t.count or 0 for t in topics.values())
     start = int(reader.start_time) if reader is not None and count else None
@@ -284,6 +365,7 @@ def _describe_bag(source: Source) -> FileDescription:
         attachments=(),
         has_summary=True,
         inferred=("patient_id", "source"),
+        count_note=note,
     )
 
 
