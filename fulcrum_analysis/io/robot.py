@@ -161,6 +161,12 @@ def load_chain(path: str | os.PathLike[str], base_link: str, tip_link: str) -> K
         ``planar``.
     """
     spath = os.fspath(path)
+    return _chain_of(_parse(spath), spath, base_link, tip_link)
+
+
+def _parse(spath: str) -> Any:
+    """The robot of a URDF file, parsed once by yourdfpy and checked to be a tree (a model of
+    20,000 joints costs a parse of some 60 us a joint: it is parsed once per load)."""
     if not os.path.isfile(spath):
         raise MissingFileError("no such robot model (URDF) file", path=spath)
     yourdfpy = _yourdfpy(spath)
@@ -177,9 +183,13 @@ def load_chain(path: str | os.PathLike[str], base_link: str, tip_link: str) -> K
         else:
             detail = " ".join(str(err).split()) or type(err).__name__
         raise RobotModelError(f"not a URDF robot model that parses ({detail})", path=spath) from err
-    robot = urdf.robot
+    _check_tree(urdf.robot, spath)
+    return urdf.robot
+
+
+def _chain_of(robot: Any, spath: str, base_link: str, tip_link: str) -> KinematicChain:
+    """:func:`load_chain` of a parsed robot."""
     links = {link.name for link in robot.links}
-    _check_tree(robot, spath)
     for role, name in (("base", base_link), ("probe", tip_link)):
         if name not in links:
             raise RobotModelError(
@@ -407,7 +417,8 @@ class RobotModel:
 
 @functools.lru_cache(maxsize=8)
 def _load_model(spec: RobotSpec, mtime_ns: int) -> RobotModel:
-    chain = load_chain(spec.urdf, spec.base_link, spec.probe_link)
+    robot = _parse(spec.urdf)
+    chain = _chain_of(robot, spec.urdf, spec.base_link, spec.probe_link)
     wrist = spec.wrist_link
     if wrist is None:
         wrist = chain.spherical_wrist_link()
@@ -424,9 +435,7 @@ def _load_model(spec: RobotSpec, mtime_ns: int) -> RobotModel:
             f"{spec.probe_link!r} (links: {', '.join(chain.links)})",
             path=spec.urdf,
         )
-    with _quiet_parser():
-        urdf = _yourdfpy(spec.urdf).URDF.load(spec.urdf, build_scene_graph=False, load_meshes=False)
-    return RobotModel(spec, chain, wrist, frozenset(j.name for j in urdf.robot.joints))
+    return RobotModel(spec, chain, wrist, frozenset(j.name for j in robot.joints))
 
 
 def load_robot(spec: RobotSpec) -> RobotModel:
