@@ -57,6 +57,51 @@ def test_forward_kinematics_matches_pytransform3d(tmp_path: Path, robot: str) ->
         assert np.abs(frame.rotation - ref_link[:, :3, :3]).max() < 1e-12, link
 
 
+def _with_fixed_run(text: str, parent: str, child: str, n: int, seed: int) -> str:
+    """``text`` with ``n`` fixed joints of random origins inserted between two links."""
+    rng = np.random.default_rng(seed)
+    old = f'<parent link="{parent}"/>\n    <child link="{child}"/>'
+    assert text.count(old) == 1
+    text = text.replace(old, f'<parent link="run_{child}_{n - 1}"/>\n    <child link="{child}"/>')
+    extra = ""
+    for i in range(n):
+        up = parent if i == 0 else f"run_{child}_{i - 1}"
+        xyz = " ".join(f"{v:.4f}" for v in rng.normal(scale=0.05, size=3))
+        rpy = " ".join(f"{v:.4f}" for v in rng.normal(scale=0.3, size=3))
+        extra += (
+            f'<link name="run_{child}_{i}"/><joint name="run_{child}_j{i}" type="fixed">'
+            f'<parent link="{up}"/><child link="run_{child}_{i}"/>'
+            f'<origin xyz="{xyz}" rpy="{rpy}"/></joint>\n'
+        )
+    return text.replace("</robot>", extra + "</robot>")
+
+
+def test_runs_of_fixed_joints_walk_as_joint_by_joint(tmp_path: Path) -> None:
+    # runs of 6 and 4 fixed joints (folded in one step by the walk, but for their last joint)
+    # on the free wrist's chain: every link's frame as pytransform3d's, whether asked alone (in
+    # a run, at its end, after it) or with all the others (nothing folded), and the parameter
+    # jacobian (every joint walked) as finite differences of the frames
+    text = _with_fixed_run(FREE_WRIST.read_text(), "robot_base", "column_base", 6, seed=1)
+    text = _with_fixed_run(text, "wrist_gimbal", "probe_holder", 4, seed=2)
+    chain = load_chain(_write(tmp_path, text), "robot_base", "probe_tip")
+    assert sorted(chain._fixed_runs) == [0, 13]  # the 6 and the 4 with column_mount
+    q = random_q(FREE_WRIST_LIMITS, 40, seed=5)
+    every = chain.forward_links(q, chain.links)
+    for link, frame in zip(chain.links, every, strict=True):
+        ref = _reference(text, chain, q, "robot_base", link)
+        alone = chain.forward(q, link)
+        for got in (frame, alone):
+            assert np.abs(got.position_mm - ref[:, :3, 3]).max() < 1e-9, link
+            assert np.abs(got.rotation - ref[:, :3, :3]).max() < 1e-12, link
+    frames, j_pos, _ = chain.parameter_jacobian(q)
+    np.testing.assert_allclose(frames.position_mm, every[-1].position_mm, rtol=0, atol=1e-9)
+    k = chain.parameters.index(next(p for p in chain.parameters if p.kind == "offset"))
+    step = np.zeros(len(chain.joint_names))
+    step[0] = 1e-6
+    moved = chain.forward(q + step).position_mm
+    np.testing.assert_allclose((moved - frames.position_mm) / 1e-6, j_pos[:, :, k], atol=1e-3)
+
+
 def test_chain_from_an_inner_link(tmp_path: Path) -> None:
     """A sub-chain (l2 -> tool) and a side branch (base -> camera) of a tree."""
     path = _write(tmp_path, ARM6)

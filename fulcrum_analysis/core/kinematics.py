@@ -25,6 +25,7 @@ tip errors.
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Literal
@@ -125,9 +126,12 @@ class ChainJoint:
         origin = np.array(self.origin_mm, dtype=np.float64).reshape(3)
         rot = np.array(self.origin_rotation, dtype=np.float64).reshape(3, 3)
         axis = np.array(self.axis, dtype=np.float64).reshape(3)
-        if not (np.isfinite(origin).all() and np.isfinite(rot).all() and np.isfinite(axis).all()):
+        # 15 numbers: Python's math is some times faster than numpy's calls on them (a model of
+        # 20,000 joints makes as many)
+        along = axis.tolist()
+        if not all(map(math.isfinite, [*origin.tolist(), *rot.ravel().tolist(), *along])):
             raise InvalidInputError(f"joint {self.name!r}: origin or axis is not finite")
-        norm = float(np.linalg.norm(axis))
+        norm = math.hypot(*along)
         if self.kind != "fixed":
             if norm < 1e-12:
                 raise InvalidInputError(f"joint {self.name!r} has a zero axis")
@@ -295,14 +299,39 @@ class KinematicChain:
     @functools.cached_property
     def _plan(self) -> tuple[tuple[FloatArray, FloatArray, FloatArray], ...]:
         """Per joint: the constant rotation and translation from the previous working frame to
-        this joint's working frame before its motion, and ``V`` (see :meth:`_walk`)."""
-        steps = []
-        v_prev = np.eye(3)
-        for j in self.joints:
-            v = _z_to(j.axis) if j.moves else _EYE
-            steps.append((v_prev.T @ j.origin_rotation @ v, v_prev.T @ j.origin_mm, v))
-            v_prev = v
-        return tuple(steps)
+        this joint's working frame before its motion, and ``V`` (see :meth:`_walk`); the
+        products over all the joints at once."""
+        if not self.joints:
+            return ()
+        vs = [_z_to(j.axis) if j.moves else _EYE for j in self.joints]
+        v = np.stack(vs)
+        v_prev = np.concatenate([_EYE[None], v[:-1]]).transpose(0, 2, 1)
+        rot = v_prev @ np.stack([j.origin_rotation for j in self.joints]) @ v
+        t = (v_prev @ np.stack([j.origin_mm for j in self.joints])[:, :, None])[:, :, 0]
+        return tuple(zip(rot, t, vs, strict=True))
+
+    @functools.cached_property
+    def _fixed_runs(self) -> dict[int, tuple[int, FloatArray, FloatArray]]:
+        """Runs of three or more consecutive fixed joints: first joint -> (the run's last
+        joint, the constants of the joints before it composed). The walk folds them in one
+        step (a model of thousands of fixed joints costs one small product per run, not one
+        per joint); the last is walked as any joint, so that a link wanted at the run's end
+        (the tip) gets its frame there."""
+        runs: dict[int, tuple[int, FloatArray, FloatArray]] = {}
+        plan = self._plan
+        k = 0
+        while k < len(self.joints):
+            end = k
+            while end < len(self.joints) and not self.joints[end].moves:
+                end += 1
+            if end - k >= 3:
+                rot, t = np.eye(3), np.zeros(3)
+                for c_rot, c_t, _ in plan[k : end - 1]:
+                    t = t + rot @ c_t
+                    rot = rot @ c_rot
+                runs[k] = (end - 1, rot, t)
+            k = max(end, k + 1)
+        return runs
 
     def _walk(
         self, q: FloatArray, stops: Sequence[int], *, every_joint: bool = False
@@ -359,9 +388,21 @@ class KinematicChain:
         if 0 in wanted or every_joint:
             out[0] = link_frame(_EYE)
         col = 0
-        for index, (j, (c_rot, c_t, v)) in enumerate(
-            zip(self.joints, self._plan, strict=True), start=1
-        ):
+        plan = self._plan
+        runs = {} if every_joint else self._fixed_runs
+        k = 0
+        while k < len(self.joints):
+            run = runs.get(k)
+            # fixed joints with no link wanted after them: folded at once
+            if run is not None and not any(k < w <= run[0] for w in wanted):
+                end, r_run, t_run = run
+                pend_t = pend_t + pend_r @ t_run
+                pend_r = pend_r @ r_run
+                k = end
+                continue
+            j, (c_rot, c_t, v) = self.joints[k], plan[k]
+            k += 1
+            index = k  # the link after joint k - 1 (0: the base link)
             # fold this joint's constant into the pending one: pend @ [c_rot c_t]
             pend_t = pend_t + pend_r @ c_t
             pend_r = pend_r @ c_rot
