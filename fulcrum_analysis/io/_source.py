@@ -413,7 +413,7 @@ class Rosbag2Source(_RosbagsSource):
                     )
                 )
             elif isinstance(storage, RosbagsMcap):
-                with McapReader(os.fspath(storage.path)) as reader:
+                with McapReader(str(storage.path)) as reader:
                     scan = reader.scan()
                 rows = [(scan.channels[c].topic, n) for c, n in scan.message_counts.items()]
             else:
