@@ -200,3 +200,29 @@ def test_real_tracker_and_robot_logs_never_trip_the_time_unit_note() -> None:
         "tracker's or robot's log (2 Hz to 20 kHz, at most 24 h): t is likely in ms "
         "(--time-unit ms)"
     )
+
+
+@pytest.mark.parametrize(
+    ("unit", "problem"),
+    [
+        ("s", "line 2, column t: '1700000000000000000' s is beyond the range of a stamp (a signed "
+         "64-bit number of ns); is t in ns (--time-unit ns)?"),
+        ("ms", "line 2, column t: '1700000000000000000' ms is beyond the range of a stamp (a "
+         "signed 64-bit number of ns); is t in ns (--time-unit ns)?"),
+    ],
+    ids=["ns-read-as-s", "ns-read-as-ms"],
+)  # fmt: skip
+def test_ns_read_in_a_coarser_time_unit_is_one_line_naming_it(
+    tmp_path: Path, unit: str, problem: str
+) -> None:
+    # ns stamps of 2023 read as s (the default) or ms overflow a stamp: refused in one line (it
+    # wrapped round with a RuntimeWarning into "is not after line 2's", another problem)
+    n = 600
+    cells = [str(1_700_000_000 * 10**9 + 20_000_000 * k) for k in range(n)]
+    csv = with_times(write_csv(pivoting(n=n), tmp_path / "poses.csv"), cells)
+    before = csv.read_bytes()
+    code, out, err = run("analyze", csv, "--time-unit", unit, "--probe-length-mm", "300")
+    assert (code, out, err) == (1, "", f"error: {csv}: {problem}\n")
+    assert csv.read_bytes() == before
+    code, _, err = run("analyze", csv, "--time-unit", "ns", "--probe-length-mm", "300")
+    assert (code, err.splitlines()) == (0, [NOTE])

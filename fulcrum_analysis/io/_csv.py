@@ -165,7 +165,18 @@ def _stamps(frame: pd.DataFrame, path: str, unit: str) -> np.ndarray:
                 )
         return cells.astype(np.int64).to_numpy()
     t = _numbers(frame, ("t",), path)[:, 0]
-    return np.round(t * CSV_TIME_UNITS[unit]).astype(np.int64)
+    scale = CSV_TIME_UNITS[unit]
+    beyond = np.flatnonzero(np.abs(t) >= 2.0**63 / scale)  # no overflow: t may be 1e308
+    if beyond.size:  # ns read as s would wrap around (and warn): say which unit fits
+        i = int(beyond[0])
+        fits = [u for u, f in CSV_TIME_UNITS.items() if f < scale and abs(t[i]) < 2.0**63 / f]
+        hint = f"; is t in {fits[0]} (--time-unit {fits[0]})?" if fits else ""
+        raise SessionFormatError(
+            f"line {i + 2}, column t: {cells.iloc[i]!r} {unit} is beyond the range of a stamp "
+            f"(a signed 64-bit number of ns){hint}",
+            path=path,
+        )
+    return np.round(t * scale).astype(np.int64)
 
 
 #: What a pose log's sample rate and length can be, to catch a ``t`` column read in the wrong
@@ -224,9 +235,9 @@ def time_unit_note(stamp: np.ndarray, unit: str, path: str) -> str | None:
     )
     low, high = PLAUSIBLE_RATE_HZ
     return (
-        f"{path}: t read in {unit} (--time-unit {unit}) spans {_span(duration_s)} at {_hz(rate_hz)} "
-        f"(median step), not a tracker's or robot's log ({_hz(low)} to {_hz(high)}, at most "
-        f"{_span(PLAUSIBLE_DURATION_S)}): {likely}"
+        f"{path}: t read in {unit} (--time-unit {unit}) spans {_span(duration_s)} at "
+        f"{_hz(rate_hz)} (median step), not a tracker's or robot's log ({_hz(low)} to "
+        f"{_hz(high)}, at most {_span(PLAUSIBLE_DURATION_S)}): {likely}"
     )
 
 
