@@ -8,6 +8,7 @@ finds instead of stopping at the first one where it can.
 from __future__ import annotations
 
 import os
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -301,8 +302,8 @@ def _describe_bag(source: Source) -> FileDescription:
             listed: dict[str, int] = {}
             for t in topics.values():
                 listed[t.topic] = listed.get(t.topic, 0) + (t.count or 0)
-            names = [t.topic for t in topics.values()]
-            one = {name for name in names if names.count(name) == 1}  # a connection each
+            per_topic = Counter(t.topic for t in topics.values())
+            one = {name for name, k in per_topic.items() if k == 1}  # a connection each
             note = _count_note(
                 "the data files",
                 "metadata.yaml",
