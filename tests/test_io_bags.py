@@ -96,6 +96,7 @@ def test_tf_round_trip_with_the_probe_along_minus_x(
         "time": "header",
         "robot": None,
         "source": None,
+        "pose_transform": None,
     }
 
 
