@@ -407,3 +407,44 @@ def test_site_errors_figure_legends_hide_no_bar(tallest: int | None) -> None:
             for path in artist.get_paths():
                 box = path.get_extents(ax.transData)
                 assert not legend.overlaps(box), (artist.get_gid(), box)
+
+
+def test_sensitivity_figure_legend_hides_no_interval() -> None:
+    """The legend of "Cohort mean under each definition" sits out of the data: its box meets no
+    interval and no mean (inside the axes it covered the top of the first one; issue 25 §5)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    intervals = pd.DataFrame(
+        {
+            "definition": ["all", "survey", "holds", "sites", "cross"],
+            "group": "all",
+            "mean_error_mm": [6.7, 9.5, 6.0, 7.5, 3.1],
+            "ci95_low_mm": [4.9, 7.8, 4.0, 5.0, 2.0],
+            "ci95_high_mm": [9.3, 11.9, 8.0, 10.1, 4.4],
+        }
+    )
+    fig = figs.sensitivity_figure(intervals)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    (ax,) = fig.axes
+    legends = [lg for lg in (ax.get_legend(), *fig.legends) if lg is not None]
+    assert len(legends) == 1
+    legend = legends[0].get_window_extent(renderer)
+    assert not legend.overlaps(ax.get_window_extent(renderer))  # out of the data altogether
+    boxes = [
+        (c.get_gid(), path.get_extents(ax.transData))
+        for c in ax.collections
+        for path in c.get_paths()
+        if c.get_gid() == "ci95"
+    ]  # each interval's bar
+    from matplotlib.transforms import Bbox
+
+    (means,) = [c for c in ax.collections if c.get_gid() == "means"]
+    boxes += [
+        ("means", Bbox.from_extents(x - 5, y - 5, x + 5, y + 5))
+        for x, y in ax.transData.transform(means.get_offsets())
+    ]
+    assert len(boxes) >= 5
+    for gid, box in boxes:
+        assert np.isfinite(box.bounds).all() and not legend.overlaps(box), (gid, box)

@@ -697,9 +697,11 @@ def sensitivity_figure(
     hi = rows["ci95_high_mm"].to_numpy(dtype=np.float64)
     x = np.arange(len(names), dtype=np.float64)
     title = title or "Cohort mean tip error under each fulcrum definition"
-    fig = Figure(figsize=(max(6.5, _text_size_in(title, "large")[0] + 1.2), 4.0))
+    fig = Figure(figsize=(max(6.5, _text_size_in(title, "large")[0] + 1.2), 4.4))
     ax = fig.add_subplot()
-    _set_margins(fig, 1, left=0.85, right=0.15, bottom=0.65, top=0.4, gap=0.0)
+    # the legend goes below the axis label, out of the data: inside the axes it covered the
+    # first interval (issue 25 §5)
+    _set_margins(fig, 1, left=0.85, right=0.15, bottom=1.05, top=0.4, gap=0.0)
     ok = np.isfinite(mean)
     has_ci = ok & np.isfinite(lo) & np.isfinite(hi)
     ax.errorbar(
@@ -716,7 +718,8 @@ def sensitivity_figure(
     ax.set_xlabel("samples A is fitted on")
     ax.set_ylabel("mean |eps| at the biopsy sites (mm)")
     ax.set_ylim(bottom=0.0)
-    ax.legend(loc="upper left", fontsize="small")
+    fig.legend(loc="lower center", bbox_to_anchor=(0.5, 0.0), ncols=3, fontsize="small",
+               frameon=False)  # fmt: skip
     ax.set_title(title)
     return fig
 
