@@ -144,6 +144,10 @@ def test_report_with_the_kinematic_budget(cohort: dict[str, Path], tmp_path: Pat
     assert result.exit_code == 0, result.output
     page = (out / "index.html").read_text()
     assert "Kinematic error budget" in page
+    from tests._report_links import broken_links, file_links
+
+    assert "tables/kinematic_budget.csv" in file_links(out / "index.html")
+    assert broken_links(out / "index.html") == []
     summary = json.loads((out / "summary.json").read_text())
     rows = summary["kinematic_budget"]["sessions"]
     assert [r["file"] for r in rows] == ["patient-01.mcap"]

@@ -352,3 +352,7 @@ def test_a_cohort_mixing_clinical_and_lab_sessions_reports_the_lab_one_apart(
     assert html.index("pivot", html.index("<body")) > lab_at  # named in its section only
     assert "distance of the probe axis from A over time" in html
     assert any(p.name.endswith("-distance.png") for p in (out / "figures").iterdir())
+    from tests._report_links import broken_links, file_links
+
+    assert "tables/lab_sessions.csv" in file_links(out / "index.html")
+    assert broken_links(out / "index.html") == []

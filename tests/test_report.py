@@ -453,3 +453,58 @@ def test_session_without_biopsy_events(tmp_path: Path) -> None:
     assert doc["patients"][0]["sites"] == []
     page = rep.index_html.read_text()
     assert "no biopsy event" in page and page.count("data:image/png;base64,") == 2
+
+
+def test_table_numbers_have_one_precision_per_column_and_prose_headings() -> None:
+    from fulcrum_analysis.report.html import column_decimals, prose_heading, table_html
+
+    frame = pd.DataFrame(
+        {
+            "site": ["RBL", "RBM", "LAM"],
+            "n_cores": [3, 12, 1],
+            "ex_mm": [-0.00869, 0.17, 12.5],  # mixed magnitudes: two decimals for all
+            "tiny_mm": [1e-5, -2e-5, 3e-5],  # never 1e-05
+            "ey_mm": [-0.001, 0.004, np.nan],  # never -0.00
+        }
+    )
+    assert column_decimals(frame["n_cores"]) == 0
+    assert column_decimals(frame["ex_mm"]) == 2
+    assert column_decimals(frame["ey_mm"]) == 4  # small: two significant digits, for the column
+    page = table_html(frame, digits=2, href="tables/x.csv")
+    cells = re.findall(r"<td>([^<]*)</td>", page)
+    assert cells == [
+        "3", "-0.01", "0.0000", "-0.0010",
+        "12", "0.17", "0.0000", "0.0040",
+        "1", "12.50", "0.0000", "–",
+    ]  # fmt: skip
+    assert not [c for c in cells if "e" in c or re.fullmatch(r"-0\.0*", c)]
+    assert re.findall(r"<th[^>]*>([^<]*)</th>", page) == [
+        "site", "cores", "eps_x (mm)", "tiny (mm)", "eps_y (mm)",
+    ]  # fmt: skip
+    assert '<th class="num" title="ex_mm">eps_x (mm)</th>' in page  # the CSV's name on hover
+    assert '<a class="download" href="tables/x.csv" download>' in page
+    assert prose_heading("mean |eps| (mm)") == "mean |eps| (mm)"  # prose already: kept
+    assert prose_heading("duration_pct") == "duration (%)"
+
+
+def test_each_figure_and_table_links_a_file_the_report_wrote(tmp_path: Path, results: list) -> None:
+    from importlib.metadata import version
+
+    from tests._report_links import broken_links, file_links
+
+    rep = write_report(results, tmp_path / "r", workers=1)
+    links = file_links(rep.index_html)
+    assert broken_links(rep.index_html) == []
+    written = set(rep.files)
+    assert {"summary.json", "tables/patients.csv", "tables/sites.csv"} <= set(links) <= written
+    figures = [h for h in links if h.endswith(".png")]
+    page = rep.index_html.read_text()
+    n_figures = page.count("<figure>")
+    assert n_figures >= 1 + 3 * len(results)  # Fig. 8, each session's
+    assert page.count('<figure><a class="zoom" href="figures/') == n_figures  # a tap opens it
+    assert len(figures) == 2 * n_figures  # ...and its caption links it
+    json_links = [h for h in links if h.startswith("patients/") and h.endswith(".json")]
+    assert len(set(json_links)) == len(results)
+    for dist in ("numpy", "scipy", "pandas", "matplotlib"):
+        assert f'<td class="text">{dist}</td><td class="text">{version(dist)}</td>' in page
+    assert '<td class="text">seed of the resampled intervals</td>' in page

@@ -1,10 +1,13 @@
 """The HTML report in a real browser: headless Chromium (Debian's ``chromium``) through playwright.
 
-At 1400 px and 420 px wide: no console error, every image decoded (``naturalWidth > 0``), every
-table-of-contents link brings its section to the top of the window, and nothing is wider than
-the window. Screenshots go to the test's temporary folder. Without Chromium or playwright the
-test is skipped, saying which is missing (``.ci/run`` installs Chromium, so CI runs it).
-"""
+At 1280 px and 390 px wide (a laptop, a phone): no console error, every image decoded
+(``naturalWidth > 0``), every table-of-contents link brings its section to the top of the
+window, and nothing is wider than the window; and the page as a working document (issue 25 §5):
+each figure opens its PNG full size on a click, each table and figure links its file, no table
+scrolls at 1280 px (Table 1 did, 1990 px in a 1008 px box), one precision per numeric column,
+headings in prose, the library versions and the seed in the provenance. Screenshots go to the
+test's temporary folder. Without Chromium or playwright the test is skipped, saying which is
+missing (``.ci/run`` installs Chromium, so CI runs it)."""
 
 from __future__ import annotations
 
@@ -29,7 +32,7 @@ CHROMIUM_ARGS = [
     "--disable-sync",
     "--no-first-run",
 ]
-WIDTHS = {"wide": 1400, "narrow": 420}
+WIDTHS = {"wide": 1280, "narrow": 390}
 
 
 def _browser_or_skip() -> None:
@@ -47,7 +50,7 @@ def index_html(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("cohort")
     for k in (1, 2, 3):
         write_session(make_session(f"patient-0{k}", n=900, seed=k), d / f"patient-0{k}.mcap")
-    study = run_control_study(0, estimators=("constant", "eq3"))
+    study = run_control_study(0)  # every estimator: Table 1 as wide as the report's
     out = tmp_path_factory.mktemp("report") / "rep"
     rep = report_cohort(
         d, out, workers=1, options=PatientOptions(window_s=15.0),
@@ -116,3 +119,92 @@ def test_report_in_chromium(index_html: Path, tmp_path: Path, name: str) -> None
     assert widths[0] <= widths[1], f"page {widths[0]} px wide in a {widths[1]} px window"
     assert [u for u in requests if not u.startswith(("file:", "data:"))] == []  # offline
     assert shot.stat().st_size > 10_000
+
+
+_DOCUMENT = r"""() => {
+  const rel = el => el.getAttribute("href");
+  const figures = Array.from(document.querySelectorAll("figure")).map(f => {
+    const a = f.querySelector("img")?.closest("a");
+    return {alt: f.querySelector("img")?.alt.slice(0, 40), zoom: a ? rel(a) : null,
+            download: Array.from(f.querySelectorAll("figcaption a.download")).map(rel)};
+  });
+  const tables = Array.from(document.querySelectorAll("table")).map(t => {
+    const box = t.closest("div.table"), scroll = t.closest("div.scroll");
+    const heads = Array.from(t.querySelectorAll("thead th")).map(th => th.textContent);
+    const columns = heads.map((_, k) => Array.from(t.querySelectorAll("tbody tr"))
+      .map(tr => tr.children[k]).filter(td => td && !td.classList.contains("text"))
+      .map(td => td.textContent));
+    return {head: heads.slice(0, 3).join(" | ") || t.textContent.slice(0, 40),
+            download: box ? Array.from(box.querySelectorAll(":scope > p a.download")).map(rel) : [],
+            scroll: scroll ? [scroll.scrollWidth, scroll.clientWidth,
+                              getComputedStyle(scroll).overflowX] : null,
+            font: parseFloat(getComputedStyle(t).fontSize), heads, columns};
+  });
+  const prov = Object.fromEntries(Array.from(document.querySelectorAll("#provenance tr"))
+    .map(tr => Array.from(tr.children).map(td => td.textContent.trim()))
+    .filter(r => r.length == 2));
+  const links = Array.from(document.querySelectorAll("a[href]")).map(rel)
+    .filter(h => !h.startsWith("#"));
+  return {figures, tables, prov, links};
+}"""
+
+
+@pytest.mark.parametrize("name", list(WIDTHS))
+def test_report_as_a_working_document_in_chromium(index_html: Path, name: str) -> None:
+    import re
+    from importlib.metadata import version
+
+    from playwright.sync_api import sync_playwright
+
+    width = WIDTHS[name]
+    root = index_html.parent
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": width, "height": 900})
+            page.goto(index_html.as_uri(), wait_until="load")
+            doc = page.evaluate(_DOCUMENT)
+            shown = page.evaluate("document.querySelector('figure img').clientWidth")
+            page.click("figure a.zoom")  # a tap on the first figure opens its file full size
+            page.wait_for_load_state("load")
+            opened = page.url
+            full = page.evaluate("document.images.length && document.images[0].naturalWidth")
+        finally:
+            browser.close()
+
+    assert len(doc["figures"]) >= 8
+    for f in doc["figures"]:
+        assert f["zoom"] and f["zoom"].startswith("figures/") and f["zoom"].endswith(".png"), f
+        assert (root / f["zoom"]).is_file(), f
+        assert f["download"] == [f["zoom"]], f
+    assert opened.endswith(".png") and opened.startswith(root.as_uri())
+    assert full > shown if width < 800 else full >= shown  # on a phone the file is larger
+    code_name = re.compile(r"[a-z0-9]+(_[a-z0-9]+)+")
+    number = re.compile(r"−?-?\d+(?:\.(\d+))?")
+    negative_zero = re.compile(r"[-−]0(\.0+)?")
+    for t in doc["tables"]:
+        assert len(t["download"]) == 1 and (root / t["download"][0]).is_file(), t["head"]
+        sw, cw, overflow = t["scroll"]
+        assert overflow == "auto", t["head"]  # at 390 px a wide table scrolls in its box
+        if width >= 1280:
+            assert sw <= cw, f"{t['head']}: {sw} px in a {cw} px box at {width} px"
+        assert t["font"] >= 12, t["head"]
+        assert [h for h in t["heads"] if code_name.fullmatch(h)] == [], t["head"]
+        for head, cells in zip(t["heads"], t["columns"], strict=True):
+            decimals = {len(m.group(1) or "") for c in cells if (m := number.fullmatch(c))}
+            if head == "value":  # the summary's: counts are whole, every other value alike
+                decimals.discard(0)
+            assert len(decimals) <= 1, (t["head"], head, cells)
+            assert not [c for c in cells if "e" in c.lower()], (head, cells)  # no 1e-05
+            assert not [c for c in cells if negative_zero.fullmatch(c)], (head, cells)
+    (table1,) = [t for t in doc["tables"] if t["heads"][:2] == ["step", "direction"]]
+    assert len(table1["heads"]) == 2 + 6  # every estimator: the widest table, fits at 1280 px
+    assert sorted(set(doc["links"])) == sorted(
+        {h for h in doc["links"] if (root / h).is_file()}
+    )  # every link of the page is to a file the report wrote
+    for rel in ("summary.json", "tables/table1.csv", "tables/patients.csv"):
+        assert rel in doc["links"], rel
+    prov = doc["prov"]
+    for dist in ("numpy", "scipy", "pandas", "matplotlib"):
+        assert prov.get(dist) == version(dist), (dist, prov)
+    assert prov.get("seed of the resampled intervals") == "0"

@@ -23,6 +23,7 @@ from fulcrum_analysis.core.budget import COVERS, NOT_COVERED
 from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io import LoadOptions
 from fulcrum_analysis.report.html import HtmlSection, table_html
+from fulcrum_analysis.report.tables import csv_text
 
 __all__ = ["budget_rows", "budget_section", "session_budget_row"]
 
@@ -113,8 +114,10 @@ def budget_section(rows: Sequence[dict[str, Any]], kinematic_sd: str) -> HtmlSec
     failed = [r for r in rows if "error" in r]
     tail = "".join(f"<p>not computed: {escape(r['error'])}</p>" for r in failed)
     body = intro + table_html(
-        frame, digits=3, text_columns=("patient", "file", "largest constant part")
-    )
+        frame, digits=3, text_columns=("patient", "file", "largest constant part"),
+        href="tables/kinematic_budget.csv",
+    )  # fmt: skip
     return HtmlSection(
-        title="Kinematic error budget", anchor="kinematic-budget", body_html=body + tail
-    )
+        title="Kinematic error budget", anchor="kinematic-budget", body_html=body + tail,
+        files=(("tables/kinematic_budget.csv", csv_text(frame)),),
+    )  # fmt: skip

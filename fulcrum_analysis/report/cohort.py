@@ -78,6 +78,7 @@ from fulcrum_analysis.report.patient import (
     failure_message,
 )
 from fulcrum_analysis.report.statistics import (
+    BOOTSTRAP_SEED,
     PAPER_MEAN_ERROR_MM,
     cross_variant_summary,
     interval_summary,
@@ -384,7 +385,12 @@ def _lab_section(
         "from A (rms and 95th percentile), and the moving fulcrum's sideways travel and span. "
         "They have no per-site tip error and are kept out of the cohort statistics above "
         "(<code>tables/lab_sessions.csv</code>).</p>"
-        + table_html(table, digits=3, text_columns=("session", "file", "patient"))
+        + table_html(
+            table,
+            digits=3,
+            text_columns=("session", "file", "patient"),
+            href="tables/lab_sessions.csv",
+        )
     )
     captions = {
         "axes": "probe axes and the fulcrum A",
@@ -459,7 +465,12 @@ def _statistics_section(intervals: pd.DataFrame, png: bytes | None) -> HtmlSecti
         "(leave one core out, 15 s either side). "
         f"{_e(how['coverage'])}{_e(_fallback_note(how))} Per site, see "
         "<code>tables/cohort_intervals.csv</code>.</p>"
-        + table_html(shown, digits=2, text_columns=("definition", "group", "method", "note"))
+        + table_html(
+            shown,
+            digits=2,
+            text_columns=("definition", "group", "method", "note"),
+            href="tables/cohort_intervals.csv",
+        )
     )
     figures = () if png is None else (
         (png, f"The cohort mean under each definition with its 95 % interval; the dashed "
@@ -648,6 +659,20 @@ def _figure_failure(item: tuple[PatientResult, str], err: Exception) -> str:
 
 def _default_command_line() -> str:
     return " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv else "report_cohort"
+
+
+#: The libraries whose installed versions the provenance names (they make the numbers and figures).
+PROVENANCE_LIBRARIES = ("numpy", "scipy", "pandas", "matplotlib")
+
+
+def _installed_version(dist: str) -> str:
+    """The installed version of ``dist`` (its distribution metadata), or "unknown"."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(dist)
+    except PackageNotFoundError:
+        return "unknown"
 
 
 @contextmanager
@@ -902,6 +927,8 @@ def _write_report(
         inputs=tuple((o.file_name, o.sha256) for o in outcomes),
         extra=(
             ("python", sys.version.split()[0]),
+            *((dist, _installed_version(dist)) for dist in PROVENANCE_LIBRARIES),
+            ("seed of the resampled intervals", str(BOOTSTRAP_SEED)),
             ("estimator", options.estimator),
             ("moving-fulcrum window (s)", window),
         ),
@@ -919,7 +946,10 @@ def _write_report(
             else:
                 target.write_bytes(data)
             written.append(rel)
+            if rel.endswith(".png") and isinstance(data, bytes):
+                png_paths.setdefault(data, rel)
 
+        png_paths: dict[bytes, str] = {}
         names = [k.name for k in keys]  # unique by construction: never two outputs on one path
         site_frames = [sites[sites["session"] == name].reset_index(drop=True) for name in names]
         for fmt in formats:
@@ -972,6 +1002,8 @@ def _write_report(
             patient_figures=[{k: v["png"] for k, v in f.items()} for f in rendered],
             provenance=provenance,
             sections=sections,
+            session_names=names,
+            figure_paths=png_paths,
         )
         put("index.html", page)
         for p in inputs:

@@ -160,7 +160,12 @@ def control_section(
         "z and soft along x; the tip is asked for a cross of ±10 mm steps (+x, −x, −x, +x, "
         "then the same along z) once per estimator of J, with the same apparatus and noise.</p>",
         f"<p>{html.escape(TABLE1_NOTE)}</p>",
-        table_html(comparison, digits=2, text_columns=("estimator", "model")),
+        table_html(
+            comparison,
+            digits=2,
+            text_columns=("estimator", "model"),
+            href="tables/control_comparison.csv",
+        ),
     ]
     if np.isfinite(ratio):
         body.append(
@@ -168,8 +173,16 @@ def control_section(
             f"(paper: {2.36 / 0.81:.1f}).</p>"
         )
     body.append("<h3>Table 1: |10 mm − displacement norm| of each step (mm)</h3>")
-    body.append(table_html(table1_frame(study), digits=2, text_columns=("step", "direction")))
+    t1 = table1_frame(study)
+    body.append(
+        table_html(
+            t1, digits=2, text_columns=("step", "direction"), href="tables/table1.csv",
+            headings={f"{e}_displacement_norm_error_mm": f"{_label(e)} (mm)"
+                      for e in study.estimators},
+        )
+    )  # fmt: skip
     files: list[tuple[str, bytes | str]] = [
+        ("tables/control_comparison.csv", csv_text(comparison)),
         ("tables/table1.csv", csv_text(table1_frame(study), verbatim=("direction",))),
         ("tables/table1.txt", TABLE1_NOTE + "\n"),
     ]

@@ -22,6 +22,7 @@ from __future__ import annotations
 import base64
 import html
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -31,7 +32,7 @@ import pandas as pd
 from fulcrum_analysis._text import printable
 from fulcrum_analysis.report.patient import FailedSession, PatientResult
 
-__all__ = ["HtmlSection", "Provenance", "render_html", "table_html"]
+__all__ = ["HtmlSection", "Provenance", "prose_heading", "render_html", "table_html"]
 
 _CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 0;
@@ -60,11 +61,17 @@ section { scroll-margin-top: 0.5rem; }
 details > summary { cursor: pointer; } details > summary h2 { display: inline; border: 0; }
 section.patient { border-bottom: 2px solid #ddd; margin-top: 1.2rem; padding-bottom: 0.3rem; }
 .meta { color: #666; font-size: 0.9rem; }
-table { border-collapse: collapse; margin: 0.6rem 0; font-size: 0.85rem; }
+table { border-collapse: collapse; margin: 0.6rem 0 0.2rem; font-size: 0.85rem;
+        font-variant-numeric: tabular-nums; }
 th, td { border: 1px solid #ddd; padding: 0.2rem 0.5rem; text-align: right; }
-th { background: #f0f0f0; } td.text, th.text { text-align: left; }
+th { background: #f0f0f0; font-weight: 600; vertical-align: bottom; }
+td.text, th.text { text-align: left; } td.text { overflow-wrap: break-word; }
 .scroll { overflow-x: auto; max-width: 100%; }
+.table { margin-bottom: 0.8rem; }
+a.download { font-size: 0.8rem; color: #0645ad; white-space: nowrap; }
+p.download { margin: 0; }
 figure { margin: 1rem 0; } figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
+figure a.zoom { display: inline-block; max-width: 100%; cursor: zoom-in; }
 figcaption { font-size: 0.85rem; color: #555; }
 .error { color: #a40000; } .note { color: #8a5a00; }
 ul.notes { font-size: 0.85rem; margin: 0.4rem 0; padding-left: 1.2rem; }
@@ -89,6 +96,54 @@ _PATIENT_COLUMNS = {
     "tracked_lateral_span_mm": "A moved sideways, tracked (mm)",
     "true_span_mm": "A moved, true (mm)",
 }
+
+#: Prose headings, with units, of the code-named columns the page shows (the CSV files keep the
+#: code names: each heading's ``title`` says which column it is).
+_HEADINGS = {
+    "ex_mm": "eps_x (mm)", "ey_mm": "eps_y (mm)", "ez_mm": "eps_z (mm)",
+    "error_norm_mm": "|eps| (mm)", "t_s": "time (s)", "n_cores": "cores", "n_sites": "cores",
+    "n_patients": "patients", "n_samples": "samples", "n_resamples": "resamples",
+    "duration_s": "duration (s)", "mean_error_mm": "mean |eps| (mm)",
+    "median_error_mm": "median |eps| (mm)", "max_error_mm": "max |eps| (mm)",
+    "min_error_mm": "min |eps| (mm)", "rmse_error_mm": "rms |eps| (mm)",
+    "sd_error_mm": "sd of |eps| (mm)", "mean_ex_mm": "mean eps_x (mm)",
+    "mean_ey_mm": "mean eps_y (mm)", "mean_ez_mm": "mean eps_z (mm)",
+    "ci95_low_mm": "95 % interval, low (mm)", "ci95_high_mm": "95 % interval, high (mm)",
+    "ax_mm": "A_x (mm)", "ay_mm": "A_y (mm)", "az_mm": "A_z (mm)",
+    "sd_serial_x_mm": "sd of A_x, serial (mm)", "sd_serial_y_mm": "sd of A_y, serial (mm)",
+    "sd_serial_z_mm": "sd of A_z, serial (mm)", "line_rms_mm": "axis RMS (mm)",
+    "line_distance_p95_mm": "axis distance from A, 95th percentile (mm)",
+    "moving_lateral_travel_mm": "moving fulcrum's sideways travel (mm)",
+    "moving_lateral_span_mm": "moving fulcrum's sideways span (mm)",
+}  # fmt: skip
+
+_UNITS = {"mm": "mm", "s": "s", "pct": "%", "deg": "°", "rad": "rad"}
+
+
+def prose_heading(column: object) -> str:
+    """The heading the page shows for a column: prose with its unit (``ex_mm`` is
+    "eps_x (mm)"); a heading already in prose is kept."""
+    name = str(column)
+    if name in _HEADINGS:
+        return _HEADINGS[name]
+    if not re.fullmatch(r"[a-z0-9]+(_[a-z0-9]+)+", name):
+        return name
+    words = name.split("_")
+    unit = _UNITS.get(words[-1])
+    if unit is not None:
+        words = words[:-1]
+    if words[0] == "n" and len(words) > 1:
+        words = words[1:]
+    text = " ".join(words)
+    return f"{text} ({unit})" if unit else text
+
+
+def download_link(href: str, label: str | None = None) -> str:
+    """A link to a file the report wrote beside the page (a table's CSV, a figure's PNG)."""
+    return (
+        f'<a class="download" href="{_e(href)}" download>{_e(label or "download")} '
+        f"<code>{_e(href)}</code></a>"
+    )
 
 
 @dataclass(frozen=True)
@@ -136,7 +191,8 @@ def _e(value: object) -> str:
     return html.escape(printable(value), quote=True)
 
 
-def _fmt(value: object, digits: int = 2) -> str:
+def _fixed(value: object, decimals: int) -> str:
+    """``value`` with exactly ``decimals`` decimals (no exponent, no "-0.00")."""
     if isinstance(value, (bool, np.bool_)):
         return str(value)
     if isinstance(value, (int, np.integer)):
@@ -146,41 +202,91 @@ def _fmt(value: object, digits: int = 2) -> str:
         if math.isnan(v):
             return "–"
         if math.isinf(v):
-            return "∞"
-        if v != 0 and (abs(v) >= 1e6 or abs(v) < 10 ** (-digits)):
-            return f"{v:.{digits + 1}g}"
-        if v == int(v) and abs(v) < 1e6 and digits == 0:
-            return str(int(v))
-        return f"{v:.{digits}f}"
+            return "∞" if v > 0 else "−∞"
+        shown = f"{v:.{decimals}f}"
+        return shown[1:] if shown.startswith("-") and float(shown) == 0 else shown
     return str(value)
 
 
-def table_html(frame: pd.DataFrame, *, digits: int = 2, text_columns: Sequence[str] = ()) -> str:
-    """An HTML ``<table>`` of ``frame`` (every cell escaped; numbers with ``digits`` decimals)."""
+def column_decimals(values: pd.Series, digits: int = 2) -> int:
+    """The decimals of a numeric column: ``digits``, 0 for whole numbers, more where every value
+    is so small that ``digits`` would show one significant digit or none (at most 4): one
+    precision for the whole column."""
+    v = pd.to_numeric(values, errors="coerce").to_numpy(dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return digits
+    if np.all(v == np.round(v)) and values.dtype.kind in "iu":
+        return 0
+    top = float(np.max(np.abs(v)))
+    if 0 < top < 10 ** (1 - digits):
+        return min(4, max(digits, 1 - math.floor(math.log10(top))))
+    return digits
+
+
+def table_html(
+    frame: pd.DataFrame,
+    *,
+    digits: int | Mapping[str, int] = 2,
+    text_columns: Sequence[str] = (),
+    href: str | None = None,
+    headings: Mapping[str, str] | None = None,
+) -> str:
+    """An HTML ``<table>`` of ``frame`` in a box that scrolls sideways if the window is too narrow.
+
+    Every cell is escaped. Each numeric column has one precision
+    (:func:`column_decimals` of ``digits``, or ``digits[column]``); the headings are prose with
+    units (``headings``, else :func:`prose_heading`), the column's own name as their ``title``;
+    ``href`` (a file the report wrote, e.g. ``tables/sites.csv``) is linked below the table.
+    """
     text = set(text_columns) | {
         c for c in frame.columns if frame[c].dtype == object or frame[c].dtype.kind in "OSU"
     }
+    names = dict(headings or {})
+    shown = {c: names.get(c, prose_heading(c)) for c in frame.columns}
     head = "".join(
-        f'<th class="{"text" if c in text else "num"}">{_e(c)}</th>' for c in frame.columns
+        f'<th class="{"text" if c in text else "num"}"'
+        + ("" if shown[c] == str(c) else f' title="{_e(c)}"')
+        + f">{_e(shown[c])}</th>"
+        for c in frame.columns
     )
+    decimals = {
+        c: (digits.get(c, 2) if isinstance(digits, Mapping) else column_decimals(frame[c], digits))
+        for c in frame.columns
+        if c not in text
+    }
     body = []
     for row in frame.itertuples(index=False, name=None):
         cells = "".join(
-            f'<td class="text">{_e(v)}</td>' if c in text else f"<td>{_e(_fmt(v, digits))}</td>"
+            f'<td class="text">{_e(v)}</td>'
+            if c in text
+            else f"<td>{_e(_fixed(v, decimals[c]))}</td>"
             for c, v in zip(frame.columns, row, strict=True)
         )
         body.append(f"<tr>{cells}</tr>")
+    link = "" if href is None else f'<p class="download">{download_link(href, "CSV")}</p>'
     return (
-        f'<div class="scroll"><table><thead><tr>{head}</tr></thead>'
-        f"<tbody>{''.join(body)}</tbody></table></div>"
+        f'<div class="table"><div class="scroll"><table><thead><tr>{head}</tr></thead>'
+        f"<tbody>{''.join(body)}</tbody></table></div>{link}</div>"
     )
 
 
-def _img(png: bytes, caption: str) -> str:
+def _boxed(table: str, href: str | None, label: str = "CSV") -> str:
+    """A hand-built ``<table>`` in the box of :func:`table_html`, with its file's link."""
+    link = "" if href is None else f'<p class="download">{download_link(href, label)}</p>'
+    return f'<div class="table"><div class="scroll">{table}</div>{link}</div>'
+
+
+def _img(png: bytes, caption: str, href: str | None = None) -> str:
+    """A figure embedded as a data: PNG; with ``href`` (its file beside the page) the image opens
+    full size on a tap or a click and the caption links the file."""
     data = base64.b64encode(png).decode("ascii")
+    img = f'<img src="data:image/png;base64,{data}" alt="{_e(caption)}">'
+    if href is None:
+        return f"<figure>{img}<figcaption>{_e(caption)}</figcaption></figure>"
     return (
-        f'<figure><img src="data:image/png;base64,{data}" alt="{_e(caption)}">'
-        f"<figcaption>{_e(caption)}</figcaption></figure>"
+        f'<figure><a class="zoom" href="{_e(href)}" title="open full size">{img}</a>'
+        f"<figcaption>{_e(caption)} {download_link(href, 'PNG')}</figcaption></figure>"
     )
 
 
@@ -214,17 +320,20 @@ def _summary_html(summary: pd.DataFrame) -> str:
     for metric, value, unit in summary[["metric", "value", "unit"]].itertuples(
         index=False, name=None
     ):
-        shown = _fmt(int(value), 0) if unit == "count" and np.isfinite(value) else _fmt(value)
+        shown = (
+            _fixed(int(value), 0) if unit == "count" and np.isfinite(value) else _fixed(value, 2)
+        )
         label = _METRIC_LABELS.get(str(metric), "")
         rows.append(
             f'<tr><td class="text">{_e(label)}</td><td class="text"><code>{_e(metric)}</code>'
             f'</td><td data-metric="{_e(metric)}">{_e(shown)}</td>'
             f'<td class="text">{_e(unit)}</td></tr>'
         )
-    return (
-        '<div class="scroll"><table class="summary"><thead><tr><th class="text">what</th>'
-        '<th class="text">metric</th><th>value</th><th class="text">unit</th></tr></thead>'
-        f"<tbody>{''.join(rows)}</tbody></table></div>"
+    return _boxed(
+        '<table class="summary"><thead><tr><th class="text">what</th>'
+        '<th class="text" title="the key in summary.json">metric</th><th>value</th>'
+        f'<th class="text">unit</th></tr></thead><tbody>{"".join(rows)}</tbody></table>',
+        "tables/cohort_summary.csv",
     )
 
 
@@ -242,7 +351,13 @@ def _site_sd_from_a(r: PatientResult, sites: pd.DataFrame) -> list[float] | None
 
 
 def _patient_html(
-    k: int, r: PatientResult, figures: Mapping[str, bytes], site_frame: pd.DataFrame, heading: str
+    k: int,
+    r: PatientResult,
+    figures: Mapping[str, bytes],
+    site_frame: pd.DataFrame,
+    heading: str,
+    paths: Mapping[bytes, str],
+    name: str | None,
 ) -> str:
     norm = r.sites["error_norm_mm"].to_numpy(dtype=np.float64)
     a, sd = r.fulcrum_mm, r.fulcrum_sd_serial_mm
@@ -289,7 +404,7 @@ def _patient_html(
     parts = [
         f'<section id="patient-{k}" class="patient"><details open><summary>'
         f"<h2>Patient {_e(heading)}</h2></summary>",
-        f'<div class="scroll"><table>{dl}</table></div>',
+        _boxed(f"<table>{dl}</table>", None if name is None else f"patients/{name}.json", "JSON"),
     ]
     if r.notes:
         notes = "".join(f'<li class="note">{_e(n)}</li>' for n in r.notes)
@@ -315,7 +430,7 @@ def _patient_html(
         ),
     ):
         if key in figures:
-            parts.append(_img(figures[key], caption))
+            parts.append(_img(figures[key], caption, paths.get(figures[key])))
     if len(site_frame):
         parts.append("<h3>Biopsy sites</h3>")
         drop = [c for c in ("patient", "session", "file") if c in site_frame.columns]
@@ -323,7 +438,7 @@ def _patient_html(
         sd_from_a = _site_sd_from_a(r, shown)
         if sd_from_a is not None:
             shown = shown.assign(**{"sd of |eps| from A, serial (mm)": sd_from_a})
-        parts.append(table_html(shown, digits=2))
+        parts.append(table_html(shown, digits=2, href="tables/sites.csv" if name else None))
     parts.append("</details></section>")
     return "".join(parts)
 
@@ -342,6 +457,8 @@ def render_html(
     sections: Sequence[HtmlSection] = (),
     site_summary: pd.DataFrame | None = None,
     headings: Sequence[str] | None = None,
+    session_names: Sequence[str] | None = None,
+    figure_paths: Mapping[bytes, str] | None = None,
 ) -> str:
     """The whole report as one HTML document (a ``str``).
 
@@ -371,6 +488,13 @@ def render_html(
         For each result, how its section is titled after "Patient" (default: its patient id;
         the report passes :attr:`fulcrum_analysis.report._sessions.SessionKey.heading`, which
         tells two sessions of one patient apart).
+    session_names
+        For each result, the name of its files (``patients/NAME.json``, ``figures/NAME-*.png``)
+        when the page is written beside them: the tables then link their CSV and JSON files.
+    figure_paths
+        PNG bytes to the path, relative to the page, of the file holding them: each such
+        figure opens full size on a tap or click and has its download link. The figures of a
+        section's ``files`` are found there too.
 
     Returns
     -------
@@ -378,6 +502,13 @@ def render_html(
         The document; every value from the data is escaped.
     """
     titles = [r.patient_id for r in results] if headings is None else list(headings)
+    names: list[str | None] = [None] * len(results) if session_names is None else [*session_names]
+    linked = session_names is not None
+    paths = dict(figure_paths or {})
+    for s in sections:
+        for rel, data in s.files:
+            if isinstance(data, bytes) and rel.endswith(".png"):
+                paths.setdefault(data, rel)
     nav = ['<li><a href="#summary">Cohort summary</a></li>']
     nav += [f'<li><a href="#{_e(s.anchor)}">{_e(s.title)}</a></li>' for s in sections]
     nav += [
@@ -407,18 +538,29 @@ def render_html(
                 cohort_figures["boxplot"],
                 "Fig. 8: |eps| at the biopsy sites, per patient, with the cohort mean and its "
                 "95 % interval (patients as clusters)",
+                paths.get(cohort_figures["boxplot"]),
             )
         )
     out.append("<h3>Patients</h3>")
     shown = [c for c in _PATIENT_COLUMNS if c in patients.columns]
-    out.append(table_html(patients[shown].rename(columns=_PATIENT_COLUMNS), digits=2))
+    out.append(
+        table_html(
+            patients[shown], digits=2, headings=_PATIENT_COLUMNS,
+            href="tables/patients.csv" if linked else None,
+        )
+    )  # fmt: skip
     out.append(
         '<p class="meta">Every column (standard deviations of A, conditioning, systematic '
         "and targeted means) is in <code>tables/patients.csv</code>.</p>"
     )
     if site_summary is not None and len(site_summary):
         out.append("<h3>Per biopsy site, over the cohort</h3>")
-        out.append(table_html(site_summary, digits=2, text_columns=("site", "kind")))
+        out.append(
+            table_html(
+                site_summary, digits=2, text_columns=("site", "kind"),
+                href="tables/site_summary.csv" if linked else None,
+            )
+        )  # fmt: skip
     out.append(f'<h3 id="failed">Sessions that could not be analysed ({len(failed)})</h3>')
     if failed:
         items = "".join(
@@ -432,13 +574,13 @@ def render_html(
 
     for s in sections:
         out.append(f'<section id="{_e(s.anchor)}"><h2>{_e(s.title)}</h2>{s.body_html}')
-        out += [_img(png, caption) for png, caption in s.figures]
+        out += [_img(png, caption, paths.get(png)) for png, caption in s.figures]
         out.append("</section>")
 
-    for k, (r, figs, sites, heading) in enumerate(
-        zip(results, patient_figures, site_frames, titles, strict=True)
+    for k, (r, figs, sites, heading, name) in enumerate(
+        zip(results, patient_figures, site_frames, titles, names, strict=True)
     ):
-        out.append(_patient_html(k, r, figs, sites, heading))
+        out.append(_patient_html(k, r, figs, sites, heading, paths, name))
 
     inputs = "".join(
         f'<tr><td class="text"><code>{_e(name)}</code></td>'
@@ -449,8 +591,10 @@ def render_html(
         f'<tr><td class="text">{_e(k)}</td><td class="text">{_e(v)}</td></tr>'
         for k, v in provenance.extra
     )
+    json_link = f'<p class="download">{download_link("summary.json", "JSON")}</p>' if linked else ""
     out += [
-        '<section id="provenance"><h2>Provenance</h2><table>',
+        '<section id="provenance"><h2>Provenance</h2><div class="table"><div class="scroll">'
+        "<table>",
         f'<tr><td class="text">package</td><td class="text">fulcrum-analysis '
         f"{_e(provenance.package_version)}</td></tr>",
         f'<tr><td class="text">command</td><td class="text"><code>'
@@ -458,10 +602,10 @@ def render_html(
         f'<tr><td class="text">date (UTC)</td><td class="text">{_e(provenance.created_utc)}'
         "</td></tr>",
         extra,
-        "</table><h3>Input files</h3>",
-        '<table class="inputs"><thead><tr><th class="text">file</th>'
-        '<th class="text">SHA-256</th></tr></thead>',
-        f"<tbody>{inputs}</tbody></table></section>",
+        f"</table></div>{json_link}</div><h3>Input files</h3>",
+        '<div class="table"><div class="scroll"><table class="inputs"><thead><tr>'
+        '<th class="text">file</th><th class="text">SHA-256</th></tr></thead>',
+        f"<tbody>{inputs}</tbody></table></div>{json_link}</div></section>",
         "</main></div></body></html>",
     ]
     return "\n".join(out)
