@@ -7,8 +7,15 @@ optional extra sections (the control study), one section per patient that folds
 (``<details>``: key numbers, the sd of A with serially correlated residuals first and the
 independent-noise one as its lower bound, Fig. 7, Fig. 6, the moving fulcrum, the site table
 with each site's sd from A), and the provenance (package version, command line, every input
-file with its SHA-256, date). The CSS is inline and there is no script (no network), so the
-page works offline, reads on a laptop or a phone, and prints.
+file with its SHA-256, date, the versions of numpy, scipy, pandas and matplotlib and the seed of
+the resampled intervals). The CSS is inline and there is no script (no network), so the page
+works offline, reads on a laptop or a phone, and prints.
+
+Written beside its files (:func:`render_html`'s ``session_names`` and ``figure_paths``), the page
+links them: each figure opens its PNG full size on a tap or click and its caption links the file;
+each table links its CSV, each session its JSON, the provenance ``summary.json``. Each numeric
+column has one precision (:func:`column_decimals`) and prose headings with units
+(:func:`prose_heading`), the column's own name on hover.
 
 Every string that comes from data (patient ids, file names, error messages, metadata) goes through
 :func:`html.escape`, after :func:`fulcrum_analysis._text.printable` (control and bidirectional
