@@ -28,6 +28,7 @@ from fulcrum_analysis.report.tables import (
     site_summary_table,
     site_table,
 )
+from fulcrum_analysis.report.view3d import view3d_script_tag
 from fulcrum_analysis.sim.control import ControlStudy
 from fulcrum_analysis.sites import SYSTEMATIC_SITES, site_sort_key
 from tests._control_study import control_study_of
@@ -286,6 +287,9 @@ def test_patient_id_with_script_is_escaped(tmp_path: Path) -> None:
     failed = FailedSession("<img src=x onerror=alert(1)>.mcap", "", "<i>bad</i>")
     rep = write_report([res, failed], tmp_path / "r", workers=1)
     page = rep.index_html.read_text()
+    own = view3d_script_tag()  # the page's one script, its 3D views' (issue 25 §6): no other
+    assert page.count(own) == 1
+    page = page.replace(own, "")
     assert "<script" not in page and "<img src=x" not in page and "<i>bad" not in page
     assert "&lt;script&gt;alert(&quot;x&quot;)&lt;/script&gt;" in page
     assert "&lt;img src=x onerror=alert(1)&gt;.mcap" in page

@@ -208,3 +208,67 @@ def test_report_as_a_working_document_in_chromium(index_html: Path, name: str) -
     for dist in ("numpy", "scipy", "pandas", "matplotlib"):
         assert prov.get(dist) == version(dist), (dist, prov)
     assert prov.get("seed of the resampled intervals") == "0"
+
+
+_CANVAS = """cv => ({view: cv.getAttribute("data-view"), png: cv.toDataURL(),
+                ink: (() => { const c = cv.getContext("2d"), d = c.getImageData(0, 0, cv.width,
+                  cv.height).data; let n = 0; for (let k = 3; k < d.length; k += 4) n += d[k] > 0;
+                  return n / (d.length / 4); })(),
+                width: cv.getBoundingClientRect().width})"""
+
+
+@pytest.mark.parametrize("name", list(WIDTHS))
+def test_each_session_has_a_3d_view_that_a_drag_turns_and_the_wheel_zooms(
+    index_html: Path, tmp_path: Path, name: str
+) -> None:
+    from playwright.sync_api import sync_playwright
+
+    width = WIDTHS[name]
+    errors: list[str] = []
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": width, "height": 900})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            requests: list[str] = []
+            page.on("request", lambda r: requests.append(r.url))
+            page.goto(index_html.as_uri(), wait_until="load")
+            n_views = page.locator("canvas.view3d").count()
+            canvas = page.locator("#patient-0 canvas.view3d")
+            canvas.scroll_into_view_if_needed()
+            first = canvas.evaluate(_CANVAS)
+            box = canvas.bounding_box()
+            assert box is not None
+            x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+            page.mouse.move(x, y)
+            page.mouse.down()
+            page.mouse.move(x + 80, y + 30, steps=6)
+            page.mouse.up()
+            turned = canvas.evaluate(_CANVAS)
+            page.screenshot(path=str(tmp_path / f"view3d-{name}.png"))
+            before_wheel = page.evaluate("window.scrollY")
+            page.mouse.wheel(0, -400)
+            page.wait_for_function(
+                "v => document.querySelector('#patient-0 canvas.view3d')"
+                ".getAttribute('data-view') !== v",
+                arg=turned["view"],
+            )
+            zoomed = canvas.evaluate(_CANVAS)
+            scrolled = page.evaluate("window.scrollY")
+            canvas.dblclick()
+            reset = canvas.evaluate(_CANVAS)
+        finally:
+            browser.close()
+
+    assert errors == []
+    assert [u for u in requests if not u.startswith(("file:", "data:"))] == []  # offline
+    assert n_views == 3  # one per session
+    assert first["view"] == "-0.700 0.350 1.000" and first["ink"] > 0.01  # drawn
+    assert first["width"] <= width - 20  # fits the phone's width
+    yaw, pitch, zoom = map(float, turned["view"].split())
+    assert (yaw, pitch, zoom) == (pytest.approx(0.1), pytest.approx(0.65), 1.0)  # 80, 30 px
+    assert turned["png"] != first["png"]  # the drag turned the drawing
+    assert float(zoomed["view"].split()[2]) > 1.5 and zoomed["png"] != turned["png"]
+    assert scrolled == before_wheel  # the wheel zoomed the view, it did not scroll the page
+    assert reset["view"] == first["view"] and reset["png"] == first["png"]

@@ -8,8 +8,9 @@ optional extra sections (the control study), one section per patient that folds
 independent-noise one as its lower bound, Fig. 7, Fig. 6, the moving fulcrum, the site table
 with each site's sd from A), and the provenance (package version, command line, every input
 file with its SHA-256, date, the versions of numpy, scipy, pandas and matplotlib and the seed of
-the resampled intervals). The CSS is inline and there is no script (no network), so the page
-works offline, reads on a laptop or a phone, and prints.
+the resampled intervals). The CSS is inline and the one script is inline too (the rotatable 3D
+view of each session beside Fig. 6, :mod:`fulcrum_analysis.report.view3d`; nothing else needs
+it), with no network, so the page works offline, reads on a laptop or a phone, and prints.
 
 Written beside its files (:func:`render_html`'s ``session_names`` and ``figure_paths``), the page
 links them: each figure opens its PNG full size on a tap or click and its caption links the file;
@@ -38,6 +39,7 @@ import pandas as pd
 
 from fulcrum_analysis._text import printable
 from fulcrum_analysis.report.patient import FailedSession, PatientResult
+from fulcrum_analysis.report.view3d import VIEW3D_CSS, view3d_html, view3d_script_tag
 
 __all__ = ["HtmlSection", "Provenance", "prose_heading", "render_html", "table_html"]
 
@@ -438,6 +440,8 @@ def _patient_html(
     ):
         if key in figures:
             parts.append(_img(figures[key], caption, paths.get(figures[key])))
+        if key == "axes":
+            parts.append(view3d_html(r, f"patient {heading}"))
     if len(site_frame):
         parts.append("<h3>Biopsy sites</h3>")
         drop = [c for c in ("patient", "session", "file") if c in site_frame.columns]
@@ -527,7 +531,7 @@ def render_html(
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
-        f"<title>{_e(title)}</title><style>{_CSS}</style></head>",
+        f"<title>{_e(title)}</title><style>{_CSS}{VIEW3D_CSS}</style></head>",
         '<body><div class="layout">',
         f'<nav class="toc" aria-label="Contents"><ul>{"".join(nav)}</ul></nav><main>',
         f"<h1>{_e(title)}</h1>",
@@ -613,6 +617,8 @@ def render_html(
         '<div class="table"><div class="scroll"><table class="inputs"><thead><tr>'
         '<th class="text">file</th><th class="text">SHA-256</th></tr></thead>',
         f"<tbody>{inputs}</tbody></table></div>{json_link}</div></section>",
-        "</main></div></body></html>",
+        "</main></div>",
+        view3d_script_tag() if any('<canvas class="view3d"' in part for part in out) else "",
+        "</body></html>",
     ]
     return "\n".join(out)
