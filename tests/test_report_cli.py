@@ -361,3 +361,50 @@ def test_compare_puts_two_reports_side_by_side(
     res = runner.invoke(app, ["compare", str(whole), str(one), "--csv", str(one / "summary.json")])
     assert res.exit_code == 1 and res.stderr.startswith(f"error: {one / 'summary.json'}: ")
     assert {p: p.read_bytes() for p in before} == before
+
+
+def _summary(d: Path, patients: list[tuple[str, str, float | None]], **cohort: object) -> Path:
+    d.mkdir()
+    doc = {
+        "generator": GENERATOR,
+        "cohort": {"n_patients": len(patients), "mean_error_mm": 1.0, **cohort},
+        "patients": [{"patient": p, "session": s, "mean_error_mm": v} for p, s, v in patients],
+        "provenance": {"package_version": "0.1.0", "estimator": "lsq",
+                       "moving-fulcrum window (s)": "60"},
+    }  # fmt: skip
+    (d / "summary.json").write_text(json.dumps(doc))
+    return d
+
+
+def test_compare_pairs_sessions_by_patient_and_session_and_refuses_what_is_not_a_summary(
+    tmp_path: Path,
+) -> None:
+    """A patient with two sessions is paired session by session whatever the order each report
+    lists them in; an undetermined number is a row with an empty side, not dropped; a
+    difference in how the reports were made is said; a summary of another shape is one line."""
+    a = _summary(tmp_path / "a", [("P1", "s1", 1.0), ("P1", "s2", 2.0), ("P2", "x", None)],
+                 definitions={"holds": {"mean_error_mm": None}})  # fmt: skip
+    b = _summary(tmp_path / "b", [("P1", "s2", 2.5), ("P1", "s1", 1.5), ("P2", "x", 3.0)])
+    doc = json.loads((b / "summary.json").read_text())
+    doc["provenance"]["estimator"] = "robust"
+    (b / "summary.json").write_text(json.dumps(doc))
+    res = runner.invoke(app, ["compare", str(a), str(b), "--csv", "-"])
+    assert res.exit_code == 0, res.output
+    rows = res.stdout.splitlines()
+    assert "patient,P1 (s1),mm,1,1.5,0.5" in rows and "patient,P1 (s2),mm,2,2.5,0.5" in rows
+    assert "patient,P2,mm,,3," in rows
+    assert "cohort,holds.mean_error_mm,mm,,," in rows  # undetermined in A, absent in B: kept
+    assert res.stderr == (
+        "note: the reports differ in estimator (lsq in A, robust in B): B - A mixes that change "
+        "with the data's\n"
+    )
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "summary.json").write_text(
+        json.dumps({"generator": GENERATOR, "cohort": {"mean_error_mm_ci95": ["x", 1]}})
+    )
+    res = runner.invoke(app, ["compare", str(a), str(tmp_path / "c")])
+    assert res.exit_code == 1
+    assert res.stderr == (
+        f"error: {tmp_path / 'c' / 'summary.json'}: is not a report's summary (expected a "
+        "number, got 'x')\n"
+    )

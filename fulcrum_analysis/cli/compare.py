@@ -10,9 +10,16 @@ from typing import Annotated
 import typer
 
 from fulcrum_analysis._atomic import write_text_atomic
-from fulcrum_analysis.cli._app import app, console, handle_errors, refuse_overwriting_input
+from fulcrum_analysis._text import printable
+from fulcrum_analysis.cli._app import app, console, handle_errors, refuse_overwriting_input, say
 
 __all__ = ["compare"]
+
+
+def _safe_line(line: str) -> str:
+    """A CSV line with its control characters escaped, a CRLF row end kept."""
+    end = "\r" if line.endswith("\r") else ""
+    return printable(line.removesuffix("\r")) + end
 
 
 def _num(value: float, unit: str) -> str:
@@ -55,11 +62,16 @@ def compare(
 
     cmp = compare_reports(report_a, report_b)
     text = csv_text(cmp.to_frame(), float_format="%.10g")
-    if csv == "-":
-        typer.echo(text, nl=False)
+    for key in cmp.differences():
+        say(f"note: the reports differ in {key} ({cmp.how_a[key]} in A, {cmp.how_b.get(key)} "
+            "in B): B - A mixes that change with the data's", err=True)  # fmt: skip
+    if csv == "-":  # a patient id from a file reaches a terminal: no control character with it
+        typer.echo("\n".join(_safe_line(line) for line in text.split("\n")), nl=False)
         return
     if csv is not None:  # before printing: a failed write must not follow a table
         write_text_atomic(csv, text)
+    for side, path, how in (("A", report_a, cmp.how_a), ("B", report_b, cmp.how_b)):
+        say(f"{side}: {path}: " + ", ".join(f"{k} {v}" for k, v in how.items()))
     shown = cmp.cohort
     if not every:
         shown = shown[~shown["metric"].str.contains(".", regex=False)

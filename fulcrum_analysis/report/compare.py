@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -68,22 +69,40 @@ def _cohort_numbers(cohort: dict[str, Any]) -> dict[str, float]:
     definition's numbers as ``<definition>.<name>``."""
     out: dict[str, float] = {}
 
+    def number(value: object) -> float:
+        if value is None:
+            return math.nan  # undetermined: shown empty, never dropped
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"expected a number, got {value!r}")
+        return float(value)
+
     def take(prefix: str, block: dict[str, Any]) -> None:
         for key, value in block.items():
-            if isinstance(value, bool):
-                continue
-            if isinstance(value, (int, float)):
-                out[prefix + key] = float(value)
-            elif isinstance(value, list) and len(value) == 2 and key.endswith("_ci95"):
-                low, high = value
-                out[prefix + key + "_low"] = math.nan if low is None else float(low)
-                out[prefix + key + "_high"] = math.nan if high is None else float(high)
+            if key.endswith("_ci95"):
+                low, high = (None, None) if value is None else value
+                out[prefix + key + "_low"] = number(low)
+                out[prefix + key + "_high"] = number(high)
+            elif value is None or (isinstance(value, (int, float)) and not isinstance(value, bool)):
+                out[prefix + key] = number(value)
 
     take("", cohort)
     for definition, block in (cohort.get("definitions") or {}).items():
-        if isinstance(block, dict):
-            take(f"{definition}.", block)
+        take(f"{definition}.", block)
     return out
+
+
+def _how(doc: dict[str, Any]) -> dict[str, str]:
+    """What made a report's numbers: the package's version, the fulcrum fit, the moving
+    fulcrum's window, the interval's method and confidence."""
+    prov, interval = doc.get("provenance") or {}, (doc.get("cohort") or {}).get("interval") or {}
+    confidence = interval.get("confidence")
+    return {
+        "version": str(prov.get("package_version", "?")),
+        "estimator": str(prov.get("estimator", "?")),
+        "window (s)": str(prov.get("moving-fulcrum window (s)", "?")),
+        "interval": f"{interval.get('method', '?')}"
+        + ("" if confidence is None else f" {100 * float(confidence):g} %"),
+    }
 
 
 @dataclass(frozen=True)
@@ -98,14 +117,23 @@ class ReportComparison:
         One row per cohort number: ``metric``, ``unit``, ``a``, ``b``, ``b_minus_a`` (empty
         where either side has none).
     patients
-        One row per patient (by patient id, in A's order then B's new ones): ``patient``,
+        One row per patient (by patient id, in A's order then B's new ones; a patient with
+        several sessions in either report by patient and session): ``patient``,
         ``a_mean_error_mm``, ``b_mean_error_mm``, ``b_minus_a_mm``.
+    how_a, how_b
+        What made each report's numbers (version, fulcrum fit, window, interval method).
     """
 
     a: Path
     b: Path
     cohort: pd.DataFrame
     patients: pd.DataFrame
+    how_a: dict[str, str]
+    how_b: dict[str, str]
+
+    def differences(self) -> list[str]:
+        """What the two reports were made with that differs (``how_a`` against ``how_b``)."""
+        return [k for k in self.how_a if self.how_a[k] != self.how_b.get(k)]
 
     def __repr__(self) -> str:
         """One line: the two reports and how many numbers and patients are compared."""
@@ -125,16 +153,23 @@ class ReportComparison:
         return frame[["table", "name", "unit", "a", "b", "b_minus_a"]]
 
 
-def _patient_means(doc: dict[str, Any]) -> dict[str, float]:
-    out: dict[str, float] = {}
+def _patient_rows(doc: dict[str, Any]) -> list[tuple[str, str, float]]:
+    """(patient, session, mean |eps|) of each analysed session, in the report's order."""
+    rows = []
     for p in doc.get("patients") or []:
         if isinstance(p, dict) and "patient" in p:
-            key = str(p["patient"])
-            if key in out:  # two sessions of one patient: tell them apart by session
-                key = f"{key} ({p.get('session', '?')})"
             value = p.get("mean_error_mm")
-            out[key] = math.nan if value is None else float(value)
-    return out
+            if value is not None and not isinstance(value, (int, float)):
+                raise ValueError(f"patient {p['patient']!r}: mean_error_mm is {value!r}")
+            rows.append((str(p["patient"]), str(p.get("session", "")),
+                         math.nan if value is None else float(value)))  # fmt: skip
+    return rows
+
+
+def _keyed(rows: list[tuple[str, str, float]], shared: set[str]) -> dict[str, float]:
+    """The rows by patient; a patient with several sessions in either report (``shared``) by
+    patient and session, the same key on both sides."""
+    return {(f"{p} ({s})" if p in shared else p): v for p, s, v in rows}
 
 
 def compare_reports(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> ReportComparison:
@@ -146,19 +181,21 @@ def compare_reports(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> Rep
         Either directory is not a report (see :func:`read_summary`).
     """
     doc_a, doc_b = read_summary(a), read_summary(b)
-    ca, cb = _cohort_numbers(doc_a.get("cohort") or {}), _cohort_numbers(doc_b.get("cohort") or {})
+    ca, ra = _numbers_of(doc_a, Path(a))
+    cb, rb = _numbers_of(doc_b, Path(b))
     names = [*ca, *(k for k in cb if k not in ca)]
     nan = math.nan
     cohort = pd.DataFrame(
         {
-            "metric": names,
+            "metric": pd.Series(names, dtype=object),
             "unit": [_unit(n.rsplit(".", 1)[-1]) for n in names],
             "a": [ca.get(n, nan) for n in names],
             "b": [cb.get(n, nan) for n in names],
         }
     )
     cohort["b_minus_a"] = cohort["b"] - cohort["a"]
-    pa, pb = _patient_means(doc_a), _patient_means(doc_b)
+    repeated = {p for rows in (ra, rb) for p, n in Counter(p for p, _, _ in rows).items() if n > 1}
+    pa, pb = _keyed(ra, repeated), _keyed(rb, repeated)
     ids = [*pa, *(k for k in pb if k not in pa)]
     patients = pd.DataFrame(
         {
@@ -168,4 +205,17 @@ def compare_reports(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> Rep
         }
     )
     patients["b_minus_a_mm"] = patients["b_mean_error_mm"] - patients["a_mean_error_mm"]
-    return ReportComparison(Path(a), Path(b), cohort, patients)
+    return ReportComparison(Path(a), Path(b), cohort, patients, _how(doc_a), _how(doc_b))
+
+
+def _numbers_of(
+    doc: dict[str, Any], out_dir: Path
+) -> tuple[dict[str, float], list[tuple[str, str, float]]]:
+    """The cohort numbers and the patient rows of one report; a ``summary.json`` whose
+    structure is not a report's is one :class:`InvalidInputError` naming it."""
+    try:
+        return _cohort_numbers(doc.get("cohort") or {}), _patient_rows(doc)
+    except (TypeError, ValueError, AttributeError) as err:
+        raise InvalidInputError(
+            f"is not a report's summary ({err})", path=out_dir / "summary.json"
+        ) from None
