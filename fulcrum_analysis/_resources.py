@@ -40,5 +40,8 @@ def data_file(name: str) -> Path:
 def json_schema(name: str) -> dict[str, Any]:
     """A JSON schema of the toolkit's documents: ``"analyze-output"`` (``analyze --json``) or
     ``"session-metadata"`` (the metadata record of a session file)."""
+    schemas = [k.removesuffix(".schema.json") for k in DATA_FILES if k.endswith(".schema.json")]
+    if name not in schemas:
+        raise KeyError(f"no JSON schema {name!r}; there are {', '.join(schemas)}")
     doc: dict[str, Any] = json.loads(data_file(f"{name}.schema.json").read_text(encoding="utf-8"))
     return doc

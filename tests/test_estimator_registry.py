@@ -14,6 +14,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 
 _TOY = r"""
@@ -73,3 +75,13 @@ def test_an_estimator_added_to_the_registry_appears_everywhere(tmp_path: Path) -
     assert got["labels"]["toy"] == "a toy estimator (a constant J)"
     # the toy is a constant J from the same start: the same run as the constant baseline
     assert got["toy_mean_mm"] == got["constant_mean_mm"]
+
+
+def test_a_variant_of_an_estimator_that_is_not_registered_is_not_listed(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from fulcrum_analysis.core import jacobian
+
+    monkeypatch.delitem(jacobian.ESTIMATORS, "constant")
+    assert jacobian.study_estimators() == ("eq3", "rls", "kalman", "broyden")
+    assert jacobian.STUDY_VARIANTS["constant_fit"].start == "fitted"

@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 
 from fulcrum_analysis._resources import FOXGLOVE_LAYOUT, data_file
 from fulcrum_analysis.cli import app
-from fulcrum_analysis.io import describe_file
+from fulcrum_analysis.io import FRAME_ID, describe_file
 
 runner = CliRunner()
 REPO = Path(__file__).resolve().parents[1]
@@ -44,6 +44,9 @@ def test_the_layout_is_written_beside_the_sessions_and_names_only_what_they_hold
                               "-j", "1"])  # fmt: skip
     assert res.exit_code == 0, res.output
     written = out / FOXGLOVE_LAYOUT
+    assert res.stdout.splitlines()[-1] == (
+        f"to replay a session in Foxglove, open it with the layout {written}"
+    )
     assert written.read_bytes() == (REPO / "data_schema" / FOXGLOVE_LAYOUT).read_bytes()
     assert data_file(FOXGLOVE_LAYOUT).read_bytes() == written.read_bytes()
     layout = json.loads(written.read_text())
@@ -59,7 +62,11 @@ def test_the_layout_is_written_beside_the_sessions_and_names_only_what_they_hold
             assert field in FIELDS[types[topic]], (name, path)
             named.add(topic)
     assert named <= set(types), named - set(types)
-    assert layout["configById"]["3D!probe"]["followTf"] == "robot_base"  # the sessions' frame
+    # the 3D panel draws poses (not PointStamped: no such type in its list), in our frame
+    assert {types[t] for t in layout["configById"]["3D!probe"]["topics"]} == {
+        "geometry_msgs/msg/PoseStamped"
+    }
+    assert layout["configById"]["3D!probe"]["followTf"] == FRAME_ID
     # a layout of the user's in that folder is kept
     written.write_text("{}")
     res = runner.invoke(app, ["simulate", "cohort", str(out), "-n", "1", "--rate-hz", "10",

@@ -133,6 +133,9 @@ def cohort(
     for p in removed:
         typer.echo(f"removed {p} (left by an earlier, larger run)")
     typer.echo(f"wrote {len(paths)} session(s) (seed {seed}) to {out_dir} in {elapsed:.1f} s")
+    layout = Path(out_dir) / "foxglove-layout.json"  # sim.cohort writes it beside a pose log
+    if log.value == "poses" and layout.is_file():
+        typer.echo(f"to replay a session in Foxglove, open it with the layout {layout}")
     # --force keeps .mcap files that are not the simulator's: `report` would mix them in
     written = set(paths)
     others = sorted(

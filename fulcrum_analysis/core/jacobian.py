@@ -833,20 +833,26 @@ class EstimatorVariant:
     base: str
     label: str
     colour: str
+    #: Where its J starts: the lever about the ``"measured"`` fulcrum (the estimators' start)
+    #: or about the ``"fitted"`` one (the least-squares fulcrum of a calibration sweep).
+    start: Literal["measured", "fitted"] = "measured"
 
 
 #: The control study's variants: ``constant_fit``, the second baseline, is the constant J
 #: started from the lever about the fitted fulcrum instead of the measured one.
 STUDY_VARIANTS: Mapping[str, EstimatorVariant] = {
-    "constant_fit": EstimatorVariant("constant", "J constant (fitted fulcrum)", "#ff9896"),
+    "constant_fit": EstimatorVariant(
+        "constant", "J constant (fitted fulcrum)", "#ff9896", start="fitted"
+    ),
 }
 
 
 def study_estimators() -> tuple[str, ...]:
-    """The control study's columns, in Table 1's order: :data:`ESTIMATORS`, then
-    :data:`STUDY_VARIANTS`. Read by the study, the command line's help, the figures and the
-    tables: an estimator added to :data:`ESTIMATORS` appears in each."""
-    return (*ESTIMATORS, *STUDY_VARIANTS)
+    """The control study's columns, in Table 1's order: :data:`ESTIMATORS`, then the
+    :data:`STUDY_VARIANTS` of estimators registered there. Read by the study, the command
+    line's help, the figures and the tables: an estimator added to :data:`ESTIMATORS` appears
+    in each."""
+    return (*ESTIMATORS, *(n for n, v in STUDY_VARIANTS.items() if v.base in ESTIMATORS))
 
 
 def estimator_label(name: str) -> str:

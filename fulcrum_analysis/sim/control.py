@@ -137,6 +137,12 @@ def make_estimator(
     return est
 
 
+def _starts_fitted(name: str) -> bool:
+    """Whether the estimator ``name`` starts from the lever about the fitted fulcrum."""
+    variant = STUDY_VARIANTS.get(name)
+    return variant is not None and variant.start == "fitted"
+
+
 def _check_estimator(name: str) -> None:
     renamed_estimator("estimators", name)
     if name not in ESTIMATORS:
@@ -706,7 +712,7 @@ def run_control_study(
         app,
         [
             make_estimator(
-                name, initial_fit if name == "constant_fit" else initial, structure=structure
+                name, initial_fit if _starts_fitted(name) else initial, structure=structure
             )
             for name in names
         ],
