@@ -37,6 +37,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis._atomic import atomic_path
+from fulcrum_analysis.io._digest import HashingFile, hashing_file_for
 from fulcrum_analysis.errors import (
     CorruptFileError,
     FulcrumAnalysisError,
@@ -657,10 +658,17 @@ def _next_chunk(buf: npt.NDArray[np.uint8], start: int, limit: int) -> int | Non
     return None
 
 
-def _with_salvage_hint(err: CorruptFileError, path: str) -> CorruptFileError:
-    """``err``, saying what ``--salvage`` would recover from the file (when it would)."""
+def _with_salvage_hint(
+    err: CorruptFileError, path: str, f: BinaryIO | None = None
+) -> CorruptFileError:
+    """``err``, saying what ``--salvage`` would recover from the file (when it would).
+
+    ``f``: the refused reader's open file, walked again by the salvaging reader without
+    opening the file a second time (a hashed file is read once into memory, for the walk and
+    the digest alike).
+    """
     try:
-        with McapReader(path, salvage=True) as r:
+        with McapReader(path, salvage=True, _file=f) as r:
             scan = r.scan()
     except FulcrumAnalysisError:
         return err
@@ -704,28 +712,43 @@ class McapReader:
     """
 
     def __init__(
-        self, path: str | os.PathLike[str], *, validate_crcs: bool = True, salvage: bool = False
+        self,
+        path: str | os.PathLike[str],
+        *,
+        validate_crcs: bool = True,
+        salvage: bool = False,
+        _file: BinaryIO | None = None,
     ) -> None:
         self.path = os.fspath(path)
         self.validate_crcs = validate_crcs
         self.salvage = salvage
         self.damage: list[str] = []  # what a salvaging open found wrong
-        try:
-            self._f: BinaryIO = open(self.path, "rb")  # closed by close()
-        except FileNotFoundError as err:
-            raise MissingFileError("does not exist", path=self.path) from err
-        except IsADirectoryError as err:
-            raise CorruptFileError("is a directory, expected an MCAP file", path=self.path) from err
+        self._owns = _file is None  # a reader handed an open file leaves it open
+        if _file is not None:
+            self._f: BinaryIO = _file
+            _file.seek(0)
+        else:
+            try:
+                # read through the digest of a hashing(path) block, if any (io/_digest.py)
+                self._f = hashing_file_for(self.path, open(self.path, "rb"))  # type: ignore[assignment]
+            except FileNotFoundError as err:
+                raise MissingFileError("does not exist", path=self.path) from err
+            except IsADirectoryError as err:
+                raise CorruptFileError(
+                    "is a directory, expected an MCAP file", path=self.path
+                ) from err
         try:
             with _unexpected_as_corrupt(self.path):
                 self._open()
         except CorruptFileError as err:
-            self._f.close()
             if salvage or not getattr(err, "salvageable", True):
+                self.close()
                 raise
-            raise _with_salvage_hint(err, self.path) from err.__cause__
+            hinted = _with_salvage_hint(err, self.path, self._f)
+            self.close()
+            raise hinted from err.__cause__
         except BaseException:
-            self._f.close()
+            self.close()
             raise
 
     def __enter__(self) -> McapReader:
@@ -735,7 +758,12 @@ class McapReader:
         self.close()
 
     def close(self) -> None:
-        """Close the file."""
+        """Close the file (a hashed one once its digest is complete: io/_digest.py)."""
+        if not self._owns:
+            return
+        if isinstance(self._f, HashingFile) and not self._f.closed:
+            with contextlib.suppress(OSError):
+                self._f.hexdigest()
         self._f.close()
 
     def _fail(self, message: str) -> CorruptFileError:
@@ -901,7 +929,7 @@ class McapReader:
         except CorruptFileError as err:
             if self.salvage or not getattr(err, "salvageable", True):
                 raise
-            raise _with_salvage_hint(err, self.path) from err.__cause__
+            raise _with_salvage_hint(err, self.path, self._f) from err.__cause__
 
 
 class _RunningCrc:
@@ -1153,7 +1181,10 @@ class _Walk:
         if limit <= 8:
             m: bytes | mmap.mmap = b""
         else:
-            m = mmap.mmap(r._f.fileno(), 0, access=mmap.ACCESS_READ)
+            if isinstance(r._f, HashingFile):  # the bytes the digest also needs: read once
+                m = r._f.read_all()
+            else:
+                m = mmap.mmap(r._f.fileno(), 0, access=mmap.ACCESS_READ)
         buf = np.frombuffer(m, dtype=np.uint8) if limit > 8 else np.zeros(0, np.uint8)
         try:
             pos = 8

@@ -41,6 +41,7 @@ from fulcrum_analysis.core.moving import (
 )
 from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io import LoadOptions, SessionTopics, read_session
+from fulcrum_analysis.io._digest import hashing
 from fulcrum_analysis.report.figures import subsample_indices
 from fulcrum_analysis.session import Session, patient_id_problem
 
@@ -447,13 +448,19 @@ def analyze_patient(
     """
     opts = options or PatientOptions()
     p = Path(path)
+    # the digest comes from the bytes the reader reads (one pass over an MCAP file: io/_digest)
+    sha = ""
     try:
-        sha = file_sha256(p)
-    except OSError as err:
-        return FailedSession(p.name, "", f"{p}: cannot read the file: {err.strerror or err}")
-    try:
-        session = read_session(p, topics=opts.topics, options=opts.load, truth=True)
+        with hashing(p) as digest:
+            try:
+                session = read_session(p, topics=opts.topics, options=opts.load, truth=True)
+            finally:
+                sha = digest.hexdigest()
         return result_from_session(session, opts, file_name=p.name, sha256=sha)
+    except OSError as err:
+        if not sha:
+            return FailedSession(p.name, "", f"{p}: cannot read the file: {err.strerror or err}")
+        return FailedSession(p.name, sha, failure_message(p, err))
     except FulcrumAnalysisError as err:
         if err.path is None:
             err.with_path(p)
