@@ -296,13 +296,13 @@ def analyze(
         )
     require_input(file)
     from fulcrum_analysis.analysis import analyze_session
-    from fulcrum_analysis.io import read_session
-    from fulcrum_analysis.io.session_io import session_kinematic_budget
+    from fulcrum_analysis.io.session_io import load_joint_session, session_kinematic_budget
 
     # with --json -, stdout carries the JSON only and the summary goes to stderr
     out = console(stderr=json_out == "-")
     with progress_bar("reading") as progress:
-        session = read_session(file, options=load, progress=progress)
+        # the joint log kept for the budget: the file is read once (issue 23)
+        (session, _, _), joints = load_joint_session(file, options=load, progress=progress)
         progress.stage("analysing")
         res = analyze_session(
             session,
@@ -316,7 +316,7 @@ def analyze(
         budget = None
         if kinematic_sd is not None:
             progress.stage("kinematic budget")
-            budget = session_kinematic_budget(session, load, kinematic_sd)
+            budget = session_kinematic_budget(session, load, kinematic_sd, joints)
     if json_out is not None:  # before the summary: a failed write leaves one error line only
         doc = {**res.to_json_dict(), "loading": load.to_json_dict()}
         if budget is not None:

@@ -202,17 +202,8 @@ def _report(
 
     if cluster is not None:  # the workers' working directories are not ours
         cohort_dir = cohort_dir.absolute()
-    options = PatientOptions(
-        estimator=estimator.value,
-        window_s=window_s,
-        load=load,
-    )
-    start = time.perf_counter()
-    sections, extra = [], {}
     if kinematic_sd is not None:
         from fulcrum_analysis.io.robot import load_robot, read_kinematic_sd
-        from fulcrum_analysis.report.budget_section import budget_rows, budget_section
-        from fulcrum_analysis.report.cohort import find_sessions
 
         if load.robot is None:
             raise typer.BadParameter(
@@ -220,19 +211,18 @@ def _report(
                 param_hint="--kinematic-sd",
             )
         read_kinematic_sd(kinematic_sd, load_robot(load.robot).chain)  # a bad file: fail now
-        with progress_bar("kinematic budget") as update:
-            if cluster is not None:
-                rows = budget_rows(find_sessions(cohort_dir), load, kinematic_sd, cluster)
-            else:
-                with shut_down_after(local_process_pool(workers or os.cpu_count() or 1)) as pool:
-                    rows = budget_rows(find_sessions(cohort_dir), load, kinematic_sd, pool)
-        sections.append(budget_section(rows, os.fspath(kinematic_sd)))
-        extra["kinematic_budget"] = {"kinematic_sd": os.fspath(kinematic_sd), "sessions": rows}
+    # the kinematic budget, if asked, is computed by each session's task, from its one read
+    options = PatientOptions(
+        estimator=estimator.value,
+        window_s=window_s,
+        load=load,
+        kinematic_sd=None if kinematic_sd is None else os.fspath(kinematic_sd),
+    )
+    start = time.perf_counter()
     with progress_bar("analysing sessions", then=WRITING) as update:
         rep = report_cohort(
             cohort_dir, output, executor=cluster, workers=workers, options=options,
             command_line=_command_line(ctx), force=force, progress=update,
-            sections=sections, extra_summary=extra,
             formats=DEFAULT_FORMATS if formats is None else formats.split(","),
         )  # fmt: skip
     if not rep.results:

@@ -10,6 +10,7 @@ column with numpy; a bad cell is reported with its line number (the header is li
 
 from __future__ import annotations
 
+import io
 import os
 from dataclasses import dataclass
 
@@ -18,6 +19,7 @@ import pandas as pd
 
 from fulcrum_analysis.errors import SessionFormatError, UnknownSiteError
 from fulcrum_analysis.io import _cdr
+from fulcrum_analysis.io._digest import read_hashed
 from fulcrum_analysis.io._format import (
     CSV_TIME_UNITS,
     CSV_UNITS,
@@ -59,11 +61,12 @@ _MAX_HEADER_BYTES = 1 << 16
 MAX_UNKNOWN_COLUMNS = 64
 
 
-def _header(path: str) -> list[str]:
-    """The column names of line 1, read by itself in bounded time and memory (pandas would
-    build a column per name before any check: a million names, a gigabyte)."""
-    with open(path, "rb") as f:
-        raw = f.readline(_MAX_HEADER_BYTES + 1)
+def _header(path: str, data: bytes) -> list[str]:
+    """The column names of line 1 of the file's bytes ``data``, checked in bounded time and
+    memory before pandas sees them (pandas would build a column per name before any check: a
+    million names, a gigabyte)."""
+    cut = data.find(b"\n", 0, _MAX_HEADER_BYTES + 1)
+    raw = data[: cut + 1] if cut >= 0 else data[: _MAX_HEADER_BYTES + 1]
     if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
         raise SessionFormatError("line 1: is UTF-16 text; save the CSV as UTF-8", path=path)
     if len(raw) > _MAX_HEADER_BYTES:
@@ -92,12 +95,16 @@ def _header(path: str) -> list[str]:
     return names
 
 
-def _table(path: str, required: tuple[str, ...], what: str) -> pd.DataFrame:
-    if os.path.getsize(path):
-        _header(path)
+def _table(path: str, data: bytes, required: tuple[str, ...], what: str) -> pd.DataFrame:
+    if data:
+        _header(path, data)
     try:
         frame = pd.read_csv(
-            path, dtype=str, keep_default_na=False, skip_blank_lines=False, skipinitialspace=True
+            io.BytesIO(data),
+            dtype=str,
+            keep_default_na=False,
+            skip_blank_lines=False,
+            skipinitialspace=True,
         )
     except FileNotFoundError:
         raise
@@ -284,9 +291,11 @@ def read_csv_streams(
         strictly increasing, an unknown site: each naming the line.
     """
     spath = os.fspath(path)
-    names = set(_header(spath)) if os.path.getsize(spath) else set()
+    data = read_hashed(spath)  # one read (and the report's digest from it: io/_digest)
+    names = set(_header(spath, data)) if data else set()
     orient = _U if set(_U) <= names and not set(_Q) <= names else _Q
-    frame = _table(spath, ("t", *_W, *orient), "pose")
+    frame = _table(spath, data, ("t", *_W, *orient), "pose")
+    del data
     stamp = _stamps(frame, spath, fmt.time_unit)
     _check_order(stamp, frame["t"], spath)
     scale = CSV_UNITS[fmt.units]
@@ -311,7 +320,7 @@ def read_csv_streams(
         streams.tip = PointStream("tip", stamp.copy(), tip, {frame_id})
     if events is not None:
         epath = os.fspath(events)
-        ev = _table(epath, ("t", "site"), "biopsy core")
+        ev = _table(epath, read_hashed(epath), ("t", "site"), "biopsy core")
         ev_stamp = _stamps(ev, epath, fmt.time_unit)
         sites = [str(s).strip() for s in ev["site"]]
         for i, site in enumerate(sites):

@@ -37,13 +37,13 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis._atomic import atomic_path
-from fulcrum_analysis.io._digest import HashingFile, hashing_file_for
 from fulcrum_analysis.errors import (
     CorruptFileError,
     FulcrumAnalysisError,
     MissingFileError,
     SessionFormatError,
 )
+from fulcrum_analysis.io._digest import HashingFile, hashing_file_for
 
 __all__ = [
     "MAGIC",

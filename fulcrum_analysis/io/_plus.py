@@ -20,6 +20,7 @@ import re
 import numpy as np
 
 from fulcrum_analysis.errors import SessionFormatError
+from fulcrum_analysis.io._digest import open_hashed
 from fulcrum_analysis.io._format import METADATA_NAME
 from fulcrum_analysis.io._mapping import PoseStream, Streams
 from fulcrum_analysis.io.robot import rotation_to_quaternion
@@ -50,7 +51,7 @@ def is_plus_file(path: str | os.PathLike[str]) -> bool:
 def _header(path: str) -> tuple[list[tuple[int, str, str]], int]:
     """The ``(line number, key, value)`` of every header line, and the header's size in bytes."""
     fields: list[tuple[int, str, str]] = []
-    with open(path, "rb") as f:
+    with open_hashed(path) as f:  # the report's digest from the same open (io/_digest)
         n = 0
         while True:
             raw = f.readline(_MAX_LINE + 1)

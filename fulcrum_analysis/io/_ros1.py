@@ -17,6 +17,7 @@ and each connection the loaders decode has the md5sum of the layout its type nam
 from __future__ import annotations
 
 import bz2
+import contextlib
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -85,7 +86,7 @@ def _u(fields: dict[str, bytes], name: str, size: int, where: str, path: str) ->
     return int.from_bytes(value, "little")
 
 
-def walk_chunks(path: str, listed: list[int]) -> list[ChunkHead]:
+def walk_chunks(path: str, listed: list[int], file: BinaryIO | None = None) -> list[ChunkHead]:
     """Every chunk record between the bag header and the index, in file order.
 
     ``listed``: the chunk positions the index lists (rosbags' ``chunk_infos``). The records
@@ -94,7 +95,9 @@ def walk_chunks(path: str, listed: list[int]) -> list[ChunkHead]:
     MCAP reader allows a file of this size.
     """
     size = Path(path).stat().st_size
-    with open(path, "rb") as f:
+    # ``file``: the bag reader's open file (the bag is opened once: its digest comes from it)
+    with open(path, "rb") if file is None else contextlib.nullcontext(file) as f:
+        f.seek(0)
         if f.read(len(_MAGIC)) != _MAGIC:
             raise CorruptFileError("not a ROS 1 bag of version 2.0 (no #ROSBAG V2.0)", path=path)
         fields, data_pos, dlen = _record(f, len(_MAGIC), size, path)

@@ -27,10 +27,12 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError, MissingFileError
+from fulcrum_analysis.io._digest import hashing_file_for
 from fulcrum_analysis.io._mcap import (
     McapChannel,
     McapReader,
     McapSalvage,
+    McapScan,
     McapSchema,
     MessageBatch,
     _rows_at,
@@ -183,6 +185,10 @@ class McapSource(Source):
         super().__init__(path)
         self.reader = McapReader(path, salvage=salvage)
         self.salvage: McapSalvage | None = None  # what a salvaging read found, once read
+        #: decompress and CRC-check every chunk as :meth:`read` walks the file (``validate``:
+        #: the container checked in the pass that reads the session)
+        self.check_chunks = False
+        self.scan: McapScan | None = None  # the walk of :meth:`read`, once it completed
 
     def close(self) -> None:
         self.reader.close()
@@ -221,7 +227,8 @@ class McapSource(Source):
         def put(b: MessageBatch) -> None:
             sink(RawBatch(b.channel_id, b.index, b.log_time.astype(np.int64), b.data))
 
-        scan = self.reader.scan(want, put, progress=progress)
+        scan = self.reader.scan(want, put, check_chunks=self.check_chunks, progress=progress)
+        self.scan = scan
         self.salvage = scan.salvage
         topics = {
             cid: self._topic(ch, scan.schemas.get(ch.schema_id), counts)
@@ -697,7 +704,18 @@ def _fast_ros1_reader(path: Path) -> Any:
     from rosbags.rosbag1 import Reader
     from rosbags.rosbag1.reader import Header, ReaderError, RecordType, read_uint32
 
+    class HashedPath(type(path)):  # type: ignore[misc]
+        """The bag's path, opened through the digest of a hashing block (io/_digest)."""
+
+        def open(self, mode: str = "r", *args: Any, **kwargs: Any) -> Any:
+            f = super().open(mode, *args, **kwargs)
+            return hashing_file_for(os.fspath(self), f) if mode == "rb" else f
+
     class FastIndexReader(Reader):
+        def __init__(self, path: Path) -> None:
+            super().__init__(path)
+            self.path = HashedPath(self.path)
+
         def read_index_data(self, pos: int, indexes: dict[int, list[Any]]) -> None:
             bio = self.bio
             if bio is None:
@@ -726,7 +744,8 @@ class Ros1Source(_RosbagsSource):
         super().__init__(path)
         try:  # the chunks rosbags' index lists must be every chunk of the file (io._ros1)
             listed = [int(info.pos) for info in getattr(self.reader, "chunk_infos", [])]
-            self.chunk_heads = {c.pos: c for c in walk_chunks(path, listed)}
+            heads = walk_chunks(path, listed, self.reader.bio)  # the reader's open file
+            self.chunk_heads = {c.pos: c for c in heads}
         except BaseException:
             self.close()
             raise

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError
 from fulcrum_analysis.io._format import LoadOptions, is_csv
+from fulcrum_analysis.io._mapping import read_streams
 from fulcrum_analysis.io._mcap import McapAttachmentInfo, McapSalvage, McapScan
 from fulcrum_analysis.io._plus import is_plus_file, plus_transforms
 from fulcrum_analysis.io._source import McapSource, Ros1Source, Rosbag2Source, Source, open_source
@@ -22,9 +23,11 @@ from fulcrum_analysis.io.session_io import (
     FORMAT_VERSION,
     FRAME_ID,
     METADATA_NAME,
+    LoadedSession,
     SessionTopics,
     load_session,
     parse_probe_length_m,
+    session_of_streams,
 )
 from fulcrum_analysis.session import SalvageReport, patient_id_problem
 
@@ -499,11 +502,27 @@ def validate_file(
     problems: list[str] = []
     if is_csv(spath) or is_plus_file(spath):  # no container of ours: the session it loads
         return _validate_bag(spath, topics, options)
+    options = options or LoadOptions()
+    if topics is not None:
+        options = replace(options, topics=topics)
+    # one pass (issue 23): the walk that reads the session also decompresses and CRC-checks
+    # every chunk; only a session that fails to load before that walk completed (a missing or
+    # mistyped topic) has its container walked after, to put a damaged container first
+    failure: FulcrumAnalysisError | None = None
+    loaded: LoadedSession | None = None
     try:
-        with open_source(spath, salvage=options is not None and options.salvage) as source:
+        with open_source(spath, salvage=options.salvage) as source:
             if not isinstance(source, McapSource):
-                return _validate_bag(spath, topics, options)
-            scan = source.reader.scan(check_chunks=True)
+                return _validate_bag(spath, topics, options, source)
+            source.check_chunks = True
+            try:
+                streams = read_streams(source, options)
+                loaded = session_of_streams(streams, source, options)[0]
+            except CorruptFileError:
+                raise
+            except FulcrumAnalysisError as err:
+                failure = err
+            scan = source.scan or source.reader.scan(check_chunks=True)
     except FulcrumAnalysisError as err:
         return ValidationResult(spath, (err.message,))
     except OSError as err:
@@ -519,13 +538,11 @@ def validate_file(
     frame: str | None = None
     report: SalvageReport | None = None
     reader_notes: tuple[str, ...] = ()
-    try:
-        session, frame, _ = load_session(spath, topics=topics, options=options)
+    if loaded is not None:
+        session, frame, _ = loaded
         report, reader_notes = session.salvage, session.notes
-    except CorruptFileError as err:
-        problems.append(err.message)
-    except FulcrumAnalysisError as err:
-        problems.append(err.message)
+    if failure is not None:
+        problems.append(failure.message)
     problems.extend(check_metadata(merged))
     return ValidationResult(
         spath, tuple(problems), frame, salvage=report, reader_notes=reader_notes
@@ -533,12 +550,20 @@ def validate_file(
 
 
 def _validate_bag(
-    path: str, topics: SessionTopics | None, options: LoadOptions | None
+    path: str,
+    topics: SessionTopics | None,
+    options: LoadOptions | None,
+    source: Source | None = None,
 ) -> ValidationResult:
     """A bag, a CSV or a PLUS file: the session as the loader sees it, with the metadata it
-    infers noted."""
+    infers noted (``source``: the bag already open, read from there)."""
     try:
-        session, frame, inferred = load_session(path, topics=topics, options=options)
+        if source is None:
+            session, frame, inferred = load_session(path, topics=topics, options=options)
+        else:
+            assert options is not None  # validate_file made them
+            streams = read_streams(source, options)
+            session, frame, inferred = session_of_streams(streams, source, options)[0]
     except FulcrumAnalysisError as err:
         return ValidationResult(path, (err.message,))
     problems = tuple(check_metadata(session.metadata))

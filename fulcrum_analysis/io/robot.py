@@ -9,6 +9,7 @@ only the kinematics matter here.
 from __future__ import annotations
 
 import functools
+import io
 import logging
 import os
 from collections import Counter
@@ -165,17 +166,22 @@ def load_chain(path: str | os.PathLike[str], base_link: str, tip_link: str) -> K
 
 def _parse(spath: str) -> Any:
     """The robot of a URDF file, parsed once by yourdfpy and checked to be a tree (a model of
-    20,000 joints costs a parse of some 60 us a joint: it is parsed once per load)."""
+    20,000 joints costs a parse of some 60 us a joint: it is parsed once per load); the file is
+    read once, its bytes checked as XML, then parsed."""
     if not os.path.isfile(spath):
         raise MissingFileError("no such robot model (URDF) file", path=spath)
     yourdfpy = _yourdfpy(spath)
-
+    with open(spath, "rb") as fh:
+        data = fh.read()
     try:
         # yourdfpy falls back on a recovering XML parser: a truncated file would load as a
         # smaller robot, so the file must first be well-formed XML
-        ElementTree.parse(spath)
+        ElementTree.fromstring(data)
         with _quiet_parser():
-            urdf = yourdfpy.URDF.load(spath, build_scene_graph=False, load_meshes=False)
+            urdf = yourdfpy.URDF.load(
+                io.BytesIO(data), mesh_dir=os.path.dirname(spath), build_scene_graph=False,
+                load_meshes=False,
+            )  # fmt: skip
     except Exception as err:  # lxml, KeyError, AttributeError...: any failure is "does not parse"
         if isinstance(err, KeyError):
             detail = f"a required attribute {err.args[0]!r} is missing"

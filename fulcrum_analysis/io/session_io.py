@@ -15,6 +15,7 @@ import numpy as np
 from fulcrum_analysis.core.budget import KinematicBudget, kinematic_budget
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError, SessionFormatError
 from fulcrum_analysis.io import _cdr, _schemas
+from fulcrum_analysis.io._digest import file_sha256, hashing
 from fulcrum_analysis.io._format import (
     _CHANNEL_META,
     _MM_PER_M,
@@ -37,12 +38,12 @@ from fulcrum_analysis.io._format import (
     probe_axis_vector,
     quaternion_to_axis,
 )
-from fulcrum_analysis.io._mapping import build_session, read_streams
+from fulcrum_analysis.io._mapping import JointStream, Streams, build_session, read_streams
 from fulcrum_analysis.io._mcap import ChannelData
 from fulcrum_analysis.io._mcap import write_mcap as _write_mcap
 from fulcrum_analysis.io._plus import is_plus_file, read_plus_streams
 from fulcrum_analysis.io._salvage import keep_what_pairs, with_salvage_report
-from fulcrum_analysis.io._source import open_source
+from fulcrum_analysis.io._source import Source, open_source
 from fulcrum_analysis.io.robot import (
     JOINTS_TOPIC,
     JointLog,
@@ -68,13 +69,17 @@ __all__ = [
     "SessionTopics",
     "axis_to_quaternion",
     "convert_recording",
+    "file_sha256",
+    "hashing",
     "load_csv_session",
+    "load_joint_session",
     "load_session",
     "parse_probe_length_m",
     "probe_axis_vector",
     "quaternion_to_axis",
     "read_session",
     "session_kinematic_budget",
+    "session_of_streams",
     "write_session",
 ]
 
@@ -328,14 +333,20 @@ def load_session(
     options = options or LoadOptions()
     if topics is not None:
         options = replace(options, topics=topics)
-    spath = os.fspath(path)
+    return _load(os.fspath(path), options, truth, progress)[0]
+
+
+def _load(
+    spath: str, options: LoadOptions, truth: bool, progress: ProgressCallback | None
+) -> tuple[LoadedSession, JointStream | None]:
     if is_plus_file(spath):  # a tracked tool's PLUS sequence metafile: its header's poses
-        return build_session(read_plus_streams(spath, options.pose_transform), options)
+        return build_session(read_plus_streams(spath, options.pose_transform), options), None
     if is_csv(spath):  # its columns are the streams (the topics and the time choice do not apply)
         from fulcrum_analysis.io._csv import CsvFormat, read_csv_streams  # pandas: on demand
 
         fmt = CsvFormat(options.csv_units, options.csv_time_unit)
-        return build_session(read_csv_streams(spath, fmt, events=options.events_csv), options)
+        streams = read_csv_streams(spath, fmt, events=options.events_csv)
+        return build_session(streams, options), None
     if options.events_csv is not None:
         raise InvalidInputError(
             f"an events CSV ({options.events_csv}) applies to a CSV of poses only: a recording "
@@ -344,23 +355,47 @@ def load_session(
         )
     with open_source(spath, salvage=options.salvage) as source:
         streams = read_streams(source, options, truth=truth, progress=progress)
+    return session_of_streams(streams, source, options)
+
+
+def session_of_streams(
+    streams: Streams, source: Source, options: LoadOptions
+) -> tuple[LoadedSession, JointStream | None]:
+    """The mapping step of :func:`load_session` (the salvage report included) on streams
+    already read from ``source``; with the joint log, for a kinematic budget that does not read
+    the recording again."""
     if options.salvage:
         keep_what_pairs(streams)
+    joints = streams.joints
     session, frame, inferred = build_session(streams, options)
     if options.salvage:
         session = with_salvage_report(session, source, options.topics)
-    return session, frame, inferred
+    return (session, frame, inferred), joints
+
+
+def load_joint_session(
+    path: str | os.PathLike[str],
+    *,
+    options: LoadOptions,
+    truth: bool = False,
+    progress: ProgressCallback | None = None,
+) -> tuple[LoadedSession, JointStream | None]:
+    """:func:`load_session` of a recording, with the joint log it was built from (``None``
+    without ``options.robot``), for :func:`session_kinematic_budget`: one read of the file."""
+    return _load(os.fspath(path), options, truth, progress)
 
 
 def session_kinematic_budget(
     session: Session,
     options: LoadOptions,
     kinematic_sd: str | os.PathLike[str],
+    joints: JointStream | None = None,
 ) -> KinematicBudget:
     """The kinematic error budget of a joint-space session (``analyze --kinematic-sd``).
 
-    Reads the joint log of ``session.source_path`` again (the session holds W, u, T, not the
-    joint coordinates) and propagates the sd of ``kinematic_sd`` (see
+    Takes the joint log ``joints`` the session was built from (:func:`load_joint_session`),
+    or reads that of ``session.source_path`` again (the session holds W, u, T, not the joint
+    coordinates), and propagates the sd of ``kinematic_sd`` (see
     :func:`~fulcrum_analysis.io.robot.read_kinematic_sd`) to A and eps at every biopsy event
     (:func:`~fulcrum_analysis.core.budget.kinematic_budget`).
 
@@ -372,6 +407,8 @@ def session_kinematic_budget(
         How it was loaded.
     kinematic_sd : path-like
         The YAML or JSON file of standard deviations.
+    joints : JointStream, optional
+        The session's joint log, as :func:`load_joint_session` returns it (not read again).
 
     Returns
     -------
@@ -390,10 +427,11 @@ def session_kinematic_budget(
     model = load_robot(spec)
     sd = read_kinematic_sd(kinematic_sd, model.chain)
     noise_sd = read_encoder_noise_sd(kinematic_sd, model.chain)
-    col_options = replace(options, topics=replace(options.topics, named=frozenset()))
-    with open_source(session.source_path) as source:
-        streams = read_streams(source, col_options)
-    log = streams.joints
+    log = joints
+    if log is None:
+        col_options = replace(options, topics=replace(options.topics, named=frozenset()))
+        with open_source(session.source_path) as source:
+            log = read_streams(source, col_options).joints
     if log is None or log.stamp_ns.shape != session.stamp_ns.shape:
         raise SessionFormatError(
             f"topic {spec.joints_topic}: the joint log changed since the session was read",

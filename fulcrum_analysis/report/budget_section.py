@@ -19,13 +19,13 @@ import numpy as np
 import pandas as pd
 
 from fulcrum_analysis._pool import map_ordered
-from fulcrum_analysis.core.budget import COVERS, NOT_COVERED
+from fulcrum_analysis.core.budget import COVERS, NOT_COVERED, KinematicBudget
 from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io import LoadOptions
 from fulcrum_analysis.report.html import HtmlSection, table_html
 from fulcrum_analysis.report.tables import csv_text
 
-__all__ = ["budget_rows", "budget_section", "session_budget_row"]
+__all__ = ["budget_row", "budget_rows", "budget_section", "session_budget_row"]
 
 
 def session_budget_row(
@@ -42,21 +42,25 @@ def session_budget_row(
         ``fulcrum_kinematic_sd_mm``, the largest constant parameter's part (``top_parameter``,
         ``top_parameter_mm``); or ``file`` and ``error`` if the session fails.
     """
-    from fulcrum_analysis.io import read_session
-    from fulcrum_analysis.io.session_io import session_kinematic_budget
+    from fulcrum_analysis.io.session_io import load_joint_session, session_kinematic_budget
 
     p = Path(path)
-    try:
-        session = read_session(p, options=load)
-        budget = session_kinematic_budget(session, load, kinematic_sd)
+    try:  # the joint log kept from the one read of the file (issue 23)
+        (session, _, _), joints = load_joint_session(p, options=load)
+        budget = session_kinematic_budget(session, load, kinematic_sd, joints)
     except FulcrumAnalysisError as err:
         return {"file": p.name, "error": str(err.with_path(p))}
+    return budget_row(p.name, session.patient_id, budget)
+
+
+def budget_row(file_name: str, patient_id: str, budget: KinematicBudget) -> dict[str, Any]:
+    """The row of :func:`session_budget_row` of a budget already computed."""
     contrib = budget.parameter_contributions_mm()
     top = int(np.argmax(contrib)) if contrib.size else 0
     par = budget.parameters[top] if budget.parameters else None
     return {
-        "file": p.name,
-        "patient_id": session.patient_id,
+        "file": file_name,
+        "patient_id": patient_id,
         "n_sites": len(budget.sites),
         "mean_error_norm_mm": budget.mean_error_norm_mm,
         "rms_kinematic_sd_mm": budget.rms_kinematic_sd_mm,

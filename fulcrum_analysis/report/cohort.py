@@ -809,6 +809,9 @@ def report_cohort(
         progress(0, len(paths))
     with executor_pool(executor, workers, len(paths)) as pool:
         outcomes, broken = _analyze_all(pool, paths, opts, progress)
+        if opts.kinematic_sd is not None:  # computed by each session's task (issue 23)
+            sections, extra_summary = _with_budget(outcomes, opts.kinematic_sd, sections,
+                                                   extra_summary)  # fmt: skip
         return _write_report(
             outcomes, Path(out_dir), pool=_InlineExecutor() if broken else pool,
             drawn=None, options=opts,
@@ -816,6 +819,25 @@ def report_cohort(
             command_line=command_line, sections=tuple(sections),
             extra_summary=extra_summary, inputs=paths if copy_inputs else (), formats=formats,
         )  # fmt: skip
+
+
+def _with_budget(
+    outcomes: Sequence[PatientResult | FailedSession],
+    kinematic_sd: str,
+    sections: Iterable[HtmlSection],
+    extra_summary: dict[str, Any] | None,
+) -> tuple[tuple[HtmlSection, ...], dict[str, Any]]:
+    """The kinematic budget's section first among ``sections``, its rows in the summary."""
+    from fulcrum_analysis.report.budget_section import budget_section
+
+    rows = [
+        (o.budget_row or {"file": o.file_name, "error": "no kinematic budget"})
+        if isinstance(o, PatientResult)
+        else {"file": o.file_name, "error": o.error}
+        for o in outcomes
+    ]
+    extra = {"kinematic_budget": {"kinematic_sd": kinematic_sd, "sessions": rows}}
+    return (budget_section(rows, kinematic_sd), *sections), {**extra, **(extra_summary or {})}
 
 
 def write_report(

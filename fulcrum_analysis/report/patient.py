@@ -15,9 +15,8 @@ the HTML.
 
 from __future__ import annotations
 
-import hashlib
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +40,12 @@ from fulcrum_analysis.core.moving import (
 )
 from fulcrum_analysis.errors import FulcrumAnalysisError
 from fulcrum_analysis.io import LoadOptions, SessionTopics, read_session
-from fulcrum_analysis.io._digest import hashing
+from fulcrum_analysis.io.session_io import (
+    file_sha256,
+    hashing,
+    load_joint_session,
+    session_kinematic_budget,
+)
 from fulcrum_analysis.report.figures import subsample_indices
 from fulcrum_analysis.session import Session, patient_id_problem
 
@@ -63,23 +67,6 @@ SITE_COLUMNS: tuple[str, ...] = SITE_FRAME_COLUMNS
 
 #: The ground-truth topic of the simulator's true instantaneous fulcrum.
 TRUE_FULCRUM_TOPIC = "fulcrum"
-
-
-def file_sha256(path: str | os.PathLike[str]) -> str:
-    """SHA-256 of a file's bytes, as 64 hex digits (read in 1 MiB blocks).
-
-    A folder (a rosbag2 recording) hashes the names and bytes of its files, in name order.
-    """
-    digest = hashlib.sha256()
-    p = Path(path)
-    files = sorted(f for f in p.iterdir() if f.is_file()) if p.is_dir() else [p]
-    for name in files:
-        if p.is_dir():
-            digest.update(name.name.encode("utf-8") + b"\x00")
-        with open(name, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                digest.update(block)
-    return digest.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -104,6 +91,10 @@ class PatientOptions:
     load
         How to read the recordings (TF, probe axis, tip offset, ...; ``topics`` overrides its
         topic names).
+    kinematic_sd
+        With ``load.robot``: the ``--kinematic-sd`` file; each session's kinematic budget is
+        computed in the same task, from the joint log its one read gave
+        (:attr:`PatientResult.budget_row`).
     """
 
     estimator: Estimator = "lsq"
@@ -112,6 +103,7 @@ class PatientOptions:
     max_trajectory_points: int = 600
     topics: SessionTopics | None = None
     load: LoadOptions | None = None
+    kinematic_sd: str | None = None
 
     def __post_init__(self) -> None:
         check_option("estimator", self.estimator, ESTIMATORS)
@@ -202,6 +194,9 @@ class PatientResult:
         (``FulcrumFit.cov_serial_mm2``).
     lines_t_s : (k,)
         Times of the kept probe axes, s.
+    budget_row : dict or None
+        The kinematic budget's row (:func:`~fulcrum_analysis.report.budget_section.budget_row`)
+        when :attr:`PatientOptions.kinematic_sd` is set.
     """
 
     patient_id: str
@@ -225,6 +220,7 @@ class PatientResult:
     analysis_json: dict[str, Any] = field(default_factory=dict)
     fulcrum_cov_serial_mm2: npt.NDArray[np.float64] | None = None
     lines_t_s: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    budget_row: dict[str, Any] | None = None
 
     @property
     def is_lab(self) -> bool:
@@ -453,10 +449,27 @@ def analyze_patient(
     try:
         with hashing(p) as digest:
             try:
-                session = read_session(p, topics=opts.topics, options=opts.load, truth=True)
+                load = opts.load or LoadOptions()
+                if opts.topics is not None:
+                    load = replace(load, topics=opts.topics)
+                if opts.kinematic_sd is None:
+                    session = read_session(p, options=load, truth=True)
+                else:  # the joint log kept for the kinematic budget: one read of the file
+                    (session, _, _), joints = load_joint_session(p, options=load, truth=True)
             finally:
                 sha = digest.hexdigest()
-        return result_from_session(session, opts, file_name=p.name, sha256=sha)
+        result = result_from_session(session, opts, file_name=p.name, sha256=sha)
+        if opts.kinematic_sd is None:
+            return result
+        from fulcrum_analysis.report.budget_section import budget_row
+
+        try:
+            budget = session_kinematic_budget(session, load, opts.kinematic_sd, joints)
+        except FulcrumAnalysisError as err:
+            row: dict[str, Any] = {"file": p.name, "error": str(err.with_path(p))}
+        else:
+            row = budget_row(p.name, session.patient_id, budget)
+        return replace(result, budget_row=row)
     except OSError as err:
         if not sha:
             return FailedSession(p.name, "", f"{p}: cannot read the file: {err.strerror or err}")
