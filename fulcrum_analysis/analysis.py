@@ -624,7 +624,8 @@ def _site_results(
         pred, eps = errors.predicted_tip_mm[idx], errors.error_mm[idx]
     else:
         a_at = fold_fulcrum_mm
-        pred, eps = _fold_errors(wrist, tip, length, fold_fulcrum_mm)
+        fold = tip_errors(wrist, tip, fold_fulcrum_mm, length_mm=length)
+        pred, eps = fold.predicted_tip_mm, fold.error_mm
     # Session itself refuses an event with no pose sample near it (in a gap or outside);
     # for cross, A's covariance is the whole fit's, propagated at each core's own A
     cov, cov_serial = (
@@ -661,22 +662,6 @@ def _site_results(
     )
 
 
-def _fold_errors(
-    wrist: npt.NDArray[np.float64],
-    tip: npt.NDArray[np.float64],
-    length: npt.NDArray[np.float64],
-    fulcrum: npt.NDArray[np.float64],
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Lever-model tip and eps of row k with its own fulcrum ``fulcrum[k]``, (k, 3) each.
-
-    The same arithmetic as :func:`~fulcrum_analysis.core.accuracy.tip_errors`, row by row.
-    """
-    v = fulcrum - wrist
-    e = v / np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
-    pred = wrist + e * length[:, None]
-    return pred, tip - pred
-
-
 def _fit_subset(
     session: Session, mask: npt.NDArray[np.bool_], estimator: str, seed: int
 ) -> FulcrumFit:
@@ -693,15 +678,16 @@ def _definition_sites(
 ) -> tuple[DefinitionSite, ...]:
     """Each core's eps with one A (or, ``per_core``, row k of ``fulcrum_mm`` for core k).
 
-    ``errors``: the every-sample tip errors of this A, reused as they are (``all``).
+    ``errors``: the every-sample tip errors of this A, reused as they are (the primary
+    definition's, computed once for the analysis).
     """
     idx = session.event_indices()
     wrist, tip = session.wrist_mm[idx], session.tip_mm[idx]
     a = fulcrum_mm if per_core else np.broadcast_to(fulcrum_mm, (idx.size, 3))
-    if errors is not None:
-        eps = errors.error_mm[idx]
+    if errors is None:  # the lever model at the cores only (core.accuracy's one formula)
+        eps = tip_errors(wrist, tip, a).error_mm
     else:
-        _, eps = _fold_errors(wrist, tip, np.linalg.norm(tip - wrist, axis=1), a)
+        eps = errors.error_mm[idx]
     norms = np.sqrt(np.einsum("ij,ij->i", eps, eps))
     return tuple(
         DefinitionSite(
@@ -757,8 +743,14 @@ def _definitions(
     seed: int,
     cross_exclude_s: float,
     cross_whole_hold: bool = True,
-) -> dict[str, FulcrumDefinition]:
-    """Every fulcrum definition of the module docstring; one that cannot be computed says why."""
+    primary: str = "all",
+) -> tuple[dict[str, FulcrumDefinition], TipErrors]:
+    """Every fulcrum definition of the module docstring; one that cannot be computed says why.
+
+    With the every-sample tip errors of the ``primary`` definition's fit (``all_errors`` for
+    ``all`` and ``cross``), computed once: its cores' eps are taken from them.
+    """
+    primary_errors = all_errors
     n = session.n_samples
     out: dict[str, FulcrumDefinition] = {
         "all": FulcrumDefinition(
@@ -785,15 +777,19 @@ def _definitions(
             continue
         try:
             fit = _fit_subset(session, mask, estimator, seed)
-            out[name] = FulcrumDefinition(
-                name, fit, count, _definition_sites(session, fit.fulcrum_mm)
-            )
         except IllConditionedError as err:
             out[name] = FulcrumDefinition(
                 name, None, count, (), reason=f"{count} samples {where}: {err}"
             )
+            continue
+        errors = None
+        if name == primary:  # every sample's, for the analysis; its cores' taken from them
+            errors = primary_errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm)
+        out[name] = FulcrumDefinition(
+            name, fit, count, _definition_sites(session, fit.fulcrum_mm, errors=errors)
+        )
     out["cross"] = _cross(session, holds, cross_exclude_s, cross_whole_hold)
-    return {name: out[name] for name in FULCRUM_DEFINITIONS}
+    return {name: out[name] for name in FULCRUM_DEFINITIONS}, primary_errors
 
 
 def analyze_session(
@@ -855,7 +851,9 @@ def analyze_session(
         t_s = session.t_s
         holds = detect_holds(t_s, session.wrist_mm)
         errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm)
-        definitions = _definitions(session, fit, errors, holds, estimator, seed, cross_exclude_s)
+        definitions, primary_errors = _definitions(
+            session, fit, errors, holds, estimator, seed, cross_exclude_s, primary=fulcrum_from
+        )
         variants = {
             name: _cross(session, holds, x, whole, name)
             for name, (x, whole) in CROSS_VARIANTS.items()
@@ -867,8 +865,7 @@ def analyze_session(
                 f"{primary.reason}"
             )
         if primary.fit is not None and fulcrum_from != "all":
-            fit = primary.fit
-            errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm)
+            fit, errors = primary.fit, primary_errors  # computed once, by _definitions
         fold = None
         if fulcrum_from == "cross":
             fold = np.array([s.fulcrum_mm for s in primary.sites], dtype=np.float64)

@@ -112,6 +112,29 @@ def test_bad_inputs() -> None:
         predicted_tip_cov_mm2(np.zeros((2, 3)), [1.0, 2, 3], 1.0, np.ones(3))
 
 
+def test_tip_errors_with_a_fulcrum_per_sample_are_each_samples_own() -> None:
+    """(n, 3) fulcra (the cross definition's A per core): row k is tip_errors of sample k with
+    A_k alone, to the bit (one formula for one A and for many)."""
+    rng = np.random.default_rng(7)
+    wrist = rng.normal(0, 50, (6, 3))
+    tip = wrist + rng.normal(0, 1, (6, 3)) + [0, 0, 200]
+    fulcra = rng.normal(0, 5, (6, 3)) + np.array([0.0, 0.0, 100.0])
+    length = rng.uniform(150, 250, 6)
+    for kw in ({}, {"length_mm": length}):
+        many = tip_errors(wrist, tip, fulcra, **kw)
+        for k in range(6):
+            one = tip_errors(wrist[k : k + 1], tip[k : k + 1], fulcra[k],
+                             **{n: v[k : k + 1] for n, v in kw.items()})  # fmt: skip
+            for name in ("predicted_tip_mm", "error_mm", "error_norm_mm", "length_mm"):
+                assert np.array_equal(getattr(many, name)[k], getattr(one, name)[0]), name
+    with pytest.raises(
+        InvalidInputError, match=r"^fulcrum_mm has shape \(5, 3\), expected \(6, 3\)$"
+    ):
+        tip_errors(wrist, tip, fulcra[:5])
+    with pytest.raises(IllConditionedError, match=r"coincides with the wrist at sample 2"):
+        tip_errors(wrist, tip, np.where(np.arange(6)[:, None] == 2, wrist, fulcra))
+
+
 def test_error_norm_sd_is_the_covariance_along_eps_and_the_monte_carlo_sd() -> None:
     """Fig. 7's bar: the sd of |eps| under a planted covariance of eps is the covariance
     projected on eps's direction (first order), well below sqrt(trace), the 3D rms."""

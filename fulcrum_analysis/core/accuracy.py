@@ -114,8 +114,9 @@ def _lever(
     r = np.sqrt(np.einsum("ij,ij->i", v, v))
     if (r < MIN_LEVER_ARM_MM).any():
         i = int(np.argmin(r))
+        at = fulcrum if fulcrum.ndim == 1 else fulcrum[i]
         raise IllConditionedError(
-            f"the fulcrum {np.array2string(fulcrum, precision=3)} mm coincides with the wrist at "
+            f"the fulcrum {np.array2string(at, precision=3)} mm coincides with the wrist at "
             f"sample {i} (distance {r[i]:.3g} mm): the lever direction is undefined there"
         )
     return v / r[:, None], r
@@ -162,8 +163,8 @@ def tip_errors(
         Wrist centres W, mm.
     tip_mm : (n, 3) array_like
         Measured tips T, mm.
-    fulcrum_mm : (3,) array_like
-        Fulcrum A, mm.
+    fulcrum_mm : (3,) or (n, 3) array_like
+        Fulcrum A, mm; (n, 3): each sample its own A (a core's leave-one-out fulcrum).
     length_mm : float or (n,) array_like, optional
         Wrist-to-tip length L, mm; default ``|T_i - W_i|`` (docs/models/fulcrum.md).
 
@@ -173,7 +174,10 @@ def tip_errors(
     """
     wrist = _checks.points("wrist_mm", wrist_mm)
     tip = _checks.points("tip_mm", tip_mm, wrist.shape[0])
-    fulcrum = _checks.vector3("fulcrum_mm", fulcrum_mm)
+    if np.ndim(fulcrum_mm) == 2:
+        fulcrum = _checks.points("fulcrum_mm", fulcrum_mm, wrist.shape[0])
+    else:
+        fulcrum = _checks.vector3("fulcrum_mm", fulcrum_mm)
     if length_mm is None:
         length = np.linalg.norm(tip - wrist, axis=1)
     else:
