@@ -12,6 +12,10 @@ session after the other (the report with ``workers=1``), so that the split is of
 4. writing: the rest of the report (tables, statistics over the cohort, summary.json, HTML),
    i.e. the whole ``report_cohort(workers=1)`` minus the three above.
 
+Beside the split, the way a user would load and analyse the same sessions: ``read_session`` +
+``analyze_session`` with the report's options (estimator, moving-fulcrum window), not the
+report's own per-session function; issue 23 asks the report within 1.5x of it.
+
 It prints the split and the ratio report / (load + analysis) (target <= 2x), in CPU time of this
 process (everything runs in it, so CPU time is the work, whatever else the machine runs) and in
 wall time. Each stage is the best of ``--repeat`` runs, the report's too (on a shared machine a
@@ -28,6 +32,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from fulcrum_analysis.analysis import analyze_session
 from fulcrum_analysis.io import read_session
 from fulcrum_analysis.report.cohort import (
     check_formats,
@@ -48,6 +53,13 @@ def split(
 ) -> dict[str, float]:
     """Seconds (of ``clock``) spent in each stage, and the whole report, for ``paths``."""
     opts = PatientOptions()
+    tu = clock()
+    for p in paths:  # the user's way: read, then analyse with the report's options
+        analyze_session(
+            read_session(p, topics=opts.topics, options=opts.load, truth=True),
+            estimator=opts.estimator,
+            window_s=opts.window_s,
+        )
     t0 = clock()
     sessions = [read_session(p, topics=opts.topics, options=opts.load, truth=True) for p in paths]
     t1 = clock()
@@ -69,7 +81,8 @@ def split(
     t4 = clock()
     load, analysis, figures, total = t1 - t0, t2 - t1, t3 - t2, t4 - t3
     return {"load": load, "analysis": analysis, "figures": figures,
-            "writing": max(0.0, total - load - analysis - figures), "report": total}  # fmt: skip
+            "writing": max(0.0, total - load - analysis - figures), "report": total,
+            "user": t0 - tu}  # fmt: skip
 
 
 def main() -> None:
@@ -108,6 +121,11 @@ def main() -> None:
             print(f"  {'report':9s} {best['report']:7.2f} s  (the whole report_cohort(workers=1))")
             ratio = best["report"] / (best["load"] + best["analysis"])
             print(f"report / (load + analysis) = {ratio:.2f}x in {name} time (target <= 2x)")
+            print(f"  {'user':9s} {best['user']:7.2f} s  (read_session + analyze_session, the "
+                  "report's options)")  # fmt: skip
+            ratio = best["report"] / best["user"]
+            print(f"report / (read_session + analyze_session) = {ratio:.2f}x in {name} time "
+                  "(issue 23: <= 1.5x)")  # fmt: skip
 
 
 if __name__ == "__main__":
