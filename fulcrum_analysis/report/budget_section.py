@@ -1,10 +1,12 @@
 """The kinematic error budget of a joint-space cohort as a section of the report.
 
-``report COHORT --robot URDF ... --kinematic-sd FILE`` maps :func:`session_budget_row` over the
-sessions (the budget itself is :func:`fulcrum_analysis.core.budget.kinematic_budget`, reached
-through :func:`fulcrum_analysis.io.session_io.session_kinematic_budget`) and lays the rows out
-as one table, per patient: the fixed-fulcrum model error (mean ``|eps|`` at the sites) beside
-the part of it that the robot's kinematic uncertainty explains.
+``report COHORT --robot URDF ... --kinematic-sd FILE`` computes each session's row in the
+session's own task, from the joint log of its one read (:func:`budget_row` in
+:func:`~fulcrum_analysis.report.patient.analyze_patient`; :func:`session_budget_row` does the
+same for one file). The budget itself is :func:`fulcrum_analysis.core.budget.kinematic_budget`,
+reached through :func:`fulcrum_analysis.io.session_io.session_kinematic_budget`; the section
+lays the rows out as one table, per patient: the fixed-fulcrum model error (mean ``|eps|`` at
+the sites) beside the part of it that the robot's kinematic uncertainty explains.
 """
 
 from __future__ import annotations
