@@ -63,3 +63,16 @@ def test_round_trip_property(s: Session, compression: str, chunk: int) -> None:
     assert dict(r.metadata) == {"format_version": "1", **s.metadata}
     np.testing.assert_array_equal(r.truth["x"].stamp_ns, s.truth["x"].stamp_ns)
     np.testing.assert_allclose(r.truth["x"].values, s.truth["x"].values, rtol=0, atol=1e-9)
+
+
+def test_the_quaternion_of_an_axis_within_1e_150_of_minus_z_is_a_unit_one() -> None:
+    """Near -z the quaternion's squares underflow; its norm was taken from them, and the axis
+    (3.4e-162, 3.4e-162, -1) (found by the round-trip property) gave a quaternion of norm
+    1.0747. Every quaternion is a unit one, and turns +z onto its axis."""
+    from fulcrum_analysis.io import axis_to_quaternion, quaternion_to_axis
+
+    axes = np.array([[3.4e-162, 3.4e-162, -1.0], [1e-200, -1e-200, -1.0], [1e-320, 0.0, -1.0],
+                     [0.0, 0.0, -1.0], [0.6, 0.0, 0.8], [0.0, 0.0, 1.0]])  # fmt: skip
+    q = axis_to_quaternion(axes)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, rtol=0, atol=4e-16)
+    np.testing.assert_allclose(quaternion_to_axis(q), axes, rtol=0, atol=4e-16)

@@ -340,9 +340,14 @@ def axis_to_quaternion(axis: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]
         w = np.where(uz >= 0, 1.0 + uz, (ux * ux + uy * uy) / (1.0 - uz))
     q = np.stack([-uy, ux, np.zeros_like(ux), w], axis=1)
     norm = np.linalg.norm(q, axis=1)
-    flip = norm < 1e-300  # exactly -z: any half-turn about an axis normal to z
-    q[flip] = (1.0, 0.0, 0.0, 0.0)
-    norm[flip] = 1.0
+    tiny = norm < 1e-150  # within 1e-150 of -z the squares underflow: the norm would be wrong
+    if tiny.any():
+        scale = np.max(np.abs(q[tiny]), axis=1)
+        flip = scale == 0  # exactly -z: any half-turn about an axis normal to z
+        scaled = q[tiny] / np.where(flip, 1.0, scale)[:, None]
+        scaled[flip] = (1.0, 0.0, 0.0, 0.0)
+        q[tiny] = scaled
+        norm[tiny] = np.linalg.norm(scaled, axis=1)
     q /= norm[:, None]
     return q
 
