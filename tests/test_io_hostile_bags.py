@@ -185,7 +185,8 @@ def bomb(compression: str, n: int) -> bytes:
 
 
 def run_measured(path: Path) -> tuple[int, str, float, float]:
-    """analyze in a child process: exit code, stderr, seconds and peak RSS (MB).
+    """analyze in a child process: exit code, stderr, seconds (after the imports the command
+    makes, 1.4 s of scipy and the rest that a loaded machine stretches) and peak RSS (MB).
 
     The peak is the child's own (``VmHWM`` of /proc/self/status, its address space's high-water
     mark): ``getrusage``'s ``ru_maxrss`` keeps the peak of the process before ``exec``, a copy
@@ -193,7 +194,8 @@ def run_measured(path: Path) -> tuple[int, str, float, float]:
     code = textwrap.dedent(f"""
         import sys, time
         from fulcrum_analysis.cli import app
-        t = time.perf_counter()
+        import fulcrum_analysis.analysis, fulcrum_analysis.io.session_io  # the command's imports
+        t = time.perf_counter()  # times the reading and its refusal, not the imports
         try:
             app(["analyze", {str(path)!r}])
         except SystemExit as e:
