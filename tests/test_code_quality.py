@@ -107,8 +107,8 @@ def test_no_module_imports_another_packages_private_module() -> None:
 def test_the_private_import_check_catches_one(tmp_path: Path) -> None:
     shutil.copytree(REPO / "fulcrum_analysis", tmp_path / "fulcrum_analysis")
     sim = tmp_path / "fulcrum_analysis" / "sim" / "__init__.py"
-    sim.write_text(sim.read_text() + "\nfrom fulcrum_analysis.core import _checks  # noqa\n")
+    sim.write_text(sim.read_text() + "\nfrom fulcrum_analysis.io import _format  # noqa\n")
     lineno = sim.read_text().count("\n")
     assert _private_imports_across_packages(tmp_path) == [
-        f"fulcrum_analysis.sim.__init__:{lineno} imports fulcrum_analysis.core._checks"
+        f"fulcrum_analysis.sim.__init__:{lineno} imports fulcrum_analysis.io._format"
     ]

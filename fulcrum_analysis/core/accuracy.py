@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from fulcrum_analysis.core import _checks
+from fulcrum_analysis.core import checks
 from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
 
 __all__ = [
@@ -99,7 +99,7 @@ def _lengths(length_mm: npt.ArrayLike, n: int) -> npt.NDArray[np.float64]:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):
         raise InvalidInputError(f"length_mm has shape {arr.shape}, expected () or ({n},)")
-    _checks.finite("length_mm", arr)
+    checks.finite("length_mm", arr)
     if (arr < 0).any():
         i = int(np.flatnonzero(arr < 0)[0])
         raise InvalidInputError(f"length_mm must be >= 0, found {arr[i]:.6g} at row {i}")
@@ -141,8 +141,8 @@ def lever_tip_mm(
     (n, 3) float64
         ``T_r = W + L (A - W) / |A - W|``, mm.
     """
-    wrist = _checks.points("wrist_mm", wrist_mm)
-    fulcrum = _checks.vector3("fulcrum_mm", fulcrum_mm)
+    wrist = checks.points("wrist_mm", wrist_mm)
+    fulcrum = checks.vector3("fulcrum_mm", fulcrum_mm)
     length = _lengths(length_mm, wrist.shape[0])
     e, _ = _lever(wrist, fulcrum)
     return wrist + e * length[:, None]
@@ -172,12 +172,12 @@ def tip_errors(
     -------
     TipErrors
     """
-    wrist = _checks.points("wrist_mm", wrist_mm)
-    tip = _checks.points("tip_mm", tip_mm, wrist.shape[0])
+    wrist = checks.points("wrist_mm", wrist_mm)
+    tip = checks.points("tip_mm", tip_mm, wrist.shape[0])
     if np.ndim(fulcrum_mm) == 2:
-        fulcrum = _checks.points("fulcrum_mm", fulcrum_mm, wrist.shape[0])
+        fulcrum = checks.points("fulcrum_mm", fulcrum_mm, wrist.shape[0])
     else:
-        fulcrum = _checks.vector3("fulcrum_mm", fulcrum_mm)
+        fulcrum = checks.vector3("fulcrum_mm", fulcrum_mm)
     if length_mm is None:
         length = np.linalg.norm(tip - wrist, axis=1)
     else:
@@ -213,8 +213,8 @@ def fulcrum_jacobian(
     (n, 3, 3) float64
         ``dT_r / dA = (L / r) (I - e e^T)`` per sample (dimensionless).
     """
-    wrist = _checks.points("wrist_mm", wrist_mm)
-    fulcrum = _checks.vector3("fulcrum_mm", fulcrum_mm)
+    wrist = checks.points("wrist_mm", wrist_mm)
+    fulcrum = checks.vector3("fulcrum_mm", fulcrum_mm)
     length = _lengths(length_mm, wrist.shape[0])
     e, r = _lever(wrist, fulcrum)
     proj = np.eye(3)[None, :, :] - e[:, :, None] * e[:, None, :]
@@ -248,7 +248,7 @@ def predicted_tip_cov_mm2(
     cov = np.asarray(fulcrum_cov_mm2, dtype=np.float64)
     if cov.shape != (3, 3):
         raise InvalidInputError(f"fulcrum_cov_mm2 has shape {cov.shape}, expected (3, 3)")
-    _checks.finite("fulcrum_cov_mm2", cov)
+    checks.finite("fulcrum_cov_mm2", cov)
     jac = fulcrum_jacobian(wrist_mm, fulcrum_mm, length_mm)
     return np.einsum("nij,jk,nlk->nil", jac, cov, jac)
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from fulcrum_analysis.core import _checks
+from fulcrum_analysis.core import checks
 from fulcrum_analysis.core.checks import NON_NEGATIVE, check_option
 from fulcrum_analysis.core.fulcrum import MAX_CONDITION, MIN_LINES
 from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
@@ -110,19 +110,19 @@ def leave_one_out_fulcrum(
     IllConditionedError
         A fold with too few lines left or (nearly) parallel axes; the message names the core.
     """
-    wrist = _checks.points("wrist_mm", wrist_mm)
+    wrist = checks.points("wrist_mm", wrist_mm)
     n = wrist.shape[0]
-    u = _checks.unit_axes("axis", axis, n)
+    u = checks.unit_axes("axis", axis, n)
     t = np.asarray(t_s, dtype=np.float64)
     ev = np.asarray(event_t_s, dtype=np.float64).reshape(-1)
     if t.shape != (n,):
         raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
-    _checks.finite("t_s", t)
-    _checks.finite("event_t_s", ev)
+    checks.finite("t_s", t)
+    checks.finite("event_t_s", ev)
     if n > 1 and (np.diff(t) < 0).any():
         raise InvalidInputError("t_s must be non-decreasing (samples in time order)")
     check_option("exclude_s", exclude_s, NON_NEGATIVE)
-    t_ns, ev_ns, half_ns = _checks.to_ns(t), _checks.to_ns(ev), int(_checks.to_ns(exclude_s))
+    t_ns, ev_ns, half_ns = checks.to_ns(t), checks.to_ns(ev), int(checks.to_ns(exclude_s))
     first, last = ev_ns - half_ns, ev_ns + half_ns
     has: npt.NDArray[np.bool_] = np.zeros(ev.size, dtype=bool)
     if spans_s is not None:
@@ -130,7 +130,7 @@ def leave_one_out_fulcrum(
         if spans.shape != (ev.size, 2):
             raise InvalidInputError(f"spans_s has shape {spans.shape}, expected ({ev.size}, 2)")
         has = np.asarray(np.isfinite(spans).all(axis=1), dtype=bool)
-        span_ns = _checks.to_ns(np.where(has[:, None], spans, 0.0))
+        span_ns = checks.to_ns(np.where(has[:, None], spans, 0.0))
         first = np.where(has, np.minimum(first, span_ns[:, 0]), first)
         last = np.where(has, np.maximum(last, span_ns[:, 1]), last)
     ref = (np.ones(n) @ wrist) / max(n, 1)

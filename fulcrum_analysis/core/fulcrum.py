@@ -55,7 +55,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
-from fulcrum_analysis.core import _checks
+from fulcrum_analysis.core import checks
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, POSITIVE, Range, check_option
 from fulcrum_analysis.errors import IllConditionedError
 
@@ -306,8 +306,8 @@ def _weighted_point(
 def _check_lines(
     wrist_mm: npt.ArrayLike, axis: npt.ArrayLike
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    wrist = _checks.points("wrist_mm", wrist_mm)
-    u = _checks.unit_axes("axis", axis, wrist.shape[0])
+    wrist = checks.points("wrist_mm", wrist_mm)
+    u = checks.unit_axes("axis", axis, wrist.shape[0])
     return wrist, u
 
 
@@ -416,7 +416,7 @@ def fit_fulcrum(
         Fewer than :data:`MIN_LINES` lines, or (nearly) parallel axes (see the module docstring).
     """
     wrist, u = _check_lines(wrist_mm, axis)
-    w = _checks.weights(weights, wrist.shape[0])
+    w = checks.weights(weights, wrist.shape[0])
     check_option("max_condition", max_condition, Range(1.0, low_open=True))
     return _solve(wrist, u, w, max_condition)
 

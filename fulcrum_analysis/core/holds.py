@@ -53,7 +53,7 @@ import numpy.typing as npt
 from scipy.signal import butter, sosfiltfilt, sosfreqz
 from scipy.stats import chi2
 
-from fulcrum_analysis.core import _checks
+from fulcrum_analysis.core import checks
 from fulcrum_analysis.errors import InvalidInputError
 
 __all__ = [
@@ -162,10 +162,10 @@ class Holds:
         -------
         (m,) intp
         """
-        t = _checks.to_ns(np.asarray(t_s, dtype=np.float64).reshape(-1))
+        t = checks.to_ns(np.asarray(t_s, dtype=np.float64).reshape(-1))
         if self.n == 0:
             return np.full(t.shape, -1, dtype=np.intp)
-        ends = _checks.to_ns(self.intervals_s)
+        ends = checks.to_ns(self.intervals_s)
         k = np.searchsorted(ends[:, 0], t, side="right") - 1
         kc = np.clip(k, 0, self.n - 1)
         inside = (k >= 0) & (t <= ends[kc, 1])
@@ -215,12 +215,12 @@ def detect_holds(
     InvalidInputError
         Wrong shapes, non-finite values, or bad parameters.
     """
-    wrist = _checks.points("wrist_mm", wrist_mm)
+    wrist = checks.points("wrist_mm", wrist_mm)
     t = np.asarray(t_s, dtype=np.float64)
     n = wrist.shape[0]
     if t.shape != (n,):
         raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
-    _checks.finite("t_s", t)
+    checks.finite("t_s", t)
     if not ((window_s is None or window_s > 0) and min_hold_s >= 0):
         raise InvalidInputError(
             f"detect_holds: expected window_s > 0 (or None), min_hold_s >= 0, got "
@@ -257,8 +257,8 @@ def detect_holds(
         if s0 > 0 and s1 < n - 1 and s1 - s0 + 1 < m:
             still[s0 : s1 + 1] = True
     start, stop = _runs(still)
-    t_ns = _checks.to_ns(t)
-    keep = (t_ns[stop] - t_ns[start]) >= _checks.to_ns(min_hold_s)
+    t_ns = checks.to_ns(t)
+    keep = (t_ns[stop] - t_ns[start]) >= checks.to_ns(min_hold_s)
     start, stop = start[keep], stop[keep]
 
     trim = round(TRIM_S / dt)

@@ -45,7 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from fulcrum_analysis.core import _checks
+from fulcrum_analysis.core import checks
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, POSITIVE, Range, check_option
 from fulcrum_analysis.core.fulcrum import MAX_CONDITION, MIN_LINES, effective_lines, fit_fulcrum
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
@@ -419,7 +419,7 @@ def _first_end(t_s: npt.NDArray[np.float64], window_s: float | None, window_n: i
     if window_n is not None:
         return window_n - 1
     assert window_s is not None
-    return int(np.searchsorted(_ns_from_start(t_s), _checks.to_ns(window_s), side="left"))
+    return int(np.searchsorted(_ns_from_start(t_s), checks.to_ns(window_s), side="left"))
 
 
 def _window_starts(
@@ -434,14 +434,14 @@ def _window_starts(
     assert window_s is not None
     # samples with t_end - window_s < t <= t_end, in integer ns as the stamps were recorded
     t_ns = _ns_from_start(t_s)
-    return np.searchsorted(t_ns, t_ns[ends] - _checks.to_ns(window_s), side="right").astype(np.intp)
+    return np.searchsorted(t_ns, t_ns[ends] - checks.to_ns(window_s), side="right").astype(np.intp)
 
 
 def _ns_from_start(t_s: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
     """The times since the first, in integer ns: a window's edge compares stamps, not the
     seconds they round to (a sample exactly one window from another is inside it, whatever
     float arithmetic would make of ``t_end - window_s``)."""
-    return _checks.to_ns(t_s - t_s[0])
+    return checks.to_ns(t_s - t_s[0])
 
 
 #: Samples whose running sums the sliding tracker adds at once, and windows it solves at once
@@ -465,7 +465,7 @@ class _RunningSums:
     on the block size.
 
     ``axis`` is the caller's (not normalised) axes: a block of them is normalised as
-    :func:`~._checks.unit_axes` does (the same operations, row by row), so that the tracker
+    :func:`~.checks.unit_axes` does (the same operations, row by row), so that the tracker
     holds no normalised copy of every axis.
     """
 
@@ -581,13 +581,13 @@ def track_fulcrum(
         Bad shapes, NaN, unordered times, a bad window, or a window longer than the data.
     """
     u_in = np.asarray(axis, dtype=np.float64)
-    wrist = _checks.points("wrist_mm", wrist_mm)
+    wrist = checks.points("wrist_mm", wrist_mm)
     n = wrist.shape[0]
-    u = _checks.unit_axes("axis", u_in, n)
+    u = checks.unit_axes("axis", u_in, n)
     t = np.asarray(t_s, dtype=np.float64)
     if t.shape != (n,):
         raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
-    _checks.finite("t_s", t)
+    checks.finite("t_s", t)
     if n > 1 and (np.diff(t) <= 0).any():
         i = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
         raise InvalidInputError(f"t_s is not strictly increasing at sample {i}")
@@ -761,13 +761,13 @@ def track_fulcrum_forgetting(
     FulcrumTrajectory
         From the first sample one time constant after the start; ``time_constant_s`` set.
     """
-    wrist = _checks.points("wrist_mm", wrist_mm)
+    wrist = checks.points("wrist_mm", wrist_mm)
     n = wrist.shape[0]
-    u = _checks.unit_axes("axis", axis, n)
+    u = checks.unit_axes("axis", axis, n)
     t = np.asarray(t_s, dtype=np.float64)
     if t.shape != (n,):
         raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
-    _checks.finite("t_s", t)
+    checks.finite("t_s", t)
     if n < 2:
         raise InvalidInputError(f"track_fulcrum_forgetting needs at least 2 samples, got {n}")
     dt = np.diff(t)
@@ -782,7 +782,7 @@ def track_fulcrum_forgetting(
             f"({2.0 * period:.3g} s), got {time_constant_s!r}"
         )
     check_option("step", step, AT_LEAST_ONE)
-    first = int(np.searchsorted(_ns_from_start(t), _checks.to_ns(tau), side="left"))
+    first = int(np.searchsorted(_ns_from_start(t), checks.to_ns(tau), side="left"))
     if first >= n:
         raise InvalidInputError(
             f"time_constant_s={tau:g} s is longer than the data ({n} samples over "

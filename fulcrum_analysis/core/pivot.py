@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from fulcrum_analysis.core import _checks
+from fulcrum_analysis.core import checks
 from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
 
 __all__ = [
@@ -95,8 +95,8 @@ def _poses(
     rot = np.asarray(rotations, dtype=np.float64)
     if rot.ndim != 3 or rot.shape[1:] != (3, 3):
         raise InvalidInputError(f"rotations has shape {rot.shape}, expected (n, 3, 3)")
-    _checks.finite("rotations", rot)
-    trans = _checks.points("translations_mm", translations_mm, rot.shape[0])
+    checks.finite("rotations", rot)
+    trans = checks.points("translations_mm", translations_mm, rot.shape[0])
     return rot, trans
 
 
@@ -185,9 +185,9 @@ def pivot_lines(
     ToolLines
     """
     rot, trans = _poses(rotations, translations_mm)
-    p = _checks.vector3("tip_offset_mm", tip_offset_mm)
+    p = checks.vector3("tip_offset_mm", tip_offset_mm)
     norm = float(np.linalg.norm(p))
-    if norm < _checks.MIN_AXIS_NORM:
+    if norm < checks.MIN_AXIS_NORM:
         raise InvalidInputError("tip_offset_mm is zero: the lines have no direction")
     return ToolLines(origin_mm=trans.copy(), direction=np.einsum("nij,j->ni", rot, p / norm))
 
@@ -207,9 +207,9 @@ def rotations_from_quaternions(quat_xyzw: npt.ArrayLike) -> npt.NDArray[np.float
     q = np.asarray(quat_xyzw, dtype=np.float64)
     if q.ndim != 2 or q.shape[1] != 4:
         raise InvalidInputError(f"quat_xyzw has shape {q.shape}, expected (n, 4)")
-    _checks.finite("quat_xyzw", q)
+    checks.finite("quat_xyzw", q)
     norm = np.linalg.norm(q, axis=1)
-    if (norm < _checks.MIN_AXIS_NORM).any():
+    if (norm < checks.MIN_AXIS_NORM).any():
         i = int(np.argmin(norm))
         raise InvalidInputError(f"quat_xyzw has a zero-norm quaternion at row {i}")
     x, y, z, w = (q / norm[:, None]).T
