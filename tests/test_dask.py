@@ -121,7 +121,7 @@ def test_simulated_cohort_on_the_cluster_has_the_local_bytes(cluster: Any, tmp_p
     assert res.exit_code == 0, res.output
     assert f"wrote 2 session(s) (seed 3) to {tmp_path / 'remote'}" in res.stdout
     local = sorted((tmp_path / "local").iterdir())
-    assert [p.name for p in local] == ["patient-01.mcap", "patient-02.mcap"]
+    assert [p.name for p in local] == ["foxglove-layout.json", "patient-01.mcap", "patient-02.mcap"]
     for p in local:
         assert (tmp_path / "remote" / p.name).read_bytes() == p.read_bytes(), p.name
     assert sorted(p.name for p in (tmp_path / "remote").iterdir()) == [p.name for p in local]

@@ -62,14 +62,14 @@ def test_simulate_cohort_force_replaces_only_sessions_it_wrote(tmp_path: Path) -
     )
     assert (out / "patient-02.mcap").read_text() == "my notes, saved under the wrong name"
     assert sorted(p.name for p in out.iterdir()) == [
-        "patient-01.mcap", "patient-02.mcap", "patient-03.mcap"
+        "foxglove-layout.json", "patient-01.mcap", "patient-02.mcap", "patient-03.mcap"
     ]  # fmt: skip
     (out / "patient-02.mcap").unlink()
     (out / "patient-03.mcap").unlink()
     assert runner.invoke(app, [*args, "-n", "3"]).exit_code == 0
     forced = runner.invoke(app, [*args, "-n", "1"])  # its own sessions: replaced and removed
     assert forced.exit_code == 0, forced.output
-    assert sorted(p.name for p in out.iterdir()) == ["patient-01.mcap"]
+    assert sorted(p.name for p in out.iterdir()) == ["foxglove-layout.json", "patient-01.mcap"]
 
 
 def test_simulate_cohort_removes_what_a_killed_run_left_and_waits_for_a_running_one(
@@ -86,7 +86,9 @@ def test_simulate_cohort_removes_what_a_killed_run_left_and_waits_for_a_running_
     (out / ".patient-02.mcap.k2j4h5g6.tmp").write_bytes(b"half a session")
     (out / ".notes.txt.k2j4h5g6.tmp").write_text("not ours")
     simulate_cohort(out, 1, procedure=fast, executor=SerialThreadExecutor())
-    assert sorted(p.name for p in out.iterdir()) == [".notes.txt.k2j4h5g6.tmp", "patient-01.mcap"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        ".notes.txt.k2j4h5g6.tmp", "foxglove-layout.json", "patient-01.mcap"
+    ]  # fmt: skip
 
     monkeypatch.setattr(atomic, "LOCK_WAIT_S", 0.2)
     with atomic.locked_beside(out):  # another run is writing the cohort
