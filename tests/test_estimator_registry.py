@@ -82,6 +82,8 @@ def test_a_variant_of_an_estimator_that_is_not_registered_is_not_listed(
 ) -> None:
     from fulcrum_analysis.core import jacobian
 
-    monkeypatch.delitem(jacobian.ESTIMATORS, "constant")
+    # a copy without it (deleting the entry would put it back last: the order is Table 1's)
+    without = {k: v for k, v in jacobian.ESTIMATORS.items() if k != "constant"}
+    monkeypatch.setattr(jacobian, "ESTIMATORS", without)
     assert jacobian.study_estimators() == ("eq3", "rls", "kalman", "broyden")
     assert jacobian.STUDY_VARIANTS["constant_fit"].start == "fitted"
