@@ -14,8 +14,10 @@ The entry points a notebook or a script needs are here too, imported when first 
 - one session: :func:`analyze_session` -> :class:`SessionAnalysis` of a :class:`Session`;
 - a cohort: :func:`simulate_cohort` (:class:`ProcedureParams`), :func:`report_cohort` ->
   :class:`CohortReport`, :func:`cohort_interval` -> :class:`CohortInterval` (the cohort mean's
-  interval, patients as clusters), :func:`compare_reports` (two finished reports side by side);
-- the documents' JSON schemas: :func:`json_schema` (``"analyze-output"``, ``"session-metadata"``);
+  interval, patients as clusters), :func:`compare_reports` (two finished reports side by side),
+  :func:`read_results` (a finished report's sessions read back from its result records);
+- the documents' JSON schemas: :func:`json_schema` (``"analyze-output"``, ``"session-metadata"``,
+  ``"result-record"``);
 - the closed-loop control study: :func:`run_control_study` -> :class:`ControlStudy`.
 
 Each result prints as one short line and shows as a small table in Jupyter.
@@ -33,6 +35,7 @@ if TYPE_CHECKING:
     from fulcrum_analysis.io import LoadOptions, read_session, write_session
     from fulcrum_analysis.report.cohort import CohortReport, report_cohort
     from fulcrum_analysis.report.compare import compare_reports
+    from fulcrum_analysis.report.results import read_results
     from fulcrum_analysis.session import Session
     from fulcrum_analysis.sim.cohort import simulate_cohort
     from fulcrum_analysis.sim.control import ControlStudy, run_control_study
@@ -51,6 +54,7 @@ _EXPORTS = {
     "cohort_interval": "fulcrum_analysis.core.interval",
     "compare_reports": "fulcrum_analysis.report.compare",
     "json_schema": "fulcrum_analysis._resources",
+    "read_results": "fulcrum_analysis.report.results",
     "read_session": "fulcrum_analysis.io",
     "write_session": "fulcrum_analysis.io",
     "report_cohort": "fulcrum_analysis.report.cohort",
@@ -71,6 +75,7 @@ __all__ = [
     "cohort_interval",
     "compare_reports",
     "json_schema",
+    "read_results",
     "read_session",
     "report_cohort",
     "run_control_study",

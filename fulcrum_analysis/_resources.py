@@ -20,6 +20,7 @@ DATA_FILES = {
     "free-wrist.urdf": "data_schema/robots/free-wrist.urdf",
     "analyze-output.schema.json": "data_schema/analyze-output.schema.json",
     "session-metadata.schema.json": "data_schema/session-metadata.schema.json",
+    "result-record.schema.json": "data_schema/result-record.schema.json",
     "foxglove-layout.json": "data_schema/foxglove-layout.json",
 }
 
@@ -39,7 +40,8 @@ def data_file(name: str) -> Path:
 
 def json_schema(name: str) -> dict[str, Any]:
     """A JSON schema of the toolkit's documents: ``"analyze-output"`` (``analyze --json``) or
-    ``"session-metadata"`` (the metadata record of a session file)."""
+    ``"session-metadata"`` (the metadata record of a session file) or ``"result-record"`` (a
+    report's ``results/*.json``)."""
     schemas = [k.removesuffix(".schema.json") for k in DATA_FILES if k.endswith(".schema.json")]
     if name not in schemas:
         raise KeyError(f"no JSON schema {name!r}; there are {', '.join(schemas)}")

@@ -15,11 +15,13 @@ from tests._report_sessions import make_session
 
 def test_the_top_level_names_are_the_entry_points() -> None:
     from fulcrum_analysis.report.cohort import report_cohort
+    from fulcrum_analysis.report.results import read_results
     from fulcrum_analysis.sim.cohort import simulate_cohort
 
     assert fa.read_session is read_session and fa.write_session is write_session
     assert fa.analyze_session is analyze_session
     assert fa.report_cohort is report_cohort and fa.simulate_cohort is simulate_cohort
+    assert fa.read_results is read_results
     assert sorted(n for n in fa.__all__ if n != "__version__") == sorted(fa._EXPORTS)
     assert all(getattr(fa, n) is not None for n in fa.__all__)
 
@@ -70,7 +72,7 @@ def test_dir_lists_the_entry_points_and_not_the_typing_names() -> None:
     names = dir(fa)
     for name in ("read_session", "write_session", "analyze_session", "simulate_cohort",
                  "report_cohort", "run_control_study", "cohort_interval", "CohortReport",
-                 "compare_reports", "json_schema",
+                 "compare_reports", "json_schema", "read_results",
                  "Session", "SessionAnalysis", "ControlStudy", "__version__"):  # fmt: skip
         assert name in names and name in fa.__all__
     assert "TYPE_CHECKING" not in names and "Any" not in names

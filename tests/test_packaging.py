@@ -63,6 +63,7 @@ def test_wheel_and_sdist_build_check_and_run_demo_from_a_fresh_venv(tmp_path: Pa
         "fulcrum_analysis/_data/free-wrist.urdf",
         "fulcrum_analysis/_data/analyze-output.schema.json",
         "fulcrum_analysis/_data/session-metadata.schema.json",
+        "fulcrum_analysis/_data/result-record.schema.json",
         "fulcrum_analysis/_data/foxglove-layout.json",
     }
     licences = {n.split(".dist-info/licenses/", 1)[1] for n in info if "/licenses/" in n}

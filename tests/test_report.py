@@ -220,6 +220,8 @@ def test_write_report_files_html_and_summary(tmp_path: Path, results: list) -> N
         ".fulcrum-analysis-files",  # the list of these files (a user's own are told apart)
         "tables/cohort_intervals.csv", "figures/sensitivity.png",
     } | {f"patients/0{k}-patient-0{k}.json" for k in (1, 2, 3)} | {
+        f"results/0{k}-patient-0{k}.json" for k in (1, 2, 3)  # what the report is drawn from
+    } | {"results/failed-01.json"} | {
         f"figures/0{k}-patient-0{k}-{fig}.png"  # PNG only unless asked for (formats=)
         for k in (1, 2, 3) for fig in ("sites", "axes", "trajectory")
     }  # fmt: skip

@@ -131,16 +131,18 @@ Estimator = Annotated[
 @loading_options
 def report(
     ctx: typer.Context,
-    cohort_dir: Annotated[
-        Path,
-        typer.Argument(
-            help="Directory of sessions, one per patient (MCAP, rosbag2 folders, ROS 1 bags, "
-            "CSVs of poses, PLUS .mha), or one recording: the report of that session."
-        ),
-    ],
     output: Annotated[
         Path, typer.Option("--output", "-o", help="Report directory to write (replaced).")
     ],
+    cohort_dir: Annotated[
+        Path | None,
+        typer.Argument(
+            help="Directory of sessions, one per patient (MCAP, rosbag2 folders, ROS 1 bags, "
+            "CSVs of poses, PLUS .mha), or one recording: the report of that session. With "
+            "--from-results: the recordings to check the records' SHA-256 against (optional).",
+            show_default=False,
+        ),
+    ] = None,
     workers: Workers = None,
     scheduler: Scheduler = None,
     estimator: Estimator = EstimatorChoice.lsq,
@@ -160,6 +162,17 @@ def report(
             show_default=False,
         ),
     ] = None,
+    from_results: Annotated[
+        Path | None,
+        typer.Option(
+            "--from-results",
+            metavar="OUT_DIR",
+            help="Redraw the report OUT_DIR from its result records (results/*.json) into "
+            "--output, reading no recording; with COHORT_DIR, refuse if a recording's SHA-256 "
+            "is not the one recorded.",
+            show_default=False,
+        ),
+    ] = None,
     *,
     load: LoadOptions,
 ) -> None:
@@ -172,15 +185,79 @@ def report(
     stderr); the others are still reported. Exit 0 when at least one session was analysed
     (1 with --strict if any failed), 1 when none was. With --scheduler the sessions are
     analysed (and their figures drawn) on a Dask cluster; the report is written here.
+
+    With --from-results OUT_DIR the report OUT_DIR is drawn again from its result records,
+    with the same numbers, without reading or analysing a recording (restyle, other
+    --formats).
     """
     from fulcrum_analysis.report.cohort import check_sessions_outside
 
+    if from_results is not None:
+        _refuse_analysis_options(ctx)
+        refuse_overwriting_input(output, from_results, cohort=cohort_dir)
+        if cohort_dir is not None:
+            check_sessions_outside(cohort_dir, output)
+        with on_cluster(scheduler, workers) as cluster:
+            _redraw(ctx, from_results, cohort_dir, output, workers, cluster, strict, force,
+                    formats)  # fmt: skip
+        return
+    if cohort_dir is None:
+        raise typer.BadParameter(
+            "missing: give the sessions' directory, or --from-results OUT_DIR",
+            param_hint="COHORT_DIR",
+        )
     check_sessions_outside(cohort_dir, output)  # names the session the report would delete
     refuse_overwriting_input(output, *option_inputs(load), kinematic_sd, cohort=cohort_dir)
     refuse_events_csv(load, cohort_dir)
     with on_cluster(scheduler, workers) as cluster:
         _report(ctx, cohort_dir, output, workers, cluster, estimator, window_s, strict, force,
                 formats, kinematic_sd, load)  # fmt: skip
+
+
+#: The options of the analysis, which --from-results does not run (the records hold its results).
+_ANALYSIS_OPTIONS = (("estimator", "--estimator"), ("window_s", "--window-s"),
+                     ("kinematic_sd", "--kinematic-sd"))  # fmt: skip
+
+
+def _refuse_analysis_options(ctx: typer.Context) -> None:
+    for name, flag in _ANALYSIS_OPTIONS:  # by name: the enum is click's, or typer's copy of it
+        if getattr(ctx.get_parameter_source(name), "name", None) == "COMMANDLINE":
+            raise typer.BadParameter(
+                "not with --from-results: the sessions are not analysed again, the records' "
+                "analysis is redrawn",
+                param_hint=flag,
+            )
+
+
+def _redraw(
+    ctx: typer.Context,
+    from_results: Path,
+    cohort_dir: Path | None,
+    output: Path,
+    workers: int | None,
+    cluster: Any,
+    strict: bool,
+    force: bool,
+    formats: str | None,
+) -> None:
+    from fulcrum_analysis.report.cohort import DEFAULT_FORMATS, find_sessions
+    from fulcrum_analysis.report.results import redraw_report
+
+    recordings = None if cohort_dir is None else find_sessions(cohort_dir)
+    start = time.perf_counter()
+    with progress_bar("drawing sessions", then="drawing the cohort, writing the report") as update:
+        rep = redraw_report(
+            from_results, output, recordings=recordings, executor=cluster, workers=workers,
+            command_line=_command_line(ctx), force=force, progress=update,
+            formats=DEFAULT_FORMATS if formats is None else formats.split(","),
+        )  # fmt: skip
+    if not rep.results:
+        for f in rep.failed:
+            say(f"error: {f.error}", err=True)
+        raise fail(f"{from_results}: no session was analysed (report written to {output})")
+    _print_summary(rep, time.perf_counter() - start, "reading the records and drawing took")
+    if strict and rep.failed:
+        raise typer.Exit(code=1)
 
 
 def _report(

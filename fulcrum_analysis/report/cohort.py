@@ -22,6 +22,9 @@ Output directory layout::
       figures/sensitivity.png        the cohort mean under each fulcrum definition
       figures/<session>-{sites,axes,trajectory}.png
       patients/<session>.json    the ``analyze --json`` document of each session
+      results/<session>.json     the result record of each session, failed ones as
+                                 results/failed-NN.json: what the report is drawn from,
+                                 read back by report.results.read_results
 
 Everything is keyed by session, never by patient id (two sessions may carry one id): ``<session>``
 is ``NN-<id>``, ``NN`` the session's position among the analysed ones, so names are unique by
@@ -77,6 +80,7 @@ from fulcrum_analysis.report.patient import (
     analyze_patient,
     failure_message,
 )
+from fulcrum_analysis.report.results import RESULTS_DIR, record_of, record_text
 from fulcrum_analysis.report.statistics import (
     BOOTSTRAP_SEED,
     PAPER_MEAN_ERROR_MM,
@@ -987,6 +991,8 @@ def _write_report(
                 for fmt in formats:
                     put(f"figures/{name}-{key}.{fmt}", by_format[fmt])
             put(f"patients/{name}.json", json.dumps(r.analysis_json, indent=2) + "\n")
+        for rel, record in _result_records(outcomes, key_of, title, options):
+            put(rel, record_text(record))
         (tmp / "tables").mkdir()
         for rel, frame in (
             ("tables/sites.csv", sites),
@@ -1047,6 +1053,30 @@ def _write_report(
         failed=tuple(failed),
         files=tuple(sorted(written)),
     )
+
+
+def _result_records(
+    outcomes: Sequence[PatientResult | FailedSession],
+    key_of: dict[int, Any],
+    title: str,
+    options: PatientOptions,
+) -> Iterator[tuple[str, dict[str, Any]]]:
+    """``(path, record)`` of each outcome's result record (:mod:`fulcrum_analysis.report.results`):
+    ``results/<session>.json`` for an analysed session, ``results/failed-NN.json`` for a failed
+    one (``NN`` its place among the failed), each holding its place among ``outcomes``."""
+    n_failed = sum(isinstance(o, FailedSession) for o in outcomes)
+    width = max(2, len(str(n_failed)))
+    k_failed = 0
+    for position, o in enumerate(outcomes):
+        if isinstance(o, PatientResult):
+            session = key_of[id(o)].name
+            rel = f"{RESULTS_DIR}/{session}.json"
+        else:
+            k_failed += 1
+            session = None
+            rel = f"{RESULTS_DIR}/failed-{k_failed:0{width}d}.json"
+        yield rel, record_of(o, position=position, outcomes=len(outcomes), session=session,
+                             title=title, options=options)  # fmt: skip
 
 
 class _InlineExecutor(cf.Executor):
