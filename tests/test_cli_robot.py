@@ -157,6 +157,28 @@ def test_report_with_the_kinematic_budget(cohort: dict[str, Path], tmp_path: Pat
     assert "needs --robot" in result.output
 
 
+def test_a_report_with_the_kinematic_budget_is_redrawn_from_its_records(
+    cohort: dict[str, Path], tmp_path: Path
+) -> None:
+    out, again = tmp_path / "report", tmp_path / "again"
+    args = ["report", str(cohort["joints"].parent), "-o", str(out), "--workers", "1"]
+    result = runner.invoke(app, [*args, *ROBOT_ARGS, "--kinematic-sd", str(cohort["sd"])])
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["report", "--from-results", str(out), "-o", str(again), "-j", "1"])
+    assert result.exit_code == 0, result.output
+    a, b = (json.loads((d / "summary.json").read_text()) for d in (out, again))
+    for doc in (a, b):
+        del doc["provenance"]["created_utc"], doc["provenance"]["command_line"]
+    assert a == b and a["kinematic_budget"]["sessions"][0]["rms_kinematic_sd_mm"] > 0
+    assert "Kinematic error budget" in (again / "index.html").read_text()
+    records = sorted(p.relative_to(out).as_posix() for p in (out / "results").iterdir())
+    assert len(records) == 1 and records == sorted(
+        p.relative_to(again).as_posix() for p in (again / "results").iterdir()
+    )
+    for rel in ("tables/kinematic_budget.csv", "tables/sites.csv", *records):
+        assert (out / rel).read_bytes() == (again / rel).read_bytes(), rel
+
+
 def test_without_the_robot_extra_a_robot_model_is_a_one_line_error(
     cohort: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
