@@ -12,6 +12,10 @@ session after the other (the report with ``workers=1``), so that the split is of
 4. writing: the rest of the report (tables, statistics over the cohort, summary.json, HTML),
    i.e. the whole ``report_cohort(workers=1)`` minus the three above.
 
+After it, the same report drawn again from its result records (``report --from-results``:
+:func:`~fulcrum_analysis.report.results.redraw_report`, no recording read); issue 23 asks it
+under a third of the report.
+
 Beside the split, the way a user would load and analyse the same sessions: ``read_session`` +
 ``analyze_session`` with the report's options (estimator, moving-fulcrum window), not the
 report's own per-session function; issue 23 asks the report within 1.5x of it.
@@ -43,6 +47,7 @@ from fulcrum_analysis.report.cohort import (
     report_cohort,
 )
 from fulcrum_analysis.report.patient import PatientOptions, result_from_session
+from fulcrum_analysis.report.results import redraw_report
 from fulcrum_analysis.report.statistics import interval_summary, interval_table
 from fulcrum_analysis.report.tables import sessions_of, site_table
 from fulcrum_analysis.sim.cohort import simulate_cohort
@@ -79,10 +84,13 @@ def split(
     report_cohort(paths[0].parent, out, files=paths, workers=1, options=opts, formats=formats,
                   force=True)  # fmt: skip
     t4 = clock()
+    redraw_report(out, out.with_name(out.name + "-redrawn"), workers=1, formats=formats,
+                  force=True)  # fmt: skip
+    t5 = clock()
     load, analysis, figures, total = t1 - t0, t2 - t1, t3 - t2, t4 - t3
     return {"load": load, "analysis": analysis, "figures": figures,
             "writing": max(0.0, total - load - analysis - figures), "report": total,
-            "user": t0 - tu}  # fmt: skip
+            "user": t0 - tu, "redraw": t5 - t4}  # fmt: skip
 
 
 def main() -> None:
@@ -126,6 +134,9 @@ def main() -> None:
             ratio = best["report"] / best["user"]
             print(f"report / (read_session + analyze_session) = {ratio:.2f}x in {name} time "
                   "(issue 23: <= 1.5x)")  # fmt: skip
+            print(f"  {'redraw':9s} {best['redraw']:7.2f} s  (report --from-results of it)")
+            ratio = best["redraw"] / best["report"]
+            print(f"redraw / report = {ratio:.2f} in {name} time (issue 23: < 1/3)")
 
 
 if __name__ == "__main__":
