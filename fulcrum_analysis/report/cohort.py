@@ -110,6 +110,7 @@ __all__ = [
     "report_cohort",
     "safe_name",
     "summary_document",
+    "with_budget",
     "write_report",
 ]
 
@@ -814,8 +815,8 @@ def report_cohort(
     with executor_pool(executor, workers, len(paths)) as pool:
         outcomes, broken = _analyze_all(pool, paths, opts, progress)
         if opts.kinematic_sd is not None:  # computed by each session's task (issue 23)
-            sections, extra_summary = _with_budget(outcomes, opts.kinematic_sd, sections,
-                                                   extra_summary)  # fmt: skip
+            sections, extra_summary = with_budget(outcomes, opts.kinematic_sd, sections,
+                                                  extra_summary)  # fmt: skip
         return _write_report(
             outcomes, Path(out_dir), pool=_InlineExecutor() if broken else pool,
             drawn=None, options=opts,
@@ -825,13 +826,16 @@ def report_cohort(
         )  # fmt: skip
 
 
-def _with_budget(
+def with_budget(
     outcomes: Sequence[PatientResult | FailedSession],
     kinematic_sd: str,
     sections: Iterable[HtmlSection],
     extra_summary: dict[str, Any] | None,
 ) -> tuple[tuple[HtmlSection, ...], dict[str, Any]]:
-    """The kinematic budget's section first among ``sections``, its rows in the summary."""
+    """The kinematic budget's section first among ``sections``, its rows in the summary
+    (``kinematic_budget`` first among ``extra_summary``): from each outcome's
+    :attr:`~fulcrum_analysis.report.patient.PatientResult.budget_row`, as analysed or as read
+    back from its record."""
     from fulcrum_analysis.report.budget_section import budget_section
 
     rows = [

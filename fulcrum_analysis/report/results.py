@@ -48,6 +48,7 @@ __all__ = [
     "RESULTS_DIR",
     "RESULTS_SCHEMA_VERSION",
     "ReadBack",
+    "check_recordings",
     "outcome_from_record",
     "read_report_records",
     "read_results",
@@ -518,7 +519,7 @@ def redraw_report(
         As :func:`read_results`; if ``recordings`` are not those of the report or one's
         SHA-256 is not the recorded one; as :func:`~fulcrum_analysis.report.cohort.write_report`.
     """
-    from fulcrum_analysis.report.cohort import _with_budget, check_formats, write_report
+    from fulcrum_analysis.report.cohort import check_formats, with_budget, write_report
 
     formats = check_formats(formats)
     back = read_report_records(out_dir)
@@ -527,7 +528,7 @@ def redraw_report(
     sections: tuple[Any, ...] = ()
     extra = None
     if back.options.kinematic_sd is not None:
-        sections, extra = _with_budget(back.outcomes, back.options.kinematic_sd, (), None)
+        sections, extra = with_budget(back.outcomes, back.options.kinematic_sd, (), None)
     return write_report(
         back.outcomes, new_dir, executor=executor, workers=workers, options=back.options,
         title=back.title, command_line=command_line, sections=sections, extra_summary=extra,
