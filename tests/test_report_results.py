@@ -235,6 +235,18 @@ def test_a_missing_record_and_a_report_without_records_are_refused(
     assert str(err.value) == (
         f"{out / 'results'}: holds 3 result record(s) of the 4 the report was drawn from"
     )
+    # the records of another report under this one's summary.json
+    other = _copy(reports["first"], tmp_path / "other")
+    doc = json.loads((other / "summary.json").read_text())
+    doc["provenance"]["inputs"][2]["sha256"] = "0" * 64
+    (other / "summary.json").write_text(json.dumps(doc))
+    with pytest.raises(InvalidInputError) as err:
+        fa.read_results(other)
+    assert str(err.value) == (
+        f"{other}: the result records of {other / 'results'} are not those of its summary.json "
+        "(its provenance's inputs name other files or digests): write the report again with "
+        "`fulcrum-analysis report`"
+    )
     shutil.rmtree(out / "results")
     with pytest.raises(InvalidInputError) as err:
         fa.read_results(out)

@@ -427,6 +427,14 @@ def read_report_records(out_dir: str | os.PathLike[str]) -> ReadBack:
             path=folder,
         )
     ordered = [placed[k] for k in range(len(placed))]
+    inputs = doc.get("provenance", {}).get("inputs") if isinstance(doc, dict) else None
+    if inputs != [{"file": o.file_name, "sha256": o.sha256} for o, _, _ in ordered]:
+        raise InvalidInputError(
+            f"the result records of {folder} are not those of its summary.json (its "
+            "provenance's inputs name other files or digests): write the report again with "
+            "`fulcrum-analysis report`",
+            path=out,
+        )
     head = ordered[0][2]
     try:
         window = head.get("window_s")
@@ -461,7 +469,8 @@ def read_results(out_dir: str | os.PathLike[str]) -> list[Outcome]:
     InvalidInputError
         If ``out_dir`` is not a report (no ``summary.json`` written by ``report``) or holds no
         result records, if a record is of another ``schema_version`` or malformed (the error
-        names the file), or if records are missing.
+        names the file), if records are missing, or if they are not those its ``summary.json``
+        lists (``provenance.inputs``: the files and their SHA-256, in order).
     """
     return list(read_report_records(out_dir).outcomes)
 
