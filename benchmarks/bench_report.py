@@ -38,13 +38,12 @@ from pathlib import Path
 
 from fulcrum_analysis.analysis import analyze_session
 from fulcrum_analysis.io import read_session
-from fulcrum_analysis.report.cohort import (
+from fulcrum_analysis.report.cohort import find_sessions, report_cohort
+from fulcrum_analysis.report.cohort_figures import (
     check_formats,
-    find_sessions,
     render_boxplot,
     render_patient_figures,
     render_sensitivity,
-    report_cohort,
 )
 from fulcrum_analysis.report.patient import PatientOptions, result_from_session
 from fulcrum_analysis.report.results import redraw_report

@@ -48,7 +48,7 @@ from fulcrum_analysis.core.crossval import leave_one_out_fulcrum
 from fulcrum_analysis.core.fulcrum import fit_fulcrum
 from fulcrum_analysis.core.moving import track_fulcrum
 from fulcrum_analysis.io import read_session, write_session
-from fulcrum_analysis.report.cohort import render_patient_figures
+from fulcrum_analysis.report.cohort_figures import render_patient_figures
 from fulcrum_analysis.report.patient import PatientOptions, result_from_session
 
 STAGES = ("load", "fit", "moving", "cross-val", "report")

@@ -109,3 +109,27 @@ def test_a_cohort_interval_shows_its_estimate_and_ends() -> None:
     page = ci._repr_html_()
     assert page.startswith("<table><caption>CohortInterval</caption>") and len(page) < 2000
     assert f"<td style='text-align:left'>{ci.format_interval()}</td>" in page
+
+
+def test_a_report_is_built_in_memory_then_written_as_built(tmp_path: Path) -> None:
+    from fulcrum_analysis._atomic import MANIFEST_NAME
+    from fulcrum_analysis.report.cohort import build_report
+    from fulcrum_analysis.report.patient import FailedSession, PatientOptions, result_from_session
+
+    opts = PatientOptions(window_s=20.0, max_lines=30, max_trajectory_points=100)
+    res = result_from_session(make_session("p1", n=900, seed=2), opts, file_name="p1.mcap")
+    failed = FailedSession("p2.mcap", "", "p2.mcap: broken")
+    built = build_report([res, failed], workers=1, title="T", formats=("png", "svg"))
+    assert built.out_dir is None and built.index_html is None and built.files == ()
+    assert not any(tmp_path.iterdir())  # building writes nothing
+    assert repr(built).startswith("CohortReport(index_html=None, sessions_analysed=1, ")
+    assert {"index.html", "summary.json", "tables/sites.csv", "figures/01-p1-axes.svg",
+            "results/01-p1.json", "results/failed-01.json"} <= set(built.contents)  # fmt: skip
+    a = built.write(tmp_path / "a")
+    b = built.write(tmp_path / "b")
+    assert a.out_dir == tmp_path / "a" and a.index_html == tmp_path / "a" / "index.html"
+    assert a.files == b.files == tuple(sorted([*built.contents, MANIFEST_NAME]))
+    for rel, data in built.contents.items():  # each file as built, byte for byte
+        on_disk = (tmp_path / "b" / rel).read_bytes()
+        assert on_disk == (data.encode("utf-8") if isinstance(data, str) else data), rel
+    assert built.out_dir is None  # writing returns a new record; the built one is unchanged

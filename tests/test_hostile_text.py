@@ -326,7 +326,7 @@ def test_a_dollar_in_an_id_is_shown_as_it_is_in_every_figure(patient: str) -> No
     from matplotlib.text import Text
 
     from fulcrum_analysis.report import figures as figs
-    from fulcrum_analysis.report.cohort import render_boxplot, render_patient_figures
+    from fulcrum_analysis.report.cohort_figures import render_boxplot, render_patient_figures
 
     opts = PatientOptions(window_s=20.0, max_lines=30, max_trajectory_points=100)
     r = result_from_session(make_session(patient, n=900, seed=2), opts, file_name="p.mcap")

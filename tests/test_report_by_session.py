@@ -16,7 +16,8 @@ from matplotlib.collections import PathCollection
 from fulcrum_analysis.analysis import analyze_session
 from fulcrum_analysis.io import write_session
 from fulcrum_analysis.report import patient as patient_mod
-from fulcrum_analysis.report.cohort import render_boxplot, report_cohort, write_report
+from fulcrum_analysis.report.cohort import report_cohort, write_report
+from fulcrum_analysis.report.cohort_figures import render_boxplot
 from fulcrum_analysis.report.figures import cohort_boxplot_figure
 from fulcrum_analysis.report.patient import PatientOptions, result_from_session
 from fulcrum_analysis.report.tables import site_table
@@ -151,7 +152,7 @@ def test_any_exception_of_one_session_is_listed_and_the_others_reported(
 def test_a_session_whose_figures_fail_is_still_reported(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from fulcrum_analysis.report import cohort as cohort_mod
+    from fulcrum_analysis.report import cohort_figures as cohort_mod
 
     _cohort(tmp_path / "c")
     real = cohort_mod.render_patient_figures

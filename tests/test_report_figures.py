@@ -237,7 +237,7 @@ def test_every_png_of_a_session_is_at_least_150_dpi() -> None:
 
     from PIL import Image
 
-    from fulcrum_analysis.report.cohort import render_patient_figures
+    from fulcrum_analysis.report.cohort_figures import render_patient_figures
     from fulcrum_analysis.report.patient import PatientOptions, result_from_session
 
     opts = PatientOptions(window_s=20.0, max_lines=30, max_trajectory_points=100)
@@ -327,7 +327,7 @@ def test_drawing_a_session_leaves_the_garbage_collector_as_it_was(
 ) -> None:
     import gc
 
-    from fulcrum_analysis.report.cohort import render_patient_figures
+    from fulcrum_analysis.report.cohort_figures import render_patient_figures
     from fulcrum_analysis.report.patient import PatientOptions, result_from_session
 
     opts = PatientOptions(window_s=20.0, max_lines=30, max_trajectory_points=100)

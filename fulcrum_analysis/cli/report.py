@@ -92,7 +92,7 @@ Workers = Annotated[
 def _formats(text: str | None) -> str | None:
     if text is None:
         return None
-    from fulcrum_analysis.report.cohort import check_formats
+    from fulcrum_analysis.report.cohort_figures import check_formats
 
     try:
         return ",".join(check_formats(text.split(",")))
@@ -240,7 +240,8 @@ def _redraw(
     force: bool,
     formats: str | None,
 ) -> None:
-    from fulcrum_analysis.report.cohort import DEFAULT_FORMATS, find_sessions
+    from fulcrum_analysis.report.cohort import find_sessions
+    from fulcrum_analysis.report.cohort_figures import DEFAULT_FORMATS
     from fulcrum_analysis.report.results import redraw_report
 
     recordings = None if cohort_dir is None else find_sessions(cohort_dir)
@@ -274,7 +275,8 @@ def _report(
     kinematic_sd: Path | None,
     load: LoadOptions,
 ) -> None:
-    from fulcrum_analysis.report.cohort import DEFAULT_FORMATS, report_cohort
+    from fulcrum_analysis.report.cohort import report_cohort
+    from fulcrum_analysis.report.cohort_figures import DEFAULT_FORMATS
     from fulcrum_analysis.report.patient import PatientOptions
 
     if cluster is not None:  # the workers' working directories are not ours

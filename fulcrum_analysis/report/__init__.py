@@ -4,7 +4,11 @@
 :func:`~fulcrum_analysis.report.cohort.report_cohort`   analyse a directory of sessions and write
                                                         figures, CSV tables, summary.json and a
                                                         self-contained index.html (atomically)
-:func:`~fulcrum_analysis.report.cohort.write_report`    the same for patients already analysed
+:func:`~fulcrum_analysis.report.cohort.build_report`    the report of patients already analysed,
+                                                        built in memory: a
+                                                        :class:`~fulcrum_analysis.report.cohort.CohortReport`
+                                                        whose ``write(out_dir)`` writes it
+:func:`~fulcrum_analysis.report.cohort.write_report`    both at once
 :func:`~fulcrum_analysis.report.cohort.analyze_cohort`  the per-patient work mapped through an
                                                         executor, without writing anything
 :mod:`~fulcrum_analysis.report.figures`                 Fig. 6, 7, 8 and the moving fulcrum, each
@@ -23,7 +27,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__all__ = ["analyze_cohort", "report_cohort", "write_report"]
+__all__ = ["analyze_cohort", "build_report", "report_cohort", "write_report"]
 
 
 def __getattr__(name: str) -> Any:

@@ -40,25 +40,20 @@ function (its ``summary.json`` says so); anything else is refused rather than de
 from __future__ import annotations
 
 import concurrent.futures as cf
-import gc
-import io
 import json
 import math
 import os
 import shutil
 import sys
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
-from html import escape as _e
 from pathlib import Path
 from typing import Any, TypeVar
 
-import matplotlib
 import numpy as np
 import pandas as pd
-from matplotlib.figure import Figure
 
 from fulcrum_analysis._atomic import MANIFEST_NAME, staged_directory
 from fulcrum_analysis._pool import local_process_pool, map_ordered, shut_down_after
@@ -66,12 +61,18 @@ from fulcrum_analysis._resources import FOXGLOVE_LAYOUT
 from fulcrum_analysis._text import summary_html, summary_repr
 from fulcrum_analysis._version import __version__
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, check_option
-from fulcrum_analysis.core.interval import MIN_STUDENTIZED_PATIENTS, format_interval
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import is_recording
-from fulcrum_analysis.report import figures as figs
 from fulcrum_analysis.report._outdir import check_replaceable_dir, has_summary_by
 from fulcrum_analysis.report._sessions import safe_name
+from fulcrum_analysis.report.cohort_figures import (
+    DEFAULT_FORMATS,
+    check_formats,
+    figure_failure,
+    render_boxplot,
+    render_sensitivity,
+    render_session,
+)
 from fulcrum_analysis.report.html import HtmlSection, Provenance, render_html
 from fulcrum_analysis.report.patient import (
     FailedSession,
@@ -81,32 +82,31 @@ from fulcrum_analysis.report.patient import (
     failure_message,
 )
 from fulcrum_analysis.report.results import RESULTS_DIR, record_of, record_text
+from fulcrum_analysis.report.sections import lab_section, lab_table, statistics_section
 from fulcrum_analysis.report.statistics import (
     BOOTSTRAP_SEED,
-    PAPER_MEAN_ERROR_MM,
     cross_variant_summary,
     interval_summary,
     interval_table,
 )
 from fulcrum_analysis.report.tables import (
     cohort_summary,
+    csv_text,
     patient_table,
     sessions_of,
     site_summary_table,
     site_table,
-    write_csv,
 )
 
 __all__ = [
     "GENERATOR",
     "CohortReport",
     "analyze_cohort",
+    "build_report",
     "check_output_dir",
     "check_sessions_outside",
     "executor_pool",
     "find_sessions",
-    "render_boxplot",
-    "render_patient_figures",
     "report_cohort",
     "safe_name",
     "summary_document",
@@ -153,14 +153,13 @@ def find_sessions(cohort_dir: str | os.PathLike[str]) -> list[Path]:
 
 @dataclass(frozen=True, eq=False)
 class CohortReport:
-    """What :func:`report_cohort` produced.
+    """A cohort's report: built in memory (:func:`build_report`), then written
+    (:meth:`write`); :func:`report_cohort` does both.
 
     Attributes
     ----------
-    out_dir
-        The report directory.
-    index_html
-        ``out_dir / "index.html"``.
+    title
+        Title of the HTML page.
     summary
         Cohort summary (metric, value, unit).
     patients
@@ -171,18 +170,73 @@ class CohortReport:
         The analysed patients, in file order.
     failed
         The sessions that could not be analysed, with their error.
+    contents
+        Every file of the report, by its path relative to the report directory: bytes or text.
+    out_dir
+        Where the report was written; ``None`` until it is.
     files
-        Every file written, relative to ``out_dir``.
+        Every file written, relative to ``out_dir`` (the manifest included); empty until
+        written.
     """
 
-    out_dir: Path
-    index_html: Path
+    title: str
     summary: pd.DataFrame
     patients: pd.DataFrame
     sites: pd.DataFrame
     results: tuple[PatientResult, ...]
     failed: tuple[FailedSession, ...]
-    files: tuple[str, ...] = field(default_factory=tuple)
+    contents: Mapping[str, bytes | str] = field(repr=False)
+    out_dir: Path | None = None
+    files: tuple[str, ...] = ()
+
+    @property
+    def index_html(self) -> Path | None:
+        """``out_dir / "index.html"``, or ``None`` before the report is written."""
+        return None if self.out_dir is None else self.out_dir / "index.html"
+
+    def write(
+        self,
+        out_dir: str | os.PathLike[str],
+        *,
+        force: bool = False,
+        inputs: Sequence[str | os.PathLike[str]] = (),
+    ) -> CohortReport:
+        """Write the report into ``out_dir`` (atomically) and return it with ``out_dir`` and
+        ``files`` set.
+
+        ``inputs`` are copied into ``out_dir/sessions/`` (with the Foxglove layout beside the
+        first one, if there is one). ``force`` as for :func:`report_cohort`.
+
+        Raises
+        ------
+        InvalidInputError
+            If ``out_dir`` exists and is not a report of ours, or holds files it did not write
+            (unless ``force``), or holds an input or lies inside one.
+        """
+        out = Path(out_dir)
+        copied = [Path(p) for p in inputs]
+        check_output_dir(out, force=force)
+        _check_inputs_outside(copied, out)
+        written: list[str] = []
+        with staged_directory(out) as tmp:
+            for rel, data in self.contents.items():
+                target = tmp / rel
+                target.parent.mkdir(parents=True, exist_ok=True)
+                if isinstance(data, str):
+                    target.write_text(data, encoding="utf-8", newline="\n")
+                else:
+                    target.write_bytes(data)
+                written.append(rel)
+            for src in copied:
+                target = tmp / "sessions" / src.name
+                target.parent.mkdir(exist_ok=True)
+                shutil.copy2(src, target)
+                written.append(f"sessions/{src.name}")
+            if copied and (layout := copied[0].parent / FOXGLOVE_LAYOUT).is_file():
+                shutil.copy2(layout, tmp / "sessions" / FOXGLOVE_LAYOUT)  # with the sessions
+                written.append(f"sessions/{FOXGLOVE_LAYOUT}")
+        written.append(MANIFEST_NAME)
+        return replace(self, out_dir=out, files=tuple(sorted(written)))
 
     def _summary_rows(self) -> list[tuple[str, object]]:
         rows: list[tuple[str, object]] = [
@@ -209,279 +263,6 @@ class CohortReport:
         if row.empty:
             raise KeyError(name)
         return float(row.iloc[0])
-
-
-# -- figures ---------------------------------------------------------------------------------
-
-
-#: The formats a report's figures can be written in; PNG is always rendered (the HTML embeds it).
-FIGURE_FORMATS: tuple[str, ...] = ("png", "svg")
-#: The figure files a report writes unless asked for others.
-DEFAULT_FORMATS: tuple[str, ...] = ("png",)
-
-
-def check_formats(formats: Iterable[str]) -> tuple[str, ...]:
-    """``formats`` without repeats, in order, each one of :data:`FIGURE_FORMATS`.
-
-    Raises
-    ------
-    InvalidInputError
-        If ``formats`` is empty or names another format.
-    """
-    out = tuple(dict.fromkeys(f.strip().lower() for f in formats))
-    bad = [f for f in out if f not in FIGURE_FORMATS]
-    if bad or not out:
-        raise InvalidInputError(
-            f"formats: expected one or more of {', '.join(FIGURE_FORMATS)}, got "
-            f"{', '.join(repr(f) for f in bad) if bad else 'none'}"
-        )
-    return out
-
-
-def _encode(fig: Figure, formats: Sequence[str] = DEFAULT_FORMATS) -> dict[str, bytes]:
-    """The figure rendered once per format, ``{format: bytes}``: PNG always (the HTML embeds it),
-    and each other of ``formats``; SVG made reproducible (no date, fixed ids)."""
-    out = {}
-    for fmt in dict.fromkeys(("png", *formats)):
-        buf = io.BytesIO()
-        if fmt == "png":
-            figs.save_png(fig, buf)
-        else:
-            with matplotlib.rc_context(
-                {"svg.hashsalt": "fulcrum-analysis", "svg.fonttype": "path"}
-            ):
-                fig.savefig(buf, format=fmt, metadata={"Date": None})
-        out[fmt] = buf.getvalue()
-    return out
-
-
-@contextmanager
-def _collector_paused() -> Iterator[None]:
-    """Python's cyclic garbage collector off while a session's figures are drawn (then as it
-    was): matplotlib allocates tens of thousands of small objects per figure, and the
-    collections they trigger took about a tenth of the drawing time. The figures' garbage is
-    collected at the next collection after."""
-    was_on = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was_on:
-            gc.enable()
-
-
-def render_patient_figures(
-    result: PatientResult, label: str | None = None, formats: Sequence[str] = DEFAULT_FORMATS
-) -> dict[str, dict[str, bytes]]:
-    """Fig. 7, Fig. 6 and the moving fulcrum of one session, as ``{key: {format: bytes}}``.
-
-    Keys: ``"sites"`` (only if the session has biopsy events), ``"axes"``, ``"trajectory"``
-    (only if the tracker ran). ``label`` names the session in the titles (default: its
-    patient id), shown escaped (:func:`fulcrum_analysis.report.figures.figure_text`). Each
-    figure is rendered once per format: PNG always, and each other of ``formats``.
-    """
-    with _collector_paused():
-        return _render_patient_figures(result, label, formats)
-
-
-def _render_patient_figures(
-    result: PatientResult, label: str | None, formats: Sequence[str]
-) -> dict[str, dict[str, bytes]]:
-    out: dict[str, dict[str, bytes]] = {}
-    pid = figs.figure_text(result.patient_id if label is None else label)
-    if len(result.sites):
-        sites = result.sites
-        entries = result.analysis_json.get("sites") or []
-        if [e.get("site") for e in entries] == [str(x) for x in sites["site"]]:
-            # the sd of |eps| that A's own (serial) uncertainty explains, as error bars
-            sites = sites.assign(
-                error_norm_sd_serial_mm=[float(e["error_norm_sd_serial_mm"]) for e in entries]
-            )
-        out["sites"] = _encode(
-            figs.site_errors_figure(sites, title=f"Tip error at the biopsy sites: {pid}"), formats
-        )
-    out["axes"] = _encode(
-        figs.probe_axes_figure(
-            result.lines_wrist_mm,
-            result.lines_axis,
-            result.lines_length_mm,
-            result.fulcrum_mm,
-            true_fulcrum_mm=None if result.truth is None else result.truth.fulcrum_mm,
-            max_lines=max(1, result.lines_wrist_mm.shape[0]),
-            n_samples=result.n_samples,
-            title=f"Probe axes and fulcrum A: {pid}",
-        ),
-        formats,
-    )
-    if result.is_lab and result.lines_t_s.size == result.lines_wrist_mm.shape[0] > 0:
-        out["distance"] = _encode(
-            figs.line_distance_figure(
-                result.lines_t_s,
-                _line_distances(result),
-                title=f"Distance of the probe axis from A: {pid}",
-            ),
-            formats,
-        )
-    tr = result.tracked
-    if tr is not None and tr.sd_mm is not None:
-        out["trajectory"] = _encode(
-            figs.fulcrum_trajectory_figure(
-                tr.t_s,
-                tr.fulcrum_mm,
-                tr.sd_mm,
-                fixed_fulcrum_mm=result.fulcrum_mm,
-                true_t_s=None if result.truth is None else result.truth.t_s,
-                true_fulcrum_mm=None if result.truth is None else result.truth.fulcrum_mm,
-                event_t_s=result.event_t_s,
-                band_label="±2 sd (serially correlated residuals)",
-                title=f"Moving fulcrum: {pid}",
-            ),
-            formats,
-        )
-    return out
-
-
-def _line_distances(result: PatientResult) -> np.ndarray:
-    """Distance of each kept probe axis from the session's A, mm."""
-    r = result.fulcrum_mm - result.lines_wrist_mm
-    u = result.lines_axis
-    perp = r - u * np.einsum("ij,ij->i", r, u)[:, None]
-    return np.sqrt(np.einsum("ij,ij->i", perp, perp))
-
-
-def lab_table(results: Sequence[PatientResult], names: Sequence[str]) -> pd.DataFrame:
-    """One row per lab session: A, its sd, the line residuals, the moving fulcrum's travel."""
-    rows = []
-    for name, r in zip(names, results, strict=True):
-        d = _line_distances(r)
-        sd = r.fulcrum_sd_serial_mm
-        tr = r.tracked
-        rows.append({
-            "session": name, "file": r.file_name, "patient": r.patient_id,
-            "n_samples": r.n_samples, "duration_s": r.duration_s,
-            "ax_mm": r.fulcrum_mm[0], "ay_mm": r.fulcrum_mm[1], "az_mm": r.fulcrum_mm[2],
-            "sd_serial_x_mm": sd[0], "sd_serial_y_mm": sd[1], "sd_serial_z_mm": sd[2],
-            "line_rms_mm": r.rms_mm,
-            "line_distance_p95_mm": float(np.percentile(d, 95)) if d.size else float("nan"),
-            "moving_lateral_travel_mm": (
-                float("nan") if tr is None or tr.lateral_path_mm is None else tr.lateral_path_mm
-            ),
-            "moving_lateral_span_mm": float("nan") if tr is None else tr.lateral_span_mm,
-        })  # fmt: skip
-    return pd.DataFrame(rows, columns=list(LAB_COLUMNS))
-
-
-#: Columns of ``tables/lab_sessions.csv`` (and of ``summary.json``'s ``lab_sessions``).
-LAB_COLUMNS = (
-    "session", "file", "patient", "n_samples", "duration_s", "ax_mm", "ay_mm", "az_mm",
-    "sd_serial_x_mm", "sd_serial_y_mm", "sd_serial_z_mm", "line_rms_mm",
-    "line_distance_p95_mm", "moving_lateral_travel_mm", "moving_lateral_span_mm",
-)  # fmt: skip
-
-
-def _lab_section(
-    table: pd.DataFrame, headings: Sequence[str], figures_of: Sequence[dict[str, dict[str, bytes]]]
-) -> HtmlSection:
-    from fulcrum_analysis.report.html import table_html
-
-    body = (
-        "<p>Recordings without biopsy events (pivot calibrations, phantom trials, robot tests): "
-        "the fixed fulcrum A with its serial standard deviation, the distance of the probe axes "
-        "from A (rms and 95th percentile), and the moving fulcrum's sideways travel and span. "
-        "They have no per-site tip error and are kept out of the cohort statistics above "
-        "(<code>tables/lab_sessions.csv</code>).</p>"
-        + table_html(
-            table,
-            digits=3,
-            text_columns=("session", "file", "patient"),
-            href="tables/lab_sessions.csv",
-        )
-    )
-    captions = {
-        "axes": "probe axes and the fulcrum A",
-        "distance": "distance of the probe axis from A over time and its distribution",
-        "trajectory": "the moving fulcrum",
-    }
-    figures = tuple(
-        (by_key[key]["png"], f"{heading}: {caption}")
-        for heading, by_key in zip(headings, figures_of, strict=True)
-        for key, caption in captions.items()
-        if key in by_key
-    )
-    return HtmlSection("Lab recordings (no biopsy events)", "lab", body, figures)
-
-
-def render_boxplot(
-    sites: pd.DataFrame,
-    mean_ci_mm: tuple[float, float] | None = None,
-    formats: Sequence[str] = DEFAULT_FORMATS,
-) -> dict[str, bytes]:
-    """Fig. 8 of a cohort's site table (with the cohort mean's interval), ``{format: bytes}``."""
-    return _encode(figs.cohort_boxplot_figure(sites, mean_ci_mm=mean_ci_mm), formats)
-
-
-def render_sensitivity(
-    intervals: pd.DataFrame, formats: Sequence[str] = DEFAULT_FORMATS
-) -> dict[str, bytes]:
-    """The sensitivity figure of :func:`~fulcrum_analysis.report.statistics.interval_table`,
-    ``{format: bytes}``."""
-    return _encode(figs.sensitivity_figure(intervals, paper_mm=PAPER_MEAN_ERROR_MM), formats)
-
-
-def _fallback_note(how: dict[str, Any]) -> str:
-    """A sentence where some rows' method is not the one asked for (few patients), else ''."""
-    others = [m for m in how["methods_used"] if m != how["method"]]
-    if not others:
-        return ""
-    return (
-        f" Where a group has fewer than {MIN_STUDENTIZED_PATIENTS} patients its interval is "
-        f"the {' or '.join(others)} interval instead (the method column says which)."
-        if how["method"] == "studentized"
-        else f" Some rows' method is {' or '.join(others)} (the method column says which)."
-    )
-
-
-def _statistics_section(intervals: pd.DataFrame, png: bytes | None) -> HtmlSection:
-    from fulcrum_analysis.report.html import table_html
-
-    shown = intervals[
-        intervals["group"].isin(["all", "systematic", "targeted", "systematic - targeted"])
-    ].copy()
-    shown["95 % interval (mm)"] = [
-        format_interval(lo, hi, m)
-        for lo, hi, m in zip(shown["ci95_low_mm"], shown["ci95_high_mm"], shown["method"],
-                             strict=True)
-    ]  # fmt: skip
-    shown = shown[["definition", "group", "n_patients", "n_cores", "mean_error_mm",
-                   "95 % interval (mm)", "method", "note"]]  # fmt: skip
-    how = interval_summary(intervals)["interval"]
-    resampled = (
-        f", {how['n_resamples']} resamples, seed {how['seed']}; its ends carry Monte Carlo "
-        "error, so they are shown to 0.1 mm"
-        if how["n_resamples"] is not None
-        else ""
-    )
-    body = (
-        "<p>The cohort mean |eps| with a 95 % interval that treats patients as the independent "
-        f"units (the cores of a patient go together: {_e(how['description'])}{resampled}), "
-        "under each definition of the samples A is fitted on: <b>all</b> (every sample, the "
-        "paper's, in-sample), <b>survey</b> (before the first core: A known before any core), "
-        "<b>holds</b> (the locked holds), <b>sites</b> (one pose per core), <b>cross</b> "
-        "(leave one core out, 15 s either side). "
-        f"{_e(how['coverage'])}{_e(_fallback_note(how))} Per site, see "
-        "<code>tables/cohort_intervals.csv</code>.</p>"
-        + table_html(
-            shown,
-            digits=2,
-            text_columns=("definition", "group", "method", "note"),
-            href="tables/cohort_intervals.csv",
-        )
-    )
-    figures = () if png is None else (
-        (png, f"The cohort mean under each definition with its 95 % interval; the dashed "
-              f"line is the paper's {PAPER_MEAN_ERROR_MM:g} mm"),
-    )  # fmt: skip
-    return HtmlSection("Cohort statistics and fulcrum definitions", "statistics", body, figures)
 
 
 # -- summary.json ----------------------------------------------------------------------------
@@ -647,21 +428,6 @@ def _analyze_alone(path: Path, options: PatientOptions) -> PatientResult | Faile
             return _failed(path, err)
 
 
-def _render_session(
-    item: tuple[PatientResult, str], formats: Sequence[str] = DEFAULT_FORMATS
-) -> dict[str, dict[str, bytes]] | str:
-    """The figures of one session, or one line saying why they could not be drawn."""
-    result, label = item
-    try:
-        return render_patient_figures(result, label, formats)
-    except Exception as err:  # one session's figures never stop the report
-        return _figure_failure(item, err)
-
-
-def _figure_failure(item: tuple[PatientResult, str], err: Exception) -> str:
-    return f"figures not drawn: {failure_message(item[0].file_name or item[1], err)}"
-
-
 def _default_command_line() -> str:
     return " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]) if sys.argv else "report_cohort"
 
@@ -784,7 +550,7 @@ def report_cohort(
         Replace an earlier report even if files the user added there (not in its list of
         files) would be deleted with it; without it they are named in the error.
     formats
-        The figure files to write: ``"png"`` and/or ``"svg"`` (:data:`FIGURE_FORMATS`). Each
+        The figure files to write: ``"png"`` and/or ``"svg"`` (:data:`~fulcrum_analysis.report.cohort_figures.FIGURE_FORMATS`). Each
         figure is rendered once per format; the HTML embeds the PNG, rendered in any case.
     progress
         ``progress(done, total)``: ``done`` sessions analysed of ``total``, the number of
@@ -817,13 +583,12 @@ def report_cohort(
         if opts.kinematic_sd is not None:  # computed by each session's task (issue 23)
             sections, extra_summary = with_budget(outcomes, opts.kinematic_sd, sections,
                                                   extra_summary)  # fmt: skip
-        return _write_report(
-            outcomes, Path(out_dir), pool=_InlineExecutor() if broken else pool,
-            drawn=None, options=opts,
-            title=title or _default_title(Path(cohort_dir)),
-            command_line=command_line, sections=tuple(sections),
-            extra_summary=extra_summary, inputs=paths if copy_inputs else (), formats=formats,
+        built = _build(
+            outcomes, pool=_InlineExecutor() if broken else pool, drawn=None, options=opts,
+            title=title or _default_title(Path(cohort_dir)), command_line=command_line,
+            sections=tuple(sections), extra_summary=extra_summary, formats=formats,
         )  # fmt: skip
+    return built.write(out_dir, force=force, inputs=paths if copy_inputs else ())
 
 
 def with_budget(
@@ -848,6 +613,38 @@ def with_budget(
     return (budget_section(rows, kinematic_sd), *sections), {**extra, **(extra_summary or {})}
 
 
+def build_report(
+    outcomes: Sequence[PatientResult | FailedSession],
+    *,
+    executor: cf.Executor | None = None,
+    workers: int | None = None,
+    options: PatientOptions | None = None,
+    title: str = "Fixed-fulcrum tip error",
+    command_line: str | None = None,
+    sections: Iterable[HtmlSection] = (),
+    extra_summary: dict[str, Any] | None = None,
+    formats: Sequence[str] = DEFAULT_FORMATS,
+    progress: ProgressCallback | None = None,
+) -> CohortReport:
+    """The report of patients already analysed, built in memory (write it with
+    :meth:`CohortReport.write`).
+
+    Parameters are those of :func:`report_cohort`; ``outcomes`` are the per-patient records
+    (:class:`PatientResult` or :class:`FailedSession`, analysed or read back with
+    :func:`~fulcrum_analysis.report.results.read_results`) in the order to report them, and
+    ``options`` only describe, in the provenance, how they were analysed. ``progress(done,
+    total)`` counts the sessions whose figures are drawn (a failed one has none: it counts at
+    once), ``total`` the number of sessions; the cohort's figures and the page come after.
+    """
+    formats = check_formats(formats)
+    with executor_pool(executor, workers, len(outcomes)) as pool:
+        return _build(
+            outcomes, pool=pool, drawn=progress, options=options or PatientOptions(),
+            title=title, command_line=command_line, sections=tuple(sections),
+            extra_summary=extra_summary, formats=formats,
+        )  # fmt: skip
+
+
 def write_report(
     outcomes: Sequence[PatientResult | FailedSession],
     out_dir: str | os.PathLike[str],
@@ -863,28 +660,20 @@ def write_report(
     formats: Sequence[str] = DEFAULT_FORMATS,
     progress: ProgressCallback | None = None,
 ) -> CohortReport:
-    """Write the report of patients already analysed (e.g. with :func:`result_from_session`).
-
-    Parameters are those of :func:`report_cohort`; ``outcomes`` are the per-patient records
-    (:class:`PatientResult` or :class:`FailedSession`) in the order to report them, and
-    ``options`` only describe, in the provenance, how they were analysed. ``progress(done,
-    total)`` counts the sessions whose figures are drawn (a failed one has none: it counts at
-    once), ``total`` the number of sessions; the cohort's figures and the writing come after.
-    """
-    out = Path(out_dir)
-    formats = check_formats(formats)
-    check_output_dir(out, force=force)
-    with executor_pool(executor, workers, len(outcomes)) as pool:
-        return _write_report(
-            outcomes, out, pool=pool, drawn=progress, options=options or PatientOptions(),
-            title=title, command_line=command_line, sections=tuple(sections),
-            extra_summary=extra_summary, inputs=(), formats=formats,
-        )  # fmt: skip
+    """:func:`build_report` of ``outcomes``, written into ``out_dir`` (:meth:`CohortReport.write`;
+    ``force`` as for :func:`report_cohort`). ``out_dir`` is checked before the report is built,
+    so that a refusal costs nothing."""
+    check_output_dir(Path(out_dir), force=force)
+    built = build_report(
+        outcomes, executor=executor, workers=workers, options=options, title=title,
+        command_line=command_line, sections=sections, extra_summary=extra_summary,
+        formats=formats, progress=progress,
+    )  # fmt: skip
+    return built.write(out_dir, force=force)
 
 
-def _write_report(
+def _build(
     outcomes: Sequence[PatientResult | FailedSession],
-    out: Path,
     *,
     pool: cf.Executor,
     drawn: ProgressCallback | None,
@@ -893,7 +682,6 @@ def _write_report(
     command_line: str | None,
     sections: tuple[HtmlSection, ...],
     extra_summary: dict[str, Any] | None,
-    inputs: Sequence[Path],
     formats: tuple[str, ...],
 ) -> CohortReport:
     every = [o for o in outcomes if isinstance(o, PatientResult)]
@@ -925,8 +713,8 @@ def _write_report(
     lab_keys = [key_of[id(r)] for r in labs]
     labelled = [(r, key_of[id(r)].label) for r in results + labs]
     on_drawn = None if drawn is None else (lambda k, _: drawn(len(failed) + k, len(outcomes)))
-    by_session = map_ordered(pool, _render_session, labelled, formats, on_done=on_drawn,
-                             on_error=_figure_failure)  # fmt: skip
+    by_session = map_ordered(pool, render_session, labelled, formats, on_done=on_drawn,
+                             on_error=figure_failure)  # fmt: skip
     rendered: list[dict[str, dict[str, bytes]]] = []
     for k, figures_of in enumerate(by_session):
         if isinstance(figures_of, str):  # the session stays in the report, without figures
@@ -941,9 +729,9 @@ def _write_report(
     sensitivity = sens_future.result() if sens_future is not None else None
     if intervals is not None:
         png = None if sensitivity is None else sensitivity["png"]
-        sections = (*sections, _statistics_section(intervals, png))
+        sections = (*sections, statistics_section(intervals, png))
     if labs_frame is not None:
-        sections = (*sections, _lab_section(labs_frame, [k.heading for k in lab_keys],
+        sections = (*sections, lab_section(labs_frame, [k.heading for k in lab_keys],
                                             lab_rendered))  # fmt: skip
 
     summary = cohort_summary(results, failed)
@@ -964,98 +752,71 @@ def _write_report(
         ),
     )
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    written: list[str] = []
-    with staged_directory(out) as tmp:
-
-        def put(rel: str, data: bytes | str) -> None:
-            target = tmp / rel
-            target.parent.mkdir(parents=True, exist_ok=True)
-            if isinstance(data, str):
-                target.write_text(data, encoding="utf-8", newline="\n")
-            else:
-                target.write_bytes(data)
-            written.append(rel)
-            if rel.endswith(".png") and isinstance(data, bytes):
-                png_paths.setdefault(data, rel)
-
-        png_paths: dict[bytes, str] = {}
-        names = [k.name for k in keys]  # unique by construction: never two outputs on one path
-        site_frames = [sites[sites["session"] == name].reset_index(drop=True) for name in names]
-        for fmt in formats:
-            if boxplot is not None:
-                put(f"figures/cohort-boxplot.{fmt}", boxplot[fmt])
-            if sensitivity is not None:
-                put(f"figures/sensitivity.{fmt}", sensitivity[fmt])
-        for name, r, figures_of in zip(
-            names + [k.name for k in lab_keys], results + labs, rendered + lab_rendered,
-            strict=True,
-        ):  # fmt: skip
-            for key, by_format in figures_of.items():
-                for fmt in formats:
-                    put(f"figures/{name}-{key}.{fmt}", by_format[fmt])
-            put(f"patients/{name}.json", json.dumps(r.analysis_json, indent=2) + "\n")
-        for rel, record in _result_records(outcomes, key_of, title, options):
-            put(rel, record_text(record))
-        (tmp / "tables").mkdir()
-        for rel, frame in (
-            ("tables/sites.csv", sites),
-            ("tables/site_summary.csv", by_site),
-            ("tables/patients.csv", patients),
-            ("tables/cohort_summary.csv", summary),
-            *((("tables/cohort_intervals.csv", intervals),) if intervals is not None else ()),
-            *((("tables/lab_sessions.csv", labs_frame),) if labs_frame is not None else ()),
-        ):
-            write_csv(frame, tmp / rel)
-            written.append(rel)
-        for section in sections:  # e.g. the control study's table1.csv and figures
-            for rel, data in section.files:
-                put(rel, data)
-        doc = summary_document(summary, patients, sites, failed, provenance)
-        if stats_doc is not None:
-            doc["cohort"].update(stats_doc)
-        if labs_frame is not None:
-            doc["lab_sessions"] = [
-                {k: _num(v) for k, v in row.items()} for row in labs_frame.to_dict("records")
-            ]
-        if extra_summary:
-            doc.update(extra_summary)
-        put("summary.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
-        page = render_html(
-            title=title,
-            summary=summary,
-            patients=patients,
-            results=results,
-            failed=failed,
-            site_frames=site_frames,
-            headings=[k.heading for k in keys],
-            site_summary=by_site,
-            cohort_figures={} if boxplot is None else {"boxplot": boxplot["png"]},
-            patient_figures=[{k: v["png"] for k, v in f.items()} for f in rendered],
-            provenance=provenance,
-            sections=sections,
-            session_names=names,
-            figure_paths=png_paths,
-        )
-        put("index.html", page)
-        for p in inputs:
-            target = tmp / "sessions" / p.name
-            target.parent.mkdir(exist_ok=True)
-            shutil.copy2(p, target)
-            written.append(f"sessions/{p.name}")
-        if inputs and (layout := Path(inputs[0]).parent / FOXGLOVE_LAYOUT).is_file():
-            shutil.copy2(layout, tmp / "sessions" / FOXGLOVE_LAYOUT)  # with the sessions
-            written.append(f"sessions/{FOXGLOVE_LAYOUT}")
-    written.append(MANIFEST_NAME)
+    contents: dict[str, bytes | str] = {}
+    names = [k.name for k in keys]  # unique by construction: never two outputs on one path
+    for fmt in formats:
+        if boxplot is not None:
+            contents[f"figures/cohort-boxplot.{fmt}"] = boxplot[fmt]
+        if sensitivity is not None:
+            contents[f"figures/sensitivity.{fmt}"] = sensitivity[fmt]
+    for name, r, figures_of in zip(
+        names + [k.name for k in lab_keys], results + labs, rendered + lab_rendered, strict=True
+    ):
+        for key, by_format in figures_of.items():
+            for fmt in formats:
+                contents[f"figures/{name}-{key}.{fmt}"] = by_format[fmt]
+        contents[f"patients/{name}.json"] = json.dumps(r.analysis_json, indent=2) + "\n"
+    for rel, record in _result_records(outcomes, key_of, title, options):
+        contents[rel] = record_text(record)
+    for rel, frame in (
+        ("tables/sites.csv", sites),
+        ("tables/site_summary.csv", by_site),
+        ("tables/patients.csv", patients),
+        ("tables/cohort_summary.csv", summary),
+        *((("tables/cohort_intervals.csv", intervals),) if intervals is not None else ()),
+        *((("tables/lab_sessions.csv", labs_frame),) if labs_frame is not None else ()),
+    ):
+        contents[rel] = csv_text(frame)
+    for section in sections:  # e.g. the control study's table1.csv and figures
+        contents.update(section.files)
+    doc = summary_document(summary, patients, sites, failed, provenance)
+    if stats_doc is not None:
+        doc["cohort"].update(stats_doc)
+    if labs_frame is not None:
+        doc["lab_sessions"] = [
+            {k: _num(v) for k, v in row.items()} for row in labs_frame.to_dict("records")
+        ]
+    if extra_summary:
+        doc.update(extra_summary)
+    contents["summary.json"] = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    png_paths: dict[bytes, str] = {}  # each figure's file, for the page's links
+    for rel, data in contents.items():
+        if rel.endswith(".png") and isinstance(data, bytes):
+            png_paths.setdefault(data, rel)
+    contents["index.html"] = render_html(
+        title=title,
+        summary=summary,
+        patients=patients,
+        results=results,
+        failed=failed,
+        site_frames=[sites[sites["session"] == name].reset_index(drop=True) for name in names],
+        headings=[k.heading for k in keys],
+        site_summary=by_site,
+        cohort_figures={} if boxplot is None else {"boxplot": boxplot["png"]},
+        patient_figures=[{k: v["png"] for k, v in f.items()} for f in rendered],
+        provenance=provenance,
+        sections=sections,
+        session_names=names,
+        figure_paths=png_paths,
+    )
     return CohortReport(
-        out_dir=out,
-        index_html=out / "index.html",
+        title=title,
         summary=summary,
         patients=patients,
         sites=sites,
         results=tuple(results + labs),
         failed=tuple(failed),
-        files=tuple(sorted(written)),
+        contents=contents,
     )
 
 

@@ -42,10 +42,12 @@ from fulcrum_analysis.report.cohort import (
     analyze_cohort,
     executor_pool,
     find_sessions,
+    summary_document,
+)
+from fulcrum_analysis.report.cohort_figures import (
     render_boxplot,
     render_patient_figures,
     render_sensitivity,
-    summary_document,
 )
 from fulcrum_analysis.report.control_section import (
     PAPER_TABLE1_MEAN_ERROR_MM,

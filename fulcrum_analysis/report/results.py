@@ -528,7 +528,8 @@ def redraw_report(
         As :func:`read_results`; if ``recordings`` are not those of the report or one's
         SHA-256 is not the recorded one; as :func:`~fulcrum_analysis.report.cohort.write_report`.
     """
-    from fulcrum_analysis.report.cohort import check_formats, with_budget, write_report
+    from fulcrum_analysis.report.cohort import with_budget, write_report
+    from fulcrum_analysis.report.cohort_figures import check_formats
 
     formats = check_formats(formats)
     back = read_report_records(out_dir)
