@@ -407,3 +407,42 @@ def test_a_window_edge_compares_stamps_in_integer_nanoseconds() -> None:
     assert traj.end_index[0] == 30 and np.all(traj.n_lines == 30)
     forgetting = track_fulcrum_forgetting(t, wrist, axis, time_constant_s=0.3)
     assert forgetting.end_index[0] == 30  # the first sample one time constant after the start
+
+
+def _diameter_by_broadcasting(pts: np.ndarray) -> float:
+    """The path's diameter as it was computed before pdist: every pair of the same points by
+    broadcasting their differences."""
+    from fulcrum_analysis.core.moving import DIAMETER_POINTS
+
+    m = pts.shape[0]
+    idx = np.linspace(0, m - 1, min(m, DIAMETER_POINTS)).astype(np.intp)
+    extremes = np.concatenate([np.argmin(pts, axis=0), np.argmax(pts, axis=0)])
+    sub = pts[np.unique(np.concatenate([idx, extremes]))]
+    diff = sub[:, None, :] - sub[None, :, :]
+    return float(np.sqrt(np.einsum("ijk,ijk->ij", diff, diff).max()))
+
+
+def test_the_diameter_is_that_of_every_pair_to_the_last_bit() -> None:
+    from fulcrum_analysis.core.moving import diameter_mm
+
+    rng = np.random.default_rng(11)
+    for k in range(40):
+        m = int(rng.integers(2, 4500))
+        pts = np.cumsum(rng.normal(size=(m, 3)) * rng.uniform(1e-3, 10.0), axis=0)
+        pts += rng.normal(size=3) * 100.0
+        if k % 3 == 0:
+            pts[:, 2] = 0.0  # a lateral path: planar
+        if k % 11 == 0:
+            pts[:] = pts[0]  # a fulcrum that never moved
+        assert diameter_mm(pts) == _diameter_by_broadcasting(pts), (k, m)
+    assert diameter_mm(np.zeros((1, 3))) == 0.0
+    assert np.isnan(diameter_mm(np.array([[0.0, 0.0, 0.0], [np.nan, 1.0, 2.0], [3.0, 4.0, 5.0]])))
+
+
+def test_condensed_pairs_are_those_of_pdist() -> None:
+    from fulcrum_analysis.core.moving import _condensed_pairs
+
+    for n in (2, 3, 4, 17, 2006):
+        i, j = _condensed_pairs(np.arange(n * (n - 1) // 2), n)
+        a, b = np.triu_indices(n, 1)
+        assert np.array_equal(i, a) and np.array_equal(j, b), n

@@ -354,7 +354,11 @@ def diameter_mm(points_mm: npt.ArrayLike) -> float:
 
     Exact pairwise distances on at most :data:`DIAMETER_POINTS` evenly spread points plus the
     extreme point of each coordinate, so a slow, smooth path loses nothing to the subsampling
-    and the cost stays bounded on a million-sample trajectory.
+    and the cost stays bounded on a million-sample trajectory. The pairs are compared by
+    :func:`scipy.spatial.distance.pdist` (no (m, m, 3) temporary: a tenth of the time of
+    broadcasting), and the few within 1e-9 of the largest are measured again by the
+    difference of their coordinates, so that the result is the same to the last bit whichever
+    way the library sums the squares.
     """
     pts = np.asarray(points_mm, dtype=np.float64)
     m = pts.shape[0]
@@ -363,8 +367,26 @@ def diameter_mm(points_mm: npt.ArrayLike) -> float:
     idx = np.linspace(0, m - 1, min(m, DIAMETER_POINTS)).astype(np.intp)
     extremes = np.concatenate([np.argmin(pts, axis=0), np.argmax(pts, axis=0)])
     sub = pts[np.unique(np.concatenate([idx, extremes]))]
-    diff = sub[:, None, :] - sub[None, :, :]
-    return float(np.sqrt(np.einsum("ijk,ijk->ij", diff, diff).max()))
+    from scipy.spatial.distance import pdist  # on first use: not on the CLI's start-up path
+
+    d2 = pdist(sub, "sqeuclidean")
+    largest = float(d2.max())
+    if not largest > 0.0:  # every point the same (0), or NaN among them (NaN)
+        return float(np.sqrt(largest))
+    i, j = _condensed_pairs(np.flatnonzero(d2 >= largest * (1.0 - 1e-9)), sub.shape[0])
+    diff = sub[i] - sub[j]
+    return float(np.sqrt(np.einsum("ij,ij->i", diff, diff).max()))
+
+
+def _condensed_pairs(
+    k: npt.NDArray[np.intp], n: int
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """The pairs ``(i, j)``, ``i < j``, at positions ``k`` of a condensed distance matrix of
+    ``n`` points (the order of :func:`scipy.spatial.distance.pdist`)."""
+    kk = np.asarray(k, dtype=np.int64)
+    i = n - 2 - np.floor(np.sqrt(-8 * kk + 4 * n * (n - 1) - 7) / 2.0 - 0.5).astype(np.int64)
+    j = kk + i + 1 - n * (n - 1) // 2 + (n - i) * ((n - i) - 1) // 2
+    return i, j
 
 
 def mean_axis(axis: npt.ArrayLike) -> npt.NDArray[np.float64]:
