@@ -550,8 +550,9 @@ def report_cohort(
         Replace an earlier report even if files the user added there (not in its list of
         files) would be deleted with it; without it they are named in the error.
     formats
-        The figure files to write: ``"png"`` and/or ``"svg"`` (:data:`~fulcrum_analysis.report.cohort_figures.FIGURE_FORMATS`). Each
-        figure is rendered once per format; the HTML embeds the PNG, rendered in any case.
+        The figure files to write: ``"png"`` and/or ``"svg"``
+        (:data:`~fulcrum_analysis.report.cohort_figures.FIGURE_FORMATS`). Each figure is
+        rendered once per format; the HTML embeds the PNG, rendered in any case.
     progress
         ``progress(done, total)``: ``done`` sessions analysed of ``total``, the number of
         sessions; called with ``(0, total)`` first, then once per session as it finishes (one
