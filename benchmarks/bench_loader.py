@@ -36,7 +36,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from fulcrum_analysis.io import quaternion_to_axis, read_session, write_session
-from fulcrum_analysis.io._mcap import DECOMPRESSION_THREADS as threads
+from fulcrum_analysis.io.mcap import DECOMPRESSION_THREADS as threads
 from fulcrum_analysis.session import BiopsyEvent, Session
 from fulcrum_analysis.sites import SYSTEMATIC_SITES
 
@@ -61,7 +61,7 @@ def build_session(n: int, seed: int = 0) -> Session:
 
 def floor(path: Path) -> int:
     """Read the file and decompress every chunk, in one thread; returns the bytes inflated."""
-    from fulcrum_analysis.io._mcap import _decompress
+    from fulcrum_analysis.io.mcap import decompress as _decompress
 
     data = path.read_bytes()
     view = memoryview(data)

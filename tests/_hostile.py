@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from fulcrum_analysis.io import _cdr, _schemas
-from fulcrum_analysis.io._mcap import MAGIC, Op
+from fulcrum_analysis.io.mcap import MAGIC, Op
 
 POSE_TEXT = _schemas.full_text(_schemas.POSE_STAMPED).encode()
 

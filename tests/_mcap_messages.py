@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-from fulcrum_analysis.io._mcap import McapReader, MessageBatch
+from fulcrum_analysis.io.mcap import McapReader, MessageBatch
 
 
 @dataclass(frozen=True)

@@ -171,7 +171,7 @@ def test_validate_finds_a_corrupt_chunk_the_indexes_would_skip(tmp_path: Path) -
     data = bytearray(path.read_bytes())
     at = data.index(b"P007")  # not inside a chunk: the metadata record
     assert at
-    from fulcrum_analysis.io._mcap import McapReader
+    from fulcrum_analysis.io.mcap import McapReader
 
     with McapReader(path) as reader:
         start = reader.chunk_indexes[0].chunk_start_offset

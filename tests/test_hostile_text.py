@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 from fulcrum_analysis._text import printable
 from fulcrum_analysis.cli import app
 from fulcrum_analysis.io import _cdr, _schemas, read_session, write_session
-from fulcrum_analysis.io._mcap import ChannelData, write_mcap
+from fulcrum_analysis.io.mcap import ChannelData, write_mcap
 from fulcrum_analysis.report.cohort import report_cohort, safe_name, write_report
 from fulcrum_analysis.report.patient import PatientOptions, result_from_session
 from fulcrum_analysis.report.tables import csv_text, write_csv

@@ -9,7 +9,7 @@ import pytest
 
 from fulcrum_analysis.errors import SessionFormatError
 from fulcrum_analysis.io import describe_file, read_session
-from fulcrum_analysis.io._mcap import McapReader
+from fulcrum_analysis.io.mcap import McapReader
 from tests._mcap_messages import read_messages
 from tests.conftest import FIXTURES
 

@@ -15,7 +15,7 @@ from fulcrum_analysis.errors import (
     UnknownSiteError,
 )
 from fulcrum_analysis.io import _cdr, _schemas, quaternion_to_axis, read_session, write_session
-from fulcrum_analysis.io._mcap import ChannelData, McapReader, write_mcap
+from fulcrum_analysis.io.mcap import ChannelData, McapReader, write_mcap
 from fulcrum_analysis.session import BiopsyEvent, Session
 
 N = 50

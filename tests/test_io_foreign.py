@@ -13,7 +13,7 @@ from mcap_ros2.writer import Writer as Ros2Writer
 
 from fulcrum_analysis.errors import SessionFormatError
 from fulcrum_analysis.io import SessionTopics, _cdr, read_session
-from fulcrum_analysis.io._mcap import (
+from fulcrum_analysis.io.mcap import (
     McapChannel,
     McapReader,
     McapSchema,

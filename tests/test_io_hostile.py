@@ -15,7 +15,8 @@ import pytest
 
 from fulcrum_analysis.errors import CorruptFileError
 from fulcrum_analysis.io import describe_file, read_session, validate_file, write_session
-from fulcrum_analysis.io._mcap import McapReader, Op, _record_starts
+from fulcrum_analysis.io.mcap import McapReader, Op
+from fulcrum_analysis.io.mcap._parse import _record_starts
 from tests import _hostile
 from tests.test_io_fuzz import small_session
 

@@ -22,10 +22,11 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2 import Writer as Rosbag2Writer
 
 from fulcrum_analysis.errors import CorruptFileError
-from fulcrum_analysis.io import _mcap, _source, read_session, write_session
+from fulcrum_analysis.io import _source, read_session, write_session
 from fulcrum_analysis.io._format import norms
-from fulcrum_analysis.io._mcap import McapReader
 from fulcrum_analysis.io._source import RawBatch, Rosbag2Source, open_source
+from fulcrum_analysis.io.mcap import McapReader
+from fulcrum_analysis.io.mcap import _walk as _mcap
 from fulcrum_analysis.session import BiopsyEvent, Session
 
 from ._bags import TS

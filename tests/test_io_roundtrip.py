@@ -175,7 +175,7 @@ def test_custom_topics_are_only_found_when_named(tmp_path: Path) -> None:
 @pytest.mark.parametrize("seed", range(6))
 def test_chunk_builder_equals_naive_concatenation(seed: int) -> None:
     """The fast (periodic) and general paths of the chunk builder against b''.join(...)."""
-    from fulcrum_analysis.io._mcap import _chunk_bytes
+    from fulcrum_analysis.io.mcap._writer import _chunk_bytes
 
     rng = np.random.default_rng(seed)
     recs = [rng.integers(0, 256, size=(40, w), dtype=np.uint8) for w in (7, 11, 5)]

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 from fulcrum_analysis.cli import app
 from fulcrum_analysis.errors import CorruptFileError
 from fulcrum_analysis.io import LoadOptions, describe_file, read_session, validate_file
-from fulcrum_analysis.io._mcap import McapReader, Op
+from fulcrum_analysis.io.mcap import McapReader, Op
 from fulcrum_analysis.report.patient import PatientOptions, PatientResult, analyze_patient
 from tests.test_io_fuzz import small_session
 from tests.test_io_hostile import chunked

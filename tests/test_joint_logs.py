@@ -196,7 +196,7 @@ def test_rotation_to_quaternion_matches_scipy() -> None:
 def test_messages_naming_other_joints_are_refused(tmp_path: Path, small_session: Session) -> None:
     """A log whose messages do not all name the same joints (two publishers on one topic)."""
     from fulcrum_analysis.io import _cdr, _schemas
-    from fulcrum_analysis.io._mcap import ChannelData, write_mcap
+    from fulcrum_analysis.io.mcap import ChannelData, write_mcap
 
     log = joint_log(small_session)
     stamp = small_session.stamp_ns
@@ -218,7 +218,7 @@ def test_messages_naming_other_joints_are_refused(tmp_path: Path, small_session:
 def test_joint_log_with_empty_header_stamps(tmp_path: Path, small_session: Session) -> None:
     """A recorder that left the header stamps at 0: the advice is --time log, which works."""
     from fulcrum_analysis.io import _cdr, _schemas
-    from fulcrum_analysis.io._mcap import ChannelData, write_mcap
+    from fulcrum_analysis.io.mcap import ChannelData, write_mcap
 
     log = joint_log(small_session)
     stamp = small_session.stamp_ns

@@ -8,7 +8,7 @@ walked once (one seek a record: a chunk and its index records), so that
 * every chunk in the file is one the index lists (a forged or damaged ``chunk_count`` hides
   the last chunks: fewer samples, another fulcrum, lost biopsy events, and not a word),
 * the chunks' declared uncompressed sizes stay within the file-relative budget of the MCAP
-  reader (:data:`~fulcrum_analysis.io._mcap.MAX_COMPRESSION_RATIO`), checked before anything
+  reader (:data:`~fulcrum_analysis.io.mcap.MAX_COMPRESSION_RATIO`), checked before anything
   is inflated, and each chunk inflates to its declared size and not one byte more,
 
 and each connection the loaders decode has the md5sum of the layout its type name says.
@@ -25,8 +25,8 @@ from typing import Any, BinaryIO
 
 from fulcrum_analysis.errors import CorruptFileError
 from fulcrum_analysis.io._cdr import type_key
-from fulcrum_analysis.io._mcap import DECOMPRESSION_ALLOWANCE, MAX_COMPRESSION_RATIO, _decompress
 from fulcrum_analysis.io._schemas import ROS1_MD5SUMS
+from fulcrum_analysis.io.mcap import DECOMPRESSION_ALLOWANCE, MAX_COMPRESSION_RATIO, decompress
 
 __all__ = ["ChunkHead", "check_md5sums", "inflate", "walk_chunks"]
 
@@ -171,7 +171,7 @@ def inflate(head: ChunkHead, data: bytes, path: str) -> bytes | memoryview:
     if head.compression in ("", "none"):
         return data
     if head.compression != "bz2":
-        return _decompress(head.compression, data, head.size, path, where)
+        return decompress(head.compression, data, head.size, path, where)
     try:
         out = bz2.BZ2Decompressor().decompress(data, max_length=head.size + 1)
     except (OSError, ValueError, EOFError) as err:

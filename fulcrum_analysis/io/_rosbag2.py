@@ -15,8 +15,8 @@ from typing import Any, BinaryIO
 
 from fulcrum_analysis.errors import CorruptFileError
 from fulcrum_analysis.io._cdr import type_key
-from fulcrum_analysis.io._mcap import DECOMPRESSION_ALLOWANCE, MAX_COMPRESSION_RATIO
 from fulcrum_analysis.io._schemas import ROS2_TYPE_HASHES
+from fulcrum_analysis.io.mcap import DECOMPRESSION_ALLOWANCE, MAX_COMPRESSION_RATIO
 
 __all__ = [
     "check_inflated_size",

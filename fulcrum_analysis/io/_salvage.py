@@ -1,7 +1,7 @@
 """What a salvaging read recovered of a damaged recording, in the session's terms.
 
 The container reader says what it found in chunks, channels and messages
-(:class:`~fulcrum_analysis.io._mcap.McapSalvage`); this module says it in pose samples and
+(:class:`~fulcrum_analysis.io.mcap.McapSalvage`); this module says it in pose samples and
 biopsy events (:class:`~fulcrum_analysis.session.SalvageReport`), the terms a user reads.
 """
 

@@ -6,7 +6,7 @@ equal-length payloads with their place among the topic's messages and their log 
 decodes nothing (that is the codec's step, :data:`fulcrum_analysis.io._cdr.CODECS`) and checks
 nothing but the container (the mapping's step, :mod:`fulcrum_analysis.io._mapping`).
 
-Containers: our MCAP reader (:mod:`fulcrum_analysis.io._mcap`, any ROS 2 MCAP file); rosbag2
+Containers: our MCAP reader (:mod:`fulcrum_analysis.io.mcap`, any ROS 2 MCAP file); rosbag2
 folders (``metadata.yaml`` with sqlite3 or mcap storage) and ROS 1 ``.bag`` files through the raw
 readers of ``rosbags`` (bytes per message; the only per-message Python work is collecting them).
 """
@@ -28,15 +28,6 @@ import numpy.typing as npt
 
 from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError, MissingFileError
 from fulcrum_analysis.io._digest import hashing_file_for
-from fulcrum_analysis.io._mcap import (
-    McapChannel,
-    McapReader,
-    McapSalvage,
-    McapScan,
-    McapSchema,
-    MessageBatch,
-    _rows_at,
-)
 from fulcrum_analysis.io._ros1 import check_md5sums, inflate, walk_chunks
 from fulcrum_analysis.io._rosbag2 import (
     check_inflated_size,
@@ -44,6 +35,15 @@ from fulcrum_analysis.io._rosbag2 import (
     checked_count,
     inflation_budget,
     stored_definitions,
+)
+from fulcrum_analysis.io.mcap import (
+    McapChannel,
+    McapReader,
+    McapSalvage,
+    McapScan,
+    McapSchema,
+    MessageBatch,
+    rows_at,
 )
 
 __all__ = [
@@ -881,7 +881,7 @@ def _gather(
     view of the chunk when the records are at a constant stride, the usual chunk)."""
     for length in np.unique(size).tolist():
         sel = np.flatnonzero(size == length)
-        rows = _rows_at(buf, start[sel].astype(np.intp), int(length))
+        rows = rows_at(buf, start[sel].astype(np.intp), int(length))
         sink(RawBatch(cid, number[sel], log_time[sel], rows))
 
 
@@ -899,7 +899,7 @@ def open_source(path: str | os.PathLike[str], *, salvage: bool = False) -> Sourc
 
     A directory is a rosbag2 folder, a ``.bag`` file a ROS 1 bag, anything else MCAP (whose
     reader says clearly when it is not). ``salvage``: read the complete chunks of a damaged
-    MCAP file (:class:`~fulcrum_analysis.io._mcap.McapSalvage`); bags are read as they are.
+    MCAP file (:class:`~fulcrum_analysis.io.mcap.McapSalvage`); bags are read as they are.
 
     Raises
     ------

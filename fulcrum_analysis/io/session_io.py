@@ -39,11 +39,11 @@ from fulcrum_analysis.io._format import (
     quaternion_to_axis,
 )
 from fulcrum_analysis.io._mapping import JointStream, Streams, build_session, read_streams
-from fulcrum_analysis.io._mcap import ChannelData
-from fulcrum_analysis.io._mcap import write_mcap as _write_mcap
 from fulcrum_analysis.io._plus import is_plus_file, read_plus_streams
 from fulcrum_analysis.io._salvage import keep_what_pairs, with_salvage_report
 from fulcrum_analysis.io._source import Source, open_source
+from fulcrum_analysis.io.mcap import ChannelData
+from fulcrum_analysis.io.mcap import write_mcap as _write_mcap
 from fulcrum_analysis.io.robot import (
     JOINTS_TOPIC,
     JointLog,
