@@ -393,8 +393,8 @@ def test_tf_chain_interpolates_a_second_dynamic_edge(tmp_path: Path) -> None:
             for j, ns in enumerate(slow)]  # fmt: skip
     dyn.sort()
     from fulcrum_analysis.io._mapping import read_streams
-    from fulcrum_analysis.io._source import open_source
     from fulcrum_analysis.io._tf import Transforms, chain
+    from fulcrum_analysis.io.sources import open_source
 
     path = write_bag(tmp_path / "two.bag", "ros1", [("/tf", TF, dyn)])
     opts = LoadOptions(pose_frames=("base", "probe"))

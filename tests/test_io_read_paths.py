@@ -1,6 +1,6 @@
 """The fast reading paths hand on exactly what the plain ones do.
 
-- rosbag2 sqlite3: the SQL-aggregate read (:func:`fulcrum_analysis.io._source._read_sqlite`)
+- rosbag2 sqlite3: the SQL-aggregate read (:func:`io.sources._rosbag2._read_sqlite`)
   against rosbags' own per-message reader, payload for payload and log time for log time, in
   rosbags' order, on bags written by rosbags: in time order, out of time order (log times that
   do not grow with the row id), with ties, with payloads of several lengths in one query's
@@ -22,11 +22,12 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2 import Writer as Rosbag2Writer
 
 from fulcrum_analysis.errors import CorruptFileError
-from fulcrum_analysis.io import _source, read_session, write_session
+from fulcrum_analysis.io import read_session, write_session
 from fulcrum_analysis.io._format import norms
-from fulcrum_analysis.io._source import RawBatch, Rosbag2Source, open_source
 from fulcrum_analysis.io.mcap import McapReader
 from fulcrum_analysis.io.mcap import _walk as _mcap
+from fulcrum_analysis.io.sources import RawBatch, Rosbag2Source, open_source
+from fulcrum_analysis.io.sources import _rosbag2 as _source
 from fulcrum_analysis.session import BiopsyEvent, Session
 
 from ._bags import TS

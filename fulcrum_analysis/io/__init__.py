@@ -1,6 +1,6 @@
 """io layer (docs/design/layers.md): sessions as ROS 2 MCAP files, and recordings described/checked.
 
-Reading is three steps: the source (:mod:`._source`: MCAP, rosbag2 folder, ROS 1 bag -> raw
+Reading is three steps: the source (:mod:`.sources`: MCAP, rosbag2 folder, ROS 1 bag -> raw
 payloads per topic), the codec (:data:`._cdr.CODECS`: bulk decoding by message type) and the
 mapping (:mod:`._mapping`: streams -> :class:`~fulcrum_analysis.session.Session`, checked once).
 
@@ -28,7 +28,6 @@ if TYPE_CHECKING:
         probe_axis_vector,
         quaternion_to_axis,
     )
-    from fulcrum_analysis.io._source import is_recording
     from fulcrum_analysis.io.inspect import (
         ChannelSummary,
         FileDescription,
@@ -43,12 +42,13 @@ if TYPE_CHECKING:
         read_session,
         write_session,
     )
+    from fulcrum_analysis.io.sources import is_recording
 
 #: Each public name of the package and the module that defines it, imported when first used:
 #: the format's constants and the loading options (:mod:`._format`) without the readers, so that
 #: the command line starts in a fraction of a second.
 _EXPORTS = {
-    "is_recording": "fulcrum_analysis.io._source",
+    "is_recording": "fulcrum_analysis.io.sources",
     "ChannelSummary": "fulcrum_analysis.io.inspect",
     "FileDescription": "fulcrum_analysis.io.inspect",
     "ValidationResult": "fulcrum_analysis.io.inspect",

@@ -1,6 +1,6 @@
 """Step 3 of reading, the **mapping**: decoded streams -> a :class:`Session`, checked once.
 
-:func:`read_streams` drives a source (step 1, :mod:`fulcrum_analysis.io._source`) with the codec
+:func:`read_streams` drives a source (step 1, :mod:`fulcrum_analysis.io.sources`) with the codec
 table (step 2, :data:`fulcrum_analysis.io._cdr.CODECS`): it says which topics it wants for which
 role, decodes each batch of payloads in bulk, and keeps the stamps and values per role.
 :func:`build_session` turns the streams into a :class:`~fulcrum_analysis.session.Session`:
@@ -44,8 +44,8 @@ from fulcrum_analysis.io._format import (
     rotate,
     row_norms,
 )
-from fulcrum_analysis.io._source import RawBatch, Source, Topic
 from fulcrum_analysis.io.robot import RobotSpec, load_robot, rotation_to_quaternion
+from fulcrum_analysis.io.sources import RawBatch, Source, Topic
 from fulcrum_analysis.session import BiopsyEvent, Session, TruthSeries, seal
 from fulcrum_analysis.sites import check_site
 

@@ -14,7 +14,7 @@ import numpy as np
 from fulcrum_analysis.io import _cdr
 from fulcrum_analysis.io._format import SessionTopics
 from fulcrum_analysis.io._mapping import Streams
-from fulcrum_analysis.io._source import McapSource, Source
+from fulcrum_analysis.io.sources import McapSource, Source
 from fulcrum_analysis.session import EVENT_GAP_MIN_S, EVENT_GAP_PERIODS, SalvageReport, Session
 
 __all__ = ["keep_what_pairs", "with_salvage_report"]

@@ -17,7 +17,6 @@ from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError
 from fulcrum_analysis.io._format import LoadOptions, is_csv
 from fulcrum_analysis.io._mapping import read_streams
 from fulcrum_analysis.io._plus import is_plus_file, plus_transforms
-from fulcrum_analysis.io._source import McapSource, Ros1Source, Rosbag2Source, Source, open_source
 from fulcrum_analysis.io.mcap import McapAttachmentInfo, McapSalvage, McapScan
 from fulcrum_analysis.io.session_io import (
     FORMAT_VERSION,
@@ -29,6 +28,7 @@ from fulcrum_analysis.io.session_io import (
     parse_probe_length_m,
     session_of_streams,
 )
+from fulcrum_analysis.io.sources import McapSource, Ros1Source, Rosbag2Source, Source, open_source
 from fulcrum_analysis.session import SalvageReport, patient_id_problem
 
 __all__ = [

@@ -41,7 +41,6 @@ from fulcrum_analysis.io._format import (
 from fulcrum_analysis.io._mapping import JointStream, Streams, build_session, read_streams
 from fulcrum_analysis.io._plus import is_plus_file, read_plus_streams
 from fulcrum_analysis.io._salvage import keep_what_pairs, with_salvage_report
-from fulcrum_analysis.io._source import Source, open_source
 from fulcrum_analysis.io.mcap import ChannelData
 from fulcrum_analysis.io.mcap import write_mcap as _write_mcap
 from fulcrum_analysis.io.robot import (
@@ -51,6 +50,7 @@ from fulcrum_analysis.io.robot import (
     read_encoder_noise_sd,
     read_kinematic_sd,
 )
+from fulcrum_analysis.io.sources import Source, open_source
 from fulcrum_analysis.session import Session, TruthSeries
 
 __all__ = [
@@ -324,7 +324,7 @@ def load_session(
 ) -> LoadedSession:
     """:func:`read_session`, with the pose's ``frame_id`` and the metadata keys inferred.
 
-    The three steps of reading: the source (:func:`~fulcrum_analysis.io._source.open_source`),
+    The three steps of reading: the source (:func:`~fulcrum_analysis.io.sources.open_source`),
     the codecs (driven by :func:`~fulcrum_analysis.io._mapping.read_streams`), the mapping
     (:func:`~fulcrum_analysis.io._mapping.build_session`). A ``.csv`` file is a CSV of poses
     (:func:`~fulcrum_analysis.io._csv.read_csv_streams`, with ``options.csv_units``,
