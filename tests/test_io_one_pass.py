@@ -47,7 +47,7 @@ from typer.testing import CliRunner
 
 from fulcrum_analysis.cli import app
 from fulcrum_analysis.io import write_session
-from fulcrum_analysis.io.mcap import _walk as _mcap
+from fulcrum_analysis.io.mcap import _salvage_walk as _mcap
 from tests._bags import pose_streams, write_bag
 from tests._report_sessions import make_session
 from tests._robots import FREE_WRIST

@@ -11,6 +11,7 @@ One module per part, lowest first:
 - :mod:`._records`: the opcodes, the message head's layout and the records kept as objects;
 - :mod:`._parse`: the field cursor and record parsers, chunk framing, the capped decompression;
 - :mod:`._walk`: one pass over the data section, handed a frozen record of the opened file;
+- :mod:`._salvage_walk`: the same pass over a damaged file, keeping what reads;
 - :mod:`._reader`: :class:`McapReader`, which opens a file, reads its summary and runs the walk;
 - :mod:`._writer`: :func:`write_mcap`.
 

@@ -44,6 +44,7 @@ from fulcrum_analysis.io.mcap._records import (
     WantedFn,
     _ChunkIndex,
 )
+from fulcrum_analysis.io.mcap._salvage_walk import _SalvageWalk
 from fulcrum_analysis.io.mcap._walk import _Walk
 
 __all__ = ["McapReader"]
@@ -312,10 +313,11 @@ class McapReader:
         McapScan
             Records found and counts; the summary's statistics if any.
         """
-        walk = _Walk(self._opened(), wanted, sink, progress, check_chunks=check_chunks)
+        walk_class = _SalvageWalk if self.salvage else _Walk
+        walk = walk_class(self._opened(), wanted, sink, progress, check_chunks=check_chunks)
         try:
             with _unexpected_as_corrupt(self.path):
-                return walk.run_salvage() if self.salvage else walk.run()
+                return walk.run()
         except CorruptFileError as err:
             if self.salvage or not getattr(err, "salvageable", True):
                 raise
