@@ -1,7 +1,7 @@
 """What a salvaging read recovered of a damaged recording, in the session's terms.
 
 The container reader says what it found in chunks, channels and messages
-(:class:`~fulcrum_analysis.io._mcap.McapSalvage`); this module says it in pose samples and
+(:class:`~fulcrum_analysis.io.mcap.McapSalvage`); this module says it in pose samples and
 biopsy events (:class:`~fulcrum_analysis.session.SalvageReport`), the terms a user reads.
 """
 
@@ -14,7 +14,7 @@ import numpy as np
 from fulcrum_analysis.io import _cdr
 from fulcrum_analysis.io._format import SessionTopics
 from fulcrum_analysis.io._mapping import Streams
-from fulcrum_analysis.io._source import McapSource, Source
+from fulcrum_analysis.io.sources import McapSource, Source
 from fulcrum_analysis.session import EVENT_GAP_MIN_S, EVENT_GAP_PERIODS, SalvageReport, Session
 
 __all__ = ["keep_what_pairs", "with_salvage_report"]
