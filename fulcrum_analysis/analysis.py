@@ -39,7 +39,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -56,11 +56,13 @@ from fulcrum_analysis.core.accuracy import (
 )
 from fulcrum_analysis.core.checks import NON_NEGATIVE, check_option
 from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S, leave_one_out_fulcrum
+from fulcrum_analysis.core.definitions import DEFAULT_DEFINITION, DEFINITIONS, definition
 from fulcrum_analysis.core.fulcrum import (
+    DEFAULT_FULCRUM_ESTIMATOR,
+    FULCRUM_ESTIMATORS,
     FulcrumFit,
     RobustFulcrumFit,
-    fit_fulcrum,
-    fit_fulcrum_robust,
+    fulcrum_estimator,
 )
 from fulcrum_analysis.core.holds import Holds, detect_holds
 from fulcrum_analysis.core.moving import FulcrumTrajectory, track_fulcrum
@@ -71,8 +73,8 @@ from fulcrum_analysis.sites import site_kind
 __all__ = [
     "ANALYSIS_SCHEMA_VERSION",
     "CROSS_VARIANTS",
-    "ESTIMATORS",
     "FULCRUM_DEFINITIONS",
+    "FULCRUM_ESTIMATORS",
     "SITE_FRAME_COLUMNS",
     "DefinitionSite",
     "Estimator",
@@ -84,12 +86,14 @@ __all__ = [
     "moving_fulcrum_json",
 ]
 
-Estimator = Literal["lsq", "robust"]
-#: The fulcrum estimators :func:`analyze_session` knows.
-ESTIMATORS: tuple[str, ...] = ("lsq", "robust")
-FulcrumFrom = Literal["all", "survey", "holds", "sites", "cross"]
-#: The fulcrum definitions, the paper's first (see the module docstring).
-FULCRUM_DEFINITIONS: tuple[str, ...] = ("all", "survey", "holds", "sites", "cross")
+#: A name of :data:`FULCRUM_ESTIMATORS` (the registry of
+#: :mod:`fulcrum_analysis.core.fulcrum`: an estimator added there is known here).
+Estimator = str
+#: A name of :data:`~fulcrum_analysis.core.definitions.DEFINITIONS`.
+FulcrumFrom = str
+#: The names of the fulcrum definitions, the paper's first (see the module docstring), in the
+#: order of :data:`fulcrum_analysis.core.definitions.DEFINITIONS`, the registry.
+FULCRUM_DEFINITIONS: tuple[str, ...] = tuple(DEFINITIONS)
 #: The other choices of what ``cross`` leaves out, for the sensitivity table: name -> (half-width
 #: of the window, s; whether the core's whole hold is left out too). ``cross`` itself leaves out
 #: the core's hold and ``cross_exclude_s`` around it; these leave out a window only, so part of a
@@ -284,8 +288,8 @@ class SessionAnalysis:
         Pose samples used.
     duration_s : float
         First to last sample, s.
-    estimator : {"lsq", "robust"}
-        How A was fitted.
+    estimator : str
+        How A was fitted (a name of :data:`FULCRUM_ESTIMATORS`).
     window_s : float or None
         Moving-fulcrum window, s, if one was asked for.
     fit : FulcrumFit
@@ -665,9 +669,7 @@ def _site_results(
 def _fit_subset(
     session: Session, mask: npt.NDArray[np.bool_], estimator: str, seed: int
 ) -> FulcrumFit:
-    if estimator == "robust":
-        return fit_fulcrum_robust(session.wrist_mm[mask], session.axis[mask], rng=seed).fit
-    return fit_fulcrum(session.wrist_mm[mask], session.axis[mask])
+    return fulcrum_estimator(estimator).fit(session.wrist_mm[mask], session.axis[mask], seed)[0]
 
 
 def _definition_sites(
@@ -795,10 +797,10 @@ def _definitions(
 def analyze_session(
     session: Session,
     *,
-    estimator: Estimator = "lsq",
+    estimator: Estimator = DEFAULT_FULCRUM_ESTIMATOR,
     window_s: float | None = None,
     seed: int = 0,
-    fulcrum_from: FulcrumFrom = "all",
+    fulcrum_from: FulcrumFrom = DEFAULT_DEFINITION,
     cross_exclude_s: float = DEFAULT_EXCLUDE_S,
     progress: Callable[[int, int], None] | None = None,
 ) -> SessionAnalysis:
@@ -808,15 +810,17 @@ def analyze_session(
     ----------
     session : Session
         The session (its ``wrist_mm``, ``axis``, ``tip_mm`` and ``events``).
-    estimator : {"lsq", "robust"}
-        ``"lsq"``: closed-form least squares over all samples (the paper's method).
-        ``"robust"``: RANSAC + Tukey biweight, rejecting whole samples with a wrong pose.
+    estimator : str
+        A name of :data:`FULCRUM_ESTIMATORS`: ``"lsq"``, closed-form least squares over all
+        samples (the paper's method); ``"robust"``, RANSAC + Tukey biweight, rejecting whole
+        samples with a wrong pose.
     window_s : float, optional
         Also track the fulcrum over a trailing window of this length, s.
     seed : int
         Seed of the robust fit's random pairs (ignored by ``"lsq"``).
-    fulcrum_from : {"all", "survey", "holds", "sites", "cross"}
-        The primary fulcrum definition (module docstring); every definition is computed.
+    fulcrum_from : str
+        The primary fulcrum definition, a name of :data:`FULCRUM_DEFINITIONS` (module
+        docstring); every definition is computed.
     cross_exclude_s : float
         ``cross`` leaves out the samples within this of each core's stamp, s (>= 0).
     progress : callable, optional
@@ -838,16 +842,11 @@ def analyze_session(
 
     Errors name the session's file when it has one.
     """
-    check_option("estimator", estimator, ESTIMATORS)
-    check_option("fulcrum_from", fulcrum_from, FULCRUM_DEFINITIONS)
+    fit_lines = fulcrum_estimator(estimator).fit
+    definition(fulcrum_from)
     check_option("cross_exclude_s", cross_exclude_s, NON_NEGATIVE)
     try:
-        robust = None
-        if estimator == "robust":
-            robust = fit_fulcrum_robust(session.wrist_mm, session.axis, rng=seed)
-            fit = robust.fit
-        else:
-            fit = fit_fulcrum(session.wrist_mm, session.axis)
+        fit, robust = fit_lines(session.wrist_mm, session.axis, seed)
         t_s = session.t_s
         holds = detect_holds(t_s, session.wrist_mm)
         errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm)

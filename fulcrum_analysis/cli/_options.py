@@ -8,7 +8,7 @@ same); typer prefixes it with the option, e.g.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Collection
+from collections.abc import Callable, Collection, Mapping
 from typing import Annotated, Any
 
 import typer
@@ -21,6 +21,7 @@ from fulcrum_analysis.core.checks import (
     Range,
     option_problem,
 )
+from fulcrum_analysis.core.fulcrum import FULCRUM_ESTIMATORS
 
 __all__ = [
     "AT_LEAST_ONE",
@@ -31,6 +32,8 @@ __all__ = [
     "Range",
     "WindowS",
     "checked",
+    "choices",
+    "estimator_help",
 ]
 
 #: ``--window-s`` of ``analyze`` and ``report``: one meaning, a window in s or no tracker.
@@ -47,6 +50,19 @@ def checked(allowed: Range | Collection[object]) -> Callable[[Any], Any]:
         return value
 
     return callback
+
+
+def choices(registry: Mapping[str, object]) -> dict[str, Any]:
+    """``typer.Option`` arguments for a choice among the names of a registry (a mapping of name
+    to entry): ``--help`` shows them as ``lsq|robust``, and a name outside the registry is a usage
+    error in :func:`~fulcrum_analysis.core.checks.option_problem`'s words, the library's
+    (``Invalid value for '--estimator': expected one of 'lsq', 'robust', got 'mean'``)."""
+    return {"metavar": "|".join(registry), "callback": checked(registry)}
+
+
+def estimator_help() -> str:
+    """``--estimator``'s help: every fulcrum estimator of the registry with its description."""
+    return "; ".join(f"{e.name}: {e.description}" for e in FULCRUM_ESTIMATORS.values())
 
 
 def _window(text: str | float) -> float | None:

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import json
-from enum import Enum
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, cast
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
@@ -25,35 +24,27 @@ from fulcrum_analysis.cli._app import (
     say,
     say_notes,
 )
-from fulcrum_analysis.cli._options import NON_NEGATIVE, SEED, WindowS, checked
+from fulcrum_analysis.cli._options import (
+    NON_NEGATIVE,
+    SEED,
+    WindowS,
+    checked,
+    choices,
+    estimator_help,
+)
 from fulcrum_analysis.core.budget import COVERS, NOT_COVERED
 from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S
+from fulcrum_analysis.core.definitions import DEFAULT_DEFINITION, DEFINITIONS
+from fulcrum_analysis.core.fulcrum import DEFAULT_FULCRUM_ESTIMATOR, FULCRUM_ESTIMATORS
 from fulcrum_analysis.io import LoadOptions
 
 if TYPE_CHECKING:  # the analysis (scipy, pandas) is imported when the command runs
     from rich.console import Console
 
-    from fulcrum_analysis.analysis import Estimator, FulcrumFrom, SessionAnalysis
+    from fulcrum_analysis.analysis import SessionAnalysis
     from fulcrum_analysis.core.budget import KinematicBudget
 
 __all__ = ["analyze", "write_json_atomic"]
-
-
-class EstimatorChoice(str, Enum):
-    """The fulcrum estimators offered on the command line."""
-
-    lsq = "lsq"
-    robust = "robust"
-
-
-class FulcrumFromChoice(str, Enum):
-    """The fulcrum definitions offered on the command line."""
-
-    all = "all"
-    survey = "survey"
-    holds = "holds"
-    sites = "sites"
-    cross = "cross"
 
 
 def write_json_atomic(doc: dict[str, Any], out: str) -> None:
@@ -237,27 +228,23 @@ def analyze(
         ),
     ] = None,
     estimator: Annotated[
-        EstimatorChoice,
-        typer.Option(
-            help="lsq: least squares over all samples (the paper); robust: reject "
-            "samples with a wrong pose (RANSAC + Tukey)."
-        ),
-    ] = EstimatorChoice.lsq,
+        str,
+        typer.Option(**choices(FULCRUM_ESTIMATORS), help=estimator_help() + "."),
+    ] = DEFAULT_FULCRUM_ESTIMATOR,
     window_s: WindowS = None,
     seed: Annotated[
         int, typer.Option(callback=checked(SEED), help="Seed of the robust fit's random pairs.")
     ] = 0,
     fulcrum_from: Annotated[
-        FulcrumFromChoice,
+        str,
         typer.Option(
             "--fulcrum-from",
-            help="Which samples the primary A is fitted on: all (the paper's, in-sample), "
-            "survey (before the first core), holds (locked holds; in-sample: each core's own "
-            "hold is in the fit), sites (one pose per core; in-sample: each core's own line is "
-            "in the fit), cross (leave one core out: its hold and the window). Every "
-            "definition is computed and written to the JSON.",
+            **choices(DEFINITIONS),
+            help="Which samples the primary A is fitted on: "
+            + ", ".join(f"{d.name} ({d.summary})" for d in DEFINITIONS.values())
+            + ". Every definition is computed and written to the JSON.",
         ),
-    ] = FulcrumFromChoice.all,
+    ] = DEFAULT_DEFINITION,
     cross_exclude_s: Annotated[
         float,
         typer.Option(
@@ -306,10 +293,10 @@ def analyze(
         progress.stage("analysing")
         res = analyze_session(
             session,
-            estimator=cast("Estimator", estimator.value),
+            estimator=estimator,
             window_s=window_s,
             seed=seed,
-            fulcrum_from=cast("FulcrumFrom", fulcrum_from.value),
+            fulcrum_from=fulcrum_from,
             cross_exclude_s=cross_exclude_s,
             progress=progress,
         )

@@ -6,7 +6,6 @@ import os
 import shlex
 import sys
 import time
-from enum import Enum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -26,7 +25,15 @@ from fulcrum_analysis.cli._app import (
     say,
 )
 from fulcrum_analysis.cli._cluster import Scheduler, on_cluster
-from fulcrum_analysis.cli._options import AT_LEAST_ONE, SEED, WindowS, checked
+from fulcrum_analysis.cli._options import (
+    AT_LEAST_ONE,
+    SEED,
+    WindowS,
+    checked,
+    choices,
+    estimator_help,
+)
+from fulcrum_analysis.core.fulcrum import DEFAULT_FULCRUM_ESTIMATOR, FULCRUM_ESTIMATORS
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import LoadOptions
 
@@ -113,16 +120,13 @@ Formats = Annotated[
 ]
 
 
-class EstimatorChoice(str, Enum):
-    """The fulcrum fits of :func:`fulcrum_analysis.analysis.analyze_session`."""
-
-    lsq = "lsq"
-    robust = "robust"
-
-
 Estimator = Annotated[
-    EstimatorChoice,
-    typer.Option("--estimator", help="Fulcrum fit: 'lsq' (the paper's) or 'robust'."),
+    str,
+    typer.Option(
+        "--estimator",
+        **choices(FULCRUM_ESTIMATORS),
+        help="The fulcrum fit. " + estimator_help() + ".",
+    ),
 ]
 
 
@@ -145,7 +149,7 @@ def report(
     ] = None,
     workers: Workers = None,
     scheduler: Scheduler = None,
-    estimator: Estimator = EstimatorChoice.lsq,
+    estimator: Estimator = DEFAULT_FULCRUM_ESTIMATOR,
     window_s: WindowS = 60.0,
     strict: Annotated[
         bool, typer.Option("--strict", help="Exit 1 if any session could not be analysed.")
@@ -266,7 +270,7 @@ def _report(
     output: Path,
     workers: int | None,
     cluster: Any,
-    estimator: EstimatorChoice,
+    estimator: str,
     window_s: float | None,
     strict: bool,
     force: bool,
@@ -290,7 +294,7 @@ def _report(
         read_kinematic_sd(kinematic_sd, load_robot(load.robot).chain)  # a bad file: fail now
     # the kinematic budget, if asked, is computed by each session's task, from its one read
     options = PatientOptions(
-        estimator=estimator.value,
+        estimator=estimator,
         window_s=window_s,
         load=load,
         kinematic_sd=None if kinematic_sd is None else os.fspath(kinematic_sd),

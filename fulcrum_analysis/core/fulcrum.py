@@ -50,6 +50,7 @@ Weighted fits use ``sqrt(w_i w_(i+1))`` on each pair and ``w_i`` on each square.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -60,13 +61,17 @@ from fulcrum_analysis.core.checks import AT_LEAST_ONE, POSITIVE, Range, check_op
 from fulcrum_analysis.errors import IllConditionedError
 
 __all__ = [
+    "DEFAULT_FULCRUM_ESTIMATOR",
+    "FULCRUM_ESTIMATORS",
     "MAX_CONDITION",
     "MIN_LINES",
+    "FulcrumEstimator",
     "FulcrumFit",
     "RobustFulcrumFit",
     "effective_lines",
     "fit_fulcrum",
     "fit_fulcrum_robust",
+    "fulcrum_estimator",
     "line_distances_mm",
 ]
 
@@ -571,3 +576,65 @@ def fit_fulcrum_robust(
         n_iter=it,
         converged=converged,
     )
+
+
+# -- the fulcrum estimators: one registry -------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FulcrumEstimator:
+    """One way of fitting a session's fixed fulcrum, an entry of :data:`FULCRUM_ESTIMATORS`.
+
+    Attributes
+    ----------
+    name : str
+        Its key in :data:`FULCRUM_ESTIMATORS`: the ``--estimator`` of the command line, the
+        ``estimator`` of ``analyze --json`` and of a report's provenance.
+    description : str
+        One line on what it does, as the command line's help shows it.
+    fit : callable
+        ``fit(wrist_mm, axis, seed) -> (FulcrumFit, RobustFulcrumFit or None)``: the fit of A on
+        the lines (for a robust estimator, the plain fit on its inliers) and the robust fit's
+        details, if it has any. ``seed`` seeds any random draw of the estimator.
+    """
+
+    name: str
+    description: str
+    fit: Callable[[npt.ArrayLike, npt.ArrayLike, int], tuple[FulcrumFit, RobustFulcrumFit | None]]
+
+
+def _least_squares(
+    wrist_mm: npt.ArrayLike, axis: npt.ArrayLike, seed: int
+) -> tuple[FulcrumFit, None]:
+    return fit_fulcrum(wrist_mm, axis), None
+
+
+def _robust(
+    wrist_mm: npt.ArrayLike, axis: npt.ArrayLike, seed: int
+) -> tuple[FulcrumFit, RobustFulcrumFit]:
+    robust = fit_fulcrum_robust(wrist_mm, axis, rng=seed)
+    return robust.fit, robust
+
+
+#: Every fulcrum estimator by name, the paper's first. The one list: the analysis, the command
+#: line's choices and help and a report's options read it, so that an estimator added here is
+#: offered everywhere.
+FULCRUM_ESTIMATORS: dict[str, FulcrumEstimator] = {
+    e.name: e
+    for e in (
+        FulcrumEstimator("lsq", "least squares over all samples (the paper)", _least_squares),
+        FulcrumEstimator("robust", "reject samples with a wrong pose (RANSAC + Tukey)", _robust),
+    )
+}
+#: The estimator of the paper, the default everywhere.
+DEFAULT_FULCRUM_ESTIMATOR = "lsq"
+
+
+def fulcrum_estimator(name: str) -> FulcrumEstimator:
+    """The estimator ``name`` of :data:`FULCRUM_ESTIMATORS`.
+
+    The one check of an estimator's name: anything else raises
+    :class:`~fulcrum_analysis.errors.InvalidInputError`
+    (``"estimator: expected one of 'lsq', 'robust', got 'median'"``).
+    """
+    return FULCRUM_ESTIMATORS[check_option("estimator", name, FULCRUM_ESTIMATORS)]

@@ -66,6 +66,7 @@ from fulcrum_analysis._resources import FOXGLOVE_LAYOUT
 from fulcrum_analysis._text import summary_html, summary_repr
 from fulcrum_analysis._version import __version__
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, check_option
+from fulcrum_analysis.core.definitions import DEFINITIONS
 from fulcrum_analysis.core.interval import MIN_STUDENTIZED_PATIENTS, format_interval
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import is_recording
@@ -464,10 +465,9 @@ def _statistics_section(intervals: pd.DataFrame, png: bytes | None) -> HtmlSecti
     body = (
         "<p>The cohort mean |eps| with a 95 % interval that treats patients as the independent "
         f"units (the cores of a patient go together: {_e(how['description'])}{resampled}), "
-        "under each definition of the samples A is fitted on: <b>all</b> (every sample, the "
-        "paper's, in-sample), <b>survey</b> (before the first core: A known before any core), "
-        "<b>holds</b> (the locked holds), <b>sites</b> (one pose per core), <b>cross</b> "
-        "(leave one core out, 15 s either side). "
+        "under each definition of the samples A is fitted on: "
+        + ", ".join(f"<b>{d.name}</b> ({_e(d.summary)})" for d in DEFINITIONS.values())
+        + ". "
         f"{_e(how['coverage'])}{_e(_fallback_note(how))} Per site, see "
         "<code>tables/cohort_intervals.csv</code>.</p>"
         + table_html(

@@ -25,13 +25,13 @@ import numpy.typing as npt
 import pandas as pd
 
 from fulcrum_analysis.analysis import (
-    ESTIMATORS,
     SITE_FRAME_COLUMNS,
     Estimator,
     analyze_session,
     moving_fulcrum_json,
 )
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, POSITIVE, Range, check_option
+from fulcrum_analysis.core.fulcrum import DEFAULT_FULCRUM_ESTIMATOR, fulcrum_estimator
 from fulcrum_analysis.core.moving import (
     FulcrumTrajectory,
     diameter_mm,
@@ -76,7 +76,8 @@ class PatientOptions:
     Attributes
     ----------
     estimator
-        ``"lsq"`` (the paper's plain least squares) or ``"robust"``.
+        A name of :data:`~fulcrum_analysis.core.fulcrum.FULCRUM_ESTIMATORS`: ``"lsq"`` (the
+        paper's plain least squares) or ``"robust"``.
     window_s
         Length of the sliding window of the moving-fulcrum tracker, s; ``None`` skips it. The
         default, 60 s, is longer than a locked hold (20-45 s in the simulator, similar in the
@@ -97,7 +98,7 @@ class PatientOptions:
         (:attr:`PatientResult.budget_row`).
     """
 
-    estimator: Estimator = "lsq"
+    estimator: Estimator = DEFAULT_FULCRUM_ESTIMATOR
     window_s: float | None = 60.0
     max_lines: int = 150
     max_trajectory_points: int = 600
@@ -106,7 +107,7 @@ class PatientOptions:
     kinematic_sd: str | None = None
 
     def __post_init__(self) -> None:
-        check_option("estimator", self.estimator, ESTIMATORS)
+        fulcrum_estimator(self.estimator)
         if self.window_s is not None:
             check_option("window_s", self.window_s, POSITIVE)
         check_option("max_lines", self.max_lines, AT_LEAST_ONE)

@@ -36,6 +36,7 @@ import numpy as np
 from fulcrum_analysis._atomic import replace_directory
 from fulcrum_analysis._pool import in_background
 from fulcrum_analysis._version import __version__
+from fulcrum_analysis.core.definitions import DEFINITIONS
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError
 from fulcrum_analysis.report._outdir import check_replaceable_dir, has_summary_by
 from fulcrum_analysis.report.cohort import (
@@ -197,17 +198,6 @@ def _interval(ci: Sequence[float] | None, decimals: int = 2) -> str:
     return "–" if not ci else f"{ci[0]:.{decimals}f} to {ci[1]:.{decimals}f}"
 
 
-#: What each fulcrum definition fits A on (the README's sensitivity table).
-_DEFINITION_TEXT = {
-    "all": "every pose sample (the paper's; in-sample)",
-    "survey": "the samples before the first core (A known before any core is taken)",
-    "holds": "the samples inside the locked holds (detected from the wrist's motion; in-sample: "
-    "each core's own hold is in the fit)",
-    "sites": "the pose nearest each core (one line per core; in-sample: its own line is in the "
-    "fit)",
-    "cross": "every sample except the core's hold and those within 15 s of it (leave one core out)",
-}
-
 #: The README's "tuned to the paper / emerges" table: what the simulator was made to give,
 #: and what it gives without being asked.
 _CALIBRATION = (
@@ -260,8 +250,9 @@ def sensitivity_rows(cohort: dict[str, Any], digits: int = 2) -> list[str]:
     lines: list[str] = []
     for name, d in (cohort.get("definitions") or {}).items():
         diff = d.get("systematic_minus_targeted_mm")
+        text = DEFINITIONS[name].description if name in DEFINITIONS else name
         lines.append(
-            f"| {name} | {_DEFINITION_TEXT.get(name, name)} | {_fmt(d['mean_error_mm'])} | "
+            f"| {name} | {text} | {_fmt(d['mean_error_mm'])} | "
             f"{_interval(d['mean_error_mm_ci95'], digits)} | {_fmt(d.get('systematic_mm'))} | "
             f"{_fmt(d.get('targeted_mm'))} | {_fmt(diff)} "
             f"({_interval(d.get('systematic_minus_targeted_mm_ci95'), digits)}) |"
