@@ -15,7 +15,6 @@ import os
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from enum import Enum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
@@ -23,7 +22,7 @@ import typer
 
 from fulcrum_analysis._text import printable
 from fulcrum_analysis.cli._help import plain_help
-from fulcrum_analysis.cli._options import POSITIVE, checked
+from fulcrum_analysis.cli._options import POSITIVE, checked, choices
 from fulcrum_analysis.errors import FulcrumAnalysisError, MissingFileError
 
 # the option types and defaults only: the readers, the analysis and the report are imported by
@@ -31,7 +30,11 @@ from fulcrum_analysis.errors import FulcrumAnalysisError, MissingFileError
 # second, benchmarks/bench_cli_start.py)
 from fulcrum_analysis.io import (
     AXIS_OFFSET_NOTE_DEG,
+    CSV_TIME_UNITS,
+    CSV_UNITS,
     JOINTS_TOPIC,
+    LOAD_SOURCES,
+    LOAD_TIMES,
     LoadOptions,
     SessionTopics,
     probe_axis_vector,
@@ -229,35 +232,6 @@ def _root(
     """How wrong is the fixed-fulcrum lever model for a probe through an orifice?"""
 
 
-class SourceChoice(str, Enum):
-    """``--source`` choices."""
-
-    clinical = "clinical"
-    lab = "lab"
-
-
-class Units(str, Enum):
-    """``--units`` choices."""
-
-    m = "m"
-    mm = "mm"
-
-
-class TimeUnit(str, Enum):
-    """``--time-unit`` choices."""
-
-    s = "s"
-    ms = "ms"
-    ns = "ns"
-
-
-class TimeSource(str, Enum):
-    """``--time`` choices."""
-
-    header = "header"
-    log = "log"
-
-
 def _probe_axis(text: str | None) -> str | None:
     if text is None:
         return None
@@ -371,10 +345,14 @@ _LOADING: list[tuple[str, Any, Any]] = [
     (
         "time_source",
         Annotated[
-            TimeSource,
-            typer.Option("--time", help="Sample time: the header stamp or the log (receive) time."),
+            str,
+            typer.Option(
+                "--time",
+                **choices(LOAD_TIMES),
+                help="Sample time: the header stamp or the log (receive) time.",
+            ),
         ],
-        TimeSource.header,
+        LoadOptions.time,
     ),
     (
         "patient_id",
@@ -496,9 +474,10 @@ _LOADING: list[tuple[str, Any, Any]] = [
     (
         "session_source",
         Annotated[
-            SourceChoice | None,
+            str | None,
             typer.Option(
                 "--source",
+                **choices(LOAD_SOURCES),
                 help="What the recording is, over its metadata and the inference: clinical "
                 "(biopsy events required, tip errors at the sites) or lab (no events needed: "
                 "fulcrum, its uncertainty, moving fulcrum).  [default: the metadata's; without "
@@ -522,13 +501,23 @@ _LOADING: list[tuple[str, Any, Any]] = [
     ),
     (
         "csv_units",
-        Annotated[Units, typer.Option("--units", help="CSV input: unit of the position columns.")],
-        Units.m,
+        Annotated[
+            str,
+            typer.Option(
+                "--units", **choices(CSV_UNITS), help="CSV input: unit of the position columns."
+            ),
+        ],
+        LoadOptions.csv_units,
     ),
     (
         "csv_time_unit",
-        Annotated[TimeUnit, typer.Option("--time-unit", help="CSV input: unit of the t columns.")],
-        TimeUnit.s,
+        Annotated[
+            str,
+            typer.Option(
+                "--time-unit", **choices(CSV_TIME_UNITS), help="CSV input: unit of the t columns."
+            ),
+        ],
+        LoadOptions.csv_time_unit,
     ),
 ]
 
@@ -566,7 +555,7 @@ def load_options_from(
     pose_frames: tuple[str, str] | None = None,
     probe_axis: str | None = None,
     tip_offset_mm: str | None = None,
-    time_source: TimeSource = TimeSource.header,
+    time_source: str = LoadOptions.time,
     patient_id: str | None = None,
     probe_length_mm: float | None = None,
     robot: Path | None = None,
@@ -576,10 +565,10 @@ def load_options_from(
     joints_topic: str = JOINTS_TOPIC,
     pose_transform: str | None = None,
     salvage: bool = False,
-    session_source: SourceChoice | None = None,
+    session_source: str | None = None,
     events_csv: Path | None = None,
-    csv_units: Units = Units.m,
-    csv_time_unit: TimeUnit = TimeUnit.s,
+    csv_units: str = LoadOptions.csv_units,
+    csv_time_unit: str = LoadOptions.csv_time_unit,
 ) -> LoadOptions:
     """The :class:`LoadOptions` the loading options describe (usage errors exit 2)."""
     from fulcrum_analysis.io.robot import RobotSpec
@@ -631,15 +620,15 @@ def load_options_from(
             pose_frames=pose_frames,
             probe_axis=_probe_axis(probe_axis),
             tip_offset_mm=offset,
-            time=TimeSource(time_source).value,
+            time=time_source,
             patient_id=patient_id,
             probe_length_mm=probe_length_mm,
             robot=spec,
             salvage=salvage,
-            source=None if session_source is None else SourceChoice(session_source).value,
+            source=session_source,
             pose_transform=pose_transform,
-            csv_units=Units(csv_units).value,
-            csv_time_unit=TimeUnit(csv_time_unit).value,
+            csv_units=csv_units,
+            csv_time_unit=csv_time_unit,
             events_csv=None if events_csv is None else os.fspath(events_csv),
         )
     except FulcrumAnalysisError as err:  # a zero --tip-offset-mm without --probe-axis

@@ -8,7 +8,7 @@ same); typer prefixes it with the option, e.g.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Collection, Mapping
+from collections.abc import Callable, Collection, Mapping, Sequence
 from typing import Annotated, Any
 
 import typer
@@ -52,11 +52,12 @@ def checked(allowed: Range | Collection[object]) -> Callable[[Any], Any]:
     return callback
 
 
-def choices(registry: Mapping[str, object]) -> dict[str, Any]:
+def choices(registry: Mapping[str, object] | Sequence[str]) -> dict[str, Any]:
     """``typer.Option`` arguments for a choice among the names of a registry (a mapping of name
-    to entry): ``--help`` shows them as ``lsq|robust``, and a name outside the registry is a usage
-    error in :func:`~fulcrum_analysis.core.checks.option_problem`'s words, the library's
-    (``Invalid value for '--estimator': expected one of 'lsq', 'robust', got 'mean'``)."""
+    to entry, or a tuple of names): ``--help`` shows them as ``lsq|robust``, and a name outside
+    the registry is a usage error in :func:`~fulcrum_analysis.core.checks.option_problem`'s
+    words, the library's (``Invalid value for '--estimator': expected one of 'lsq', 'robust',
+    got 'mean'``)."""
     return {"metavar": "|".join(registry), "callback": checked(registry)}
 
 

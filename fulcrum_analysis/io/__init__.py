@@ -16,9 +16,13 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from fulcrum_analysis.io._format import (
         AXIS_OFFSET_NOTE_DEG,
+        CSV_TIME_UNITS,
+        CSV_UNITS,
         FORMAT_VERSION,
         FRAME_ID,
         JOINTS_TOPIC,
+        LOAD_SOURCES,
+        LOAD_TIMES,
         METADATA_NAME,
         QUATERNION_NORM_TOLERANCE,
         TRUTH_PREFIX,
@@ -56,6 +60,10 @@ _EXPORTS = {
     "describe_file": "fulcrum_analysis.io.inspect",
     "validate_file": "fulcrum_analysis.io.inspect",
     "AXIS_OFFSET_NOTE_DEG": "fulcrum_analysis.io._format",
+    "CSV_TIME_UNITS": "fulcrum_analysis.io._format",
+    "CSV_UNITS": "fulcrum_analysis.io._format",
+    "LOAD_SOURCES": "fulcrum_analysis.io._format",
+    "LOAD_TIMES": "fulcrum_analysis.io._format",
     "FORMAT_VERSION": "fulcrum_analysis.io._format",
     "FRAME_ID": "fulcrum_analysis.io._format",
     "JOINTS_TOPIC": "fulcrum_analysis.io._format",
@@ -75,9 +83,13 @@ _EXPORTS = {
 
 __all__ = [
     "AXIS_OFFSET_NOTE_DEG",
+    "CSV_TIME_UNITS",
+    "CSV_UNITS",
     "FORMAT_VERSION",
     "FRAME_ID",
     "JOINTS_TOPIC",
+    "LOAD_SOURCES",
+    "LOAD_TIMES",
     "METADATA_NAME",
     "QUATERNION_NORM_TOLERANCE",
     "TRUTH_PREFIX",

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis.core.checks import check_option
 from fulcrum_analysis.errors import InvalidInputError
 
 if TYPE_CHECKING:  # the robot model's reader is imported by those who use it (the CLI does not)
@@ -159,6 +160,8 @@ TF_STATIC_TOPIC = "/tf_static"
 
 #: The ``source`` values :class:`LoadOptions` (``--source``) can impose on a recording.
 LOAD_SOURCES = ("clinical", "lab")
+#: ``--time``: which stamp of a message is the sample time, the header's or the log's.
+LOAD_TIMES = ("header", "log")
 #: ``--units`` of a CSV of poses: metres per unit of the position columns.
 CSV_UNITS = {"m": 1.0, "mm": 1e-3}
 #: ``--time-unit`` of a CSV of poses: nanoseconds per unit of the ``t`` column.
@@ -189,7 +192,8 @@ class LoadOptions:
         The tip in the probe (pose) frame, mm: ``T = W + R offset``, used without a tip topic
         (with ``robot``: the tip is the probe link's origin plus this offset in its frame).
     time : {"header", "log"}
-        Which stamp is the sample time: the message header's or the log (receive) time.
+        A name of :data:`LOAD_TIMES`: which stamp is the sample time, the message header's or
+        the log (receive) time.
     patient_id : str or None
         Patient id to use (else the metadata's, else the file or folder name).
     probe_length_mm : float or None
@@ -204,10 +208,11 @@ class LoadOptions:
         Compute W, u and T from a joint log by the forward kinematics of a robot model
         (:mod:`fulcrum_analysis.io.robot`) instead of reading a pose topic.
     source : {"clinical", "lab"} or None
-        What the session is, overriding the metadata's ``source`` and the inference (``None``:
-        the metadata's; without our metadata record, ``lab`` if there is no events topic, else
-        ``clinical``). A clinical session needs its biopsy events; a lab one is analysed
-        without (fulcrum, uncertainty, moving fulcrum: no per-site errors).
+        A name of :data:`LOAD_SOURCES`: what the session is, overriding the metadata's
+        ``source`` and the inference (``None``: the metadata's; without our metadata record,
+        ``lab`` if there is no events topic, else ``clinical``). A clinical session needs its
+        biopsy events; a lab one is analysed without (fulcrum, uncertainty, moving fulcrum: no
+        per-site errors).
     csv_units : {"m", "mm"}
         A CSV of poses: unit of its position columns (a key of :data:`CSV_UNITS`).
     csv_time_unit : {"s", "ms", "ns"}
@@ -233,22 +238,13 @@ class LoadOptions:
     events_csv: str | None = None
 
     def __post_init__(self) -> None:
-        if self.csv_units not in CSV_UNITS:
-            raise InvalidInputError(
-                f"CSV units {self.csv_units!r}: expected one of {', '.join(CSV_UNITS)}"
-            )
-        if self.csv_time_unit not in CSV_TIME_UNITS:
-            raise InvalidInputError(
-                f"CSV time unit {self.csv_time_unit!r}: expected one of {', '.join(CSV_TIME_UNITS)}"
-            )
-        if self.source is not None and self.source not in LOAD_SOURCES:
-            raise InvalidInputError(
-                f"source {self.source!r}: expected one of {', '.join(LOAD_SOURCES)}"
-            )
+        check_option("csv_units", self.csv_units, CSV_UNITS)
+        check_option("csv_time_unit", self.csv_time_unit, CSV_TIME_UNITS)
+        if self.source is not None:
+            check_option("source", self.source, LOAD_SOURCES)
         if self.probe_axis is not None:
             probe_axis_vector(self.probe_axis)
-        if self.time not in ("header", "log"):
-            raise InvalidInputError(f"time {self.time!r}: expected header or log")
+        check_option("time", self.time, LOAD_TIMES)
         if self.probe_length_mm is not None and not (
             math.isfinite(self.probe_length_mm) and self.probe_length_mm > 0
         ):
