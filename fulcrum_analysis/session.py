@@ -14,6 +14,7 @@ from types import MappingProxyType
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis._text import summary_html, summary_repr
 from fulcrum_analysis.errors import SessionFormatError
 from fulcrum_analysis.sites import check_site, site_kind
@@ -223,6 +224,7 @@ def _sealed(a: np.ndarray) -> bool:
     return arr is None or isinstance(arr, bytes)
 
 
+@fill_doc
 @dataclass(frozen=True, eq=False)
 class Session:
     """One patient's procedure (or one lab experiment).
@@ -233,8 +235,7 @@ class Session:
         Sample stamps (message header stamps), ns, strictly increasing.
     wrist_mm : (n, 3) float64
         Wrist centre W in the robot base frame, mm.
-    axis : (n, 3) float64
-        Unit probe axis u, from W toward the tip.
+    %(unit_axis)s
     tip_mm : (n, 3) float64
         Measured tip T, mm.
     events : tuple of BiopsyEvent

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.core import checks
 from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
 
@@ -122,6 +123,7 @@ def _lever(
     return v / r[:, None], r
 
 
+@fill_doc
 def lever_tip_mm(
     wrist_mm: npt.ArrayLike, fulcrum_mm: npt.ArrayLike, length_mm: npt.ArrayLike
 ) -> npt.NDArray[np.float64]:
@@ -129,12 +131,9 @@ def lever_tip_mm(
 
     Parameters
     ----------
-    wrist_mm : (n, 3) array_like
-        Wrist centres W, mm.
-    fulcrum_mm : (3,) array_like
-        Fulcrum A, mm.
-    length_mm : float or (n,) array_like
-        Wrist-to-tip length L, mm.
+    %(wrist_mm)s
+    %(fulcrum_mm)s
+    %(length_mm)s
 
     Returns
     -------
@@ -148,6 +147,7 @@ def lever_tip_mm(
     return wrist + e * length[:, None]
 
 
+@fill_doc
 def tip_errors(
     wrist_mm: npt.ArrayLike,
     tip_mm: npt.ArrayLike,
@@ -159,10 +159,8 @@ def tip_errors(
 
     Parameters
     ----------
-    wrist_mm : (n, 3) array_like
-        Wrist centres W, mm.
-    tip_mm : (n, 3) array_like
-        Measured tips T, mm.
+    %(wrist_mm)s
+    %(tip_mm)s
     fulcrum_mm : (3,) or (n, 3) array_like
         Fulcrum A, mm; (n, 3): each sample its own A (a core's leave-one-out fulcrum).
     length_mm : float or (n,) array_like, optional
@@ -194,6 +192,7 @@ def tip_errors(
     )
 
 
+@fill_doc
 def fulcrum_jacobian(
     wrist_mm: npt.ArrayLike, fulcrum_mm: npt.ArrayLike, length_mm: npt.ArrayLike
 ) -> npt.NDArray[np.float64]:
@@ -201,12 +200,9 @@ def fulcrum_jacobian(
 
     Parameters
     ----------
-    wrist_mm : (n, 3) array_like
-        Wrist centres W, mm.
-    fulcrum_mm : (3,) array_like
-        Fulcrum A, mm.
-    length_mm : float or (n,) array_like
-        Wrist-to-tip length L, mm.
+    %(wrist_mm)s
+    %(fulcrum_mm)s
+    %(length_mm)s
 
     Returns
     -------
@@ -221,6 +217,7 @@ def fulcrum_jacobian(
     return proj * (length / r)[:, None, None]
 
 
+@fill_doc
 def predicted_tip_cov_mm2(
     wrist_mm: npt.ArrayLike,
     fulcrum_mm: npt.ArrayLike,
@@ -231,12 +228,9 @@ def predicted_tip_cov_mm2(
 
     Parameters
     ----------
-    wrist_mm : (n, 3) array_like
-        Wrist centres W, mm.
-    fulcrum_mm : (3,) array_like
-        Fulcrum A, mm.
-    length_mm : float or (n,) array_like
-        Wrist-to-tip length L, mm.
+    %(wrist_mm)s
+    %(fulcrum_mm)s
+    %(length_mm)s
     fulcrum_cov_mm2 : (3, 3) array_like
         Covariance of A, mm^2.
 

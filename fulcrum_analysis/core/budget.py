@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.core.kinematics import KinematicChain, KinematicParameter
 from fulcrum_analysis.errors import InvalidInputError
 
@@ -303,6 +304,7 @@ def _fulcrum_terms(u: FloatArray, d: FloatArray, dw: FloatArray, du: FloatArray)
     return np.asarray(m, dtype=np.float64)
 
 
+@fill_doc
 def kinematic_budget(
     chain: KinematicChain,
     q: npt.ArrayLike,
@@ -321,8 +323,7 @@ def kinematic_budget(
     chain : KinematicChain
         From the base to the probe link; the probe link's origin plus ``tip_offset_mm`` (in
         its frame) is T, its ``probe_axis`` is u.
-    q : (n, m) array_like
-        Joint coordinates of every sample (rad, mm).
+    %(joint_q)s
     sd : (p,) array_like
         Standard deviation of each of ``chain.parameters`` (rad, mm); 0 leaves one out.
     site_index : (k,) array_like of int

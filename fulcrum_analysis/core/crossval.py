@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.core import checks
 from fulcrum_analysis.core.checks import NON_NEGATIVE, check_option
 from fulcrum_analysis.core.fulcrum import MAX_CONDITION, MIN_LINES
@@ -67,6 +68,7 @@ class LeaveOneOut:
     exclude_s: float
 
 
+@fill_doc
 def leave_one_out_fulcrum(
     t_s: npt.ArrayLike,
     wrist_mm: npt.ArrayLike,
@@ -83,10 +85,8 @@ def leave_one_out_fulcrum(
     ----------
     t_s : (n,) array_like
         Sample times, s, non-decreasing.
-    wrist_mm : (n, 3) array_like
-        Wrist centres W, mm.
-    axis : (n, 3) array_like
-        Probe axes u (normalised here).
+    %(wrist_mm)s
+    %(axis)s
     event_t_s : (k,) array_like
         Core times, s.
     exclude_s : float

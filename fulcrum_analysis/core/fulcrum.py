@@ -56,6 +56,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.core import checks
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, POSITIVE, Range, check_option
 from fulcrum_analysis.errors import IllConditionedError
@@ -389,6 +390,7 @@ def _solve(
 # -- public API ---------------------------------------------------------------------------------
 
 
+@fill_doc
 def fit_fulcrum(
     wrist_mm: npt.ArrayLike,
     axis: npt.ArrayLike,
@@ -400,10 +402,8 @@ def fit_fulcrum(
 
     Parameters
     ----------
-    wrist_mm : (n, 3) array_like
-        Wrist centre W of each sample (a point of each line), mm.
-    axis : (n, 3) array_like
-        Probe axis u of each sample; normalised here (zero-length axes are refused).
+    %(wrist_mm)s
+    %(axis)s
     weights : (n,) array_like, optional
         Non-negative weights (relative inverse variances); lines of weight 0 are ignored.
     max_condition : float
@@ -451,6 +451,7 @@ def _pair_points(
     return mid, ok & (s > 0) & (t > 0)
 
 
+@fill_doc
 def fit_fulcrum_robust(
     wrist_mm: npt.ArrayLike,
     axis: npt.ArrayLike,
@@ -476,10 +477,8 @@ def fit_fulcrum_robust(
 
     Parameters
     ----------
-    wrist_mm : (n, 3) array_like
-        Wrist centres, mm.
-    axis : (n, 3) array_like
-        Probe axes (normalised here).
+    %(wrist_mm)s
+    %(axis)s
     rng : numpy.random.Generator or int
         Random generator, or a seed for one. Same seed, same answer.
     n_trials : int

@@ -53,6 +53,7 @@ import numpy.typing as npt
 from scipy.signal import butter, sosfiltfilt, sosfreqz
 from scipy.stats import chi2
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.core import checks
 from fulcrum_analysis.errors import InvalidInputError
 
@@ -185,6 +186,7 @@ def _runs(b: npt.NDArray[np.bool_]) -> tuple[npt.NDArray[np.intp], npt.NDArray[n
     return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
 
 
+@fill_doc
 def detect_holds(
     t_s: npt.ArrayLike,
     wrist_mm: npt.ArrayLike,
@@ -198,8 +200,7 @@ def detect_holds(
     ----------
     t_s : (n,) array_like
         Sample times, s, increasing.
-    wrist_mm : (n, 3) array_like
-        Measured wrist centres W, mm.
+    %(wrist_mm)s
     window_s : float, optional
         Window of the motion test each side of a sample, s (> 0); default from the noise
         (:func:`hold_window_s`).

@@ -22,6 +22,7 @@ from typing import Literal, Protocol, cast, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.core.checks import (
     AT_LEAST_ONE,
     NON_NEGATIVE,
@@ -163,6 +164,7 @@ _FRACTION = Range(0.0, 1.0, low_open=True)
 # -- the lever model ---------------------------------------------------------------------------
 
 
+@fill_doc
 def lever_jacobian(
     fulcrum_mm: npt.ArrayLike, wrist_mm: npt.ArrayLike, probe_length_mm: float
 ) -> _FloatArray:
@@ -184,8 +186,7 @@ def lever_jacobian(
         Fulcrum A, mm.
     wrist_mm : (3,) float
         Wrist centre W, mm.
-    probe_length_mm : float
-        Wrist-to-tip length L, mm.
+    %(probe_length_mm)s
 
     Returns
     -------
@@ -455,6 +456,7 @@ class ConstantJacobian(_DisplacementEstimator):
     def __init__(self, jacobian: npt.ArrayLike, *, structure: Structure = "diagonal") -> None:
         super().__init__(jacobian, structure=structure, lag=1, dead_zone_mm=0.0)
 
+    @fill_doc
     @classmethod
     def from_lever(
         cls,
@@ -472,8 +474,7 @@ class ConstantJacobian(_DisplacementEstimator):
             Measured fulcrum A, mm.
         wrist_mm : (3,) float
             Wrist centre where the map is linearised, mm.
-        probe_length_mm : float
-            Wrist-to-tip length L, mm.
+        %(probe_length_mm)s
         structure
             ``"diagonal"`` or ``"full"``.
         """
@@ -495,6 +496,7 @@ class ConstantJacobian(_DisplacementEstimator):
 # -- (2) the paper's: windowed least squares smoothed by Eq. 3 ---------------------------------
 
 
+@fill_doc
 class SmoothedLeastSquares(_DisplacementEstimator):
     """``"eq3"``, the paper's Eq. 3: ``J_k = (1 - lambda) J_(k-1) + lambda J_inst``.
 
@@ -517,8 +519,7 @@ class SmoothedLeastSquares(_DisplacementEstimator):
 
     Parameters
     ----------
-    initial : (3, 3) float
-        Starting J (the lever model, typically).
+    %(initial_j)s
     structure
         ``"diagonal"`` or ``"full"``.
     gain : float
@@ -578,6 +579,7 @@ class SmoothedLeastSquares(_DisplacementEstimator):
 # -- (3) RLS with directional forgetting -------------------------------------------------------
 
 
+@fill_doc
 class ForgettingRLS(_DisplacementEstimator):
     """Recursive least squares with directional forgetting and a dead-zone.
 
@@ -603,8 +605,7 @@ class ForgettingRLS(_DisplacementEstimator):
 
     Parameters
     ----------
-    initial : (3, 3) float
-        Starting J.
+    %(initial_j)s
     structure
         ``"diagonal"`` or ``"full"``.
     forgetting : float
@@ -674,6 +675,7 @@ class ForgettingRLS(_DisplacementEstimator):
 # -- (4) Kalman filter, random walk ------------------------------------------------------------
 
 
+@fill_doc
 class RandomWalkKalman(_DisplacementEstimator):
     """A Kalman filter on the unknown entries of J, modelled as a random walk.
 
@@ -689,8 +691,7 @@ class RandomWalkKalman(_DisplacementEstimator):
 
     Parameters
     ----------
-    initial : (3, 3) float
-        Starting J.
+    %(initial_j)s
     structure
         ``"diagonal"`` or ``"full"``.
     process_std : float
@@ -754,6 +755,7 @@ class RandomWalkKalman(_DisplacementEstimator):
 # -- (5) Broyden -------------------------------------------------------------------------------
 
 
+@fill_doc
 class BroydenJacobian(_DisplacementEstimator):
     """Broyden's rank-one secant update, damped.
 
@@ -770,8 +772,7 @@ class BroydenJacobian(_DisplacementEstimator):
 
     Parameters
     ----------
-    initial : (3, 3) float
-        Starting J.
+    %(initial_j)s
     structure
         ``"diagonal"`` or ``"full"``.
     damping : float
@@ -941,6 +942,7 @@ class JacobianTrack:
         return self.estimate[:, [0, 0, 2, 2], [0, 2, 0, 2]]
 
 
+@fill_doc
 def replay(
     estimator: JacobianEstimator,
     wrist_mm: npt.ArrayLike,
@@ -957,8 +959,7 @@ def replay(
         Any :class:`JacobianEstimator`; it is modified (left in its final state).
     wrist_mm : (n, 3) float
         Wrist centres W, mm, in time order.
-    tip_mm : (n, 3) float
-        Measured tips T, mm, same samples.
+    %(tip_mm)s
     reset
         Start from the estimator's initial state (default) rather than where it is.
     progress

@@ -33,6 +33,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.errors import InvalidInputError
 
 __all__ = [
@@ -440,14 +441,13 @@ class KinematicChain:
                 out[index] = link_frame(v)
         return out, axes
 
+    @fill_doc
     def forward(self, q: npt.ArrayLike, link: str | None = None) -> Frames:
         """Forward kinematics: the frame of ``link`` (default: the tip link) at every sample.
 
         Parameters
         ----------
-        q : (n, m) array_like
-            Joint coordinates, one column per moving joint in :attr:`joint_names` order:
-            rad for revolute and continuous joints, mm for prismatic joints.
+        %(joint_q)s
         link : str, optional
             A link of the chain (default: :attr:`tip_link`).
 
@@ -463,13 +463,13 @@ class KinematicChain:
         """
         return self.forward_links(q, [link or self.tip_link])[0]
 
+    @fill_doc
     def forward_links(self, q: npt.ArrayLike, links: Sequence[str]) -> list[Frames]:
         """:meth:`forward` for several links of the chain in one pass.
 
         Parameters
         ----------
-        q : (n, m) array_like
-            Joint coordinates (rad, mm), columns in :attr:`joint_names` order.
+        %(joint_q)s
         links : sequence of str
             Links of the chain.
 
@@ -521,6 +521,7 @@ class KinematicChain:
             joints.append(j)
         return KinematicChain(tuple(joints), self.base_link), q_offset
 
+    @fill_doc
     def parameter_jacobian(
         self, q: npt.ArrayLike, link: str | None = None
     ) -> tuple[Frames, FloatArray, FloatArray]:
@@ -532,8 +533,7 @@ class KinematicChain:
 
         Parameters
         ----------
-        q : (n, m) array_like
-            Joint coordinates (rad, mm).
+        %(joint_q)s
         link : str, optional
             A link of the chain (default: the tip link).
 

@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.core import checks
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, POSITIVE, Range, check_option
 from fulcrum_analysis.core.fulcrum import MAX_CONDITION, MIN_LINES, effective_lines, fit_fulcrum
@@ -530,6 +531,7 @@ class _RunningSums:
         self.first, self.last = first, last
 
 
+@fill_doc
 def track_fulcrum(
     t_s: npt.ArrayLike,
     wrist_mm: npt.ArrayLike,
@@ -546,12 +548,9 @@ def track_fulcrum(
 
     Parameters
     ----------
-    t_s : (n,) array_like
-        Sample times, s, strictly increasing.
-    wrist_mm : (n, 3) array_like
-        Wrist centres W, mm.
-    axis : (n, 3) array_like
-        Probe axes u (normalised here).
+    %(times_s)s
+    %(wrist_mm)s
+    %(axis)s
     window_s : float, optional
         Window length in time, s: the window ending at sample k holds the samples with
         ``t_k - window_s < t <= t_k``. Give exactly one of ``window_s`` and ``window_n``.
@@ -711,6 +710,7 @@ def track_fulcrum(
     )
 
 
+@fill_doc
 def track_fulcrum_forgetting(
     t_s: npt.ArrayLike,
     wrist_mm: npt.ArrayLike,
@@ -739,12 +739,9 @@ def track_fulcrum_forgetting(
 
     Parameters
     ----------
-    t_s : (n,) array_like
-        Sample times, s, strictly increasing.
-    wrist_mm : (n, 3) array_like
-        Wrist centres W, mm.
-    axis : (n, 3) array_like
-        Probe axes u (normalised here).
+    %(times_s)s
+    %(wrist_mm)s
+    %(axis)s
     time_constant_s : float
         Forgetting time constant tau, s; at least twice the median sample period.
     step : int

@@ -22,6 +22,7 @@ from xml.etree import ElementTree
 
 import numpy as np
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.core.kinematics import (
     JOINT_KINDS,
     ChainJoint,
@@ -399,13 +400,13 @@ class RobotModel:
             q[:, col] = values * _MM_PER_M if kinds[name] == "prismatic" else values
         return q
 
+    @fill_doc
     def poses(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """W, the probe frame and its origin by forward kinematics.
 
         Parameters
         ----------
-        q : (n, m) float64
-            Chain coordinates (rad, mm).
+        %(joint_q)s
 
         Returns
         -------

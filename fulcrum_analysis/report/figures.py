@@ -41,6 +41,7 @@ from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d import Axes3D
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis._text import printable
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, check_option
 from fulcrum_analysis.core.moving import mean_axis
@@ -200,6 +201,7 @@ def _as_points(name: str, a: npt.ArrayLike) -> npt.NDArray[np.float64]:
     return arr
 
 
+@fill_doc
 def probe_axes_figure(
     wrist_mm: npt.ArrayLike,
     axis: npt.ArrayLike,
@@ -219,14 +221,10 @@ def probe_axes_figure(
 
     Parameters
     ----------
-    wrist_mm : (n, 3)
-        Wrist centres W, mm, robot base frame.
-    axis : (n, 3)
-        Unit probe axes u (from W toward the tip).
-    length_mm : (n,) or scalar
-        Wrist-to-tip length L of each sample, mm.
-    fulcrum_mm : (3,)
-        The fitted fulcrum A, mm.
+    %(wrist_mm)s
+    %(unit_axis)s
+    %(length_mm)s
+    %(fulcrum_mm)s
     true_fulcrum_mm : (m, 3), optional
         The true fulcrum's path (synthetic sessions), mm; drawn as a line when given.
     max_lines

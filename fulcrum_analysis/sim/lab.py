@@ -56,6 +56,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, check_option
 from fulcrum_analysis.errors import SimulationError
 from fulcrum_analysis.sim.tissue import Support, TissueModel
@@ -72,13 +73,13 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 
 
+@fill_doc
 def default_tissue(probe_length_mm: float = 250.0) -> TissueModel:
     """The two foam blocks of the calibrated apparatus (see the module docstring).
 
     Parameters
     ----------
-    probe_length_mm : float
-        Wrist-to-tip length, mm.
+    %(probe_length_mm)s
 
     Returns
     -------
@@ -110,6 +111,7 @@ PLANT_RANGES: dict[str, tuple[float, float]] = {
 }
 
 
+@fill_doc
 def draw_tissue(rng: np.random.Generator, probe_length_mm: float = 250.0) -> TissueModel:
     """A lab plant drawn around the calibrated one (:func:`default_tissue`, :data:`PLANT_RANGES`).
 
@@ -117,8 +119,7 @@ def draw_tissue(rng: np.random.Generator, probe_length_mm: float = 250.0) -> Tis
     ----------
     rng : numpy.random.Generator
         Draws the four stiffness factors and the two depth offsets.
-    probe_length_mm : float
-        Wrist-to-tip length, mm.
+    %(probe_length_mm)s
 
     Returns
     -------

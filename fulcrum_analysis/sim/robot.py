@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.core.kinematics import KinematicChain
 from fulcrum_analysis.errors import SimulationError
 from fulcrum_analysis.io.robot import JointLog, free_wrist_urdf, load_chain
@@ -63,6 +64,7 @@ class FreeWrist:
     height_mm: float
     probe_mm: float
 
+    @fill_doc
     def solve(
         self,
         wrist_mm: npt.NDArray[np.float64],
@@ -75,8 +77,7 @@ class FreeWrist:
         ----------
         wrist_mm : (n, 3) float64
             W, mm.
-        axis : (n, 3) float64
-            Unit probe axes u (T - W is along u).
+        %(unit_axis)s
         tip_mm : (n, 3) float64
             T, mm.
 

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.errors import SimulationError
 
 __all__ = [
@@ -240,6 +241,7 @@ class Support:
         }
 
 
+@fill_doc
 @dataclass(frozen=True, eq=False)
 class Equilibrium:
     """The probe's equilibrium for n wrist positions.
@@ -248,8 +250,7 @@ class Equilibrium:
     ----------
     slopes : (n, 2) float
         ``(u_x/u_y, u_z/u_y)``.
-    axis : (n, 3) float
-        Unit probe axis u, from W toward the tip.
+    %(unit_axis)s
     tip_mm : (n, 3) float
         Tip ``T = W + L u``, mm.
     fulcrum_mm : (n, 3) float
@@ -293,6 +294,7 @@ def _as_points(
     return w2, t, single
 
 
+@fill_doc
 @dataclass(frozen=True, eq=False)
 class TissueModel:
     """A rigid probe of length ``probe_length_mm`` held by ``supports`` (see the module docstring).
@@ -301,8 +303,7 @@ class TissueModel:
     ----------
     supports : tuple of Support
         ``supports[0]`` is the anal canal: its plane defines the true fulcrum.
-    probe_length_mm : float
-        Wrist-to-tip length L, mm.
+    %(probe_length_mm)s
     """
 
     supports: tuple[Support, ...]
