@@ -62,6 +62,28 @@ docdict["probe_length_mm"] = """\
 probe_length_mm : float
     Wrist-to-tip length L, mm."""
 
+# -- the choices of the analysis (their registries: core.fulcrum, core.definitions) -------------
+docdict["estimator"] = """\
+estimator : str
+    The fulcrum estimator, a name of
+    :data:`~fulcrum_analysis.core.fulcrum.FULCRUM_ESTIMATORS`: ``"lsq"``, closed-form least
+    squares over all samples (the paper's); ``"robust"``, RANSAC + Tukey biweight, rejecting
+    whole samples with a wrong pose."""
+docdict["fulcrum_from"] = """\
+fulcrum_from : str
+    The primary fulcrum definition, a name of
+    :data:`~fulcrum_analysis.core.definitions.DEFINITIONS`: the one that fills the analysis's
+    ``fit``, ``errors`` and ``sites`` (every definition is computed)."""
+
+# -- reading recordings --------------------------------------------------------------------------
+docdict["topics"] = """\
+topics : SessionTopics, optional
+    Topic names (default: those of the session format; overrides ``options.topics``)."""
+docdict["load_options"] = """\
+options : LoadOptions, optional
+    How to read the recording: pose from TF, probe axis, tip offset, sample time, patient id,
+    probe length ... (default: the session format's)."""
+
 # -- the estimators of J -------------------------------------------------------------------------
 docdict["initial_j"] = """\
 initial : (3, 3) float

@@ -45,6 +45,7 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis._text import summary_html, summary_repr
 from fulcrum_analysis.core.accuracy import (
     ERROR_STATISTICS,
@@ -274,6 +275,7 @@ class FulcrumDefinition:
         }
 
 
+@fill_doc
 @dataclass(frozen=True, eq=False)
 class SessionAnalysis:
     """The fixed-fulcrum analysis of one session.
@@ -288,8 +290,7 @@ class SessionAnalysis:
         Pose samples used.
     duration_s : float
         First to last sample, s.
-    estimator : str
-        How A was fitted (a name of :data:`FULCRUM_ESTIMATORS`).
+    %(estimator)s
     window_s : float or None
         Moving-fulcrum window, s, if one was asked for.
     fit : FulcrumFit
@@ -304,8 +305,7 @@ class SessionAnalysis:
         One per biopsy event, in time order.
     moving : FulcrumTrajectory or None
         Moving fulcrum, if ``window_s`` was given.
-    fulcrum_from : str
-        The primary fulcrum definition (fills ``fit``, ``errors`` and ``sites``).
+    %(fulcrum_from)s
     definitions : mapping of str to FulcrumDefinition
         Every definition of :data:`FULCRUM_DEFINITIONS`, in that order.
     holds : Holds or None
@@ -794,6 +794,7 @@ def _definitions(
     return {name: out[name] for name in FULCRUM_DEFINITIONS}, primary_errors
 
 
+@fill_doc
 def analyze_session(
     session: Session,
     *,
@@ -810,17 +811,12 @@ def analyze_session(
     ----------
     session : Session
         The session (its ``wrist_mm``, ``axis``, ``tip_mm`` and ``events``).
-    estimator : str
-        A name of :data:`FULCRUM_ESTIMATORS`: ``"lsq"``, closed-form least squares over all
-        samples (the paper's method); ``"robust"``, RANSAC + Tukey biweight, rejecting whole
-        samples with a wrong pose.
+    %(estimator)s
     window_s : float, optional
         Also track the fulcrum over a trailing window of this length, s.
     seed : int
         Seed of the robust fit's random pairs (ignored by ``"lsq"``).
-    fulcrum_from : str
-        The primary fulcrum definition, a name of :data:`FULCRUM_DEFINITIONS` (module
-        docstring); every definition is computed.
+    %(fulcrum_from)s
     cross_exclude_s : float
         ``cross`` leaves out the samples within this of each core's stamp, s (>= 0).
     progress : callable, optional

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.errors import SessionFormatError, UnknownSiteError
 from fulcrum_analysis.io import _cdr, _tf
 from fulcrum_analysis.io._format import (
@@ -455,6 +456,7 @@ def _check_header_stamps(streams: Streams, pose: PoseStream, options: LoadOption
         )
 
 
+@fill_doc
 def build_session(
     streams: Streams, options: LoadOptions | None = None
 ) -> tuple[Session, str, tuple[str, ...]]:
@@ -464,8 +466,7 @@ def build_session(
     ----------
     streams : Streams
         What :func:`read_streams` decoded (or another producer of a :class:`PoseStream`).
-    options : LoadOptions, optional
-        Topics and conventions (default: the session format's).
+    %(load_options)s
 
     Returns
     -------

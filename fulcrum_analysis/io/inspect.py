@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError
 from fulcrum_analysis.io._format import LoadOptions, is_csv
 from fulcrum_analysis.io._mapping import read_streams
@@ -470,6 +471,7 @@ class ValidationResult:
         return not self.problems
 
 
+@fill_doc
 def validate_file(
     path: str | os.PathLike[str],
     *,
@@ -489,10 +491,8 @@ def validate_file(
     ----------
     path : path-like
         The file.
-    topics : SessionTopics, optional
-        Topic names (default: those of the session format; overrides ``options.topics``).
-    options : LoadOptions, optional
-        How to read the recording (TF, probe axis, ...).
+    %(topics)s
+    %(load_options)s
 
     Returns
     -------

@@ -12,6 +12,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.core.budget import KinematicBudget, kinematic_budget
 from fulcrum_analysis.errors import FulcrumAnalysisError, InvalidInputError, SessionFormatError
 from fulcrum_analysis.io import _cdr, _schemas
@@ -248,6 +249,7 @@ def write_session(
 # -- reading -------------------------------------------------------------------------------
 
 
+@fill_doc
 def read_session(
     path: str | os.PathLike[str],
     *,
@@ -269,10 +271,8 @@ def read_session(
     ----------
     path : path-like
         The MCAP file.
-    topics : SessionTopics, optional
-        Topic names (default: those of the session format; overrides ``options.topics``).
-    options : LoadOptions, optional
-        Pose from TF, probe axis, tip offset, sample time, patient id, probe length.
+    %(topics)s
+    %(load_options)s
     truth : bool
         Also read the ``/truth/<name>`` topics into ``Session.truth[name]``: a
         ``geometry_msgs/msg/PointStamped`` topic (a 3-column series, e.g. the true fulcrum)

@@ -24,6 +24,7 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis.analysis import (
     SITE_FRAME_COLUMNS,
     Estimator,
@@ -69,15 +70,14 @@ SITE_COLUMNS: tuple[str, ...] = SITE_FRAME_COLUMNS
 TRUE_FULCRUM_TOPIC = "fulcrum"
 
 
+@fill_doc
 @dataclass(frozen=True)
 class PatientOptions:
     """How each patient of a cohort is analysed.
 
     Attributes
     ----------
-    estimator
-        A name of :data:`~fulcrum_analysis.core.fulcrum.FULCRUM_ESTIMATORS`: ``"lsq"`` (the
-        paper's plain least squares) or ``"robust"``.
+    %(estimator)s
     window_s
         Length of the sliding window of the moving-fulcrum tracker, s; ``None`` skips it. The
         default, 60 s, is longer than a locked hold (20-45 s in the simulator, similar in the
