@@ -6,9 +6,8 @@ tip's motion better than the fixed-fulcrum lever model? See :mod:`fulcrum_analys
 
 from __future__ import annotations
 
-from enum import Enum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, cast
 
 import typer
 
@@ -24,17 +23,14 @@ from fulcrum_analysis.cli._app import (
     require_input,
     say_notes,
 )
-from fulcrum_analysis.cli._options import NON_NEGATIVE, POSITIVE, checked
+from fulcrum_analysis.cli._options import NON_NEGATIVE, POSITIVE, checked, choices
+from fulcrum_analysis.core.jacobian import STRUCTURES
 from fulcrum_analysis.io import LoadOptions
 
+if TYPE_CHECKING:
+    from fulcrum_analysis.core.jacobian import Structure
+
 __all__ = ["replay"]
-
-
-class StructureChoice(str, Enum):
-    """The structures of J the estimators can fit (Eq. 1 of the paper, or its diagonal)."""
-
-    full = "full"
-    diagonal = "diagonal"
 
 
 @app.command("replay")
@@ -52,9 +48,13 @@ def replay(
         typer.Option("--horizon-s", callback=checked(POSITIVE), help="Prediction horizon, s."),
     ] = 0.3,
     structure: Annotated[
-        StructureChoice,
-        typer.Option("--structure", help="J with four free entries (Eq. 1) or diagonal."),
-    ] = StructureChoice.full,
+        str,
+        typer.Option(
+            "--structure",
+            **choices(STRUCTURES),
+            help="J with four free entries (Eq. 1) or diagonal.",
+        ),
+    ] = "full",
     min_motion_mm: Annotated[
         float,
         typer.Option(
@@ -89,7 +89,10 @@ def replay(
     session = read_session(file, options=load)
     say_notes(session)
     result = replay_session(
-        session, structure=structure.value, horizon_s=horizon_s, min_motion_mm=min_motion_mm
+        session,
+        structure=cast("Structure", structure),
+        horizon_s=horizon_s,
+        min_motion_mm=min_motion_mm,
     )
     text = csv_text(result.to_frame(), float_format="%.6g")  # the patient id may be a formula
     if csv == "-":

@@ -9,9 +9,9 @@ from typing import TYPE_CHECKING, Annotated, cast
 import typer
 
 from fulcrum_analysis.cli._app import console, handle_errors, progress_bar
-from fulcrum_analysis.cli._options import SEED, checked
+from fulcrum_analysis.cli._options import SEED, checked, choices
 from fulcrum_analysis.cli.simulate import simulate_app
-from fulcrum_analysis.core.jacobian import study_estimators
+from fulcrum_analysis.core.jacobian import STRUCTURES, study_estimators
 
 if TYPE_CHECKING:
     from rich.table import Table
@@ -135,7 +135,7 @@ def control(
         str,
         typer.Option(
             "--structure",
-            callback=checked(("diagonal", "full")),
+            **choices(STRUCTURES),
             help="J model: diagonal (the lab set-up) or full (Eq. 1).",
         ),
     ] = "diagonal",
