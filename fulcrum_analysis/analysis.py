@@ -57,7 +57,12 @@ from fulcrum_analysis.core.accuracy import (
 )
 from fulcrum_analysis.core.checks import NON_NEGATIVE, check_option
 from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S, leave_one_out_fulcrum
-from fulcrum_analysis.core.definitions import DEFAULT_DEFINITION, DEFINITIONS, definition
+from fulcrum_analysis.core.definitions import (
+    DEFAULT_DEFINITION,
+    DEFINITIONS,
+    Samples,
+    definition,
+)
 from fulcrum_analysis.core.fulcrum import (
     DEFAULT_FULCRUM_ESTIMATOR,
     FULCRUM_ESTIMATORS,
@@ -759,29 +764,28 @@ def _definitions(
             "all", all_fit, n, _definition_sites(session, all_fit.fulcrum_mm, errors=all_errors)
         )
     }
-    ev_ns = np.array([e.stamp_ns for e in session.events], dtype=np.int64)
-    no_core = "the session has no biopsy event"
-    masks: dict[str, tuple[npt.NDArray[np.bool_], str]] = {}
+    samples = None
     if session.events:
-        masks["survey"] = (session.stamp_ns < ev_ns.min(), "before the first core")
-        masks["holds"] = (holds.mask, "inside the detected locked holds")
-        sites_mask = np.zeros(n, dtype=bool)
-        sites_mask[session.event_indices()] = True
-        masks["sites"] = (sites_mask, "at the cores (one line per core)")
-    for name in ("survey", "holds", "sites"):
-        if name not in masks:
-            out[name] = FulcrumDefinition(name, None, 0, (), reason=no_core)
+        ev_ns = np.array([e.stamp_ns for e in session.events], dtype=np.int64)
+        samples = Samples(session.stamp_ns, ev_ns, session.event_indices(), holds)
+    for name, entry in DEFINITIONS.items():
+        if entry.select is None:  # all (above) and cross (below)
             continue
-        mask, where = masks[name]
-        count = int(np.count_nonzero(mask))
-        if name == "holds" and not holds.determined:
-            out[name] = FulcrumDefinition(name, None, count, (), reason=holds.reason)
+        if samples is None:
+            out[name] = FulcrumDefinition(
+                name, None, 0, (), reason="the session has no biopsy event"
+            )
+            continue
+        chosen = entry.select(samples)
+        count = int(np.count_nonzero(chosen.mask))
+        if chosen.reason is not None:
+            out[name] = FulcrumDefinition(name, None, count, (), reason=chosen.reason)
             continue
         try:
-            fit = _fit_subset(session, mask, estimator, seed)
+            fit = _fit_subset(session, chosen.mask, estimator, seed)
         except IllConditionedError as err:
             out[name] = FulcrumDefinition(
-                name, None, count, (), reason=f"{count} samples {where}: {err}"
+                name, None, count, (), reason=f"{count} samples {chosen.where}: {err}"
             )
             continue
         errors = None
@@ -791,7 +795,7 @@ def _definitions(
             name, fit, count, _definition_sites(session, fit.fulcrum_mm, errors=errors)
         )
     out["cross"] = _cross(session, holds, cross_exclude_s, cross_whole_hold)
-    return {name: out[name] for name in FULCRUM_DEFINITIONS}, primary_errors
+    return {name: out[name] for name in DEFINITIONS}, primary_errors
 
 
 @fill_doc
