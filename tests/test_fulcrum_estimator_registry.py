@@ -8,6 +8,10 @@ line's alike.
 As in tests/test_estimator_registry.py, the toy is registered in a child process before the
 command line is imported (the help is built when it is); in this process it is added to the
 registry for one test and taken out after (``monkeypatch.setitem``).
+
+The fulcrum definitions likewise: a definition of a subset of the samples added to
+``fulcrum_analysis.core.definitions.DEFINITIONS`` is computed by the analysis, can be the primary
+one, and is offered by ``analyze --fulcrum-from``.
 """
 
 from __future__ import annotations
@@ -23,7 +27,8 @@ import numpy.typing as npt
 import pytest
 
 from fulcrum_analysis.analysis import analyze_session
-from fulcrum_analysis.core import fulcrum
+from fulcrum_analysis.core import definitions, fulcrum
+from fulcrum_analysis.core.definitions import Definition, SampleChoice, Samples
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report.patient import PatientOptions
 
@@ -43,12 +48,24 @@ def _first_half(
 
 TOY = fulcrum.FulcrumEstimator("toy", "a toy (least squares on the first half)", _first_half)
 
+
+def _first_half_samples(samples: Samples) -> SampleChoice:
+    middle = samples.stamp_ns[samples.stamp_ns.size // 2]
+    return SampleChoice(samples.stamp_ns < middle, "in the first half of the session")
+
+
+TOY_DEFINITION = Definition(
+    "first_half", "the first half of the samples", "the first half of the samples",
+    _first_half_samples,
+)  # fmt: skip
+
 _CHILD = r"""
 import json, sys
-from tests.test_fulcrum_estimator_registry import TOY
-from fulcrum_analysis.core import fulcrum
+from tests.test_fulcrum_estimator_registry import TOY, TOY_DEFINITION
+from fulcrum_analysis.core import definitions, fulcrum
 
 fulcrum.FULCRUM_ESTIMATORS["toy"] = TOY  # the one entry
+definitions.DEFINITIONS["first_half"] = TOY_DEFINITION  # and the one entry of a definition
 
 from typer.testing import CliRunner
 from fulcrum_analysis.cli import app
@@ -63,6 +80,7 @@ def words(res):  # the help's words, without rich's box
     return " ".join(res.output.replace("\u2502", " ").split())
 analyzed = run.invoke(app, ["analyze", "toy.mcap", "--estimator", "toy", "--json", "-"], env=env)
 bad = run.invoke(app, ["analyze", "toy.mcap", "--estimator", "mean"], env=env)
+half = run.invoke(app, ["analyze", "toy.mcap", "--fulcrum-from", "first_half", "--json", "-"])
 print(json.dumps({
     "analyze_help": words(run.invoke(app, ["analyze", "--help"], env=env)),
     "report_help": words(run.invoke(app, ["report", "--help"], env=env)),
@@ -70,6 +88,8 @@ print(json.dumps({
     "doc": json.loads(analyzed.stdout),
     "bad_exit_code": bad.exit_code,
     "bad": words(bad),
+    "half_exit_code": half.exit_code,
+    "half": json.loads(half.stdout) if half.exit_code == 0 else half.output,
 }))
 """
 
@@ -131,3 +151,18 @@ def test_the_command_line_offers_the_fulcrum_definitions_of_their_registry() -> 
     assert FULCRUM_DEFINITIONS == tuple(DEFINITIONS)
     bad = CliRunner().invoke(app, ["analyze", "x.mcap", "--fulcrum-from", "none"])
     assert bad.exit_code == 2
+
+
+def test_a_definition_added_to_the_registry_is_computed_and_can_be_primary(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setitem(definitions.DEFINITIONS, "first_half", TOY_DEFINITION)
+    session, _, _ = planted_session(n=2000)
+    res = analyze_session(session, fulcrum_from="first_half")
+    half = res.definitions["first_half"]
+    assert list(res.definitions) == ["all", "survey", "holds", "sites", "cross", "first_half"]
+    assert half.n_samples == 1000 and half.fit is not None and half.fit.n == 1000
+    assert res.fulcrum_from == "first_half" and res.fit is half.fit
+    monkeypatch.delitem(definitions.DEFINITIONS, "first_half")
+    with pytest.raises(InvalidInputError, match=r"^fulcrum_from: expected one of 'all', "):
+        analyze_session(session, fulcrum_from="first_half")
