@@ -39,12 +39,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
+from fulcrum_analysis._docs import fill_doc
 from fulcrum_analysis._text import summary_html, summary_repr
 from fulcrum_analysis.core.accuracy import (
     ERROR_STATISTICS,
@@ -56,11 +57,18 @@ from fulcrum_analysis.core.accuracy import (
 )
 from fulcrum_analysis.core.checks import NON_NEGATIVE, check_option
 from fulcrum_analysis.core.crossval import DEFAULT_EXCLUDE_S, leave_one_out_fulcrum
+from fulcrum_analysis.core.definitions import (
+    DEFAULT_DEFINITION,
+    DEFINITIONS,
+    Samples,
+    definition,
+)
 from fulcrum_analysis.core.fulcrum import (
+    DEFAULT_FULCRUM_ESTIMATOR,
+    FULCRUM_ESTIMATORS,
     FulcrumFit,
     RobustFulcrumFit,
-    fit_fulcrum,
-    fit_fulcrum_robust,
+    fulcrum_estimator,
 )
 from fulcrum_analysis.core.holds import Holds, detect_holds
 from fulcrum_analysis.core.moving import FulcrumTrajectory, track_fulcrum
@@ -71,8 +79,8 @@ from fulcrum_analysis.sites import site_kind
 __all__ = [
     "ANALYSIS_SCHEMA_VERSION",
     "CROSS_VARIANTS",
-    "ESTIMATORS",
     "FULCRUM_DEFINITIONS",
+    "FULCRUM_ESTIMATORS",
     "SITE_FRAME_COLUMNS",
     "DefinitionSite",
     "Estimator",
@@ -84,12 +92,14 @@ __all__ = [
     "moving_fulcrum_json",
 ]
 
-Estimator = Literal["lsq", "robust"]
-#: The fulcrum estimators :func:`analyze_session` knows.
-ESTIMATORS: tuple[str, ...] = ("lsq", "robust")
-FulcrumFrom = Literal["all", "survey", "holds", "sites", "cross"]
-#: The fulcrum definitions, the paper's first (see the module docstring).
-FULCRUM_DEFINITIONS: tuple[str, ...] = ("all", "survey", "holds", "sites", "cross")
+#: A name of :data:`FULCRUM_ESTIMATORS` (the registry of
+#: :mod:`fulcrum_analysis.core.fulcrum`: an estimator added there is known here).
+Estimator = str
+#: A name of :data:`~fulcrum_analysis.core.definitions.DEFINITIONS`.
+FulcrumFrom = str
+#: The names of the fulcrum definitions, the paper's first (see the module docstring), in the
+#: order of :data:`fulcrum_analysis.core.definitions.DEFINITIONS`, the registry.
+FULCRUM_DEFINITIONS: tuple[str, ...] = tuple(DEFINITIONS)
 #: The other choices of what ``cross`` leaves out, for the sensitivity table: name -> (half-width
 #: of the window, s; whether the core's whole hold is left out too). ``cross`` itself leaves out
 #: the core's hold and ``cross_exclude_s`` around it; these leave out a window only, so part of a
@@ -270,6 +280,7 @@ class FulcrumDefinition:
         }
 
 
+@fill_doc
 @dataclass(frozen=True, eq=False)
 class SessionAnalysis:
     """The fixed-fulcrum analysis of one session.
@@ -284,8 +295,7 @@ class SessionAnalysis:
         Pose samples used.
     duration_s : float
         First to last sample, s.
-    estimator : {"lsq", "robust"}
-        How A was fitted.
+    %(estimator)s
     window_s : float or None
         Moving-fulcrum window, s, if one was asked for.
     fit : FulcrumFit
@@ -300,8 +310,7 @@ class SessionAnalysis:
         One per biopsy event, in time order.
     moving : FulcrumTrajectory or None
         Moving fulcrum, if ``window_s`` was given.
-    fulcrum_from : str
-        The primary fulcrum definition (fills ``fit``, ``errors`` and ``sites``).
+    %(fulcrum_from)s
     definitions : mapping of str to FulcrumDefinition
         Every definition of :data:`FULCRUM_DEFINITIONS`, in that order.
     holds : Holds or None
@@ -665,9 +674,7 @@ def _site_results(
 def _fit_subset(
     session: Session, mask: npt.NDArray[np.bool_], estimator: str, seed: int
 ) -> FulcrumFit:
-    if estimator == "robust":
-        return fit_fulcrum_robust(session.wrist_mm[mask], session.axis[mask], rng=seed).fit
-    return fit_fulcrum(session.wrist_mm[mask], session.axis[mask])
+    return fulcrum_estimator(estimator).fit(session.wrist_mm[mask], session.axis[mask], seed)[0]
 
 
 def _definition_sites(
@@ -757,29 +764,28 @@ def _definitions(
             "all", all_fit, n, _definition_sites(session, all_fit.fulcrum_mm, errors=all_errors)
         )
     }
-    ev_ns = np.array([e.stamp_ns for e in session.events], dtype=np.int64)
-    no_core = "the session has no biopsy event"
-    masks: dict[str, tuple[npt.NDArray[np.bool_], str]] = {}
+    samples = None
     if session.events:
-        masks["survey"] = (session.stamp_ns < ev_ns.min(), "before the first core")
-        masks["holds"] = (holds.mask, "inside the detected locked holds")
-        sites_mask = np.zeros(n, dtype=bool)
-        sites_mask[session.event_indices()] = True
-        masks["sites"] = (sites_mask, "at the cores (one line per core)")
-    for name in ("survey", "holds", "sites"):
-        if name not in masks:
-            out[name] = FulcrumDefinition(name, None, 0, (), reason=no_core)
+        ev_ns = np.array([e.stamp_ns for e in session.events], dtype=np.int64)
+        samples = Samples(session.stamp_ns, ev_ns, session.event_indices(), holds)
+    for name, entry in DEFINITIONS.items():
+        if entry.select is None:  # all (above) and cross (below)
             continue
-        mask, where = masks[name]
-        count = int(np.count_nonzero(mask))
-        if name == "holds" and not holds.determined:
-            out[name] = FulcrumDefinition(name, None, count, (), reason=holds.reason)
+        if samples is None:
+            out[name] = FulcrumDefinition(
+                name, None, 0, (), reason="the session has no biopsy event"
+            )
+            continue
+        chosen = entry.select(samples)
+        count = int(np.count_nonzero(chosen.mask))
+        if chosen.reason is not None:
+            out[name] = FulcrumDefinition(name, None, count, (), reason=chosen.reason)
             continue
         try:
-            fit = _fit_subset(session, mask, estimator, seed)
+            fit = _fit_subset(session, chosen.mask, estimator, seed)
         except IllConditionedError as err:
             out[name] = FulcrumDefinition(
-                name, None, count, (), reason=f"{count} samples {where}: {err}"
+                name, None, count, (), reason=f"{count} samples {chosen.where}: {err}"
             )
             continue
         errors = None
@@ -789,16 +795,17 @@ def _definitions(
             name, fit, count, _definition_sites(session, fit.fulcrum_mm, errors=errors)
         )
     out["cross"] = _cross(session, holds, cross_exclude_s, cross_whole_hold)
-    return {name: out[name] for name in FULCRUM_DEFINITIONS}, primary_errors
+    return {name: out[name] for name in DEFINITIONS}, primary_errors
 
 
+@fill_doc
 def analyze_session(
     session: Session,
     *,
-    estimator: Estimator = "lsq",
+    estimator: Estimator = DEFAULT_FULCRUM_ESTIMATOR,
     window_s: float | None = None,
     seed: int = 0,
-    fulcrum_from: FulcrumFrom = "all",
+    fulcrum_from: FulcrumFrom = DEFAULT_DEFINITION,
     cross_exclude_s: float = DEFAULT_EXCLUDE_S,
     progress: Callable[[int, int], None] | None = None,
 ) -> SessionAnalysis:
@@ -808,15 +815,12 @@ def analyze_session(
     ----------
     session : Session
         The session (its ``wrist_mm``, ``axis``, ``tip_mm`` and ``events``).
-    estimator : {"lsq", "robust"}
-        ``"lsq"``: closed-form least squares over all samples (the paper's method).
-        ``"robust"``: RANSAC + Tukey biweight, rejecting whole samples with a wrong pose.
+    %(estimator)s
     window_s : float, optional
         Also track the fulcrum over a trailing window of this length, s.
     seed : int
         Seed of the robust fit's random pairs (ignored by ``"lsq"``).
-    fulcrum_from : {"all", "survey", "holds", "sites", "cross"}
-        The primary fulcrum definition (module docstring); every definition is computed.
+    %(fulcrum_from)s
     cross_exclude_s : float
         ``cross`` leaves out the samples within this of each core's stamp, s (>= 0).
     progress : callable, optional
@@ -838,16 +842,11 @@ def analyze_session(
 
     Errors name the session's file when it has one.
     """
-    check_option("estimator", estimator, ESTIMATORS)
-    check_option("fulcrum_from", fulcrum_from, FULCRUM_DEFINITIONS)
+    fit_lines = fulcrum_estimator(estimator).fit
+    definition(fulcrum_from)
     check_option("cross_exclude_s", cross_exclude_s, NON_NEGATIVE)
     try:
-        robust = None
-        if estimator == "robust":
-            robust = fit_fulcrum_robust(session.wrist_mm, session.axis, rng=seed)
-            fit = robust.fit
-        else:
-            fit = fit_fulcrum(session.wrist_mm, session.axis)
+        fit, robust = fit_lines(session.wrist_mm, session.axis, seed)
         t_s = session.t_s
         holds = detect_holds(t_s, session.wrist_mm)
         errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm)

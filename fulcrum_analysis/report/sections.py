@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from fulcrum_analysis.core.definitions import DEFINITIONS
 from fulcrum_analysis.core.interval import MIN_STUDENTIZED_PATIENTS, format_interval
 from fulcrum_analysis.report.cohort_figures import line_distances
 from fulcrum_analysis.report.html import HtmlSection, table_html
@@ -113,10 +114,9 @@ def statistics_section(intervals: pd.DataFrame, png: bytes | None) -> HtmlSectio
     body = (
         "<p>The cohort mean |eps| with a 95 % interval that treats patients as the independent "
         f"units (the cores of a patient go together: {_e(how['description'])}{resampled}), "
-        "under each definition of the samples A is fitted on: <b>all</b> (every sample, the "
-        "paper's, in-sample), <b>survey</b> (before the first core: A known before any core), "
-        "<b>holds</b> (the locked holds), <b>sites</b> (one pose per core), <b>cross</b> "
-        "(leave one core out, 15 s either side). "
+        "under each definition of the samples A is fitted on: "
+        + ", ".join(f"<b>{d.name}</b> ({_e(d.summary)})" for d in DEFINITIONS.values())
+        + ". "
         f"{_e(how['coverage'])}{_e(_fallback_note(how))} Per site, see "
         "<code>tables/cohort_intervals.csv</code>.</p>"
         + table_html(
