@@ -387,4 +387,5 @@ def demo(
             )  # fmt: skip
     timed = "the whole demo (simulation" + (", control study" if control else "")
     _print_summary(rep, time.perf_counter() - start, timed + ", analysis, report) took")
-    typer.echo(f"open it with: python -m webbrowser {rep.index_html.resolve().as_uri()}")
+    page = (Path(output) / "index.html").resolve().as_uri()
+    typer.echo(f"open it with: python -m webbrowser {page}")
