@@ -112,3 +112,23 @@ def test_the_private_import_check_catches_one(tmp_path: Path) -> None:
     assert _private_imports_across_packages(tmp_path) == [
         f"fulcrum_analysis.sim.__init__:{lineno} imports fulcrum_analysis.io._format"
     ]
+
+
+#: The most lines a module of the package may have (issue 24): a bigger one is two rooms.
+MAX_MODULE_LINES = 1000
+
+
+def _long_modules(root: Path = REPO) -> list[str]:
+    return sorted(
+        f"{p.relative_to(root).as_posix()}: {n} lines"
+        for p in (root / "fulcrum_analysis").rglob("*.py")
+        if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_MODULE_LINES
+    )
+
+
+def test_no_module_of_the_package_is_over_a_thousand_lines(tmp_path: Path) -> None:
+    assert _long_modules() == []
+    big = tmp_path / "fulcrum_analysis" / "big.py"  # the check sees one
+    big.parent.mkdir()
+    big.write_text("x = 1\n" * (MAX_MODULE_LINES + 1))
+    assert _long_modules(tmp_path) == [f"fulcrum_analysis/big.py: {MAX_MODULE_LINES + 1} lines"]

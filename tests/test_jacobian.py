@@ -24,9 +24,9 @@ from fulcrum_analysis.core.jacobian import (
     make_estimator,
     n_params,
     params_from_jacobian,
-    replay,
     structured,
 )
+from fulcrum_analysis.core.jacobian_track import replay
 from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
 
 RATE_HZ = 100.0
