@@ -45,9 +45,9 @@ from fulcrum_analysis.core.fulcrum import fit_fulcrum
 from fulcrum_analysis.core.jacobian import (
     ESTIMATORS,
     Structure,
+    check_estimator_names,
     lever_jacobian,
     make_estimator,
-    renamed_estimator,
     structured,
 )
 from fulcrum_analysis.errors import IllConditionedError, InvalidInputError
@@ -311,15 +311,8 @@ def replay_session(
     IllConditionedError
         The session is too short for the horizon, or the wrist never moves.
     """
-    names = list(estimators)
+    names = list(check_estimator_names("estimators", estimators, REPLAY_ESTIMATORS))
     where = session.source_path
-    for n in names:
-        renamed_estimator("estimators", n)
-    unknown = [n for n in names if n not in REPLAY_ESTIMATORS]
-    if unknown or not names:
-        raise InvalidInputError(
-            f"estimators: expected some of {', '.join(REPLAY_ESTIMATORS)}, got {names}"
-        )
     check_option("horizon_s", horizon_s, POSITIVE)
     check_option("max_rate_hz", max_rate_hz, POSITIVE)
     check_option("min_motion_mm", min_motion_mm, POSITIVE)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fulcrum_analysis.core.jacobian import ConstantJacobian, lever_jacobian, structured
-from fulcrum_analysis.errors import SimulationError
+from fulcrum_analysis.errors import InvalidInputError, SimulationError
 from fulcrum_analysis.sim.control import (
     CROSS_STEPS,
     ESTIMATORS,
@@ -253,15 +253,18 @@ def test_controller_resolves_through_j_and_guards_its_inverse() -> None:
 
 
 def test_study_argument_errors() -> None:
-    with pytest.raises(
-        SimulationError,
-        match=r"unknown estimator 'newton'; expected some of "
-        r"constant, eq3, rls, kalman, broyden",
-    ):
+    # estimator names have one check and one wording (core.jacobian.check_estimator_names)
+    with pytest.raises(InvalidInputError) as err:
         run_control_study(estimators=("constant", "newton"))
-    with pytest.raises(SimulationError, match=r"expected at least one estimator, got none"):
+    assert str(err.value) == (
+        "estimators: expected one of 'constant', 'eq3', 'rls', 'kalman', 'broyden', "
+        "'constant_fit', got 'newton'"
+    )
+    with pytest.raises(InvalidInputError) as err:
         run_control_study(estimators=())
-    with pytest.raises(SimulationError, match=r"each estimator once"):
+    assert str(err.value) == "estimators: expected at least one estimator, got none"
+    with pytest.raises(InvalidInputError) as err:
         run_control_study(estimators=("rls", "rls"))
-    with pytest.raises(SimulationError, match=r"unknown estimator 'x'"):
+    assert str(err.value) == "estimators: each estimator once, got rls, rls"
+    with pytest.raises(InvalidInputError, match=r"^estimator: expected one of .*, got 'x'$"):
         make_estimator("x", np.eye(3))

@@ -95,8 +95,8 @@ def test_cli_bad_input_is_one_line_exit_1(tmp_path: Path) -> None:
     res = runner.invoke(app, ["simulate", "control", "-o", str(tmp_path), "--estimators", "x,rls"])
     assert res.exit_code == 1
     assert res.output.strip().splitlines() == [
-        "error: estimators: unknown estimator 'x'; expected some of constant, eq3, rls, "
-        "kalman, broyden, constant_fit"
+        "error: estimators: expected one of 'constant', 'eq3', 'rls', 'kalman', 'broyden', "
+        "'constant_fit', got 'x'"
     ]
     # the former name of the Eq. 3 estimator: told its new one ("paper" is the published numbers)
     res = runner.invoke(app, ["simulate", "control", "-o", str(tmp_path), "--estimators", "paper"])

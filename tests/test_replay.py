@@ -185,8 +185,13 @@ def test_subset_and_progress(lab_session: Session) -> None:
 
 
 def test_bad_input_messages(lab_session: Session) -> None:
-    with pytest.raises(InvalidInputError, match=r"estimators: expected some of lever, eq3"):
+    with pytest.raises(InvalidInputError) as err:
         replay_session(lab_session, estimators=("lever", "newton"))
+    assert str(err.value) == (
+        "estimators: expected one of 'lever', 'eq3', 'rls', 'kalman', 'broyden', got 'newton'"
+    )
+    with pytest.raises(InvalidInputError, match=r"^estimators: each estimator once, got rls, rls$"):
+        replay_session(lab_session, estimators=("rls", "rls"))
     with pytest.raises(InvalidInputError, match=r"^estimators: the estimator 'paper' is now 'eq3'"):
         replay_session(lab_session, estimators=("lever", "paper"))
     with pytest.raises(InvalidInputError, match=r"^horizon_s: expected a number > 0, got 0.0$"):

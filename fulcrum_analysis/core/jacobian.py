@@ -16,7 +16,7 @@ dead-zone and each estimator are derived in the documentation, :doc:`/models/jac
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Collection, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Literal, Protocol, cast, runtime_checkable
 
@@ -46,6 +46,7 @@ __all__ = [
     "RandomWalkKalman",
     "SmoothedLeastSquares",
     "Structure",
+    "check_estimator_names",
     "estimator_colour",
     "estimator_label",
     "jacobian_from_params",
@@ -887,6 +888,32 @@ def renamed_estimator(option: str, name: object) -> None:
         )
 
 
+def check_estimator_names(
+    option: str, names: Iterable[object], allowed: Collection[str]
+) -> tuple[str, ...]:
+    """``names`` as a tuple, if it names at least one estimator of ``allowed``, each once.
+
+    The one check of estimator names (the library, the control study, the replay and their
+    commands): a former name (:data:`RENAMED_ESTIMATORS`) is told its new one, any other
+    unknown name is refused in :func:`~fulcrum_analysis.core.checks.check_option`'s wording.
+
+    Raises
+    ------
+    InvalidInputError
+        In one line naming ``option``.
+    """
+    got = tuple(names)
+    if not got:
+        raise InvalidInputError(f"{option}: expected at least one estimator, got none")
+    for name in got:
+        renamed_estimator(option, name)
+        check_option(option, name, allowed)
+    checked = cast(tuple[str, ...], got)  # each one of allowed
+    if len(set(checked)) != len(checked):
+        raise InvalidInputError(f"{option}: each estimator once, got {', '.join(checked)}")
+    return checked
+
+
 def make_estimator(
     name: str, initial: npt.ArrayLike, *, structure: Structure = "diagonal"
 ) -> JacobianEstimator:
@@ -902,5 +929,5 @@ def make_estimator(
     structure
         ``"diagonal"`` or ``"full"`` (Eq. 1).
     """
-    renamed_estimator("estimator", name)
-    return ESTIMATORS[check_option("estimator", name, ESTIMATORS)](initial, structure=structure)
+    (name,) = check_estimator_names("estimator", (name,), ESTIMATORS)
+    return ESTIMATORS[name](initial, structure=structure)

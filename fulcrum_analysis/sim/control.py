@@ -74,8 +74,8 @@ from fulcrum_analysis.core.jacobian import (
     STUDY_VARIANTS,
     JacobianEstimator,
     Structure,
+    check_estimator_names,
     lever_jacobian,
-    renamed_estimator,
     structured,
     study_estimators,
 )
@@ -128,7 +128,7 @@ def make_estimator(
     """:func:`fulcrum_analysis.core.jacobian.make_estimator`, named for the study, which also
     has ``"constant_fit"``: a constant J too, started from the lever about the fitted fulcrum
     (the caller passes it as ``initial``)."""
-    _check_estimator(name)
+    check_estimator_names("estimator", (name,), ESTIMATORS)
     variant = STUDY_VARIANTS.get(name)
     est = make_jacobian_estimator(
         name if variant is None else variant.base, initial, structure=structure
@@ -141,14 +141,6 @@ def _starts_fitted(name: str) -> bool:
     """Whether the estimator ``name`` starts from the lever about the fitted fulcrum."""
     variant = STUDY_VARIANTS.get(name)
     return variant is not None and variant.start == "fitted"
-
-
-def _check_estimator(name: str) -> None:
-    renamed_estimator("estimators", name)
-    if name not in ESTIMATORS:
-        raise SimulationError(
-            f"estimators: unknown estimator {name!r}; expected some of {', '.join(ESTIMATORS)}"
-        )
 
 
 class JacobianController:
@@ -687,13 +679,7 @@ def run_control_study(
     -------
     ControlStudy
     """
-    names = list(estimators)
-    if not names:
-        raise SimulationError("estimators: expected at least one estimator, got none")
-    for name in names:
-        _check_estimator(name)
-    if len(set(names)) != len(names):
-        raise SimulationError(f"estimators: each estimator once, got {names}")
+    names = check_estimator_names("estimators", estimators, ESTIMATORS)
     app = apparatus if apparatus is not None else LabApparatus()
     rng = np.random.default_rng(seed)
     fulcrum = app.measure_fulcrum(rng)
