@@ -121,7 +121,7 @@ def test_with_fewer_than_five_patients_the_studentized_interval_is_the_t_one() -
 def test_bad_input_is_one_line_naming_the_problem() -> None:
     cases = [
         (([[1.0]],), {"method": "wald"},
-         "cohort interval: unknown method 'wald' (one of t, studentized, BCa)"),
+         "method: expected one of 't', 'studentized', 'BCa', got 'wald'"),
         (([[1.0]], 1.0), {}, "cohort interval: confidence 1.0 is not in (0, 1)"),
         (([np.array([])],), {}, "cohort statistics: no value in any patient"),
         (([[1.0], [np.nan]],), {}, "cohort statistics: patient 1 has a non-finite value"),

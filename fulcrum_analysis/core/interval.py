@@ -45,6 +45,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import stats
 
+from fulcrum_analysis.core.checks import check_option
 from fulcrum_analysis.errors import InvalidInputError
 
 __all__ = [
@@ -396,10 +397,7 @@ def cohort_interval(
     >>> cohort_interval([[6.0, 8.0], [5.0], [9.0, 9.5, 10.0]])
     CohortInterval(7.92 mm, 95 % t interval 3.34-12.51 mm, 3 patients, 6 cores)
     """
-    if method not in INTERVAL_METHODS:
-        raise InvalidInputError(
-            f"cohort interval: unknown method {method!r} (one of {', '.join(INTERVAL_METHODS)})"
-        )
+    check_option("method", method, INTERVAL_METHODS)
     if not 0.0 < confidence < 1.0:
         raise InvalidInputError(f"cohort interval: confidence {confidence} is not in (0, 1)")
     data: tuple[FloatArray, ...]
