@@ -13,7 +13,7 @@ session after the other (the report with ``workers=1``), so that the split is of
    i.e. the whole ``report_cohort(workers=1)`` minus the three above.
 
 After it, the same report drawn again from its result records (``report --from-results``:
-:func:`~fulcrum_analysis.report.results.redraw_report`, no recording read); issue 23 asks it
+:func:`~fulcrum_analysis.report.cohort.redraw_report`, no recording read); issue 23 asks it
 under a third of the report.
 
 Beside the split, the way a user would load and analyse the same sessions: ``read_session`` +
@@ -38,7 +38,7 @@ from pathlib import Path
 
 from fulcrum_analysis.analysis import analyze_session
 from fulcrum_analysis.io import read_session
-from fulcrum_analysis.report.cohort import find_sessions, report_cohort
+from fulcrum_analysis.report.cohort import find_sessions, redraw_report, report_cohort
 from fulcrum_analysis.report.cohort_figures import (
     check_formats,
     render_boxplot,
@@ -46,7 +46,6 @@ from fulcrum_analysis.report.cohort_figures import (
     render_sensitivity,
 )
 from fulcrum_analysis.report.patient import PatientOptions, result_from_session
-from fulcrum_analysis.report.results import redraw_report
 from fulcrum_analysis.report.statistics import interval_summary, interval_table
 from fulcrum_analysis.report.tables import sessions_of, site_table
 from fulcrum_analysis.sim.cohort import simulate_cohort

@@ -12,13 +12,8 @@ from typer.testing import CliRunner
 from fulcrum_analysis.cli import app
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import read_session
-from fulcrum_analysis.report.control_figures import (
-    check_control_dir,
-    cross_figure,
-    table1_figure,
-    tip_steps_figure,
-    write_control_study,
-)
+from fulcrum_analysis.report.control_figures import cross_figure, table1_figure, tip_steps_figure
+from fulcrum_analysis.report.control_outputs import check_control_dir, write_control_study
 from fulcrum_analysis.sim.control import ControlStudy
 from tests._control_study import control_study_of
 

@@ -244,9 +244,8 @@ def _redraw(
     force: bool,
     formats: str | None,
 ) -> None:
-    from fulcrum_analysis.report.cohort import find_sessions
+    from fulcrum_analysis.report.cohort import find_sessions, redraw_report
     from fulcrum_analysis.report.cohort_figures import DEFAULT_FORMATS
-    from fulcrum_analysis.report.results import redraw_report
 
     recordings = None if cohort_dir is None else find_sessions(cohort_dir)
     start = time.perf_counter()

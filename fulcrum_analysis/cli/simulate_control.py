@@ -171,7 +171,7 @@ def control(
     """
     from fulcrum_analysis.core.jacobian import Structure
     from fulcrum_analysis.errors import SimulationError
-    from fulcrum_analysis.report.control_figures import check_control_dir, write_control_study
+    from fulcrum_analysis.report.control_outputs import check_control_dir, write_control_study
     from fulcrum_analysis.sim.control import ESTIMATORS, ControlLaw, run_control_study
 
     names = [e.strip() for e in estimators.split(",") if e.strip()] or list(ESTIMATORS)

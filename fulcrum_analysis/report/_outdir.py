@@ -16,7 +16,11 @@ from pathlib import Path
 from fulcrum_analysis._atomic import read_manifest
 from fulcrum_analysis.errors import InvalidInputError
 
-__all__ = ["check_replaceable_dir", "has_summary_by"]
+__all__ = ["GENERATOR", "check_replaceable_dir", "has_summary_by"]
+
+#: What a cohort report's ``summary.json`` says in ``"generator"``: marks a directory that
+#: ``report`` may replace, and that ``compare`` and ``--from-results`` read as a report.
+GENERATOR = "fulcrum-analysis report"
 
 
 def check_replaceable_dir(

@@ -63,7 +63,7 @@ from fulcrum_analysis._version import __version__
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, check_option
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.io import is_recording
-from fulcrum_analysis.report._outdir import check_replaceable_dir, has_summary_by
+from fulcrum_analysis.report._outdir import GENERATOR, check_replaceable_dir, has_summary_by
 from fulcrum_analysis.report._sessions import safe_name
 from fulcrum_analysis.report.cohort_figures import (
     DEFAULT_FORMATS,
@@ -81,7 +81,13 @@ from fulcrum_analysis.report.patient import (
     analyze_patient,
     failure_message,
 )
-from fulcrum_analysis.report.results import RESULTS_DIR, record_of, record_text
+from fulcrum_analysis.report.results import (
+    RESULTS_DIR,
+    check_recordings,
+    read_report_records,
+    record_of,
+    record_text,
+)
 from fulcrum_analysis.report.sections import lab_section, lab_table, statistics_section
 from fulcrum_analysis.report.statistics import (
     BOOTSTRAP_SEED,
@@ -107,15 +113,13 @@ __all__ = [
     "check_sessions_outside",
     "executor_pool",
     "find_sessions",
+    "redraw_report",
     "report_cohort",
     "safe_name",
     "summary_document",
     "with_budget",
     "write_report",
 ]
-
-#: What ``summary.json`` says in ``"generator"``: marks a directory this module may replace.
-GENERATOR = "fulcrum-analysis report"
 
 ProgressCallback = Callable[[int, int], None]
 T = TypeVar("T")
@@ -819,6 +823,45 @@ def _build(
         failed=tuple(failed),
         contents=contents,
     )
+
+
+def redraw_report(
+    out_dir: str | os.PathLike[str],
+    new_dir: str | os.PathLike[str],
+    *,
+    recordings: Sequence[str | os.PathLike[str]] | None = None,
+    executor: cf.Executor | None = None,
+    workers: int | None = None,
+    command_line: str | None = None,
+    force: bool = False,
+    formats: Sequence[str] = ("png",),
+    progress: Callable[[int, int], None] | None = None,
+) -> CohortReport:
+    """Write the report ``out_dir`` was drawn from again, into ``new_dir``, from its records.
+
+    No recording is read, unless ``recordings`` are named: then each is read once, for its
+    SHA-256, and a report whose recordings changed is refused.
+
+    Raises
+    ------
+    InvalidInputError
+        As :func:`~fulcrum_analysis.report.results.read_results`; if ``recordings`` are not
+        those of the report or one's SHA-256 is not the recorded one; as
+        :func:`write_report`.
+    """
+    formats = check_formats(formats)
+    back = read_report_records(out_dir)
+    if recordings is not None:
+        check_recordings(back, [Path(p) for p in recordings])
+    sections: tuple[Any, ...] = ()
+    extra = None
+    if back.options.kinematic_sd is not None:
+        sections, extra = with_budget(back.outcomes, back.options.kinematic_sd, (), None)
+    return write_report(
+        back.outcomes, new_dir, executor=executor, workers=workers, options=back.options,
+        title=back.title, command_line=command_line, sections=sections, extra_summary=extra,
+        force=force, formats=formats, progress=progress,
+    )  # fmt: skip
 
 
 def _result_records(

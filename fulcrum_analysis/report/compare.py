@@ -19,7 +19,7 @@ from typing import Any
 import pandas as pd
 
 from fulcrum_analysis.errors import InvalidInputError
-from fulcrum_analysis.report.cohort import GENERATOR
+from fulcrum_analysis.report._outdir import GENERATOR
 
 __all__ = ["ReportComparison", "compare_reports", "read_summary"]
 

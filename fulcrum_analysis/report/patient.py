@@ -31,6 +31,7 @@ from fulcrum_analysis.analysis import (
     analyze_session,
     moving_fulcrum_json,
 )
+from fulcrum_analysis.core.budget import KinematicBudget
 from fulcrum_analysis.core.checks import AT_LEAST_ONE, POSITIVE, Range, check_option
 from fulcrum_analysis.core.fulcrum import DEFAULT_FULCRUM_ESTIMATOR, fulcrum_estimator
 from fulcrum_analysis.core.moving import (
@@ -58,6 +59,7 @@ __all__ = [
     "PatientResult",
     "Trajectory",
     "analyze_patient",
+    "budget_row",
     "failure_message",
     "file_sha256",
     "result_from_session",
@@ -196,7 +198,7 @@ class PatientResult:
     lines_t_s : (k,)
         Times of the kept probe axes, s.
     budget_row : dict or None
-        The kinematic budget's row (:func:`~fulcrum_analysis.report.budget_section.budget_row`)
+        The kinematic budget's row (:func:`budget_row`)
         when :attr:`PatientOptions.kinematic_sd` is set.
     """
 
@@ -290,6 +292,31 @@ def _trajectory(
         lateral_span_mm=diameter_mm(pts - np.outer(along, axis)),
         axial_span_mm=float(along.max() - along.min()) if along.size > 1 else 0.0,
     )
+
+
+def budget_row(file_name: str, patient_id: str, budget: KinematicBudget) -> dict[str, Any]:
+    """One session's kinematic budget as a row of the report's budget section
+    (:func:`~fulcrum_analysis.report.budget_section.budget_section`): ``file``, ``patient_id``,
+    ``n_sites``, ``mean_error_norm_mm``, ``rms_kinematic_sd_mm``, ``rms_encoder_noise_sd_mm``
+    (its per-sample noise part), ``max_kinematic_sd_mm``, ``kinematic_share``,
+    ``fulcrum_kinematic_sd_mm``, the largest constant parameter's part (``top_parameter``,
+    ``top_parameter_mm``)."""
+    contrib = budget.parameter_contributions_mm()
+    top = int(np.argmax(contrib)) if contrib.size else 0
+    par = budget.parameters[top] if budget.parameters else None
+    return {
+        "file": file_name,
+        "patient_id": patient_id,
+        "n_sites": len(budget.sites),
+        "mean_error_norm_mm": budget.mean_error_norm_mm,
+        "rms_kinematic_sd_mm": budget.rms_kinematic_sd_mm,
+        "rms_encoder_noise_sd_mm": budget.rms_encoder_noise_sd_mm,
+        "max_kinematic_sd_mm": max((s.kinematic_sd_mm for s in budget.sites), default=0.0),
+        "kinematic_share": budget.kinematic_share,
+        "fulcrum_kinematic_sd_mm": float(np.sqrt(np.trace(budget.fulcrum_cov_mm2))),
+        "top_parameter": f"{par.joint} {par.kind}" if par else "",
+        "top_parameter_mm": float(contrib[top]) if contrib.size else 0.0,
+    }
 
 
 def result_from_session(
@@ -462,8 +489,6 @@ def analyze_patient(
         result = result_from_session(session, opts, file_name=p.name, sha256=sha)
         if opts.kinematic_sd is None:
             return result
-        from fulcrum_analysis.report.budget_section import budget_row
-
         try:
             budget = session_kinematic_budget(session, load, opts.kinematic_sd, joints)
         except FulcrumAnalysisError as err:

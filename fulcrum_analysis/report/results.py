@@ -17,16 +17,16 @@ reading a record back gives the same float64 values bit for bit; JSON has no NaN
 which are written as the strings ``"NaN"``, ``"Infinity"``, ``"-Infinity"``.
 
 :func:`read_results` reads a finished report back into the objects it was drawn from, in the
-report's order; :func:`redraw_report` writes a new report from them without reading a recording.
+report's order; :func:`~fulcrum_analysis.report.cohort.redraw_report` writes a new report from
+them without reading a recording.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import json
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +36,7 @@ import numpy.typing as npt
 import pandas as pd
 
 from fulcrum_analysis.errors import InvalidInputError
+from fulcrum_analysis.report._outdir import GENERATOR
 from fulcrum_analysis.report.patient import (
     SITE_COLUMNS,
     FailedSession,
@@ -54,7 +55,6 @@ __all__ = [
     "read_results",
     "record_of",
     "record_text",
-    "redraw_report",
 ]
 
 #: The version of the result records' layout (``schema_version``); a reader refuses others.
@@ -365,8 +365,6 @@ def read_report_records(out_dir: str | os.PathLike[str]) -> ReadBack:
     InvalidInputError
         See :func:`read_results`.
     """
-    from fulcrum_analysis.report.cohort import GENERATOR
-
     out = Path(out_dir)
     summary = out / "summary.json"
     try:
@@ -502,45 +500,3 @@ def check_recordings(read_back: ReadBack, paths: Sequence[Path]) -> None:
                 "since the report; report it again without --from-results",
                 path=named_path,
             )
-
-
-def redraw_report(
-    out_dir: str | os.PathLike[str],
-    new_dir: str | os.PathLike[str],
-    *,
-    recordings: Sequence[str | os.PathLike[str]] | None = None,
-    executor: cf.Executor | None = None,
-    workers: int | None = None,
-    command_line: str | None = None,
-    force: bool = False,
-    formats: Sequence[str] = ("png",),
-    progress: Callable[[int, int], None] | None = None,
-) -> Any:
-    """Write the report ``out_dir`` was drawn from again, into ``new_dir``, from its records.
-
-    No recording is read, unless ``recordings`` are named: then each is read once, for its
-    SHA-256, and a report whose recordings changed is refused. Returns the
-    :class:`~fulcrum_analysis.report.cohort.CohortReport`.
-
-    Raises
-    ------
-    InvalidInputError
-        As :func:`read_results`; if ``recordings`` are not those of the report or one's
-        SHA-256 is not the recorded one; as :func:`~fulcrum_analysis.report.cohort.write_report`.
-    """
-    from fulcrum_analysis.report.cohort import with_budget, write_report
-    from fulcrum_analysis.report.cohort_figures import check_formats
-
-    formats = check_formats(formats)
-    back = read_report_records(out_dir)
-    if recordings is not None:
-        check_recordings(back, [Path(p) for p in recordings])
-    sections: tuple[Any, ...] = ()
-    extra = None
-    if back.options.kinematic_sd is not None:
-        sections, extra = with_budget(back.outcomes, back.options.kinematic_sd, (), None)
-    return write_report(
-        back.outcomes, new_dir, executor=executor, workers=workers, options=back.options,
-        title=back.title, command_line=command_line, sections=sections, extra_summary=extra,
-        force=force, formats=formats, progress=progress,
-    )  # fmt: skip
