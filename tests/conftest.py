@@ -31,12 +31,19 @@ def repo_dir() -> Path:
     return REPO
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The tests of the long commands last, in their order: their commands run meanwhile."""
+    items[:] = [i for i in items if _background.bound(i) is None] + [
+        i for i in items if _background.bound(i) is not None
+    ]
+
+
 def pytest_collection_finish(session: pytest.Session) -> None:
-    """Start the long commands of the selected tests now (tests/_background.py)."""
+    """Queue the long commands of the selected tests now (tests/_background.py)."""
     if session.config.option.collectonly:
         return
     for item in session.items:
-        make = getattr(getattr(item, "function", None), "background_command", None)
+        make = _background.bound(item)
         if make is not None:
             try:
                 base = session.config._tmp_path_factory.getbasetemp()  # type: ignore[attr-defined]

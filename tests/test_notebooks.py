@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
-import os
+import functools
+import json
 import subprocess
+import sys
 from pathlib import Path
 
 import nbformat
 import pytest
-from nbclient import NotebookClient
+
+from tests import _background
 
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((REPO / "notebooks").glob("*.ipynb"))
@@ -36,19 +39,46 @@ def test_there_are_the_two_notebooks() -> None:
         assert _outputs(nb) == [], f"{path.name} has outputs committed: clear them"
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_runs_top_to_bottom(path: Path, tmp_path: Path) -> None:
-    before = _repo_files()
-    cwd, tmp = tmp_path / "cwd", tmp_path / "tmp"
+#: Runs notebook argv[1] top to bottom (nbclient, kernel python3) in directory argv[2], the
+#: kernel's temporary directories under argv[3], and writes the notebook with its outputs to
+#: argv[4]; a failing cell raises CellExecutionError (the exit status, the traceback on stderr).
+_EXECUTE = """
+import os, sys
+import nbformat
+from nbclient import NotebookClient
+src, cwd, tmp, out = sys.argv[1:5]
+nb = nbformat.read(src, as_version=4)
+resources = {"metadata": {"path": cwd}}
+client = NotebookClient(nb, kernel_name="python3", timeout=300, resources=resources)
+client.execute(env={**os.environ, "TMPDIR": tmp})
+nbformat.write(nb, out)
+"""
+
+
+def _execute(folder: Path, path: Path) -> _background.Command:
+    """The notebook ``path`` run in a child Python, in ``folder``; the repository's status before,
+    in ``folder / "before.json"``."""
+    (folder / "before.json").write_text(json.dumps(sorted(_repo_files())))
+    cwd, tmp = folder / "cwd", folder / "tmp"
     cwd.mkdir()
     tmp.mkdir()
-    nb = nbformat.read(path, as_version=4)
-    client = NotebookClient(
-        nb, kernel_name="python3", timeout=300, resources={"metadata": {"path": str(cwd)}}
+    args = [sys.executable, "-c", _EXECUTE, *map(str, (path, cwd, tmp, folder / "run.ipynb"))]
+    return _background.Command(args, cwd=folder, timeout=900)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+@_background.command(_execute, params=("path",))
+def test_notebook_runs_top_to_bottom(
+    path: Path, tmp_path: Path, request: pytest.FixtureRequest
+) -> None:
+    done, folder = _background.result(
+        request.node.nodeid, functools.partial(_execute, path=path), tmp_path
     )
-    # the notebooks' temporary directories go under tmp_path, which pytest cleans up
-    client.execute(env={**os.environ, "TMPDIR": str(tmp)})  # raises CellExecutionError on error
+    assert done.returncode == 0, done.stderr[-6000:]  # CellExecutionError: the failing cell
+    before = set(json.loads((folder / "before.json").read_text()))
+    cwd, tmp = folder / "cwd", folder / "tmp"
+    nb = nbformat.read(folder / "run.ipynb", as_version=4)
     outputs = _outputs(nb)
     assert not [o for o in outputs if o.get("output_type") == "error"]
     images = [o for o in outputs if "image/png" in o.get("data", {})]

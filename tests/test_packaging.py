@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from fulcrum_analysis._resources import DATA_FILES
+from tests import _background
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,17 +33,27 @@ def _run(*cmd: str | Path, cwd: Path | None = None) -> str:
     return done.stdout
 
 
-@pytest.mark.slow
-def test_wheel_and_sdist_build_check_and_run_demo_from_a_fresh_venv(tmp_path: Path) -> None:
-    # a copy of the tracked files, so that a build never sees (or leaves) anything untracked
-    src = tmp_path / "src"
+def _build(folder: Path) -> _background.Command:
+    """``python -m build`` of a copy of the tracked files (so that a build never sees, or leaves,
+    anything untracked) in ``folder / "src"``, into ``folder / "dist"``."""
+    src = folder / "src"
     files = _run("git", "ls-files", "-z", cwd=ROOT).split("\0")
     for name in filter(None, files):
         if (ROOT / name).is_file():
             (src / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(ROOT / name, src / name)
-    dist = tmp_path / "dist"
-    _run(sys.executable, "-m", "build", "--outdir", dist, src)
+    args = [sys.executable, "-m", "build", "--outdir", str(folder / "dist"), str(src)]
+    return _background.Command(args, cwd=folder, timeout=300)
+
+
+@pytest.mark.slow
+@_background.command(_build)
+def test_wheel_and_sdist_build_check_and_run_demo_from_a_fresh_venv(
+    request: pytest.FixtureRequest, tmp_path: Path
+) -> None:
+    built, folder = _background.result(request.node.nodeid, _build, tmp_path)
+    assert built.returncode == 0, f"{built.args} failed:\n{built.stdout}\n{built.stderr}"
+    dist = folder / "dist"
     (wheel,) = dist.glob("*.whl")
     (sdist,) = dist.glob("*.tar.gz")
 

@@ -19,7 +19,7 @@ from fulcrum_analysis.io import write_session
 from fulcrum_analysis.report.cohort import report_cohort
 from fulcrum_analysis.report.control_section import control_section, control_summary
 from fulcrum_analysis.report.patient import PatientOptions
-from fulcrum_analysis.sim.control import run_control_study
+from fulcrum_analysis.sim.control import ControlStudy
 from tests._report_sessions import make_session
 
 CHROMIUM = "/usr/bin/chromium"
@@ -45,12 +45,14 @@ def _browser_or_skip() -> None:
 
 
 @pytest.fixture(scope="module")
-def index_html(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def index_html(tmp_path_factory: pytest.TempPathFactory, control_study_seed0: ControlStudy) -> Path:
     _browser_or_skip()
     d = tmp_path_factory.mktemp("cohort")
     for k in (1, 2, 3):
         write_session(make_session(f"patient-0{k}", n=900, seed=k), d / f"patient-0{k}.mcap")
-    study = run_control_study(0)  # every estimator: Table 1 as wide as the report's
+    # run_control_study(0), every estimator: Table 1 as wide as the report's (the run's one
+    # default study, tests/conftest.py)
+    study = control_study_seed0
     out = tmp_path_factory.mktemp("report") / "rep"
     rep = report_cohort(
         d, out, workers=1, options=PatientOptions(window_s=15.0),

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import os
 import re
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from tests import _background
 
 #: Printed by the script's top level: once in a run that does not execute the script again.
 MARK = "top-level of the user's script"
@@ -31,45 +32,53 @@ def readme_example(repo: Path) -> str:
     return "\n".join(lines[:-1])
 
 
-def run_script(tmp_path: Path, repo: Path, argv: list[str]) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(repo), str(tmp_path)])}
-    return subprocess.run(
-        [sys.executable, *argv],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        stdin=subprocess.DEVNULL,
-    )
+REPO = Path(__file__).resolve().parents[1]
+
+
+def script_command(folder: Path, argv: list[str]) -> _background.Command:
+    """``python ARGV`` in ``folder``, which is also on the path, and the repository."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(folder)])}
+    return _background.Command([sys.executable, *argv], cwd=folder, env=env, timeout=600)
+
+
+def _readme_script(folder: Path) -> _background.Command:
+    script = folder / "example.py"
+    script.write_text(f"print({MARK!r})\n" + readme_example(REPO) + "\n", encoding="utf-8")
+    return script_command(folder, [str(script)])
 
 
 @pytest.mark.slow
+@_background.command(_readme_script)
 def test_the_readme_example_saved_as_a_script_runs_once_and_writes_the_report(
-    tmp_path: Path, repo_dir: Path
+    request: pytest.FixtureRequest, tmp_path: Path
 ) -> None:
-    script = tmp_path / "example.py"
-    script.write_text(f"print({MARK!r})\n" + readme_example(repo_dir) + "\n", encoding="utf-8")
-    proc = run_script(tmp_path, repo_dir, [str(script)])
+    proc, folder = _background.result(request.node.nodeid, _readme_script, tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.count(MARK) == 1, proc.stdout
     assert "Traceback" not in proc.stderr
-    assert (tmp_path / "cohort-report" / "index.html").is_file()
-    assert sorted(p.name for p in (tmp_path / "cohort").glob("*.mcap")) == [
+    assert (folder / "cohort-report" / "index.html").is_file()
+    assert sorted(p.name for p in (folder / "cohort").glob("*.mcap")) == [
         "patient-01.mcap",
         "patient-02.mcap",
         "patient-03.mcap",
     ]
 
 
-@pytest.mark.slow
-def test_a_module_run_with_python_m_and_no_guard_runs_once(tmp_path: Path, repo_dir: Path) -> None:
-    (tmp_path / "my_study.py").write_text(
+def _module_without_guard(folder: Path) -> _background.Command:
+    (folder / "my_study.py").write_text(
         f"import fulcrum_analysis as fa\nprint({MARK!r})\n"
         'fa.simulate_cohort("cohort", n_patients=2, seed=3)\n',
         encoding="utf-8",
     )
-    proc = run_script(tmp_path, repo_dir, ["-m", "my_study"])
+    return script_command(folder, ["-m", "my_study"])
+
+
+@pytest.mark.slow
+@_background.command(_module_without_guard)
+def test_a_module_run_with_python_m_and_no_guard_runs_once(
+    request: pytest.FixtureRequest, tmp_path: Path
+) -> None:
+    proc, folder = _background.result(request.node.nodeid, _module_without_guard, tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.count(MARK) == 1, proc.stdout
-    assert len(list((tmp_path / "cohort").glob("*.mcap"))) == 2
+    assert len(list((folder / "cohort").glob("*.mcap"))) == 2
