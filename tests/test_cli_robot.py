@@ -157,6 +157,7 @@ def test_report_with_the_kinematic_budget(cohort: dict[str, Path], tmp_path: Pat
     assert "needs --robot" in result.output
 
 
+@pytest.mark.slow
 def test_a_report_with_the_kinematic_budget_is_redrawn_from_its_records(
     cohort: dict[str, Path], tmp_path: Path
 ) -> None:

@@ -139,6 +139,7 @@ def test_session_of_a_run(study: ControlStudy) -> None:
     assert sess.duration_s == pytest.approx(run.t_s[-1])
 
 
+@pytest.mark.slow
 def test_same_seed_same_run_other_seed_other_noise(study: ControlStudy) -> None:
     """A run alone gives exactly what it gave in lockstep with the others (same seed)."""
     alone = run_control_study(seed=0, estimators=("eq3",))
@@ -157,6 +158,7 @@ def test_same_seed_same_run_other_seed_other_noise(study: ControlStudy) -> None:
 # -- the physics of the plant ---------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_single_support_plant_is_a_lever_and_the_baseline_is_exact() -> None:
     """Remove the rectal block and stiffening: the probe pivots about the anal block exactly, so
     the lever model about the (exactly measured) insertion point is right and the constant-J

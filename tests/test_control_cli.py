@@ -41,6 +41,7 @@ def cli_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     return out, result.output
 
 
+@pytest.mark.slow
 def test_cli_prints_table1(cli_run: tuple[Path, str], study: ControlStudy) -> None:
     _, output = cli_run
     assert "Table 1" in output and "mean error" in output
@@ -51,6 +52,7 @@ def test_cli_prints_table1(cli_run: tuple[Path, str], study: ControlStudy) -> No
             assert f"{s.displacement_mm:.2f} mm" in output
 
 
+@pytest.mark.slow
 def test_cli_writes_the_csv(cli_run: tuple[Path, str], study: ControlStudy) -> None:
     out, _ = cli_run
     table = pd.read_csv(out / "table1.csv")
@@ -67,6 +69,7 @@ def test_cli_writes_the_csv(cli_run: tuple[Path, str], study: ControlStudy) -> N
         )
 
 
+@pytest.mark.slow
 def test_cli_writes_the_figures(cli_run: tuple[Path, str]) -> None:
     out, _ = cli_run
     for stem in ("fig11-12_tip_steps", "fig13_cross", "table1"):
@@ -77,6 +80,7 @@ def test_cli_writes_the_figures(cli_run: tuple[Path, str]) -> None:
     assert not list(out.glob(".*.tmp")), "temporary files left behind"
 
 
+@pytest.mark.slow
 def test_cli_writes_a_session_per_run(cli_run: tuple[Path, str], study: ControlStudy) -> None:
     out, _ = cli_run
     files = sorted((out / "sessions").glob("*.mcap"))
@@ -163,6 +167,7 @@ def test_write_control_study_refuses_a_directory_that_is_not_a_study(
     )
 
 
+@pytest.mark.slow
 def test_an_earlier_study_directory_is_written_again(
     cli_run: tuple[Path, str], tmp_path: Path, study: ControlStudy
 ) -> None:

@@ -43,6 +43,7 @@ def test_each_seed_draws_a_plant_within_the_stated_ranges() -> None:
     assert again == draw_tissue(plant_rng(7)).to_dict()  # same seed, same plant
 
 
+@pytest.mark.slow
 def test_a_seed_is_the_study_of_its_drawn_plant(over: ControlSeeds) -> None:
     study = run_control_study(4, NAMES, apparatus=LabApparatus(tissue=draw_tissue(plant_rng(4))))
     for k, e in enumerate(NAMES):
@@ -52,6 +53,7 @@ def test_a_seed_is_the_study_of_its_drawn_plant(over: ControlSeeds) -> None:
     assert over.plants[1] == study.apparatus.tissue.to_dict()
 
 
+@pytest.mark.slow
 def test_table_is_mean_and_sd_over_seeds(over: ControlSeeds) -> None:
     table = over.table()
     assert list(table["step"]) == [*range(1, 9), "mean"]
@@ -65,6 +67,7 @@ def test_table_is_mean_and_sd_over_seeds(over: ControlSeeds) -> None:
     assert table.iloc[4]["direction"] == "+z"
 
 
+@pytest.mark.slow
 def test_seed_table_has_one_row_per_seed(over: ControlSeeds) -> None:
     table = over.seed_table()
     assert list(table.columns) == [
@@ -78,6 +81,7 @@ def test_seed_table_has_one_row_per_seed(over: ControlSeeds) -> None:
         )
 
 
+@pytest.mark.slow
 def test_cli_seeds_prints_mean_and_sd_and_writes_the_table(tmp_path: Path) -> None:
     out = tmp_path / "study"
     args = ["simulate", "control", "-o", str(out), "--estimators", "constant", "--no-sessions"]

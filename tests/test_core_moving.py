@@ -324,6 +324,7 @@ def test_forgetting_follows_a_drift_and_rejects_bad_arguments() -> None:
         track_fulcrum_forgetting(t, wrist, axis, time_constant_s=1000.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("kw", "step"),
     [({"window_s": 2.0}, 1), ({"window_n": 300}, 7), ({"window_n": 50}, 3000)],  # gaps too

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from tests import _background
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -60,10 +61,17 @@ print(json.dumps({
 """
 
 
-def test_an_estimator_added_to_the_registry_appears_everywhere(tmp_path: Path) -> None:
+def _toy_run(folder: Path) -> _background.Command:
     env = {**os.environ, "PYTHONPATH": str(REPO), "MPLBACKEND": "Agg"}
-    done = subprocess.run([sys.executable, "-c", _TOY], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    return _background.Command([sys.executable, "-c", _TOY], cwd=folder, env=env, timeout=300)
+
+
+@pytest.mark.slow  # a child process that imports everything and runs the control study
+@_background.command(_toy_run)
+def test_an_estimator_added_to_the_registry_appears_everywhere(
+    request: pytest.FixtureRequest, tmp_path: Path
+) -> None:
+    done, _ = _background.result(request.node.nodeid, _toy_run, tmp_path)
     assert done.returncode == 0, done.stderr
     got = json.loads(done.stdout.splitlines()[-1])
     assert "Comma-separated estimators: constant, eq3, rls, kalman, broyden, toy," in got["help"]

@@ -66,6 +66,7 @@ def assert_same_analysis(doc: dict, ref: dict) -> None:
     assert doc["n_samples"] == ref["n_samples"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", KINDS)
 def test_bag_round_trip_gives_the_same_fulcrum_and_errors(
     first: tuple[Session, Path], reference: dict, tmp_path: Path, kind: str
@@ -79,6 +80,7 @@ def test_bag_round_trip_gives_the_same_fulcrum_and_errors(
     assert doc["patient_id"] == "run"  # from the file or folder name: a bag has no metadata
 
 
+@pytest.mark.slow
 def test_tf_round_trip_with_the_probe_along_minus_x(
     first: tuple[Session, Path], reference: dict, tmp_path: Path
 ) -> None:
@@ -100,6 +102,7 @@ def test_tf_round_trip_with_the_probe_along_minus_x(
     }
 
 
+@pytest.mark.slow
 def test_probe_along_minus_x_on_the_pose_topic(
     first: tuple[Session, Path], reference: dict, tmp_path: Path
 ) -> None:
@@ -439,6 +442,7 @@ def write_events_csv(session: Session, path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_csv_round_trip_through_convert(
     first: tuple[Session, Path], reference: dict, tmp_path: Path
 ) -> None:

@@ -104,6 +104,7 @@ def test_random_damage_never_escapes_as_another_exception(tmp_path: Path, kind: 
     assert outcomes["refused"] > 50
 
 
+@pytest.mark.slow
 def test_seeded_fuzzing_of_several_sessions(tmp_path: Path) -> None:
     """20,000 mutants (bit flips, insertions, deletions, truncations, forged lengths,
     duplicated ranges, splices) of five valid sessions: each is read or refused with a

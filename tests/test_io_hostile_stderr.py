@@ -13,6 +13,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from fulcrum_analysis.io import write_session
 from tests._fuzz import seed_session
 from tests.test_io_hostile_bags import CSV_HEAD, CSV_ROWS, NS_ROWS, edited_model, ros1_bag
@@ -99,6 +101,7 @@ CASES = {
 }
 
 
+@pytest.mark.slow
 def test_the_error_is_the_only_line_on_stderr(tmp_path: Path) -> None:
     session = tmp_path / "session.mcap"
     write_session(seed_session(), session)  # the model is read before the session

@@ -207,6 +207,7 @@ def test_report_and_a_refused_file_are_read_once(
         assert sha[f.name] == hashlib.sha256(f.read_bytes()).hexdigest()
 
 
+@pytest.mark.slow
 def test_report_with_the_kinematic_budget_reads_the_joint_log_once(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -267,6 +268,7 @@ def test_analyze_and_validate_read_other_containers_once(
         _one_pass(counts, f, whole=False)  # no digest: what is not needed is not read
 
 
+@pytest.mark.slow
 def test_report_reads_other_containers_once(
     containers: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -57,6 +57,7 @@ def test_inverse_kinematics_inverts_the_forward_kinematics() -> None:
     np.testing.assert_allclose(again, wrist.position_mm, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_simulated_cohort_in_joint_space_equals_the_pose_cohort(tmp_path: Path) -> None:
     """simulate_cohort(log="joints") read with the robot model = the pose files (A, eps)."""
     procedure = ProcedureParams(rate_hz=30.0)

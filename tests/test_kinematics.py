@@ -39,6 +39,7 @@ def _reference(text: str, chain: KinematicChain, q: np.ndarray, base: str, link:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("robot", sorted(ROBOTS))
 def test_forward_kinematics_matches_pytransform3d(tmp_path: Path, robot: str) -> None:
     text, base, tip, limits = ROBOTS[robot]
@@ -76,6 +77,7 @@ def _with_fixed_run(text: str, parent: str, child: str, n: int, seed: int) -> st
     return text.replace("</robot>", extra + "</robot>")
 
 
+@pytest.mark.slow
 def test_runs_of_fixed_joints_walk_as_joint_by_joint(tmp_path: Path) -> None:
     # runs of 6 and 4 fixed joints (folded in one step by the walk, but for their last joint)
     # on the free wrist's chain: every link's frame as pytransform3d's, whether asked alone (in

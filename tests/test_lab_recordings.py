@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from fulcrum_analysis.cli import app
@@ -313,6 +314,7 @@ def test_convert_records_the_options_it_applied(tmp_path: Path) -> None:
     }
 
 
+@pytest.mark.slow
 def test_a_cohort_mixing_clinical_and_lab_sessions_reports_the_lab_one_apart(
     tmp_path: Path,
 ) -> None:

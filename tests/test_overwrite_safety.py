@@ -16,6 +16,7 @@ from tests._report_sessions import make_session
 runner = CliRunner()
 
 
+@pytest.mark.slow
 def test_report_over_an_earlier_report_keeps_the_user_s_files_unless_force(
     tmp_path: Path,
 ) -> None:

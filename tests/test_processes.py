@@ -150,6 +150,7 @@ def _earlier_report(out: Path) -> None:
     (out / "summary.json").write_text(json.dumps({"generator": GENERATOR}))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["report", "simulate"])
 def test_kill_9_leaves_no_process_behind(command: str, cohort: Path, tmp_path: Path) -> None:
     args = (
@@ -167,6 +168,7 @@ def test_kill_9_leaves_no_process_behind(command: str, cohort: Path, tmp_path: P
         _end_group(proc)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["report", "simulate"])
 def test_ctrl_c_ends_the_command_at_once_in_one_line(
     command: str, uneven_cohort: Path, tmp_path: Path
@@ -205,6 +207,7 @@ while time.monotonic() < end:
 """
 
 
+@pytest.mark.slow
 def test_two_processes_writing_one_report_folder_are_serialised(tmp_path: Path) -> None:
     """Two processes replace one report again and again (a few hundred swaps in all)."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}

@@ -22,6 +22,9 @@ from fulcrum_analysis.report.patient import PatientOptions
 from fulcrum_analysis.sim.control import ControlStudy
 from tests._report_sessions import make_session
 
+#: headless Chromium, and a report of three sessions with the control study
+pytestmark = pytest.mark.slow
+
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
     "--headless",

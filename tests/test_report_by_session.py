@@ -32,6 +32,7 @@ def same_ids() -> list:
     return [(make_session(pid, n=n, seed=seed), file_name) for pid, file_name, seed, n in specs]
 
 
+@pytest.mark.slow
 def test_two_sessions_of_one_id_stay_two_sessions(tmp_path: Path, same_ids: list) -> None:
     results = [
         result_from_session(s, OPTS, file_name=name, sha256="ab" * 32) for s, name in same_ids
@@ -109,6 +110,7 @@ def _cohort(d: Path) -> list[Path]:
     return paths
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("error", "expected"),
     [
@@ -148,6 +150,7 @@ def test_any_exception_of_one_session_is_listed_and_the_others_reported(
     assert [p["patient"] for p in doc["patients"]] == ["P1", "P3"]
 
 
+@pytest.mark.slow
 def test_a_session_whose_figures_fail_is_still_reported(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -190,6 +193,7 @@ class _DiesOn(cf.Executor):
         return fut
 
 
+@pytest.mark.slow
 def test_a_session_that_kills_its_worker_loses_only_itself(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -222,6 +226,7 @@ def test_a_session_that_kills_its_worker_loses_only_itself(
     assert doc["failed"] == [{"file": "patient-02.mcap", "error": f"{paths[1]}: {cohort_mod.DIED}"}]
 
 
+@pytest.mark.slow
 def test_sessions_queued_behind_a_dying_worker_are_analysed_again(tmp_path: Path) -> None:
     _cohort(tmp_path / "c")
     pool = _DiesOn("patient-02.mcap")  # dies once; the retry runs in a real process of its own

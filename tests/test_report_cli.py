@@ -28,6 +28,7 @@ def cohort(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return d
 
 
+@pytest.mark.slow
 def test_report_lists_the_corrupt_file_and_reports_the_others(cohort: Path, tmp_path: Path) -> None:
     before = {p.name: p.read_bytes() for p in cohort.iterdir()}
     out = tmp_path / "rep"
@@ -91,6 +92,7 @@ def test_report_bad_inputs_are_one_line_errors(tmp_path: Path, cohort: Path) -> 
     assert res.exit_code == 2  # usage error, typer's own
 
 
+@pytest.mark.slow
 def test_report_formats_writes_each_figure_once_per_format(cohort: Path, tmp_path: Path) -> None:
     out = tmp_path / "r"
     res = runner.invoke(app, ["report", str(cohort), "-o", str(out), "-j", "1",
@@ -131,6 +133,7 @@ def test_report_exits_1_when_no_session_can_be_analysed(tmp_path: Path) -> None:
         f"{tmp_path / 'r'})"  # fmt: skip
 
 
+@pytest.mark.slow
 def test_demo_simulates_reports_and_says_where(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -205,6 +208,7 @@ def test_demo_refuses_a_directory_that_is_not_a_report_before_simulating(
     )
 
 
+@pytest.mark.slow
 def test_demo_without_control(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from fulcrum_analysis.sim import cohort as sim_cohort
     from fulcrum_analysis.sim.procedure import ProcedureParams
@@ -283,6 +287,7 @@ def two_reports(cohort: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple
     return root / "whole", root / "one"
 
 
+@pytest.mark.slow
 def test_report_of_one_recording_is_the_report_of_that_session(
     cohort: Path, two_reports: tuple[Path, Path], tmp_path: Path
 ) -> None:
@@ -322,6 +327,7 @@ def test_report_of_one_recording_is_the_report_of_that_session(
     assert {p.name: p.read_bytes() for p in bag.iterdir()} == before
 
 
+@pytest.mark.slow
 def test_compare_puts_two_reports_side_by_side(
     two_reports: tuple[Path, Path], tmp_path: Path
 ) -> None:

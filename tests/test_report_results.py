@@ -67,6 +67,7 @@ def _without_when_and_how(doc: dict[str, Any]) -> dict[str, Any]:
     return {**doc, "provenance": prov}
 
 
+@pytest.mark.slow
 def test_a_redrawn_report_has_every_file_and_number_of_the_first(reports: dict[str, Path]) -> None:
     first, again = reports["first"], reports["again"]
     names = _files(first)
@@ -102,6 +103,7 @@ def test_a_redrawn_report_has_every_file_and_number_of_the_first(reports: dict[s
         )
 
 
+@pytest.mark.slow
 def test_the_records_follow_their_schema(reports: dict[str, Path]) -> None:
     schema = json.loads((REPO / "data_schema" / "result-record.schema.json").read_text())
     jsonschema.Draft202012Validator.check_schema(schema)
@@ -139,6 +141,7 @@ def _assert_same(a: PatientResult | FailedSession, b: PatientResult | FailedSess
             assert x == y, f.name
 
 
+@pytest.mark.slow
 def test_read_results_gives_the_objects_the_report_was_drawn_from(tmp_path: Path) -> None:
     cohort = _write_cohort(tmp_path / "cohort")
     opts = PatientOptions(window_s=15.0)
@@ -256,6 +259,7 @@ def test_a_missing_record_and_a_report_without_records_are_refused(
     )
 
 
+@pytest.mark.slow
 def test_named_recordings_are_checked_against_their_digests(tmp_path: Path) -> None:
     cohort = _write_cohort(tmp_path / "cohort")
     first = tmp_path / "first"

@@ -35,6 +35,7 @@ FAST = ProcedureParams(
 runner = CliRunner()
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes_whatever_the_executor(tmp_path: Path) -> None:
     with concurrent.futures.ThreadPoolExecutor(max_workers=1) as serial:
         a = simulate_cohort(tmp_path / "a", 3, seed=11, procedure=FAST, executor=serial)
@@ -75,6 +76,7 @@ def test_patient_seeds_are_independent_streams() -> None:
     np.testing.assert_array_equal(again, draws[5])
 
 
+@pytest.mark.slow
 def test_written_sessions_read_back_with_truth(tmp_path: Path) -> None:
     (path,) = simulate_cohort(tmp_path, 1, seed=4, procedure=FAST)
     direct = simulate_patient(0, seed=4, procedure=FAST)
@@ -169,6 +171,7 @@ def test_cohort_refuses_a_directory_holding_sessions_before_simulating(tmp_path:
     assert all((tmp_path / f"patient-{i:02d}.mcap").read_bytes() == b"earlier" for i in (1, 4))
 
 
+@pytest.mark.slow
 def test_cohort_in_a_directory_without_sessions_is_written(tmp_path: Path) -> None:
     (tmp_path / "notes.txt").write_text("mine")
     (tmp_path / "sub.mcap").mkdir()  # not a session file: report does not read it either

@@ -19,6 +19,9 @@ from fulcrum_analysis.sim.cohort import patient_file_name, patient_pseudonym, re
 from fulcrum_analysis.sites import SYSTEMATIC_SITES
 from tests.regression._summary import cohort_summary, session_summary
 
+#: the default cohort, simulated once per run (tests/regression/cohort_fixture.py): some 20 s
+pytestmark = pytest.mark.slow
+
 PINNED = Path(__file__).with_name("default_cohort.json")
 REGENERATE = "python tests/regression/update_default_cohort.py"
 # The simulation is deterministic; what may differ between machines is floating-point round-off

@@ -13,6 +13,9 @@ from fulcrum_analysis.sim.cohort import patient_file_name
 from fulcrum_analysis.sim.robot import joint_log
 from tests.test_joint_logs import ROBOT, assert_same_analysis
 
+#: the default cohort, simulated once per run (tests/regression/cohort_fixture.py): some 20 s
+pytestmark = pytest.mark.slow
+
 
 @pytest.mark.parametrize("index", range(9))
 def test_default_cohort_round_trip_in_joint_space(
