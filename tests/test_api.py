@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 import fulcrum_analysis as fa
 from fulcrum_analysis.analysis import analyze_session
 from fulcrum_analysis.io import read_session, write_session
@@ -55,6 +57,7 @@ def test_a_hostile_id_is_escaped_in_the_html_repr() -> None:
     assert "\x1b" not in repr(make_session("a\x1b[2Jb", n=600, seed=5))
 
 
+@pytest.mark.slow
 def test_a_cohort_report_shows_where_it_is_and_its_mean(tmp_path: Path) -> None:
     from fulcrum_analysis.report.cohort import write_report
     from fulcrum_analysis.report.patient import PatientOptions, result_from_session

@@ -50,6 +50,7 @@ def test_budget_at_zero_is_the_analysis(session: Session) -> None:
     assert 0 < budget.rms_kinematic_sd_mm < budget.mean_error_norm_mm
 
 
+@pytest.mark.slow
 def test_first_order_budget_matches_monte_carlo(session: Session) -> None:
     robot = free_wrist()
     chain = robot.chain

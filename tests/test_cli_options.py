@@ -79,6 +79,7 @@ def test_bad_option_values_are_usage_errors_naming_the_option(
     assert not (tmp_path / "out").exists()  # refused before any work
 
 
+@pytest.mark.slow
 def test_window_s_means_the_same_in_analyze_and_report(session_dir: Path, tmp_path: Path) -> None:
     for window, expected in (("off", None), ("20", 20.0)):
         res = runner.invoke(app, ["analyze", str(session_dir / "p1.mcap"), "--json", "-",

@@ -25,6 +25,7 @@ def lab_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_csv_to_stdout_equals_the_library(lab_file: Path) -> None:
     from fulcrum_analysis.io import read_session
 

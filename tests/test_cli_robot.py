@@ -128,6 +128,7 @@ def test_robot_data_errors_are_one_line(cohort: dict[str, Path], tmp_path: Path)
     assert "no /joint_states topic (sensor_msgs/msg/JointState" in result.stderr
 
 
+@pytest.mark.slow
 def test_validate_and_replay_take_the_robot(cohort: dict[str, Path]) -> None:
     f = str(cohort["joints"])
     result = runner.invoke(app, ["validate", f, *ROBOT_ARGS])
@@ -137,6 +138,7 @@ def test_validate_and_replay_take_the_robot(cohort: dict[str, Path]) -> None:
     assert result.exit_code == 0, result.output
 
 
+@pytest.mark.slow
 def test_report_with_the_kinematic_budget(cohort: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "report"
     args = ["report", str(cohort["joints"].parent), "-o", str(out), "--workers", "1"]

@@ -15,6 +15,7 @@ from fulcrum_analysis.sim.cohort import draw_patient, simulate_patient
 from fulcrum_analysis.sim.procedure import ProcedureParams, SimulatedProcedure, simulate_procedure
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("patient", [0, 4])
 def test_holds_match_the_simulators_locked_mode(patient: int, tmp_path: Path) -> None:
     path = tmp_path / "p.mcap"

@@ -136,6 +136,7 @@ def test_lag1_running_sums_equal_the_direct_residual_autocorrelation() -> None:
         assert traj.n_effective[k] == pytest.approx(700 * (1 - rho) / (1 + rho), rel=1e-6)
 
 
+@pytest.mark.slow
 def test_serial_covariance_covers_a_planted_fulcrum_under_ar1_noise() -> None:
     """AR(1) wrist noise (rho 0.95: 39 samples carry one's information) about a known point.
 

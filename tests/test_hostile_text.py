@@ -271,6 +271,7 @@ def test_a_blank_id_is_no_id_for_validate_and_report_alike(tmp_path: Path) -> No
     assert "patients/01-visit-3.json" in rep.files
 
 
+@pytest.mark.slow
 def test_reserved_and_bidi_ids_are_safe_file_names_and_shown_escaped(tmp_path: Path) -> None:
     assert [safe_name(s) for s in ("CON", "aux.txt", "com1", "LPT9.tar.gz", "nul")] == [
         "CON_", "aux_.txt", "com1_", "LPT9_.tar.gz", "nul_"
@@ -318,6 +319,7 @@ def test_convert_shows_the_id_escaped(evil_id_file: Path, tmp_path: Path) -> Non
     assert read_session(out).patient_id == ESCAPES  # the data itself is kept as it is
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("patient", ["a$\\foo$b", "$x$", "P$1", "cost $5 or $6"])
 def test_a_dollar_in_an_id_is_shown_as_it_is_in_every_figure(patient: str) -> None:
     import io

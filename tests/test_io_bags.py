@@ -156,6 +156,7 @@ def test_patient_id_option_and_what_validate_and_info_say(tmp_path: Path) -> Non
     assert "loading infers patient_id" in info.stdout
 
 
+@pytest.mark.slow
 def test_a_cohort_folder_may_mix_kinds(tmp_path: Path) -> None:
     cohort = tmp_path / "cohort"
     cohort.mkdir()
@@ -480,6 +481,7 @@ def test_csv_in_mm_and_ms_with_the_axis_columns(tmp_path: Path) -> None:
     assert got.metadata["source"] == "lab"  # no events CSV: not a clinical session
 
 
+@pytest.mark.slow
 def test_convert_a_bag_then_open_it_as_a_session(
     first: tuple[Session, Path], tmp_path: Path
 ) -> None:

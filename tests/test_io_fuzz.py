@@ -58,6 +58,7 @@ def crcless_file(path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["ours", "crcless"])
 def test_random_damage_never_escapes_as_another_exception(tmp_path: Path, kind: str) -> None:
     good = tmp_path / "good.mcap"

@@ -187,6 +187,7 @@ def test_validate_is_one_pass(
     assert "CRC mismatch" in res.output, res.output
 
 
+@pytest.mark.slow
 def test_report_and_a_refused_file_are_read_once(
     files: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -180,6 +180,7 @@ def _error(path: Path, mode: Any, monkeypatch: pytest.MonkeyPatch) -> str:
     return str(err.value)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("where", ["middle", "last"])
 @pytest.mark.parametrize("compression", ["zstd", "none"])
 def test_a_corrupt_chunk_is_the_same_first_error_when_threaded(

@@ -44,6 +44,10 @@ TRUE = {
 }
 
 LEARNERS = [SmoothedLeastSquares, ForgettingRLS, RandomWalkKalman, BroydenJacobian]
+#: Every structure, the full one slow: ``-m "not slow"`` still runs each learner (diagonal).
+STRUCTURES_FULL_SLOW = [
+    pytest.param(s, marks=pytest.mark.slow) if s == "full" else s for s in STRUCTURES
+]
 
 
 def make(cls: type, structure: str, **kw: float) -> JacobianEstimator:
@@ -163,7 +167,7 @@ def test_recovers_constant_j_exactly_without_noise(cls: type, structure: str) ->
     assert track.updated.mean() > 0.9
 
 
-@pytest.mark.parametrize("structure", STRUCTURES)
+@pytest.mark.parametrize("structure", STRUCTURES_FULL_SLOW)
 @pytest.mark.parametrize("cls", LEARNERS)
 def test_recovers_constant_j_within_noise_tolerance(cls: type, structure: str) -> None:
     rng = np.random.default_rng(4)
@@ -207,7 +211,7 @@ def exciting_then_along_x(
 Z_COLUMN = {"diagonal": ([(2, 2)], [1]), "full": ([(0, 2), (2, 2)], [1, 3])}
 
 
-@pytest.mark.parametrize("structure", STRUCTURES)
+@pytest.mark.parametrize("structure", STRUCTURES_FULL_SLOW)
 @pytest.mark.parametrize("cls", LEARNERS)
 def test_motion_along_x_only_does_not_learn_the_z_column_from_noise(
     cls: type, structure: str
@@ -266,7 +270,7 @@ def test_directional_dead_zone_moves_the_known_part_to_the_left(cls: type) -> No
 # -- tracking a J that changes -----------------------------------------------------------------
 
 
-@pytest.mark.parametrize("structure", STRUCTURES)
+@pytest.mark.parametrize("structure", STRUCTURES_FULL_SLOW)
 @pytest.mark.parametrize("cls", LEARNERS)
 def test_tracks_a_change_of_j(cls: type, structure: str) -> None:
     rng = np.random.default_rng(6)
@@ -298,7 +302,7 @@ def still_then(rng: np.random.Generator, structure: str) -> tuple[np.ndarray, np
     return measured(w, rng), measured(t, rng), 1000 + LAG
 
 
-@pytest.mark.parametrize("structure", STRUCTURES)
+@pytest.mark.parametrize("structure", STRUCTURES_FULL_SLOW)
 @pytest.mark.parametrize("cls", LEARNERS)
 def test_bounded_through_a_still_period(cls: type, structure: str) -> None:
     rng = np.random.default_rng(7)
@@ -321,6 +325,7 @@ def test_bounded_through_a_still_period(cls: type, structure: str) -> None:
         assert np.linalg.eigvalsh(cov_after).min() > 0
 
 
+@pytest.mark.slow
 def test_without_the_dead_zone_noise_corrupts_the_estimate() -> None:
     """The still-period test can fail: with no dead-zone the estimators learn from noise."""
     rng = np.random.default_rng(8)
@@ -348,6 +353,7 @@ def test_every_estimator_follows_the_protocol_and_resets(cls: type) -> None:
         np.testing.assert_allclose(est.covariance, cov0)  # type: ignore[arg-type]
 
 
+@pytest.mark.slow
 def test_replay_reports_progress_and_shapes() -> None:
     rng = np.random.default_rng(10)
     w = exciting_wrist(12000, rng)

@@ -45,6 +45,7 @@ def _reference(urdf: Path, names: tuple[str, ...], q: np.ndarray, base: str,
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("robot", sorted(PUBLISHED))
 def test_forward_kinematics_of_published_arms_matches_pytransform3d(robot: str) -> None:
     urdf, base, tip = PUBLISHED[robot]
@@ -98,6 +99,7 @@ def panda_log() -> tuple[np.ndarray, np.ndarray]:
     return q, independent
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["ros1", "sqlite3"])
 def test_panda_joint_log_pivoting_about_a_point_gives_that_fulcrum(
     tmp_path: Path, kind: str, panda_log: tuple[np.ndarray, np.ndarray]

@@ -161,6 +161,7 @@ def test_transverse_axes_follow_the_motion_not_the_base_frame() -> None:
         np.testing.assert_allclose(np.sort(along, axis=1), [[0, 1], [0, 1]], atol=0.01)
 
 
+@pytest.mark.slow
 def test_scores_do_not_depend_on_the_base_frame() -> None:
     """Rotate the whole recording: the probe-following frames make the scores the same."""
     rng_a, rng_b = np.random.default_rng(2), np.random.default_rng(2)

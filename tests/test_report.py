@@ -301,6 +301,7 @@ def test_patient_id_with_script_is_escaped(tmp_path: Path) -> None:
     assert all(re.fullmatch(r"[A-Za-z0-9_.-]+", n) for n in names)
 
 
+@pytest.mark.slow
 def test_replaces_a_report_but_refuses_other_directories(tmp_path: Path, results: list) -> None:
     out = tmp_path / "out"
     write_report(results[:1], out, workers=1)
@@ -322,6 +323,7 @@ def test_replaces_a_report_but_refuses_other_directories(tmp_path: Path, results
     assert [p.name for p in precious.iterdir()] == ["chapter1.tex"]
 
 
+@pytest.mark.slow
 def test_interrupted_write_keeps_the_previous_report(
     tmp_path: Path, results: list, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -339,6 +341,7 @@ def test_interrupted_write_keeps_the_previous_report(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
 
+@pytest.mark.slow
 def test_caller_executor_and_progress(tmp_path: Path, results: list) -> None:
     calls: list[tuple[int, int]] = []
     with cf.ThreadPoolExecutor(2) as pool:
@@ -372,6 +375,7 @@ def test_patient_options_are_checked_in_the_one_wording(
     assert str(err.value) == message
 
 
+@pytest.mark.slow
 def test_control_study_section_and_summary(
     tmp_path: Path, results: list, control_study_seed0: ControlStudy
 ) -> None:
@@ -493,6 +497,7 @@ def test_table_numbers_have_one_precision_per_column_and_prose_headings() -> Non
     assert prose_heading("duration_pct") == "duration (%)"
 
 
+@pytest.mark.slow
 def test_each_figure_and_table_links_a_file_the_report_wrote(tmp_path: Path, results: list) -> None:
     from importlib.metadata import version
 

@@ -54,6 +54,7 @@ def test_report_lists_the_corrupt_file_and_reports_the_others(cohort: Path, tmp_
     assert {p.name: p.read_bytes() for p in cohort.iterdir()} == before  # inputs untouched
 
 
+@pytest.mark.slow
 def test_report_strict_exits_1_when_a_session_failed(cohort: Path, tmp_path: Path) -> None:
     res = runner.invoke(app, ["report", str(cohort), "-o", str(tmp_path / "r"), "-j", "1",
                               "--window-s", "off", "--strict"])  # fmt: skip

@@ -322,6 +322,7 @@ def test_session_figures_keep_every_label_in_view() -> None:
     assert _layout_problems(fig) == []
 
 
+@pytest.mark.slow
 def test_drawing_a_session_leaves_the_garbage_collector_as_it_was(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

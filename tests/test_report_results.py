@@ -178,6 +178,7 @@ def test_a_folder_that_is_not_a_report_is_refused(tmp_path: Path) -> None:
     assert not (tmp_path / "new").exists()
 
 
+@pytest.mark.slow
 def test_a_record_of_another_schema_version_is_refused(
     reports: dict[str, Path], tmp_path: Path
 ) -> None:
@@ -195,6 +196,7 @@ def test_a_record_of_another_schema_version_is_refused(
     assert str(err.value) == res.stderr.removeprefix("error: ").rstrip("\n")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
@@ -228,6 +230,7 @@ def test_a_malformed_record_is_refused_naming_it(
     assert res.exit_code == 1 and res.stderr == f"error: {err.value}\n"
 
 
+@pytest.mark.slow
 def test_a_missing_record_and_a_report_without_records_are_refused(
     reports: dict[str, Path], tmp_path: Path
 ) -> None:
