@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import weakref
 from typing import Any
 
-_SEEN: set[int] = set()
+#: The figures saved so far, held weakly: an id() would be reused by a later figure made where a
+#: freed one was, and that figure skipped (a gallery page without its image, now and then).
+_SEEN: weakref.WeakSet[Any] = weakref.WeakSet()
 
 
 def figure_scraper(block: Any, block_vars: dict[str, Any], gallery_conf: dict[str, Any]) -> str:
@@ -21,8 +24,8 @@ def figure_scraper(block: Any, block_vars: dict[str, Any], gallery_conf: dict[st
     seen = _SEEN
     names = []
     for value in list(block_vars["example_globals"].values()):
-        if isinstance(value, Figure) and id(value) not in seen and value.canvas.manager is None:
-            seen.add(id(value))
+        if isinstance(value, Figure) and value not in seen and value.canvas.manager is None:
+            seen.add(value)
             path = next(block_vars["image_path_iterator"])
             value.savefig(path, dpi=90)
             names.append(path)
