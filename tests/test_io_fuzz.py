@@ -58,6 +58,7 @@ def crcless_file(path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["ours", "crcless"])
 def test_random_damage_never_escapes_as_another_exception(tmp_path: Path, kind: str) -> None:
     good = tmp_path / "good.mcap"
@@ -104,6 +105,7 @@ def test_random_damage_never_escapes_as_another_exception(tmp_path: Path, kind: 
     assert outcomes["refused"] > 50
 
 
+@pytest.mark.slow
 def test_seeded_fuzzing_of_several_sessions(tmp_path: Path) -> None:
     """20,000 mutants (bit flips, insertions, deletions, truncations, forged lengths,
     duplicated ranges, splices) of five valid sessions: each is read or refused with a
