@@ -424,6 +424,7 @@ def _diameter_by_broadcasting(pts: np.ndarray) -> float:
     return float(np.sqrt(np.einsum("ijk,ijk->ij", diff, diff).max()))
 
 
+@pytest.mark.slow
 def test_the_diameter_is_that_of_every_pair_to_the_last_bit() -> None:
     from fulcrum_analysis.core.moving import diameter_mm
 
