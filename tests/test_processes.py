@@ -241,6 +241,25 @@ def test_ctrl_c_while_one_worker_simulates_in_this_process(tmp_path: Path) -> No
         _end_group(proc)
 
 
+def test_ctrl_c_while_typer_builds_the_commands_is_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The moment the timed test below can miss: Ctrl-C inside ``app()`` before typer's own
+    handling begins (while it turns the functions into click commands)."""
+    import typer.main
+
+    from fulcrum_analysis.cli import main
+
+    def interrupted(*_: object, **__: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(typer.main, "get_command", interrupted)
+    with pytest.raises(SystemExit) as exit:
+        main()
+    assert exit.value.code == 130 and exit.value.__cause__ is None
+    assert capsys.readouterr().err == "interrupted\n"
+
+
 def test_ctrl_c_while_the_commands_load(tmp_path: Path) -> None:
     proc = _start(["simulate", "cohort", "out"], tmp_path)
     try:

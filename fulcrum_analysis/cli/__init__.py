@@ -46,6 +46,9 @@ def main() -> None:
     """Entry point of the ``fulcrum-analysis`` script."""
     try:
         app()
+    except KeyboardInterrupt:  # while typer builds the commands, before its own handling
+        sys.stderr.write("interrupted\n")
+        raise SystemExit(130) from None
     except SystemExit as exit:
         if exit.code == 130 and _interrupted(exit):
             sys.stderr.write("interrupted\n")
