@@ -11,7 +11,10 @@ missing (``.ci/run`` installs Chromium, so CI runs it)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -45,6 +48,27 @@ def _browser_or_skip() -> None:
         pytest.skip("no browser: the playwright package is not installed (pip install -e .[test])")
     if not Path(CHROMIUM).exists():
         pytest.skip(f"no browser: {CHROMIUM} not found (apt-get install -y chromium)")
+
+
+@contextmanager
+def _page(index_html: Path, width: int) -> Iterator[tuple[Any, list[str], list[str]]]:
+    """The report open in headless Chromium at ``width`` px: the page, the console and page
+    errors it raised, and every URL it requested (both filled while the block runs)."""
+    from playwright.sync_api import sync_playwright
+
+    errors: list[str] = []
+    requests: list[str] = []
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": width, "height": 900})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.on("request", lambda r: requests.append(r.url))
+            page.goto(index_html.as_uri(), wait_until="load")
+            yield page, errors, requests
+        finally:
+            browser.close()
 
 
 @pytest.fixture(scope="module")
@@ -87,35 +111,21 @@ _TOC_REACHES = """() => {
 
 @pytest.mark.parametrize("name", list(WIDTHS))
 def test_report_in_chromium(index_html: Path, tmp_path: Path, name: str) -> None:
-    from playwright.sync_api import sync_playwright
-
     width = WIDTHS[name]
-    errors: list[str] = []
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page(viewport={"width": width, "height": 900})
-            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            requests: list[str] = []
-            page.on("request", lambda r: requests.append(r.url))
-            page.goto(index_html.as_uri(), wait_until="load")
-
-            n_images = page.evaluate("document.images.length")
-            broken = page.evaluate(
-                "Array.from(document.images).filter(i => !(i.complete && i.naturalWidth > 0))"
-                ".map(i => i.alt)"
-            )
-            toc = page.evaluate("Array.from(document.querySelectorAll('nav.toc a')).length")
-            unreached = page.evaluate(_TOC_REACHES)
-            page.evaluate("window.scrollTo(0, 0)")
-            widths = page.evaluate("[document.documentElement.scrollWidth, window.innerWidth]")
-            shot = tmp_path / f"report-{name}.png"
-            page.screenshot(path=str(shot))
-            page.click('nav.toc a[href="#patient-0"]')
-            page.screenshot(path=str(tmp_path / f"report-{name}-patient.png"))
-        finally:
-            browser.close()
+    with _page(index_html, width) as (page, errors, requests):
+        n_images = page.evaluate("document.images.length")
+        broken = page.evaluate(
+            "Array.from(document.images).filter(i => !(i.complete && i.naturalWidth > 0))"
+            ".map(i => i.alt)"
+        )
+        toc = page.evaluate("Array.from(document.querySelectorAll('nav.toc a')).length")
+        unreached = page.evaluate(_TOC_REACHES)
+        page.evaluate("window.scrollTo(0, 0)")
+        widths = page.evaluate("[document.documentElement.scrollWidth, window.innerWidth]")
+        shot = tmp_path / f"report-{name}.png"
+        page.screenshot(path=str(shot))
+        page.click('nav.toc a[href="#patient-0"]')
+        page.screenshot(path=str(tmp_path / f"report-{name}-patient.png"))
     assert errors == []
     assert n_images >= 8  # Fig. 8, the sensitivity figure, the control study's, each session's
     assert broken == []
@@ -159,23 +169,15 @@ def test_report_as_a_working_document_in_chromium(index_html: Path, name: str) -
     import re
     from importlib.metadata import version
 
-    from playwright.sync_api import sync_playwright
-
     width = WIDTHS[name]
     root = index_html.parent
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page(viewport={"width": width, "height": 900})
-            page.goto(index_html.as_uri(), wait_until="load")
-            doc = page.evaluate(_DOCUMENT)
-            shown = page.evaluate("document.querySelector('figure img').clientWidth")
-            page.click("figure a.zoom")  # a tap on the first figure opens its file full size
-            page.wait_for_load_state("load")
-            opened = page.url
-            full = page.evaluate("document.images.length && document.images[0].naturalWidth")
-        finally:
-            browser.close()
+    with _page(index_html, width) as (page, _, _):
+        doc = page.evaluate(_DOCUMENT)
+        shown = page.evaluate("document.querySelector('figure img').clientWidth")
+        page.click("figure a.zoom")  # a tap on the first figure opens its file full size
+        page.wait_for_load_state("load")
+        opened = page.url
+        full = page.evaluate("document.images.length && document.images[0].naturalWidth")
 
     assert len(doc["figures"]) >= 8
     for f in doc["figures"]:
@@ -226,45 +228,32 @@ _CANVAS = """cv => ({view: cv.getAttribute("data-view"), png: cv.toDataURL(),
 def test_each_session_has_a_3d_view_that_a_drag_turns_and_the_wheel_zooms(
     index_html: Path, tmp_path: Path, name: str
 ) -> None:
-    from playwright.sync_api import sync_playwright
-
     width = WIDTHS[name]
-    errors: list[str] = []
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page(viewport={"width": width, "height": 900})
-            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            requests: list[str] = []
-            page.on("request", lambda r: requests.append(r.url))
-            page.goto(index_html.as_uri(), wait_until="load")
-            n_views = page.locator("canvas.view3d").count()
-            canvas = page.locator("#patient-0 canvas.view3d")
-            canvas.scroll_into_view_if_needed()
-            first = canvas.evaluate(_CANVAS)
-            box = canvas.bounding_box()
-            assert box is not None
-            x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
-            page.mouse.move(x, y)
-            page.mouse.down()
-            page.mouse.move(x + 80, y + 30, steps=6)
-            page.mouse.up()
-            turned = canvas.evaluate(_CANVAS)
-            page.screenshot(path=str(tmp_path / f"view3d-{name}.png"))
-            before_wheel = page.evaluate("window.scrollY")
-            page.mouse.wheel(0, -400)
-            page.wait_for_function(
-                "v => document.querySelector('#patient-0 canvas.view3d')"
-                ".getAttribute('data-view') !== v",
-                arg=turned["view"],
-            )
-            zoomed = canvas.evaluate(_CANVAS)
-            scrolled = page.evaluate("window.scrollY")
-            canvas.dblclick()
-            reset = canvas.evaluate(_CANVAS)
-        finally:
-            browser.close()
+    with _page(index_html, width) as (page, errors, requests):
+        n_views = page.locator("canvas.view3d").count()
+        canvas = page.locator("#patient-0 canvas.view3d")
+        canvas.scroll_into_view_if_needed()
+        first = canvas.evaluate(_CANVAS)
+        box = canvas.bounding_box()
+        assert box is not None
+        x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        page.mouse.move(x, y)
+        page.mouse.down()
+        page.mouse.move(x + 80, y + 30, steps=6)
+        page.mouse.up()
+        turned = canvas.evaluate(_CANVAS)
+        page.screenshot(path=str(tmp_path / f"view3d-{name}.png"))
+        before_wheel = page.evaluate("window.scrollY")
+        page.mouse.wheel(0, -400)
+        page.wait_for_function(
+            "v => document.querySelector('#patient-0 canvas.view3d')"
+            ".getAttribute('data-view') !== v",
+            arg=turned["view"],
+        )
+        zoomed = canvas.evaluate(_CANVAS)
+        scrolled = page.evaluate("window.scrollY")
+        canvas.dblclick()
+        reset = canvas.evaluate(_CANVAS)
 
     assert errors == []
     assert [u for u in requests if not u.startswith(("file:", "data:"))] == []  # offline

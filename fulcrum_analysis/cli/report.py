@@ -57,6 +57,19 @@ def _command_line(ctx: typer.Context) -> str:
     return f"{ctx.command_path} ({params})"
 
 
+def _finish(rep: CohortReport, start: float, timed: str, strict: bool, *, none: str) -> None:
+    """The end of ``report``: with no session analysed, each failure and then ``none`` as the
+    error; else the summary (``timed`` as for :func:`_print_summary`), and exit 1 under
+    ``--strict`` if a session failed."""
+    if not rep.results:
+        for f in rep.failed:
+            say(f"error: {f.error}", err=True)
+        raise fail(none)
+    _print_summary(rep, time.perf_counter() - start, timed)
+    if strict and rep.failed:
+        raise typer.Exit(code=1)
+
+
 def _print_summary(rep: CohortReport, elapsed_s: float, timed: str) -> None:
     """The closing lines; ``timed`` says what ``elapsed_s`` covers (printed before it)."""
     n_ok, n_bad = len(rep.results), len(rep.failed)
@@ -255,13 +268,8 @@ def _redraw(
             command_line=_command_line(ctx), force=force, progress=update,
             formats=DEFAULT_FORMATS if formats is None else formats.split(","),
         )  # fmt: skip
-    if not rep.results:
-        for f in rep.failed:
-            say(f"error: {f.error}", err=True)
-        raise fail(f"{from_results}: no session was analysed (report written to {output})")
-    _print_summary(rep, time.perf_counter() - start, "reading the records and drawing took")
-    if strict and rep.failed:
-        raise typer.Exit(code=1)
+    none = f"{from_results}: no session was analysed (report written to {output})"
+    _finish(rep, start, "reading the records and drawing took", strict, none=none)
 
 
 def _report(
@@ -307,13 +315,8 @@ def _report(
             command_line=_command_line(ctx), force=force, progress=update,
             formats=DEFAULT_FORMATS if formats is None else formats.split(","),
         )  # fmt: skip
-    if not rep.results:
-        for f in rep.failed:
-            say(f"error: {f.error}", err=True)
-        raise fail(f"{cohort_dir}: no session could be analysed (report written to {output})")
-    _print_summary(rep, time.perf_counter() - start, "reading, analysing and drawing took")
-    if strict and rep.failed:
-        raise typer.Exit(code=1)
+    none = f"{cohort_dir}: no session could be analysed (report written to {output})"
+    _finish(rep, start, "reading, analysing and drawing took", strict, none=none)
 
 
 @app.command("demo")
