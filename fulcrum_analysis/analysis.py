@@ -685,8 +685,8 @@ def _definition_sites(
 ) -> tuple[DefinitionSite, ...]:
     """Each core's eps with one A (or, ``per_core``, row k of ``fulcrum_mm`` for core k).
 
-    ``errors``: the every-sample tip errors of this A, reused as they are (the primary
-    definition's, computed once for the analysis).
+    ``errors``: the every-sample tip errors of this A, reused as they are (``all``'s, computed
+    for the analysis).
     """
     idx = session.event_indices()
     wrist, tip = session.wrist_mm[idx], session.tip_mm[idx]
@@ -750,14 +750,11 @@ def _definitions(
     seed: int,
     cross_exclude_s: float,
     cross_whole_hold: bool = True,
-    primary: str = "all",
-) -> tuple[dict[str, FulcrumDefinition], TipErrors]:
+) -> dict[str, FulcrumDefinition]:
     """Every fulcrum definition of the module docstring; one that cannot be computed says why.
 
-    With the every-sample tip errors of the ``primary`` definition's fit (``all_errors`` for
-    ``all`` and ``cross``), computed once: its cores' eps are taken from them.
+    ``all``'s cores' eps are taken from ``all_errors``, the every-sample tip errors of its fit.
     """
-    primary_errors = all_errors
     n = session.n_samples
     out: dict[str, FulcrumDefinition] = {
         "all": FulcrumDefinition(
@@ -788,14 +785,9 @@ def _definitions(
                 name, None, count, (), reason=f"{count} samples {chosen.where}: {err}"
             )
             continue
-        errors = None
-        if name == primary:  # every sample's, for the analysis; its cores' taken from them
-            errors = primary_errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm)
-        out[name] = FulcrumDefinition(
-            name, fit, count, _definition_sites(session, fit.fulcrum_mm, errors=errors)
-        )
+        out[name] = FulcrumDefinition(name, fit, count, _definition_sites(session, fit.fulcrum_mm))
     out["cross"] = _cross(session, holds, cross_exclude_s, cross_whole_hold)
-    return {name: out[name] for name in DEFINITIONS}, primary_errors
+    return {name: out[name] for name in DEFINITIONS}
 
 
 @fill_doc
@@ -850,9 +842,7 @@ def analyze_session(
         t_s = session.t_s
         holds = detect_holds(t_s, session.wrist_mm)
         errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm)
-        definitions, primary_errors = _definitions(
-            session, fit, errors, holds, estimator, seed, cross_exclude_s, primary=fulcrum_from
-        )
+        definitions = _definitions(session, fit, errors, holds, estimator, seed, cross_exclude_s)
         variants = {
             name: _cross(session, holds, x, whole, name)
             for name, (x, whole) in CROSS_VARIANTS.items()
@@ -864,7 +854,8 @@ def analyze_session(
                 f"{primary.reason}"
             )
         if primary.fit is not None and fulcrum_from != "all":
-            fit, errors = primary.fit, primary_errors  # computed once, by _definitions
+            fit = primary.fit
+            errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm)
         fold = None
         if fulcrum_from == "cross":
             fold = np.array([s.fulcrum_mm for s in primary.sites], dtype=np.float64)
