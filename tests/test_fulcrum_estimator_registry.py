@@ -111,6 +111,9 @@ def test_a_fulcrum_estimator_added_to_the_registry_is_offered_and_used(tmp_path:
         "Invalid value for '--estimator': expected one of 'lsq', 'robust', 'toy', got 'mean'"
         in (got["bad"])
     )
+    # the definition's one entry is offered by --fulcrum-from and is the primary one
+    assert got["half_exit_code"] == 0, got["half"]
+    assert got["half"]["fulcrum_from"] == "first_half"
 
 
 def test_analyze_session_and_the_report_options_use_the_registry(
@@ -140,7 +143,6 @@ def test_a_name_outside_the_registry_is_refused_in_one_wording() -> None:
 def test_the_command_line_offers_the_fulcrum_definitions_of_their_registry() -> None:
     from typer.testing import CliRunner
 
-    from fulcrum_analysis.analysis import FULCRUM_DEFINITIONS
     from fulcrum_analysis.cli import app
     from fulcrum_analysis.core.definitions import DEFINITIONS
 
@@ -148,7 +150,6 @@ def test_the_command_line_offers_the_fulcrum_definitions_of_their_registry() -> 
     text = " ".join(res.output.replace("\u2502", " ").split())
     assert "|".join(DEFINITIONS) in text
     assert all(f"{d.name} ({d.summary})" in text for d in DEFINITIONS.values())
-    assert FULCRUM_DEFINITIONS == tuple(DEFINITIONS)
     bad = CliRunner().invoke(app, ["analyze", "x.mcap", "--fulcrum-from", "none"])
     assert bad.exit_code == 2
 

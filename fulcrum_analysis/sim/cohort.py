@@ -558,7 +558,8 @@ def _simulate_into(
         path.unlink(missing_ok=True)
         if on_remove is not None:
             on_remove(path)
-    layout, ours = out / FOXGLOVE_LAYOUT, data_file(FOXGLOVE_LAYOUT).read_bytes()
+    layout = out / FOXGLOVE_LAYOUT
     if log == "poses" and not layout.exists():  # a session in Foxglove, 3D and plots: one file
-        write_bytes_atomic(layout, ours)  # (a layout of the user's there is theirs: kept)
+        # (a layout of the user's there is theirs: kept)
+        write_bytes_atomic(layout, data_file(FOXGLOVE_LAYOUT).read_bytes())
     return [Path(p) for p in written]
