@@ -834,8 +834,8 @@ def redraw_report(
     workers: int | None = None,
     command_line: str | None = None,
     force: bool = False,
-    formats: Sequence[str] = ("png",),
-    progress: Callable[[int, int], None] | None = None,
+    formats: Sequence[str] = DEFAULT_FORMATS,
+    progress: ProgressCallback | None = None,
 ) -> CohortReport:
     """Write the report ``out_dir`` was drawn from again, into ``new_dir``, from its records.
 
@@ -850,6 +850,7 @@ def redraw_report(
         :func:`write_report`.
     """
     formats = check_formats(formats)
+    check_output_dir(Path(new_dir), force=force)  # before any record or recording is read
     back = read_report_records(out_dir)
     if recordings is not None:
         check_recordings(back, [Path(p) for p in recordings])

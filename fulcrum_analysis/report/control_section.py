@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from fulcrum_analysis.core.jacobian import estimator_label
 from fulcrum_analysis.report.figures import save_png
 from fulcrum_analysis.report.html import HtmlSection, table_html
 from fulcrum_analysis.report.tables import csv_text
@@ -55,12 +56,6 @@ TABLE1_NOTE = (
 )
 
 
-def _label(name: str) -> str:
-    from fulcrum_analysis.core.jacobian import estimator_label
-
-    return estimator_label(name)
-
-
 def control_summary(study: ControlStudy) -> dict[str, Any]:
     """The study's numbers for ``summary.json``: mean step error per estimator and each step."""
     table = study.table()
@@ -68,7 +63,7 @@ def control_summary(study: ControlStudy) -> dict[str, Any]:
         "seed": study.seed,
         "structure": study.structure,
         "estimators": list(study.estimators),
-        "labels": {e: _label(e) for e in study.estimators},
+        "labels": {e: estimator_label(e) for e in study.estimators},
         "mean_error_mm": {k: float(v) for k, v in study.mean_error_mm().items()},
         "paper_mean_error_mm": dict(PAPER_TABLE1_MEAN_ERROR_MM),
         "steps": [
@@ -147,7 +142,7 @@ def control_section(
         rows.append(
             {
                 "estimator": name,
-                "model": _label(name),
+                "model": estimator_label(name),
                 "paper's published mean error (mm)": paper,
                 "ours (mm)": means[name],
                 "ours (% of 10 mm)": 10.0 * means[name],
@@ -177,13 +172,13 @@ def control_section(
     body.append(
         table_html(
             t1, digits=2, text_columns=("step", "direction"), href="tables/table1.csv",
-            headings={f"{e}_displacement_norm_error_mm": f"{_label(e)} (mm)"
+            headings={f"{e}_displacement_norm_error_mm": f"{estimator_label(e)} (mm)"
                       for e in study.estimators},
         )
     )  # fmt: skip
     files: list[tuple[str, bytes | str]] = [
         ("tables/control_comparison.csv", csv_text(comparison)),
-        ("tables/table1.csv", csv_text(table1_frame(study), verbatim=("direction",))),
+        ("tables/table1.csv", csv_text(t1, verbatim=("direction",))),
         ("tables/table1.txt", TABLE1_NOTE + "\n"),
     ]
     if figures is not None:

@@ -50,7 +50,6 @@ __all__ = [
     "RESULTS_SCHEMA_VERSION",
     "ReadBack",
     "check_recordings",
-    "outcome_from_record",
     "read_report_records",
     "read_results",
     "record_of",
@@ -258,21 +257,6 @@ def _sites(doc: Any) -> pd.DataFrame:
     return pd.DataFrame(cols, columns=list(SITE_COLUMNS))
 
 
-def outcome_from_record(doc: Any, analysis_json: dict[str, Any] | None = None) -> Outcome:
-    """The :class:`PatientResult` or :class:`FailedSession` of a record of this schema version
-    (``analysis_json``: the document its ``analysis`` file holds).
-
-    Raises
-    ------
-    InvalidInputError
-        If the record is not one (without a path: the caller names the file).
-    """
-    try:
-        return _outcome(doc, analysis_json)
-    except _Malformed as err:
-        raise InvalidInputError(f"malformed result record: {err}") from None
-
-
 def _outcome(doc: Any, analysis_json: dict[str, Any] | None) -> Outcome:
     if not isinstance(doc, dict):
         raise _Malformed("expected a JSON object")
@@ -460,7 +444,10 @@ def read_results(out_dir: str | os.PathLike[str]) -> list[Outcome]:
     Reads ``results/*.json`` (and each analysed session's ``patients/<session>.json``) of the
     report ``out_dir``: the same :class:`PatientResult` and :class:`FailedSession` objects, with
     the same numbers, that :func:`~fulcrum_analysis.report.cohort.report_cohort` drew the report
-    from; no recording is read. ``write_report(read_results(out), new)`` redraws the report.
+    from; no recording is read. :func:`~fulcrum_analysis.report.cohort.redraw_report` redraws the
+    report from them (its title, options and kinematic budget too);
+    ``write_report(read_results(out), new)`` draws a report of the same sessions with the
+    default title and options.
 
     Raises
     ------
