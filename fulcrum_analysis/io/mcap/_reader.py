@@ -10,7 +10,6 @@ worded with what ``--salvage`` would recover, found by walking the file already 
 
 from __future__ import annotations
 
-import contextlib
 import os
 import struct
 import zlib
@@ -18,7 +17,7 @@ from collections.abc import Callable
 from typing import BinaryIO
 
 from fulcrum_analysis.errors import CorruptFileError, FulcrumAnalysisError, MissingFileError
-from fulcrum_analysis.io._digest import HashingFile, hashing_file_for
+from fulcrum_analysis.io._digest import hashing_file_for
 from fulcrum_analysis.io.mcap._parse import (
     DECOMPRESSION_ALLOWANCE,
     MAX_COMPRESSION_RATIO,
@@ -153,10 +152,7 @@ class McapReader:
         """Close the file (a hashed one once its digest is complete: io/_digest.py)."""
         if not self._owns:
             return
-        if isinstance(self._f, HashingFile) and not self._f.closed:
-            with contextlib.suppress(OSError):
-                self._f.hexdigest()
-        self._f.close()
+        self._f.close()  # a HashingFile completes its digest first
 
     def _fail(self, message: str) -> CorruptFileError:
         return CorruptFileError(message, path=self.path)

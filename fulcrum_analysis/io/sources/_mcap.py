@@ -8,7 +8,6 @@ channels into :class:`~._protocol.Topic` objects and its batches into
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -41,11 +40,15 @@ class McapSource:
     def __init__(self, path: str, *, salvage: bool = False) -> None:
         self.path = path
         self.reader = McapReader(path, salvage=salvage)
-        self.salvage: McapSalvage | None = None  # what a salvaging read found, once read
         #: decompress and CRC-check every chunk as :meth:`read` walks the file (``validate``:
         #: the container checked in the pass that reads the session)
         self.check_chunks = False
         self.scan: McapScan | None = None  # the walk of :meth:`read`, once it completed
+
+    @property
+    def salvage(self) -> McapSalvage | None:
+        """What a salvaging read found, once read."""
+        return None if self.scan is None else self.scan.salvage
 
     @classmethod
     def recognises(cls, path: Path) -> bool:
@@ -65,9 +68,7 @@ class McapSource:
     def close(self) -> None:
         self.reader.close()
 
-    def _topic(
-        self, ch: McapChannel, schema: McapSchema | None, counts: Mapping[int, int]
-    ) -> Topic:
+    def _topic(self, ch: McapChannel, schema: McapSchema | None) -> Topic:
         return Topic(
             ch.id,
             ch.topic,
@@ -80,30 +81,24 @@ class McapSource:
     def known_topics(self) -> dict[int, Topic] | None:
         if not self.reader.channels:
             return None
-        stats = self.reader.statistics
-        counts = dict(stats.channel_message_counts) if stats is not None else {}
         return {
-            cid: self._topic(ch, self.reader.schemas.get(ch.schema_id), counts)
+            cid: self._topic(ch, self.reader.schemas.get(ch.schema_id))
             for cid, ch in self.reader.channels.items()
         }
 
     def read(
         self, wanted: WantedFn, sink: SinkFn, *, progress: ProgressCallback | None = None
     ) -> SourceScan:
-        stats = self.reader.statistics
-        counts = dict(stats.channel_message_counts) if stats is not None else {}
-
         def want(ch: McapChannel, schema: McapSchema | None) -> bool:
-            return wanted(self._topic(ch, schema, counts))
+            return wanted(self._topic(ch, schema))
 
         def put(b: MessageBatch) -> None:
             sink(RawBatch(b.channel_id, b.index, b.log_time.astype(np.int64), b.data))
 
         scan = self.reader.scan(want, put, check_chunks=self.check_chunks, progress=progress)
         self.scan = scan
-        self.salvage = scan.salvage
         topics = {
-            cid: self._topic(ch, scan.schemas.get(ch.schema_id), counts)
+            cid: self._topic(ch, scan.schemas.get(ch.schema_id))
             for cid, ch in scan.channels.items()
         }
         return SourceScan(topics, list(scan.metadata))

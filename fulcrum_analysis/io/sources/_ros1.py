@@ -110,6 +110,10 @@ class Ros1Source(_RosbagsSource):
         table = np.concatenate(parts) if parts else np.zeros((0, 3), np.int64)
         return table[np.argsort(table[:, 0], kind="stable")]  # rosbags' order: by time
 
+    def _count(self, cid: int) -> int:
+        """Messages of a connection by its index (the entries of :meth:`_index`, not sorted)."""
+        return sum(int(e.size) for _, e in self.reader.indexes.get(cid, []))
+
     def span_ns(self, cid: int) -> tuple[int, int] | None:
         """Log time of a connection's first and last message, from the index (None if empty)."""
         times = self._index(cid)[:, 0]
@@ -117,7 +121,7 @@ class Ros1Source(_RosbagsSource):
 
     def known_topics(self) -> dict[int, Topic]:
         return {
-            c.id: Topic(c.id, c.topic, c.msgtype, "ros1", int(self._index(c.id).shape[0]))
+            c.id: Topic(c.id, c.topic, c.msgtype, "ros1", self._count(c.id))
             for c in self.reader.connections
         }
 
