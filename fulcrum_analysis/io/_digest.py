@@ -16,6 +16,7 @@ import contextlib
 import contextvars
 import hashlib
 import heapq
+import mmap
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -65,23 +66,10 @@ class HashingFile:
             self._feed(pos, b)
         return b
 
-    def read_all(self) -> bytes:
-        """The whole file, hashed on the way (bytes already read are not read again)."""
-        size = os.fstat(self._f.fileno()).st_size
-        parts = []
-        pos = 0
-        held = {at: b for at, _, b in sorted(self._held, reverse=True)}  # the longest at each
-        while pos < size:
-            b = held.get(pos)
-            if b is None:
-                nxt = min([at for at in held if at > pos] or [size])
-                b = os.pread(self._f.fileno(), nxt - pos, pos)
-                if not b:
-                    break
-            parts.append(b)
-            self._feed(pos, b)
-            pos += len(b)
-        return b"".join(parts)
+    def feed_mapped(self, mapped: mmap.mmap) -> None:
+        """Hash the file from a read-only mapping of all of it (what a walk over the mapping
+        reads: nothing is read twice, nothing is copied into memory)."""
+        self._feed(0, mapped)
 
     def readline(self, limit: int = -1) -> bytes:
         pos = self._pos
@@ -97,11 +85,12 @@ class HashingFile:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _feed(self, pos: int, b: bytes) -> None:
+    def _feed(self, pos: int, b: bytes | mmap.mmap) -> None:
         end = pos + len(b)
         if end <= self._done:
             return
         if pos > self._done:  # read ahead of the digest: held until the digest reaches it
+            assert isinstance(b, bytes)  # a mapping starts at 0: never ahead
             heapq.heappush(self._held, (pos, -len(b), b))
             return
         self._digest.update(memoryview(b)[self._done - pos :])

@@ -46,10 +46,9 @@ class _SalvageWalk(_Walk):
         if limit <= 8:
             m: bytes | mmap.mmap = b""
         else:
-            if isinstance(r.file, HashingFile):  # the bytes the digest also needs: read once
-                m = r.file.read_all()
-            else:
-                m = mmap.mmap(r.file.fileno(), 0, access=mmap.ACCESS_READ)
+            m = mmap.mmap(r.file.fileno(), 0, access=mmap.ACCESS_READ)
+            if isinstance(r.file, HashingFile):  # the digest from the same mapping: read once
+                r.file.feed_mapped(m)
         buf = np.frombuffer(m, dtype=np.uint8) if limit > 8 else np.zeros(0, np.uint8)
         try:
             pos = 8
