@@ -35,6 +35,7 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
+from fulcrum_analysis.core.fulcrum import DEFAULT_FULCRUM_ESTIMATOR
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report._outdir import GENERATOR
 from fulcrum_analysis.report.patient import (
@@ -421,7 +422,7 @@ def read_report_records(out_dir: str | os.PathLike[str]) -> ReadBack:
     try:
         window = head.get("window_s")
         options = PatientOptions(
-            estimator=head.get("estimator", "lsq"),
+            estimator=head.get("estimator", DEFAULT_FULCRUM_ESTIMATOR),
             window_s=None if window is None else _float(window, "report.window_s"),
             kinematic_sd=head.get("kinematic_sd"),
         )
