@@ -121,6 +121,7 @@ SITE_FRAME_COLUMNS: tuple[str, ...] = (
     "ey_mm",
     "ez_mm",
     "error_norm_mm",
+    "error_norm_sd_serial_mm",
 )
 
 
@@ -441,8 +442,10 @@ class SessionAnalysis:
     def sites_frame(self) -> pd.DataFrame:
         """Tidy table, one row per biopsy event.
 
-        Columns: ``patient``, ``site``, ``kind``, ``t_s``, ``ex_mm``, ``ey_mm``, ``ez_mm`` (eps)
-        and ``error_norm_mm`` (``|eps|``). Empty (with these columns) when there are no events.
+        Columns: ``patient``, ``site``, ``kind``, ``t_s``, ``ex_mm``, ``ey_mm``, ``ez_mm`` (eps),
+        ``error_norm_mm`` (``|eps|``) and ``error_norm_sd_serial_mm`` (the sd of ``|eps|`` that
+        A's serial uncertainty explains, :attr:`SiteResult.error_norm_sd_serial_mm`). Empty (with
+        these columns) when there are no events.
         """
         rows = {
             "patient": [self.patient_id] * len(self.sites),
@@ -453,6 +456,9 @@ class SessionAnalysis:
             "ey_mm": np.array([s.error_mm[1] for s in self.sites], dtype=np.float64),
             "ez_mm": np.array([s.error_mm[2] for s in self.sites], dtype=np.float64),
             "error_norm_mm": self.site_error_norms_mm,
+            "error_norm_sd_serial_mm": np.array(
+                [s.error_norm_sd_serial_mm for s in self.sites], dtype=np.float64
+            ),
         }
         return pd.DataFrame(rows, columns=list(SITE_FRAME_COLUMNS))
 

@@ -75,9 +75,14 @@ def test_site_errors_match_the_planted_offsets() -> None:
 
 def test_sites_frame_is_tidy() -> None:
     session, _, _ = planted_session()
-    frame = analyze_session(session).sites_frame()
+    analysis = analyze_session(session)
+    frame = analysis.sites_frame()
     assert tuple(frame.columns) == SITE_FRAME_COLUMNS
     assert len(frame) == 14
+    # Fig. 7's error bars, sites.csv and the record all read this one column
+    assert list(frame["error_norm_sd_serial_mm"]) == [
+        s.error_norm_sd_serial_mm for s in analysis.sites
+    ]
     assert list(frame["site"]) == [*SYSTEMATIC_SITES, "T1", "T2"]
     assert list(frame["kind"]) == ["systematic"] * 12 + ["targeted"] * 2
     assert (frame["patient"] == "P07").all()

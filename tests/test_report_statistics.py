@@ -132,10 +132,7 @@ def test_fig8_shows_the_interval_and_fig7_the_sd_from_a(sessions) -> None:
     y0, height = band[0].get_y(), band[0].get_height()  # data units along y
     assert (y0, y0 + height) == (4.0, 6.0)
     a = analyze_session(sessions[0])
-    frame = a.sites_frame().assign(
-        error_norm_sd_serial_mm=[s.error_norm_sd_serial_mm for s in a.sites]
-    )
-    fig7 = site_errors_figure(frame)
+    fig7 = site_errors_figure(a.sites_frame())  # the frame carries the error bars' column
     bars = [c for c in fig7.axes[1].collections if c.get_gid() == "sd-from-A"]
     assert len(bars) == 1 and len(bars[0].get_segments()) == len(a.sites)
     # the bar above each norm is the sd of |eps|: A's serial tip covariance projected on eps's

@@ -110,15 +110,9 @@ def _render_patient_figures(
     out: dict[str, dict[str, bytes]] = {}
     pid = figs.figure_text(result.patient_id if label is None else label)
     if len(result.sites):
-        sites = result.sites
-        entries = result.analysis_json.get("sites") or []
-        if [e.get("site") for e in entries] == [str(x) for x in sites["site"]]:
-            # the sd of |eps| that A's own (serial) uncertainty explains, as error bars
-            sites = sites.assign(
-                error_norm_sd_serial_mm=[float(e["error_norm_sd_serial_mm"]) for e in entries]
-            )
         out["sites"] = _encode(
-            figs.site_errors_figure(sites, title=f"Tip error at the biopsy sites: {pid}"), formats
+            figs.site_errors_figure(result.sites, title=f"Tip error at the biopsy sites: {pid}"),
+            formats,
         )
     out["axes"] = _encode(
         figs.probe_axes_figure(

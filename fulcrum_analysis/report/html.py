@@ -110,7 +110,8 @@ _PATIENT_COLUMNS = {
 #: code names: each heading's ``title`` says which column it is).
 _HEADINGS = {
     "ex_mm": "eps_x (mm)", "ey_mm": "eps_y (mm)", "ez_mm": "eps_z (mm)",
-    "error_norm_mm": "|eps| (mm)", "t_s": "time (s)", "n_cores": "cores", "n_sites": "cores",
+    "error_norm_mm": "|eps| (mm)",
+    "error_norm_sd_serial_mm": "sd of |eps| from A, serial (mm)", "t_s": "time (s)", "n_cores": "cores", "n_sites": "cores",
     "n_patients": "patients", "n_samples": "samples", "n_resamples": "resamples",
     "duration_s": "duration (s)", "mean_error_mm": "mean |eps| (mm)",
     "median_error_mm": "median |eps| (mm)", "max_error_mm": "max |eps| (mm)",
@@ -346,19 +347,6 @@ def _summary_html(summary: pd.DataFrame) -> str:
     )
 
 
-def _site_sd_from_a(r: PatientResult, sites: pd.DataFrame) -> list[float] | None:
-    """Each site's sd of |eps| that A's serial uncertainty explains, mm (or None)."""
-    entries = r.analysis_json.get("sites") or []
-    by_site = {str(e.get("site")): e.get("error_norm_sd_serial_mm") for e in entries}
-    if (
-        len(by_site) != len(entries)
-        or "site" not in sites.columns
-        or not all(str(x) in by_site for x in sites["site"])
-    ):
-        return None
-    return [float(by_site[str(x)]) for x in sites["site"]]
-
-
 def _patient_html(
     k: int,
     r: PatientResult,
@@ -446,9 +434,6 @@ def _patient_html(
         parts.append("<h3>Biopsy sites</h3>")
         drop = [c for c in ("patient", "session", "file") if c in site_frame.columns]
         shown = site_frame.drop(columns=drop)
-        sd_from_a = _site_sd_from_a(r, shown)
-        if sd_from_a is not None:
-            shown = shown.assign(**{"sd of |eps| from A, serial (mm)": sd_from_a})
         parts.append(table_html(shown, digits=2, href="tables/sites.csv" if name else None))
     parts.append("</details></section>")
     return "".join(parts)

@@ -222,12 +222,8 @@ _CALIBRATION = (
 
 def _error_bars(results: Sequence[PatientResult]) -> dict[str, int]:
     """How Fig. 7's bar (the sd of |eps| from A, serial) compares with |eps| over the cohort."""
-    sd, norm = [], []
-    for r in results:
-        for e in r.analysis_json.get("sites") or []:
-            sd.append(float(e["error_norm_sd_serial_mm"]))
-            norm.append(float(e["error_norm_mm"]))
-    s, n = np.array(sd), np.array(norm)
+    s = np.concatenate([[], *(r.sites["error_norm_sd_serial_mm"] for r in results)])
+    n = np.concatenate([[], *(r.sites["error_norm_mm"] for r in results)])
     return {
         "n_cores": int(n.size),
         "n_sd_at_least_half_the_error": int(np.count_nonzero(s >= n / 2)),

@@ -2,7 +2,8 @@
 
 * :func:`site_table`: one row per biopsy core of every session, columns
   :data:`SITE_TABLE_COLUMNS` (patient, session, file, site, kind, t_s, ex_mm, ey_mm, ez_mm,
-  error_norm_mm), sessions in cohort order and sites in scheme order within a session.
+  error_norm_mm, error_norm_sd_serial_mm: the sd of |eps| that A's serial uncertainty explains,
+  Fig. 7's error bars), sessions in cohort order and sites in scheme order within a session.
 * :func:`site_summary_table`: one row per site label (``RBL`` ... ``T3``) over the cohort: how
   many cores, mean, median and max |eps|, and the mean of each component, in scheme order.
 * :func:`patient_table`: one row per analysed session: the patient, the session, the file, the
