@@ -110,8 +110,8 @@ _PATIENT_COLUMNS = {
 #: code names: each heading's ``title`` says which column it is).
 _HEADINGS = {
     "ex_mm": "eps_x (mm)", "ey_mm": "eps_y (mm)", "ez_mm": "eps_z (mm)",
-    "error_norm_mm": "|eps| (mm)",
-    "error_norm_sd_serial_mm": "sd of |eps| from A, serial (mm)", "t_s": "time (s)", "n_cores": "cores", "n_sites": "cores",
+    "error_norm_mm": "|eps| (mm)", "error_norm_sd_serial_mm": "sd of |eps| from A, serial (mm)",
+    "t_s": "time (s)", "n_cores": "cores", "n_sites": "cores",
     "n_patients": "patients", "n_samples": "samples", "n_resamples": "resamples",
     "duration_s": "duration (s)", "mean_error_mm": "mean |eps| (mm)",
     "median_error_mm": "median |eps| (mm)", "max_error_mm": "max |eps| (mm)",
