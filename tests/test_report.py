@@ -58,7 +58,7 @@ def test_site_table_equals_the_analysis_core(sessions: list, results: list) -> N
     table = site_table(results)
     assert list(table.columns) == [
         "patient", "session", "file", "site", "kind", "t_s",
-        "ex_mm", "ey_mm", "ez_mm", "error_norm_mm",
+        "ex_mm", "ey_mm", "ez_mm", "error_norm_mm", "error_norm_sd_serial_mm",
     ]  # fmt: skip
     assert len(table) == 15 + 12 + 13
     for k, s in enumerate(sessions, start=1):
@@ -439,7 +439,10 @@ def test_report_names_each_uncertainty_for_what_it_is(tmp_path: Path, results: l
     # Fig. 7's bar and the sites table: the sd of |eps|, not of the 3D tip error
     assert "error bars are ±1 sd of |eps| that the uncertainty of A alone explains" in page
     assert "often as large as the error itself" not in page
-    assert '<th class="num">sd of |eps| from A, serial (mm)</th>' in page
+    assert (
+        '<th class="num" title="error_norm_sd_serial_mm">sd of |eps| from A, serial (mm)</th>'
+        in page
+    )
     assert "fulcrum A ± sd, serially correlated residuals (mm)" in page
     assert "sd of A for independent noise: a lower bound (mm)" in page
     header = (tmp_path / "r" / "tables" / "patients.csv").read_text().splitlines()[0].split(",")
