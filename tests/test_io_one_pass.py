@@ -18,7 +18,8 @@ Not counted, and why:
 
 - an MCAP file refused in the middle of its data section (a chunk whose CRC does not match):
   the hint's salvaging walk reads again what the refused walk had read before the damage (the
-  walk keeps no copy of the chunks it handed on, and the hint's counts need every chunk). A
+  walk keeps no copy of the chunks it handed on, and the hint's counts need every chunk;
+  counting them in every walk costs 20-37 % more CPU on every read, docs/design/reading.md). A
   truncated file, the common refusal (a recording cut off), is refused from its footer and its
   hint's walk is the one pass, counted here.
 - the ``--kinematic-sd`` file (a few lines of YAML): read by the command to refuse a bad file
