@@ -52,6 +52,14 @@ tip_mm : (n, 3) array_like
 docdict["times_s"] = """\
 t_s : (n,) array_like
     Sample times, s, strictly increasing."""
+docdict["trusted"] = """\
+trusted : bool
+    The per-sample arrays given (wrist, axis, tip, times) are a
+    :class:`~fulcrum_analysis.session.Session`'s, or rows of them, checked when it was built:
+    skip their checks (shape, finiteness, zero-length axes, time order), not the computations
+    (the axes are still normalised), so that the result is the same, bit for bit. The analysis
+    calls so; arrays that would fail a check give an undefined result, not an error. Default
+    False: check them (the other parameters are checked either way)."""
 docdict["fulcrum_mm"] = """\
 fulcrum_mm : (3,) array_like
     Fulcrum A, mm."""

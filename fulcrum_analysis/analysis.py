@@ -639,17 +639,17 @@ def _site_results(
         pred, eps = errors.predicted_tip_mm[idx], errors.error_mm[idx]
     else:
         a_at = fold_fulcrum_mm
-        fold = tip_errors(wrist, tip, fold_fulcrum_mm, length_mm=length)
+        fold = tip_errors(wrist, tip, fold_fulcrum_mm, length_mm=length, trusted=True)
         pred, eps = fold.predicted_tip_mm, fold.error_mm
     # Session itself refuses an event with no pose sample near it (in a gap or outside);
     # for cross, A's covariance is the whole fit's, propagated at each core's own A
     cov, cov_serial = (
         np.stack(
-            [predicted_tip_cov_mm2(wrist[k : k + 1], a_at[k], length[k : k + 1], c)[0]
+            [predicted_tip_cov_mm2(wrist[k : k + 1], a_at[k], length[k : k + 1], c, trusted=True)[0]
              for k in range(idx.size)]
         )
         if fold_fulcrum_mm is not None
-        else predicted_tip_cov_mm2(wrist, fit.fulcrum_mm, length, c)
+        else predicted_tip_cov_mm2(wrist, fit.fulcrum_mm, length, c, trusted=True)
         for c in (fit.cov_mm2, fit.cov_serial_mm2)
     )  # fmt: skip
     hold_idx = holds.containing(ev_t)
@@ -680,7 +680,8 @@ def _site_results(
 def _fit_subset(
     session: Session, mask: npt.NDArray[np.bool_], estimator: str, seed: int
 ) -> FulcrumFit:
-    return fulcrum_estimator(estimator).fit(session.wrist_mm[mask], session.axis[mask], seed)[0]
+    lines = fulcrum_estimator(estimator).fit_session_lines
+    return lines(session.wrist_mm[mask], session.axis[mask], seed)[0]
 
 
 def _definition_sites(
@@ -698,7 +699,7 @@ def _definition_sites(
     wrist, tip = session.wrist_mm[idx], session.tip_mm[idx]
     a = fulcrum_mm if per_core else np.broadcast_to(fulcrum_mm, (idx.size, 3))
     if errors is None:  # the lever model at the cores only (core.accuracy's one formula)
-        eps = tip_errors(wrist, tip, a).error_mm
+        eps = tip_errors(wrist, tip, a, trusted=True).error_mm
     else:
         eps = errors.error_mm[idx]
     norms = np.sqrt(np.einsum("ij,ij->i", eps, eps))
@@ -728,6 +729,7 @@ def _cross(
             ev_t,
             exclude_s=exclude_s,
             spans_s=_hold_spans(holds, ev_t) if whole_hold else None,
+            trusted=True,
         )
     except IllConditionedError as err:
         return FulcrumDefinition(name, None, 0, (), reason=str(err))
@@ -840,14 +842,14 @@ def analyze_session(
 
     Errors name the session's file when it has one.
     """
-    fit_lines = fulcrum_estimator(estimator).fit
+    fit_lines = fulcrum_estimator(estimator).fit_session_lines
     definition(fulcrum_from)
     check_option("cross_exclude_s", cross_exclude_s, NON_NEGATIVE)
     try:
         fit, robust = fit_lines(session.wrist_mm, session.axis, seed)
         t_s = session.t_s
-        holds = detect_holds(t_s, session.wrist_mm)
-        errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm)
+        holds = detect_holds(t_s, session.wrist_mm, trusted=True)
+        errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm, trusted=True)
         definitions = _definitions(session, fit, errors, holds, estimator, seed, cross_exclude_s)
         variants = {
             name: _cross(session, holds, x, whole, name)
@@ -861,7 +863,7 @@ def analyze_session(
             )
         if primary.fit is not None and fulcrum_from != "all":
             fit = primary.fit
-            errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm)
+            errors = tip_errors(session.wrist_mm, session.tip_mm, fit.fulcrum_mm, trusted=True)
         fold = None
         if fulcrum_from == "cross":
             fold = np.array([s.fulcrum_mm for s in primary.sites], dtype=np.float64)
@@ -869,7 +871,12 @@ def analyze_session(
         moving = None
         if window_s is not None:
             moving = track_fulcrum(
-                t_s, session.wrist_mm, session.axis, window_s=window_s, progress=progress
+                t_s,
+                session.wrist_mm,
+                session.axis,
+                window_s=window_s,
+                progress=progress,
+                trusted=True,
             )
     except FulcrumAnalysisError as err:
         if session.source_path:

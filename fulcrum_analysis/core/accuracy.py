@@ -154,6 +154,7 @@ def tip_errors(
     fulcrum_mm: npt.ArrayLike,
     *,
     length_mm: npt.ArrayLike | None = None,
+    trusted: bool = False,
 ) -> TipErrors:
     """Lever-model tip and tip error ``eps = T - T_r`` of every sample.
 
@@ -165,13 +166,18 @@ def tip_errors(
         Fulcrum A, mm; (n, 3): each sample its own A (a core's leave-one-out fulcrum).
     length_mm : float or (n,) array_like, optional
         Wrist-to-tip length L, mm; default ``|T_i - W_i|`` (docs/models/fulcrum.md).
+    %(trusted)s
 
     Returns
     -------
     TipErrors
     """
-    wrist = checks.points("wrist_mm", wrist_mm)
-    tip = checks.points("tip_mm", tip_mm, wrist.shape[0])
+    if trusted:
+        wrist = np.asarray(wrist_mm, dtype=np.float64)
+        tip = np.asarray(tip_mm, dtype=np.float64)
+    else:
+        wrist = checks.points("wrist_mm", wrist_mm)
+        tip = checks.points("tip_mm", tip_mm, wrist.shape[0])
     if np.ndim(fulcrum_mm) == 2:
         fulcrum = checks.points("fulcrum_mm", fulcrum_mm, wrist.shape[0])
     else:
@@ -194,7 +200,11 @@ def tip_errors(
 
 @fill_doc
 def fulcrum_jacobian(
-    wrist_mm: npt.ArrayLike, fulcrum_mm: npt.ArrayLike, length_mm: npt.ArrayLike
+    wrist_mm: npt.ArrayLike,
+    fulcrum_mm: npt.ArrayLike,
+    length_mm: npt.ArrayLike,
+    *,
+    trusted: bool = False,
 ) -> npt.NDArray[np.float64]:
     """Jacobian of the lever-model tip with respect to the fulcrum.
 
@@ -203,13 +213,16 @@ def fulcrum_jacobian(
     %(wrist_mm)s
     %(fulcrum_mm)s
     %(length_mm)s
+    %(trusted)s
 
     Returns
     -------
     (n, 3, 3) float64
         ``dT_r / dA = (L / r) (I - e e^T)`` per sample (dimensionless).
     """
-    wrist = checks.points("wrist_mm", wrist_mm)
+    wrist = (
+        np.asarray(wrist_mm, dtype=np.float64) if trusted else checks.points("wrist_mm", wrist_mm)
+    )
     fulcrum = checks.vector3("fulcrum_mm", fulcrum_mm)
     length = _lengths(length_mm, wrist.shape[0])
     e, r = _lever(wrist, fulcrum)
@@ -223,6 +236,8 @@ def predicted_tip_cov_mm2(
     fulcrum_mm: npt.ArrayLike,
     length_mm: npt.ArrayLike,
     fulcrum_cov_mm2: npt.ArrayLike,
+    *,
+    trusted: bool = False,
 ) -> npt.NDArray[np.float64]:
     """Covariance of the lever-model tip (hence of eps) due to the uncertainty of A.
 
@@ -233,6 +248,7 @@ def predicted_tip_cov_mm2(
     %(length_mm)s
     fulcrum_cov_mm2 : (3, 3) array_like
         Covariance of A, mm^2.
+    %(trusted)s
 
     Returns
     -------
@@ -243,7 +259,7 @@ def predicted_tip_cov_mm2(
     if cov.shape != (3, 3):
         raise InvalidInputError(f"fulcrum_cov_mm2 has shape {cov.shape}, expected (3, 3)")
     checks.finite("fulcrum_cov_mm2", cov)
-    jac = fulcrum_jacobian(wrist_mm, fulcrum_mm, length_mm)
+    jac = fulcrum_jacobian(wrist_mm, fulcrum_mm, length_mm, trusted=trusted)
     return np.einsum("nij,jk,nlk->nil", jac, cov, jac)
 
 

@@ -1,6 +1,13 @@
 """The checks of every layer: option values (one wording for the library and the command line)
 and the core's arrays (shapes, finiteness, unit axes, weights).
 
+The core functions that take a session's arrays check them (:func:`points`, :func:`unit_axes`,
+the times' shape and order) unless called with ``trusted=True``: the arrays are then those of a
+:class:`~fulcrum_analysis.session.Session`, checked once where it was built, and the function
+skips those checks but none of its computations (the axes are still normalised, by
+:func:`normalised`, the same operations as :func:`unit_axes`), so that what it returns is the
+same, bit for bit. The analysis (:func:`fulcrum_analysis.analysis.analyze_session`) calls them so.
+
 :func:`check_option` raises with ``"name: expected ..., got ..."`` (after MNE-Python's
 ``_check_option``); :func:`option_problem` gives the ``"expected ..., got ..."`` part alone (the
 command line prefixes the option's flag). ``allowed`` is a :class:`Range` of numbers or a
@@ -28,6 +35,7 @@ __all__ = [
     "Range",
     "check_option",
     "finite",
+    "normalised",
     "option_problem",
     "points",
     "to_ns",
@@ -172,7 +180,7 @@ def finite(name: str, arr: npt.NDArray[np.float64]) -> None:
 def unit_axes(name: str, value: npt.ArrayLike, n: int) -> npt.NDArray[np.float64]:
     """Return ``value`` as (n, 3) unit vectors; refuse zero-length or non-finite axes."""
     arr = points(name, value, n)
-    norm = np.sqrt(np.einsum("ij,ij->i", arr, arr))
+    norm = _row_norms(arr)
     if (norm < MIN_AXIS_NORM).any():
         i = int(np.argmin(norm))
         raise InvalidInputError(
@@ -180,6 +188,20 @@ def unit_axes(name: str, value: npt.ArrayLike, n: int) -> npt.NDArray[np.float64
             "every probe axis must be a non-zero vector"
         )
     return arr / norm[:, None]
+
+
+def normalised(axis: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """``axis`` (n, 3) divided by its rows' norms: :func:`unit_axes` without its checks.
+
+    The same operations, so the same bits, for axes that pass them; for a ``trusted`` caller
+    (the module docstring), whose axes were checked where the session was built.
+    """
+    arr = np.asarray(axis, dtype=np.float64)
+    return arr / _row_norms(arr)[:, None]
+
+
+def _row_norms(arr: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    return np.sqrt(np.einsum("ij,ij->i", arr, arr))
 
 
 def weights(value: npt.ArrayLike | None, n: int) -> npt.NDArray[np.float64] | None:

@@ -78,6 +78,7 @@ def leave_one_out_fulcrum(
     exclude_s: float = DEFAULT_EXCLUDE_S,
     spans_s: npt.ArrayLike | None = None,
     max_condition: float = MAX_CONDITION,
+    trusted: bool = False,
 ) -> LeaveOneOut:
     """Least-squares fulcrum of all samples except those near each event (and in its span).
 
@@ -98,6 +99,7 @@ def leave_one_out_fulcrum(
         ``max(end, t_event + exclude_s)`` (the union of the two when the span contains the core).
     max_condition : float
         Refuse a fold whose condition number exceeds this.
+    %(trusted)s
 
     Returns
     -------
@@ -110,16 +112,22 @@ def leave_one_out_fulcrum(
     IllConditionedError
         A fold with too few lines left or (nearly) parallel axes; the message names the core.
     """
-    wrist = checks.points("wrist_mm", wrist_mm)
-    n = wrist.shape[0]
-    u = checks.unit_axes("axis", axis, n)
+    if trusted:
+        wrist = np.asarray(wrist_mm, dtype=np.float64)
+        n = wrist.shape[0]
+        u = checks.normalised(axis)
+    else:
+        wrist = checks.points("wrist_mm", wrist_mm)
+        n = wrist.shape[0]
+        u = checks.unit_axes("axis", axis, n)
     t = np.asarray(t_s, dtype=np.float64)
     ev = np.asarray(event_t_s, dtype=np.float64).reshape(-1)
-    if t.shape != (n,):
-        raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
-    checks.finite("t_s", t)
+    if not trusted:
+        if t.shape != (n,):
+            raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
+        checks.finite("t_s", t)
     checks.finite("event_t_s", ev)
-    if n > 1 and (np.diff(t) < 0).any():
+    if not trusted and n > 1 and (np.diff(t) < 0).any():
         raise InvalidInputError("t_s must be non-decreasing (samples in time order)")
     check_option("exclude_s", exclude_s, NON_NEGATIVE)
     t_ns, ev_ns, half_ns = checks.to_ns(t), checks.to_ns(ev), int(checks.to_ns(exclude_s))

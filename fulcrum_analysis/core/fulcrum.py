@@ -52,6 +52,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 import numpy.typing as npt
@@ -310,8 +311,11 @@ def _weighted_point(
 
 
 def _check_lines(
-    wrist_mm: npt.ArrayLike, axis: npt.ArrayLike
+    wrist_mm: npt.ArrayLike, axis: npt.ArrayLike, trusted: bool = False
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The wrists and the unit axes (``trusted``: a Session's, normalised unchecked)."""
+    if trusted:
+        return np.asarray(wrist_mm, dtype=np.float64), checks.normalised(axis)
     wrist = checks.points("wrist_mm", wrist_mm)
     u = checks.unit_axes("axis", axis, wrist.shape[0])
     return wrist, u
@@ -397,6 +401,7 @@ def fit_fulcrum(
     *,
     weights: npt.ArrayLike | None = None,
     max_condition: float = MAX_CONDITION,
+    trusted: bool = False,
 ) -> FulcrumFit:
     """Least-squares fulcrum of the lines ``(W_i, u_i)`` (closed form, docs/models/fulcrum.md).
 
@@ -408,6 +413,7 @@ def fit_fulcrum(
         Non-negative weights (relative inverse variances); lines of weight 0 are ignored.
     max_condition : float
         Refuse data whose ``lambda_max / lambda_min`` of ``sum w P`` exceeds this.
+    %(trusted)s
 
     Returns
     -------
@@ -420,7 +426,7 @@ def fit_fulcrum(
     IllConditionedError
         Fewer than :data:`MIN_LINES` lines, or (nearly) parallel axes (see the module docstring).
     """
-    wrist, u = _check_lines(wrist_mm, axis)
+    wrist, u = _check_lines(wrist_mm, axis, trusted)
     w = checks.weights(weights, wrist.shape[0])
     check_option("max_condition", max_condition, Range(1.0, low_open=True))
     return _solve(wrist, u, w, max_condition)
@@ -463,6 +469,7 @@ def fit_fulcrum_robust(
     max_iter: int = 100,
     tol_mm: float = 1e-9,
     max_condition: float = MAX_CONDITION,
+    trusted: bool = False,
 ) -> RobustFulcrumFit:
     """Fulcrum that survives gross outliers (whole samples with a wrong pose).
 
@@ -494,6 +501,7 @@ def fit_fulcrum_robust(
         IRLS stops when A moves less than this, mm.
     max_condition : float
         As in :func:`fit_fulcrum`.
+    %(trusted)s
 
     Returns
     -------
@@ -506,7 +514,7 @@ def fit_fulcrum_robust(
     IllConditionedError
         No usable pair of lines, or fewer than :data:`MIN_LINES` inliers, or parallel inliers.
     """
-    wrist, u = _check_lines(wrist_mm, axis)
+    wrist, u = _check_lines(wrist_mm, axis, trusted)
     n = wrist.shape[0]
     check_option("n_trials", n_trials, AT_LEAST_ONE)
     check_option("score_lines", score_lines, AT_LEAST_ONE)
@@ -595,23 +603,38 @@ class FulcrumEstimator:
         ``fit(wrist_mm, axis, seed) -> (FulcrumFit, RobustFulcrumFit or None)``: the fit of A on
         the lines (for a robust estimator, the plain fit on its inliers) and the robust fit's
         details, if it has any. ``seed`` seeds any random draw of the estimator.
+    fit_trusted : callable or None
+        The same fit of a :class:`~fulcrum_analysis.session.Session`'s arrays, without checking
+        them again (``trusted=True`` of the fits), the same bit for bit: what the analysis calls
+        (:meth:`fit_session_lines`). None: the analysis calls ``fit``.
     """
 
     name: str
     description: str
     fit: Callable[[npt.ArrayLike, npt.ArrayLike, int], tuple[FulcrumFit, RobustFulcrumFit | None]]
+    fit_trusted: (
+        Callable[[npt.ArrayLike, npt.ArrayLike, int], tuple[FulcrumFit, RobustFulcrumFit | None]]
+        | None
+    ) = None
+
+    def fit_session_lines(
+        self, wrist_mm: npt.ArrayLike, axis: npt.ArrayLike, seed: int
+    ) -> tuple[FulcrumFit, RobustFulcrumFit | None]:
+        """``fit`` of a Session's wrists and axes (or rows of them): ``fit_trusted`` if the
+        estimator has one, else ``fit``."""
+        return (self.fit_trusted or self.fit)(wrist_mm, axis, seed)
 
 
 def _least_squares(
-    wrist_mm: npt.ArrayLike, axis: npt.ArrayLike, seed: int
+    wrist_mm: npt.ArrayLike, axis: npt.ArrayLike, seed: int, trusted: bool = False
 ) -> tuple[FulcrumFit, None]:
-    return fit_fulcrum(wrist_mm, axis), None
+    return fit_fulcrum(wrist_mm, axis, trusted=trusted), None
 
 
 def _robust(
-    wrist_mm: npt.ArrayLike, axis: npt.ArrayLike, seed: int
+    wrist_mm: npt.ArrayLike, axis: npt.ArrayLike, seed: int, trusted: bool = False
 ) -> tuple[FulcrumFit, RobustFulcrumFit]:
-    robust = fit_fulcrum_robust(wrist_mm, axis, rng=seed)
+    robust = fit_fulcrum_robust(wrist_mm, axis, rng=seed, trusted=trusted)
     return robust.fit, robust
 
 
@@ -621,8 +644,18 @@ def _robust(
 FULCRUM_ESTIMATORS: dict[str, FulcrumEstimator] = {
     e.name: e
     for e in (
-        FulcrumEstimator("lsq", "least squares over all samples (the paper)", _least_squares),
-        FulcrumEstimator("robust", "reject samples with a wrong pose (RANSAC + Tukey)", _robust),
+        FulcrumEstimator(
+            "lsq",
+            "least squares over all samples (the paper)",
+            _least_squares,
+            partial(_least_squares, trusted=True),
+        ),
+        FulcrumEstimator(
+            "robust",
+            "reject samples with a wrong pose (RANSAC + Tukey)",
+            _robust,
+            partial(_robust, trusted=True),
+        ),
     )
 }
 #: The estimator of the paper, the default everywhere.

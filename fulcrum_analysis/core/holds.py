@@ -193,6 +193,7 @@ def detect_holds(
     *,
     window_s: float | None = None,
     min_hold_s: float = MIN_HOLD_S,
+    trusted: bool = False,
 ) -> Holds:
     """Find the locked holds of a session from its wrist positions (rule: module docstring).
 
@@ -206,6 +207,7 @@ def detect_holds(
         (:func:`hold_window_s`).
     min_hold_s : float
         Shortest hold, s (>= 0), compared in integer nanoseconds.
+    %(trusted)s
 
     Returns
     -------
@@ -216,12 +218,16 @@ def detect_holds(
     InvalidInputError
         Wrong shapes, non-finite values, or bad parameters.
     """
-    wrist = checks.points("wrist_mm", wrist_mm)
+    if trusted:
+        wrist = np.asarray(wrist_mm, dtype=np.float64)
+    else:
+        wrist = checks.points("wrist_mm", wrist_mm)
     t = np.asarray(t_s, dtype=np.float64)
     n = wrist.shape[0]
-    if t.shape != (n,):
-        raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
-    checks.finite("t_s", t)
+    if not trusted:
+        if t.shape != (n,):
+            raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
+        checks.finite("t_s", t)
     if not ((window_s is None or window_s > 0) and min_hold_s >= 0):
         raise InvalidInputError(
             f"detect_holds: expected window_s > 0 (or None), min_hold_s >= 0, got "

@@ -565,6 +565,7 @@ def track_fulcrum(
     max_condition: float = MAX_CONDITION,
     min_spread_deg: float = DEFAULT_MIN_SPREAD_DEG,
     progress: Callable[[int, int], None] | None = None,
+    trusted: bool = False,
 ) -> FulcrumTrajectory:
     """Least-squares fulcrum of a trailing window ending at every ``step``-th sample, in O(n).
 
@@ -591,6 +592,7 @@ def track_fulcrum(
         the probe really pivots. 0 disables the test.
     progress : callable, optional
         Called as ``progress(done, total)`` in samples as the chunks are processed.
+    %(trusted)s
 
     Returns
     -------
@@ -602,16 +604,21 @@ def track_fulcrum(
         Bad shapes, NaN, unordered times, a bad window, or a window longer than the data.
     """
     u_in = np.asarray(axis, dtype=np.float64)
-    wrist = checks.points("wrist_mm", wrist_mm)
-    n = wrist.shape[0]
-    u = checks.unit_axes("axis", u_in, n)
     t = np.asarray(t_s, dtype=np.float64)
-    if t.shape != (n,):
-        raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
-    checks.finite("t_s", t)
-    if n > 1 and (np.diff(t) <= 0).any():
-        i = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
-        raise InvalidInputError(f"t_s is not strictly increasing at sample {i}")
+    if trusted:
+        wrist = np.asarray(wrist_mm, dtype=np.float64)
+        n = wrist.shape[0]
+        u = checks.normalised(u_in)
+    else:
+        wrist = checks.points("wrist_mm", wrist_mm)
+        n = wrist.shape[0]
+        u = checks.unit_axes("axis", u_in, n)
+        if t.shape != (n,):
+            raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
+        checks.finite("t_s", t)
+        if n > 1 and (np.diff(t) <= 0).any():
+            i = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+            raise InvalidInputError(f"t_s is not strictly increasing at sample {i}")
     if (window_s is None) == (window_n is None):
         raise InvalidInputError("track_fulcrum: give exactly one of window_s and window_n")
     if window_n is not None:
@@ -633,8 +640,9 @@ def track_fulcrum(
     ends = np.arange(first, n, int(step), dtype=np.intp)
     m = ends.size
 
-    try:  # reference point: the session's fulcrum (keeps the sums small), else the mean wrist
-        ref = fit_fulcrum(wrist, u, max_condition=max_condition).fulcrum_mm
+    try:  # reference point: the session's fulcrum (keeps the sums small), else the mean wrist;
+        # the arrays are checked above: only the fit's normalisation of u (not a check) remains
+        ref = fit_fulcrum(wrist, u, max_condition=max_condition, trusted=True).fulcrum_mm
     except FulcrumAnalysisError:
         ref = wrist.mean(axis=0)
     t0 = float(t[0])
@@ -807,8 +815,8 @@ def track_fulcrum_forgetting(
             f"time_constant_s={tau:g} s is longer than the data ({n} samples over "
             f"{t[-1] - t[0]:.6g} s): choose a shorter time constant"
         )
-    try:
-        ref = fit_fulcrum(wrist, u, max_condition=max_condition).fulcrum_mm
+    try:  # the arrays are checked above
+        ref = fit_fulcrum(wrist, u, max_condition=max_condition, trusted=True).fulcrum_mm
     except FulcrumAnalysisError:
         ref = wrist.mean(axis=0)
     t0 = float(t[0])
