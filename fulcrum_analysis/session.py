@@ -8,7 +8,7 @@ really immutable and can be shared between threads and analyses without copies.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import InitVar, dataclass, field
 from types import MappingProxyType
 
 import numpy as np
@@ -253,6 +253,16 @@ class Session:
         What the reader decided about the recording and the user should know, one line each
         (e.g. analysed as a lab recording for want of biopsy events); the command line prints
         each as ``note: ...``.
+
+    Every session is checked once, on construction: the shapes, finite values, strictly
+    increasing stamps, unit axes (within :data:`AXIS_NORM_TOLERANCE`), events in time order
+    and near a pose sample (a :class:`~fulcrum_analysis.errors.SessionFormatError` naming the
+    file otherwise); what analyses a session trusts its arrays (the core's ``trusted=True``).
+    ``_read_checked=True`` is for the readers' mapping (``build_session`` of
+    ``io/_mapping.py``, every loader's), which has refused, with messages naming the topic and
+    the message, non-finite poses, stamps out of order, quaternions off unit length and events
+    out of order: those checks are not made again (the shapes, the tip's finiteness and the
+    events' gaps still are).
     """
 
     stamp_ns: npt.NDArray[np.int64]
@@ -265,8 +275,9 @@ class Session:
     source_path: str | None = None
     salvage: SalvageReport | None = None
     notes: tuple[str, ...] = ()
+    _read_checked: InitVar[bool] = False
 
-    def __post_init__(self) -> None:
+    def __post_init__(self, _read_checked: bool) -> None:
         for name, dtype in (
             ("stamp_ns", np.int64),
             ("wrist_mm", np.float64),
@@ -278,12 +289,13 @@ class Session:
         object.__setattr__(self, "notes", tuple(self.notes))
         object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
         object.__setattr__(self, "truth", MappingProxyType(dict(self.truth)))
-        self._check()
+        self._check(_read_checked)
 
     def _fail(self, message: str) -> SessionFormatError:
         return SessionFormatError(message, path=self.source_path)
 
-    def _check(self) -> None:
+    def _check(self, read_checked: bool = False) -> None:
+        """Every check of the class docstring; ``read_checked``: not those the reader made."""
         n = self.stamp_ns.shape[0]
         if self.stamp_ns.ndim != 1 or n == 0:
             raise self._fail(
@@ -293,6 +305,8 @@ class Session:
             arr = getattr(self, name)
             if arr.shape != (n, 3):
                 raise self._fail(f"{name} has shape {arr.shape}, expected ({n}, 3)")
+            if read_checked and name != "tip_mm":  # the reader's tip may be derived: checked
+                continue
             with np.errstate(all="ignore"):  # one pass; the (n, 3) mask only if it fails
                 if np.isfinite(arr.sum()):
                     continue
@@ -303,6 +317,13 @@ class Session:
                     f"{name} is not finite (NaN or Inf) at sample {i} "
                     f"of {n} ({int(bad.sum())} such samples)"
                 )
+        if not read_checked:
+            self._check_order()
+        self._check_event_gaps()
+
+    def _check_order(self) -> None:
+        """Stamps strictly increasing, unit axes, events in time order."""
+        n = self.n_samples
         if n > 1:
             steps = np.diff(self.stamp_ns)
             if (steps <= 0).any():
@@ -317,7 +338,6 @@ class Session:
         stamps = [e.stamp_ns for e in self.events]
         if stamps != sorted(stamps):
             raise self._fail("biopsy events are not in time order")
-        self._check_event_gaps()
 
     def _check_event_gaps(self) -> None:
         if not self.events:

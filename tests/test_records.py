@@ -79,6 +79,33 @@ def test_a_loaded_session_holds_the_loaders_arrays(tmp_path) -> None:  # type: i
     np.testing.assert_array_equal(s.wrist_mm, _session().wrist_mm)
 
 
+def test_a_read_session_is_checked_once_by_the_reader(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    from fulcrum_analysis.io import read_session, write_session
+
+    write_session(_session(), tmp_path / "s.mcap")
+    orders: list[int] = []
+    real = Session._check_order
+
+    def counted(self: Session) -> None:
+        orders.append(self.n_samples)
+        real(self)
+
+    monkeypatch.setattr(Session, "_check_order", counted)
+    s = read_session(tmp_path / "s.mcap")
+    # the mapping refused stamps out of order, quaternions off unit and events out of order
+    assert orders == [] and s.n_samples == 5
+    Session(s.stamp_ns, s.wrist_mm, s.axis, s.tip_mm, s.events)  # by hand: checked whole
+    assert orders == [5]
+    with pytest.raises(SessionFormatError, match="probe axis is not a unit vector at sample 0"):
+        Session(s.stamp_ns, s.wrist_mm, 2.0 * s.axis, s.tip_mm, s.events)
+    tip = np.array(s.tip_mm)
+    tip[2] = np.inf  # the reader's own flag still checks the tip (derived from a probe length?)
+    with pytest.raises(
+        SessionFormatError, match=r"tip_mm is not finite \(NaN or Inf\) at sample 2"
+    ):
+        Session(s.stamp_ns, s.wrist_mm, s.axis, tip, s.events, _read_checked=True)
+
+
 def test_session_rejects_non_unit_axis() -> None:
     with pytest.raises(SessionFormatError, match="probe axis is not a unit vector at sample 0"):
         _session(axis=np.tile([0.0, 0.0, 2.0], (5, 1)))

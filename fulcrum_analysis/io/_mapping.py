@@ -551,6 +551,9 @@ def build_session(
         truth=truth_series,
         source_path=path,
         notes=tuple(notes),
+        # checked above, once: the pose finite (so W, within MAX_POSITION_M, and u), the stamps
+        # strictly increasing, u a unit quaternion's rotation of a unit axis, the events in order
+        _read_checked=True,
     )
     return session, frame, inferred
 
