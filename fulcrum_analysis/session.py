@@ -229,6 +229,16 @@ def _sealed(a: np.ndarray) -> bool:
 class Session:
     """One patient's procedure (or one lab experiment).
 
+    Every session is checked once, on construction: the shapes, finite values, strictly
+    increasing stamps, unit axes (within :data:`AXIS_NORM_TOLERANCE`), events in time order
+    and near a pose sample (a :class:`~fulcrum_analysis.errors.SessionFormatError` naming the
+    file otherwise); what analyses a session trusts its arrays (the core's ``trusted=True``).
+    ``_read_checked=True`` is for the readers' mapping (``build_session`` of
+    ``io/_mapping.py``, every loader's), which has refused, with messages naming the topic and
+    the message, non-finite poses, stamps out of order, quaternions off unit length and events
+    out of order: those checks are not made again (the shapes, the tip's finiteness and the
+    events' gaps still are).
+
     Attributes
     ----------
     stamp_ns : (n,) int64
@@ -253,16 +263,6 @@ class Session:
         What the reader decided about the recording and the user should know, one line each
         (e.g. analysed as a lab recording for want of biopsy events); the command line prints
         each as ``note: ...``.
-
-    Every session is checked once, on construction: the shapes, finite values, strictly
-    increasing stamps, unit axes (within :data:`AXIS_NORM_TOLERANCE`), events in time order
-    and near a pose sample (a :class:`~fulcrum_analysis.errors.SessionFormatError` naming the
-    file otherwise); what analyses a session trusts its arrays (the core's ``trusted=True``).
-    ``_read_checked=True`` is for the readers' mapping (``build_session`` of
-    ``io/_mapping.py``, every loader's), which has refused, with messages naming the topic and
-    the message, non-finite poses, stamps out of order, quaternions off unit length and events
-    out of order: those checks are not made again (the shapes, the tip's finiteness and the
-    events' gaps still are).
     """
 
     stamp_ns: npt.NDArray[np.int64]

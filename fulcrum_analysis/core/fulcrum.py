@@ -606,7 +606,7 @@ class FulcrumEstimator:
     fit_trusted : callable or None
         The same fit of a :class:`~fulcrum_analysis.session.Session`'s arrays, without checking
         them again (``trusted=True`` of the fits), the same bit for bit: what the analysis calls
-        (:meth:`fit_session_lines`). None: the analysis calls ``fit``.
+        (:meth:`FulcrumEstimator.fit_session_lines`). None: the analysis calls ``fit``.
     """
 
     name: str
