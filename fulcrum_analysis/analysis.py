@@ -33,6 +33,10 @@ of a recording are serially correlated, so ``fit.cov_serial_mm2`` (and each wind
 The result is a frozen :class:`SessionAnalysis` with a tidy per-site table
 (:meth:`SessionAnalysis.sites_frame`) and the JSON document of ``analyze --json``
 (:meth:`SessionAnalysis.to_json_dict`, schema ``data_schema/analyze-output.schema.json``).
+
+The session's arrays were checked once, when the :class:`~fulcrum_analysis.session.Session` was
+built: the core is called with ``trusted=True`` (:mod:`fulcrum_analysis.core.checks`), which
+skips its checks of them and none of its computations (the same numbers, bit for bit).
 """
 
 from __future__ import annotations
