@@ -18,6 +18,7 @@ import pytest
 
 from fulcrum_analysis.analysis import analyze_session
 from fulcrum_analysis.core import accuracy, checks, crossval, fulcrum, holds, moving
+from fulcrum_analysis.report.patient import PatientOptions, result_from_session
 from fulcrum_analysis.session import AXIS_NORM_TOLERANCE, Session
 from tests._report_sessions import make_session
 
@@ -130,6 +131,7 @@ def test_the_analysis_checks_no_per_sample_array_again(monkeypatch: pytest.Monke
     s = _session_off_unit(n=3000)
     for kwargs in ({}, {"estimator": "robust"}, {"fulcrum_from": "cross", "window_s": 60.0}):
         analyze_session(s, **kwargs)  # type: ignore[arg-type]
+    result_from_session(s, PatientOptions(), file_name="s.mcap")  # the report's, tracker too
     assert checked  # the spies are called: the checks of A and the cores remain
     assert set(checked) <= {"fulcrum_mm", "event_t_s", "length_mm", "fulcrum_cov_mm2"}
     before = len(checked)

@@ -355,8 +355,8 @@ def result_from_session(
     tracked, moving_json = None, None
     if opts.window_s is not None:
         try:
-            moving = track_fulcrum(
-                session.t_s, session.wrist_mm, session.axis, window_s=opts.window_s
+            moving = track_fulcrum(  # a Session's arrays: checked where it was built
+                session.t_s, session.wrist_mm, session.axis, window_s=opts.window_s, trusted=True
             )
         except FulcrumAnalysisError as err:
             # the whole-session fit may still stand when the sliding windows do not: say so
