@@ -1,9 +1,11 @@
 """Lab recordings: rosbag2 folders (sqlite3, mcap), ROS 1 bags, TF trees, tool conventions.
 
-The round trips take the default cohort's first session (``simulate_patient(0, 0)``, the
-``patient-01.mcap`` of ``simulate cohort``), write it with rosbags' own serialisers and writers in
-each layout a lab may have, and check that ``analyze`` finds the same fulcrum A and the same tip
-errors eps as on the toolkit's own file, to 1e-6 mm.
+The round trips take the default cohort's first patient (``simulate_patient(0, 0)``, the
+``patient-01.mcap`` of ``simulate cohort``) sampled at 30 Hz instead of 150 (23,000 poses: the
+same procedure, its 15 cores and its fulcrum; rosbags' serialisers write a message in Python, and
+the full rate made this module half a minute of the suite), write it with rosbags' own
+serialisers and writers in each layout a lab may have, and check that ``analyze`` finds the same
+fulcrum A and the same tip errors eps as on the toolkit's own file, to 1e-6 mm.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from fulcrum_analysis.io import (
 )
 from fulcrum_analysis.session import BiopsyEvent, Session
 from fulcrum_analysis.sim.cohort import simulate_patient
+from fulcrum_analysis.sim.procedure import ProcedureParams
 
 from ._bags import _T as T
 from ._bags import KINDS, TF, pose_streams, write_bag
@@ -40,7 +43,7 @@ runner = CliRunner()
 
 @pytest.fixture(scope="module")
 def first(tmp_path_factory: pytest.TempPathFactory) -> tuple[Session, Path]:
-    session = simulate_patient(0, 0)
+    session = simulate_patient(0, 0, procedure=ProcedureParams(rate_hz=30.0))
     path = tmp_path_factory.mktemp("cohort") / "patient-01.mcap"
     write_session(session, path)
     return session, path
