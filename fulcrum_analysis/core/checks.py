@@ -35,6 +35,7 @@ __all__ = [
     "Range",
     "check_option",
     "finite",
+    "lines",
     "normalised",
     "option_problem",
     "points",
@@ -198,6 +199,18 @@ def normalised(axis: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """
     arr = np.asarray(axis, dtype=np.float64)
     return arr / _row_norms(arr)[:, None]
+
+
+def lines(
+    wrist_mm: npt.ArrayLike, axis: npt.ArrayLike, *, trusted: bool = False
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The lines ``(W_i, u_i)`` as the core fits them: the wrists (n, 3) and unit axes (n, 3),
+    checked by :func:`points` and :func:`unit_axes`; ``trusted`` (a Session's arrays, the module
+    docstring): not checked, the axes normalised all the same (:func:`normalised`)."""
+    if trusted:
+        return np.asarray(wrist_mm, dtype=np.float64), normalised(axis)
+    wrist = points("wrist_mm", wrist_mm)
+    return wrist, unit_axes("axis", axis, wrist.shape[0])
 
 
 def _row_norms(arr: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:

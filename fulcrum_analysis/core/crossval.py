@@ -112,14 +112,8 @@ def leave_one_out_fulcrum(
     IllConditionedError
         A fold with too few lines left or (nearly) parallel axes; the message names the core.
     """
-    if trusted:
-        wrist = np.asarray(wrist_mm, dtype=np.float64)
-        n = wrist.shape[0]
-        u = checks.normalised(axis)
-    else:
-        wrist = checks.points("wrist_mm", wrist_mm)
-        n = wrist.shape[0]
-        u = checks.unit_axes("axis", axis, n)
+    wrist, u = checks.lines(wrist_mm, axis, trusted=trusted)
+    n = wrist.shape[0]
     t = np.asarray(t_s, dtype=np.float64)
     ev = np.asarray(event_t_s, dtype=np.float64).reshape(-1)
     if not trusted:

@@ -310,17 +310,6 @@ def _weighted_point(
         return ref
 
 
-def _check_lines(
-    wrist_mm: npt.ArrayLike, axis: npt.ArrayLike, trusted: bool = False
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """The wrists and the unit axes (``trusted``: a Session's, normalised unchecked)."""
-    if trusted:
-        return np.asarray(wrist_mm, dtype=np.float64), checks.normalised(axis)
-    wrist = checks.points("wrist_mm", wrist_mm)
-    u = checks.unit_axes("axis", axis, wrist.shape[0])
-    return wrist, u
-
-
 def _solve(
     wrist: npt.NDArray[np.float64],
     u: npt.NDArray[np.float64],
@@ -426,7 +415,7 @@ def fit_fulcrum(
     IllConditionedError
         Fewer than :data:`MIN_LINES` lines, or (nearly) parallel axes (see the module docstring).
     """
-    wrist, u = _check_lines(wrist_mm, axis, trusted)
+    wrist, u = checks.lines(wrist_mm, axis, trusted=trusted)
     w = checks.weights(weights, wrist.shape[0])
     check_option("max_condition", max_condition, Range(1.0, low_open=True))
     return _solve(wrist, u, w, max_condition)
@@ -514,7 +503,7 @@ def fit_fulcrum_robust(
     IllConditionedError
         No usable pair of lines, or fewer than :data:`MIN_LINES` inliers, or parallel inliers.
     """
-    wrist, u = _check_lines(wrist_mm, axis, trusted)
+    wrist, u = checks.lines(wrist_mm, axis, trusted=trusted)
     n = wrist.shape[0]
     check_option("n_trials", n_trials, AT_LEAST_ONE)
     check_option("score_lines", score_lines, AT_LEAST_ONE)

@@ -605,14 +605,9 @@ def track_fulcrum(
     """
     u_in = np.asarray(axis, dtype=np.float64)
     t = np.asarray(t_s, dtype=np.float64)
-    if trusted:
-        wrist = np.asarray(wrist_mm, dtype=np.float64)
-        n = wrist.shape[0]
-        u = checks.normalised(u_in)
-    else:
-        wrist = checks.points("wrist_mm", wrist_mm)
-        n = wrist.shape[0]
-        u = checks.unit_axes("axis", u_in, n)
+    wrist, u = checks.lines(wrist_mm, u_in, trusted=trusted)
+    n = wrist.shape[0]
+    if not trusted:
         if t.shape != (n,):
             raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
         checks.finite("t_s", t)
