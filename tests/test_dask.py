@@ -25,6 +25,7 @@ from fulcrum_analysis.io import write_session
 from fulcrum_analysis.report.cohort import report_cohort
 from fulcrum_analysis.report.patient import PatientOptions
 from tests._report_sessions import make_session
+from tests.test_processes import sigint_as_in_a_terminal
 
 distributed = pytest.importorskip("distributed")
 #: a real cluster of worker processes: minutes on 2 cores, left out by ``-m "not slow"``
@@ -152,7 +153,7 @@ def test_ctrl_c_with_a_scheduler_ends_at_once(cluster: Any, cohort: Path, tmp_pa
         [sys.executable, "-c", "from fulcrum_analysis.cli import main; main()", "report",
          str(cohort), "-o", str(tmp_path / "r"), "--scheduler", cluster.scheduler_address],
         cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        start_new_session=True,
+        start_new_session=True, preexec_fn=sigint_as_in_a_terminal,
     )  # fmt: skip
     try:
         with distributed.Client(cluster.scheduler_address, set_as_default=False) as client:

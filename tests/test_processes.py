@@ -28,6 +28,14 @@ REPO = Path(__file__).resolve().parents[1]
 DEADLINE_S = 5.0
 
 
+def sigint_as_in_a_terminal() -> None:
+    """In the child, before it runs: Ctrl-C's signal handled by default, as a terminal's
+    command has it. A suite started in the background (``nohup ... &``, some CI runners) has
+    SIGINT ignored, every child inherits that, and Python then installs no handler of its own:
+    the signal these tests send would be ignored, and the command run to its end."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(args: list[str], cwd: Path) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     return subprocess.Popen(
@@ -38,6 +46,7 @@ def _start(args: list[str], cwd: Path) -> subprocess.Popen[str]:
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        preexec_fn=sigint_as_in_a_terminal,
     )
 
 
