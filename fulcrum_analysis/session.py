@@ -8,7 +8,7 @@ really immutable and can be shared between threads and analyses without copies.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import InitVar, dataclass, field
+from dataclasses import KW_ONLY, InitVar, dataclass, field
 from types import MappingProxyType
 
 import numpy as np
@@ -275,6 +275,7 @@ class Session:
     source_path: str | None = None
     salvage: SalvageReport | None = None
     notes: tuple[str, ...] = ()
+    _: KW_ONLY  # what follows is the readers' (io/_mapping's build_session), never positional
     _read_checked: InitVar[bool] = False
 
     def __post_init__(self, _read_checked: bool) -> None:
@@ -369,7 +370,7 @@ class Session:
         return (
             Session,
             (self.stamp_ns, self.wrist_mm, self.axis, self.tip_mm, self.events,
-             dict(self.metadata), dict(self.truth), self.source_path, self.salvage),
+             dict(self.metadata), dict(self.truth), self.source_path, self.salvage, self.notes),
         )  # fmt: skip
 
     # -- derived views -------------------------------------------------------------------

@@ -104,6 +104,9 @@ def test_a_read_session_is_checked_once_by_the_reader(tmp_path, monkeypatch) -> 
         SessionFormatError, match=r"tip_mm is not finite \(NaN or Inf\) at sample 2"
     ):
         Session(s.stamp_ns, s.wrist_mm, s.axis, tip, s.events, _read_checked=True)
+    # the readers' flag is keyword-only: a Session built by position is checked whole
+    with pytest.raises(TypeError, match="positional"):
+        Session(s.stamp_ns, s.wrist_mm, 2.0 * s.axis, s.tip_mm, (), {}, {}, None, None, (), True)
 
 
 def test_session_rejects_non_unit_axis() -> None:
@@ -126,8 +129,12 @@ def test_session_pickles_through_the_constructor() -> None:
 
     from fulcrum_analysis.session import TruthSeries
 
-    s = _session(truth={"fulcrum": TruthSeries(np.arange(2), np.ones((2, 3)))})
+    s = _session(
+        truth={"fulcrum": TruthSeries(np.arange(2), np.ones((2, 3)))},
+        notes=("analysed as a lab recording",),
+    )
     back = pickle.loads(pickle.dumps(s))
+    assert back.notes == ("analysed as a lab recording",)  # the reader's notes come back too
     np.testing.assert_array_equal(back.wrist_mm, s.wrist_mm)
     assert back.events == s.events and dict(back.metadata) == {"patient_id": "P01"}
     np.testing.assert_array_equal(back.truth["fulcrum"].values, np.ones((2, 3)))

@@ -1,12 +1,13 @@
 """The checks of every layer: option values (one wording for the library and the command line)
 and the core's arrays (shapes, finiteness, unit axes, weights).
 
-The core functions that take a session's arrays check them (:func:`points`, :func:`unit_axes`,
-the times' shape and order) unless called with ``trusted=True``: the arrays are then those of a
-:class:`~fulcrum_analysis.session.Session`, checked once where it was built, and the function
-skips those checks but none of its computations (the axes are still normalised, by
-:func:`normalised`, the same operations as :func:`unit_axes`), so that what it returns is the
-same, bit for bit. The analysis (:func:`fulcrum_analysis.analysis.analyze_session`) calls them so.
+The core functions with a ``trusted`` parameter check the session's arrays they are given
+(:func:`points`, :func:`unit_axes`, the times' shape and order) unless called with
+``trusted=True``: the arrays are then those of a :class:`~fulcrum_analysis.session.Session`,
+checked where it was built, and the function skips those checks but none of its computations
+(the axes are still normalised, by :func:`normalised`, the same operations as
+:func:`unit_axes`), so that what it returns is the same, bit for bit. The analysis
+(:func:`fulcrum_analysis.analysis.analyze_session`) calls them so.
 
 :func:`check_option` raises with ``"name: expected ..., got ..."`` (after MNE-Python's
 ``_check_option``); :func:`option_problem` gives the ``"expected ..., got ..."`` part alone (the

@@ -524,7 +524,7 @@ class _RunningSums:
         a, n = self.last, self.t.shape[0]
         hi = min(last + 1, n)  # one sample more for the pair (last - 1, last)
         raw = self.axis[a:hi]
-        uu = raw / np.sqrt(np.einsum("ij,ij->i", raw, raw))[:, None]
+        uu = checks.normalised(raw)
         d = self.wrist[a:hi] - self.ref
         p = d - uu * np.einsum("ij,ij->i", uu, d)[:, None]
         k = last - a
@@ -636,7 +636,7 @@ def track_fulcrum(
     m = ends.size
 
     try:  # reference point: the session's fulcrum (keeps the sums small), else the mean wrist;
-        # the arrays are checked above: only the fit's normalisation of u (not a check) remains
+        # the arrays are checked above (or trusted): only the fit's normalisation of u remains
         ref = fit_fulcrum(wrist, u, max_condition=max_condition, trusted=True).fulcrum_mm
     except FulcrumAnalysisError:
         ref = wrist.mean(axis=0)
@@ -783,9 +783,8 @@ def track_fulcrum_forgetting(
     FulcrumTrajectory
         From the first sample one time constant after the start; ``time_constant_s`` set.
     """
-    wrist = checks.points("wrist_mm", wrist_mm)
+    wrist, u = checks.lines(wrist_mm, axis)
     n = wrist.shape[0]
-    u = checks.unit_axes("axis", axis, n)
     t = np.asarray(t_s, dtype=np.float64)
     if t.shape != (n,):
         raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
