@@ -2,20 +2,21 @@
 
 The opens and the bytes read of every file under the test's folder (recordings, the URDF),
 counted in-process around typer's CliRunner: ``open`` and ``io.open`` (``pathlib`` opens through
-the latter), ``os.pread`` and the ``mmap`` of the MCAP reader and of the rosbag2 databases
-(whose whole mapping counts as read: SQLite reads its pages from it, ``io/sources/
-_mapped_sqlite``). One pass is one open and between 0.99 and 1.05 times the file's size read:
-the report's SHA-256 comes from the bytes the reader reads (``io/_digest``), not from a read of
-its own.
+the latter), ``os.pread`` and the MCAP reader's ``mmap`` (whose whole mapping counts as read).
+One pass is one open and between 0.99 and 1.05 times the file's size read: the report's SHA-256
+comes from the bytes the reader reads (``io/_digest``), not from a read of its own.
 
 Counted: an MCAP file through ``analyze``, ``validate``, ``report`` and ``report
 --kinematic-sd`` (a joint log, and its URDF read once), an MCAP file the report refuses (its
-``--salvage`` hint walks the open file), a rosbag2 folder of sqlite3 storage (its
-``metadata.yaml`` and its database) and a ROS 1 bag, a CSV of poses and a PLUS file through
-``analyze``, ``validate`` and ``report``.
+``--salvage`` hint walks the open file), and a ROS 1 bag, a CSV of poses and a PLUS file
+through ``analyze``, ``validate`` and ``report``.
 
 Not counted, and why:
 
+- a rosbag2 folder: SQLite (through apsw, in C) reads its database file itself, page by page
+  in b-tree order, outside Python's ``open`` (a digest while reading would need an SQLite VFS
+  of ours), and rosbags reads ``metadata.yaml`` beside our own look at it; the report hashes
+  the folder's files after reading them (``io._digest.file_sha256``: a second pass).
 - an MCAP file refused in the middle of its data section (a chunk whose CRC does not match):
   the hint's salvaging walk reads again what the refused walk had read before the damage (the
   walk keeps no copy of the chunks it handed on, and the hint's counts need every chunk;
@@ -48,7 +49,6 @@ from typer.testing import CliRunner
 from fulcrum_analysis.cli import app
 from fulcrum_analysis.io import write_session
 from fulcrum_analysis.io.mcap import _salvage_walk as _mcap
-from fulcrum_analysis.io.sources import _mapped_sqlite
 from tests._bags import pose_streams, write_bag
 from tests._report_sessions import make_session
 from tests._robots import FREE_WRIST
@@ -63,7 +63,6 @@ class _Counts:
         self.root = os.path.realpath(root)
         self.opens: collections.Counter[str] = collections.Counter()
         self.read: collections.Counter[str] = collections.Counter()
-        self.mapped: collections.Counter[str] = collections.Counter()
         self.fds: dict[int, str] = {}
 
     def mine(self, path: Any) -> str | None:
@@ -132,7 +131,6 @@ def counting(root: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[_Counts]:
         m = real_mmap(fd, length, *a, **k)
         if fd in counts.fds:
             counts.read[counts.fds[fd]] += len(m)
-            counts.mapped[counts.fds[fd]] += 1
         return m
 
     with monkeypatch.context() as m:
@@ -140,8 +138,7 @@ def counting(root: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[_Counts]:
         m.setattr(io, "open", open_)  # pathlib's Path.open
         m.setattr(os, "pread", pread)
         shim = types.SimpleNamespace(mmap=mmap_, ACCESS_READ=mmap.ACCESS_READ)
-        m.setattr(_mcap, "mmap", shim)  # the readers' own, not the module everyone uses
-        m.setattr(_mapped_sqlite, "mmap", shim)
+        m.setattr(_mcap, "mmap", shim)  # the reader's own, not the module everyone uses
         yield counts
 
 
@@ -293,56 +290,3 @@ def test_report_reads_other_containers_once(
         sha = {p["file"]: p["sha256"] for p in summary["provenance"]["inputs"]}
         for f in mine:  # the digest while reading is that of the file's bytes
             assert sha[f.name] == hashlib.sha256(f.read_bytes()).hexdigest()
-
-
-def _folder_sha256(folder: Path) -> str:
-    """The digest of a folder as the report defines it: its files' names and bytes, in name
-    order (computed here with hashlib alone)."""
-    import hashlib
-
-    digest = hashlib.sha256()
-    for f in sorted(p for p in folder.iterdir() if p.is_file()):
-        digest.update(f.name.encode() + b"\x00" + f.read_bytes())
-    return digest.hexdigest()
-
-
-@pytest.fixture()
-def rosbag2(tmp_path: Path) -> Path:
-    """A rosbag2 folder of sqlite3 storage (its metadata.yaml and one database), in a cohort."""
-    (tmp_path / "folders").mkdir()
-    session = make_session("patient-05", n=800, seed=5)
-    return write_bag(tmp_path / "folders" / "patient-05", "sqlite3", pose_streams(session))
-
-
-def test_a_rosbag2_folder_is_read_once_by_analyze_and_validate(
-    rosbag2: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    files = sorted(rosbag2.iterdir())
-    assert [f.name for f in files] == ["metadata.yaml", "patient-05.db3"]
-    for command in (["analyze", str(rosbag2), "--window-s", "4"], ["validate", str(rosbag2)]):
-        with counting(tmp_path, monkeypatch) as counts:
-            res = runner.invoke(app, command)
-        assert res.exit_code == 0, (command, res.output)
-        _one_pass(counts, *files)  # metadata.yaml read whole, the database mapped whole
-        # SQLite read the database from that mapping (not the file itself, outside Python)
-        assert dict(counts.mapped) == {os.path.realpath(files[1]): 1}, dict(counts.mapped)
-
-
-@pytest.mark.slow
-def test_the_report_reads_a_rosbag2_folder_once(
-    rosbag2: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    (rosbag2 / "notes.txt").write_text("not read by the reader: hashed all the same\n")
-    files = sorted(rosbag2.iterdir())
-    out = tmp_path / "report"
-    with counting(tmp_path, monkeypatch) as counts:
-        res = runner.invoke(app, ["report", str(rosbag2.parent), "-o", str(out), "-j", "1",
-                                  "--window-s", "4"])  # fmt: skip
-    assert res.exit_code == 0, res.output
-    summary = json.loads((out / "summary.json").read_text())
-    assert not summary["failed"], summary["failed"]
-    _one_pass(counts, *files)
-    assert dict(counts.mapped) == {os.path.realpath(rosbag2 / "patient-05.db3"): 1}
-    (entry,) = summary["provenance"]["inputs"]
-    assert entry["file"] == rosbag2.name
-    assert entry["sha256"] == _folder_sha256(rosbag2)

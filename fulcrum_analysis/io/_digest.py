@@ -6,11 +6,8 @@ inside the block (the MCAP reader, the ROS 1 bag reader, the CSV and PLUS reader
 feeds every byte read in file order to the digest (what is read ahead, such as an MCAP footer
 and summary or a bag's index, is held until the digest reaches it). :meth:`Hashing.hexdigest`
 then reads only what the reader did not (the rest of a file refused half way, the image data of
-a PLUS file). A rosbag2 folder's reader hands the :class:`HashingFolder` of
-:func:`hashing_folder_for` what it read of each file (``metadata.yaml``'s bytes, a mapping of each
-database), and the folder's digest (:func:`file_sha256`'s form) is taken from them, the files it
-did not read read then; a recording no reader of ours opened is hashed on its own, by
-:func:`file_sha256`.
+a PLUS file); a recording no reader of ours opened (a rosbag2 folder: SQLite and rosbags read
+its files) is hashed on its own, by :func:`file_sha256`.
 """
 
 from __future__ import annotations
@@ -29,11 +26,9 @@ from typing import BinaryIO
 __all__ = [
     "Hashing",
     "HashingFile",
-    "HashingFolder",
     "file_sha256",
     "hashing",
     "hashing_file_for",
-    "hashing_folder_for",
     "open_hashed",
     "read_hashed",
 ]
@@ -71,12 +66,10 @@ class HashingFile:
             self._feed(pos, b)
         return b
 
-    def feed_mapped(self, mapped: mmap.mmap, offset: int = 0) -> None:
-        """Hash the file from a read-only mapping of it from ``offset`` on (what a walk over
-        the mapping reads: nothing is read twice, nothing is copied into memory); ``offset``
-        at most what the digest has reached."""
-        assert offset <= self._done
-        self._feed(offset, mapped)
+    def feed_mapped(self, mapped: mmap.mmap) -> None:
+        """Hash the file from a read-only mapping of all of it (what a walk over the mapping
+        reads: nothing is read twice, nothing is copied into memory)."""
+        self._feed(0, mapped)
 
     def readline(self, limit: int = -1) -> bytes:
         pos = self._pos
@@ -137,48 +130,12 @@ class HashingFile:
         return self._f.closed
 
 
-class HashingFolder:
-    """The digest of a folder (:func:`file_sha256`'s form) from what its reader read.
-
-    The reader hands on each file it reads whole (:meth:`feed`: its bytes, or a read-only
-    mapping of it, kept open until :meth:`complete`); :meth:`complete`, called before a mapping
-    handed on is closed, hashes the folder's files in name order from what was handed on and
-    reads the others (files the reader has no use for) then.
-    """
-
-    def __init__(self, path: str) -> None:
-        self.path = path
-        self._held: dict[str, bytes | mmap.mmap] = {}
-        self.finished: str | None = None
-
-    def feed(self, file: str | os.PathLike[str], content: bytes | mmap.mmap) -> None:
-        """``content``: all of ``file`` (a file of the folder), as read by the reader."""
-        if self.finished is None:
-            self._held[os.path.basename(os.fspath(file))] = content
-
-    def hexdigest(self) -> str:
-        """The folder's digest (once); raises OSError if a file not handed on cannot be read."""
-        if self.finished is None:
-            held, self._held = self._held, {}
-            self.finished = _folder_sha256(Path(self.path), held)
-        return self.finished
-
-    def complete(self) -> None:
-        """Take the digest now, while what was handed on is open (an error is left for
-        :meth:`hexdigest` to raise: the files are then read on their own)."""
-        if self.finished is None:
-            try:
-                self.hexdigest()
-            except OSError:
-                self._held = {}
-
-
 class Hashing:
     """The digest of one recording, collected while it is read (see :func:`hashing`)."""
 
     def __init__(self, path: str) -> None:
         self.path = os.path.realpath(path)
-        self.file: HashingFile | HashingFolder | None = None
+        self.file: HashingFile | None = None
         self._value: str | None = None
 
     def hexdigest(self) -> str:
@@ -186,7 +143,7 @@ class Hashing:
         if self._value is None:
             if self.file is not None:
                 self._value = self.file.hexdigest()
-            else:  # not read by a reader of ours: hashed on its own
+            else:  # not read by a reader of ours (a rosbag2 folder): hashed on its own
                 self._value = file_sha256(self.path)
         return self._value
 
@@ -196,31 +153,16 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
 
     A folder (a rosbag2 recording) hashes the names and bytes of its files, in name order.
     """
+    digest = hashlib.sha256()
     p = Path(path)
-    if p.is_dir():
-        return _folder_sha256(p, {})
-    digest = hashlib.sha256()
-    _update_from(digest, p)
+    files = sorted(f for f in p.iterdir() if f.is_file()) if p.is_dir() else [p]
+    for name in files:
+        if p.is_dir():
+            digest.update(name.name.encode("utf-8") + b"\x00")
+        with open(name, "rb") as f:
+            for block in iter(lambda: f.read(_BLOCK), b""):
+                digest.update(block)
     return digest.hexdigest()
-
-
-def _folder_sha256(folder: Path, held: dict[str, bytes | mmap.mmap]) -> str:
-    """:func:`file_sha256` of a folder, the files named in ``held`` hashed from it."""
-    digest = hashlib.sha256()
-    for name in sorted(f for f in folder.iterdir() if f.is_file()):
-        digest.update(name.name.encode("utf-8") + b"\x00")
-        content = held.get(name.name)
-        if content is None:
-            _update_from(digest, name)
-        else:
-            digest.update(content)
-    return digest.hexdigest()
-
-
-def _update_from(digest: hashlib._Hash, path: Path) -> None:
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(_BLOCK), b""):
-            digest.update(block)
 
 
 _current: contextvars.ContextVar[Hashing | None] = contextvars.ContextVar(
@@ -246,17 +188,6 @@ def hashing_file_for(path: str, f: BinaryIO) -> BinaryIO | HashingFile:
     if h is None or h.file is not None or os.path.realpath(path) != h.path:
         return f
     h.file = HashingFile(f)
-    return h.file
-
-
-def hashing_folder_for(path: str | os.PathLike[str]) -> HashingFolder | None:
-    """The :class:`HashingFolder` to hand the files of the folder ``path`` to, if a
-    :func:`hashing` block wants its digest and no reader has opened it yet in that block."""
-    h = _current.get()
-    spath = os.fspath(path)
-    if h is None or h.file is not None or os.path.realpath(spath) != h.path:
-        return None
-    h.file = HashingFolder(spath)
     return h.file
 
 

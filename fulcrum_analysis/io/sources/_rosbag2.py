@@ -5,21 +5,14 @@ the checks of :mod:`fulcrum_analysis.io._rosbag2` (counts, type hashes, what com
 may inflate to) and a look at every ``messages`` row's types. Uncompressed storage is read in
 bulk: sqlite3 by SQL aggregates (a few Python objects per query, not one per message), mcap by
 our own MCAP reader; compressed storage through rosbags' per-message iteration.
-
-One pass (issue 23): ``metadata.yaml`` is read once, and rosbags parses the same bytes; each
-sqlite3 database is opened once and mapped, SQLite reads its pages from the mapping
-(:mod:`._mapped_sqlite`) and the report's digest of the folder is taken from the same bytes
-(``io/_digest.HashingFolder``).
 """
 
 from __future__ import annotations
 
-import io
 import itertools
 import os
 import warnings
 from collections.abc import Iterator, Mapping
-from contextlib import suppress
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -28,7 +21,6 @@ import numpy as np
 import numpy.typing as npt
 
 from fulcrum_analysis.errors import CorruptFileError
-from fulcrum_analysis.io._digest import HashingFolder, hashing_folder_for
 from fulcrum_analysis.io._rosbag2 import (
     check_inflated_size,
     check_type_hashes,
@@ -37,7 +29,6 @@ from fulcrum_analysis.io._rosbag2 import (
     stored_definitions,
 )
 from fulcrum_analysis.io.mcap import McapChannel, McapReader, McapSchema, MessageBatch
-from fulcrum_analysis.io.sources._mapped_sqlite import VFS_NAME, map_database, unmap_database
 from fulcrum_analysis.io.sources._protocol import RawBatch, SinkFn, Topic
 from fulcrum_analysis.io.sources._rosbags import _BATCH, _flush, _rosbags_errors, _RosbagsSource
 
@@ -68,14 +59,9 @@ class Rosbag2Source(_RosbagsSource):
             raise
 
     def _open(self, path: Path) -> Any:
-        # metadata.yaml read once: its storage, what it says, rosbags' parse, the digest
-        raw = (path / "metadata.yaml").read_bytes()
-        folder = hashing_folder_for(path)
-        if folder is not None:
-            folder.feed(path / "metadata.yaml", raw)
-        storage = _storage_of(raw)
+        storage = _storage_of(path / "metadata.yaml")
         self.kind = f"rosbag2 ({storage})" if storage else "rosbag2"
-        meta = _metadata_of(raw)
+        meta = _metadata_of(path / "metadata.yaml")
         names = meta.get("relative_file_paths") or []
         self.data_files = [path / Path(str(n)).name for n in names if isinstance(n, str)]
         mode = str(meta.get("compression_mode") or "").lower()
@@ -87,7 +73,7 @@ class Rosbag2Source(_RosbagsSource):
                 if file.is_file():
                     with file.open("rb") as f:
                         left -= check_inflated_size(f, left, file, "the compressed data file")
-        return _rosbag2_reader(path, raw, folder)
+        return _rosbag2_reader(path)
 
     def _measure_messages(self) -> None:
         left = self.budget
@@ -315,19 +301,15 @@ def _read_sqlite_rows(db: Any, tid: int, cid: int, first: int, sink: SinkFn) -> 
     return done - first
 
 
-def _rosbag2_reader(path: Path, metadata: bytes, folder: HashingFolder | None) -> Any:
-    """rosbags' rosbag2 reader, whose sqlite3 storage opens without counting the messages,
-    reads its database from a mapping, and parses the ``metadata`` bytes already read.
+def _rosbag2_reader(path: Path) -> Any:
+    """rosbags' rosbag2 reader, whose sqlite3 storage opens without counting the messages.
 
     rosbags' sqlite3 storage counts every topic's messages when it opens (a join over the
     whole table and a second scan: as long as our whole read of the topic), for counts the
     reader takes from ``metadata.yaml`` anyway. Here it checks the tables as rosbags does (with
     its errors), and :meth:`open_fully` runs rosbags' own open before rosbags' per-message
-    reading (compressed bags). Its database is opened once and mapped, SQLite reads it from
-    the mapping (:mod:`._mapped_sqlite`), and the mapping is handed to the digest of the
-    folder (``folder``), which is taken before the mapping closes.
+    reading (compressed bags).
     """
-    import apsw
     from rosbags.rosbag2 import Reader
     from rosbags.rosbag2.errors import ReaderError
     from rosbags.rosbag2.reader import DirectoryReader
@@ -335,44 +317,6 @@ def _rosbag2_reader(path: Path, metadata: bytes, folder: HashingFolder | None) -
 
     class QuickSqlite3(Sqlite3Reader):
         complete = False
-        mapping: Any = None
-
-        def open(self) -> None:
-            name = str(self.path)
-            # a name SQLite's URI would read otherwise, or not a file of ours: rosbags' open
-            if not isinstance(self.path, Path) or set(name) & set("%?#"):
-                super().open()
-                return
-            self.mapping = map_database(name)
-            if self.mapping is None:
-                super().open()
-                return
-            if folder is not None and Path(name).parent == path:
-                folder.feed(name, self.mapping)
-            try:  # rosbags' open, through the mapping
-                self.dbconn = apsw.Connection(
-                    f"file:{name}?immutable=1",
-                    flags=apsw.SQLITE_OPEN_READONLY | apsw.SQLITE_OPEN_URI,
-                    vfs=VFS_NAME,
-                )
-                self._open()
-            except BaseException as err:
-                with suppress(Exception):
-                    self.close()
-                if isinstance(err, apsw.Error):
-                    raise ReaderError(f"Cannot open database {self.path}: {err}") from err
-                raise
-
-        def close(self) -> None:
-            try:
-                if self.dbconn is not None:
-                    super().close()
-            finally:
-                mapping, self.mapping = self.mapping, None
-                if mapping is not None:
-                    if folder is not None:
-                        folder.complete()  # the digest from the mapping, before it closes
-                    unmap_database(str(self.path), mapping)
 
         def _open(self) -> None:
             if self.complete:
@@ -396,46 +340,19 @@ def _rosbag2_reader(path: Path, metadata: bytes, folder: HashingFolder | None) -
             {**DirectoryReader.STORAGE_PLUGINS, "sqlite3": QuickSqlite3}
         )
 
-        def __init__(self, where: Path) -> None:
-            super().__init__(where)
-            self.path = _read_metadata_from(where, metadata)
-
     class QuickReader(Reader):
         STORAGE_PLUGINS = MappingProxyType({**Reader.STORAGE_PLUGINS, "dir": QuickDirectory})
 
     return QuickReader(path)
 
 
-def _text(raw: bytes, encoding: str | None = None, errors: str | None = None) -> str:
-    """``raw`` as ``Path.read_text(encoding, errors)`` would read it from a file."""
-    return io.TextIOWrapper(io.BytesIO(raw), encoding=encoding, errors=errors).read()
-
-
-def _read_metadata_from(folder: Path, raw: bytes) -> Path:
-    """``folder``, whose ``metadata.yaml`` reads as ``raw`` (the bytes already read) when
-    rosbags reads it (``(folder / "metadata.yaml").read_text()``); any other path in it is
-    a plain path."""
-    base: Any = type(folder)
-
-    class Metadata(base):
-        def read_text(self, encoding: str | None = None, errors: str | None = None) -> str:
-            return _text(raw, encoding, errors)
-
-    class Folder(base):
-        def __truediv__(self, key: Any) -> Path:
-            child = folder / key
-            return Metadata(child) if key == "metadata.yaml" else child
-
-    return Folder(folder)
-
-
-def _metadata_of(raw: bytes) -> dict[str, Any]:
-    """The ``rosbag2_bagfile_information`` of a ``metadata.yaml``'s bytes ({} if it does not
-    parse: rosbags says why when it opens the folder)."""
+def _metadata_of(metadata: Path) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` of a ``metadata.yaml`` ({} if it does not parse:
+    rosbags says why when it opens the folder)."""
     import yaml
 
     try:
-        doc = yaml.safe_load(_text(raw, "utf-8"))
+        doc = yaml.safe_load(metadata.read_text(encoding="utf-8"))
         info = doc["rosbag2_bagfile_information"]
     except Exception:
         return {}
@@ -461,10 +378,9 @@ def _check_rows(db: Any, file: Path) -> None:
         )
 
 
-def _storage_of(raw: bytes) -> str:
-    """The ``storage_identifier`` of a rosbag2 ``metadata.yaml``'s bytes (``sqlite3``,
-    ``mcap``)."""
-    for line in _text(raw, "utf-8", "replace").splitlines():
+def _storage_of(metadata: Path) -> str:
+    """The ``storage_identifier`` of a rosbag2 ``metadata.yaml`` (``sqlite3``, ``mcap``)."""
+    for line in metadata.read_text(encoding="utf-8", errors="replace").splitlines():
         key, _, value = line.strip().partition(":")
         if key == "storage_identifier":
             return value.strip().strip("'\"")
