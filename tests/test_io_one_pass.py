@@ -15,8 +15,10 @@ Not counted, and why:
 
 - a rosbag2 folder: SQLite (through apsw, in C) reads its database file itself, page by page
   in b-tree order, outside Python's ``open`` (a digest while reading would need an SQLite VFS
-  of ours), and rosbags reads ``metadata.yaml`` beside our own look at it; the report hashes
-  the folder's files after reading them (``io._digest.file_sha256``: a second pass).
+  of ours serving pages from a mapping, and a database shrinking while mapped would then crash
+  the process: docs/design/reading.md), and rosbags reads ``metadata.yaml`` beside our own
+  look at it; the report hashes the folder's files after reading them
+  (``io._digest.file_sha256``: a second pass).
 - an MCAP file refused in the middle of its data section (a chunk whose CRC does not match):
   the hint's salvaging walk reads again what the refused walk had read before the damage (the
   walk keeps no copy of the chunks it handed on, and the hint's counts need every chunk;
