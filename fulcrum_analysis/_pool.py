@@ -113,13 +113,35 @@ def _start_server_deaf_to_ctrl_c() -> None:
     forkserver.set_forkserver_preload([__name__])  # takes effect when the server starts
     with _callers_main_told():
         if threading.current_thread() is not threading.main_thread():
-            forkserver.ensure_running()
+            _ensure_running(forkserver)
             return
         old = signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
-            forkserver.ensure_running()
+            _ensure_running(forkserver)
         finally:
             signal.signal(signal.SIGINT, old)
+
+
+def _ensure_running(forkserver: Any) -> None:
+    """``forkserver.ensure_running()``, and a one-line error when the server's Unix socket,
+    made in the temporary folder, cannot be: its path is limited to about 100 bytes, and a long
+    ``TMPDIR`` (a deep test folder, some cluster set-ups) leaves too few for the name."""
+    try:
+        forkserver.ensure_running()
+    except OSError as err:
+        if "AF_UNIX path too long" not in str(err):
+            raise
+        import tempfile
+
+        # imported here: the server preloads this module, which imports nothing of the package
+        from fulcrum_analysis.errors import InvalidInputError
+
+        tmp = tempfile.gettempdir()
+        raise InvalidInputError(
+            f"cannot start the worker processes: the temporary folder {tmp} ({len(tmp)} "
+            "characters) is too long a path for the socket that starts them; set TMPDIR to a "
+            "shorter folder (such as /tmp)"
+        ) from None
 
 
 @contextmanager

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import nbformat
@@ -62,8 +64,18 @@ def _execute(folder: Path, path: Path) -> _background.Command:
     cwd, tmp = folder / "cwd", folder / "tmp"
     cwd.mkdir()
     tmp.mkdir()
-    args = [sys.executable, "-c", _EXECUTE, *map(str, (path, cwd, tmp, folder / "run.ipynb"))]
+    # the kernel's TMPDIR by a short name: the forkserver's Unix socket is made in it, and its
+    # path is limited to about 100 bytes, which a test's folder under pytest's can exceed
+    short = _short_name(folder)
+    short.symlink_to(tmp, target_is_directory=True)
+    args = [sys.executable, "-c", _EXECUTE, *map(str, (path, cwd, short, folder / "run.ipynb"))]
     return _background.Command(args, cwd=folder, timeout=900)
+
+
+def _short_name(folder: Path) -> Path:
+    """A short path in the system's temporary folder for ``folder / "tmp"`` (a symbolic link)."""
+    digest = hashlib.sha256(str(folder).encode()).hexdigest()[:12]
+    return Path(tempfile.gettempdir()) / f"fa-nb-{digest}"
 
 
 @pytest.mark.slow
@@ -75,6 +87,7 @@ def test_notebook_runs_top_to_bottom(
     done, folder = _background.result(
         request.node.nodeid, functools.partial(_execute, path=path), tmp_path
     )
+    _short_name(folder).unlink(missing_ok=True)
     assert done.returncode == 0, done.stderr[-6000:]  # CellExecutionError: the failing cell
     before = set(json.loads((folder / "before.json").read_text()))
     cwd, tmp = folder / "cwd", folder / "tmp"

@@ -46,14 +46,36 @@ def test_local_process_pool_starts_workers_from_a_forkserver() -> None:
 
 
 def test_pool_module_imports_nothing_of_the_package() -> None:
+    """The forkserver preloads this module: at its import it imports nothing of the package
+    (which would load numpy, pandas ... in the server). The error for a too long TMPDIR is
+    imported where it is raised."""
     tree = ast.parse(Path(pool_module.__file__).read_text(encoding="utf-8"))
-    imported = [
-        alias.name for node in ast.walk(tree) if isinstance(node, ast.Import)
-        for alias in node.names
-    ] + [
-        node.module or "" for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
-    ]  # fmt: skip
-    assert imported and not [m for m in imported if m.startswith("fulcrum_analysis")]
+    top = [a.name for n in tree.body if isinstance(n, ast.Import) for a in n.names] + [
+        n.module or "" for n in tree.body if isinstance(n, ast.ImportFrom)
+    ]
+    assert top and not [m for m in top if m.startswith("fulcrum_analysis")]
+
+
+def test_a_temporary_folder_too_long_for_the_servers_socket_is_one_line(tmp_path: Path) -> None:
+    """The forkserver's Unix socket is made in the temporary folder, and its path is limited to
+    about 100 bytes: a deep TMPDIR (a test's folder, some clusters) gave an OSError traceback."""
+    deep = tmp_path / ("d" * 60) / ("e" * 60)
+    deep.mkdir(parents=True)
+    code = (
+        "from fulcrum_analysis._pool import local_process_pool\n"
+        "from fulcrum_analysis.errors import InvalidInputError\n"
+        "try:\n    local_process_pool(1)\n"
+        "except InvalidInputError as err:\n    print(err)\n"
+    )
+    env = {**os.environ, "TMPDIR": str(deep), "PYTHONPATH": str(Path(__file__).parents[1])}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          timeout=60)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == (
+        f"cannot start the worker processes: the temporary folder {deep} ({len(str(deep))} "
+        "characters) is too long a path for the socket that starts them; set TMPDIR to a "
+        "shorter folder (such as /tmp)\n"
+    )
 
 
 class _Recorder:
