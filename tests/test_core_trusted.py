@@ -120,11 +120,12 @@ def test_the_analysis_checks_no_per_sample_array_again(monkeypatch: pytest.Monke
     checks none of its wrists, axes, tips or times again; what it checks is its own (A, the
     cores' times, the lengths it derived)."""
     checked: list[str] = []
-    for name in ("points", "unit_axes", "finite", "vector3"):
+    for name in ("points", "times", "unit_axes", "finite", "vector3"):
         real = getattr(checks, name)
 
         def spy(label: str, *args: Any, real: Callable[..., Any] = real, **kw: Any) -> Any:
-            checked.append(label)
+            if not kw.get("trusted"):  # a trusted call checks nothing
+                checked.append(label)
             return real(label, *args, **kw)
 
         monkeypatch.setattr(checks, name, spy)

@@ -172,12 +172,8 @@ def tip_errors(
     -------
     TipErrors
     """
-    if trusted:
-        wrist = np.asarray(wrist_mm, dtype=np.float64)
-        tip = np.asarray(tip_mm, dtype=np.float64)
-    else:
-        wrist = checks.points("wrist_mm", wrist_mm)
-        tip = checks.points("tip_mm", tip_mm, wrist.shape[0])
+    wrist = checks.points("wrist_mm", wrist_mm, trusted=trusted)
+    tip = checks.points("tip_mm", tip_mm, wrist.shape[0], trusted=trusted)
     if np.ndim(fulcrum_mm) == 2:
         fulcrum = checks.points("fulcrum_mm", fulcrum_mm, wrist.shape[0])
     else:
@@ -220,9 +216,7 @@ def fulcrum_jacobian(
     (n, 3, 3) float64
         ``dT_r / dA = (L / r) (I - e e^T)`` per sample (dimensionless).
     """
-    wrist = (
-        np.asarray(wrist_mm, dtype=np.float64) if trusted else checks.points("wrist_mm", wrist_mm)
-    )
+    wrist = checks.points("wrist_mm", wrist_mm, trusted=trusted)
     fulcrum = checks.vector3("fulcrum_mm", fulcrum_mm)
     length = _lengths(length_mm, wrist.shape[0])
     e, r = _lever(wrist, fulcrum)

@@ -40,6 +40,7 @@ __all__ = [
     "normalised",
     "option_problem",
     "points",
+    "times",
     "to_ns",
     "unit_axes",
     "vector3",
@@ -148,9 +149,14 @@ def check_option(
 MIN_AXIS_NORM = 1e-9
 
 
-def points(name: str, value: npt.ArrayLike, n: int | None = None) -> npt.NDArray[np.float64]:
-    """Return ``value`` as a finite float64 array of shape (n, 3)."""
+def points(
+    name: str, value: npt.ArrayLike, n: int | None = None, *, trusted: bool = False
+) -> npt.NDArray[np.float64]:
+    """Return ``value`` as a finite float64 array of shape (n, 3) (``trusted``: a Session's,
+    the module docstring: not checked)."""
     arr = np.asarray(value, dtype=np.float64)
+    if trusted:
+        return arr
     if arr.ndim != 2 or arr.shape[1] != 3 or (n is not None and arr.shape[0] != n):
         want = "(n, 3)" if n is None else f"({n}, 3)"
         raise InvalidInputError(f"{name} has shape {arr.shape}, expected {want}")
@@ -209,9 +215,22 @@ def lines(
     checked by :func:`points` and :func:`unit_axes`; ``trusted`` (a Session's arrays, the module
     docstring): not checked, the axes normalised all the same (:func:`normalised`)."""
     if trusted:
-        return np.asarray(wrist_mm, dtype=np.float64), normalised(axis)
+        return points("wrist_mm", wrist_mm, trusted=True), normalised(axis)
     wrist = points("wrist_mm", wrist_mm)
     return wrist, unit_axes("axis", axis, wrist.shape[0])
+
+
+def times(
+    name: str, value: npt.ArrayLike, n: int, *, trusted: bool = False
+) -> npt.NDArray[np.float64]:
+    """Return ``value`` as a finite float64 array of shape (n,), times in s (``trusted``: a
+    Session's, not checked); their order is the caller's to check (its own words)."""
+    t = np.asarray(value, dtype=np.float64)
+    if not trusted:
+        if t.shape != (n,):
+            raise InvalidInputError(f"{name} has shape {t.shape}, expected ({n},)")
+        finite(name, t)
+    return t
 
 
 def _row_norms(arr: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:

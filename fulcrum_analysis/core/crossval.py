@@ -114,12 +114,8 @@ def leave_one_out_fulcrum(
     """
     wrist, u = checks.lines(wrist_mm, axis, trusted=trusted)
     n = wrist.shape[0]
-    t = np.asarray(t_s, dtype=np.float64)
+    t = checks.times("t_s", t_s, n, trusted=trusted)
     ev = np.asarray(event_t_s, dtype=np.float64).reshape(-1)
-    if not trusted:
-        if t.shape != (n,):
-            raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
-        checks.finite("t_s", t)
     checks.finite("event_t_s", ev)
     if not trusted and n > 1 and (np.diff(t) < 0).any():
         raise InvalidInputError("t_s must be non-decreasing (samples in time order)")

@@ -218,16 +218,9 @@ def detect_holds(
     InvalidInputError
         Wrong shapes, non-finite values, or bad parameters.
     """
-    if trusted:
-        wrist = np.asarray(wrist_mm, dtype=np.float64)
-    else:
-        wrist = checks.points("wrist_mm", wrist_mm)
-    t = np.asarray(t_s, dtype=np.float64)
+    wrist = checks.points("wrist_mm", wrist_mm, trusted=trusted)
     n = wrist.shape[0]
-    if not trusted:
-        if t.shape != (n,):
-            raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
-        checks.finite("t_s", t)
+    t = checks.times("t_s", t_s, n, trusted=trusted)
     if not ((window_s is None or window_s > 0) and min_hold_s >= 0):
         raise InvalidInputError(
             f"detect_holds: expected window_s > 0 (or None), min_hold_s >= 0, got "

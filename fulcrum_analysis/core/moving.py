@@ -604,13 +604,10 @@ def track_fulcrum(
         Bad shapes, NaN, unordered times, a bad window, or a window longer than the data.
     """
     u_in = np.asarray(axis, dtype=np.float64)
-    t = np.asarray(t_s, dtype=np.float64)
     wrist, u = checks.lines(wrist_mm, u_in, trusted=trusted)
     n = wrist.shape[0]
+    t = checks.times("t_s", t_s, n, trusted=trusted)
     if not trusted:
-        if t.shape != (n,):
-            raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
-        checks.finite("t_s", t)
         if n > 1 and (np.diff(t) <= 0).any():
             i = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
             raise InvalidInputError(f"t_s is not strictly increasing at sample {i}")
@@ -785,10 +782,7 @@ def track_fulcrum_forgetting(
     """
     wrist, u = checks.lines(wrist_mm, axis)
     n = wrist.shape[0]
-    t = np.asarray(t_s, dtype=np.float64)
-    if t.shape != (n,):
-        raise InvalidInputError(f"t_s has shape {t.shape}, expected ({n},)")
-    checks.finite("t_s", t)
+    t = checks.times("t_s", t_s, n)
     if n < 2:
         raise InvalidInputError(f"track_fulcrum_forgetting needs at least 2 samples, got {n}")
     dt = np.diff(t)
