@@ -253,6 +253,11 @@ def test_a_missing_record_and_a_report_without_records_are_refused(
         "(its provenance's inputs name other files or digests): write the report again with "
         "`fulcrum-analysis report`"
     )
+    doc["provenance"] = None  # a summary.json without a provenance: the same refusal
+    (other / "summary.json").write_text(json.dumps(doc))
+    with pytest.raises(InvalidInputError) as err2:
+        fa.read_results(other)
+    assert str(err2.value) == str(err.value)
     shutil.rmtree(out / "results")
     with pytest.raises(InvalidInputError) as err:
         fa.read_results(out)

@@ -858,11 +858,11 @@ def redraw_report(
     extra = None
     if back.options.kinematic_sd is not None:
         sections, extra = with_budget(back.outcomes, back.options.kinematic_sd, (), None)
-    return write_report(
-        back.outcomes, new_dir, executor=executor, workers=workers, options=back.options,
+    return build_report(  # new_dir checked above, and again as it is written
+        back.outcomes, executor=executor, workers=workers, options=back.options,
         title=back.title, command_line=command_line, sections=sections, extra_summary=extra,
-        force=force, formats=formats, progress=progress,
-    )  # fmt: skip
+        formats=formats, progress=progress,
+    ).write(new_dir, force=force)  # fmt: skip
 
 
 def _result_records(

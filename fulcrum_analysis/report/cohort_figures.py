@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from fulcrum_analysis.core.fulcrum import line_distances_mm
 from fulcrum_analysis.errors import InvalidInputError
 from fulcrum_analysis.report import figures as figs
 from fulcrum_analysis.report.patient import PatientResult, failure_message
@@ -157,10 +158,7 @@ def _render_patient_figures(
 
 def line_distances(result: PatientResult) -> np.ndarray:
     """Distance of each kept probe axis from the session's A, mm."""
-    r = result.fulcrum_mm - result.lines_wrist_mm
-    u = result.lines_axis
-    perp = r - u * np.einsum("ij,ij->i", r, u)[:, None]
-    return np.sqrt(np.einsum("ij,ij->i", perp, perp))
+    return line_distances_mm(result.fulcrum_mm, result.lines_wrist_mm, result.lines_axis)
 
 
 def render_boxplot(

@@ -121,8 +121,8 @@ _HEADINGS = {
     "ci95_low_mm": "95 % interval, low (mm)", "ci95_high_mm": "95 % interval, high (mm)",
     "ax_mm": "A_x (mm)", "ay_mm": "A_y (mm)", "az_mm": "A_z (mm)",
     "sd_serial_x_mm": "sd of A_x, serial (mm)", "sd_serial_y_mm": "sd of A_y, serial (mm)",
-    "sd_serial_z_mm": "sd of A_z, serial (mm)", "line_rms_mm": "axis RMS (mm)",
-    "line_distance_p95_mm": "axis distance from A, 95th percentile (mm)",
+    "sd_serial_z_mm": "sd of A_z, serial (mm)", "line_rms_mm": "axis RMS of the fit (mm)",
+    "line_distance_p95_mm": "axis distance from A, 95th percentile of the axes drawn (mm)",
     "moving_lateral_travel_mm": "moving fulcrum's sideways travel (mm)",
     "moving_lateral_span_mm": "moving fulcrum's sideways span (mm)",
 }  # fmt: skip

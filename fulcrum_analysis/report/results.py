@@ -410,7 +410,8 @@ def read_report_records(out_dir: str | os.PathLike[str]) -> ReadBack:
             path=folder,
         )
     ordered = [placed[k] for k in range(len(placed))]
-    inputs = doc.get("provenance", {}).get("inputs") if isinstance(doc, dict) else None
+    provenance = doc.get("provenance")
+    inputs = provenance.get("inputs") if isinstance(provenance, dict) else None
     if inputs != [{"file": o.file_name, "sha256": o.sha256} for o, _, _ in ordered]:
         raise InvalidInputError(
             f"the result records of {folder} are not those of its summary.json (its "

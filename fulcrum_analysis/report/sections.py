@@ -56,7 +56,9 @@ def lab_section(
     body = (
         "<p>Recordings without biopsy events (pivot calibrations, phantom trials, robot tests): "
         "the fixed fulcrum A with its serial standard deviation, the distance of the probe axes "
-        "from A (rms and 95th percentile), and the moving fulcrum's sideways travel and span. "
+        "from A (its rms over every sample of the fit, and its 95th percentile over the axes "
+        "drawn in the session's figures, evenly spaced in time), and the moving fulcrum's "
+        "sideways travel and span. "
         "They have no per-site tip error and are kept out of the cohort statistics above "
         "(<code>tables/lab_sessions.csv</code>).</p>"
         + table_html(
