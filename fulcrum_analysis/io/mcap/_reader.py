@@ -55,8 +55,8 @@ def _with_salvage_hint(
     """``err``, saying what ``--salvage`` would recover from the file (when it would).
 
     ``f``: the refused reader's open file, walked again by the salvaging reader without
-    opening the file a second time (a hashed file is read once into memory, for the walk and
-    the digest alike).
+    opening the file a second time (a hashed file is mapped once, and the walk and the digest
+    both read that mapping: ``HashingFile.feed_mapped``).
     """
     try:
         with McapReader(path, salvage=True, _file=f) as r:

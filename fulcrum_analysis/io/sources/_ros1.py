@@ -92,9 +92,6 @@ class Ros1Source(_RosbagsSource):
     def _open(self, path: Path) -> Any:
         return _fast_ros1_reader(path)
 
-    def _encoding(self, conn: Any) -> str:
-        return "ros1"
-
     def _index(self, cid: int) -> npt.NDArray[np.int64]:
         """(time ns, chunk position, offset) of each message of a connection, in time order."""
         parts = [
@@ -115,9 +112,16 @@ class Ros1Source(_RosbagsSource):
         return sum(int(e.size) for _, e in self.reader.indexes.get(cid, []))
 
     def span_ns(self, cid: int) -> tuple[int, int] | None:
-        """Log time of a connection's first and last message, from the index (None if empty)."""
-        times = self._index(cid)[:, 0]
-        return (int(times[0]), int(times[-1])) if times.size else None
+        """Log time of a connection's first and last message, from the index (None if empty):
+        the least and the greatest of its entries' times (not sorted)."""
+        times = [
+            e["sec"].astype(np.int64) * 1_000_000_000 + e["nsec"]
+            for _, e in self.reader.indexes.get(cid, [])
+            if e.size
+        ]
+        if not times:
+            return None
+        return min(int(t.min()) for t in times), max(int(t.max()) for t in times)
 
     def known_topics(self) -> dict[int, Topic]:
         return {

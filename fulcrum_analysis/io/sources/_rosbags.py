@@ -73,18 +73,12 @@ class _RosbagsSource:
     def _open(self, path: Path) -> Any:
         raise NotImplementedError
 
-    def _encoding(self, conn: Any) -> str:
-        raise NotImplementedError
-
     def close(self) -> None:
         with _rosbags_errors(self.path, self.what):
             self.reader.close()
 
     def known_topics(self) -> dict[int, Topic]:
-        return {
-            c.id: Topic(c.id, c.topic, c.msgtype, self._encoding(c), int(c.msgcount))
-            for c in self.reader.connections
-        }
+        raise NotImplementedError  # each container's: the counts and encodings are its own
 
     def read(
         self, wanted: WantedFn, sink: SinkFn, *, progress: ProgressCallback | None = None
