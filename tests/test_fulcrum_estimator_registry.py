@@ -150,8 +150,13 @@ def test_the_command_line_offers_the_fulcrum_definitions_of_their_registry() -> 
     text = " ".join(res.output.replace("\u2502", " ").split())
     assert "|".join(DEFINITIONS) in text
     assert all(f"{d.name} ({d.summary})" in text for d in DEFINITIONS.values())
-    bad = CliRunner().invoke(app, ["analyze", "x.mcap", "--fulcrum-from", "none"])
+    bad = CliRunner().invoke(
+        app, ["analyze", "x.mcap", "--fulcrum-from", "none"], env={"COLUMNS": "200"}
+    )
     assert bad.exit_code == 2
+    words = " ".join(bad.output.replace("\u2502", " ").split())
+    names = ", ".join(f"'{name}'" for name in DEFINITIONS)
+    assert f"Invalid value for '--fulcrum-from': expected one of {names}, got 'none'" in words
 
 
 def test_a_definition_added_to_the_registry_is_computed_and_can_be_primary(
