@@ -233,3 +233,33 @@ def test_sessions_queued_behind_a_dying_worker_are_analysed_again(tmp_path: Path
     pool = _DiesOn("patient-02.mcap")  # dies once; the retry runs in a real process of its own
     rep = report_cohort(tmp_path / "c", tmp_path / "r", executor=pool, options=OPTS)
     assert [r.patient_id for r in rep.results] == ["P1", "P2", "P3"] and not rep.failed
+
+
+@pytest.mark.slow
+def test_a_lab_session_whose_figures_fail_keeps_its_note_in_its_section(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A lab session (no biopsy events) whose figures fail is reported without them, and says
+    so under the lab section, as a patient's page does (the note was dropped)."""
+    from dataclasses import replace
+
+    from fulcrum_analysis.report import cohort_figures as cohort_mod
+    from fulcrum_analysis.report.cohort import write_report
+    from fulcrum_analysis.report.patient import result_from_session
+
+    lab = replace(
+        result_from_session(make_session("L1", n=600, seed=4), OPTS, file_name="l1.mcap"),
+        source="lab",
+    )
+    real = cohort_mod.render_patient_figures
+
+    def render(result: object, label: str | None = None, formats: tuple = ("png",)) -> object:
+        if label == "L1":
+            raise MemoryError("no room for the figure")
+        return real(result, label, formats)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(cohort_mod, "render_patient_figures", render)
+    rep = write_report([lab], tmp_path / "r", workers=1, options=OPTS)
+    note = "figures not drawn: l1.mcap: MemoryError: no room for the figure"
+    assert rep.results[0].notes[-1] == note
+    assert f'<li class="note">L1: {note}</li>' in rep.index_html.read_text()

@@ -723,8 +723,8 @@ def _build(
     rendered: list[dict[str, dict[str, bytes]]] = []
     for k, figures_of in enumerate(by_session):
         if isinstance(figures_of, str):  # the session stays in the report, without figures
-            if k < len(results):
-                results[k] = replace(results[k], notes=(*results[k].notes, figures_of))
+            group, i = (results, k) if k < len(results) else (labs, k - len(results))
+            group[i] = replace(group[i], notes=(*group[i].notes, figures_of))
             figures_of = {}
         rendered.append(figures_of)
     lab_rendered = rendered[len(results) :]
@@ -737,7 +737,7 @@ def _build(
         sections = (*sections, statistics_section(intervals, png))
     if labs_frame is not None:
         sections = (*sections, lab_section(labs_frame, [k.heading for k in lab_keys],
-                                            lab_rendered))  # fmt: skip
+                                            lab_rendered, [r.notes for r in labs]))  # fmt: skip
 
     summary = cohort_summary(results, failed)
     patients = patient_table(results)

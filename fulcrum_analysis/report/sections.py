@@ -51,8 +51,18 @@ LAB_COLUMNS = (
 
 
 def lab_section(
-    table: pd.DataFrame, headings: Sequence[str], figures_of: Sequence[dict[str, dict[str, bytes]]]
+    table: pd.DataFrame,
+    headings: Sequence[str],
+    figures_of: Sequence[dict[str, dict[str, bytes]]],
+    notes: Sequence[Sequence[str]] = (),
 ) -> HtmlSection:
+    """The lab sessions' section: their table, each session's ``notes`` (what the reader
+    decided, a figure not drawn) under its heading, and their figures."""
+    said = "".join(
+        f'<li class="note">{_e(heading)}: {_e(note)}</li>'
+        for heading, session_notes in zip(headings, notes, strict=False)
+        for note in session_notes
+    )
     body = (
         "<p>Recordings without biopsy events (pivot calibrations, phantom trials, robot tests): "
         "the fixed fulcrum A with its serial standard deviation, the distance of the probe axes "
@@ -67,6 +77,7 @@ def lab_section(
             text_columns=("session", "file", "patient"),
             href="tables/lab_sessions.csv",
         )
+        + (f'<ul class="notes">{said}</ul>' if said else "")
     )
     captions = {
         "axes": "probe axes and the fulcrum A",
